@@ -1,0 +1,53 @@
+"""The controller's configuration: ``load_config(path)`` -> :class:`Config` (frozen, validated).
+
+Each section is a frozen dataclass in its own module of this package; this module composes
+them. A file may give any subset of sections; the rest keep their embedded defaults, so
+``Config()`` alone is a runnable simulation configuration.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+
+from mower_ctl.config.planner import PAPER_SETS, ApfParams
+from mower_ctl.config.scenario import (
+    CONFIG_DIR,
+    SCENARIO_DIR,
+    Scenario,
+    load_planner_sets,
+    load_scenario,
+)
+from mower_ctl.config.schema import ConfigError, build, load_yaml, param
+
+__all__ = [
+    "CONFIG_DIR",
+    "SCENARIO_DIR",
+    "ApfParams",
+    "Config",
+    "ConfigError",
+    "Scenario",
+    "load_config",
+    "load_planner_sets",
+    "load_scenario",
+]
+
+
+@dataclass(frozen=True, slots=True)
+class Config:
+    """The whole controller configuration (config/mower.yaml, config/sim.yaml)."""
+
+    planner: Mapping[str, ApfParams] = param(
+        default_factory=lambda: dict(PAPER_SETS), doc="named APF parameter sets"
+    )
+
+
+def load_config(path: str | Path) -> Config:
+    """Read and validate a configuration file; ConfigError lists every problem found."""
+    data = load_yaml(path)
+    cfg = build(Config, data, str(path))
+    # Named sets given in the file extend (and may replace) the paper's defaults.
+    sets = dict(PAPER_SETS)
+    sets.update(cfg.planner)
+    return build(Config, {**(data or {}), "planner": sets}, str(path))

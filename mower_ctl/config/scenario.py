@@ -1,0 +1,162 @@
+"""Scenario files (config/scenarios/*.yaml): a lane, start, goal, obstacles, the paper's numbers.
+
+Coordinates are the row frame (s along the row, d lateral, metres; ARCHITECTURE.md). The
+optional ``world`` part places the lane on the Earth for the simulator.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from mower_ctl.config.planner import PAPER_SETS, ApfParams
+from mower_ctl.config.schema import ConfigError, build, load_yaml, param
+
+CONFIG_DIR = Path(__file__).resolve().parents[2] / "config"
+SCENARIO_DIR = CONFIG_DIR / "scenarios"
+PAPER_SCENARIOS = (
+    "paper_sim_1",
+    "paper_sim_2",
+    "paper_sim_3",
+    "paper_field_1",
+    "paper_field_2",
+    "paper_field_3",
+)
+
+
+@dataclass(frozen=True, slots=True)
+class Row:
+    width_m: float = param(4.0, gt=0, le=20, doc="L: tree rows at d = +-width/2")
+
+
+@dataclass(frozen=True, slots=True)
+class ObstacleSpec:
+    at: tuple[float, float] = param(doc="centre (s, d) in metres")
+    radius_m: float = param(0.1, gt=0, le=5)
+    height_m: float = param(1.0, gt=0, le=10)
+    shape: str = param("cylinder", choices=("cylinder", "box"), doc="box: square of side 2 r")
+
+
+@dataclass(frozen=True, slots=True)
+class PaperResult:
+    success: bool = param()
+    s_total_m: float = param(gt=0)
+    omega_max: float = param(ge=0, doc="degrees per planning step")
+    vf: float | None = param(None, ge=0)
+
+
+@dataclass(frozen=True, slots=True)
+class Datum:
+    lat_deg: float = param(ge=-90, le=90)
+    lon_deg: float = param(ge=-180, le=180)
+    alt_m: float = param(0.0, ge=-500, le=9000)
+
+
+@dataclass(frozen=True, slots=True)
+class World:
+    datum: Datum = param(default_factory=lambda: Datum(36.2, 117.1, 150.0))
+    row_origin_enu_m: tuple[float, float] = param((0.0, 0.0))
+    row_bearing_deg: float = param(0.0, ge=-360, le=360, doc="+s direction, clockwise from north")
+    tree_spacing_m: float = param(2.0, gt=0.2, le=20)
+    trunk_radius_m: float = param(0.1, gt=0, le=1)
+    row_length_m: float = param(25.0, gt=0, le=1000)
+    ground_slope_deg: float = param(0.0, ge=-20, le=20, doc="slope along +s")
+
+
+@dataclass(frozen=True, slots=True)
+class Scenario:
+    name: str = param()
+    planner: ApfParams = param()
+    planner_set: str = param("inline")
+    row: Row = param(default_factory=Row)
+    start: tuple[float, float] = param((0.0, 0.0))
+    goal: tuple[float, float] = param((20.0, 0.0))
+    obstacles: tuple[ObstacleSpec, ...] = param(default_factory=tuple)
+    paper: Mapping[str, PaperResult] = param(default_factory=dict)
+    world: World = param(default_factory=World)
+    source: str = field(default="<scenario>", compare=False)
+
+    def __post_init__(self) -> None:
+        half = self.row.width_m / 2.0
+        problems = []
+        for key, p in (("start", self.start), ("goal", self.goal)):
+            if abs(p[1]) >= half:
+                problems.append(f"{key}: must lie inside the rows |d| < {half} (got {list(p)})")
+        for i, ob in enumerate(self.obstacles):
+            if abs(ob.at[1]) + ob.radius_m >= half:
+                problems.append(
+                    f"obstacles[{i}].at: must lie inside the rows, |d| + radius_m < {half} "
+                    f"(got {list(ob.at)}, radius {ob.radius_m})"
+                )
+            for key, p in (("start", self.start), ("goal", self.goal)):
+                if math.dist(p, ob.at) <= ob.radius_m:
+                    problems.append(
+                        f"{key}: must not lie inside obstacles[{i}] at {list(ob.at)} "
+                        f"radius {ob.radius_m} (got {list(p)})"
+                    )
+        if math.dist(self.start, self.goal) <= 0:
+            problems.append(f"goal: must differ from start (got {list(self.goal)})")
+        if problems:
+            raise ValueError("; ".join(problems))
+
+
+_PLANNER_YAML = CONFIG_DIR / "planner.yaml"
+
+
+def load_planner_sets(path: str | Path = _PLANNER_YAML) -> dict[str, ApfParams]:
+    """Named parameter sets from config/planner.yaml (the paper's by default)."""
+    p = Path(path)
+    if not p.exists():
+        return dict(PAPER_SETS)
+    data = load_yaml(p)
+    if not isinstance(data, Mapping):
+        raise ConfigError([f"{p}: must be a mapping of parameter-set names"])
+    out: dict[str, ApfParams] = {}
+    problems: list[str] = []
+    for name, body in data.items():
+        try:
+            out[str(name)] = build(ApfParams, body, str(p), str(name))
+        except ConfigError as exc:
+            problems += exc.problems
+    if problems:
+        raise ConfigError(problems)
+    return out
+
+
+def scenario_from_mapping(
+    data: Any, source: str = "<scenario>", planner_sets: Mapping[str, ApfParams] | None = None
+) -> Scenario:
+    if not isinstance(data, Mapping):
+        raise ConfigError([f"{source}: must be a mapping (got {type(data).__name__})"])
+    data = dict(data)
+    sets = dict(planner_sets) if planner_sets is not None else load_planner_sets()
+    spec = data.get("planner", "paper_sim")
+    if isinstance(spec, str):
+        if spec not in sets:
+            raise ConfigError(
+                [f"{source}: planner: must be one of {', '.join(sorted(sets))} or a mapping "
+                 f"(got {spec!r})"]
+            )
+        data["planner"] = sets[spec]
+        data["planner_set"] = spec
+    elif isinstance(spec, Mapping):
+        data["planner"] = build(ApfParams, spec, source, "planner")
+        data["planner_set"] = "inline"
+    else:
+        raise ConfigError([f"{source}: planner: must be a set name or a mapping (got {spec!r})"])
+    data.pop("source", None)
+    sc = build(Scenario, data, source)
+    object.__setattr__(sc, "source", source)
+    return sc
+
+
+def load_scenario(path: str | Path, planner_sets: Mapping[str, ApfParams] | None = None) -> Scenario:
+    """Load and validate one scenario file; errors name the file, the key and the range."""
+    return scenario_from_mapping(load_yaml(path), str(path), planner_sets)
+
+
+def paper_scenario_path(name: str) -> Path:
+    return SCENARIO_DIR / f"{name}.yaml"

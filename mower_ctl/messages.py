@@ -1,0 +1,182 @@
+"""The shared vocabulary: frozen messages exchanged between drivers, the core and the loop.
+
+Standard library and numpy only (an import-linter contract holds this). Units are in the
+names; angles are radians; ``stamp_s`` is ``time.monotonic()`` seconds at reception (or the
+simulator's clock in lockstep), device clocks only as extra fields.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from enum import IntEnum
+
+import numpy as np
+
+# ---------------------------------------------------------------- positions and plans
+
+
+@dataclass(frozen=True, slots=True)
+class RowPoint:
+    """A point in the row frame: s along the row, d lateral (positive to the left)."""
+
+    s_m: float
+    d_m: float
+
+
+@dataclass(frozen=True, slots=True)
+class Pose2D:
+    """Fused planar pose in the local ENU frame, with its honesty."""
+
+    stamp_s: float
+    x_m: float
+    y_m: float
+    yaw_rad: float  # counter-clockwise from east
+    speed_mps: float = 0.0
+    yaw_rate_radps: float = 0.0
+    sigma_xy_m: float = float("inf")  # 1-sigma horizontal position uncertainty
+    sigma_yaw_rad: float = float("inf")
+    gnss_age_s: float = float("inf")  # since the last accepted GNSS position update
+
+
+@dataclass(frozen=True, slots=True)
+class Obstacle:
+    """An obstacle disc: centre in the frame named by ``frame`` ("enu" or "row")."""
+
+    x_m: float
+    y_m: float
+    radius_m: float = 0.1
+    height_m: float = 1.0
+    points: int = 0
+    frame: str = "enu"
+
+
+@dataclass(frozen=True, slots=True)
+class PlanResult:
+    """A planned path in the row frame and the paper's evaluation of it (eq. 9-13)."""
+
+    method: str
+    path: np.ndarray  # (N, 2) row frame [s, d], metres; path[0] is the start
+    success: bool
+    reason: str  # success | collision | boundary_collision | local_minimum | max_steps
+    s_total_m: float
+    omega_max_deg_per_step: float
+    vf: float
+    min_clearance_m: float  # to obstacle centres
+    steps: int
+
+
+# ---------------------------------------------------------------- sensors
+
+
+@dataclass(frozen=True, slots=True)
+class Scan:
+    """One LiDAR revolution. ``points`` is the decoder's structured array (x, y, z, ...)."""
+
+    stamp_s: float
+    points: np.ndarray
+    packets: int = 0
+    device_time_s: float = float("nan")
+
+
+class FixQuality(IntEnum):
+    """GGA fix quality codes."""
+
+    NONE = 0
+    SINGLE = 1
+    DGPS = 2
+    PPS = 3
+    RTK_FIXED = 4
+    RTK_FLOAT = 5
+    DEAD_RECKONING = 6
+    MANUAL = 7
+    SIMULATION = 8
+
+
+@dataclass(frozen=True, slots=True)
+class GnssFix:
+    stamp_s: float
+    lat_deg: float
+    lon_deg: float
+    alt_m: float
+    quality: int
+    num_sats: int = 0
+    hdop: float = float("nan")
+    age_s: float = float("nan")  # age of differential corrections
+    sigma_lat_m: float = float("nan")  # from GST when present
+    sigma_lon_m: float = float("nan")
+    sigma_alt_m: float = float("nan")
+    talker: str = "GP"
+
+
+@dataclass(frozen=True, slots=True)
+class GnssHeading:
+    """Dual-antenna heading: degrees clockwise from true north (converted to yaw by fusion)."""
+
+    stamp_s: float
+    heading_deg: float
+    source: str = "HDT"  # HDT | THS | KSXT
+    pitch_deg: float = float("nan")
+    valid: bool = True
+
+
+@dataclass(frozen=True, slots=True)
+class GnssVelocity:
+    stamp_s: float
+    speed_mps: float
+    course_deg: float = float("nan")
+    source: str = "RMC"
+
+
+@dataclass(frozen=True, slots=True)
+class ImuSample:
+    stamp_s: float
+    accel_mps2: tuple[float, float, float] = (float("nan"),) * 3
+    gyro_radps: tuple[float, float, float] = (float("nan"),) * 3
+    rpy_rad: tuple[float, float, float] = (float("nan"),) * 3
+    quat_wxyz: tuple[float, float, float, float] | None = None
+    temperature_c: float = float("nan")
+
+
+# ---------------------------------------------------------------- wheels
+
+
+@dataclass(frozen=True, slots=True)
+class WheelState:
+    """Feedback of one wheel's drive channel (from TPDOs)."""
+
+    stamp_s: float
+    wheel: str  # front_left, rear_left, front_right, rear_right, ...
+    velocity_mps: float
+    position_counts: int
+    node_id: int = 0
+    channel: int = 1
+
+
+@dataclass(frozen=True, slots=True)
+class Odometry:
+    """Skid-steer odometry increment between two encoder readings."""
+
+    stamp_s: float
+    dt_s: float
+    distance_m: float
+    dyaw_rad: float
+    speed_mps: float
+    yaw_rate_radps: float
+
+
+@dataclass(frozen=True, slots=True)
+class WheelCommand:
+    stamp_s: float
+    left_mps: float
+    right_mps: float
+    blade_on: bool = False
+
+
+@dataclass(frozen=True, slots=True)
+class Health:
+    """A driver's self-report: counters by name, and whether its data is fresh."""
+
+    name: str
+    ok: bool
+    counters: dict[str, int] = field(default_factory=dict)
+    detail: str = ""
