@@ -137,8 +137,10 @@ def scenario_from_mapping(
     if isinstance(spec, str):
         if spec not in sets:
             raise ConfigError(
-                [f"{source}: planner: must be one of {', '.join(sorted(sets))} or a mapping "
-                 f"(got {spec!r})"]
+                [
+                    f"{source}: planner: must be one of {', '.join(sorted(sets))} or a mapping "
+                    f"(got {spec!r})"
+                ]
             )
         data["planner"] = sets[spec]
         data["planner_set"] = spec
@@ -153,7 +155,9 @@ def scenario_from_mapping(
     return sc
 
 
-def load_scenario(path: str | Path, planner_sets: Mapping[str, ApfParams] | None = None) -> Scenario:
+def load_scenario(
+    path: str | Path, planner_sets: Mapping[str, ApfParams] | None = None
+) -> Scenario:
     """Load and validate one scenario file; errors name the file, the key and the range."""
     return scenario_from_mapping(load_yaml(path), str(path), planner_sets)
 

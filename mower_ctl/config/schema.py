@@ -178,9 +178,7 @@ def _suffix(meta: Mapping[str, Any]) -> str:
     return f" {r}" if r else ""
 
 
-def _ranged(
-    value: float, path: str, ctx: _Ctx, meta: Mapping[str, Any], shown: Any = None
-) -> Any:
+def _ranged(value: float, path: str, ctx: _Ctx, meta: Mapping[str, Any], shown: Any = None) -> Any:
     shown = value if shown is None else shown
     if not _check_range(value, meta):
         ctx.fail(path, "must be " + (_range_text(meta) or "in range"), shown)

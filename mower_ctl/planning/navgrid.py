@@ -1,0 +1,176 @@
+"""Occupancy grids of a lane and geodesic distances over them (scipy csgraph, C speed).
+
+Used twice, for two different jobs:
+- :func:`solvable`: the randomized benchmark counts a layout only if a grid search finds a
+  path that keeps a clearance from every obstacle centre and stays inside the tree rows;
+- :class:`NavigationFunction`: the geodesic distance to the goal through free space, the
+  local-minimum-free attraction of the ``improved-plus`` method (Barraquand and Latombe's
+  numerical potential field).
+Row frame: s along the row, d lateral, metres; cell (i, j) has centre
+(s_min + i h, d_min + j h).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import ndimage
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components, dijkstra
+
+# The four "forward" neighbour offsets; with undirected graphs they give 8-connectivity.
+_OFFSETS = ((1, 0), (0, 1), (1, 1), (1, -1))
+
+
+@dataclass(frozen=True, slots=True)
+class Grid:
+    s_min_m: float
+    d_min_m: float
+    cell_m: float
+    ns: int
+    nd: int
+
+    @staticmethod
+    def covering(s_lo: float, s_hi: float, d_lo: float, d_hi: float, cell_m: float) -> Grid:
+        ns = int(np.floor((s_hi - s_lo) / cell_m)) + 1
+        nd = int(np.floor((d_hi - d_lo) / cell_m)) + 1
+        return Grid(s_lo, d_lo, cell_m, ns, nd)
+
+    def centres(self) -> tuple[np.ndarray, np.ndarray]:
+        s = self.s_min_m + self.cell_m * np.arange(self.ns)
+        d = self.d_min_m + self.cell_m * np.arange(self.nd)
+        return np.meshgrid(s, d, indexing="ij")
+
+    def index(self, p: np.ndarray) -> tuple[int, int]:
+        i = int(round((p[0] - self.s_min_m) / self.cell_m))
+        j = int(round((p[1] - self.d_min_m) / self.cell_m))
+        return min(max(i, 0), self.ns - 1), min(max(j, 0), self.nd - 1)
+
+
+def centre_distance(grid: Grid, obstacles: np.ndarray, radii: np.ndarray) -> np.ndarray:
+    """(ns, nd) distance from each cell centre to the nearest obstacle *surface* (inf if none)."""
+    S, D = grid.centres()
+    out = np.full(S.shape, np.inf)
+    for (s0, d0), r in zip(obstacles, radii, strict=True):
+        np.minimum(out, np.hypot(S - s0, D - d0) - r, out=out)
+    return out
+
+
+def _edges(free: np.ndarray, weight: np.ndarray) -> coo_matrix:
+    """Undirected 8-connected graph over free cells; edge cost = length x mean cell weight."""
+    ns, nd = free.shape
+    idx = np.arange(ns * nd).reshape(ns, nd)
+    rows, cols, vals = [], [], []
+    for di, dj in _OFFSETS:
+        i0, i1 = 0, ns - di
+        j0, j1 = max(0, -dj), nd - max(0, dj)
+        a = (slice(i0, i1), slice(j0, j1))
+        b = (slice(i0 + di, i1 + di), slice(j0 + dj, j1 + dj))
+        ok = free[a] & free[b]
+        if di and dj:  # no corner cutting between two blocked cells
+            ok &= free[i0 + di : i1 + di, j0:j1] & free[i0:i1, j0 + dj : j1 + dj]
+        step = float(np.hypot(di, dj))
+        rows.append(idx[a][ok])
+        cols.append(idx[b][ok])
+        vals.append(step * 0.5 * (weight[a][ok] + weight[b][ok]))
+    n = ns * nd
+    return coo_matrix(
+        (np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(n, n)
+    )
+
+
+def solvable(
+    start: np.ndarray,
+    goal: np.ndarray,
+    obstacles: np.ndarray,
+    width_m: float,
+    clearance_m: float = 0.3,
+    row_margin_m: float = 0.2,
+    cell_m: float = 0.05,
+) -> bool:
+    """True when a grid path joins start and goal keeping ``clearance_m`` from every obstacle
+    centre and ``row_margin_m`` inside the tree rows (|d| <= L/2 - margin)."""
+    half = width_m / 2.0 - row_margin_m
+    lo = min(start[0], goal[0]) - 1.0
+    hi = max(start[0], goal[0]) + 1.0
+    grid = Grid.covering(lo, hi, -half, half, cell_m)
+    clear = centre_distance(grid, obstacles, np.zeros(len(obstacles)))
+    free = clear >= clearance_m
+    si, gi = grid.index(start), grid.index(goal)
+    if not (free[si] and free[gi]):
+        return False
+    graph = _edges(free, np.ones(free.shape))
+    _, labels = connected_components(graph, directed=False)
+    labels = labels.reshape(free.shape)
+    return bool(labels[si] == labels[gi])
+
+
+@dataclass(frozen=True, slots=True)
+class NavParams:
+    hard_clearance_m: float  # beyond an obstacle's radius: blocked
+    soft_clearance_m: float  # beyond an obstacle's radius: cost rises inside this
+    row_hard_m: float  # blocked within this of a tree row
+    row_soft_m: float
+    cell_m: float
+    soft_weight: float = 4.0
+
+
+class NavigationFunction:
+    """Geodesic distance to the goal through the free lane, with soft clearance costs.
+
+    ``value(P)`` interpolates it bilinearly at points (P, 2). Blocked cells hold the value of
+    their nearest free cell plus a steep slope, so the descent leads out of them too.
+    """
+
+    def __init__(
+        self,
+        goal: np.ndarray,
+        obstacles: np.ndarray,
+        radii: np.ndarray,
+        width_m: float,
+        s_range: tuple[float, float],
+        p: NavParams,
+    ):
+        half = width_m / 2.0
+        self.grid = g = Grid.covering(s_range[0], s_range[1], -half, half, p.cell_m)
+        S, D = g.centres()
+        surf = centre_distance(g, obstacles, radii)
+        row = half - np.abs(D)
+        free = (surf >= p.hard_clearance_m) & (row >= p.row_hard_m)
+        soft_o = np.clip(
+            (p.soft_clearance_m - surf) / max(p.soft_clearance_m - p.hard_clearance_m, 1e-9), 0, 1
+        )
+        soft_r = np.clip((p.row_soft_m - row) / max(p.row_soft_m - p.row_hard_m, 1e-9), 0, 1)
+        weight = 1.0 + p.soft_weight * (soft_o**2 + soft_r**2)
+        gi = g.index(goal)
+        if not free[gi]:
+            free[gi] = True
+        graph = _edges(free, weight)
+        dist = dijkstra(graph, directed=False, indices=gi[0] * g.nd + gi[1]) * p.cell_m
+        dist = dist.reshape(free.shape)
+        reach = np.isfinite(dist)
+        self.reachable = reach
+        if reach.any():
+            # Unreachable cells: value of the nearest reachable cell plus a steep slope.
+            dt, (ii, jj) = ndimage.distance_transform_edt(~reach, return_indices=True)
+            fill = dist[ii, jj] + 10.0 * dt * p.cell_m
+            dist = np.where(reach, dist, fill)
+        self.values = dist
+
+    def reachable_at(self, p: np.ndarray) -> bool:
+        return bool(self.reachable[self.grid.index(p)])
+
+    def value(self, P: np.ndarray) -> np.ndarray:
+        g = self.grid
+        fi = np.clip((P[:, 0] - g.s_min_m) / g.cell_m, 0, g.ns - 1.000001)
+        fj = np.clip((P[:, 1] - g.d_min_m) / g.cell_m, 0, g.nd - 1.000001)
+        i, j = fi.astype(int), fj.astype(int)
+        ti, tj = fi - i, fj - j
+        v = self.values
+        return (
+            v[i, j] * (1 - ti) * (1 - tj)
+            + v[i + 1, j] * ti * (1 - tj)
+            + v[i, j + 1] * (1 - ti) * tj
+            + v[i + 1, j + 1] * ti * tj
+        )
