@@ -1,0 +1,80 @@
+"""Figures at the edge of the application (matplotlib is the optional ``plot`` extra)."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+
+from mower_ctl.config import Scenario
+from mower_ctl.messages import PlanResult
+
+_COLOURS = {
+    "improved": "tab:blue",
+    "traditional": "tab:red",
+    "traditional-m1": "tab:orange",
+    "improved-plus": "tab:green",
+}
+
+
+def _matplotlib():
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError as exc:  # pragma: no cover - depends on the install
+        raise SystemExit("plots need matplotlib: pip install 'mower-ctl[plot]'") from exc
+    return plt
+
+
+def plot_plans(scenario: Scenario, results: Sequence[PlanResult], out: str | Path) -> Path:
+    """What the paper's Figures 6-11 show: rows, obstacles and their elliptic scopes, paths."""
+    plt = _matplotlib()
+    from matplotlib.patches import Circle, Ellipse
+
+    p = scenario.planner
+    half = scenario.row.width_m / 2.0
+    s_lo = min(scenario.start[0], scenario.goal[0]) - 1.0
+    s_hi = max(scenario.start[0], scenario.goal[0]) + 1.0
+    fig, ax = plt.subplots(figsize=(11, 4.4))
+    for d in (-half, half):
+        ax.axhline(d, color="saddlebrown", lw=3, label="tree row" if d < 0 else None)
+    ax.axhline(0.0, color="0.8", lw=0.8, ls=":")
+    for i, ob in enumerate(scenario.obstacles):
+        s0, d0 = ob.at
+        ax.add_patch(
+            Ellipse(
+                (s0, d0),
+                2 * p.rho0_m,
+                2 * p.rho1,
+                fill=False,
+                ls="--",
+                lw=0.7,
+                color="0.5",
+                label="repulsion scope" if i == 0 else None,
+            )
+        )
+        ax.add_patch(Circle((s0, d0), ob.radius_m, color="k", label="obstacle" if i == 0 else None))
+    for r in results:
+        ax.plot(
+            r.path[:, 0],
+            r.path[:, 1],
+            lw=1.4,
+            color=_COLOURS.get(r.method),
+            label=f"{r.method} ({r.reason}, {r.s_total_m:.2f} m)",
+        )
+    ax.plot(*scenario.start, "o", color="tab:purple", label="start")
+    ax.plot(*scenario.goal, "*", ms=12, color="gold", mec="k", label="goal")
+    ax.set_xlim(s_lo, s_hi)
+    ax.set_ylim(-half - 0.3, half + 0.3)
+    ax.set_aspect("equal")
+    ax.set_xlabel("s along the row (m)")
+    ax.set_ylabel("d lateral (m)")
+    ax.set_title(f"{scenario.name} ({scenario.planner_set})")
+    ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.25), ncol=4, fontsize=7)
+    fig.tight_layout()
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=130)
+    plt.close(fig)
+    return out
