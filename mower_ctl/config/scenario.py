@@ -100,7 +100,7 @@ class Scenario:
         if math.dist(self.start, self.goal) <= 0:
             problems.append(f"goal: must differ from start (got {list(self.goal)})")
         if problems:
-            raise ValueError("; ".join(problems))
+            raise ValueError("\n".join(problems))
 
 
 _PLANNER_YAML = CONFIG_DIR / "planner.yaml"

@@ -213,8 +213,9 @@ def _build(cls: type[T], data: Mapping[str, Any], path: str, ctx: _Ctx) -> Any:
         return _BAD
     try:
         obj = cls(**kwargs)
-    except ValueError as exc:  # cross-field checks in __post_init__
-        ctx.fail(path, str(exc), {k: data.get(k) for k in data})
+    except ValueError as exc:  # cross-field checks in __post_init__, one problem per line
+        prefix = f"{path}." if path else ""
+        ctx.problems += [f"{ctx.source}: {prefix}{line}" for line in str(exc).splitlines()]
         return _BAD
     return obj
 
