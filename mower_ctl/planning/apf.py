@@ -43,6 +43,7 @@ controller calls every tick; :func:`plan` rolls it out from start to goal.
 from __future__ import annotations
 
 import math
+from bisect import bisect_left, bisect_right
 from dataclasses import dataclass
 
 import numpy as np
@@ -59,7 +60,7 @@ REASONS = ("success", "collision", "boundary_collision", "local_minimum", "max_s
 # Hard clearance of improved-plus beyond an obstacle's radius and inside the rows (m).
 PLUS_HARD_CLEARANCE_M = 0.2
 PLUS_ROW_HARD_M = 0.2
-_LOOKAHEAD_DIRECTIONS = 72
+PLUS_LOOKAHEAD_M = 0.4  # radius of the descent circle
 
 
 @dataclass(frozen=True, slots=True)
@@ -72,7 +73,7 @@ class FieldPlanner:
     """One method's field for a lane, a goal and a set of obstacles (row frame).
 
     Build one per obstacle update; call :meth:`heading` per tick or :meth:`rollout`.
-    ``s_range`` bounds the navigation grid of improved-plus (defaults around start and goal).
+    ``s_range`` bounds the navigation grid of improved-plus (defaults around the goal).
     """
 
     def __init__(
@@ -91,92 +92,105 @@ class FieldPlanner:
         self.p = params
         self.width_m = float(width_m)
         self.goal = np.asarray(goal, dtype=float).reshape(2)
+        self._gs, self._gd = float(self.goal[0]), float(self.goal[1])
         obs = np.zeros((0, 2)) if obstacles is None else np.asarray(obstacles, float).reshape(-1, 2)
-        self.obstacles = obs
-        self.radii = (
-            np.full(len(obs), 0.1) if radii is None else np.asarray(radii, float).reshape(-1)
-        )
+        radii = np.full(len(obs), 0.1) if radii is None else np.asarray(radii, float).reshape(-1)
+        order = np.argsort(obs[:, 0], kind="stable")
+        self.obstacles, self.radii = obs[order], radii[order]
+        self._window = fields.ObstacleWindow(self.obstacles.tolist())
+        self._radius_list = self.radii.tolist()
+        self._max_radius = float(self.radii.max()) if len(self.radii) else 0.0
         self.edge_v = (
             params.edge_v if params.edge_v is not None else fields.edge_v_continuous(self.width_m)
         )
+        # how far along s an obstacle can act: its ellipse or circle semi-axis
+        self._reach = params.rho0_m
         self.nav: NavigationFunction | None = None
         if method == "improved-plus":
-            lo, hi = s_range if s_range is not None else (self.goal[0] - 25.0, self.goal[0] + 2.0)
+            lo, hi = s_range if s_range is not None else (self._gs - 25.0, self._gs + 2.0)
             p = params
             self.nav = NavigationFunction(
                 self.goal,
-                obs,
+                self.obstacles,
                 self.radii,
                 self.width_m,
-                (min(lo, self.goal[0] - 1.0), max(hi, self.goal[0] + 1.0)),
+                (min(lo, self._gs - 1.0), max(hi, self._gs + 1.0)),
                 NavParams(
                     hard_clearance_m=PLUS_HARD_CLEARANCE_M,
                     soft_clearance_m=PLUS_HARD_CLEARANCE_M + p.plus_margin_m,
                     row_hard_m=PLUS_ROW_HARD_M,
                     row_soft_m=PLUS_ROW_HARD_M + p.plus_row_margin_m,
                     cell_m=p.plus_grid_m,
+                    lookahead_m=max(p.step_m, PLUS_LOOKAHEAD_M),
                 ),
             )
-            ang = np.linspace(0.0, 2 * math.pi, _LOOKAHEAD_DIRECTIONS, endpoint=False)
-            self._ring = np.stack([np.cos(ang), np.sin(ang)], axis=1)
-            self._ring_angles = ang
 
     # ------------------------------------------------------------ fields
 
-    def terms(self, X: np.ndarray) -> dict[str, tuple[np.ndarray, np.ndarray]]:
-        """Each force term and its potential at points X (P, 2): name -> (F, U)."""
-        p, X = self.p, np.atleast_2d(np.asarray(X, float))
+    def terms(self, s: float, d: float) -> dict[str, tuple[float, float, float]]:
+        """Each force term and its potential at (s, d): name -> (F_s, F_d, U)."""
+        p, gs, gd = self.p, self._gs, self._gd
+        near = self._window.near(s, self._reach)
         if self.method == "improved":
-            F1, F2, U = fields.repulsion_elliptic(
-                X, self.obstacles, self.goal, p.eta_rep, p.rho0_m, p.rho1, p.robot_radius_m
+            f1s, f1d, f2s, f2d, u = fields.repulsion_elliptic(
+                s, d, near, gs, gd, p.eta_rep, p.rho0_m, p.rho1, p.robot_radius_m
             )
+            fe, ue = fields.boundary_field(d, p.eta_edge, self.width_m, self.edge_v)
             return {
-                "attraction": fields.attraction_capped(X, self.goal, p.k_att, p.d_star_m),
-                "repulsion": (F1 + F2, U),
-                "boundary": fields.boundary_field(X, p.eta_edge, self.width_m, self.edge_v),
+                "attraction": fields.attraction_capped(s, d, gs, gd, p.k_att, p.d_star_m),
+                "repulsion": (f1s + f2s, f1d + f2d, u),
+                "boundary": (0.0, fe, ue),
             }
         if self.method == "traditional":
             return {
-                "attraction": fields.attraction_quadratic(X, self.goal, p.k_att),
-                "repulsion": fields.repulsion_khatib(X, self.obstacles, p.eta_rep, p.rho0_m),
+                "attraction": fields.attraction_quadratic(s, d, gs, gd, p.k_att),
+                "repulsion": fields.repulsion_khatib(s, d, near, p.eta_rep, p.rho0_m),
             }
         if self.method == "traditional-m1":
             return {
-                "attraction": fields.attraction_quadratic(X, self.goal, p.k_att),
+                "attraction": fields.attraction_quadratic(s, d, gs, gd, p.k_att),
                 "repulsion": fields.repulsion_goal_factor(
-                    X, self.obstacles, self.goal, p.eta_rep, p.rho0_m, p.traditional_m
+                    s, d, near, gs, gd, p.eta_rep, p.rho0_m, p.traditional_m
                 ),
             }
         assert self.nav is not None
-        return {"navigation": (np.full_like(X, np.nan), p.k_att * self.nav.value(X))}
+        u = p.k_att * float(self.nav.value(np.array([[s, d]]))[0])
+        return {"navigation": (math.nan, math.nan, u)}
 
-    def force(self, X: np.ndarray) -> np.ndarray:
-        """Total force, eq. (8), at points X (P, 2) (not defined for improved-plus)."""
-        F = np.zeros_like(np.atleast_2d(X), dtype=float)
-        for f, _ in self.terms(X).values():
-            F = F + f
-        return F
+    def force(self, s: float, d: float) -> tuple[float, float]:
+        """Total force, eq. (8), at (s, d) (improved-plus has a flow, not a force)."""
+        fs = fd = 0.0
+        for a, b, _ in self.terms(s, d).values():
+            fs += a
+            fd += b
+        return fs, fd
 
-    def heading(self, X: np.ndarray, prev_heading_rad: float | None = None) -> float:
-        """The planner's heading at X (row frame, radians from +s), eq. (8)/(14)-(15)."""
-        X = np.asarray(X, float).reshape(1, 2)
+    def heading(self, s: float, d: float, prev_heading_rad: float | None = None) -> float:
+        """The planner's heading at (s, d), radians from +s: theta of eq. (8), (14)-(15)."""
         if self.nav is None:
-            F = self.force(X)[0]
-            return math.atan2(F[1], F[0])
-        # improved-plus: lowest navigation value on the look-ahead circle, rate-limited.
-        p = self.p
-        la = max(p.step_m, 0.4)
-        rho_g = float(np.hypot(*(self.goal - X[0])))
-        if rho_g <= la:
-            want = math.atan2(self.goal[1] - X[0, 1], self.goal[0] - X[0, 0])
-        else:
-            vals = self.nav.value(X + la * self._ring)
-            want = float(self._ring_angles[int(np.argmin(vals))])
+            fs, fd = self.force(s, d)
+            return math.atan2(fd, fs)
+        vs, vd = self.nav.descent(s, d)  # improved-plus: descent, then the turn limit
+        want = math.atan2(vd, vs)
         if prev_heading_rad is None:
             return want
-        limit = p.step_m / p.plus_min_turn_radius_m
-        delta = float(ev.wrap_rad(want - prev_heading_rad))
+        limit = self.p.step_m / self.p.plus_min_turn_radius_m
+        delta = (want - prev_heading_rad + math.pi) % (2 * math.pi) - math.pi
         return prev_heading_rad + max(-limit, min(limit, delta))
+
+    def _hits(self, s0: float, d0: float, s1: float, d1: float) -> bool:
+        """Does the step (s0, d0) -> (s1, d1) touch an obstacle disc?"""
+        w = self._window
+        lo = bisect_left(w._s, min(s0, s1) - self._max_radius)
+        hi = bisect_right(w._s, max(s0, s1) + self._max_radius)
+        ds, dd = s1 - s0, d1 - d0
+        L2 = ds * ds + dd * dd or 1e-18
+        for k in range(lo, hi):
+            cs, cd = w.centres[k]
+            t = min(1.0, max(0.0, ((cs - s0) * ds + (cd - d0) * dd) / L2))
+            if math.hypot(cs - s0 - t * ds, cd - d0 - t * dd) < self._radius_list[k]:
+                return True
+        return False
 
     # ------------------------------------------------------------ rollout
 
@@ -192,42 +206,34 @@ class FieldPlanner:
         p = self.p
         l = p.step_m
         half = self.width_m / 2.0
-        X = np.asarray(start, float).reshape(2).copy()
-        path = np.empty((max_steps + 1, 2))
-        path[0] = X
-        rho_g = np.empty(max_steps + 1)
-        rho_g[0] = math.hypot(*(X - self.goal))
-        best = np.empty(max_steps + 1)
-        best[0] = rho_g[0]
+        gs, gd = self._gs, self._gd
+        s, d = float(start[0]), float(start[1])
+        path = [(s, d)]
+        best = [math.hypot(s - gs, d - gd)]
         W = p.stall_window_steps
         need = p.stall_min_progress * W * l
         theta = heading0_rad
-        obs, rad = self.obstacles, self.radii
         reason = "max_steps"
-        n = 0
         for i in range(1, max_steps + 1):
-            theta = self.heading(X, theta)
-            Xn = X + l * np.array([math.cos(theta), math.sin(theta)])
-            path[i] = Xn
-            n = i
-            if len(obs):
-                dseg = ev.segment_point_distances(X[None], Xn[None], obs)[0]
-                if np.any(dseg < rad):
-                    reason = "collision"
-                    break
-            if abs(Xn[1]) >= half:
+            theta = self.heading(s, d, theta)
+            sn, dn = s + l * math.cos(theta), d + l * math.sin(theta)
+            path.append((sn, dn))
+            if self._hits(s, d, sn, dn):
+                reason = "collision"
+                break
+            if abs(dn) >= half:
                 reason = "boundary_collision"
                 break
-            X = Xn
-            rho_g[i] = math.hypot(X[0] - self.goal[0], X[1] - self.goal[1])
-            best[i] = min(best[i - 1], rho_g[i])
-            if stop_at_goal and rho_g[i] <= p.goal_tolerance_m:
+            s, d = sn, dn
+            rho_g = math.hypot(s - gs, d - gd)
+            best.append(min(best[-1], rho_g))
+            if stop_at_goal and rho_g <= p.goal_tolerance_m:
                 reason = "success"
                 break
             if check_stall and i >= W and best[i - W] - best[i] < need:
                 reason = "local_minimum"
                 break
-        return Rollout(path[: n + 1].copy(), reason)
+        return Rollout(np.array(path), reason)
 
 
 def max_steps_for(params: ApfParams, start: np.ndarray, goal: np.ndarray) -> int:

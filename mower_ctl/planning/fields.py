@@ -1,122 +1,134 @@
-"""Potential-field terms of the paper (APF.md), vectorized over points and obstacles.
+"""Potential-field terms of the paper (APF.md), at one robot position.
 
-Every function takes robot positions ``X`` of shape (P, 2) in the row frame [s, d] (metres)
-and returns ``(force, potential)`` with shapes (P, 2) and (P,). Each force is the negative
-gradient of its potential (tests check this numerically). Obstacles are (M, 2) centres.
-Pure numpy: no I/O, no state.
+Every function takes the robot position (s, d) in the row frame (metres) and returns the
+force components and the potential, ``(F_s, F_d, U)``; each force is the negative gradient
+of its potential (tests check this numerically). Obstacles are sequences of (s0, d0) centres,
+usually the few within reach (see :class:`ObstacleWindow`). Plain floats: the controller
+evaluates this every planning step of every tick, where numpy's per-call cost would dominate.
 """
 
 from __future__ import annotations
 
-import numpy as np
+import math
+from bisect import bisect_left, bisect_right
+from collections.abc import Iterable, Sequence
 
 _EPS = 1e-12
+Centre = tuple[float, float]
 
 
 def attraction_capped(
-    X: np.ndarray, goal: np.ndarray, k: float, d_star_m: float
-) -> tuple[np.ndarray, np.ndarray]:
+    s: float, d: float, gs: float, gd: float, k: float, d_star_m: float
+) -> tuple[float, float, float]:
     """Attraction with the distance factor, eq. (1)-(2).
 
     U = 1/2 k rho_g^2 inside d*, 1/2 k d* rho_g beyond (continuous at d*).
     F = -k (X - X_g) inside, -1/2 k d* (X - X_g)/rho_g beyond: the magnitude halves at d*.
     """
-    diff = X - goal
-    rho_g = np.hypot(diff[:, 0], diff[:, 1])
-    inside = rho_g <= d_star_m
-    U = np.where(inside, 0.5 * k * rho_g**2, 0.5 * k * d_star_m * rho_g)  # eq. (1)
-    scale = np.where(inside, k, 0.5 * k * d_star_m / np.maximum(rho_g, _EPS))  # eq. (2)
-    return -scale[:, None] * diff, U
+    es, ed = s - gs, d - gd
+    rho_g = math.hypot(es, ed)
+    if rho_g <= d_star_m:
+        return -k * es, -k * ed, 0.5 * k * rho_g * rho_g  # eq. (1), (2) first case
+    c = 0.5 * k * d_star_m / rho_g
+    return -c * es, -c * ed, 0.5 * k * d_star_m * rho_g  # eq. (1), (2) second case
 
 
 def attraction_quadratic(
-    X: np.ndarray, goal: np.ndarray, k: float
-) -> tuple[np.ndarray, np.ndarray]:
+    s: float, d: float, gs: float, gd: float, k: float
+) -> tuple[float, float, float]:
     """Khatib's attraction: U = 1/2 k rho_g^2, F = -k (X - X_g)."""
-    diff = X - goal
-    return -k * diff, 0.5 * k * np.einsum("ij,ij->i", diff, diff)
+    es, ed = s - gs, d - gd
+    return -k * es, -k * ed, 0.5 * k * (es * es + ed * ed)
 
 
-def _pairs(X: np.ndarray, obstacles: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Offsets X - X_0 (P, M, 2) and distances rho (P, M)."""
-    off = X[:, None, :] - obstacles[None, :, :]
-    return off, np.maximum(np.hypot(off[..., 0], off[..., 1]), _EPS)
-
-
-def ellipse_inside(
-    X: np.ndarray, obstacles: np.ndarray, rho0_m: float, rho1_m: float
-) -> np.ndarray:
-    """(P, M) mask of the elliptic scope ((s-s0)/rho0)^2 + ((d-d0)/rho1)^2 <= 1, eq. (3)."""
-    off = X[:, None, :] - obstacles[None, :, :]
-    return (off[..., 0] / rho0_m) ** 2 + (off[..., 1] / rho1_m) ** 2 <= 1.0
+def in_ellipse(s: float, d: float, s0: float, d0: float, rho0_m: float, rho1_m: float) -> bool:
+    """The elliptic scope ((s-s0)/rho0)^2 + ((d-d0)/rho1)^2 <= 1 of eq. (3) ("= 1" read "<= 1")."""
+    a, b = (s - s0) / rho0_m, (d - d0) / rho1_m
+    return a * a + b * b <= 1.0
 
 
 def repulsion_elliptic(
-    X: np.ndarray,
-    obstacles: np.ndarray,
-    goal: np.ndarray,
+    s: float,
+    d: float,
+    obstacles: Iterable[Centre],
+    gs: float,
+    gd: float,
     eta: float,
     rho0_m: float,
     rho1_m: float,
     robot_radius_m: float,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Elliptic repulsion with the goal-distance factor, eq. (3)-(6).
+) -> tuple[float, float, float, float, float]:
+    """Elliptic repulsion with the goal-distance factor, eq. (3)-(6), summed over obstacles.
 
-    U = 1/2 eta (1/rho - 1/rho0) g(rho_g), g = 1 - exp(-rho_g^2/R^2), inside the ellipse.
-    Returns (F_rep1, F_rep2, U): F_rep1 pushes away from the obstacle (eq. 5), F_rep2 pulls
-    toward the goal (eq. 6); both summed over obstacles.
+    U = 1/2 eta (1/rho - 1/rho0) g(rho_g) inside each ellipse, g = 1 - exp(-rho_g^2/R^2) (eq. 4).
+    Returns (F1_s, F1_d, F2_s, F2_d, U): F_rep1 away from the obstacles (eq. 5), F_rep2 toward
+    the goal (eq. 6).
     """
-    P = X.shape[0]
-    if obstacles.shape[0] == 0:
-        z = np.zeros((P, 2))
-        return z, z.copy(), np.zeros(P)
-    off, rho = _pairs(X, obstacles)
-    inside = ellipse_inside(X, obstacles, rho0_m, rho1_m)
-    gdiff = X - goal
-    rho_g = np.hypot(gdiff[:, 0], gdiff[:, 1])
-    e = np.exp(-(rho_g**2) / robot_radius_m**2)
-    g = 1.0 - e  # eq. (4)
-    bracket = np.where(inside, 1.0 / rho - 1.0 / rho0_m, 0.0)
-    U = 0.5 * eta * bracket.sum(axis=1) * g  # eq. (3)
-    # eq. (5): 1/2 eta g / rho^2 * unit(X - X0)
-    mag1 = np.where(inside, 0.5 * eta / rho**2, 0.0) * g[:, None]
-    F1 = np.einsum("pm,pmk->pk", mag1 / rho, off)
-    # eq. (6): 1/2 eta (1/rho - 1/rho0) exp(-rho_g^2/R^2) 2 rho_g / R^2 * unit(X_g - X)
-    mag2 = 0.5 * eta * bracket.sum(axis=1) * e * 2.0 * rho_g / robot_radius_m**2
-    F2 = (mag2 / np.maximum(rho_g, _EPS))[:, None] * -gdiff
-    return F1, F2, U
+    es, ed = s - gs, d - gd
+    rho_g = math.hypot(es, ed)
+    R2 = robot_radius_m * robot_radius_m
+    e = math.exp(-rho_g * rho_g / R2)
+    g = 1.0 - e
+    f1s = f1d = bracket = 0.0
+    for s0, d0 in obstacles:
+        if not in_ellipse(s, d, s0, d0, rho0_m, rho1_m):
+            continue
+        os_, od = s - s0, d - d0
+        rho = max(math.hypot(os_, od), _EPS)
+        bracket += 1.0 / rho - 1.0 / rho0_m
+        c = 0.5 * eta * g / (rho * rho * rho)  # eq. (5): 1/2 eta g / rho^2 * unit(X - X0)
+        f1s += c * os_
+        f1d += c * od
+    # eq. (6): 1/2 eta (1/rho - 1/rho0) exp(-rho_g^2/R^2) 2 rho_g/R^2 * unit(X_g - X)
+    c2 = 0.5 * eta * bracket * e * 2.0 / R2  # (2 rho_g / R^2) / rho_g
+    return f1s, f1d, -c2 * es, -c2 * ed, 0.5 * eta * bracket * g
 
 
 def repulsion_khatib(
-    X: np.ndarray, obstacles: np.ndarray, eta: float, rho0_m: float
-) -> tuple[np.ndarray, np.ndarray]:
+    s: float, d: float, obstacles: Iterable[Centre], eta: float, rho0_m: float
+) -> tuple[float, float, float]:
     """Khatib (1986): U = 1/2 eta (1/rho - 1/rho0)^2 inside a circle of radius rho0."""
-    P = X.shape[0]
-    if obstacles.shape[0] == 0:
-        return np.zeros((P, 2)), np.zeros(P)
-    off, rho = _pairs(X, obstacles)
-    b = np.where(rho <= rho0_m, 1.0 / rho - 1.0 / rho0_m, 0.0)
-    U = 0.5 * eta * (b**2).sum(axis=1)
-    mag = eta * b / rho**2
-    return np.einsum("pm,pmk->pk", mag / rho, off), U
+    fs = fd = U = 0.0
+    for s0, d0 in obstacles:
+        os_, od = s - s0, d - d0
+        rho = max(math.hypot(os_, od), _EPS)
+        if rho > rho0_m:
+            continue
+        b = 1.0 / rho - 1.0 / rho0_m
+        U += 0.5 * eta * b * b
+        c = eta * b / (rho * rho * rho)
+        fs += c * os_
+        fd += c * od
+    return fs, fd, U
 
 
 def repulsion_goal_factor(
-    X: np.ndarray, obstacles: np.ndarray, goal: np.ndarray, eta: float, rho0_m: float, m: float
-) -> tuple[np.ndarray, np.ndarray]:
+    s: float,
+    d: float,
+    obstacles: Iterable[Centre],
+    gs: float,
+    gd: float,
+    eta: float,
+    rho0_m: float,
+    m: float,
+) -> tuple[float, float, float]:
     """Khatib's repulsion times rho_g^m (Ge and Cui): U = 1/2 eta (1/rho - 1/rho0)^2 rho_g^m."""
-    P = X.shape[0]
-    if obstacles.shape[0] == 0:
-        return np.zeros((P, 2)), np.zeros(P)
-    off, rho = _pairs(X, obstacles)
-    b = np.where(rho <= rho0_m, 1.0 / rho - 1.0 / rho0_m, 0.0)
-    gdiff = X - goal
-    rho_g = np.maximum(np.hypot(gdiff[:, 0], gdiff[:, 1]), _EPS)
-    b2 = (b**2).sum(axis=1)
-    U = 0.5 * eta * b2 * rho_g**m
-    F_away = np.einsum("pm,pmk->pk", eta * b / rho**3, off) * (rho_g**m)[:, None]
-    F_goal = (-0.5 * m * eta * b2 * rho_g ** (m - 1.0) / rho_g)[:, None] * gdiff
-    return F_away + F_goal, U
+    es, ed = s - gs, d - gd
+    rho_g = max(math.hypot(es, ed), _EPS)
+    rg_m = rho_g**m
+    fs = fd = b2 = 0.0
+    for s0, d0 in obstacles:
+        os_, od = s - s0, d - d0
+        rho = max(math.hypot(os_, od), _EPS)
+        if rho > rho0_m:
+            continue
+        b = 1.0 / rho - 1.0 / rho0_m
+        b2 += b * b
+        c = eta * b * rg_m / (rho * rho * rho)
+        fs += c * os_
+        fd += c * od
+    c_goal = 0.5 * m * eta * b2 * rho_g ** (m - 1.0) / rho_g
+    return fs - c_goal * es, fd - c_goal * ed, 0.5 * eta * b2 * rg_m
 
 
 def edge_v_continuous(width_m: float) -> float:
@@ -125,28 +137,33 @@ def edge_v_continuous(width_m: float) -> float:
 
 
 def boundary_field(
-    X: np.ndarray, eta_edge: float, width_m: float, v: float | None = None, centre_m: float = 0.0
-) -> tuple[np.ndarray, np.ndarray]:
-    """Tree-row boundary field, eq. (7), a function of the lateral offset d only.
+    d: float, eta_edge: float, width_m: float, v: float | None = None
+) -> tuple[float, float]:
+    """Tree-row boundary field, eq. (7), across the row only: returns (F_d, U).
 
-    Section lines at d_l = -L/4, d_r = +L/4 around ``centre_m`` (the lane centre in the paper).
-    U = eta_edge v exp(d_l - d) left of d_l, eta_edge d^2/3 between, eta_edge v exp(d - d_r)
-    right of d_r.
+    Section lines d_l = -L/4, d_r = +L/4; U = eta_edge v exp(d_l - d) left of d_l,
+    eta_edge d^2/3 between (both middle pieces positive), eta_edge v exp(d - d_r) right of d_r.
     """
     v = edge_v_continuous(width_m) if v is None else v
-    d = X[:, 1] - centre_m
     d_l, d_r = -width_m / 4.0, width_m / 4.0
-    left, right = d <= d_l, d >= d_r
-    U = np.where(
-        left,
-        eta_edge * v * np.exp(np.minimum(d_l - d, 50.0)),
-        np.where(right, eta_edge * v * np.exp(np.minimum(d - d_r, 50.0)), eta_edge * d**2 / 3.0),
-    )
-    dU = np.where(
-        left,
-        -eta_edge * v * np.exp(np.minimum(d_l - d, 50.0)),
-        np.where(right, eta_edge * v * np.exp(np.minimum(d - d_r, 50.0)), 2.0 * eta_edge * d / 3.0),
-    )
-    F = np.zeros_like(X, dtype=float)
-    F[:, 1] = -dU
-    return F, U
+    if d <= d_l:
+        u = eta_edge * v * math.exp(min(d_l - d, 50.0))
+        return u, u
+    if d >= d_r:
+        u = eta_edge * v * math.exp(min(d - d_r, 50.0))
+        return -u, u
+    return -2.0 * eta_edge * d / 3.0, eta_edge * d * d / 3.0
+
+
+class ObstacleWindow:
+    """Obstacle centres sorted along the row, to fetch those within a reach of s quickly."""
+
+    def __init__(self, centres: Sequence[Centre]):
+        pts = sorted((float(a), float(b)) for a, b in centres)
+        self.centres = pts
+        self._s = [p[0] for p in pts]
+
+    def near(self, s: float, reach_m: float) -> list[Centre]:
+        lo = bisect_left(self._s, s - reach_m)
+        hi = bisect_right(self._s, s + reach_m)
+        return self.centres[lo:hi]

@@ -12,6 +12,7 @@ Row frame: s along the row, d lateral, metres; cell (i, j) has centre
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -48,12 +49,38 @@ class Grid:
         return min(max(i, 0), self.ns - 1), min(max(j, 0), self.nd - 1)
 
 
-def centre_distance(grid: Grid, obstacles: np.ndarray, radii: np.ndarray) -> np.ndarray:
-    """(ns, nd) distance from each cell centre to the nearest obstacle *surface* (inf if none)."""
-    S, D = grid.centres()
-    out = np.full(S.shape, np.inf)
+def centre_distance(
+    grid: Grid, obstacles: np.ndarray, radii: np.ndarray, cap_m: float = np.inf
+) -> np.ndarray:
+    """(ns, nd) distance from each cell centre to the nearest obstacle *surface*.
+
+    Distances beyond ``cap_m`` are not needed by the callers and read ``inf``: each obstacle
+    then touches only the patch of cells within its radius plus the cap.
+    """
+    out = np.full((grid.ns, grid.nd), np.inf)
+    h = grid.cell_m
+    s_axis = grid.s_min_m + h * np.arange(grid.ns)
+    d_axis = grid.d_min_m + h * np.arange(grid.nd)
     for (s0, d0), r in zip(obstacles, radii, strict=True):
-        np.minimum(out, np.hypot(S - s0, D - d0) - r, out=out)
+        reach = r + cap_m if np.isfinite(cap_m) else np.inf
+        i0 = max(0, int(np.floor((s0 - reach - grid.s_min_m) / h))) if np.isfinite(reach) else 0
+        i1 = (
+            min(grid.ns, int(np.ceil((s0 + reach - grid.s_min_m) / h)) + 1)
+            if np.isfinite(reach)
+            else grid.ns
+        )
+        j0 = max(0, int(np.floor((d0 - reach - grid.d_min_m) / h))) if np.isfinite(reach) else 0
+        j1 = (
+            min(grid.nd, int(np.ceil((d0 + reach - grid.d_min_m) / h)) + 1)
+            if np.isfinite(reach)
+            else grid.nd
+        )
+        if i0 >= i1 or j0 >= j1:
+            continue
+        dist = np.hypot(s_axis[i0:i1, None] - s0, d_axis[None, j0:j1] - d0) - r
+        np.minimum(out[i0:i1, j0:j1], dist, out=out[i0:i1, j0:j1])
+    if np.isfinite(cap_m):
+        out[out > cap_m] = np.inf
     return out
 
 
@@ -95,7 +122,7 @@ def solvable(
     lo = min(start[0], goal[0]) - 1.0
     hi = max(start[0], goal[0]) + 1.0
     grid = Grid.covering(lo, hi, -half, half, cell_m)
-    clear = centre_distance(grid, obstacles, np.zeros(len(obstacles)))
+    clear = centre_distance(grid, obstacles, np.zeros(len(obstacles)), cap_m=clearance_m + cell_m)
     free = clear >= clearance_m
     si, gi = grid.index(start), grid.index(goal)
     if not (free[si] and free[gi]):
@@ -113,6 +140,7 @@ class NavParams:
     row_hard_m: float  # blocked within this of a tree row
     row_soft_m: float
     cell_m: float
+    lookahead_m: float = 0.4
     soft_weight: float = 4.0
 
 
@@ -135,7 +163,7 @@ class NavigationFunction:
         half = width_m / 2.0
         self.grid = g = Grid.covering(s_range[0], s_range[1], -half, half, p.cell_m)
         S, D = g.centres()
-        surf = centre_distance(g, obstacles, radii)
+        surf = centre_distance(g, obstacles, radii, cap_m=p.soft_clearance_m + p.cell_m)
         row = half - np.abs(D)
         free = (surf >= p.hard_clearance_m) & (row >= p.row_hard_m)
         soft_o = np.clip(
@@ -158,10 +186,56 @@ class NavigationFunction:
             dist = np.where(reach, dist, fill)
         self.values = dist
 
+        self._flow_s, self._flow_d = self._descent_flow(goal, p.lookahead_m)
+
+    def _descent_flow(self, goal: np.ndarray, lookahead_m: float) -> tuple[np.ndarray, np.ndarray]:
+        """Per cell, the unit direction to the lowest value on a circle of ``lookahead_m``:
+        the descent direction, well defined also on the ridges behind obstacles where the
+        gradient is not. Within the look-ahead of the goal it points at the goal."""
+        g = self.grid
+        r = max(1, int(round(lookahead_m / g.cell_m)))
+        ang = np.linspace(0.0, 2 * np.pi, 72, endpoint=False)
+        offs = sorted({(int(round(r * np.cos(a))), int(round(r * np.sin(a)))) for a in ang})
+        padded = np.pad(self.values, r, constant_values=np.inf)
+        best_v = np.full(self.values.shape, np.inf)
+        fs = np.zeros(self.values.shape)
+        fd = np.zeros(self.values.shape)
+        for di, dj in offs:  # running argmin over the circle's cells
+            v = padded[r + di : r + di + g.ns, r + dj : r + dj + g.nd]
+            better = v < best_v
+            n = math.hypot(di, dj)
+            best_v[better] = v[better]
+            fs[better] = di / n
+            fd[better] = dj / n
+        S, D = g.centres()
+        to_s, to_d = goal[0] - S, goal[1] - D
+        dist = np.hypot(to_s, to_d)
+        close = dist <= lookahead_m
+        safe = np.maximum(dist, 1e-9)
+        return np.where(close, to_s / safe, fs), np.where(close, to_d / safe, fd)
+
     def reachable_at(self, p: np.ndarray) -> bool:
         return bool(self.reachable[self.grid.index(p)])
 
+    def descent(self, s: float, d: float) -> tuple[float, float]:
+        """Descent direction at (s, d): bilinear blend of the four cells' flow, or the
+        nearest cell's where they disagree (a ridge)."""
+        g = self.grid
+        fi = min(max((s - g.s_min_m) / g.cell_m, 0.0), g.ns - 1.000001)
+        fj = min(max((d - g.d_min_m) / g.cell_m, 0.0), g.nd - 1.000001)
+        i, j = int(fi), int(fj)
+        ti, tj = fi - i, fj - j
+        FS, FD = self._flow_s, self._flow_d
+        w00, w10, w01, w11 = (1 - ti) * (1 - tj), ti * (1 - tj), (1 - ti) * tj, ti * tj
+        vs = w00 * FS[i, j] + w10 * FS[i + 1, j] + w01 * FS[i, j + 1] + w11 * FS[i + 1, j + 1]
+        vd = w00 * FD[i, j] + w10 * FD[i + 1, j] + w01 * FD[i, j + 1] + w11 * FD[i + 1, j + 1]
+        if vs * vs + vd * vd < 0.25:
+            ni, nj = i + (ti >= 0.5), j + (tj >= 0.5)
+            return float(FS[ni, nj]), float(FD[ni, nj])
+        return float(vs), float(vd)
+
     def value(self, P: np.ndarray) -> np.ndarray:
+        """The navigation function at points (P, 2), bilinear between cell centres."""
         g = self.grid
         fi = np.clip((P[:, 0] - g.s_min_m) / g.cell_m, 0, g.ns - 1.000001)
         fj = np.clip((P[:, 1] - g.d_min_m) / g.cell_m, 0, g.nd - 1.000001)
