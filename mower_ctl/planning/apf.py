@@ -108,13 +108,15 @@ class FieldPlanner:
         self.nav: NavigationFunction | None = None
         if method == "improved-plus":
             lo, hi = s_range if s_range is not None else (self._gs - 25.0, self._gs + 2.0)
+            if lo <= self._gs <= hi:  # room beyond the goal, for the descent circle
+                lo, hi = min(lo, self._gs - 1.0), max(hi, self._gs + 1.0)
             p = params
             self.nav = NavigationFunction(
                 self.goal,
                 self.obstacles,
                 self.radii,
                 self.width_m,
-                (min(lo, self._gs - 1.0), max(hi, self._gs + 1.0)),
+                (lo, hi),
                 NavParams(
                     hard_clearance_m=PLUS_HARD_CLEARANCE_M,
                     soft_clearance_m=PLUS_HARD_CLEARANCE_M + p.plus_margin_m,

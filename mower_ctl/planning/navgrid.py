@@ -20,8 +20,19 @@ from scipy import ndimage
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components, dijkstra
 
-# The four "forward" neighbour offsets; with undirected graphs they give 8-connectivity.
-_OFFSETS = ((1, 0), (0, 1), (1, 1), (1, -1))
+# The "forward" neighbour offsets; with undirected graphs they give 16-connectivity, whose
+# distances overestimate straight lines by at most 2.7 % (8-connectivity: 8.2 %). Each
+# offset lists the cells the move passes through, which must be free too (no corner cuts).
+_OFFSETS = (
+    ((1, 0), ()),
+    ((0, 1), ()),
+    ((1, 1), ((1, 0), (0, 1))),
+    ((1, -1), ((1, 0), (0, -1))),
+    ((2, 1), ((1, 0), (1, 1))),
+    ((1, 2), ((0, 1), (1, 1))),
+    ((2, -1), ((1, 0), (1, -1))),
+    ((1, -2), ((0, -1), (1, -1))),
+)
 
 
 @dataclass(frozen=True, slots=True)
@@ -85,19 +96,19 @@ def centre_distance(
 
 
 def _edges(free: np.ndarray, weight: np.ndarray) -> coo_matrix:
-    """Undirected 8-connected graph over free cells; edge cost = length x mean cell weight."""
+    """Undirected 16-connected graph over free cells; edge cost = length x mean cell weight."""
     ns, nd = free.shape
     idx = np.arange(ns * nd).reshape(ns, nd)
     rows, cols, vals = [], [], []
-    for di, dj in _OFFSETS:
-        i0, i1 = 0, ns - di
-        j0, j1 = max(0, -dj), nd - max(0, dj)
-        a = (slice(i0, i1), slice(j0, j1))
-        b = (slice(i0 + di, i1 + di), slice(j0 + dj, j1 + dj))
+
+    for (di, dj), through in _OFFSETS:
+        # sources a and targets b = a + (di, dj), clipped so that every target exists
+        a = (slice(0, ns - di), slice(max(0, -dj), nd - max(0, dj)))
+        b = (slice(di, ns), slice(max(0, dj), nd - max(0, -dj)))
         ok = free[a] & free[b]
-        if di and dj:  # no corner cutting between two blocked cells
-            ok &= free[i0 + di : i1 + di, j0:j1] & free[i0:i1, j0 + dj : j1 + dj]
-        step = float(np.hypot(di, dj))
+        for ti, tj in through:
+            ok &= free[ti : ns - di + ti, max(0, -dj) + tj : nd - max(0, dj) + tj]
+        step = math.hypot(di, dj)
         rows.append(idx[a][ok])
         cols.append(idx[b][ok])
         vals.append(step * 0.5 * (weight[a][ok] + weight[b][ok]))
@@ -171,11 +182,34 @@ class NavigationFunction:
         )
         soft_r = np.clip((p.row_soft_m - row) / max(p.row_soft_m - p.row_hard_m, 1e-9), 0, 1)
         weight = 1.0 + p.soft_weight * (soft_o**2 + soft_r**2)
-        gi = g.index(goal)
-        if not free[gi]:
+        n = g.ns * g.nd
+        inside = g.s_min_m <= goal[0] <= g.s_min_m + (g.ns - 1) * g.cell_m
+        if inside:
+            gi = g.index(goal)
             free[gi] = True
-        graph = _edges(free, weight)
-        dist = dijkstra(graph, directed=False, indices=gi[0] * g.nd + gi[1]) * p.cell_m
+            graph = _edges(free, weight)
+            source = gi[0] * g.nd + gi[1]
+        else:
+            # The goal lies beyond the grid (a controller window on a long row): a virtual
+            # source joins the free cells of the end column that faces the goal, each at its
+            # straight-line distance to the goal.
+            col = g.ns - 1 if goal[0] > g.s_min_m else 0
+            j = np.flatnonzero(free[col])
+            cell_s = g.s_min_m + col * g.cell_m
+            cost = np.hypot(goal[0] - cell_s, goal[1] - (g.d_min_m + j * g.cell_m)) / g.cell_m
+            base = _edges(free, weight)
+            graph = coo_matrix(
+                (
+                    np.concatenate([base.data, cost]),
+                    (
+                        np.concatenate([base.row, col * g.nd + j]),
+                        np.concatenate([base.col, np.full(len(j), n)]),
+                    ),
+                ),
+                shape=(n + 1, n + 1),
+            )
+            source = n
+        dist = dijkstra(graph, directed=False, indices=source)[:n] * p.cell_m
         dist = dist.reshape(free.shape)
         reach = np.isfinite(dist)
         self.reachable = reach
@@ -189,21 +223,32 @@ class NavigationFunction:
         self._flow_s, self._flow_d = self._descent_flow(goal, p.lookahead_m)
 
     def _descent_flow(self, goal: np.ndarray, lookahead_m: float) -> tuple[np.ndarray, np.ndarray]:
-        """Per cell, the unit direction to the lowest value on a circle of ``lookahead_m``:
+        """Per cell, the unit direction of steepest descent toward the cells on a circle of
+        ``lookahead_m`` (value drop per metre):
         the descent direction, well defined also on the ridges behind obstacles where the
         gradient is not. Within the look-ahead of the goal it points at the goal."""
         g = self.grid
         r = max(1, int(round(lookahead_m / g.cell_m)))
         ang = np.linspace(0.0, 2 * np.pi, 72, endpoint=False)
         offs = sorted({(int(round(r * np.cos(a))), int(round(r * np.sin(a)))) for a in ang})
-        padded = np.pad(self.values, r, constant_values=np.inf)
+        # Beyond the grid: the tree rows stay walls (inf); along the row the values go on
+        # with slope 1 per metre, down toward a goal that lies beyond the end, else up.
+        padded = np.pad(self.values, ((r, r), (r, r)), mode="edge")
+        ramp = g.cell_m * np.arange(1, r + 1, dtype=float)[:, None]
+        goal_hi = goal[0] > g.s_min_m + (g.ns - 1) * g.cell_m
+        goal_lo = goal[0] < g.s_min_m
+        padded[r + g.ns :] += -ramp if goal_hi else ramp
+        padded[:r] += (-ramp if goal_lo else ramp)[::-1]
+        padded[:, :r] = np.inf
+        padded[:, r + g.nd :] = np.inf
         best_v = np.full(self.values.shape, np.inf)
         fs = np.zeros(self.values.shape)
         fd = np.zeros(self.values.shape)
-        for di, dj in offs:  # running argmin over the circle's cells
-            v = padded[r + di : r + di + g.ns, r + dj : r + dj + g.nd]
-            better = v < best_v
+        base = self.values
+        for di, dj in offs:  # running argmin of the descent rate over the circle's cells
             n = math.hypot(di, dj)
+            v = (padded[r + di : r + di + g.ns, r + dj : r + dj + g.nd] - base) / n
+            better = v < best_v
             best_v[better] = v[better]
             fs[better] = di / n
             fd[better] = dj / n
