@@ -13,7 +13,7 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 sim: $(STAMP)
-	$(VENV)/bin/mower-ctl sim-plan --plot-dir out/plots
+	$(VENV)/bin/mower-ctl plan --paper --plot-dir out/plots
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check mower_ctl drivers sim_hw tests bench
