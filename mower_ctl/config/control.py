@@ -1,0 +1,78 @@
+"""Sections ``control``, ``safety`` and ``mission`` of the controller's configuration."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from mower_ctl.config.schema import param
+
+
+@dataclass(frozen=True, slots=True)
+class ControlConfig:
+    method: str = param("improved-plus", choices=("improved", "improved-plus"))
+    planner_set: str = param("paper_field", doc="a named set of the planner section")
+    lookahead_m: float = param(5.0, gt=0.5, le=30, doc="planner rollout ahead of the pose")
+    pursuit_m: float = param(0.6, gt=0.05, le=5, doc="pure-pursuit look-ahead distance")
+    cruise_mps: float = param(0.5, gt=0, le=3, doc="mowing speed")
+    max_yaw_rate_radps: float = param(0.8, gt=0, le=5)
+    accel_mps2: float = param(0.5, gt=0, le=5)
+    decel_mps2: float = param(1.0, gt=0, le=10)
+    max_wheel_mps: float = param(1.2, gt=0, le=5)
+    half_width_m: float = param(0.35, gt=0, le=2, doc="obstacles are inflated by this")
+    goal_tolerance_m: float = param(0.15, gt=0, le=2, doc="a row pass ends within this")
+    replan_period_s: float = param(0.1, gt=0, le=2, doc="navigation grid rebuild period")
+
+
+@dataclass(frozen=True, slots=True)
+class ZoneConfig:
+    """A box ahead of the vehicle, vehicle frame (x forward, y left), metres."""
+
+    x_min_m: float = param(0.2, ge=-5, le=20)
+    x_max_m: float = param(1.2, gt=-5, le=30)
+    half_width_m: float = param(0.45, gt=0, le=5)
+    min_points: int = param(5, ge=1, le=10000, doc="non-ground points that count as occupied")
+
+    def __post_init__(self) -> None:
+        if self.x_max_m <= self.x_min_m:
+            raise ValueError("x_max_m: must be > x_min_m")
+
+    def polygon(self) -> tuple[tuple[float, float], ...]:
+        w = self.half_width_m
+        return ((self.x_min_m, -w), (self.x_max_m, -w), (self.x_max_m, w), (self.x_min_m, w))
+
+
+@dataclass(frozen=True, slots=True)
+class SafetyConfig:
+    lidar_timeout_s: float = param(0.3, gt=0, le=10)
+    imu_timeout_s: float = param(0.2, gt=0, le=10)
+    drive_heartbeat_timeout_s: float = param(0.5, gt=0, le=10)
+    pose_timeout_s: float = param(1.0, gt=0, le=10)
+    gnss_no_fix_stop_s: float = param(3.0, gt=0, le=60, doc="no usable fix this long: stop")
+    degraded_speed_scale: float = param(0.5, gt=0, le=1, doc="below RTK fixed: slow down")
+    slow_speed_scale: float = param(0.4, gt=0, le=1, doc="something in the slow zone")
+    max_sigma_xy_m: float = param(0.25, gt=0, le=10, doc="worse pose uncertainty: stop")
+    blade_max_sigma_xy_m: float = param(0.1, gt=0, le=10)
+    stop_zone: ZoneConfig = param(default_factory=ZoneConfig)
+    slow_zone: ZoneConfig = param(
+        default_factory=lambda: ZoneConfig(x_min_m=0.2, x_max_m=3.0, half_width_m=0.6)
+    )
+    zone_debounce_scans: int = param(2, ge=1, le=50, doc="scans in a row to enter a zone")
+    zone_clear_scans: int = param(10, ge=1, le=500, doc="clear scans in a row to leave it")
+    resume_delay_s: float = param(1.0, ge=0, le=60, doc="wait this after a pause clears")
+
+
+@dataclass(frozen=True, slots=True)
+class RowPass:
+    start: tuple[float, float] = param(doc="(s, d) row frame, metres")
+    end: tuple[float, float] = param()
+
+
+@dataclass(frozen=True, slots=True)
+class MissionConfig:
+    """Row passes driven in turn (row frame of the world section's row)."""
+
+    passes: tuple[RowPass, ...] = param(
+        default_factory=lambda: (RowPass(start=(0.0, 0.0), end=(20.0, 0.0)),)
+    )
+    row_width_m: float = param(4.0, gt=0.5, le=20)
+    blade: bool = param(True, doc="mow while driving (the blade interlock still applies)")

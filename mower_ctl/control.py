@@ -1,0 +1,137 @@
+"""Path tracking: planner reference -> (v, omega) -> wheel speeds with limits. Pure.
+
+Every tick the planner's heading function is rolled out ``lookahead_m`` ahead of the fused
+pose (row frame), pure pursuit turns that reference into a curvature, and skid-steer
+kinematics with speed, acceleration and yaw-rate limits turn (v, omega) into wheel speeds.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from mower_ctl.config.control import ControlConfig
+from mower_ctl.config.planner import ApfParams
+from mower_ctl.planning.apf import FieldPlanner
+
+
+@dataclass(frozen=True, slots=True)
+class RowPose:
+    s_m: float
+    d_m: float
+    heading_rad: float  # from +s, counter-clockwise
+
+
+@dataclass(frozen=True, slots=True)
+class Motion:
+    v_mps: float
+    omega_radps: float
+
+
+def inflate(radii_m: np.ndarray, half_width_m: float) -> np.ndarray:
+    """Obstacles go to the planner inflated by the robot's half width (configuration space)."""
+    return np.asarray(radii_m, float) + half_width_m
+
+
+def planner_lane_width_m(row_width_m: float, half_width_m: float) -> float:
+    """The lane the robot's centre may use: the rows move in by the half width too."""
+    return row_width_m - 2.0 * half_width_m
+
+
+class ReferencePlanner:
+    """Holds the field for the current obstacles; rolls it out from each pose."""
+
+    def __init__(self, cfg: ControlConfig, params: ApfParams, row_width_m: float):
+        self.cfg = cfg
+        self.params = params
+        self.lane_m = planner_lane_width_m(row_width_m, cfg.half_width_m)
+        self.field: FieldPlanner | None = None
+        self.goal: tuple[float, float] | None = None
+
+    def update(
+        self, goal: tuple[float, float], obstacles: np.ndarray, radii: np.ndarray, s_now: float
+    ) -> None:
+        """Rebuild the field (per scan, or when the goal changes)."""
+        window = (s_now - 2.0, s_now + self.cfg.lookahead_m + 3.0)
+        self.goal = goal
+        self.field = FieldPlanner(
+            self.cfg.method,
+            self.params,
+            self.lane_m,
+            goal,
+            np.asarray(obstacles, float).reshape(-1, 2),
+            inflate(radii, self.cfg.half_width_m),
+            s_range=window,
+        )
+
+    def reference(self, pose: RowPose) -> np.ndarray:
+        """The rollout (N, 2) from the pose, at most ``lookahead_m`` long."""
+        assert self.field is not None, "update() first"
+        steps = max(2, int(math.ceil(self.cfg.lookahead_m / self.params.step_m)))
+        ro = self.field.rollout(
+            np.array([pose.s_m, pose.d_m]),
+            steps,
+            heading0_rad=pose.heading_rad,
+            stop_at_goal=True,
+            check_stall=False,
+        )
+        return ro.path
+
+
+def pure_pursuit_curvature(path: np.ndarray, pose: RowPose, lookahead_m: float) -> float:
+    """Curvature toward the first path point at least ``lookahead_m`` away (or the last)."""
+    if len(path) < 2:
+        return 0.0
+    rel = path - np.array([pose.s_m, pose.d_m])
+    dist = np.hypot(rel[:, 0], rel[:, 1])
+    far = np.flatnonzero(dist >= lookahead_m)
+    k = int(far[0]) if len(far) else len(path) - 1
+    ds, dd = rel[k]
+    L = max(float(dist[k]), 1e-6)
+    alpha = math.atan2(dd, ds) - pose.heading_rad
+    return 2.0 * math.sin(alpha) / L
+
+
+class MotionLimiter:
+    """Speed, acceleration and yaw-rate limits between ticks; wheel-speed saturation."""
+
+    def __init__(self, cfg: ControlConfig, track_width_m: float):
+        self.cfg = cfg
+        self.track_m = track_width_m
+        self.v_mps = 0.0
+
+    def reset(self) -> None:
+        self.v_mps = 0.0
+
+    def step(self, v_want_mps: float, curvature: float, dt_s: float) -> Motion:
+        c = self.cfg
+        v_want = min(max(v_want_mps, 0.0), c.cruise_mps)
+        dv_up, dv_down = c.accel_mps2 * dt_s, c.decel_mps2 * dt_s
+        v = (
+            min(v_want, self.v_mps + dv_up)
+            if v_want >= self.v_mps
+            else max(v_want, self.v_mps - dv_down)
+        )
+        omega = v * curvature
+        if abs(omega) > c.max_yaw_rate_radps:  # keep the curvature: slow down instead
+            omega = math.copysign(c.max_yaw_rate_radps, omega)
+            v = abs(omega / curvature) if curvature else v
+        self.v_mps = v
+        return Motion(v, omega)
+
+    def wheels(self, m: Motion) -> tuple[float, float]:
+        """Skid-steer kinematics with the effective track width, saturated per wheel."""
+        half = 0.5 * self.track_m * m.omega_radps
+        left, right = m.v_mps - half, m.v_mps + half
+        peak = max(abs(left), abs(right))
+        if peak > self.cfg.max_wheel_mps:
+            k = self.cfg.max_wheel_mps / peak
+            left, right = left * k, right * k
+        return left, right
+
+
+def approach_speed_mps(cfg: ControlConfig, dist_to_goal_m: float) -> float:
+    """The speed from which the vehicle can still stop at the goal (v^2 = 2 a d)."""
+    return math.sqrt(2.0 * cfg.decel_mps2 * 0.5 * max(dist_to_goal_m - cfg.goal_tolerance_m, 0.0))

@@ -1,0 +1,220 @@
+"""The safety supervisor: states, staleness timeouts, zones, the blade interlock, the gate.
+
+States (ARCHITECTURE.md): INIT -> READY -> RUNNING <-> PAUSED -> STOPPING -> STOPPED, and
+FAULT, which latches until an explicit :meth:`Supervisor.reset`. A stale or invalid source
+means stop, never "all clear". :func:`gate` is the last stage before CAN: it may only reduce
+or zero a command, and NaN or infinite values never pass. Pure: the loop feeds it.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from enum import Enum
+
+from mower_ctl.config.control import SafetyConfig
+from mower_ctl.messages import FixQuality
+
+
+class State(str, Enum):
+    INIT = "INIT"
+    READY = "READY"
+    RUNNING = "RUNNING"
+    PAUSED = "PAUSED"
+    STOPPING = "STOPPING"
+    STOPPED = "STOPPED"
+    FAULT = "FAULT"
+
+
+@dataclass(frozen=True, slots=True)
+class Inputs:
+    """What the supervisor looks at each tick; times are the loop clock's seconds."""
+
+    now_s: float
+    lidar_last_s: float | None
+    imu_last_s: float | None
+    pose_last_s: float | None
+    gnss_quality: int  # of the last fix (FixQuality); 0 when none
+    gnss_last_usable_s: float | None  # last fix with a position
+    pose_sigma_xy_m: float
+    drives_enabled: bool
+    drive_heartbeat_age_s: float  # the oldest of all drives
+    drive_faults: tuple[str, ...] = ()
+
+
+@dataclass(frozen=True, slots=True)
+class Decision:
+    state: State
+    speed_scale: float  # 0..1 applied to the tracker's command
+    reasons: tuple[str, ...]
+    blade_on: bool
+
+
+@dataclass
+class Stop:
+    t_s: float
+    reason: str
+
+
+def _age(now: float, t: float | None) -> float:
+    return math.inf if t is None else now - t
+
+
+@dataclass
+class _Zone:
+    debounce: int
+    clear: int
+    occupied: bool = False
+    hits: int = 0
+    misses: int = 0
+
+    def update(self, occupied_now: bool) -> bool:
+        if occupied_now:
+            self.hits, self.misses = self.hits + 1, 0
+            if self.hits >= self.debounce:
+                self.occupied = True
+        else:
+            self.misses, self.hits = self.misses + 1, 0
+            if self.misses >= self.clear:
+                self.occupied = False
+        return self.occupied
+
+
+class Supervisor:
+    def __init__(self, cfg: SafetyConfig, blade_enabled: bool = True):
+        self.cfg = cfg
+        self.blade_enabled = blade_enabled
+        self.state = State.INIT
+        self.fault_reasons: tuple[str, ...] = ()
+        self.stops: list[Stop] = []
+        self.faults: list[Stop] = []
+        self._stop_zone = _Zone(cfg.zone_debounce_scans, cfg.zone_clear_scans)
+        self._slow_zone = _Zone(cfg.zone_debounce_scans, cfg.zone_clear_scans)
+        self._clear_since_s: float | None = None
+        self._started = False
+        self._stop_requested = False
+        self._finished = False
+        self._stopping_reason = ""
+        self.last: Decision = Decision(State.INIT, 0.0, ("init",), False)
+
+    # ------------------------------------------------------------ events
+
+    def zones(self, stop_points: int, slow_points: int) -> None:
+        """Per LiDAR scan: non-ground points inside the stop and slow zones."""
+        self._stop_zone.update(stop_points >= self.cfg.stop_zone.min_points)
+        self._slow_zone.update(slow_points >= self.cfg.slow_zone.min_points)
+
+    def start(self) -> None:
+        """The mission may run (from READY)."""
+        self._started = True
+
+    def request_stop(self, reason: str) -> None:
+        """Controlled stop (SIGTERM, mission complete): decelerate, then STOPPED."""
+        if not self._stop_requested:
+            self._stop_requested = True
+            self._stopping_reason = reason
+
+    def finished_stopping(self) -> None:
+        self._finished = True
+
+    def reset(self) -> bool:
+        """Explicit reset: leave FAULT (to READY) when nothing faulty remains."""
+        if self.state is State.FAULT:
+            self.state = State.READY
+            self.fault_reasons = ()
+            return True
+        return False
+
+    # ------------------------------------------------------------ the decision
+
+    def _hazards(self, i: Inputs) -> tuple[list[str], list[str], float]:
+        """(faults that latch, reasons to pause, speed scale)."""
+        c, now = self.cfg, i.now_s
+        faults = list(i.drive_faults)
+        if i.drives_enabled and i.drive_heartbeat_age_s > c.drive_heartbeat_timeout_s:
+            faults.append("drive_heartbeat_lost")
+        pause: list[str] = []
+        if _age(now, i.lidar_last_s) > c.lidar_timeout_s:
+            pause.append("lidar_stale")
+        if _age(now, i.imu_last_s) > c.imu_timeout_s:
+            pause.append("imu_stale")
+        if _age(now, i.pose_last_s) > c.pose_timeout_s:
+            pause.append("pose_stale")
+        if not (i.pose_sigma_xy_m <= c.max_sigma_xy_m):  # NaN counts as bad
+            pause.append("pose_uncertain")
+        if _age(now, i.gnss_last_usable_s) > c.gnss_no_fix_stop_s:
+            pause.append("gnss_lost")
+        if self._stop_zone.occupied:
+            pause.append("obstacle_stop_zone")
+        scale = 1.0
+        if i.gnss_quality != FixQuality.RTK_FIXED:
+            scale = min(scale, c.degraded_speed_scale)
+        if self._slow_zone.occupied:
+            scale = min(scale, c.slow_speed_scale)
+        return faults, pause, scale
+
+    def update(self, i: Inputs) -> Decision:
+        faults, pause, scale = self._hazards(i)
+        st = self.state
+        if faults and st not in (State.FAULT, State.STOPPED):
+            self.fault_reasons = tuple(faults)
+            self.faults.append(Stop(i.now_s, ",".join(faults)))
+            if st in (State.RUNNING, State.PAUSED, State.STOPPING):
+                self.stops.append(Stop(i.now_s, ",".join(faults)))
+            st = State.FAULT
+        elif st is State.FAULT:
+            pass  # latched
+        elif self._stop_requested and st not in (State.STOPPED,):
+            if st is not State.STOPPING and st in (State.RUNNING, State.PAUSED):
+                self.stops.append(Stop(i.now_s, self._stopping_reason))
+            st = State.STOPPED if self._finished else State.STOPPING
+        elif st is State.INIT:
+            if i.drives_enabled and not pause:
+                st = State.READY
+        elif st is State.READY:
+            if self._started and not pause:
+                st = State.RUNNING
+        elif st is State.RUNNING:
+            if pause:
+                st = State.PAUSED
+                self.stops.append(Stop(i.now_s, ",".join(pause)))
+                self._clear_since_s = None
+        elif st is State.PAUSED:
+            if pause:
+                self._clear_since_s = None
+            else:
+                if self._clear_since_s is None:
+                    self._clear_since_s = i.now_s
+                if i.now_s - self._clear_since_s >= self.cfg.resume_delay_s:
+                    st = State.RUNNING
+        self.state = st
+        reasons: tuple[str, ...]
+        if st is State.FAULT:
+            reasons = self.fault_reasons
+        elif st is State.STOPPING or st is State.STOPPED:
+            reasons = (self._stopping_reason,)
+        else:
+            reasons = tuple(pause)
+        good_fix = i.gnss_quality == FixQuality.RTK_FIXED and (
+            i.pose_sigma_xy_m <= self.cfg.blade_max_sigma_xy_m
+        )
+        blade = self.blade_enabled and st is State.RUNNING and good_fix and not pause
+        self.last = Decision(st, scale if st is State.RUNNING else 0.0, reasons, blade)
+        return self.last
+
+
+@dataclass(frozen=True, slots=True)
+class Gated:
+    left_mps: float
+    right_mps: float
+    blade_on: bool
+    reduced: bool = field(default=False)
+
+
+def gate(left_mps: float, right_mps: float, d: Decision) -> Gated:
+    """The last stage before CAN: only reduces or zeroes; NaN/inf become zero (and stop)."""
+    if not (math.isfinite(left_mps) and math.isfinite(right_mps)):
+        return Gated(0.0, 0.0, False, True)
+    k = d.speed_scale if d.state is State.RUNNING else 0.0
+    k = min(max(k, 0.0), 1.0)
+    return Gated(left_mps * k, right_mps * k, d.blade_on and d.state is State.RUNNING, k < 1.0)

@@ -1,0 +1,213 @@
+"""The loop's deadlines and overruns, the tracker's limits, the supervisor and the gate."""
+
+import math
+
+import numpy as np
+import pytest
+
+from mower_ctl.clock import SimClock
+from mower_ctl.config.control import ControlConfig, SafetyConfig
+from mower_ctl.config.planner import PAPER_FIELD
+from mower_ctl.control import (
+    MotionLimiter,
+    ReferencePlanner,
+    RowPose,
+    approach_speed_mps,
+    pure_pursuit_curvature,
+)
+from mower_ctl.loop import Loop, Task
+from mower_ctl.safety import Decision, Inputs, State, Supervisor, gate
+
+# ------------------------------------------------------------------ loop
+
+
+def test_tasks_run_at_their_rates_with_absolute_deadlines():
+    calls = {"fast": [], "slow": []}
+    fake = iter(np.arange(0, 1e6, 0.001))  # each timer read advances 1 ms
+    loop = Loop(
+        0.02,
+        [
+            Task("fast", 0.02, 0.005, lambda now: calls["fast"].append(now)),
+            Task("slow", 0.1, 0.0005, lambda now: calls["slow"].append(now)),
+        ],
+        timer=lambda: next(fake),
+    )
+    clock = SimClock()
+    for _ in range(500):  # 10 s
+        loop.tick(clock.now())
+        clock.advance(0.02)
+    assert len(calls["fast"]) == 500
+    assert len(calls["slow"]) == 100  # 10 Hz out of a 50 Hz loop, no drift
+    assert np.allclose(np.diff(calls["slow"]), 0.1)
+    s = loop.summary()
+    assert s["slow"]["overruns"] == 100 and s["fast"]["overruns"] == 0  # 1 ms vs budgets
+
+
+def test_a_late_loop_counts_skipped_deadlines_and_does_not_replay_them():
+    n = []
+    loop = Loop(0.02, [Task("t", 0.02, 1.0, lambda now: n.append(now))])
+    loop.tick(0.0)
+    loop.tick(0.2)  # 9 deadlines missed
+    loop.tick(0.22)
+    assert len(n) == 3 and loop.task("t").stats.skipped == 9
+
+
+def test_run_paces_on_the_clock():
+    clock = SimClock()
+    n = []
+    loop = Loop(0.02, [Task("t", 0.02, 1.0, lambda now: n.append(now))])
+    loop.run(clock, should_stop=lambda: clock.now() >= 1.0 - 1e-9)
+    assert len(n) == 50 and max(loop.tick_jitter_s) < 1e-9
+
+
+# ------------------------------------------------------------------ control
+
+
+def test_pure_pursuit_curvature_of_an_arc():
+    R = 2.0
+    a = np.linspace(0, 1.0, 200)
+    path = np.stack([R * np.sin(a), R * (1 - np.cos(a))], 1)  # left turn, radius 2
+    k = pure_pursuit_curvature(path, RowPose(0.0, 0.0, 0.0), 0.8)
+    assert k == pytest.approx(1 / R, rel=0.02)
+    assert pure_pursuit_curvature(path * [1, -1], RowPose(0, 0, 0), 0.8) == pytest.approx(
+        -1 / R, rel=0.02
+    )
+
+
+def test_limiter_respects_acceleration_yaw_rate_and_wheel_speed():
+    cfg = ControlConfig(cruise_mps=0.5, accel_mps2=0.5, max_yaw_rate_radps=0.4, max_wheel_mps=0.55)
+    lim = MotionLimiter(cfg, track_width_m=0.6)
+    vs = [lim.step(1.0, 0.0, 0.02).v_mps for _ in range(100)]
+    assert np.all(np.diff(vs) <= 0.5 * 0.02 + 1e-12) and vs[-1] == pytest.approx(0.5)
+    m = lim.step(0.5, 2.0, 0.02)  # curvature 2/m at 0.5 m/s would be 1 rad/s
+    assert abs(m.omega_radps) <= 0.4 + 1e-12 and m.omega_radps / m.v_mps == pytest.approx(2.0)
+    left, right = lim.wheels(m)
+    assert max(abs(left), abs(right)) <= 0.55 + 1e-12
+    assert (right - left) / 0.6 / ((right + left) / 2) == pytest.approx(2.0)  # same curvature
+
+
+def test_approach_speed_stops_at_the_goal():
+    cfg = ControlConfig()
+    assert approach_speed_mps(cfg, cfg.goal_tolerance_m) == 0.0
+    assert approach_speed_mps(cfg, 5.0) > cfg.cruise_mps
+
+
+def test_reference_planner_goes_round_an_inflated_obstacle():
+    cfg = ControlConfig()
+    rp = ReferencePlanner(cfg, PAPER_FIELD, 4.0)
+    rp.update((20.0, 0.0), np.array([[4.0, 0.05]]), np.array([0.1]), s_now=0.0)
+    ref = rp.reference(RowPose(0.0, 0.0, 0.0))
+    assert len(ref) == 51
+    clearance = np.hypot(*(ref - [4.0, 0.05]).T).min()
+    assert clearance >= 0.1 + cfg.half_width_m + 0.2 - 0.02  # hard clearance of improved-plus
+    assert np.abs(ref[:, 1]).max() <= 2.0 - cfg.half_width_m - 0.2 + 1e-9
+
+
+# ------------------------------------------------------------------ safety
+
+
+def inputs(now, **kw):
+    base = dict(
+        now_s=now,
+        lidar_last_s=now,
+        imu_last_s=now,
+        pose_last_s=now,
+        gnss_quality=4,
+        gnss_last_usable_s=now,
+        pose_sigma_xy_m=0.02,
+        drives_enabled=True,
+        drive_heartbeat_age_s=0.05,
+    )
+    base.update(kw)
+    return Inputs(**base)
+
+
+def running_supervisor():
+    sup = Supervisor(SafetyConfig())
+    assert sup.update(inputs(0.0)).state is State.READY
+    sup.start()
+    d = sup.update(inputs(0.02))
+    assert d.state is State.RUNNING and d.blade_on and d.speed_scale == 1.0
+    return sup
+
+
+def test_every_stale_input_stops_never_all_clear():
+    for key, timeout in [("lidar_last_s", 0.3), ("imu_last_s", 0.2), ("pose_last_s", 1.0)]:
+        sup = running_supervisor()
+        d = sup.update(inputs(10.0, **{key: 10.0 - timeout + 0.01}))
+        assert d.state is State.RUNNING
+        d = sup.update(inputs(10.0, **{key: 10.0 - timeout - 0.01}))
+        assert d.state is State.PAUSED and not d.blade_on and d.speed_scale == 0.0
+    sup = running_supervisor()
+    assert sup.update(inputs(1.0, lidar_last_s=None)).state is State.PAUSED  # never seen
+    sup = running_supervisor()
+    assert sup.update(inputs(1.0, pose_sigma_xy_m=math.nan)).state is State.PAUSED
+
+
+def test_gnss_degraded_slows_then_lost_stops():
+    sup = running_supervisor()
+    d = sup.update(inputs(1.0, gnss_quality=5))  # RTK float
+    assert d.state is State.RUNNING and d.speed_scale == 0.5 and not d.blade_on
+    d = sup.update(inputs(5.0, gnss_quality=0, gnss_last_usable_s=2.1))
+    assert d.state is State.RUNNING
+    d = sup.update(inputs(5.2, gnss_quality=0, gnss_last_usable_s=2.1))
+    assert d.state is State.PAUSED and "gnss_lost" in d.reasons
+
+
+def test_pause_resumes_after_the_delay_and_records_the_stop():
+    sup = running_supervisor()
+    for _ in range(2):
+        sup.zones(stop_points=50, slow_points=80)
+    d = sup.update(inputs(3.0))
+    assert d.state is State.PAUSED and d.reasons == ("obstacle_stop_zone",)
+    for _ in range(10):
+        sup.zones(0, 0)
+    assert sup.update(inputs(3.5)).state is State.PAUSED  # clear, waiting resume_delay_s
+    assert sup.update(inputs(4.49)).state is State.PAUSED
+    assert sup.update(inputs(4.51)).state is State.RUNNING
+    assert [(s.t_s, s.reason) for s in sup.stops] == [(3.0, "obstacle_stop_zone")]
+
+
+def test_a_single_noisy_scan_does_not_stop():
+    sup = running_supervisor()
+    sup.zones(50, 0)
+    sup.zones(0, 0)
+    assert sup.update(inputs(1.0)).state is State.RUNNING
+
+
+def test_faults_latch_until_reset():
+    sup = running_supervisor()
+    d = sup.update(inputs(1.0, drive_heartbeat_age_s=0.6))
+    assert d.state is State.FAULT and d.reasons == ("drive_heartbeat_lost",) and not d.blade_on
+    assert sup.update(inputs(2.0)).state is State.FAULT  # healthy again: still latched
+    assert sup.reset()
+    assert sup.update(inputs(2.1)).state is State.RUNNING  # started before, all fresh
+    d = sup.update(inputs(3.0, drive_faults=("node 1: fault (EMCY 0x2310)",)))
+    assert d.state is State.FAULT
+
+
+def test_controlled_stop():
+    sup = running_supervisor()
+    sup.request_stop("sigterm")
+    d = sup.update(inputs(1.0))
+    assert d.state is State.STOPPING and d.speed_scale == 0.0 and not d.blade_on
+    sup.finished_stopping()
+    assert sup.update(inputs(1.5)).state is State.STOPPED
+    assert sup.stops[-1].reason == "sigterm"
+
+
+def test_gate_only_reduces_and_never_passes_nan():
+    run = Decision(State.RUNNING, 0.5, (), True)
+    g = gate(0.4, -0.2, run)
+    assert (g.left_mps, g.right_mps, g.blade_on) == (0.2, -0.1, True)
+    for bad in (math.nan, math.inf, -math.inf):
+        g = gate(bad, 0.3, run)
+        assert (g.left_mps, g.right_mps, g.blade_on) == (0.0, 0.0, False)
+    for st in (State.PAUSED, State.FAULT, State.STOPPING, State.READY):
+        g = gate(0.4, 0.4, Decision(st, 1.0, (), True))
+        assert (g.left_mps, g.right_mps, g.blade_on) == (0.0, 0.0, False)
+    rng = np.random.default_rng(0)
+    for l, r, k in rng.uniform([-2, -2, -1], [2, 2, 2], size=(500, 3)):
+        g = gate(l, r, Decision(State.RUNNING, k, (), False))
+        assert abs(g.left_mps) <= abs(l) and abs(g.right_mps) <= abs(r)
+        assert g.left_mps * l >= 0 and g.right_mps * r >= 0
