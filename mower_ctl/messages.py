@@ -180,3 +180,38 @@ class Health:
     ok: bool
     counters: dict[str, int] = field(default_factory=dict)
     detail: str = ""
+
+
+# ---------------------------------------------------------------- drives (issue 5)
+
+
+@dataclass(frozen=True, slots=True)
+class DriveNodeHealth:
+    """One CANopen drive node as the drive set sees it."""
+
+    node_id: int
+    profile: str
+    ok: bool
+    nmt_state: str  # OPERATIONAL, PRE_OPERATIONAL, STOPPED, UNKNOWN
+    cia402_state: str  # OPERATION_ENABLED, FAULT, QUICK_STOP_ACTIVE, ..., UNKNOWN
+    statusword: int  # -1 before the first one
+    fault: bool
+    heartbeat_age_s: float
+    heartbeat_lost: bool
+    last_emcy_code: int | None = None  # 0 = error reset
+    last_emcy_register: int | None = None
+    last_emcy_name: str = ""
+    frames: dict[str, int] = field(default_factory=dict)  # received, by kind
+    errors: dict[str, int] = field(default_factory=dict)
+
+
+@dataclass(frozen=True, slots=True)
+class DrivesHealth:
+    """The drive set's self-report (Health's fields, plus one entry per node)."""
+
+    stamp_s: float
+    ok: bool
+    nodes: tuple[DriveNodeHealth, ...] = ()
+    counters: dict[str, int] = field(default_factory=dict)
+    detail: str = ""
+    name: str = "drives"

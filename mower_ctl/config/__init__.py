@@ -11,6 +11,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
+from mower_ctl.config.drives import DrivesConfig
 from mower_ctl.config.planner import PAPER_SETS, ApfParams
 from mower_ctl.config.scenario import (
     CONFIG_DIR,
@@ -41,6 +42,7 @@ class Config:
     planner: Mapping[str, ApfParams] = param(
         default_factory=lambda: dict(PAPER_SETS), doc="named APF parameter sets"
     )
+    drives: DrivesConfig = param(default_factory=DrivesConfig, doc="CAN motor drives (issue 5)")
 
 
 def load_config(path: str | Path) -> Config:

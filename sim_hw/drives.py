@@ -1,0 +1,737 @@
+"""Emulated CANopen CiA 402 motor drives on a python-can bus (the other end of drivers.motors).
+
+Each :class:`DriveEmulator` owns its own python-can bus object on the shared channel and
+speaks byte-exact CANopen through :mod:`drivers.canopen_codec`: an object dictionary behind an
+expedited SDO server (abort codes for unknown objects, read-only writes, bad lengths, PDO
+mapping errors), NMT, the boot-up message, the heartbeat producer, the consumer heartbeat with
+its communication-loss behaviour (0x6007: a controller that dies makes the drive quick-stop),
+the CiA 402 state machine, PDOs by the maps the controller writes, motor dynamics with
+acceleration limits and a little noise, and encoder counts.
+
+Lockstep: nothing runs by itself. ``step(dt)`` advances the emulator's own clock, drains the
+bus without blocking, updates the motors and sends what is due. Faults are injected by
+methods: :meth:`DriveEmulator.inject_overcurrent`, :meth:`DriveEmulator.disconnect` (stops
+answering), and ``boot_delay_s`` (boots late; ``math.inf`` never boots).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import random
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import can
+
+from drivers import canopen_codec as co
+from drivers.canbus import open_bus, to_message
+from drivers.drive_profiles import DriveProfile, get_profile
+
+log = logging.getLogger(__name__)
+
+_INT32 = 1 << 32
+
+
+def _wrap_int32(value: int) -> int:
+    return ((value + (1 << 31)) % _INT32) - (1 << 31)
+
+
+@dataclass
+class _Obj:
+    value: int
+    size: int
+    signed: bool = False
+    access: str = "rw"  # rw | ro | wo
+    mappable: bool = False
+
+
+@dataclass
+class _Pdo:
+    """Live state of one PDO (from its communication and mapping parameters)."""
+
+    number: int  # 1..4
+    next_s: float = 0.0
+    sync_count: int = 0
+
+
+@dataclass
+class _Motor:
+    rpm: float = 0.0  # true motor speed
+    counts_f: float = 0.0  # true position in counts (unwrapped)
+    faulted: bool = False
+
+
+@dataclass
+class EmulatorEvent:
+    t_s: float
+    what: str
+    detail: str = ""
+
+
+@dataclass
+class _Stats:
+    rx: int = 0
+    tx: int = 0
+    sdo: int = 0
+    aborts: int = 0
+    rpdo: int = 0
+    bad_rpdo: int = 0
+    ignored: int = 0
+    by_kind: dict[str, int] = field(default_factory=dict)
+
+
+class DriveEmulator:
+    """One CANopen drive node (profile ``zlac8015d`` or ``cia402``) on a python-can bus."""
+
+    def __init__(
+        self,
+        bus: can.BusABC,
+        node_id: int,
+        profile: DriveProfile | str,
+        *,
+        counts_per_rev: int = 4096,
+        boot_delay_s: float = 0.0,
+        seed: int = 0,
+        velocity_noise_rpm: float = 0.05,
+        initial_counts: int = 0,
+        mode_switch_delay_s: float = 0.02,
+        state_delay_s: float = 0.0,
+    ) -> None:
+        self.bus = bus
+        self.node_id = co.check_node_id(node_id)
+        self.profile = get_profile(profile) if isinstance(profile, str) else profile
+        self.cpr = self.profile.cpr(counts_per_rev)
+        self.boot_delay_s = boot_delay_s
+        self.velocity_noise_rpm = velocity_noise_rpm
+        self.mode_switch_delay_s = mode_switch_delay_s
+        self.state_delay_s = state_delay_s
+        self._rng = random.Random(seed)
+        self.now_s = 0.0
+        self.booted = False
+        self.connected = True
+        self.nmt = co.NmtState.BOOTUP
+        self.state = co.Cia402State.SWITCH_ON_DISABLED
+        self.events: list[EmulatorEvent] = []
+        self.stats = _Stats()
+        self.motors: dict[int, _Motor] = {
+            ch: _Motor(counts_f=float(initial_counts)) for ch in self.profile.channels
+        }
+        self.od: dict[tuple[int, int], _Obj] = {}
+        self._pdos_t = {n: _Pdo(n) for n in range(1, 5)}
+        self._next_hb_s = math.inf
+        self._consumer_last_s: float | None = None
+        self._consumer_lost = False
+        self._mode_due: tuple[float, int] | None = None
+        self._state_due: tuple[float, co.Cia402State] | None = None
+        self._last_cw = 0
+        self._fault_code = 0
+
+    # ------------------------------------------------------------ object dictionary
+
+    def _init_od(self) -> None:
+        n = self.node_id
+        od: dict[tuple[int, int], _Obj] = {}
+
+        def add(
+            index: int,
+            sub: int,
+            value: int,
+            size: int,
+            signed: bool = False,
+            access: str = "rw",
+            mappable: bool = False,
+        ) -> None:
+            od[(index, sub)] = _Obj(value, size, signed, access, mappable)
+
+        add(co.OD_DEVICE_TYPE, 0, self.profile.device_type, 4, access="ro")
+        add(co.OD_ERROR_REGISTER, 0, 0, 1, access="ro", mappable=True)
+        add(co.OD_CONSUMER_HEARTBEAT, 0, 1, 1, access="ro")
+        add(co.OD_CONSUMER_HEARTBEAT, 1, 0, 4)
+        add(co.OD_PRODUCER_HEARTBEAT, 0, 0, 2)
+        add(0x1018, 0, 1, 1, access="ro")
+        add(0x1018, 1, 0x0000_05A5, 4, access="ro")  # vendor id (emulator)
+        for i in range(4):
+            add(co.OD_RPDO_COMM + i, 0, 2, 1, access="ro")
+            add(
+                co.OD_RPDO_COMM + i,
+                1,
+                co.RPDO_BASE[i] + n | (0 if i == 0 else co.PDO_COB_INVALID),
+                4,
+            )
+            add(co.OD_RPDO_COMM + i, 2, 255, 1)
+            add(co.OD_TPDO_COMM + i, 0, 5, 1, access="ro")
+            add(
+                co.OD_TPDO_COMM + i,
+                1,
+                co.TPDO_BASE[i] + n | (0 if i == 0 else co.PDO_COB_INVALID),
+                4,
+            )
+            add(co.OD_TPDO_COMM + i, 2, 255, 1)
+            add(co.OD_TPDO_COMM + i, 3, 0, 2)
+            add(co.OD_TPDO_COMM + i, 5, 0, 2)
+            for base in (co.OD_RPDO_MAP, co.OD_TPDO_MAP):
+                add(base + i, 0, 0, 1)
+                for s in range(1, 9):
+                    add(base + i, s, 0, 4)
+        # Vendor defaults that differ from what the controller wants (it must rewrite them).
+        first = self.profile.subindex(self.profile.channels[0])
+        od[(co.OD_RPDO_MAP, 0)].value = 1
+        od[(co.OD_RPDO_MAP, 1)].value = co.PdoEntry(co.OD_CONTROLWORD, 0, 16).mapping_value
+        od[(co.OD_TPDO_MAP, 0)].value = 2
+        od[(co.OD_TPDO_MAP, 1)].value = co.PdoEntry(co.OD_STATUSWORD, 0, 16).mapping_value
+        od[(co.OD_TPDO_MAP, 2)].value = co.PdoEntry(co.OD_POSITION_ACTUAL, first, 32).mapping_value
+        add(co.OD_ABORT_CONNECTION, 0, 1, 2, signed=True)
+        add(0x603F, 0, 0, 2, access="ro", mappable=True)
+        add(co.OD_CONTROLWORD, 0, 0, 2, mappable=True)
+        add(co.OD_STATUSWORD, 0, co.STATUS_BITS[self.state], 2, access="ro", mappable=True)
+        add(co.OD_QUICK_STOP_OPTION, 0, 2, 2, signed=True)
+        add(co.OD_MODES, 0, 0, 1, signed=True, mappable=True)
+        add(co.OD_MODES_DISPLAY, 0, 0, 1, signed=True, access="ro", mappable=True)
+        add(0x6502, 0, 0x0000_0005, 4, access="ro")  # pp + pv supported
+        subs = [self.profile.subindex(c) for c in self.profile.channels]
+        for index, signed, access, mappable in (
+            (co.OD_POSITION_ACTUAL, True, "ro", True),
+            (co.OD_VELOCITY_ACTUAL, True, "ro", True),
+            (co.OD_TARGET_VELOCITY, True, "rw", True),
+            (co.OD_PROFILE_ACCEL, False, "rw", False),
+            (co.OD_PROFILE_DECEL, False, "rw", False),
+            (co.OD_QUICK_STOP_DECEL, False, "rw", False),
+        ):
+            if self.profile.per_channel_subindex:
+                add(index, 0, len(subs), 1, access="ro")
+            for s in subs:
+                add(index, s, 0, 4, signed=signed, access=access, mappable=mappable)
+        for s in subs:
+            od[(co.OD_PROFILE_ACCEL, s)].value = self.profile.accel_value(1000.0, self.cpr)
+            od[(co.OD_PROFILE_DECEL, s)].value = self.profile.accel_value(1000.0, self.cpr)
+            od[(co.OD_QUICK_STOP_DECEL, s)].value = self.profile.accel_value(10000.0, self.cpr)
+        self.od = od
+        self._update_feedback_objects(noise=False)
+
+    def read(self, index: int, subindex: int = 0) -> int:
+        """Read an object directly (tests; no bus traffic)."""
+        return self.od[(index, subindex)].value
+
+    # ------------------------------------------------------------ fault injection
+
+    def inject_overcurrent(self, channel: int | None = None) -> None:
+        """Over-current on ``channel``: fault reaction, FAULT state, EMCY 0x2310."""
+        ch = self.profile.channels[0] if channel is None else channel
+        self.motors[ch].faulted = True
+        self._fault_code = 0x2310
+        self._enter_fault(
+            0x2310, 0x03, f"over-current on channel {ch}", vendor=bytes((ch, 0, 0, 0, 0))
+        )
+
+    def disconnect(self) -> None:
+        """The drive stops answering: it neither receives nor sends from now on (cut wire)."""
+        self.connected = False
+        self._event("disconnected")
+
+    def reconnect(self) -> None:
+        self.connected = True
+        self._event("reconnected")
+
+    # ------------------------------------------------------------ lockstep
+
+    def step(self, dt_s: float) -> None:
+        """Advance ``dt_s`` seconds: boot, drain the bus, monitor, move motors, transmit."""
+        self.now_s += dt_s
+        if not self.booted:
+            if self.now_s >= self.boot_delay_s:
+                self._boot()
+            else:
+                self._drain(discard=True)
+                return
+        self._drain(discard=not self.connected)
+        self._monitor_consumer()
+        self._apply_due()
+        self._dynamics(dt_s)
+        self._produce()
+
+    def _event(self, what: str, detail: str = "") -> None:
+        self.events.append(EmulatorEvent(self.now_s, what, detail))
+        log.debug("node %d at %.3f s: %s %s", self.node_id, self.now_s, what, detail)
+
+    def first_event(self, what: str) -> EmulatorEvent | None:
+        return next((e for e in self.events if e.what == what), None)
+
+    def _boot(self) -> None:
+        self.booted = True
+        self._init_od()
+        self.state = co.Cia402State.SWITCH_ON_DISABLED
+        self._set_status()
+        self.nmt = co.NmtState.PRE_OPERATIONAL
+        self._consumer_last_s = None
+        self._consumer_lost = False
+        self._next_hb_s = math.inf
+        self._event("boot")
+        self._send(co.encode_heartbeat(self.node_id, co.NmtState.BOOTUP))
+
+    def _send(self, frame: co.CanFrame) -> None:
+        if not self.connected:
+            return
+        self.bus.send(to_message(frame))
+        self.stats.tx += 1
+
+    def _drain(self, discard: bool) -> None:
+        while True:
+            msg = self.bus.recv(timeout=0.0)
+            if msg is None:
+                return
+            if discard:
+                continue
+            self.stats.rx += 1
+            if msg.is_error_frame or msg.is_remote_frame or msg.is_extended_id:
+                self.stats.ignored += 1
+                continue
+            self._handle(msg.arbitration_id, bytes(msg.data))
+
+    def _handle(self, can_id: int, data: bytes) -> None:
+        kind, node = co.classify(can_id)
+        self.stats.by_kind[kind] = self.stats.by_kind.get(kind, 0) + 1
+        if kind == "nmt":
+            self._handle_nmt(data)
+            return
+        if self.nmt == co.NmtState.STOPPED:
+            if kind == "heartbeat":
+                self._handle_heartbeat(node, data)
+            return
+        if kind == "sdo_rx" and node == self.node_id:
+            self._handle_sdo(data)
+        elif kind == "heartbeat":
+            self._handle_heartbeat(node, data)
+        elif kind == "sync":
+            self._handle_sync()
+        elif self.nmt == co.NmtState.OPERATIONAL:
+            self._handle_rpdo(can_id, data)
+
+    # ------------------------------------------------------------ NMT and heartbeat
+
+    def _handle_nmt(self, data: bytes) -> None:
+        try:
+            command, target = co.decode_nmt(data)
+        except co.FrameError:
+            self.stats.ignored += 1
+            return
+        if target not in (0, self.node_id):
+            return
+        if command == co.NmtCommand.START:
+            if self.nmt != co.NmtState.OPERATIONAL:
+                self.nmt = co.NmtState.OPERATIONAL
+                for p in self._pdos_t.values():
+                    p.next_s = self.now_s
+                    p.sync_count = 0
+                self._event("nmt", "operational")
+        elif command == co.NmtCommand.STOP:
+            self.nmt = co.NmtState.STOPPED
+            self._event("nmt", "stopped")
+        elif command == co.NmtCommand.PRE_OPERATIONAL:
+            self.nmt = co.NmtState.PRE_OPERATIONAL
+            self._event("nmt", "pre-operational")
+        else:  # reset node / reset communication: boot again
+            self._event("nmt", command.name.lower())
+            self._boot()
+
+    def _handle_heartbeat(self, producer: int, data: bytes) -> None:
+        value = self.od[(co.OD_CONSUMER_HEARTBEAT, 1)].value
+        if value == 0 or (value >> 16) & 0x7F != producer:
+            return
+        if len(data) != 1:
+            return
+        self._consumer_last_s = self.now_s
+        if self._consumer_lost:
+            self._consumer_lost = False
+            self._event("consumer_heartbeat_resumed")
+
+    def _monitor_consumer(self) -> None:
+        value = self.od[(co.OD_CONSUMER_HEARTBEAT, 1)].value
+        time_ms = value & 0xFFFF
+        if time_ms == 0 or self._consumer_last_s is None or self._consumer_lost:
+            return
+        if (self.now_s - self._consumer_last_s) * 1000.0 > time_ms:
+            self._consumer_lost = True
+            self._event("consumer_heartbeat_lost", f"after {time_ms} ms")
+            self._send(co.encode_emcy(self.node_id, co.Emcy(0x8130, 0x11)))
+            action = self.od[(co.OD_ABORT_CONNECTION, 0)].value
+            if action == 1:
+                self._enter_fault(0x8130, 0x11, "heartbeat loss", emcy=False)
+            elif action == 2:
+                self._set_state(co.Cia402State.SWITCH_ON_DISABLED)
+            elif action == 3 and self.state == co.Cia402State.OPERATION_ENABLED:
+                self._set_state(co.Cia402State.QUICK_STOP_ACTIVE)
+
+    def _handle_sync(self) -> None:
+        if self.nmt != co.NmtState.OPERATIONAL:
+            return
+        for p in self._pdos_t.values():
+            cob = self.od[(co.OD_TPDO_COMM + p.number - 1, 1)].value
+            ttype = self.od[(co.OD_TPDO_COMM + p.number - 1, 2)].value
+            if cob & co.PDO_COB_INVALID or not 1 <= ttype <= 240:
+                continue
+            p.sync_count += 1
+            if p.sync_count >= ttype:
+                p.sync_count = 0
+                self._send_tpdo(p.number)
+
+    # ------------------------------------------------------------ SDO server
+
+    def _handle_sdo(self, data: bytes) -> None:
+        self.stats.sdo += 1
+        try:
+            req = co.decode_sdo_request(data)
+        except co.FrameError:
+            index, sub = (
+                (int.from_bytes(data[1:3], "little"), data[3]) if len(data) >= 4 else (0, 0)
+            )
+            self._abort(index, sub, co.ABORT_BAD_COMMAND)
+            return
+        if req.kind == co.SdoKind.ABORT:
+            return
+        obj = self.od.get((req.index, req.subindex))
+        if obj is None:
+            known = any(i == req.index for i, _ in self.od)
+            self._abort(
+                req.index, req.subindex, co.ABORT_NO_SUBINDEX if known else co.ABORT_NO_OBJECT
+            )
+            return
+        if req.kind == co.SdoKind.UPLOAD:
+            if obj.access == "wo":
+                self._abort(req.index, req.subindex, co.ABORT_WRITE_ONLY)
+                return
+            payload = co.encode_value(obj.value, obj.size, obj.signed)
+            self._send(
+                co.encode_sdo_upload_response(self.node_id, req.index, req.subindex, payload)
+            )
+            return
+        if obj.access == "ro":
+            self._abort(req.index, req.subindex, co.ABORT_READ_ONLY)
+            return
+        if len(req.data) != obj.size:
+            code = 0x06070012 if len(req.data) > obj.size else 0x06070013
+            self._abort(req.index, req.subindex, code)
+            return
+        value = co.decode_value(req.data, obj.signed)
+        code = self._write(req.index, req.subindex, value)
+        if code:
+            self._abort(req.index, req.subindex, code)
+        else:
+            self._send(co.encode_sdo_download_response(self.node_id, req.index, req.subindex))
+
+    def _abort(self, index: int, sub: int, code: int) -> None:
+        self.stats.aborts += 1
+        self._send(co.encode_sdo_abort(self.node_id, index, sub, code))
+
+    def _write(self, index: int, sub: int, value: int) -> int:
+        """Apply a write with its side effects; return an abort code or 0."""
+        obj = self.od[(index, sub)]
+        if (
+            co.OD_RPDO_COMM <= index < co.OD_RPDO_COMM + 4
+            or co.OD_TPDO_COMM <= index < co.OD_TPDO_COMM + 4
+        ):
+            if sub == 1:
+                valid_now = not obj.value & co.PDO_COB_INVALID
+                if (
+                    valid_now
+                    and not value & co.PDO_COB_INVALID
+                    and (value & 0x7FF) != (obj.value & 0x7FF)
+                ):
+                    return co.ABORT_INVALID_VALUE  # change the COB-ID only while disabled
+            if sub == 2 and not (value <= 240 or value >= 254):
+                return co.ABORT_INVALID_VALUE
+        elif (
+            co.OD_RPDO_MAP <= index < co.OD_RPDO_MAP + 4
+            or co.OD_TPDO_MAP <= index < co.OD_TPDO_MAP + 4
+        ):
+            comm = (co.OD_RPDO_COMM if index < co.OD_TPDO_MAP else co.OD_TPDO_COMM) + (index & 0x3)
+            if not self.od[(comm, 1)].value & co.PDO_COB_INVALID:
+                return co.ABORT_DEVICE_STATE  # map only while the PDO is disabled
+            if sub == 0:
+                if value > 8:
+                    return co.ABORT_PDO_LENGTH
+                bits = 0
+                for s in range(1, value + 1):
+                    entry = co.PdoEntry.from_mapping_value(self.od[(index, s)].value)
+                    target = self.od.get((entry.index, entry.subindex))
+                    if target is None or not target.mappable or target.size * 8 != entry.bits:
+                        return co.ABORT_NOT_MAPPABLE
+                    bits += entry.bits
+                if bits > 64:
+                    return co.ABORT_PDO_LENGTH
+            else:
+                if self.od[(index, 0)].value != 0:
+                    return co.ABORT_DEVICE_STATE  # sub 0 must be 0 while entries change
+                entry = co.PdoEntry.from_mapping_value(value)
+                target = self.od.get((entry.index, entry.subindex))
+                if value and (target is None or not target.mappable):
+                    return co.ABORT_NOT_MAPPABLE
+                if value and target is not None and target.size * 8 != entry.bits:
+                    return co.ABORT_NOT_MAPPABLE
+        elif index == co.OD_MODES:
+            if value not in (1, 3, 4):
+                return co.ABORT_INVALID_VALUE
+            self._mode_due = (self.now_s + self.mode_switch_delay_s, value)
+        elif index == co.OD_CONSUMER_HEARTBEAT:
+            self._consumer_last_s = None
+            self._consumer_lost = False
+        elif index == co.OD_PRODUCER_HEARTBEAT:
+            self._next_hb_s = self.now_s + value / 1000.0 if value else math.inf
+        elif (
+            index in (co.OD_PROFILE_ACCEL, co.OD_PROFILE_DECEL, co.OD_QUICK_STOP_DECEL)
+            and value <= 0
+        ):
+            return co.ABORT_INVALID_VALUE
+        obj.value = value
+        if index == co.OD_CONTROLWORD:
+            self._controlword(value)
+        return 0
+
+    # ------------------------------------------------------------ PDOs
+
+    def _pdo_map(self, map_index: int) -> co.PdoMap:
+        count = self.od[(map_index, 0)].value
+        out = []
+        for s in range(1, count + 1):
+            entry = co.PdoEntry.from_mapping_value(self.od[(map_index, s)].value)
+            target = self.od[(entry.index, entry.subindex)]
+            out.append(co.PdoEntry(entry.index, entry.subindex, entry.bits, target.signed))
+        return tuple(out)
+
+    def _handle_rpdo(self, can_id: int, data: bytes) -> None:
+        for i in range(4):
+            cob = self.od[(co.OD_RPDO_COMM + i, 1)].value
+            if cob & co.PDO_COB_INVALID or (cob & 0x7FF) != can_id:
+                continue
+            pdo_map = self._pdo_map(co.OD_RPDO_MAP + i)
+            try:
+                values = co.unpack_pdo(pdo_map, data)
+            except co.FrameError:
+                self.stats.bad_rpdo += 1
+                self._send(co.encode_emcy(self.node_id, co.Emcy(0x8210, 0x11)))  # PDO length
+                return
+            self.stats.rpdo += 1
+            for entry, value in zip(pdo_map, values, strict=True):
+                self.od[(entry.index, entry.subindex)].value = value
+                if entry.index == co.OD_CONTROLWORD:
+                    self._controlword(value)
+            return
+
+    def _send_tpdo(self, number: int) -> None:
+        cob = self.od[(co.OD_TPDO_COMM + number - 1, 1)].value
+        pdo_map = self._pdo_map(co.OD_TPDO_MAP + number - 1)
+        if not pdo_map:
+            return
+        values = [self.od[(e.index, e.subindex)].value for e in pdo_map]
+        self._send(co.CanFrame(cob & 0x7FF, co.pack_pdo(pdo_map, values)))
+
+    def _produce(self) -> None:
+        if self.now_s >= self._next_hb_s:
+            period_s = self.od[(co.OD_PRODUCER_HEARTBEAT, 0)].value / 1000.0
+            self._send(co.encode_heartbeat(self.node_id, self.nmt))
+            self._next_hb_s = max(self._next_hb_s + period_s, self.now_s) if period_s else math.inf
+        if self.nmt != co.NmtState.OPERATIONAL:
+            return
+        for p in self._pdos_t.values():
+            comm = co.OD_TPDO_COMM + p.number - 1
+            cob = self.od[(comm, 1)].value
+            ttype = self.od[(comm, 2)].value
+            timer_ms = self.od[(comm, 5)].value
+            if cob & co.PDO_COB_INVALID or ttype < 254 or timer_ms == 0:
+                continue
+            if self.now_s + 1e-9 >= p.next_s:
+                self._send_tpdo(p.number)
+                p.next_s = max(p.next_s + timer_ms / 1000.0, self.now_s)
+
+    # ------------------------------------------------------------ CiA 402
+
+    def _set_status(self) -> None:
+        sw = co.STATUS_BITS[self.state] | 0x0200  # bit 9 remote
+        if self.od:
+            self.od[(co.OD_STATUSWORD, 0)].value = sw
+
+    def _set_state(self, state: co.Cia402State) -> None:
+        if state == self.state:
+            return
+        self._event("state", state.name)
+        if state == co.Cia402State.QUICK_STOP_ACTIVE:
+            self._event("quick_stop")
+        self.state = state
+        self._set_status()
+
+    def _request_state(self, state: co.Cia402State) -> None:
+        if self.state_delay_s > 0:
+            self._state_due = (self.now_s + self.state_delay_s, state)
+        else:
+            self._set_state(state)
+
+    def _enter_fault(
+        self, code: int, register: int, why: str, *, emcy: bool = True, vendor: bytes = bytes(5)
+    ) -> None:
+        self._event("fault", f"0x{code:04X} {why}")
+        self.od[(0x603F, 0)].value = code
+        self.od[(co.OD_ERROR_REGISTER, 0)].value = register
+        self._set_state(co.Cia402State.FAULT)
+        if emcy:
+            self._send(co.encode_emcy(self.node_id, co.Emcy(code, register, vendor)))
+
+    def _controlword(self, cw: int) -> None:
+        rising_reset = bool(cw & 0x80) and not self._last_cw & 0x80
+        self._last_cw = cw
+        s = self.state
+        S = co.Cia402State
+        if s == S.FAULT:
+            if rising_reset:
+                for m in self.motors.values():
+                    m.faulted = False
+                self.od[(0x603F, 0)].value = 0
+                self.od[(co.OD_ERROR_REGISTER, 0)].value = 0
+                self._set_state(S.SWITCH_ON_DISABLED)
+                self._event("fault_reset")
+                self._send(co.encode_emcy(self.node_id, co.Emcy(0, 0)))
+            return
+        if not cw & 0x02:  # disable voltage
+            self._request_state(S.SWITCH_ON_DISABLED)
+        elif not cw & 0x04:  # quick stop
+            if s == S.OPERATION_ENABLED:
+                self._set_state(S.QUICK_STOP_ACTIVE)
+            elif s in (S.READY_TO_SWITCH_ON, S.SWITCHED_ON):
+                self._request_state(S.SWITCH_ON_DISABLED)
+        elif cw & 0x8F == 0x06:  # shutdown
+            if s in (S.SWITCH_ON_DISABLED, S.SWITCHED_ON, S.OPERATION_ENABLED):
+                self._request_state(S.READY_TO_SWITCH_ON)
+        elif cw & 0x8F == 0x07:  # switch on / disable operation
+            if s in (S.READY_TO_SWITCH_ON, S.OPERATION_ENABLED):
+                self._request_state(S.SWITCHED_ON)
+        elif cw & 0x8F == 0x0F:  # enable operation
+            if s in (S.SWITCHED_ON, S.QUICK_STOP_ACTIVE, S.READY_TO_SWITCH_ON):
+                self._request_state(S.OPERATION_ENABLED)
+
+    def _apply_due(self) -> None:
+        if self._mode_due is not None and self.now_s >= self._mode_due[0]:
+            self.od[(co.OD_MODES_DISPLAY, 0)].value = self._mode_due[1]
+            self._mode_due = None
+        if self._state_due is not None and self.now_s >= self._state_due[0]:
+            self._set_state(self._state_due[1])
+            self._state_due = None
+
+    # ------------------------------------------------------------ motors
+
+    def motor_rpm(self, channel: int) -> float:
+        """True motor speed of a channel (rpm, motor side, drive's sign convention)."""
+        return self.motors[channel].rpm
+
+    def _dynamics(self, dt_s: float) -> None:
+        S = co.Cia402State
+        running = self.state == S.OPERATION_ENABLED and self.od[(co.OD_MODES_DISPLAY, 0)].value == 3
+        for ch, m in self.motors.items():
+            sub = self.profile.subindex(ch)
+            if running and not m.faulted:
+                target = self.od[(co.OD_TARGET_VELOCITY, sub)].value / self.profile.target_scale(
+                    self.cpr
+                )
+            else:
+                target = 0.0
+            if self.state in (S.QUICK_STOP_ACTIVE, S.FAULT, S.FAULT_REACTION_ACTIVE):
+                rate = self.profile.accel_rpm_per_s(
+                    self.od[(co.OD_QUICK_STOP_DECEL, sub)].value, self.cpr
+                )
+            elif abs(target) > abs(m.rpm) and target * m.rpm >= 0:
+                rate = self.profile.accel_rpm_per_s(
+                    self.od[(co.OD_PROFILE_ACCEL, sub)].value, self.cpr
+                )
+            else:
+                rate = self.profile.accel_rpm_per_s(
+                    self.od[(co.OD_PROFILE_DECEL, sub)].value, self.cpr
+                )
+            dv = target - m.rpm
+            limit = rate * dt_s
+            m.rpm += max(-limit, min(limit, dv))
+            m.counts_f += m.rpm / 60.0 * self.cpr * dt_s
+        if self.state == S.QUICK_STOP_ACTIVE and all(
+            abs(m.rpm) < 1e-6 for m in self.motors.values()
+        ):
+            if self.od[(co.OD_QUICK_STOP_OPTION, 0)].value in (1, 2, 3, 4):
+                self._set_state(S.SWITCH_ON_DISABLED)
+                self._event("stopped")
+        self._update_feedback_objects(noise=True)
+
+    def _update_feedback_objects(self, noise: bool) -> None:
+        for ch, m in self.motors.items():
+            sub = self.profile.subindex(ch)
+            rpm = m.rpm
+            if noise and self.velocity_noise_rpm > 0 and abs(rpm) > 1e-9:
+                rpm += self._rng.gauss(0.0, self.velocity_noise_rpm)
+            self.od[(co.OD_VELOCITY_ACTUAL, sub)].value = _wrap_int32(
+                round(rpm * self.profile.actual_scale(self.cpr))
+            )
+            self.od[(co.OD_POSITION_ACTUAL, sub)].value = _wrap_int32(math.floor(m.counts_f))
+
+    def shutdown(self) -> None:
+        self.bus.shutdown()
+
+
+class SimDrives:
+    """The emulated drives of a ``drives`` configuration section, each on its own bus object.
+
+    ``wheel_speeds_mps()`` gives each wheel's true ground speed (forward positive), which a
+    vehicle model integrates; ``step(dt)`` advances every emulator in lockstep.
+    """
+
+    def __init__(
+        self,
+        cfg: Any,
+        *,
+        seed: int = 0,
+        boot_delay_s: Mapping[int, float] | None = None,
+        initial_counts: Mapping[int, int] | None = None,
+        bus_kwargs: Mapping[str, Any] | None = None,
+        **emulator_kwargs: Any,
+    ) -> None:
+        self.cfg = cfg
+        self.emulators: dict[int, DriveEmulator] = {}
+        self._wheels: list[tuple[str, int, int, float]] = []  # wheel, node, channel, sign
+        for k, node in enumerate(cfg.nodes):
+            bus = open_bus(cfg.can, **dict(bus_kwargs or {}))
+            self.emulators[node.node_id] = DriveEmulator(
+                bus,
+                node.node_id,
+                node.profile,
+                counts_per_rev=cfg.wheel.counts_per_rev,
+                boot_delay_s=(boot_delay_s or {}).get(node.node_id, 0.0),
+                seed=seed + k,
+                initial_counts=(initial_counts or {}).get(node.node_id, 0),
+                **emulator_kwargs,
+            )
+            for ch, c in node.channels.items():
+                self._wheels.append((c.wheel, node.node_id, ch, -1.0 if c.invert else 1.0))
+
+    def emulator(self, node_id: int) -> DriveEmulator:
+        return self.emulators[node_id]
+
+    def step(self, dt_s: float) -> None:
+        for e in self.emulators.values():
+            e.step(dt_s)
+
+    def wheel_speeds_mps(self) -> dict[str, float]:
+        w = self.cfg.wheel
+        k = 2.0 * math.pi * w.radius_m / 60.0 / w.gear_ratio
+        return {
+            wheel: sign * self.emulators[node].motor_rpm(ch) * k
+            for wheel, node, ch, sign in self._wheels
+        }
+
+    def side_speeds_mps(self) -> tuple[float, float]:
+        """Mean true ground speed of the left and of the right wheels."""
+        speeds = self.wheel_speeds_mps()
+        left = [v for w, v in speeds.items() if w.endswith("_left")]
+        right = [v for w, v in speeds.items() if w.endswith("_right")]
+        return sum(left) / len(left), sum(right) / len(right)
+
+    def nodes(self) -> Iterable[DriveEmulator]:
+        return self.emulators.values()
+
+    def shutdown(self) -> None:
+        for e in self.emulators.values():
+            e.shutdown()
