@@ -371,6 +371,10 @@ class DriveSet:
         self._drain(now)
         self._tick_heartbeat(now)
         out: list[WheelState] = []
+        if self._want_enabled and all(
+            n.state == co.Cia402State.OPERATION_ENABLED for n in self.nodes.values()
+        ):
+            self._want_enabled = False  # enabled once; never re-enable by itself later
         for node in self.nodes.values():
             self._check_heartbeat(node, now)
             if self._want_enabled:

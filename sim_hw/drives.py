@@ -354,7 +354,8 @@ class DriveEmulator:
         if (self.now_s - self._consumer_last_s) * 1000.0 > time_ms:
             self._consumer_lost = True
             self._event("consumer_heartbeat_lost", f"after {time_ms} ms")
-            self._send(co.encode_emcy(self.node_id, co.Emcy(0x8130, 0x11)))
+            if self.nmt != co.NmtState.STOPPED:  # no EMCY in STOPPED (CiA 301)
+                self._send(co.encode_emcy(self.node_id, co.Emcy(0x8130, 0x11)))
             action = self.od[(co.OD_ABORT_CONNECTION, 0)].value
             if action == 1:
                 self._enter_fault(0x8130, 0x11, "heartbeat loss", emcy=False)

@@ -1,0 +1,115 @@
+"""Skid-steer odometry from wheel encoder counts (pure; the drive set supplies WheelState).
+
+Each side's travel is the mean of its wheels' count increments (int32 wrap-around handled)
+times ``2 pi r / (counts_per_rev * gear_ratio)``; distance = (left + right) / 2 and
+dyaw = (right - left) / track_width, with the *effective* track width of a skid-steer
+vehicle (larger than the geometric one because the wheels slip sideways when turning).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Mapping
+from typing import Any
+
+from mower_ctl.messages import Odometry, WheelState
+
+_SPAN = 1 << 32
+
+
+def count_delta(new_counts: int, old_counts: int, bits: int = 32) -> int:
+    """Signed increment between two readings of a ``bits``-wide wrapping counter."""
+    span = 1 << bits
+    half = span >> 1
+    return ((new_counts - old_counts + half) % span) - half
+
+
+class SkidSteerOdometry:
+    """Turns successive WheelState batches into :class:`Odometry` increments."""
+
+    def __init__(
+        self,
+        *,
+        radius_m: float,
+        gear_ratio: float,
+        counts_per_rev: int,
+        track_width_m: float,
+        wheels: Mapping[str, str] | None = None,
+    ) -> None:
+        if radius_m <= 0 or gear_ratio <= 0 or counts_per_rev <= 0 or track_width_m <= 0:
+            raise ValueError("odometry parameters must be positive")
+        self.m_per_count = 2.0 * math.pi * radius_m / (counts_per_rev * gear_ratio)
+        self.track_width_m = track_width_m
+        self._sides = dict(wheels) if wheels else {}
+        self._last: dict[str, int] = {}
+        self._last_stamp_s: float | None = None
+
+    @classmethod
+    def from_config(cls, cfg: Any) -> SkidSteerOdometry:
+        """From the ``drives`` section (duck-typed)."""
+        wheels = {
+            c.wheel: ("left" if c.wheel.endswith("_left") else "right")
+            for n in cfg.nodes
+            for c in n.channels.values()
+        }
+        return cls(
+            radius_m=cfg.wheel.radius_m,
+            gear_ratio=cfg.wheel.gear_ratio,
+            counts_per_rev=cfg.wheel.counts_per_rev,
+            track_width_m=cfg.track_width_m,
+            wheels=wheels,
+        )
+
+    def _side(self, wheel: str) -> str:
+        side = self._sides.get(wheel)
+        if side is None:
+            side = "left" if wheel.endswith("_left") else "right"
+            self._sides[wheel] = side
+        return side
+
+    def update(self, states: Iterable[WheelState]) -> Odometry | None:
+        """Increment since the previous call that had data; None for the first or an empty one."""
+        states = list(states)
+        if not states:
+            return None
+        stamp = max(s.stamp_s for s in states)
+        deltas: dict[str, list[float]] = {"left": [], "right": []}
+        for s in states:
+            old = self._last.get(s.wheel)
+            self._last[s.wheel] = s.position_counts
+            if old is not None:
+                d = count_delta(s.position_counts, old) * self.m_per_count
+                deltas[self._side(s.wheel)].append(d)
+        prev_stamp, self._last_stamp_s = self._last_stamp_s, stamp
+        if prev_stamp is None or not deltas["left"] or not deltas["right"]:
+            return None
+        left = sum(deltas["left"]) / len(deltas["left"])
+        right = sum(deltas["right"]) / len(deltas["right"])
+        return odometry_increment(left, right, self.track_width_m, stamp, stamp - prev_stamp)
+
+
+def odometry_increment(
+    left_m: float, right_m: float, track_width_m: float, stamp_s: float, dt_s: float
+) -> Odometry:
+    distance = 0.5 * (left_m + right_m)
+    dyaw = (right_m - left_m) / track_width_m
+    rate = 1.0 / dt_s if dt_s > 0 else 0.0
+    return Odometry(
+        stamp_s=stamp_s,
+        dt_s=dt_s,
+        distance_m=distance,
+        dyaw_rad=dyaw,
+        speed_mps=distance * rate,
+        yaw_rate_radps=dyaw * rate,
+    )
+
+
+def integrate(pose: tuple[float, float, float], odom: Odometry) -> tuple[float, float, float]:
+    """Dead-reckon (x, y, yaw) by one increment (midpoint heading)."""
+    x, y, yaw = pose
+    mid = yaw + 0.5 * odom.dyaw_rad
+    return (
+        x + odom.distance_m * math.cos(mid),
+        y + odom.distance_m * math.sin(mid),
+        yaw + odom.dyaw_rad,
+    )
