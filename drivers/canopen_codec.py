@@ -244,6 +244,7 @@ SDO_ABORT_NAMES: dict[int, str] = {
     0x06090030: "invalid value for parameter",
     0x06090031: "value of parameter written too high",
     0x06090032: "value of parameter written too low",
+    0x060A0023: "resource not available: SDO connection",
     0x08000000: "general error",
     0x08000020: "data cannot be transferred or stored to the application",
     0x08000021: "data cannot be transferred or stored because of local control",

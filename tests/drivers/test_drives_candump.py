@@ -1,0 +1,50 @@
+"""A bus run logged in candump's log format by python-can, and read back."""
+
+from __future__ import annotations
+
+import re
+
+import can
+
+from tests.drivers.drive_rig import Rig, drain, sniffer, zlac_config
+
+# candump -l: "(seconds.micro) iface ID#DATA"; python-can adds the direction flag R/T that
+# newer can-utils write too (canplayer's sscanf reads the first three fields and ignores it).
+CANDUMP_LINE = re.compile(r"^\((\d+\.\d{6})\) (\S+) ([0-9A-F]{3})#([0-9A-F]*)(?: [RT])?$")
+
+
+def test_bus_run_logged_in_candump_format(tmp_path):
+    rig = Rig(zlac_config())
+    listen = sniffer(rig.cfg)
+    path = tmp_path / "drives.log"
+    logger = can.Logger(str(path))  # .log -> CanutilsLogWriter (candump -l format)
+    seen: list[can.Message] = []
+    try:
+        assert isinstance(logger, can.CanutilsLogWriter)
+        rig.ds.start(timeout_s=1.0)
+        rig.run(0.5, 0.3, 0.3)
+        seen = drain(listen)
+        for msg in seen:
+            logger.on_message_received(msg)
+    finally:
+        logger.stop()
+        listen.shutdown()
+        rig.close()
+    lines = path.read_text().splitlines()
+    assert len(lines) == len(seen) > 200
+    frames = []
+    for line in lines:
+        m = CANDUMP_LINE.match(line)
+        assert m, line
+        frames.append(f"{m.group(3)}#{m.group(4)}")
+    assert "000#0101" in frames  # NMT start node 1
+    assert "701#00" in frames  # boot-up
+    assert "601#2F60600003000000" in frames  # SDO 0x6060 := 3 (profile velocity)
+    assert "77F#05" in frames  # our heartbeat (node 127, operational)
+    # the RPDO2 of node 1: 19 rpm left, -19 rpm right (inverted), int32 LE
+    assert "301#13000000EDFFFFFF" in frames
+    back = list(can.LogReader(str(path)))
+    assert [(m.arbitration_id, bytes(m.data)) for m in back] == [
+        (m.arbitration_id, bytes(m.data)) for m in seen
+    ]
+    assert all(abs(a.timestamp - b.timestamp) < 1e-5 for a, b in zip(back, seen, strict=True))
