@@ -78,8 +78,10 @@ class _Node:
     velocity_raw: dict[int, int] = field(default_factory=dict)
     position_raw: dict[int, int] = field(default_factory=dict)
     fresh: bool = False
+    last_feedback_s: float | None = None
     last_cw: int = 0
     enable_sent_for: int | None = None
+    enable_sent_s: float = -math.inf
 
     @property
     def state(self) -> co.Cia402State:
@@ -281,6 +283,7 @@ class DriveSet:
                 self._on_emcy(node, co.decode_emcy(data), now)
             elif kind.startswith("tpdo"):
                 self._on_tpdo(node, int(kind[4]), data)
+                node.last_feedback_s = now
             elif kind == "sdo_tx":
                 node.alive = True
                 self.counters["sdo_unexpected"] += 1
@@ -378,7 +381,7 @@ class DriveSet:
         for node in self.nodes.values():
             self._check_heartbeat(node, now)
             if self._want_enabled:
-                self._advance_enable(node)
+                self._advance_enable(node, now)
             if not node.fresh:
                 continue
             node.fresh = False
@@ -417,8 +420,8 @@ class DriveSet:
                 self.drive_heartbeat_timeout_s * 1000.0,
             )
 
-    def _advance_enable(self, node: _Node) -> None:
-        """Non-blocking 0x06/0x07/0x0F walk, one step per new statusword."""
+    def _advance_enable(self, node: _Node, now: float) -> None:
+        """Non-blocking 0x06/0x07/0x0F walk: one step per new statusword (resent after 100 ms)."""
         S = co.Cia402State
         state = node.state
         cw = {
@@ -427,9 +430,12 @@ class DriveSet:
             S.SWITCHED_ON: co.Controlword.ENABLE_OPERATION,
             S.QUICK_STOP_ACTIVE: co.Controlword.ENABLE_OPERATION,
         }.get(state)
-        if cw is None or node.enable_sent_for == node.statusword:
+        if cw is None:
+            return
+        if node.enable_sent_for == node.statusword and now - node.enable_sent_s < 0.1:
             return
         node.enable_sent_for = node.statusword
+        node.enable_sent_s = now
         self._send_controlword(node, int(cw))
 
     def enable(self) -> None:
@@ -471,9 +477,11 @@ class DriveSet:
         nodes = []
         for n in self.nodes.values():
             age = now - n.last_heartbeat_s if n.last_heartbeat_s is not None else math.inf
+            fb_age = now - n.last_feedback_s if n.last_feedback_s is not None else math.inf
             ok = (
                 self.started
                 and not n.heartbeat_lost
+                and fb_age <= self.drive_heartbeat_timeout_s
                 and not n.fault
                 and not n.rebooted
                 and n.state == co.Cia402State.OPERATION_ENABLED
@@ -490,6 +498,7 @@ class DriveSet:
                     fault=n.fault,
                     heartbeat_age_s=age,
                     heartbeat_lost=n.heartbeat_lost,
+                    feedback_age_s=fb_age,
                     last_emcy_code=n.last_emcy.error_code if n.last_emcy else None,
                     last_emcy_register=n.last_emcy.error_register if n.last_emcy else None,
                     last_emcy_name=co.emcy_name(n.last_emcy.error_code) if n.last_emcy else "",
@@ -501,6 +510,7 @@ class DriveSet:
         detail = "; ".join(
             f"node {h.node_id}: {h.cia402_state} nmt {h.nmt_state}"
             + (" heartbeat lost" if h.heartbeat_lost else "")
+            + (" feedback stale" if h.feedback_age_s > self.drive_heartbeat_timeout_s else "")
             + (f" EMCY 0x{h.last_emcy_code:04X}" if h.last_emcy_code else "")
             for h in bad
         )

@@ -198,6 +198,7 @@ class DriveNodeHealth:
     fault: bool
     heartbeat_age_s: float
     heartbeat_lost: bool
+    feedback_age_s: float = float("inf")  # since the last TPDO
     last_emcy_code: int | None = None  # 0 = error reset
     last_emcy_register: int | None = None
     last_emcy_name: str = ""

@@ -19,6 +19,8 @@ from __future__ import annotations
 import logging
 import math
 import random
+import threading
+import time
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
@@ -732,6 +734,24 @@ class SimDrives:
 
     def nodes(self) -> Iterable[DriveEmulator]:
         return self.emulators.values()
+
+    def run_realtime(self, period_s: float = 0.001) -> threading.Event:
+        """Step in real time from a daemon thread (``mower-ctl --sim``); set the event to stop.
+
+        Lockstep tests do not use this; they call :meth:`step` themselves.
+        """
+        stop = threading.Event()
+
+        def run() -> None:
+            last = time.monotonic()
+            while not stop.is_set():
+                now = time.monotonic()
+                self.step(now - last)
+                last = now
+                stop.wait(period_s)
+
+        threading.Thread(target=run, name="sim-drives", daemon=True).start()
+        return stop
 
     def shutdown(self) -> None:
         for e in self.emulators.values():

@@ -1,0 +1,73 @@
+"""open_bus: any python-can interface by configuration; real-time mode against the emulators."""
+
+from __future__ import annotations
+
+import time
+import uuid
+from dataclasses import replace
+
+import can
+import pytest
+
+from drivers import canbus
+from drivers.motors import DriveSet
+from mower_ctl.config.drives import CanBusConfig, DrivesConfig
+from sim_hw.drives import SimDrives
+
+
+def test_open_bus_passes_interface_through(monkeypatch):
+    seen = {}
+
+    def fake_bus(**kwargs):
+        seen.update(kwargs)
+        return "bus"
+
+    monkeypatch.setattr(canbus.can, "Bus", fake_bus)
+    assert canbus.open_bus(CanBusConfig("pcan", "PCAN_USBBUS1", 250_000)) == "bus"
+    assert seen == {"interface": "pcan", "channel": "PCAN_USBBUS1", "bitrate": 250_000}
+    seen.clear()
+    canbus.open_bus(CanBusConfig("socketcan", "can0", 500_000))
+    assert seen == {"interface": "socketcan", "channel": "can0"}  # bitrate is ip link's
+    seen.clear()
+    canbus.open_bus(CanBusConfig("virtual", "x", 500_000))
+    assert seen == {"interface": "virtual", "channel": "x", "receive_own_messages": False}
+
+
+def test_open_bus_virtual_round_trip():
+    cfg = CanBusConfig("virtual", f"ob-{uuid.uuid4().hex[:6]}", 500_000)
+    a, b = canbus.open_bus(cfg), canbus.open_bus(cfg)
+    try:
+        a.send(can.Message(arbitration_id=0x123, data=b"\x01", is_extended_id=False))
+        msg = b.recv(timeout=1.0)
+        assert msg.arbitration_id == 0x123 and a.recv(timeout=0.0) is None
+    finally:
+        a.shutdown()
+        b.shutdown()
+
+
+def test_real_time_start_and_drive():
+    """No lockstep: the emulators run in a thread, the DriveSet blocks in bus.recv."""
+    cfg = replace(
+        DrivesConfig(), can=CanBusConfig("virtual", f"rt-{uuid.uuid4().hex[:6]}", 500_000)
+    )
+    sim = SimDrives(cfg)
+    stop = sim.run_realtime()
+    bus = canbus.open_bus(cfg.can)
+    try:
+        ds = DriveSet.from_config(cfg, bus)
+        t0 = time.monotonic()
+        ds.start(timeout_s=3.0)
+        assert time.monotonic() - t0 < 2.0
+        end = time.monotonic() + 1.0
+        while time.monotonic() < end:
+            ds.command(0.3, 0.3)
+            ds.poll(time.monotonic())
+            time.sleep(0.01)
+        assert ds.health().ok, ds.health().detail
+        assert sim.side_speeds_mps()[0] == pytest.approx(ds.rpm_to_mps(19), rel=0.02)
+        ds.stop()
+    finally:
+        stop.set()
+        time.sleep(0.01)
+        bus.shutdown()
+        sim.shutdown()
