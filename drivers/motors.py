@@ -350,7 +350,12 @@ class DriveSet:
 
     def _drain(self, now: float) -> None:
         while True:
-            msg = self.bus.recv(timeout=0.0)
+            try:
+                msg = self.bus.recv(timeout=0.0)
+            except can.CanError as exc:  # e.g. the interface went down: counted, not raised
+                self.counters["rx_errors"] += 1
+                log.warning("CAN receive failed: %s", exc)
+                return
             if msg is None:
                 return
             self._handle(msg, now)

@@ -71,3 +71,30 @@ def test_real_time_start_and_drive():
         time.sleep(0.01)
         bus.shutdown()
         sim.shutdown()
+
+
+class _BrokenBus:
+    def recv(self, timeout=None):
+        raise can.CanOperationError("Network is down")
+
+    def send(self, msg, timeout=None):
+        raise can.CanOperationError("No buffer space available")
+
+
+def test_bus_errors_are_counted_not_raised():
+    ds = DriveSet(
+        _BrokenBus(),
+        [(1, "zlac8015d", {1: ("front_left", False), 2: ("front_right", True)})],
+        radius_m=0.15,
+        gear_ratio=1.0,
+        counts_per_rev=4096,
+        accel_mps2=0.5,
+        decel_mps2=1.0,
+    )
+    ds.started = True
+    ds._heartbeat_on = True
+    assert ds.poll(0.0) == []
+    ds.command(0.1, 0.1)
+    assert ds.counters["rx_errors"] == 1
+    assert ds.counters["tx_errors"] == 2  # our heartbeat and the RPDO
+    assert not ds.health(0.0).ok
