@@ -261,6 +261,18 @@ class DrivesBackToBack:
         assert all(abs(e.motor_rpm(1)) < 1e-6 for e in rig.sim.nodes())
         assert all(e.first_event("quick_stop") for e in rig.sim.nodes())
 
+    def test_drive_reboot_while_running_is_reported(self, make_rig):
+        rig = self.started(make_rig)
+        rig.run(0.5, 0.2, 0.2)
+        rig.sim.emulator(1)._boot()  # brown-out: configuration lost, boot-up sent
+        rig.run(0.2, 0.2, 0.2)
+        h = rig.ds.health()
+        n1 = h.nodes[0]
+        assert not h.ok and not n1.ok
+        assert n1.errors["bootups"] == 2 and n1.nmt_state == "PRE_OPERATIONAL"
+        assert n1.feedback_age_s >= 0.19  # no TPDOs from a pre-operational node
+        assert h.nodes[1].ok
+
     # ------------------------------------------------------------ SDO errors
 
     def test_sdo_abort_names_node_and_object(self, make_rig):
