@@ -647,6 +647,17 @@ class DriveSet:
         for n in self.nodes.values():
             n.rebooted = False
             n.heartbeat_lost = False
+        try:
+            self._start(deadline, timeout_s)
+        except (DriveError, co.SdoError):
+            self._heartbeat_on = False  # a failed start leaves the bus quiet
+            raise
+        self._started_at = self.clock()
+        self.started = True
+        self._want_enabled = False
+        log.info("drives %s started", sorted(self.nodes))
+
+    def _start(self, deadline: float, timeout_s: float) -> None:
         self._discover(deadline, timeout_s)
         for node in self.nodes.values():
             self._send(co.encode_nmt(co.NmtCommand.PRE_OPERATIONAL, node.node_id))
@@ -658,10 +669,6 @@ class DriveSet:
             self._enable_blocking(node, deadline)
         for node in self.nodes.values():
             self._wait_mode(node, deadline)
-        self._started_at = self.clock()
-        self.started = True
-        self._want_enabled = False
-        log.info("drives %s started", sorted(self.nodes))
 
     def _discover(self, deadline: float, timeout_s: float) -> None:
         next_probe = dict.fromkeys(self.nodes, self.clock())

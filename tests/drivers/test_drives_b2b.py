@@ -101,6 +101,7 @@ class DrivesBackToBack:
         with pytest.raises(DriveStartError, match=r"node\(s\) \[2\] did not boot within 0.50 s"):
             rig.ds.start(timeout_s=0.5)
         assert 0.5 <= rig.clock.t <= 0.52
+        assert not rig.ds._heartbeat_on and not rig.ds.started
         assert time.perf_counter() - wall < 5.0
 
     # ------------------------------------------------------------ speed and odometry
