@@ -11,6 +11,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
+from mower_ctl.config.control import ControlConfig, MissionConfig, SafetyConfig
 from mower_ctl.config.drives import DrivesConfig
 from mower_ctl.config.planner import PAPER_SETS, ApfParams
 from mower_ctl.config.scenario import (
@@ -43,6 +44,9 @@ class Config:
         default_factory=lambda: dict(PAPER_SETS), doc="named APF parameter sets"
     )
     drives: DrivesConfig = param(default_factory=DrivesConfig, doc="CAN motor drives (issue 5)")
+    control: ControlConfig = param(default_factory=ControlConfig, doc="path tracking")
+    safety: SafetyConfig = param(default_factory=SafetyConfig, doc="the supervisor")
+    mission: MissionConfig = param(default_factory=MissionConfig, doc="row passes")
 
 
 def load_config(path: str | Path) -> Config:
