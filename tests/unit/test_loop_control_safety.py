@@ -1,5 +1,6 @@
 """The loop's deadlines and overruns, the tracker's limits, the supervisor and the gate."""
 
+import itertools
 import math
 
 import numpy as np
@@ -23,7 +24,7 @@ from mower_ctl.safety import Decision, Inputs, State, Supervisor, gate
 
 def test_tasks_run_at_their_rates_with_absolute_deadlines():
     calls = {"fast": [], "slow": []}
-    fake = iter(np.arange(0, 1e6, 0.001))  # each timer read advances 1 ms
+    fake = (0.001 * k for k in itertools.count())  # each timer read advances 1 ms
     loop = Loop(
         0.02,
         [
