@@ -112,23 +112,14 @@ def repulsion_goal_factor(
     rho0_m: float,
     m: float,
 ) -> tuple[float, float, float]:
-    """Khatib's repulsion times rho_g^m (Ge and Cui): U = 1/2 eta (1/rho - 1/rho0)^2 rho_g^m."""
+    """Khatib's repulsion times rho_g^m (Ge and Cui): U = U_khatib rho_g^m, so
+    F = F_khatib rho_g^m - m U_khatib rho_g^(m-1) unit(X - X_g)."""
     es, ed = s - gs, d - gd
     rho_g = max(math.hypot(es, ed), _EPS)
+    fs, fd, u = repulsion_khatib(s, d, obstacles, eta, rho0_m)
     rg_m = rho_g**m
-    fs = fd = b2 = 0.0
-    for s0, d0 in obstacles:
-        os_, od = s - s0, d - d0
-        rho = max(math.hypot(os_, od), _EPS)
-        if rho > rho0_m:
-            continue
-        b = 1.0 / rho - 1.0 / rho0_m
-        b2 += b * b
-        c = eta * b * rg_m / (rho * rho * rho)
-        fs += c * os_
-        fd += c * od
-    c_goal = 0.5 * m * eta * b2 * rho_g ** (m - 1.0) / rho_g
-    return fs - c_goal * es, fd - c_goal * ed, 0.5 * eta * b2 * rg_m
+    c_goal = m * u * rg_m / (rho_g * rho_g)
+    return fs * rg_m - c_goal * es, fd * rg_m - c_goal * ed, u * rg_m
 
 
 def edge_v_continuous(width_m: float) -> float:
