@@ -12,6 +12,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from mower_ctl.config.planner import PAPER_SETS, ApfParams
+from mower_ctl.config.pose import FusionConfig, GnssConfig, ImuConfig
 from mower_ctl.config.scenario import (
     CONFIG_DIR,
     SCENARIO_DIR,
@@ -41,6 +42,9 @@ class Config:
     planner: Mapping[str, ApfParams] = param(
         default_factory=lambda: dict(PAPER_SETS), doc="named APF parameter sets"
     )
+    gnss: GnssConfig = param(default_factory=GnssConfig, doc="RTK GNSS receiver")
+    imu: ImuConfig = param(default_factory=ImuConfig, doc="WitMotion IMU")
+    fusion: FusionConfig = param(default_factory=FusionConfig, doc="pose EKF")
 
 
 def load_config(path: str | Path) -> Config:

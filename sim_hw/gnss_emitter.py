@@ -1,0 +1,195 @@
+"""Simulated RTK GNSS receiver: NMEA at 10 Hz from the true state, written to a pty.
+
+Per epoch (in this order): GST, GGA, RMC, then HDT or ``$KSXT`` (dual-antenna heading). The
+antenna position is the vehicle reference point plus the lever arm rotated by the true yaw;
+WGS84 comes from pymap3d directly (the simulator never imports the controller's geo code).
+
+Noise per fix mode (``SIGMA_BY_MODE``): white noise plus a first-order Gauss-Markov error
+(time constant ``gm_tau_s``), which is how RTK errors look: small and slowly wandering.
+Degradations are scheduled intervals: ``rtk_float``, ``single``, ``no_fix`` (quality 0 GGA with
+empty position), ``silent`` (nothing on the wire), and position jumps (an offset, as after a
+wrong ambiguity fix) that the receiver still reports as RTK fixed.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+import pymap3d
+
+from drivers.nmea import render_gga, render_gst, render_hdt, render_ksxt, render_rmc
+from sim_hw.pty_device import PtyDevice
+from sim_hw.state import TrueState
+
+MODES = ("rtk_fixed", "rtk_float", "single", "dgps", "no_fix", "silent")
+QUALITY_BY_MODE = {"rtk_fixed": 4, "rtk_float": 5, "dgps": 2, "single": 1, "no_fix": 0}
+SIGMA_BY_MODE = {"rtk_fixed": 0.015, "rtk_float": 0.25, "dgps": 0.6, "single": 1.5, "no_fix": 0.0}
+KSXT_POS_QUALITY = {4: 3, 5: 2, 2: 1, 1: 1, 0: 0}
+
+
+@dataclass(frozen=True, slots=True)
+class Degradation:
+    """From ``t_start_s`` to ``t_end_s``: a mode, and/or a position offset (a jump) in ENU."""
+
+    t_start_s: float
+    t_end_s: float
+    mode: str = "rtk_fixed"
+    offset_enu_m: tuple[float, float] = (0.0, 0.0)
+
+    def __post_init__(self) -> None:
+        if self.mode not in MODES:
+            raise ValueError(f"mode must be one of {MODES}")
+
+
+@dataclass(frozen=True, slots=True)
+class GnssSimParams:
+    datum: tuple[float, float, float] = (36.2, 117.1, 150.0)  # lat, lon (deg), h (m)
+    rate_hz: float = 10.0
+    mode: str = "rtk_fixed"
+    sigma_by_mode_m: dict[str, float] = field(default_factory=lambda: dict(SIGMA_BY_MODE))
+    gm_fraction: float = 0.5  # share of the sigma that is slow (Gauss-Markov)
+    gm_tau_s: float = 10.0
+    sigma_alt_factor: float = 2.0
+    heading: str = "HDT"  # HDT | KSXT | none
+    heading_sigma_deg: float = 0.15
+    heading_offset_deg: float = 0.0  # reported = vehicle heading + offset (baseline mounting)
+    lever_arm_m: tuple[float, float] = (0.0, 0.0)  # antenna in the vehicle frame (x fwd, y left)
+    geoid_sep_m: float = -8.0
+    utc_start_s: float = 12 * 3600.0  # UTC time of day at simulation time 0
+    date_ddmmyy: str = "131226"
+    talker: str = "GN"
+    num_sats: int = 18
+    schedule: tuple[Degradation, ...] = ()
+    seed: int = 1
+
+
+class GnssEmitter:
+    """``step(t_from, t_to, state)`` emits every epoch due in (t_from, t_to]."""
+
+    def __init__(self, params: GnssSimParams | None = None, device: PtyDevice | None = None):
+        self.p = params or GnssSimParams()
+        self.device = device
+        self.rng = np.random.default_rng(self.p.seed)
+        self._gm = np.zeros(3)
+        self._gm_t = 0.0
+        self.epochs = 0
+        self.truth: list[tuple[float, float, float]] = []  # (t, antenna e, n) per emitted fix
+
+    @property
+    def device_path(self) -> str:
+        return self.device.device_path if self.device is not None else ""
+
+    def mode_at(self, t_s: float) -> tuple[str, tuple[float, float]]:
+        mode, off = self.p.mode, (0.0, 0.0)
+        for d in self.p.schedule:
+            if d.t_start_s <= t_s < d.t_end_s:
+                mode = d.mode
+                off = (off[0] + d.offset_enu_m[0], off[1] + d.offset_enu_m[1])
+        return mode, off
+
+    def step(self, t_from_s: float, t_to_s: float, state: TrueState) -> bytes:
+        """All sentences due in the interval (also written to the device when there is one)."""
+        out = bytearray()
+        k0 = math.floor(t_from_s * self.p.rate_hz + 1e-9) + 1
+        k1 = math.floor(t_to_s * self.p.rate_hz + 1e-9)
+        for k in range(k0, k1 + 1):
+            t = k / self.p.rate_hz
+            out += self.epoch(t, state.extrapolate(t - t_to_s))
+        if self.device is not None and out:
+            self.device.write(bytes(out))
+        return bytes(out)
+
+    def _gauss_markov(self, t_s: float, sigma: float) -> np.ndarray:
+        dt = max(0.0, t_s - self._gm_t)
+        self._gm_t = t_s
+        a = math.exp(-dt / self.p.gm_tau_s)
+        s = sigma * self.p.gm_fraction
+        self._gm = a * self._gm + math.sqrt(max(0.0, 1 - a * a)) * s * self.rng.standard_normal(3)
+        return self._gm
+
+    def epoch(self, t_s: float, st: TrueState) -> bytes:
+        p = self.p
+        mode, off = self.mode_at(t_s)
+        if mode == "silent":
+            return b""
+        self.epochs += 1
+        tod = p.utc_start_s + t_s
+        q = QUALITY_BY_MODE[mode]
+        c, s = math.cos(st.yaw_rad), math.sin(st.yaw_rad)
+        lx, ly = p.lever_arm_m
+        e_true = st.x_m + c * lx - s * ly
+        n_true = st.y_m + s * lx + c * ly
+        sigma = p.sigma_by_mode_m.get(mode, 0.0)
+        out = bytearray()
+        if q == 0:
+            out += render_gst(tod, None, None, None, talker=p.talker)
+            out += render_gga(tod, 0.0, 0.0, 0, num_sats=0, hdop=99.9, talker=p.talker)
+            out += render_rmc(tod, p.date_ddmmyy, 0, 0, 0, None, valid=False, talker=p.talker)
+        else:
+            gm = self._gauss_markov(t_s, sigma)
+            white = self.rng.standard_normal(3) * sigma * math.sqrt(1 - p.gm_fraction**2)
+            err = gm + white
+            e = e_true + off[0] + err[0]
+            n = n_true + off[1] + err[1]
+            u = err[2] * p.sigma_alt_factor
+            lat, lon, h = pymap3d.enu2geodetic(e, n, u, *p.datum)
+            self.truth.append((t_s, e_true, n_true))
+            alt_msl = float(h) - p.geoid_sep_m
+            out += render_gst(
+                tod, sigma, sigma, sigma * p.sigma_alt_factor, rms=sigma, talker=p.talker
+            )
+            out += render_gga(
+                tod,
+                float(lat),
+                float(lon),
+                q,
+                num_sats=p.num_sats,
+                hdop=0.7,
+                alt_msl_m=alt_msl,
+                geoid_sep_m=p.geoid_sep_m,
+                age_s=1.0 if q in (4, 5, 2) else None,
+                station_id="0001" if q in (4, 5, 2) else "",
+                talker=p.talker,
+            )
+            course = (90.0 - math.degrees(st.yaw_rad)) % 360.0 if st.speed_mps > 0.05 else None
+            vel_noise = 0.02 * self.rng.standard_normal()
+            out += render_rmc(
+                tod,
+                p.date_ddmmyy,
+                float(lat),
+                float(lon),
+                max(0.0, st.speed_mps + vel_noise),
+                course,
+                mode={4: "R", 5: "F", 2: "D"}.get(q, "A"),
+                talker=p.talker,
+            )
+        heading = None
+        hq = 0
+        if q in (4, 5) and p.heading != "none":
+            true_heading = 90.0 - math.degrees(st.yaw_rad) + p.heading_offset_deg
+            heading = true_heading + p.heading_sigma_deg * float(self.rng.standard_normal())
+            hq = 3 if q == 4 else 2
+        if p.heading == "HDT":
+            out += render_hdt(heading if hq == 3 else None, talker=p.talker)
+        elif p.heading == "KSXT":
+            lat0, lon0, h0 = p.datum
+            la, lo, hh = pymap3d.enu2geodetic(e_true, n_true, 0.0, lat0, lon0, h0)
+            day_s = tod % 86400.0
+            stamp = (
+                f"20{p.date_ddmmyy[4:6]}{p.date_ddmmyy[2:4]}{p.date_ddmmyy[0:2]}"
+                f"{int(day_s // 3600):02d}{int(day_s % 3600 // 60):02d}{day_s % 60:05.2f}"
+            )
+            out += render_ksxt(
+                stamp,
+                float(la),
+                float(lo),
+                float(hh),
+                heading,
+                speed_mps=st.speed_mps,
+                track_deg=(90.0 - math.degrees(st.yaw_rad)),
+                pos_quality=KSXT_POS_QUALITY[q],
+                heading_quality=hq,
+            )
+        return bytes(out)
