@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 import socket
 import threading
+import time
 from pathlib import Path
 
 import pytest
@@ -169,22 +170,25 @@ def test_socket_url_on_loopback() -> None:
     srv.listen(1)
     port = srv.getsockname()[1]
     payload = render_gga(0.0, 36.2, 117.1, 4) * 3
+    done = threading.Event()
 
     def serve() -> None:
         conn, _ = srv.accept()
         conn.sendall(payload)
+        done.wait(5.0)
         conn.close()
 
     th = threading.Thread(target=serve, daemon=True)
     th.start()
     r = SerialReader("gnss", f"socket://127.0.0.1:{port}", NmeaStream())
     r.start(0.0)
-    got = []
-    for i in range(200):
-        got += r.poll(0.01 * i)
-        if len(got) == 3:
-            break
-        th.join(0.005)
+    got: list = []
+    deadline = time.monotonic() + 5.0
+    while len(got) < 3 and time.monotonic() < deadline:
+        got += r.poll(time.monotonic())
+        time.sleep(0.002)
+    done.set()
     r.close()
+    th.join(1.0)
     srv.close()
-    assert len(got) == 3
+    assert len(got) == 3, r.health().detail
