@@ -102,12 +102,13 @@ class GnssEmitter:
         return bytes(out)
 
     def _gauss_markov(self, t_s: float, sigma: float) -> np.ndarray:
+        """Slow error: a unit Gauss-Markov process scaled by the current mode's sigma, so a
+        change of mode (float -> fixed) changes the error at once, as a receiver does."""
         dt = max(0.0, t_s - self._gm_t)
         self._gm_t = t_s
         a = math.exp(-dt / self.p.gm_tau_s)
-        s = sigma * self.p.gm_fraction
-        self._gm = a * self._gm + math.sqrt(max(0.0, 1 - a * a)) * s * self.rng.standard_normal(3)
-        return self._gm
+        self._gm = a * self._gm + math.sqrt(max(0.0, 1 - a * a)) * self.rng.standard_normal(3)
+        return self._gm * sigma * self.p.gm_fraction
 
     def epoch(self, t_s: float, st: TrueState) -> bytes:
         p = self.p

@@ -1,0 +1,391 @@
+"""Pose EKF on filterpy: wheel odometry + gyro + RTK GNSS + dual-antenna heading + IMU yaw.
+
+Pure: messages in, :class:`Pose2D` out; no I/O, no clock (time is the messages' ``stamp_s``).
+
+State (ENU, SI): ``[x, y, yaw, v, w, b_g, k]`` - position of the vehicle reference point,
+yaw (ccw from east), speed along the body x axis, yaw rate, gyro z bias, odometry scale.
+
+Process model (constant speed and yaw rate over a sub-step ``dt``, mid-point yaw)::
+
+    x += v cos(yaw + w dt/2) dt,  y += v sin(yaw + w dt/2) dt,  yaw += w dt
+    v, w, b_g, k: random walks (accel_noise, yaw_accel_noise, gyro_bias_walk, odo_scale_walk)
+
+Wheel odometry and the gyro enter at their own rates as direct observations of the motion
+states (``k v = v_odo``, ``w = w_odo``, ``w + b_g = gyro_z``), and the prediction integrates
+them; between any two inputs the filter predicts only, and the covariance grows with the
+process noise (honestly: nothing is frozen when an input stops). Absolute updates:
+
+* GNSS position of the antenna: ``p + R(yaw) lever`` with noise from GST (floored), else by
+  fix quality (``fusion.sigma_by_quality_m``; unlisted qualities, e.g. 6 dead reckoning, are
+  not used). Fixes without a position never reach here (the NMEA codec drops quality 0).
+* Dual-antenna heading: ``yaw = pi/2 - radians(heading - heading_offset)``.
+* IMU yaw (absolute, magnetometer-aided): ``yaw + imu_yaw_offset``, rate-limited.
+
+Every update passes a Mahalanobis gate (chi-square, 1 or 2 dof) first: an RTK jump or a
+multipath outlier is rejected and counted in ``counters`` (``<source>_rejected``).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from filterpy.kalman import ExtendedKalmanFilter
+
+from mower_ctl.config.pose import FusionConfig, GnssConfig, ImuConfig
+from mower_ctl.geo import LocalFrame, heading_deg_to_yaw_rad, wrap_pi
+from mower_ctl.messages import (
+    GnssFix,
+    GnssHeading,
+    GnssVelocity,
+    Health,
+    ImuSample,
+    Odometry,
+    Pose2D,
+)
+
+IX, IY, IYAW, IV, IW, IB, IK = range(7)
+N = 7
+
+
+def _residual_angle(z: np.ndarray, hx: np.ndarray) -> np.ndarray:
+    r = z - hx
+    r[0, 0] = wrap_pi(float(r[0, 0]))
+    return r
+
+
+class PoseEkf:
+    """``handle(msg)`` for every sensor message; ``pose(now_s)`` for the current estimate."""
+
+    def __init__(
+        self,
+        datum: tuple[float, float, float],
+        fusion: FusionConfig | None = None,
+        gnss: GnssConfig | None = None,
+        imu: ImuConfig | None = None,
+    ) -> None:
+        self.cfg = fusion or FusionConfig()
+        self.gnss_cfg = gnss or GnssConfig()
+        self.imu_cfg = imu or ImuConfig()
+        self.frame = LocalFrame(*datum)
+        self.lever = (self.gnss_cfg.lever_arm_x_m, self.gnss_cfg.lever_arm_y_m)
+        self.ekf = ExtendedKalmanFilter(dim_x=N, dim_z=1)
+        self.ekf.x = np.zeros((N, 1))
+        self.ekf.x[IK, 0] = 1.0
+        c = self.cfg
+        self.ekf.P = np.diag(
+            [
+                1e6,
+                1e6,
+                math.pi**2,
+                1.0,
+                0.5**2,
+                c.init_gyro_bias_sigma_radps**2,
+                c.init_odo_scale_sigma**2,
+            ]
+        )
+        self.t_s: float | None = None
+        self.have_position = False
+        self.have_yaw = False
+        self.last_gnss_s = -math.inf
+        self._last_imu_yaw_s = -math.inf
+        self.counters: dict[str, int] = {}
+        self._I = np.eye(N)
+
+    # ------------------------------------------------------------ bookkeeping
+
+    def _count(self, key: str) -> None:
+        self.counters[key] = self.counters.get(key, 0) + 1
+
+    @property
+    def x(self) -> np.ndarray:
+        return self.ekf.x[:, 0]
+
+    @property
+    def P(self) -> np.ndarray:
+        return self.ekf.P
+
+    # ------------------------------------------------------------ predict
+
+    def predict_to(self, t_s: float) -> None:
+        """Predict to ``t_s`` in sub-steps (no-op for a time in the past)."""
+        if self.t_s is None:
+            self.t_s = t_s
+            return
+        dt_total = t_s - self.t_s
+        if dt_total <= 0.0:
+            return
+        steps = max(1, math.ceil(dt_total / self.cfg.max_predict_step_s))
+        dt = dt_total / steps
+        for _ in range(steps):
+            self._predict(dt)
+        self.t_s = t_s
+
+    def _predict(self, dt: float) -> None:
+        c = self.cfg
+        x = self.ekf.x
+        yaw, v, w = float(x[IYAW, 0]), float(x[IV, 0]), float(x[IW, 0])
+        ym = yaw + 0.5 * w * dt
+        cy, sy = math.cos(ym), math.sin(ym)
+        F = np.eye(N)
+        F[IX, IYAW] = -v * sy * dt
+        F[IX, IV] = cy * dt
+        F[IX, IW] = -v * sy * 0.5 * dt * dt
+        F[IY, IYAW] = v * cy * dt
+        F[IY, IV] = sy * dt
+        F[IY, IW] = v * cy * 0.5 * dt * dt
+        F[IYAW, IW] = dt
+        x[IX, 0] += v * cy * dt
+        x[IY, 0] += v * sy * dt
+        x[IYAW, 0] = wrap_pi(yaw + w * dt)
+        Q = np.zeros((N, N))
+        # Continuous white acceleration on v and w, integrated into position and yaw.
+        qa, qw = c.accel_noise_mps2**2, c.yaw_accel_noise_radps2**2
+        Q[IV, IV] = qa * dt
+        Q[IW, IW] = qw * dt
+        Q[IYAW, IYAW] = qw * dt**3 / 3.0
+        Q[IYAW, IW] = Q[IW, IYAW] = qw * dt**2 / 2.0
+        q3, q2 = qa * dt**3 / 3.0, qa * dt**2 / 2.0
+        qpos = c.pose_noise_m**2 * dt
+        Q[IX, IX] = qpos + q3 * cy * cy
+        Q[IY, IY] = qpos + q3 * sy * sy
+        Q[IX, IY] = Q[IY, IX] = q3 * cy * sy
+        Q[IX, IV] = Q[IV, IX] = q2 * cy
+        Q[IY, IV] = Q[IV, IY] = q2 * sy
+        Q[IB, IB] = c.gyro_bias_walk_radps**2 * dt
+        Q[IK, IK] = c.odo_scale_walk**2 * dt
+        self.ekf.P = F @ self.ekf.P @ F.T + Q
+
+    # ------------------------------------------------------------ gated update
+
+    def _update(
+        self,
+        source: str,
+        z: np.ndarray,
+        H: np.ndarray,
+        hx: np.ndarray,
+        R: np.ndarray,
+        gate: float,
+        angle: bool = False,
+    ) -> bool:
+        y = z - hx
+        if angle:
+            y[0, 0] = wrap_pi(float(y[0, 0]))
+        S = H @ self.ekf.P @ H.T + R
+        try:
+            d2 = (y.T @ np.linalg.solve(S, y)).item()
+        except np.linalg.LinAlgError:
+            self._count(f"{source}_singular")
+            return False
+        if not math.isfinite(d2) or d2 > gate:
+            self._count(f"{source}_rejected")
+            return False
+        self.ekf.update(
+            z,
+            HJacobian=lambda _x: H,
+            Hx=lambda _x: hx,
+            R=R,
+            residual=_residual_angle if angle else np.subtract,
+        )
+        self.ekf.x[IYAW, 0] = wrap_pi(float(self.ekf.x[IYAW, 0]))
+        self._count(f"{source}_accepted")
+        return True
+
+    # ------------------------------------------------------------ inputs
+
+    def handle(self, msg: object) -> None:
+        """Route one message (unknown types are ignored)."""
+        if isinstance(msg, Odometry):
+            self.on_odometry(msg)
+        elif isinstance(msg, ImuSample):
+            self.on_imu(msg)
+        elif isinstance(msg, GnssFix):
+            self.on_fix(msg)
+        elif isinstance(msg, GnssHeading):
+            self.on_heading(msg)
+        elif isinstance(msg, GnssVelocity):
+            pass  # RMC/VTG speed and course are useless at mowing speed
+
+    def on_odometry(self, m: Odometry) -> None:
+        self.predict_to(m.stamp_s)
+        speed = m.distance_m / m.dt_s if m.dt_s > 0 else m.speed_mps
+        rate = m.dyaw_rad / m.dt_s if m.dt_s > 0 else m.yaw_rate_radps
+        if not (math.isfinite(speed) and math.isfinite(rate)):
+            self._count("odometry_invalid")
+            return
+        c = self.cfg
+        x = self.x
+        k, v = float(x[IK]), float(x[IV])
+        H = np.zeros((1, N))
+        H[0, IV], H[0, IK] = k, v
+        self._update(
+            "odometry_speed",
+            np.array([[speed]]),
+            H,
+            np.array([[k * v]]),
+            np.array([[c.odo_speed_sigma_mps**2]]),
+            c.gate_chi2_1dof,
+        )
+        H = np.zeros((1, N))
+        H[0, IW] = 1.0
+        self._update(
+            "odometry_yaw_rate",
+            np.array([[rate]]),
+            H,
+            np.array([[float(self.x[IW])]]),
+            np.array([[c.odo_yaw_rate_sigma_radps**2]]),
+            c.gate_chi2_1dof,
+        )
+
+    def on_imu(self, m: ImuSample) -> None:
+        self.predict_to(m.stamp_s)
+        ic = self.imu_cfg
+        gz = m.gyro_radps[2]
+        if ic.use_gyro and math.isfinite(gz):
+            H = np.zeros((1, N))
+            H[0, IW] = H[0, IB] = 1.0
+            x = self.x
+            self._update(
+                "gyro",
+                np.array([[gz]]),
+                H,
+                np.array([[float(x[IW] + x[IB])]]),
+                np.array([[ic.gyro_sigma_radps**2]]),
+                self.cfg.gate_chi2_1dof,
+            )
+        yaw = m.rpy_rad[2]
+        if (
+            ic.use_yaw
+            and math.isfinite(yaw)
+            and m.stamp_s - self._last_imu_yaw_s >= ic.yaw_update_period_s
+        ):
+            self._last_imu_yaw_s = m.stamp_s
+            self._yaw_update(
+                "imu_yaw",
+                wrap_pi(yaw - math.radians(ic.yaw_offset_deg)),
+                math.radians(ic.yaw_sigma_deg),
+            )
+
+    def on_heading(self, m: GnssHeading) -> None:
+        if not self.gnss_cfg.use_heading:
+            return
+        if not m.valid or not math.isfinite(m.heading_deg):
+            self._count("heading_invalid")
+            return
+        self.predict_to(m.stamp_s)
+        yaw = heading_deg_to_yaw_rad(m.heading_deg - self.gnss_cfg.heading_offset_deg)
+        self._yaw_update("heading", yaw, math.radians(self.gnss_cfg.heading_sigma_deg))
+
+    def _yaw_update(self, source: str, yaw: float, sigma: float) -> None:
+        if not self.have_yaw:
+            self.ekf.x[IYAW, 0] = yaw
+            P = self.ekf.P
+            P[IYAW, :] = 0.0
+            P[:, IYAW] = 0.0
+            P[IYAW, IYAW] = sigma**2
+            self.have_yaw = True
+            self._count(f"{source}_init")
+            return
+        H = np.zeros((1, N))
+        H[0, IYAW] = 1.0
+        self._update(
+            source,
+            np.array([[yaw]]),
+            H,
+            np.array([[float(self.x[IYAW])]]),
+            np.array([[sigma**2]]),
+            self.cfg.gate_chi2_1dof,
+            angle=True,
+        )
+
+    def fix_sigmas(self, m: GnssFix) -> tuple[float, float] | None:
+        """(sigma east, sigma north) for a fix, or None when its quality is not used."""
+        floor = self.cfg.gst_sigma_floor_m
+        if math.isfinite(m.sigma_lat_m) and math.isfinite(m.sigma_lon_m):
+            return max(m.sigma_lon_m, floor), max(m.sigma_lat_m, floor)
+        s = self.cfg.sigma_by_quality_m.get(int(m.quality))
+        if s is None:
+            return None
+        return s, s
+
+    def on_fix(self, m: GnssFix) -> None:
+        sig = self.fix_sigmas(m)
+        if sig is None or m.quality <= 0:
+            self._count("gnss_unusable")
+            return
+        if not (math.isfinite(m.lat_deg) and math.isfinite(m.lon_deg)):
+            self._count("gnss_unusable")
+            return
+        self.predict_to(m.stamp_s)
+        alt = m.alt_m if math.isfinite(m.alt_m) else self.frame.h0_m
+        e, n, _u = self.frame.to_enu(m.lat_deg, m.lon_deg, alt)
+        x = self.x
+        yaw = float(x[IYAW])
+        cy, sy = math.cos(yaw), math.sin(yaw)
+        lx, ly = self.lever
+        ax = lx * cy - ly * sy  # lever arm rotated into ENU
+        ay = lx * sy + ly * cy
+        R = np.diag([sig[0] ** 2, sig[1] ** 2])
+        if not self.have_position:
+            P = self.ekf.P
+            self.ekf.x[IX, 0] = e - ax
+            self.ekf.x[IY, 0] = n - ay
+            P[IX, :] = P[IY, :] = 0.0
+            P[:, IX] = P[:, IY] = 0.0
+            lever_var = 0.0 if self.have_yaw else lx * lx + ly * ly
+            P[IX, IX] = sig[0] ** 2 + lever_var
+            P[IY, IY] = sig[1] ** 2 + lever_var
+            self.have_position = True
+            self.last_gnss_s = m.stamp_s
+            self._count("gnss_init")
+            return
+        H = np.zeros((2, N))
+        H[0, IX] = H[1, IY] = 1.0
+        H[0, IYAW] = -ay
+        H[1, IYAW] = ax
+        hx = np.array([[float(x[IX]) + ax], [float(x[IY]) + ay]])
+        if self._update("gnss", np.array([[e], [n]]), H, hx, R, self.cfg.gate_chi2_2dof):
+            self.last_gnss_s = m.stamp_s
+
+    # ------------------------------------------------------------ output
+
+    def pose(self, now_s: float | None = None) -> Pose2D:
+        """The estimate at ``now_s`` (predicting to it), with its uncertainty."""
+        if now_s is not None:
+            self.predict_to(now_s)
+        t = self.t_s if self.t_s is not None else (now_s or 0.0)
+        x = self.x
+        P = self.ekf.P
+        if self.have_position:
+            sigma_xy = math.sqrt(max(0.0, float(np.linalg.eigvalsh(P[:2, :2])[-1])))
+        else:
+            sigma_xy = math.inf
+        sigma_yaw = math.sqrt(max(0.0, float(P[IYAW, IYAW]))) if self.have_yaw else math.inf
+        return Pose2D(
+            stamp_s=t,
+            x_m=float(x[IX]),
+            y_m=float(x[IY]),
+            yaw_rad=float(x[IYAW]),
+            speed_mps=float(x[IV]),
+            yaw_rate_radps=float(x[IW]),
+            sigma_xy_m=sigma_xy,
+            sigma_yaw_rad=sigma_yaw,
+            gnss_age_s=t - self.last_gnss_s,
+        )
+
+    @property
+    def gyro_bias_radps(self) -> float:
+        return float(self.x[IB])
+
+    @property
+    def odo_scale(self) -> float:
+        return float(self.x[IK])
+
+    def health(self) -> Health:
+        ok = self.have_position and self.have_yaw
+        return Health(
+            name="fusion",
+            ok=ok,
+            counters=dict(self.counters),
+            detail="ok" if ok else "waiting for a first GNSS fix and heading",
+        )

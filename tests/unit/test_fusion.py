@@ -1,0 +1,190 @@
+"""Pose EKF driven by the simulated receivers along a 20 m row at mowing speed.
+
+The true trajectory is integrated here; the GNSS and IMU emitters turn it into bytes, the
+real codecs decode them, and wheel odometry is synthesized with noise and a scale error.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+import pytest
+
+from drivers.nmea import NmeaStream
+from drivers.witmotion import WitMotionStream
+from mower_ctl.config.pose import FusionConfig, GnssConfig, ImuConfig
+from mower_ctl.fusion import PoseEkf
+from mower_ctl.geo import RowFrame, wrap_pi
+from mower_ctl.messages import GnssFix, GnssHeading, ImuSample, Odometry
+from sim_hw.gnss_emitter import Degradation, GnssEmitter, GnssSimParams
+from sim_hw.imu_emitter import ImuEmitter, ImuSimParams
+from sim_hw.state import TrueState
+
+DATUM = (36.2, 117.1, 150.0)
+LEVER = (0.30, 0.10)  # antenna forward and left of the reference point
+ROW = RowFrame((5.0, -3.0), 30.0)  # a 20 m row, bearing 30 deg
+DT = 0.01
+ODO_PERIOD = 0.02
+
+
+@dataclass
+class Run:
+    t: list[float] = field(default_factory=list)
+    err_xy: list[float] = field(default_factory=list)
+    err_yaw: list[float] = field(default_factory=list)
+    sigma_xy: list[float] = field(default_factory=list)
+    gnss_age: list[float] = field(default_factory=list)
+    ekf: PoseEkf | None = None
+
+    def arr(self, name: str, t0: float = -1.0, t1: float = 1e9) -> np.ndarray:
+        t = np.array(self.t)
+        sel = (t >= t0) & (t <= t1)
+        return np.array(getattr(self, name))[sel]
+
+
+def simulate(
+    schedule: tuple[Degradation, ...] = (),
+    duration_s: float = 40.0,
+    odo_scale: float = 1.02,
+    heading: str = "HDT",
+    seed: int = 7,
+    fusion: FusionConfig | None = None,
+) -> Run:
+    rng = np.random.default_rng(seed)
+    gnss = GnssEmitter(
+        GnssSimParams(datum=DATUM, lever_arm_m=LEVER, schedule=schedule, heading=heading, seed=seed)
+    )
+    imu = ImuEmitter(ImuSimParams(seed=seed + 1))
+    nmea, wit = NmeaStream(), WitMotionStream()
+    ekf = PoseEkf(
+        DATUM,
+        fusion or FusionConfig(),
+        GnssConfig(lever_arm_x_m=LEVER[0], lever_arm_y_m=LEVER[1], heading_sigma_deg=0.2),
+        ImuConfig(),
+    )
+    x, y = ROW.to_enu(0.0, 0.0)
+    yaw = ROW.yaw_rad
+    v = 0.5
+    run = Run(ekf=ekf)
+    next_odo = ODO_PERIOD
+    t = 0.0
+    steps = round(duration_s / DT)
+    for i in range(steps):
+        t0, t = i * DT, (i + 1) * DT
+        # True motion: mowing speed with gentle steering corrections along the row.
+        w = 0.04 * math.sin(0.4 * t) + 0.02 * math.sin(1.3 * t)
+        yaw_mid = yaw + 0.5 * w * DT
+        x += v * math.cos(yaw_mid) * DT
+        y += v * math.sin(yaw_mid) * DT
+        yaw = wrap_pi(yaw + w * DT)
+        st = TrueState(x, y, yaw, v, w)
+        msgs: list = []
+        msgs += nmea.feed(gnss.step(t0, t, st), t)
+        msgs += wit.feed(imu.step(t0, t, st), t)
+        if t >= next_odo - 1e-9:
+            next_odo += ODO_PERIOD
+            d = (v * odo_scale + 0.01 * rng.standard_normal()) * ODO_PERIOD
+            dyaw = (w + 0.05 * rng.standard_normal()) * ODO_PERIOD
+            msgs.append(Odometry(t, ODO_PERIOD, d, dyaw, d / ODO_PERIOD, dyaw / ODO_PERIOD))
+        for m in msgs:
+            ekf.handle(m)
+        if i % 2 == 1:
+            p = ekf.pose(t)
+            run.t.append(t)
+            run.err_xy.append(math.hypot(p.x_m - x, p.y_m - y))
+            run.err_yaw.append(abs(wrap_pi(p.yaw_rad - yaw)))
+            run.sigma_xy.append(p.sigma_xy_m)
+            run.gnss_age.append(p.gnss_age_s)
+    return run
+
+
+def test_rtk_fixed_row_accuracy() -> None:
+    run = simulate()
+    err = run.arr("err_xy", 2.0)
+    rms = float(np.sqrt(np.mean(err**2)))
+    yaw_err = run.arr("err_yaw", 2.0)
+    assert rms <= 0.03
+    assert float(yaw_err.max()) <= math.radians(1.0)
+    # Honest: the reported sigma is of the size of the error.
+    sig = run.arr("sigma_xy", 2.0)
+    assert float(np.mean(err <= 3.0 * sig)) >= 0.95
+    assert float(sig.max()) < 0.05
+    assert float(run.arr("gnss_age", 2.0).max()) <= 0.11
+    ekf = run.ekf
+    assert ekf is not None
+    assert ekf.counters.get("gnss_rejected", 0) <= 2
+    # The gyro bias (0.004 rad/s in the simulator) and the odometry scale (1.02) are learnt.
+    assert ekf.gyro_bias_radps == pytest.approx(0.004, abs=0.0015)
+    assert ekf.odo_scale == pytest.approx(1.02, abs=0.01)
+
+
+def test_gnss_silent_10s_drift_and_growing_sigma() -> None:
+    run = simulate((Degradation(20.0, 30.0, "silent"),))
+    t = np.array(run.t)
+    i0 = int(np.searchsorted(t, 20.0))
+    i1 = int(np.searchsorted(t, 30.0)) - 1
+    drift = run.err_xy[i1]
+    assert drift <= 0.3
+    assert run.gnss_age[i1] == pytest.approx(10.0, abs=0.15)
+    # Covariance grows through the outage, and still covers the error.
+    s = np.array(run.sigma_xy[i0 : i1 + 1])
+    assert s[-1] > 3.0 * s[0]
+    per_second = s[::50]
+    assert np.all(np.diff(per_second) > 0.0)
+    assert drift <= 3.0 * s[-1]
+    # And comes back after the outage.
+    assert max(run.arr("err_xy", 32.0)) <= 0.06
+    assert run.arr("gnss_age", 32.0).max() <= 0.11
+
+
+def test_2m_jump_is_rejected_and_counted() -> None:
+    run = simulate((Degradation(20.0, 21.0, offset_enu_m=(2.0, 0.0)),), duration_s=30.0)
+    ekf = run.ekf
+    assert ekf is not None
+    assert ekf.counters["gnss_rejected"] >= 10  # the 10 jumped epochs
+    assert ekf.counters["gnss_rejected"] <= 12
+    assert max(run.arr("err_xy", 19.0, 23.0)) <= 0.05
+
+
+def test_degraded_float_and_no_fix() -> None:
+    run = simulate(
+        (Degradation(10.0, 15.0, "rtk_float"), Degradation(15.0, 18.0, "no_fix")),
+        duration_s=25.0,
+        heading="KSXT",
+    )
+    # Float: decimetres allowed; no fix: predict only (age grows to 3 s), nothing used.
+    assert max(run.arr("err_xy", 10.0, 18.0)) <= 0.3
+    t = np.array(run.t)
+    assert run.gnss_age[int(np.searchsorted(t, 18.0)) - 1] == pytest.approx(3.0, abs=0.15)
+    assert max(run.arr("err_xy", 21.0)) <= 0.05
+
+
+def test_predict_only_covariance_grows_without_any_input() -> None:
+    ekf = PoseEkf(DATUM)
+    assert math.isinf(ekf.pose(0.0).sigma_xy_m)
+    ekf.handle(GnssHeading(0.0, 90.0))
+    ekf.handle(GnssFix(0.0, DATUM[0], DATUM[1], DATUM[2], 4, sigma_lat_m=0.01, sigma_lon_m=0.01))
+    p0 = ekf.pose(0.0)
+    assert p0.x_m == pytest.approx(0.0, abs=1e-6) and p0.yaw_rad == pytest.approx(0.0, abs=1e-9)
+    sig = [ekf.pose(t).sigma_xy_m for t in (0.0, 1.0, 2.0, 5.0, 10.0)]
+    assert all(b > a for a, b in zip(sig, sig[1:], strict=False))
+    assert ekf.pose(10.0).gnss_age_s == pytest.approx(10.0)
+    # A fix of an unused quality (dead reckoning, no GST) is not a position update.
+    ekf.handle(GnssFix(10.0, DATUM[0], DATUM[1], DATUM[2], 6))
+    assert ekf.counters["gnss_unusable"] == 1 and ekf.pose(10.0).gnss_age_s == pytest.approx(10.0)
+    # Invalid headings are counted, not used.
+    ekf.handle(GnssHeading(10.0, float("nan"), valid=False))
+    assert ekf.counters["heading_invalid"] == 1
+
+
+def test_imu_yaw_alone_initializes_and_tracks_heading() -> None:
+    ekf = PoseEkf(DATUM, imu=ImuConfig(yaw_offset_deg=10.0))
+    for i in range(50):
+        ekf.handle(
+            ImuSample(0.1 * i, gyro_radps=(0.0, 0.0, 0.0), rpy_rad=(0.0, 0.0, math.radians(40.0)))
+        )
+    p = ekf.pose(5.0)
+    assert p.yaw_rad == pytest.approx(math.radians(30.0), abs=1e-3)
+    assert p.sigma_yaw_rad < math.radians(3.0)
