@@ -171,9 +171,11 @@ def test_socket_url_on_loopback() -> None:
     port = srv.getsockname()[1]
     payload = render_gga(0.0, 36.2, 117.1, 4) * 3
     done = threading.Event()
+    opened = threading.Event()
 
     def serve() -> None:
         conn, _ = srv.accept()
+        opened.wait(5.0)  # pyserial flushes the input buffer when it opens: send after that
         conn.sendall(payload)
         done.wait(5.0)
         conn.close()
@@ -182,6 +184,7 @@ def test_socket_url_on_loopback() -> None:
     th.start()
     r = SerialReader("gnss", f"socket://127.0.0.1:{port}", NmeaStream())
     r.start(0.0)
+    opened.set()
     got: list = []
     deadline = time.monotonic() + 5.0
     while len(got) < 3 and time.monotonic() < deadline:
@@ -191,4 +194,4 @@ def test_socket_url_on_loopback() -> None:
     r.close()
     th.join(1.0)
     srv.close()
-    assert len(got) == 3, r.health().detail
+    assert len(got) == 3, (r.counters, r.codec.stats)
