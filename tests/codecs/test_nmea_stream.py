@@ -254,6 +254,23 @@ def test_random_bytes_never_raise(data: bytes) -> None:
     s.feed(data + GGA)
 
 
+_GARBAGE = receiver_bytes(LOGS / "gp-320fw-2019-04-07-coldboot.log") + receiver_bytes(
+    LOGS / "unicore-um621.log"
+)
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.tuples(st.integers(0, len(_GARBAGE) - 1), st.integers(0, 255)), max_size=50))
+def test_mutated_garbage_logs_never_raise(flips: list[tuple[int, int]]) -> None:
+    data = bytearray(_GARBAGE)
+    for i, b in flips:
+        data[i] = b
+    for req in (True, False):
+        s = NmeaStream(require_checksum=req)
+        out = s.feed(bytes(data))
+        assert all(f.quality >= 1 for f in out if isinstance(f, GnssFix))
+
+
 @settings(max_examples=200, deadline=None)
 @given(st.lists(st.sampled_from(list(b"$!*,.0123456789ABCDEFGNPSTWHKXQ\r\n\x00 -")), max_size=400))
 def test_nmea_like_garbage_never_raises(chars: list[int]) -> None:
