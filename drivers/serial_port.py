@@ -202,6 +202,8 @@ class SerialReader:
             ok = False
         elif age > self.stale_after_s:
             detail = f"stale: no message for {age:.2f} s" if age != float("inf") else "no data yet"
+            if now - self._last_data_s <= self.stale_after_s:
+                detail += " (bytes arrive but decode to nothing: no fix or wrong protocol)"
             ok = False
         else:
             detail = "ok"

@@ -32,7 +32,9 @@ import math
 import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter
 
+from mower_ctl.config import Config
 from mower_ctl.config.pose import FusionConfig, GnssConfig, ImuConfig
+from mower_ctl.config.scenario import Datum
 from mower_ctl.geo import LocalFrame, heading_deg_to_yaw_rad, wrap_pi
 from mower_ctl.messages import (
     GnssFix,
@@ -90,7 +92,11 @@ class PoseEkf:
         self.last_gnss_s = -math.inf
         self._last_imu_yaw_s = -math.inf
         self.counters: dict[str, int] = {}
-        self._I = np.eye(N)
+
+    @classmethod
+    def from_config(cls, cfg: Config, datum: Datum) -> PoseEkf:
+        """From the controller configuration and the scenario's ``world.datum``."""
+        return cls((datum.lat_deg, datum.lon_deg, datum.alt_m), cfg.fusion, cfg.gnss, cfg.imu)
 
     # ------------------------------------------------------------ bookkeeping
 
@@ -299,13 +305,16 @@ class PoseEkf:
         )
 
     def fix_sigmas(self, m: GnssFix) -> tuple[float, float] | None:
-        """(sigma east, sigma north) for a fix, or None when its quality is not used."""
-        floor = self.cfg.gst_sigma_floor_m
-        if math.isfinite(m.sigma_lat_m) and math.isfinite(m.sigma_lon_m):
-            return max(m.sigma_lon_m, floor), max(m.sigma_lat_m, floor)
+        """(sigma east, sigma north) for a fix, or None when its quality is not used.
+
+        Only qualities listed in ``sigma_by_quality_m`` are used; GST sigmas, when present,
+        replace the table's value (floored at ``gst_sigma_floor_m``)."""
         s = self.cfg.sigma_by_quality_m.get(int(m.quality))
         if s is None:
             return None
+        floor = self.cfg.gst_sigma_floor_m
+        if math.isfinite(m.sigma_lat_m) and math.isfinite(m.sigma_lon_m):
+            return max(m.sigma_lon_m, floor), max(m.sigma_lat_m, floor)
         return s, s
 
     def on_fix(self, m: GnssFix) -> None:

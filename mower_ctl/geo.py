@@ -14,6 +14,8 @@ from dataclasses import dataclass
 import numpy as np
 import pymap3d
 
+from mower_ctl.config.scenario import World
+
 
 def wrap_pi(a: float) -> float:
     """Angle in [-pi, pi)."""
@@ -35,6 +37,11 @@ class LocalFrame:
     lat0_deg: float
     lon0_deg: float
     h0_m: float = 0.0
+
+    @classmethod
+    def from_world(cls, world: World) -> LocalFrame:
+        d = world.datum
+        return cls(d.lat_deg, d.lon_deg, d.alt_m)
 
     def to_enu(self, lat_deg: float, lon_deg: float, h_m: float) -> tuple[float, float, float]:
         e, n, u = pymap3d.geodetic2enu(
@@ -65,6 +72,10 @@ class RowFrame:
 
     origin_enu_m: tuple[float, float] = (0.0, 0.0)
     bearing_deg: float = 0.0
+
+    @classmethod
+    def from_world(cls, world: World) -> RowFrame:
+        return cls(tuple(world.row_origin_enu_m), world.row_bearing_deg)
 
     @property
     def yaw_rad(self) -> float:

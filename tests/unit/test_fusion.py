@@ -51,18 +51,32 @@ def simulate(
     heading: str = "HDT",
     seed: int = 7,
     fusion: FusionConfig | None = None,
+    heading_offset_deg: float = 0.0,
+    imu_yaw_offset_deg: float = 0.0,
 ) -> Run:
     rng = np.random.default_rng(seed)
     gnss = GnssEmitter(
-        GnssSimParams(datum=DATUM, lever_arm_m=LEVER, schedule=schedule, heading=heading, seed=seed)
+        GnssSimParams(
+            datum=DATUM,
+            lever_arm_m=LEVER,
+            schedule=schedule,
+            heading=heading,
+            heading_offset_deg=heading_offset_deg,
+            seed=seed,
+        )
     )
-    imu = ImuEmitter(ImuSimParams(seed=seed + 1))
+    imu = ImuEmitter(ImuSimParams(yaw_offset_deg=imu_yaw_offset_deg, seed=seed + 1))
     nmea, wit = NmeaStream(), WitMotionStream()
     ekf = PoseEkf(
         DATUM,
         fusion or FusionConfig(),
-        GnssConfig(lever_arm_x_m=LEVER[0], lever_arm_y_m=LEVER[1], heading_sigma_deg=0.2),
-        ImuConfig(),
+        GnssConfig(
+            lever_arm_x_m=LEVER[0],
+            lever_arm_y_m=LEVER[1],
+            heading_sigma_deg=0.2,
+            heading_offset_deg=heading_offset_deg,
+        ),
+        ImuConfig(yaw_offset_deg=imu_yaw_offset_deg),
     )
     x, y = ROW.to_enu(0.0, 0.0)
     yaw = ROW.yaw_rad
@@ -118,6 +132,16 @@ def test_rtk_fixed_row_accuracy() -> None:
     # The gyro bias (0.004 rad/s in the simulator) and the odometry scale (1.02) are learnt.
     assert ekf.gyro_bias_radps == pytest.approx(0.004, abs=0.0015)
     assert ekf.odo_scale == pytest.approx(1.02, abs=0.01)
+
+
+def test_mounting_offsets_from_config() -> None:
+    # Antenna baseline across the vehicle (reported heading = vehicle heading + 90) and an
+    # IMU mounted rotated by -30 deg: with the offsets configured, nothing changes.
+    run = simulate(duration_s=15.0, heading_offset_deg=90.0, imu_yaw_offset_deg=-30.0)
+    err = run.arr("err_xy", 2.0)
+    assert float(np.sqrt(np.mean(err**2))) <= 0.03
+    assert float(run.arr("err_yaw", 2.0).max()) <= math.radians(1.0)
+    assert run.ekf is not None and run.ekf.counters.get("heading_rejected", 0) == 0
 
 
 def test_gnss_silent_10s_drift_and_growing_sigma() -> None:
