@@ -83,6 +83,7 @@ def simulate(
     v = 0.5
     run = Run(ekf=ekf)
     next_odo = ODO_PERIOD
+    slip = 0.0
     t = 0.0
     steps = round(duration_s / DT)
     for i in range(steps):
@@ -99,8 +100,12 @@ def simulate(
         msgs += wit.feed(imu.step(t0, t, st), t)
         if t >= next_odo - 1e-9:
             next_odo += ODO_PERIOD
-            d = (v * odo_scale + 0.01 * rng.standard_normal()) * ODO_PERIOD
-            dyaw = (w + 0.05 * rng.standard_normal()) * ODO_PERIOD
+            # Wheel slip: a slowly wandering 1 % (Gauss-Markov, 5 s) on top of the scale error,
+            # white encoder noise, and a skid-steer yaw rate that is worse still.
+            a = math.exp(-ODO_PERIOD / 5.0)
+            slip = a * slip + math.sqrt(1 - a * a) * 0.01 * rng.standard_normal()
+            d = (v * (odo_scale + slip) + 0.01 * rng.standard_normal()) * ODO_PERIOD
+            dyaw = (w * 1.05 + 0.05 * rng.standard_normal()) * ODO_PERIOD
             msgs.append(Odometry(t, ODO_PERIOD, d, dyaw, d / ODO_PERIOD, dyaw / ODO_PERIOD))
         for m in msgs:
             ekf.handle(m)
@@ -131,7 +136,7 @@ def test_rtk_fixed_row_accuracy() -> None:
     assert ekf.counters.get("gnss_rejected", 0) <= 2
     # The gyro bias (0.004 rad/s in the simulator) and the odometry scale (1.02) are learnt.
     assert ekf.gyro_bias_radps == pytest.approx(0.004, abs=0.0015)
-    assert ekf.odo_scale == pytest.approx(1.02, abs=0.01)
+    assert ekf.odo_scale == pytest.approx(1.02, abs=0.025)  # 2 % scale + 1 % wandering slip
 
 
 def test_mounting_offsets_from_config() -> None:
