@@ -2,6 +2,21 @@
 
 Vehicle frame: x forward, y left, origin at the vehicle reference point (the point fusion
 reports). Headings in degrees clockwise from north at the edges; the EKF works in radians.
+
+Example (vehicle)::
+
+    gnss:
+      port: /dev/gnss            # udev symlink; a missing device fails at start (must_exist)
+      lever_arm_x_m: 0.35        # antenna 35 cm ahead of the reference point
+      heading_offset_deg: 90.0   # dual-antenna baseline mounted across the vehicle
+    imu:
+      port: /dev/imu
+      use_yaw: false             # 6-axis IMU: its yaw is relative, do not fuse it
+    fusion:
+      sigma_by_quality_m: {4: 0.02, 5: 0.3}   # use RTK fixed and float only
+
+Simulation: ``gnss.port_file`` / ``imu.port_file`` name the JSON file sim_hw writes with the
+pty paths (``sim_hw.pty_device.write_device_paths``).
 """
 
 from __future__ import annotations
