@@ -516,6 +516,13 @@ def render_hdt(heading_deg: float | None, talker: str = "GN") -> bytes:
     )
 
 
+def render_ths(heading_deg: float | None, talker: str = "GN") -> bytes:
+    """THS; None or NaN renders mode V (invalid) with an empty heading."""
+    ok = heading_deg is not None and math.isfinite(heading_deg)
+    h = f"{heading_deg % 360.0:.2f}" if ok else ""
+    return frame(f"{talker}THS,{h},{'A' if ok else 'V'}")
+
+
 def render_ksxt(
     utc_yyyymmddhhmmss: str,
     lat_deg: float,

@@ -1,6 +1,6 @@
 """Simulated RTK GNSS receiver: NMEA at 10 Hz from the true state, written to a pty.
 
-Per epoch (in this order): GST, GGA, RMC, then HDT or ``$KSXT`` (dual-antenna heading). The
+Per epoch (in this order): GST, GGA, RMC, then HDT, THS or ``$KSXT`` (dual-antenna heading). The
 antenna position is the vehicle reference point plus the lever arm rotated by the true yaw;
 WGS84 comes from pymap3d directly (the simulator never imports the controller's geo code).
 
@@ -19,7 +19,14 @@ from dataclasses import dataclass, field
 import numpy as np
 import pymap3d
 
-from drivers.nmea import render_gga, render_gst, render_hdt, render_ksxt, render_rmc
+from drivers.nmea import (
+    render_gga,
+    render_gst,
+    render_hdt,
+    render_ksxt,
+    render_rmc,
+    render_ths,
+)
 from sim_hw.pty_device import PtyDevice
 from sim_hw.state import TrueState
 
@@ -52,7 +59,7 @@ class GnssSimParams:
     gm_fraction: float = 0.5  # share of the sigma that is slow (Gauss-Markov)
     gm_tau_s: float = 10.0
     sigma_alt_factor: float = 2.0
-    heading: str = "HDT"  # HDT | KSXT | none
+    heading: str = "HDT"  # HDT | THS | KSXT | none
     heading_sigma_deg: float = 0.15
     heading_offset_deg: float = 0.0  # reported = vehicle heading + offset (baseline mounting)
     lever_arm_m: tuple[float, float] = (0.0, 0.0)  # antenna in the vehicle frame (x fwd, y left)
@@ -174,6 +181,8 @@ class GnssEmitter:
             hq = 3 if q == 4 else 2
         if p.heading == "HDT":
             out += render_hdt(heading if hq == 3 else None, talker=p.talker)
+        elif p.heading == "THS":
+            out += render_ths(heading if hq == 3 else None, talker=p.talker)
         elif p.heading == "KSXT":
             lat0, lon0, h0 = p.datum
             la, lo, hh = pymap3d.enu2geodetic(e_true, n_true, 0.0, lat0, lon0, h0)

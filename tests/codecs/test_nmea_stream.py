@@ -19,6 +19,7 @@ from drivers.nmea import (
     render_hdt,
     render_ksxt,
     render_rmc,
+    render_ths,
 )
 from mower_ctl.messages import GnssFix, GnssHeading, GnssVelocity
 
@@ -321,8 +322,12 @@ def test_rmc_hdt_ksxt_round_trip_and_pynmea2_agrees() -> None:
     rmc = render_rmc(100.0, "131226", 36.2, 117.1, 0.5, 87.5)
     hdt = render_hdt(359.99)
     ksxt = render_ksxt("20261213000140.00", 36.2, 117.1, 150.0, 12.34, pitch_deg=1.5)
-    out = NmeaStream().feed(rmc + hdt + ksxt + render_hdt(None))
-    v, h, k, inv = out
+    out = NmeaStream().feed(
+        rmc + hdt + ksxt + render_hdt(None) + render_ths(270.5) + render_ths(None)
+    )
+    v, h, k, inv, ths, ths_inv = out
+    assert ths.source == "THS" and ths.valid and ths.heading_deg == pytest.approx(270.5)
+    assert not ths_inv.valid
     assert v.speed_mps == pytest.approx(0.5, abs=1e-3) and v.course_deg == pytest.approx(87.5)
     assert h.heading_deg == pytest.approx(359.99) and h.valid
     assert k.heading_deg == pytest.approx(12.34) and k.pitch_deg == pytest.approx(1.5) and k.valid
@@ -343,9 +348,10 @@ def test_rendered_checksums_verified_by_pynmea2() -> None:
     ):
         assert line.endswith(b"\r\n")
         _pyparse(line)  # raises ChecksumError when wrong
-    k = render_ksxt("20250101000000.00", 1, 2, 3, 4).decode().strip()
-    body, ck = k[1:].split("*")
-    x = 0
-    for c in body.encode():
-        x ^= c
-    assert int(ck, 16) == x
+    # pynmea2 1.19 raises on THS and $KSXT: check their XOR by hand.
+    for line in (render_ksxt("20250101000000.00", 1, 2, 3, 4), render_ths(10.0)):
+        body, ck = line.decode().strip()[1:].split("*")
+        x = 0
+        for c in body.encode():
+            x ^= c
+        assert int(ck, 16) == x
