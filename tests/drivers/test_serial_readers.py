@@ -16,7 +16,7 @@ from drivers.nmea import NmeaStream, render_gga
 from drivers.serial_port import DeviceNotFoundError, SerialReader
 from mower_ctl.config import ConfigError, load_config
 from mower_ctl.messages import GnssFix, GnssHeading, GnssVelocity, ImuSample
-from sim_hw.gnss_emitter import GnssEmitter, GnssSimParams
+from sim_hw.gnss_emitter import Degradation, GnssEmitter, GnssSimParams
 from sim_hw.imu_emitter import ImuEmitter
 from sim_hw.pty_device import PtyDevice, write_device_paths
 from sim_hw.state import TrueState
@@ -195,3 +195,22 @@ def test_socket_url_on_loopback() -> None:
     th.join(1.0)
     srv.close()
     assert len(got) == 3, (r.counters, r.codec.stats)
+
+
+@pytest.mark.parametrize("heading", ["HDT", "THS", "KSXT"])
+def test_emitter_epochs_and_degradations(heading: str) -> None:
+    sched = (
+        Degradation(1.0, 2.0, "rtk_float"),
+        Degradation(2.0, 3.0, "single"),
+        Degradation(3.0, 4.0, "no_fix"),
+        Degradation(4.0, 5.0, "silent"),
+    )
+    em = GnssEmitter(GnssSimParams(heading=heading, schedule=sched))
+    s = NmeaStream()
+    msgs = s.feed(em.step(0.0, 6.0, _state(6.0)))
+    assert dict(s.stats.fixes) == {4: 20, 5: 10, 1: 10}  # epochs 0.1-0.9 and 5.0-6.0 fixed
+    assert s.stats.no_fix == 10 and not s.stats.rejects
+    assert em.epochs == 50  # 60 epochs minus 10 silent
+    heads = [m for m in msgs if isinstance(m, GnssHeading)]
+    assert sum(h.valid for h in heads) == 20  # valid only while RTK fixed
+    assert {h.source for h in heads} == {heading}
