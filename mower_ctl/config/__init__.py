@@ -14,6 +14,7 @@ from pathlib import Path
 from mower_ctl.config.control import ControlConfig, MissionConfig, SafetyConfig
 from mower_ctl.config.drives import DrivesConfig
 from mower_ctl.config.planner import PAPER_SETS, ApfParams
+from mower_ctl.config.pose import FusionConfig, GnssConfig, ImuConfig
 from mower_ctl.config.scenario import (
     CONFIG_DIR,
     SCENARIO_DIR,
@@ -47,6 +48,9 @@ class Config:
     control: ControlConfig = param(default_factory=ControlConfig, doc="path tracking")
     safety: SafetyConfig = param(default_factory=SafetyConfig, doc="the supervisor")
     mission: MissionConfig = param(default_factory=MissionConfig, doc="row passes")
+    gnss: GnssConfig = param(default_factory=GnssConfig, doc="RTK GNSS receiver")
+    imu: ImuConfig = param(default_factory=ImuConfig, doc="WitMotion IMU")
+    fusion: FusionConfig = param(default_factory=FusionConfig, doc="pose EKF")
 
 
 def load_config(path: str | Path) -> Config:
