@@ -11,6 +11,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
+from mower_ctl.config.lidar import LidarConfig, PerceptionConfig
 from mower_ctl.config.planner import PAPER_SETS, ApfParams
 from mower_ctl.config.scenario import (
     CONFIG_DIR,
@@ -41,6 +42,8 @@ class Config:
     planner: Mapping[str, ApfParams] = param(
         default_factory=lambda: dict(PAPER_SETS), doc="named APF parameter sets"
     )
+    lidar: LidarConfig = param(default_factory=LidarConfig)
+    perception: PerceptionConfig = param(default_factory=PerceptionConfig)
 
 
 def load_config(path: str | Path) -> Config:

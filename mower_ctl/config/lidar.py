@@ -1,0 +1,63 @@
+"""LiDAR driver and perception sections (``lidar:``, ``perception:``). Pure data.
+
+The driver reads the ``lidar`` section duck-typed (it may not import this package); the
+perception functions take :class:`PerceptionConfig` and the mounting pose from here.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from mower_ctl.config.schema import param
+
+
+@dataclass(frozen=True, slots=True)
+class MountPose:
+    """The LiDAR's pose in the vehicle frame (x forward, y left, z up from the ground contact)."""
+
+    x_m: float = param(0.4, ge=-5, le=5)
+    y_m: float = param(0.0, ge=-5, le=5)
+    z_m: float = param(0.9, ge=0, le=5)
+    roll_deg: float = param(0.0, ge=-30, le=30)
+    pitch_deg: float = param(0.0, ge=-30, le=30)
+    yaw_deg: float = param(0.0, ge=-180, le=180)
+
+
+@dataclass(frozen=True, slots=True)
+class LidarConfig:
+    model: str = param("VLP16", choices=("VLP16", "PuckHiRes"), doc="beam geometry to decode")
+    bind_address: str = param("0.0.0.0", doc="local address of the data socket")
+    bind_port: int = param(2368, ge=0, le=65535, doc="0 = any free port (tests)")
+    position_port: int | None = param(None, ge=0, le=65535, doc="position packets; None = off")
+    source_address: str = param("192.168.1.201", doc="the only sender accepted")
+    cut_azimuth_deg: float = param(0.0, ge=0, lt=360, doc="a scan starts at this azimuth")
+    return_mode: str = param(
+        "auto", choices=("auto", "strongest", "last", "dual"), doc="auto = trust the packet"
+    )
+    rcvbuf_bytes: int = param(4 * 1024 * 1024, ge=65536, doc="SO_RCVBUF request")
+    max_packets_per_scan: int = param(400, ge=16, le=4000, doc="emit a scan anyway beyond this")
+    stale_after_s: float = param(0.5, gt=0, doc="health is not ok without a scan this long")
+    min_range_m: float = param(0.3, ge=0, doc="closer returns are dropped (the robot itself)")
+    max_range_m: float = param(100.0, gt=0, le=131, doc="farther returns are dropped")
+    mount: MountPose = param(default_factory=MountPose)
+
+
+@dataclass(frozen=True, slots=True)
+class PerceptionConfig:
+    """Ground removal, clustering and the row/obstacle split (ARCHITECTURE.md, perception)."""
+
+    roi_x_min_m: float = param(-3.0, ge=-50, le=0, doc="vehicle frame region of interest")
+    roi_x_max_m: float = param(25.0, gt=0, le=100)
+    roi_y_min_m: float = param(-8.0, ge=-50, le=0)
+    roi_y_max_m: float = param(8.0, gt=0, le=50)
+    min_range_m: float = param(0.6, ge=0, doc="points closer to the sensor are the robot")
+    max_height_m: float = param(2.5, gt=0, doc="ignore points higher above the ground (canopy)")
+    ground_cell_m: float = param(1.0, gt=0.1, le=5, doc="cell of the lowest-point ground seeds")
+    ground_threshold_m: float = param(0.12, gt=0, le=1, doc="non-ground: above the ground by more")
+    ground_outlier_m: float = param(0.2, gt=0, le=2, doc="seed residual rejected by the plane fit")
+    ground_iterations: int = param(4, ge=1, le=20)
+    max_ground_tilt_deg: float = param(20.0, gt=0, le=45, doc="reject a steeper fitted plane")
+    cluster_cell_m: float = param(0.15, gt=0.02, le=1, doc="grid cell of the 2D clustering")
+    cluster_min_points: int = param(3, ge=1)
+    row_band_m: float = param(0.35, gt=0, doc="row member: ||d| - L/2| within this band")
+    max_obstacle_radius_m: float = param(2.0, gt=0, doc="bigger clusters are split by the grid")

@@ -1,0 +1,200 @@
+"""Simulated VLP-16: casts every beam of every firing into the world, sends real packets.
+
+Packet ``i`` starts at sim time ``i * 1.327104 ms`` (single return; half that in dual mode);
+its block ``b`` fires at ``+ b * 110.592 us`` (dual: column ``b // 2``), when the head points
+at ``start_azimuth + 360 deg * rpm / 60 * t``. Block azimuths are quantized to 0.01 deg as
+the packet carries them, and every slot's ray is cast along exactly the azimuth the decoder
+reconstructs (:func:`drivers.vlp16.slot_azimuths_deg`), from the beam's own origin (the
+sensor centre plus its vertical offset), so the only differences between the world and the
+decoded points are the configured range noise and the 2 mm distance quantization.
+
+``render(t_from, t_to, pose)`` is pure (returns the packet bytes); ``step`` also sends them
+to the UDP target (127.0.0.1:2368 by default). ``run_realtime`` paces ``step`` by a clock.
+One pose per call: the lockstep simulator calls ``step`` every tick with the current pose.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import socket
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from drivers import vlp16
+from sim_hw.world import KIND_NONE, OrchardWorld
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True, slots=True)
+class SensorPose:
+    """The LiDAR's true pose in ENU: position and ZYX Euler angles (yaw CCW from east)."""
+
+    x_m: float
+    y_m: float
+    z_m: float
+    roll_rad: float = 0.0
+    pitch_rad: float = 0.0
+    yaw_rad: float = 0.0
+
+    def rotation(self) -> np.ndarray:
+        """Sensor frame (x fwd, y left, z up) -> ENU: R = Rz(yaw) Ry(pitch) Rx(roll)."""
+        cr, sr = math.cos(self.roll_rad), math.sin(self.roll_rad)
+        cp, sp = math.cos(self.pitch_rad), math.sin(self.pitch_rad)
+        cy, sy = math.cos(self.yaw_rad), math.sin(self.yaw_rad)
+        return np.array(
+            [
+                [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+                [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+                [-sp, cp * sr, cp * cr],
+            ]
+        )
+
+
+class LidarEmitter:
+    """The simulated sensor; ``target`` must be a loopback address in tests and simulation."""
+
+    def __init__(
+        self,
+        world: OrchardWorld,
+        *,
+        target: tuple[str, int] = ("127.0.0.1", 2368),
+        source: tuple[str, int] = ("127.0.0.1", 0),
+        rpm: float = 600.0,
+        model: str = "VLP16",
+        return_mode: vlp16.ReturnMode | int = vlp16.ReturnMode.STRONGEST,
+        range_noise_m: float = 0.01,
+        max_range_m: float = 100.0,
+        start_azimuth_deg: float = 0.0,
+        device_clock_offset_s: float = 0.0,
+        seed: int = 0,
+        send: bool = True,
+    ) -> None:
+        if not 0 < max_range_m <= vlp16.MAX_ENCODED_DISTANCE_M:
+            raise ValueError(f"max_range_m must be in (0, {vlp16.MAX_ENCODED_DISTANCE_M:.1f}]")
+        self.world = world
+        self.target = target
+        self.rpm = float(rpm)
+        self.model = model
+        self.return_mode = vlp16.ReturnMode(int(return_mode))
+        self.dual = self.return_mode == vlp16.ReturnMode.DUAL
+        self.packet_time_s = vlp16.PACKET_TIME_DUAL_S if self.dual else vlp16.PACKET_TIME_SINGLE_S
+        self.range_noise_m = float(range_noise_m)
+        self.max_range_m = float(max_range_m)
+        self.start_azimuth_deg = float(start_azimuth_deg)
+        self.device_clock_offset_s = float(device_clock_offset_s)
+        self._rng = np.random.default_rng(seed)
+        bt = vlp16.beam_table(model)
+        w = np.radians(bt.elevation_deg)
+        self._cos_w = np.tile(np.cos(w), 2)  # per slot 0..31
+        self._sin_w = np.tile(np.sin(w), 2)
+        self._offset = np.tile(bt.vertical_offset_m, 2)
+        cols = np.arange(vlp16.BLOCKS_PER_PACKET) // (2 if self.dual else 1)
+        self._block_t = cols * vlp16.BLOCK_TIME_S
+        self.next_packet = 0
+        self.packets_sent = 0
+        self._sock: socket.socket | None = None
+        if send:
+            self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            self._sock.bind(source)
+
+    def close(self) -> None:
+        if self._sock is not None:
+            self._sock.close()
+            self._sock = None
+
+    def __enter__(self) -> LidarEmitter:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # ------------------------------------------------------------------ rendering
+
+    def packet_times(self, t_from: float, t_to: float) -> np.ndarray:
+        """Indices of the packets starting in [t_from, t_to) not yet rendered."""
+        i0 = max(self.next_packet, math.ceil(t_from / self.packet_time_s - 1e-9))
+        i1 = math.ceil(t_to / self.packet_time_s - 1e-9)
+        return np.arange(i0, max(i0, i1), dtype=np.int64)
+
+    def render(self, t_from: float, t_to: float, pose: SensorPose) -> bytes:
+        """The packets starting in [t_from, t_to) seen from ``pose`` (advances the schedule)."""
+        idx = self.packet_times(t_from, t_to)
+        if idx.size == 0:
+            return b""
+        self.next_packet = int(idx[-1]) + 1
+        n = idx.size
+        t_pkt = idx * self.packet_time_s
+        t_blk = t_pkt[:, None] + self._block_t[None, :]
+        az_deg = np.mod(self.start_azimuth_deg + self.rpm * 6.0 * t_blk, 360.0)
+        az_cd = np.mod(np.rint(az_deg * 100.0), 36000).astype(np.int64)
+        slot_az = np.radians(vlp16.slot_azimuths_deg(az_cd, self.dual))  # (n, 12, 32)
+        cw = self._cos_w[None, None, :]
+        d_sensor = np.stack(
+            [
+                cw * np.cos(slot_az),
+                -cw * np.sin(slot_az),
+                np.broadcast_to(self._sin_w[None, None, :], slot_az.shape),
+            ],
+            axis=-1,
+        ).reshape(-1, 3)
+        rot = pose.rotation()
+        dirs = d_sensor @ rot.T
+        off = np.broadcast_to(self._offset[None, None, :], slot_az.shape).reshape(-1)
+        origins = np.array([pose.x_m, pose.y_m, pose.z_m])[None, :] + off[:, None] * rot[:, 2]
+        rng_m, kind = self.world.cast(origins, dirs, self.max_range_m)
+        if self.range_noise_m > 0:
+            rng_m = rng_m + self._rng.normal(0.0, self.range_noise_m, size=rng_m.shape)
+        rng_m = np.where((kind == KIND_NONE) | ~np.isfinite(rng_m) | (rng_m <= 0), 0.0, rng_m)
+        inten = np.zeros(kind.shape, dtype=np.uint8)
+        for k, v in self.world.INTENSITY.items():
+            inten[kind == k] = v
+        stamp_us = np.rint((t_pkt + self.device_clock_offset_s) * 1e6).astype(np.int64)
+        return vlp16.encode_packets(
+            az_cd / 100.0,
+            rng_m.reshape(n, 12, 32),
+            inten.reshape(n, 12, 32),
+            stamp_us,
+            self.return_mode,
+            model=self.model,
+        )
+
+    # ------------------------------------------------------------------ sending
+
+    def step(self, t_from: float, t_to: float, pose: SensorPose) -> int:
+        """Render and send the packets of [t_from, t_to); returns how many were sent."""
+        data = self.render(t_from, t_to, pose)
+        if self._sock is None:
+            raise RuntimeError("emitter was built with send=False")
+        size = vlp16.PACKET_SIZE
+        view = memoryview(data)
+        for off in range(0, len(data), size):
+            self._sock.sendto(view[off : off + size], self.target)
+        n = len(data) // size
+        self.packets_sent += n
+        return n
+
+    def run_realtime(
+        self,
+        pose_at: Callable[[float], SensorPose],
+        duration_s: float,
+        *,
+        clock: Callable[[], float] = time.monotonic,
+        sleep: Callable[[float], None] = time.sleep,
+        tick_s: float = 0.005,
+    ) -> int:
+        """Send packets paced by ``clock`` for ``duration_s`` (sim time 0 = the call)."""
+        t0 = clock()
+        done = 0.0
+        sent = 0
+        while done < duration_s:
+            now = min(clock() - t0, duration_s)
+            if now > done:
+                sent += self.step(done, now, pose_at(now))
+                done = now
+            sleep(tick_s)
+        return sent

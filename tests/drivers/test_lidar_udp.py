@@ -1,0 +1,178 @@
+"""LiDAR receiver on loopback with the simulated sensor: delivery, cuts, foreigners, bad input."""
+
+from __future__ import annotations
+
+import socket
+
+import numpy as np
+import pytest
+
+from drivers import vlp16
+from drivers.lidar import LidarReceiver
+from mower_ctl.config.lidar import LidarConfig
+from mower_ctl.config.scenario import scenario_from_mapping
+from sim_hw.lidar_emitter import LidarEmitter, SensorPose
+from sim_hw.world import OrchardWorld
+
+LOOP = "127.0.0.1"
+FOREIGN = "127.0.0.2"
+
+
+@pytest.fixture(scope="module")
+def world() -> OrchardWorld:
+    sc = scenario_from_mapping(
+        {"name": "udp", "planner": "paper_field", "obstacles": [{"at": [4, 0.6]}]}
+    )
+    return OrchardWorld.from_scenario(sc)
+
+
+def _pose(world: OrchardWorld) -> SensorPose:
+    x, y = world.frame.to_enu(0.0, 0.0)
+    return SensorPose(float(x), float(y), 0.9, 0.0, 0.0, world.frame.yaw_rad)
+
+
+@pytest.fixture()
+def rx():
+    r = LidarReceiver(
+        bind_address=LOOP, bind_port=0, source_address=LOOP, cut_azimuth_deg=90.0, min_range_m=0.0
+    )
+    yield r
+    r.close()
+
+
+def _run(rx: LidarReceiver, em: LidarEmitter, pose: SensorPose, t_end: float, dt: float = 0.01):
+    scans = []
+    t = 0.0
+    while t < t_end - 1e-9:
+        em.step(t, t + dt, pose)
+        t += dt
+        scans += rx.poll(t)
+    return scans
+
+
+def test_every_packet_arrives_and_scans_cut_at_the_azimuth(world, rx):
+    with LidarEmitter(world, target=rx.address, source=(LOOP, 0)) as em:
+        scans = _run(rx, em, _pose(world), 0.55)
+        h = rx.health(0.55)
+    assert em.packets_sent == 415  # ceil(0.55 s / 1.327104 ms)
+    assert h.counters["packets"] == em.packets_sent == h.counters["datagrams"]
+    assert h.counters["lost_estimate"] == 0 and h.counters["out_of_order"] == 0
+    # start azimuth 0, cut at 90 deg: cuts at t = 0.025, 0.125, ... 0.525 -> 5 whole scans
+    assert len(scans) == 5 and h.counters["scans"] == 5 and h.counters["partial_scans"] == 1
+    assert h.ok
+    one_rev = vlp16.decode_packets(
+        LidarEmitter(world, send=False, seed=1).render(0, 0.1, _pose(world))
+    )
+    for s in scans:
+        phase = np.mod(s.points["azimuth_deg"] - 90.0, 360.0)
+        assert phase.min() < 0.3 and phase.max() > 359.7
+        assert np.all(np.diff(s.points["time_s"]) > 0)  # in firing order, each slot once
+        assert s.points["time_s"].max() - s.points["time_s"].min() == pytest.approx(0.1, abs=0.002)
+        assert abs(len(s.points) - len(one_rev)) < 0.01 * len(one_rev)
+        assert 75 <= s.packets <= 77
+    stamps = np.array([s.stamp_s for s in scans])
+    assert np.allclose(np.diff(stamps), 0.1, atol=0.011)
+    dev = np.array([s.device_time_s for s in scans])
+    assert np.allclose(np.diff(dev), 0.1, atol=0.0014)
+    # the scan boundary: the first point of a scan follows the last point of the previous one
+    for a, b in zip(scans, scans[1:], strict=False):
+        gap = (b.device_time_s + b.points["time_s"][0]) - (a.device_time_s + a.points["time_s"][-1])
+        assert 0 < gap < 60e-6
+
+
+def test_foreign_source_is_dropped_and_counted(world, rx):
+    foreign = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    foreign.bind((FOREIGN, 0))
+    try:
+        with LidarEmitter(world, target=rx.address, source=(LOOP, 0)) as em:
+            spoof = LidarEmitter(world, send=False, seed=9).render(0.0, 0.3, _pose(world))
+            for off in range(0, len(spoof), 1206):
+                foreign.sendto(spoof[off : off + 1206], rx.address)
+            scans = _run(rx, em, _pose(world), 0.3)
+    finally:
+        foreign.close()
+    c = rx.health(0.3).counters
+    assert c["dropped_foreign_source"] == len(spoof) // 1206 == 227
+    assert c["packets"] == em.packets_sent == 227
+    assert c["lost_estimate"] == 0 and len(scans) == 2
+
+
+def test_bad_payloads_are_counted_never_raised(world, rx):
+    tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    tx.bind((LOOP, 0))
+    rng = np.random.default_rng(4)
+    good = LidarEmitter(world, send=False).render(0.0, 0.02, _pose(world))
+    pkt = bytearray(good[:1206])
+    bad_flag = bytearray(pkt)
+    bad_flag[300] = 0x12
+    bad_mode = bytearray(pkt)
+    bad_mode[1204] = 0x42
+    try:
+        for payload in (
+            pkt[:1205],
+            pkt + b"\0",
+            bytes(3000),
+            b"",
+            bytes(bad_flag),
+            bytes(bad_mode),
+        ):
+            tx.sendto(payload, rx.address)
+        for _ in range(20):
+            tx.sendto(rng.integers(0, 256, 1206, dtype=np.uint8).tobytes(), rx.address)
+        tx.sendto(bytes(good[1206:2412]), rx.address)
+        scans = rx.poll(1.0)
+    finally:
+        tx.close()
+    c = rx.health(1.0).counters
+    assert scans == []
+    assert c["datagrams"] == 27
+    assert c["dropped_bad_size"] == 4
+    # random payloads almost never carry twelve FF EE flags: all of them are bad-flag drops
+    assert c["dropped_bad_flag"] == 21 and c["dropped_bad_mode"] == 1
+    assert c["packets"] == 1
+    assert not rx.health(1.0).ok
+
+
+def test_packet_loss_is_estimated_from_timestamp_gaps(world, rx):
+    tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    tx.bind((LOOP, 0))
+    data = LidarEmitter(world, send=False).render(0.0, 0.2, _pose(world))
+    packets = [data[i : i + 1206] for i in range(0, len(data), 1206)]
+    skip = {10, 11, 12, 50, 100}
+    try:
+        for i, p in enumerate(packets):
+            if i not in skip:
+                tx.sendto(p, rx.address)
+            if i % 20 == 0:
+                rx.poll(i * 0.0013)
+        rx.poll(0.2)
+    finally:
+        tx.close()
+    c = rx.health(0.2).counters
+    assert c["packets"] == len(packets) - len(skip)
+    assert c["lost_estimate"] == len(skip)
+
+
+def test_config_section_and_health_staleness(world):
+    cfg = LidarConfig(bind_address=LOOP, bind_port=0, source_address=LOOP, cut_azimuth_deg=0.0)
+    with LidarReceiver(cfg, position_port=0) as rx:
+        assert rx.source_address == LOOP and rx.rcvbuf_bytes >= 65536
+        tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        tx.bind((LOOP, 0))
+        try:
+            with LidarEmitter(
+                world, target=rx.address, source=(LOOP, 0), start_azimuth_deg=300
+            ) as em:
+                scans = _run(rx, em, _pose(world), 0.25)
+            nmea = "$GPRMC,214106,A,3707.8178,N,12139.2690,W,010.3,188.2,230715,013.8,E,D*05"
+            tx.sendto(vlp16.encode_position_packet(123456, 2, nmea), rx.position_address)
+            rx.poll(0.25)
+        finally:
+            tx.close()
+        assert len(scans) == 2  # cuts at 0.0167 s, 0.1167 s, 0.2167 s
+        assert rx.health(0.3).ok and not rx.health(0.3 + cfg.stale_after_s + 0.1).ok
+        assert rx.last_position is not None and rx.last_position.nmea == nmea
+        assert rx.last_position.pps == vlp16.PpsState.LOCKED
+        assert rx.health(0.3).counters["position_packets"] == 1
+    with pytest.raises(TypeError):
+        LidarReceiver(bind_port=0, not_a_setting=1)
