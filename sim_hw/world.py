@@ -217,7 +217,8 @@ class OrchardWorld:
                 lo, hi = theta[j] - half[j], theta[j] + half[j]
                 parts = []
                 for a, b in _wrapped_intervals(lo, hi):
-                    i0, i1 = np.searchsorted(phi_sorted, (a, b))
+                    i0 = int(np.searchsorted(phi_sorted, a, side="left"))
+                    i1 = int(np.searchsorted(phi_sorted, b, side="right"))
                     if i1 > i0:
                         parts.append(order[i0:i1])
                 if not parts:

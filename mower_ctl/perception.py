@@ -1,0 +1,362 @@
+"""LiDAR perception: mounting transform, ROI, ground removal, 2D clustering, rows vs obstacles.
+
+Pure functions over a scan's points (the decoder's structured array or an (N, 3) array in the
+sensor frame) and the vehicle pose; no I/O. The steps:
+
+1. sensor -> vehicle frame by the configured mounting pose (x forward, y left, z up from the
+   ground contact), then an optional IMU roll/pitch levelling;
+2. crop the region of interest (vehicle frame box, minimum range around the sensor);
+3. ground: the lowest point of every ``ground_cell_m`` cell is a seed; a plane
+   z = a x + b y + c is fitted to the seeds by least squares, rejecting seeds above it
+   with a shrinking threshold (objects stand on the ground, nothing is below it). A plane in
+   the vehicle frame absorbs both a slope of the terrain and the robot's own pitch and roll;
+4. the points between ``ground_threshold_m`` and ``max_height_m`` above that plane are
+   clustered in 2D: an occupancy grid of ``cluster_cell_m`` and 8-connected components
+   (scipy.ndimage.label), so points closer than about one cell join;
+5. each cluster's centre comes from its silhouette seen from the sensor: the lateral extent
+   (corrected by the horizontal angular step) gives the radius, the depth of its central part
+   plus that radius the centre. The visible side of a cylinder is biased toward the sensor by
+   about 0.64 r when averaged; this estimate is not;
+6. clusters whose centre lies within ``row_band_m`` of d = +-L/2 in the row frame are tree-row
+   members (the planner's boundary field handles them); the rest are obstacles.
+
+:func:`zone_count` counts the non-ground points inside a polygon of the vehicle frame (the
+safety stop and slow zones).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import ndimage
+
+from mower_ctl.config.lidar import MountPose, PerceptionConfig
+from mower_ctl.messages import Obstacle, Pose2D
+
+log = logging.getLogger(__name__)
+
+HORIZONTAL_STEP_RAD = math.radians(0.1991)  # VLP-16 at 600 rpm: one firing sequence
+
+
+@dataclass(frozen=True, slots=True)
+class RowGeometry:
+    """The lane in ENU: +s along the row (bearing clockwise from north), rows at d = +-L/2."""
+
+    origin_x_m: float = 0.0
+    origin_y_m: float = 0.0
+    bearing_deg: float = 0.0
+    width_m: float = 4.0
+
+    @classmethod
+    def from_scenario(cls, scenario: object) -> RowGeometry:
+        w = scenario.world  # type: ignore[attr-defined]
+        return cls(
+            float(w.row_origin_enu_m[0]),
+            float(w.row_origin_enu_m[1]),
+            float(w.row_bearing_deg),
+            float(scenario.row.width_m),  # type: ignore[attr-defined]
+        )
+
+    def to_row(self, x: np.ndarray | float, y: np.ndarray | float) -> tuple[np.ndarray, np.ndarray]:
+        b = math.radians(self.bearing_deg)
+        sx, sy = math.sin(b), math.cos(b)
+        ex = np.asarray(x, dtype=float) - self.origin_x_m
+        ey = np.asarray(y, dtype=float) - self.origin_y_m
+        return ex * sx + ey * sy, -ex * sy + ey * sx
+
+
+@dataclass(frozen=True, slots=True)
+class GroundPlane:
+    """z = a x + b y + c in the vehicle frame; ``seeds`` cells supported the fit."""
+
+    a: float
+    b: float
+    c: float
+    seeds: int
+    fallback: bool = False
+
+    def height(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        return self.a * x + self.b * y + self.c
+
+    @property
+    def tilt_deg(self) -> float:
+        return math.degrees(math.atan(math.hypot(self.a, self.b)))
+
+
+@dataclass(frozen=True, slots=True)
+class PerceptionResult:
+    stamp_s: float
+    obstacles: tuple[Obstacle, ...]  # ENU
+    row_members: tuple[Obstacle, ...]  # ENU
+    ground: GroundPlane
+    nonground_vehicle: np.ndarray  # (M, 3) float32, vehicle frame, inside the ROI
+    points_in: int  # points in the ROI
+    points_ground: int
+
+
+# ---------------------------------------------------------------- transforms
+
+
+def rotation_zyx(roll_rad: float, pitch_rad: float, yaw_rad: float) -> np.ndarray:
+    """R = Rz(yaw) Ry(pitch) Rx(roll): body -> parent frame."""
+    cr, sr = math.cos(roll_rad), math.sin(roll_rad)
+    cp, sp = math.cos(pitch_rad), math.sin(pitch_rad)
+    cy, sy = math.cos(yaw_rad), math.sin(yaw_rad)
+    return np.array(
+        [
+            [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+            [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+            [-sp, cp * sr, cp * cr],
+        ]
+    )
+
+
+def xyz_of(points: np.ndarray) -> np.ndarray:
+    """(N, 3) float32 from a structured point array (x, y, z fields) or an (N, 3) array."""
+    if points.dtype.names is not None:
+        out = np.empty((len(points), 3), dtype=np.float32)
+        out[:, 0] = points["x"]
+        out[:, 1] = points["y"]
+        out[:, 2] = points["z"]
+        return out
+    return np.asarray(points, dtype=np.float32).reshape(-1, 3)
+
+
+def sensor_to_vehicle(
+    xyz: np.ndarray, mount: MountPose, roll_rad: float = 0.0, pitch_rad: float = 0.0
+) -> np.ndarray:
+    """Sensor frame -> vehicle frame (then levelled by the vehicle's roll and pitch if given)."""
+    r = rotation_zyx(
+        math.radians(mount.roll_deg), math.radians(mount.pitch_deg), math.radians(mount.yaw_deg)
+    )
+    t = np.array([mount.x_m, mount.y_m, mount.z_m])
+    if roll_rad or pitch_rad:
+        lv = rotation_zyx(roll_rad, pitch_rad, 0.0)
+        r, t = lv @ r, lv @ t
+    return (xyz @ r.T.astype(np.float32)) + t.astype(np.float32)
+
+
+def vehicle_to_world_xy(xy: np.ndarray, pose: Pose2D) -> np.ndarray:
+    c, s = math.cos(pose.yaw_rad), math.sin(pose.yaw_rad)
+    x, y = xy[..., 0], xy[..., 1]
+    return np.stack([pose.x_m + c * x - s * y, pose.y_m + s * x + c * y], axis=-1)
+
+
+def roi_mask(xyz: np.ndarray, cfg: PerceptionConfig, mount: MountPose) -> np.ndarray:
+    x, y = xyz[:, 0], xyz[:, 1]
+    m = (x >= cfg.roi_x_min_m) & (x <= cfg.roi_x_max_m)
+    m &= (y >= cfg.roi_y_min_m) & (y <= cfg.roi_y_max_m)
+    m &= (x - mount.x_m) ** 2 + (y - mount.y_m) ** 2 >= cfg.min_range_m**2
+    return m
+
+
+# ---------------------------------------------------------------- ground
+
+
+def fit_ground(xyz: np.ndarray, cfg: PerceptionConfig) -> GroundPlane:
+    """Lowest point per cell, then a least-squares plane with shrinking outlier rejection."""
+    if len(xyz) < 3:
+        return GroundPlane(0.0, 0.0, 0.0, 0, fallback=True)
+    cell = cfg.ground_cell_m
+    ix = np.floor((xyz[:, 0] - cfg.roi_x_min_m) / cell).astype(np.int64)
+    iy = np.floor((xyz[:, 1] - cfg.roi_y_min_m) / cell).astype(np.int64)
+    ny = int(math.ceil((cfg.roi_y_max_m - cfg.roi_y_min_m) / cell)) + 1
+    key = ix * ny + iy
+    z = xyz[:, 2]
+    ncell = int(key.max()) + 1
+    zmin = np.full(ncell, np.inf, dtype=np.float32)
+    np.minimum.at(zmin, key, z)
+    is_seed = z == zmin[key]
+    # one seed per cell (ties: the first)
+    sk = key[is_seed]
+    _, first = np.unique(sk, return_index=True)
+    seeds = xyz[is_seed][first].astype(np.float64)
+    if len(seeds) < 3:
+        return GroundPlane(0.0, 0.0, 0.0, len(seeds), fallback=True)
+    a = np.column_stack([seeds[:, 0], seeds[:, 1], np.ones(len(seeds))])
+    zs = seeds[:, 2]
+    use = np.ones(len(seeds), dtype=bool)
+    coef = np.array([0.0, 0.0, float(np.median(zs))])
+    thresholds = np.geomspace(1.0, cfg.ground_outlier_m, cfg.ground_iterations)
+    # start from the robust level (median seed height) and shrink toward the fine threshold
+    for thr in thresholds:
+        res = zs - a @ coef
+        use = (res < thr) & (res > -max(thr, 0.3))
+        if np.count_nonzero(use) < 3:
+            break
+        coef, *_ = np.linalg.lstsq(a[use], zs[use], rcond=None)
+    plane = GroundPlane(float(coef[0]), float(coef[1]), float(coef[2]), int(np.count_nonzero(use)))
+    if plane.tilt_deg > cfg.max_ground_tilt_deg or plane.seeds < 3:
+        log.debug("ground fit rejected (tilt %.1f deg, %d seeds)", plane.tilt_deg, plane.seeds)
+        return GroundPlane(0.0, 0.0, 0.0, plane.seeds, fallback=True)
+    return plane
+
+
+# ---------------------------------------------------------------- clustering
+
+
+@dataclass(frozen=True, slots=True)
+class Cluster:
+    """A cluster in the vehicle frame."""
+
+    x_m: float
+    y_m: float
+    radius_m: float
+    height_m: float
+    points: int
+
+
+def cluster_2d(
+    xy: np.ndarray, cell_m: float, origin: tuple[float, float], shape: tuple[int, int]
+) -> np.ndarray:
+    """Labels (0..k-1, or -1) of 8-connected occupied grid cells for (N, 2) points."""
+    if len(xy) == 0:
+        return np.empty(0, dtype=np.int64)
+    ix = np.floor((xy[:, 0] - origin[0]) / cell_m).astype(np.int64)
+    iy = np.floor((xy[:, 1] - origin[1]) / cell_m).astype(np.int64)
+    inside = (ix >= 0) & (ix < shape[0]) & (iy >= 0) & (iy < shape[1])
+    grid = np.zeros(shape, dtype=bool)
+    grid[ix[inside], iy[inside]] = True
+    lab, _ = ndimage.label(grid, structure=np.ones((3, 3), dtype=bool))
+    out = np.full(len(xy), -1, dtype=np.int64)
+    out[inside] = lab[ix[inside], iy[inside]] - 1
+    return out
+
+
+def describe_clusters(
+    xyz: np.ndarray,
+    height: np.ndarray,
+    labels: np.ndarray,
+    sensor_xy: tuple[float, float],
+    min_points: int,
+) -> list[Cluster]:
+    """Centre, radius, height and size of every labelled cluster (silhouette estimate)."""
+    ok = labels >= 0
+    if not np.any(ok):
+        return []
+    lab = labels[ok]
+    p = xyz[ok, :2].astype(np.float64) - np.asarray(sensor_xy)
+    h = height[ok]
+    k = int(lab.max()) + 1
+    cnt = np.bincount(lab, minlength=k)
+    sx = np.bincount(lab, p[:, 0], k)
+    sy = np.bincount(lab, p[:, 1], k)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        ux, uy = sx / cnt, sy / cnt
+        norm = np.hypot(ux, uy)
+        ux, uy = ux / norm, uy / norm
+    ux, uy = np.nan_to_num(ux, nan=1.0), np.nan_to_num(uy)
+    depth = p[:, 0] * ux[lab] + p[:, 1] * uy[lab]
+    lat = -p[:, 0] * uy[lab] + p[:, 1] * ux[lab]
+    lmin = np.full(k, np.inf)
+    lmax = np.full(k, -np.inf)
+    dmin = np.full(k, np.inf)
+    hmax = np.zeros(k)
+    np.minimum.at(lmin, lab, lat)
+    np.maximum.at(lmax, lab, lat)
+    np.minimum.at(dmin, lab, depth)
+    np.maximum.at(hmax, lab, h)
+    width = (lmax - lmin) + HORIZONTAL_STEP_RAD * np.maximum(dmin, 0.0)
+    radius = np.maximum(width / 2.0, 0.02)
+    lmid = (lmax + lmin) / 2.0
+    central = np.abs(lat - lmid[lab]) <= 0.35 * radius[lab]
+    ccnt = np.bincount(lab[central], minlength=k)
+    cdep = np.bincount(lab[central], depth[central], k)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        front = np.where(ccnt > 0, cdep / np.maximum(ccnt, 1), dmin)
+    centre_depth = front + radius
+    cx = sensor_xy[0] + ux * centre_depth - uy * lmid
+    cy = sensor_xy[1] + uy * centre_depth + ux * lmid
+    keep = np.flatnonzero(cnt >= min_points)
+    return [
+        Cluster(float(cx[i]), float(cy[i]), float(radius[i]), float(hmax[i]), int(cnt[i]))
+        for i in keep
+    ]
+
+
+# ---------------------------------------------------------------- the pipeline
+
+
+def perceive(
+    points: np.ndarray,
+    pose: Pose2D,
+    mount: MountPose,
+    cfg: PerceptionConfig,
+    rows: RowGeometry | None = None,
+    *,
+    roll_rad: float = 0.0,
+    pitch_rad: float = 0.0,
+    stamp_s: float | None = None,
+) -> PerceptionResult:
+    """Obstacles and row members (ENU) of one scan seen from ``pose``."""
+    xyz = sensor_to_vehicle(xyz_of(points), mount, roll_rad, pitch_rad)
+    xyz = xyz[roi_mask(xyz, cfg, mount)]
+    ground = fit_ground(xyz, cfg)
+    h = xyz[:, 2] - ground.height(xyz[:, 0], xyz[:, 1])
+    above = (h > cfg.ground_threshold_m) & (h < cfg.max_height_m)
+    ng = xyz[above]
+    hn = h[above]
+    shape = (
+        int(math.ceil((cfg.roi_x_max_m - cfg.roi_x_min_m) / cfg.cluster_cell_m)) + 1,
+        int(math.ceil((cfg.roi_y_max_m - cfg.roi_y_min_m) / cfg.cluster_cell_m)) + 1,
+    )
+    labels = cluster_2d(ng[:, :2], cfg.cluster_cell_m, (cfg.roi_x_min_m, cfg.roi_y_min_m), shape)
+    clusters = describe_clusters(ng, hn, labels, (mount.x_m, mount.y_m), cfg.cluster_min_points)
+    obstacles: list[Obstacle] = []
+    members: list[Obstacle] = []
+    if clusters:
+        cxy = np.array([(c.x_m, c.y_m) for c in clusters])
+        wxy = vehicle_to_world_xy(cxy, pose)
+        if rows is not None:
+            _, d = rows.to_row(wxy[:, 0], wxy[:, 1])
+            on_row = np.abs(np.abs(d) - rows.width_m / 2.0) <= cfg.row_band_m
+        else:
+            on_row = np.zeros(len(clusters), dtype=bool)
+        for c, (wx, wy), row in zip(clusters, wxy, on_row, strict=True):
+            ob = Obstacle(float(wx), float(wy), c.radius_m, c.height_m, c.points, "enu")
+            (members if row else obstacles).append(ob)
+    return PerceptionResult(
+        stamp_s=pose.stamp_s if stamp_s is None else stamp_s,
+        obstacles=tuple(obstacles),
+        row_members=tuple(members),
+        ground=ground,
+        nonground_vehicle=ng,
+        points_in=len(xyz),
+        points_ground=int(len(xyz) - np.count_nonzero(h > cfg.ground_threshold_m)),
+    )
+
+
+# ---------------------------------------------------------------- zones
+
+
+def points_in_polygon(xy: np.ndarray, polygon: np.ndarray) -> np.ndarray:
+    """(N,) bool: even-odd rule, vectorized over points (a loop over the few edges)."""
+    poly = np.asarray(polygon, dtype=np.float64).reshape(-1, 2)
+    x = np.asarray(xy[:, 0], dtype=np.float64)
+    y = np.asarray(xy[:, 1], dtype=np.float64)
+    inside = np.zeros(len(x), dtype=bool)
+    if len(poly) < 3:
+        return inside
+    x0, y0 = poly[-1]
+    for x1, y1 in poly:
+        crosses = (y1 > y) != (y0 > y)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            xi = x1 + (y - y1) * (x0 - x1) / (y0 - y1)
+        inside ^= crosses & (x < xi)
+        x0, y0 = x1, y1
+    return inside
+
+
+def zone_count(result_or_points: PerceptionResult | np.ndarray, polygon: np.ndarray) -> int:
+    """How many non-ground points lie inside ``polygon`` (vehicle frame, (K, 2) vertices)."""
+    pts = (
+        result_or_points.nonground_vehicle
+        if isinstance(result_or_points, PerceptionResult)
+        else np.asarray(result_or_points)
+    )
+    if len(pts) == 0:
+        return 0
+    return int(np.count_nonzero(points_in_polygon(pts[:, :2], polygon)))

@@ -1,0 +1,198 @@
+"""Perception on simulated scans of the paper's field scenario 1 (and variants)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from drivers import vlp16
+from mower_ctl import perception as P
+from mower_ctl.config.lidar import MountPose, PerceptionConfig
+from mower_ctl.config.planner import PAPER_SETS
+from mower_ctl.config.scenario import scenario_from_mapping
+from mower_ctl.messages import Pose2D
+from sim_hw.lidar_emitter import LidarEmitter, SensorPose
+from sim_hw.world import OrchardWorld
+
+PAPER_FIELD_1 = [(4.0, 0.6), (8.0, -0.8), (12.0, 0.5), (16.0, -1.0)]
+MOUNT = MountPose()
+CFG = PerceptionConfig()
+
+
+def scenario(obstacles=PAPER_FIELD_1, slope_deg=0.0, extra=()):
+    obs = [{"at": list(o)} for o in obstacles] + list(extra)
+    return scenario_from_mapping(
+        {
+            "name": "paper_field_1",
+            "planner": "paper_field",
+            "row": {"width_m": 4.0},
+            "start": [0, 0],
+            "goal": [20, 0],
+            "obstacles": obs,
+            "world": {
+                "row_origin_enu_m": [5.0, -3.0],
+                "row_bearing_deg": 30.0,
+                "tree_spacing_m": 2.0,
+                "trunk_radius_m": 0.1,
+                "row_length_m": 25.0,
+                "ground_slope_deg": slope_deg,
+            },
+        },
+        planner_sets=PAPER_SETS,
+    )
+
+
+def scan_from(
+    world: OrchardWorld, s0: float, d0: float = 0.0, extra_pitch_deg: float = 0.0, seed: int = 0
+):
+    """One decoded revolution from a vehicle at (s0, d0) heading along +s on the ground."""
+    vx, vy = world.frame.to_enu(s0, d0)
+    yaw = world.frame.yaw_rad
+    grade = math.tan(math.radians(world.ground_slope_deg))
+    # on the slope the vehicle pitches nose-up uphill (negative pitch about y-left), plus extra
+    pitch = -math.atan(grade) + math.radians(extra_pitch_deg)
+    r = P.rotation_zyx(0.0, pitch, yaw)
+    p = np.array([float(vx), float(vy), grade * s0]) + r @ np.array([MOUNT.x_m, 0.0, MOUNT.z_m])
+    em = LidarEmitter(world, send=False, seed=seed, range_noise_m=0.01)
+    pts = vlp16.decode_packets(em.render(0.0, 0.1, SensorPose(*p, 0.0, pitch, yaw)))
+    return pts, Pose2D(0.0, float(vx), float(vy), yaw), pitch
+
+
+def row_coords(rows: P.RowGeometry, obs) -> np.ndarray:
+    if not obs:
+        return np.empty((0, 2))
+    s, d = rows.to_row(np.array([o.x_m for o in obs]), np.array([o.y_m for o in obs]))
+    return np.column_stack([s, d])
+
+
+@pytest.mark.parametrize("s0", [0.0, 6.0, 10.0])
+def test_paper_field_1_obstacles_and_rows(s0):
+    sc = scenario()
+    world = OrchardWorld.from_scenario(sc)
+    rows = P.RowGeometry.from_scenario(sc)
+    pts, pose, _ = scan_from(world, s0)
+    res = P.perceive(pts, pose, MOUNT, CFG, rows)
+    found = row_coords(rows, res.obstacles)
+    truth = np.array([o for o in PAPER_FIELD_1 if o[0] > s0 + CFG.roi_x_min_m + 0.5])  # in ROI
+    assert len(truth) >= 3
+    # every obstacle ahead found within 0.1 m of its true centre, and nothing else reported
+    dist = np.linalg.norm(found[:, None, :] - truth[None, :, :], axis=2)
+    assert len(found) == len(truth)
+    assert np.all(dist.min(axis=0) < 0.1), dist.min(axis=0)
+    assert np.all(dist.min(axis=1) < 0.1)
+    for o in res.obstacles:
+        assert 0.05 < o.radius_m < 0.2 and 0.5 < o.height_m <= 1.05 and o.points >= 3
+    # every trunk in view is a row member; members are trunks
+    members = row_coords(rows, res.row_members)
+    trunks = np.array([(t.s_m, t.d_m) for t in world.trunks if s0 - 2.0 <= t.s_m <= s0 + 18.0])
+    dm = np.linalg.norm(members[:, None, :] - trunks[None, :, :], axis=2)
+    assert np.all(dm.min(axis=0) < 0.1), trunks[dm.min(axis=0) >= 0.1]
+    all_trunks = np.array([(t.s_m, t.d_m) for t in world.trunks])
+    assert np.all(np.linalg.norm(members[:, None] - all_trunks[None], axis=2).min(axis=1) < 0.15)
+    assert not res.ground.fallback and res.ground.tilt_deg < 1.0
+
+
+@pytest.mark.parametrize(
+    ("slope_deg", "pitch_deg"), [(0.0, 0.0), (4.0, 0.0), (0.0, -3.0), (-5.0, 3.0)]
+)
+def test_no_obstacle_on_empty_ground_even_sloped_or_pitched(slope_deg, pitch_deg):
+    sc = scenario(obstacles=[], slope_deg=slope_deg)
+    world = OrchardWorld.from_scenario(sc)
+    rows = P.RowGeometry.from_scenario(sc)
+    for s0 in (0.0, 8.0):
+        pts, pose, _ = scan_from(world, s0, extra_pitch_deg=pitch_deg, seed=int(s0))
+        # the robot's pitch is NOT given: the ground plane fit must absorb it
+        res = P.perceive(pts, pose, MOUNT, CFG, rows)
+        assert res.obstacles == ()
+        assert len(res.row_members) >= 16
+        # ground removal: no non-ground point left in the lane between the trunk rows
+        w = P.vehicle_to_world_xy(res.nonground_vehicle[:, :2].astype(float), pose)
+        _, d = rows.to_row(w[:, 0], w[:, 1])
+        assert np.count_nonzero(np.abs(d) < 1.7) == 0
+        assert res.points_ground > 0.6 * res.points_in
+        assert abs(res.ground.tilt_deg - abs(pitch_deg)) < 1.0
+
+
+def test_sloped_and_pitched_with_imu_pitch_finds_obstacles():
+    sc = scenario(slope_deg=-5.0)
+    world = OrchardWorld.from_scenario(sc)
+    rows = P.RowGeometry.from_scenario(sc)
+    pts, pose, pitch = scan_from(world, 2.0, extra_pitch_deg=3.0)
+    res = P.perceive(pts, pose, MOUNT, CFG, rows, pitch_rad=pitch)
+    found = row_coords(rows, res.obstacles)
+    truth = np.array(PAPER_FIELD_1)
+    dist = np.linalg.norm(found[:, None, :] - truth[None, :, :], axis=2)
+    assert len(found) == 4 and np.all(dist.min(axis=0) < 0.1)
+
+
+def test_box_and_large_cylinder_centres_and_radii():
+    extra = [
+        {"at": [5.0, -0.9], "radius_m": 0.3, "height_m": 0.8, "shape": "box"},
+        {"at": [9.0, 0.7], "radius_m": 0.4, "height_m": 1.2},
+    ]
+    sc = scenario(obstacles=[], extra=extra)
+    world = OrchardWorld.from_scenario(sc)
+    rows = P.RowGeometry.from_scenario(sc)
+    pts, pose, _ = scan_from(world, 0.0, d0=0.3)
+    res = P.perceive(pts, pose, MOUNT, CFG, rows)
+    found = row_coords(rows, res.obstacles)
+    assert len(found) == 2
+    for (s, d), r in (((5.0, -0.9), 0.3), ((9.0, 0.7), 0.4)):
+        i = int(np.argmin(np.hypot(found[:, 0] - s, found[:, 1] - d)))
+        assert math.hypot(found[i, 0] - s, found[i, 1] - d) < 0.1
+        assert abs(res.obstacles[i].radius_m - r) < 0.12
+
+
+def test_zone_query_counts_points_in_a_vehicle_polygon():
+    sc = scenario()
+    world = OrchardWorld.from_scenario(sc)
+    pts, pose, _ = scan_from(world, 0.0)
+    res = P.perceive(pts, pose, MOUNT, CFG, P.RowGeometry.from_scenario(sc))
+    # obstacle (4, 0.6): vehicle frame (4, 0.6) with the vehicle at (0, 0) heading along +s
+    around = np.array([[3.5, 0.2], [4.5, 0.2], [4.5, 1.0], [3.5, 1.0]])
+    n_obstacle = P.zone_count(res, around)
+    assert n_obstacle == int(
+        np.count_nonzero(
+            (np.abs(res.nonground_vehicle[:, 0] - 4.0) < 0.5)
+            & (res.nonground_vehicle[:, 1] > 0.2)
+            & (res.nonground_vehicle[:, 1] < 1.0)
+        )
+    )
+    assert n_obstacle > 50
+    empty = np.array([[1.0, -0.5], [3.0, -0.5], [3.0, 0.5], [1.0, 0.5]])
+    assert P.zone_count(res, empty) == 0
+
+
+def test_points_in_polygon_concave_and_degenerate():
+    # an L shape: the notch (1.5, 1.5) is outside
+    poly = np.array([[0, 0], [2, 0], [2, 1], [1, 1], [1, 2], [0, 2]], dtype=float)
+    xy = np.array([[0.5, 0.5], [1.5, 0.5], [0.5, 1.5], [1.5, 1.5], [3, 3], [-0.1, 0.5]])
+    assert P.points_in_polygon(xy, poly).tolist() == [True, True, True, False, False, False]
+    assert not P.points_in_polygon(xy, poly[:2]).any()
+    assert P.zone_count(np.empty((0, 3)), poly) == 0
+
+
+def test_fit_ground_recovers_a_tilted_plane_under_clutter():
+    rng = np.random.default_rng(1)
+    x = rng.uniform(0, 20, 6000)
+    y = rng.uniform(-6, 6, 6000)
+    z = 0.05 * x - 0.02 * y + 0.1 + rng.normal(0, 0.01, x.size)
+    z[:1500] += rng.uniform(0.3, 2.0, 1500)  # objects standing on it
+    plane = P.fit_ground(np.column_stack([x, y, z]).astype(np.float32), CFG)
+    assert plane.a == pytest.approx(0.05, abs=0.005) and plane.b == pytest.approx(-0.02, abs=0.005)
+    assert plane.c == pytest.approx(0.1, abs=0.03)
+    flat = P.fit_ground(np.zeros((2, 3), np.float32), CFG)
+    assert flat.fallback
+
+
+def test_mount_transform_and_world_transform():
+    m = MountPose(x_m=0.5, y_m=0.1, z_m=1.0, yaw_deg=90.0)
+    v = P.sensor_to_vehicle(np.array([[1.0, 0.0, 0.0]], np.float32), m)
+    assert np.allclose(v, [[0.5, 1.1, 1.0]], atol=1e-6)
+    w = P.vehicle_to_world_xy(np.array([[1.0, 0.0]]), Pose2D(0.0, 2.0, 3.0, math.pi / 2))
+    assert np.allclose(w, [[2.0, 4.0]])
+    rows = P.RowGeometry(0.0, 0.0, 90.0, 4.0)  # +s = east
+    s, d = rows.to_row(3.0, 1.0)
+    assert (float(s), float(d)) == pytest.approx((3.0, 1.0))

@@ -1,0 +1,135 @@
+"""The simulated orchard and LiDAR emitter: geometry, ray casting, packet schedule, fidelity."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from drivers import vlp16
+from mower_ctl.config.planner import PAPER_SETS
+from mower_ctl.config.scenario import scenario_from_mapping
+from sim_hw.lidar_emitter import LidarEmitter, SensorPose
+from sim_hw.world import KIND_GROUND, KIND_NONE, KIND_OBSTACLE, KIND_TRUNK, OrchardWorld, RowFrame
+from tests.codecs.test_vlp16_codec import _cross_check
+
+
+def make_world(bearing=0.0, origin=(0.0, 0.0), slope=0.0, obstacles=None) -> OrchardWorld:
+    obs = [{"at": [4.0, 0.6]}, {"at": [8.0, -0.8], "shape": "box", "radius_m": 0.3}]
+    sc = scenario_from_mapping(
+        {
+            "name": "w",
+            "planner": "paper_field",
+            "obstacles": obs if obstacles is None else obstacles,
+            "world": {
+                "row_bearing_deg": bearing,
+                "row_origin_enu_m": list(origin),
+                "ground_slope_deg": slope,
+            },
+        },
+        planner_sets=PAPER_SETS,
+    )
+    return OrchardWorld.from_scenario(sc)
+
+
+def test_row_frame_conventions():
+    north = RowFrame(0.0, 0.0, 0.0, 4.0)
+    assert north.us == pytest.approx((0.0, 1.0)) and north.ud == pytest.approx((-1.0, 0.0))
+    assert north.yaw_rad == pytest.approx(math.pi / 2)
+    east = RowFrame(10.0, 20.0, 90.0, 4.0)
+    x, y = east.to_enu(3.0, 1.0)  # 3 m east, 1 m to the left (north)
+    assert (float(x), float(y)) == pytest.approx((13.0, 21.0))
+    s, d = east.from_enu(x, y)
+    assert (float(s), float(d)) == pytest.approx((3.0, 1.0))
+    assert east.yaw_rad == pytest.approx(0.0)
+
+
+def test_trunks_and_obstacles_from_scenario():
+    w = make_world(bearing=30.0, origin=(5.0, -3.0))
+    trunks = w.trunks
+    assert len(trunks) == 2 * 13  # 25 m rows, a trunk every 2 m, both rows
+    assert sorted({t.d_m for t in trunks}) == [-2.0, 2.0]
+    assert all(t.radius_m == 0.1 and t.z1_m == pytest.approx(2.5) for t in trunks)
+    ob = w.obstacles
+    assert [(o.s_m, o.d_m, o.box) for o in ob] == [(4.0, 0.6, False), (8.0, -0.8, True)]
+    x, y = w.frame.to_enu(4.0, 0.6)
+    assert (ob[0].x_m, ob[0].y_m) == pytest.approx((float(x), float(y)))
+
+
+def test_cast_ground_solids_and_range_limit():
+    w = make_world(slope=5.0)
+    g = math.tan(math.radians(5.0))
+    origins = np.array([[0.0, 10.0, 3.0], [0.0, 0.0, 1.2], [0.0, 0.0, 1.2], [0.0, 0.0, 1.2]])
+    dirs = np.array([[0, 0, -1.0], [-0.6, 4.0, 0.0], [0.8, 8.0, 0.0], [0.0, 0.0, 1.0]])
+    dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
+    rng, kind = w.cast(origins, dirs, 100.0)
+    assert kind.tolist() == [KIND_GROUND, KIND_OBSTACLE, KIND_OBSTACLE, KIND_NONE]
+    assert rng[0] == pytest.approx(3.0 - 10.0 * g, abs=1e-9)  # ground rises along +s (north)
+    assert rng[1] == pytest.approx(math.hypot(-0.6, 4.0) - 0.1, abs=1e-3)  # cylinder r 0.1
+    # box of half side 0.3 centred (x=0.8, y=8), standing on the slope from z = 8 g to 8 g + 1:
+    # the near face y = 7.7 along the ray's direction
+    assert rng[2] == pytest.approx(7.7 / (8.0 / math.hypot(0.8, 8.0)), abs=1e-6)
+    assert np.isinf(rng[3])
+    # the trunk at (s=0, d=+2) is at ENU (-2, 0): a horizontal ray west hits it at 1.9 m
+    r, k = w.cast(np.array([[0.0, 0.0, 1.0]]), np.array([[-1.0, 0.0, 0.0]]))
+    assert k[0] == KIND_TRUNK and r[0] == pytest.approx(1.9)
+    r, k = w.cast(np.array([[0.0, 0.0, 1.0]]), np.array([[-1.0, 0.0, 0.0]]), max_range_m=1.5)
+    assert k[0] == KIND_NONE
+
+
+def test_emitter_schedule_and_packet_fields():
+    w = make_world()
+    em = LidarEmitter(w, send=False, start_azimuth_deg=10.0)
+    pose = SensorPose(0.0, 0.0, 0.9, yaw_rad=math.pi / 2)
+    data = em.render(0.0, 0.1, pose)
+    assert len(data) == 76 * 1206  # packets starting in [0, 0.1 s): ceil(75.35)
+    assert em.render(0.0, 0.1, pose) == b""  # already rendered
+    rec = vlp16.packet_view(vlp16.as_packet_array(data))
+    assert set(np.diff(rec["stamp_us"].astype(int)).tolist()) <= {1327, 1328}
+    az = rec["blocks"]["azimuth"].astype(int).ravel()
+    step = np.diff(az) % 36000
+    assert set(step.tolist()) <= {39, 40}  # 0.398 deg per block at 600 rpm
+    assert az[0] == 1000 and rec["product_id"][0] == 0x22 and rec["return_mode"][0] == 0x37
+    more = em.render(0.1, 0.2, pose)
+    assert len(more) == 75 * 1206
+
+
+def test_emitted_points_lie_on_the_world_surfaces():
+    w = make_world(slope=3.0, bearing=20.0, origin=(1.0, 2.0))
+    em = LidarEmitter(w, send=False, range_noise_m=0.0)
+    x, y = w.frame.to_enu(1.0, 0.2)
+    pose = SensorPose(float(x), float(y), 1.0, 0.03, -0.05, w.frame.yaw_rad + 0.1)
+    pts = vlp16.decode_packets(em.render(0.0, 0.1, pose))
+    assert len(pts) > 10000
+    xyz = np.column_stack([pts["x"], pts["y"], pts["z"]]).astype(float)
+    enu = xyz @ pose.rotation().T + [pose.x_m, pose.y_m, pose.z_m]
+    ground = pts["intensity"] == w.INTENSITY[KIND_GROUND]
+    dz = enu[ground, 2] - w.ground_height(enu[ground, 0], enu[ground, 1])
+    assert np.abs(dz).max() < 0.003  # 2 mm distance quantization, float32
+    ob = w.obstacles[0]
+    hit = pts["intensity"] == w.INTENSITY[KIND_OBSTACLE]
+    near = hit & (np.hypot(enu[:, 0] - ob.x_m, enu[:, 1] - ob.y_m) < 0.5)
+    assert np.count_nonzero(near) > 30
+    radial = np.hypot(enu[near, 0] - ob.x_m, enu[near, 1] - ob.y_m)
+    assert np.abs(radial - ob.radius_m).max() < 0.003
+
+
+def test_dual_mode_emits_pairs_that_decode_once():
+    w = make_world()
+    pose = SensorPose(0.0, 0.0, 0.9)
+    single = vlp16.decode_packets(LidarEmitter(w, send=False, range_noise_m=0).render(0, 0.1, pose))
+    em = LidarEmitter(w, send=False, range_noise_m=0, return_mode=vlp16.ReturnMode.DUAL)
+    data = em.render(0.0, 0.1, pose)
+    assert len(data) == 151 * 1206
+    dual = vlp16.decode_packets(data)
+    assert np.all(dual["return_type"] == vlp16.RETURN_BOTH)
+    # the same columns per second (dual: 6 per packet, single: 12)
+    assert len(dual) / (151 * 6) == pytest.approx(len(single) / (76 * 12), rel=0.01)
+
+
+def test_simulated_packets_cross_check_with_velodyne_decoder():
+    w = make_world(bearing=45.0)
+    data = LidarEmitter(w, send=False).render(0.0, 0.12, SensorPose(0.5, 0.5, 0.9))
+    packets = [data[i : i + 1206] for i in range(0, len(data), 1206)]
+    assert _cross_check(packets) > 15000
