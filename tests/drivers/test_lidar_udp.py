@@ -176,3 +176,76 @@ def test_config_section_and_health_staleness(world):
         assert rx.health(0.3).counters["position_packets"] == 1
     with pytest.raises(TypeError):
         LidarReceiver(bind_port=0, not_a_setting=1)
+
+
+CAPTURE = "/work/shared/data/lidar/vlp16_2014_product0x21.pcap"
+
+
+def test_real_capture_replayed_over_loopback():
+    import os
+
+    from drivers import pcap
+
+    if not os.path.exists(CAPTURE):
+        pytest.skip("shared LiDAR capture absent")
+    data = [r.payload for r in pcap.read_udp(CAPTURE) if r.dst_port == 2368]
+    tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    tx.bind((LOOP, 0))
+    # the capture turns from 250.35 deg through 403 deg: a cut at 270 deg gives one whole scan
+    with LidarReceiver(
+        bind_address=LOOP, bind_port=0, source_address=LOOP, cut_azimuth_deg=270.0
+    ) as rx:
+        try:
+            scans = []
+            for i, p in enumerate(data):
+                tx.sendto(p, rx.address)
+                if i % 10 == 9:
+                    scans += rx.poll(i * 1.327e-3)
+            scans += rx.poll(0.2)
+        finally:
+            tx.close()
+        c = rx.health(0.2).counters
+    assert c["packets"] == 84 and c["product_mismatch"] == 84  # 0x21 counted, still decoded
+    assert c["lost_estimate"] == 0 and c["partial_scans"] == 1
+    assert len(scans) == 1
+    pts = scans[0].points
+    assert set(np.unique(pts["ring"]).tolist()) == set(range(16))
+    phase = np.mod(pts["azimuth_deg"] - 270.0, 360.0)
+    assert phase.min() < 0.5 and phase.max() > 359.5
+    assert 15000 < len(pts) < 19579  # one revolution of the 84 packets' 19579 points
+
+
+def test_emitter_real_time_mode_paces_by_the_clock(world, rx):
+    clock = [100.0]
+
+    def fake_clock() -> float:
+        return clock[0]
+
+    def fake_sleep(dt: float) -> None:
+        clock[0] += dt
+        rx.poll(clock[0])
+
+    with LidarEmitter(world, target=rx.address, source=(LOOP, 0)) as em:
+        sent = em.run_realtime(
+            lambda t: _pose(world), 0.3, clock=fake_clock, sleep=fake_sleep, tick_s=0.01
+        )
+    rx.poll(clock[0])
+    assert sent == em.packets_sent == 227 and rx.health(clock[0]).counters["packets"] == 227
+    assert clock[0] == pytest.approx(100.31, abs=0.011)
+
+
+def test_a_sensor_that_does_not_turn_overflows_without_scans(world):
+    with LidarReceiver(
+        bind_address=LOOP, bind_port=0, source_address=LOOP, max_packets_per_scan=50
+    ) as rx:
+        em = LidarEmitter(world, target=rx.address, source=(LOOP, 0), rpm=0.0)
+        try:
+            scans = _run(rx, em, _pose(world), 0.2)
+        finally:
+            em.close()
+        c = rx.health(0.2).counters
+    assert scans == [] and c["packets"] == 151 and c["scans"] == 0
+    # no cut ever: the buffer is dropped once it holds >= 50 packets after a 10 ms drain
+    # (after 53 and 106 packets), the last 45 of 151 wait
+    assert c["scan_overflow"] == 2
+    assert not rx.health(0.2).ok
