@@ -331,6 +331,7 @@ class _Workspace(threading.local):
 
 
 _WS = _Workspace()
+_CHUNK = 16384  # points per inner pass: 512 KiB of output rows stay in cache
 
 
 def _decode_uniform(rec: np.ndarray, mode: int, t: _Tables, ref_us: int) -> np.ndarray:
@@ -352,49 +353,56 @@ def _decode_uniform(rec: np.ndarray, mode: int, t: _Tables, ref_us: int) -> np.n
     out = np.empty(m, dtype=POINT_DTYPE)
     if m == 0:
         return out
-    slot = np.remainder(idx, SLOTS_PER_PACKET, out=ws.get("slot", m, np.intp))
-    f1 = ws.get("f1", m, np.float32)
-    f2 = ws.get("f2", m, np.float32)
-    f3 = ws.get("f3", m, np.float32)
-    # distance (m)
-    d_m = np.multiply(dist[idx], np.float32(DISTANCE_UNIT_M), out=ws.get("d", m, np.float32))
-    out["distance_m"] = d_m
-    # azimuth of every slot on the full (n, 12, 32) grid by broadcasting, then gathered
+    # full-grid quantities by broadcasting (contiguous, cheap), gathered per point below
     az_cd = blocks["azimuth"]
     step = block_azimuth_steps(az_cd, dual).astype(np.float32)
     az_grid = ws.get("azg", grid, np.float32).reshape(n, BLOCKS_PER_PACKET, SLOTS_PER_BLOCK)
     np.multiply(step[:, :, None], t.fraction_grid, out=az_grid)
     az_grid += az_cd[:, :, None]
-    az = np.take(az_grid.reshape(-1), idx, out=ws.get("az", m, np.float32))
-    az[az >= np.float32(36000.0)] -= np.float32(36000.0)
-    az *= np.float32(0.01)
-    out["azimuth_deg"] = az
-    rad = np.multiply(az, np.float32(np.pi / 180.0), out=f1)
-    xy = np.multiply(d_m, np.take(t.cos_w, slot, out=f2), out=f2)
-    np.multiply(xy, np.cos(rad, out=f3), out=f3)
-    out["x"] = f3
-    np.sin(rad, out=f3)
-    np.negative(f3, out=f3)
-    out["y"] = np.multiply(xy, f3, out=f3)
-    np.multiply(d_m, np.take(t.sin_w, slot, out=f1), out=f1)
-    out["z"] = np.add(f1, np.take(t.offset, slot, out=f2), out=f1)
-    # time after the reference stamp
+    az_grid = az_grid.reshape(-1)
     stamps = rec["stamp_us"].astype(np.int64) - ref_us
     stamps = np.mod(stamps + HOUR_US // 2, HOUR_US) - HOUR_US // 2  # nearest across the hour
     t_grid = ws.get("tg", grid, np.float64).reshape(n, SLOTS_PER_PACKET)
     np.add((stamps.astype(np.float64) * 1e-6)[:, None], t.time[dual][None, :], out=t_grid)
-    out["time_s"] = np.take(t_grid.reshape(-1), idx, out=ws.get("t", m, np.float64))
-    # intensity, ring, return_type, channel: one packed little-endian uint32 per point
-    packed = np.take(t.packed[mode], slot, out=ws.get("p", m, np.uint32))
+    t_grid = t_grid.reshape(-1)
     refl = ws.get("refl", grid, np.uint8)
     refl.reshape(n, BLOCKS_PER_PACKET, SLOTS_PER_BLOCK)[...] = blocks["returns"]["reflectivity"]
-    packed |= refl[idx]
+    both_grid = None
     if dual:
-        both = np.flatnonzero(
-            same.reshape(n, 6, 1, SLOTS_PER_BLOCK).repeat(2, axis=2).reshape(-1)[idx]
-        )
-        packed[both] = (packed[both] & ~np.uint32(0xFF << 16)) | np.uint32(RETURN_BOTH << 16)
-    out.view(np.uint32).reshape(m, 8)[:, 5] = packed
+        both_grid = same.reshape(n, 6, 1, SLOTS_PER_BLOCK).repeat(2, axis=2).reshape(-1)
+    packed_table = t.packed[mode]
+    # per point, in chunks that keep the output rows in cache while all fields are written
+    for c0 in range(0, m, _CHUNK):
+        c1 = min(c0 + _CHUNK, m)
+        k = c1 - c0
+        i = idx[c0:c1]
+        o = out[c0:c1]
+        slot = np.remainder(i, SLOTS_PER_PACKET, out=ws.get("slot", k, np.intp))
+        f1 = ws.get("f1", k, np.float32)
+        f2 = ws.get("f2", k, np.float32)
+        f3 = ws.get("f3", k, np.float32)
+        d_m = np.multiply(dist[i], np.float32(DISTANCE_UNIT_M), out=ws.get("d", k, np.float32))
+        o["distance_m"] = d_m
+        az = np.take(az_grid, i, out=ws.get("az", k, np.float32))
+        az[az >= np.float32(36000.0)] -= np.float32(36000.0)
+        az *= np.float32(0.01)
+        o["azimuth_deg"] = az
+        rad = np.multiply(az, np.float32(np.pi / 180.0), out=f1)
+        xy = np.multiply(d_m, np.take(t.cos_w, slot, out=f2), out=f2)
+        o["x"] = np.multiply(xy, np.cos(rad, out=f3), out=f3)
+        np.sin(rad, out=f3)
+        np.negative(f3, out=f3)
+        o["y"] = np.multiply(xy, f3, out=f3)
+        np.multiply(d_m, np.take(t.sin_w, slot, out=f1), out=f1)
+        o["z"] = np.add(f1, np.take(t.offset, slot, out=f2), out=f1)
+        o["time_s"] = np.take(t_grid, i, out=ws.get("t", k, np.float64))
+        # intensity, ring, return_type, channel: one packed little-endian uint32 per point
+        packed = np.take(packed_table, slot, out=ws.get("p", k, np.uint32))
+        packed |= refl[i]
+        if both_grid is not None:
+            both = np.flatnonzero(both_grid[i])
+            packed[both] = (packed[both] & ~np.uint32(0xFF << 16)) | np.uint32(RETURN_BOTH << 16)
+        o.view(np.uint32).reshape(k, 8)[:, 5] = packed
     return out
 
 
