@@ -41,18 +41,51 @@ class SensorPose:
     pitch_rad: float = 0.0
     yaw_rad: float = 0.0
 
+    @classmethod
+    def from_vehicle(
+        cls,
+        x_m: float,
+        y_m: float,
+        z_m: float,
+        yaw_rad: float,
+        mount: object,
+        roll_rad: float = 0.0,
+        pitch_rad: float = 0.0,
+    ) -> SensorPose:
+        """The sensor pose of a vehicle at ENU (x, y, z of its ground contact, roll, pitch, yaw)
+        with the LiDAR mounted at ``mount`` (x_m, y_m, z_m, roll_deg, pitch_deg, yaw_deg)."""
+        body = _rot(roll_rad, pitch_rad, yaw_rad)
+        m = _rot(
+            math.radians(mount.roll_deg),  # type: ignore[attr-defined]
+            math.radians(mount.pitch_deg),  # type: ignore[attr-defined]
+            math.radians(mount.yaw_deg),  # type: ignore[attr-defined]
+        )
+        t = np.array([mount.x_m, mount.y_m, mount.z_m])  # type: ignore[attr-defined]
+        p = np.array([x_m, y_m, z_m]) + body @ t
+        r = body @ m
+        # back to ZYX angles (pitch within +-90 deg)
+        pitch = math.asin(max(-1.0, min(1.0, -r[2, 0])))
+        roll = math.atan2(r[2, 1], r[2, 2])
+        yaw = math.atan2(r[1, 0], r[0, 0])
+        return cls(float(p[0]), float(p[1]), float(p[2]), roll, pitch, yaw)
+
     def rotation(self) -> np.ndarray:
         """Sensor frame (x fwd, y left, z up) -> ENU: R = Rz(yaw) Ry(pitch) Rx(roll)."""
-        cr, sr = math.cos(self.roll_rad), math.sin(self.roll_rad)
-        cp, sp = math.cos(self.pitch_rad), math.sin(self.pitch_rad)
-        cy, sy = math.cos(self.yaw_rad), math.sin(self.yaw_rad)
-        return np.array(
-            [
-                [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
-                [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
-                [-sp, cp * sr, cp * cr],
-            ]
-        )
+        return _rot(self.roll_rad, self.pitch_rad, self.yaw_rad)
+
+
+def _rot(roll: float, pitch: float, yaw: float) -> np.ndarray:
+    """R = Rz(yaw) Ry(pitch) Rx(roll)."""
+    cr, sr = math.cos(roll), math.sin(roll)
+    cp, sp = math.cos(pitch), math.sin(pitch)
+    cy, sy = math.cos(yaw), math.sin(yaw)
+    return np.array(
+        [
+            [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+            [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+            [-sp, cp * sr, cp * cr],
+        ]
+    )
 
 
 class LidarEmitter:

@@ -196,3 +196,18 @@ def test_mount_transform_and_world_transform():
     rows = P.RowGeometry(0.0, 0.0, 90.0, 4.0)  # +s = east
     s, d = rows.to_row(3.0, 1.0)
     assert (float(s), float(d)) == pytest.approx((3.0, 1.0))
+
+
+def test_sim_sensor_pose_and_perception_transforms_agree():
+    sc = scenario()
+    world = OrchardWorld.from_scenario(sc)
+    mount = MountPose(x_m=0.6, y_m=-0.1, z_m=1.1, roll_deg=1.0, pitch_deg=4.0, yaw_deg=2.0)
+    roll, pitch, yaw = 0.02, -0.04, 0.7
+    sp = SensorPose.from_vehicle(3.0, 4.0, 0.0, yaw, mount, roll, pitch)
+    pts = vlp16.decode_packets(LidarEmitter(world, send=False).render(0.0, 0.1, sp))
+    xyz = P.xyz_of(pts).astype(float)
+    enu_sim = xyz @ sp.rotation().T + [sp.x_m, sp.y_m, sp.z_m]
+    veh = P.sensor_to_vehicle(P.xyz_of(pts), mount, roll, pitch)
+    enu_perc = P.vehicle_to_world_xy(veh[:, :2].astype(float), Pose2D(0.0, 3.0, 4.0, yaw))
+    assert np.abs(enu_perc - enu_sim[:, :2]).max() < 1e-3
+    assert np.abs(veh[:, 2] - enu_sim[:, 2]).max() < 1e-3  # levelled height above the datum
