@@ -4,7 +4,8 @@ Pure functions over a scan's points (the decoder's structured array or an (N, 3)
 sensor frame) and the vehicle pose; no I/O. The steps:
 
 1. sensor -> vehicle frame by the configured mounting pose (x forward, y left, z up from the
-   ground contact), then an optional IMU roll/pitch levelling;
+   ground contact), then an optional IMU roll/pitch levelling, and optionally de-skewed to
+   the pose's time with its speed and yaw rate (each point has its own firing time);
 2. crop the region of interest (vehicle frame box, minimum range around the sensor);
 3. ground: the lowest point of every ``ground_cell_m`` cell is a seed; a plane
    z = a x + b y + c is fitted to the seeds by least squares, rejecting seeds above it
@@ -137,6 +138,26 @@ def sensor_to_vehicle(
         lv = rotation_zyx(roll_rad, pitch_rad, 0.0)
         r, t = lv @ r, lv @ t
     return (xyz @ r.T.astype(np.float32)) + t.astype(np.float32)
+
+
+def deskew(
+    xyz: np.ndarray, dt_s: np.ndarray, speed_mps: float, yaw_rate_radps: float
+) -> np.ndarray:
+    """Vehicle-frame points measured ``dt_s`` after the pose -> the frame of the pose.
+
+    Constant speed and yaw rate over the scan (an arc); ``dt_s`` may be negative.
+    """
+    th = yaw_rate_radps * dt_s
+    if abs(yaw_rate_radps) > 1e-6:
+        fx = np.sin(th) / yaw_rate_radps
+        fy = (1.0 - np.cos(th)) / yaw_rate_radps
+    else:
+        fx, fy = dt_s, 0.5 * yaw_rate_radps * dt_s**2
+    c, s = np.cos(th), np.sin(th)
+    out = xyz.copy()
+    out[:, 0] = c * xyz[:, 0] - s * xyz[:, 1] + speed_mps * fx
+    out[:, 1] = s * xyz[:, 0] + c * xyz[:, 1] + speed_mps * fy
+    return out
 
 
 def vehicle_to_world_xy(xy: np.ndarray, pose: Pose2D) -> np.ndarray:
@@ -290,9 +311,28 @@ def perceive(
     roll_rad: float = 0.0,
     pitch_rad: float = 0.0,
     stamp_s: float | None = None,
+    scan_stamp_s: float | None = None,
 ) -> PerceptionResult:
-    """Obstacles and row members (ENU) of one scan seen from ``pose``."""
+    """Obstacles and row members (ENU) of one scan seen from ``pose``.
+
+    With ``scan_stamp_s`` (the host time of the points' ``time_s`` = 0, i.e. ``Scan.stamp_s``)
+    the points are de-skewed to ``pose.stamp_s`` using the pose's speed and yaw rate: at
+    mowing speed the robot moves several centimetres during one revolution.
+    """
     xyz = sensor_to_vehicle(xyz_of(points), mount, roll_rad, pitch_rad)
+    moving = (
+        math.isfinite(pose.speed_mps)
+        and math.isfinite(pose.yaw_rate_radps)
+        and (pose.speed_mps != 0.0 or pose.yaw_rate_radps != 0.0)
+    )
+    if (
+        scan_stamp_s is not None
+        and moving
+        and points.dtype.names
+        and "time_s" in points.dtype.names
+    ):
+        dt = (scan_stamp_s - pose.stamp_s) + points["time_s"].astype(np.float64)
+        xyz = deskew(xyz, dt, pose.speed_mps, pose.yaw_rate_radps).astype(np.float32)
     xyz = xyz[roi_mask(xyz, cfg, mount)]
     ground = fit_ground(xyz, cfg)
     h = xyz[:, 2] - ground.height(xyz[:, 0], xyz[:, 1])

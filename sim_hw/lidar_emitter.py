@@ -154,8 +154,14 @@ class LidarEmitter:
         i1 = math.ceil(t_to / self.packet_time_s - 1e-9)
         return np.arange(i0, max(i0, i1), dtype=np.int64)
 
-    def render(self, t_from: float, t_to: float, pose: SensorPose) -> bytes:
-        """The packets starting in [t_from, t_to) seen from ``pose`` (advances the schedule)."""
+    def render(
+        self, t_from: float, t_to: float, pose: SensorPose, pose_to: SensorPose | None = None
+    ) -> bytes:
+        """The packets starting in [t_from, t_to) seen from ``pose`` (advances the schedule).
+
+        With ``pose_to`` the sensor moves: each packet is cast from the pose interpolated
+        linearly between ``pose`` at ``t_from`` and ``pose_to`` at ``t_to``.
+        """
         idx = self.packet_times(t_from, t_to)
         if idx.size == 0:
             return b""
@@ -175,10 +181,33 @@ class LidarEmitter:
             ],
             axis=-1,
         ).reshape(-1, 3)
-        rot = pose.rotation()
-        dirs = d_sensor @ rot.T
         off = np.broadcast_to(self._offset[None, None, :], slot_az.shape).reshape(-1)
-        origins = np.array([pose.x_m, pose.y_m, pose.z_m])[None, :] + off[:, None] * rot[:, 2]
+        if pose_to is None or t_to <= t_from:
+            rot = pose.rotation()
+            dirs = d_sensor @ rot.T
+            origins = np.array([pose.x_m, pose.y_m, pose.z_m])[None, :] + off[:, None] * rot[:, 2]
+        else:
+            f = np.clip((t_pkt - t_from) / (t_to - t_from), 0.0, 1.0)
+            a, b = pose, pose_to
+            dyaw = math.remainder(b.yaw_rad - a.yaw_rad, 2 * math.pi)
+            rots = np.stack(
+                [
+                    _rot(
+                        a.roll_rad + fi * (b.roll_rad - a.roll_rad),
+                        a.pitch_rad + fi * (b.pitch_rad - a.pitch_rad),
+                        a.yaw_rad + fi * dyaw,
+                    )
+                    for fi in f
+                ]
+            )  # (n, 3, 3), one per packet
+            pos = np.array([a.x_m, a.y_m, a.z_m]) + f[:, None] * np.array(
+                [b.x_m - a.x_m, b.y_m - a.y_m, b.z_m - a.z_m]
+            )
+            per = vlp16.SLOTS_PER_PACKET
+            dirs = np.einsum("nij,nkj->nki", rots, d_sensor.reshape(n, per, 3)).reshape(-1, 3)
+            origins = (
+                pos[:, None, :] + off.reshape(n, per)[:, :, None] * rots[:, None, :, 2]
+            ).reshape(-1, 3)
         rng_m, kind = self.world.cast(origins, dirs, self.max_range_m)
         if self.range_noise_m > 0:
             rng_m = rng_m + self._rng.normal(0.0, self.range_noise_m, size=rng_m.shape)
@@ -198,9 +227,11 @@ class LidarEmitter:
 
     # ------------------------------------------------------------------ sending
 
-    def step(self, t_from: float, t_to: float, pose: SensorPose) -> int:
+    def step(
+        self, t_from: float, t_to: float, pose: SensorPose, pose_to: SensorPose | None = None
+    ) -> int:
         """Render and send the packets of [t_from, t_to); returns how many were sent."""
-        data = self.render(t_from, t_to, pose)
+        data = self.render(t_from, t_to, pose, pose_to)
         if self._sock is None:
             raise RuntimeError("emitter was built with send=False")
         size = vlp16.PACKET_SIZE

@@ -211,3 +211,27 @@ def test_sim_sensor_pose_and_perception_transforms_agree():
     enu_perc = P.vehicle_to_world_xy(veh[:, :2].astype(float), Pose2D(0.0, 3.0, 4.0, yaw))
     assert np.abs(enu_perc - enu_sim[:, :2]).max() < 1e-3
     assert np.abs(veh[:, 2] - enu_sim[:, 2]).max() < 1e-3  # levelled height above the datum
+
+
+def test_moving_vehicle_scan_is_deskewed():
+    sc = scenario()
+    world = OrchardWorld.from_scenario(sc)
+    rows = P.RowGeometry.from_scenario(sc)
+    yaw, speed = world.frame.yaw_rad, 1.5  # m/s: 15 cm during one revolution
+    a = world.frame.to_enu(0.0, 0.0)
+    b = world.frame.to_enu(speed * 0.1, 0.0)
+    pa = SensorPose.from_vehicle(float(a[0]), float(a[1]), 0.0, yaw, MOUNT)
+    pb = SensorPose.from_vehicle(float(b[0]), float(b[1]), 0.0, yaw, MOUNT)
+    pts = vlp16.decode_packets(LidarEmitter(world, send=False).render(0.0, 0.1, pa, pb))
+    pose = Pose2D(5.0, float(a[0]), float(a[1]), yaw, speed_mps=speed)  # the pose at t = 0
+
+    def worst(res):
+        found = row_coords(rows, res.obstacles)
+        truth = np.array(PAPER_FIELD_1)
+        assert len(found) == 4
+        return np.linalg.norm(found[:, None] - truth[None], axis=2).min(axis=0).max()
+
+    skewed = worst(P.perceive(pts, pose, MOUNT, CFG, rows))
+    fixed = worst(P.perceive(pts, pose, MOUNT, CFG, rows, scan_stamp_s=5.0))
+    assert skewed > 0.05  # the uncorrected centres are off by up to the distance driven
+    assert fixed < 0.05
