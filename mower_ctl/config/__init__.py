@@ -13,6 +13,7 @@ from pathlib import Path
 
 from mower_ctl.config.control import ControlConfig, MissionConfig, SafetyConfig
 from mower_ctl.config.drives import DrivesConfig
+from mower_ctl.config.lidar import LidarConfig, PerceptionConfig
 from mower_ctl.config.planner import PAPER_SETS, ApfParams
 from mower_ctl.config.pose import FusionConfig, GnssConfig, ImuConfig
 from mower_ctl.config.scenario import (
@@ -51,6 +52,8 @@ class Config:
     gnss: GnssConfig = param(default_factory=GnssConfig, doc="RTK GNSS receiver")
     imu: ImuConfig = param(default_factory=ImuConfig, doc="WitMotion IMU")
     fusion: FusionConfig = param(default_factory=FusionConfig, doc="pose EKF")
+    lidar: LidarConfig = param(default_factory=LidarConfig)
+    perception: PerceptionConfig = param(default_factory=PerceptionConfig)
 
 
 def load_config(path: str | Path) -> Config:
