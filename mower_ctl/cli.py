@@ -191,11 +191,52 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
+def build_run_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(
+        prog="mower-ctl", description="Run the controller (subcommands: plan, check-config)."
+    )
+    ap.add_argument(
+        "--config",
+        metavar="FILE",
+        help="default: /etc/mower-ctl/mower.yaml (vehicle) or config/sim.yaml (--sim)",
+    )
+    ap.add_argument("--sim", action="store_true", help="drive a simulated orchard")
+    ap.add_argument("--scenario", metavar="FILE", help="default: paper_field_1")
+    mode = ap.add_mutually_exclusive_group()
+    mode.add_argument("--lockstep", action="store_true", help="stepped simulation (default)")
+    mode.add_argument("--realtime", action="store_true", help="paced on the wall clock")
+    ap.add_argument(
+        "--speedup",
+        type=float,
+        default=None,
+        metavar="X",
+        help="lockstep paced at X times real time (default: as fast as it goes)",
+    )
+    ap.add_argument("--duration", type=float, default=None, metavar="S", help="sim seconds")
+    ap.add_argument("--plot", metavar="PNG")
+    ap.add_argument("--summary-json", metavar="FILE")
+    ap.add_argument("--fault", action="append", metavar="KIND@T", help="repeatable")
+    return ap
+
+
+SUBCOMMANDS = ("plan", "check-config")
+
+
 def main(argv: list[str] | None = None) -> int:
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
     logging.getLogger("matplotlib").setLevel(logging.WARNING)
-    args = build_parser().parse_args(argv)
-    return int(args.func(args))
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if argv and argv[0] in SUBCOMMANDS:
+        args = build_parser().parse_args(argv)
+        return int(args.func(args))
+    args = build_run_parser().parse_args(argv)
+    if args.sim:
+        from mower_ctl.sim import run_cli
+
+        return run_cli(args)
+    from mower_ctl.vehicle import run_vehicle
+
+    return run_vehicle(args)
 
 
 if __name__ == "__main__":

@@ -78,3 +78,51 @@ def plot_plans(scenario: Scenario, results: Sequence[PlanResult], out: str | Pat
     fig.savefig(out, dpi=130)
     plt.close(fig)
     return out
+
+
+def plot_sim_run(scenario: Scenario, summary: dict, out: str | Path) -> Path:
+    """A simulated run: true path, fused path, offline reference, obstacles, trunks, rows."""
+    plt = _matplotlib()
+    from matplotlib.patches import Circle
+
+    half = scenario.row.width_m / 2.0
+    fig, ax = plt.subplots(figsize=(11, 4.4))
+    w = scenario.world
+    s_trees = [k * w.tree_spacing_m for k in range(int(w.row_length_m / w.tree_spacing_m) + 1)]
+    for d in (-half, half):
+        ax.axhline(d, color="saddlebrown", lw=0.8, alpha=0.5)
+        for s in s_trees:
+            ax.add_patch(Circle((s, d), w.trunk_radius_m, color="saddlebrown"))
+    for i, ob in enumerate(scenario.obstacles):
+        ax.add_patch(
+            Circle(tuple(ob.at), ob.radius_m, color="k", label="obstacle" if i == 0 else None)
+        )
+    ref, true, fused = summary["_reference"], summary["_true_sd"], summary["_fused_sd"]
+    ax.plot(ref[:, 0], ref[:, 1], "--", color="tab:green", label="offline reference")
+    ax.plot(true[:, 0], true[:, 1], color="tab:blue", label="true path")
+    if len(fused):
+        ax.plot(fused[:, 0], fused[:, 1], color="tab:orange", lw=0.8, label="fused pose")
+    for st in summary["stops"]:
+        k = min(
+            range(len(summary["_truth"].t_s)),
+            key=lambda i: abs(summary["_truth"].t_s[i] - st["t_s"]),
+        )
+        ax.plot(*true[k], "rx")
+    ax.plot(*scenario.goal, "*", ms=12, color="gold", mec="k", label="goal")
+    ax.set_xlim(
+        min(scenario.start[0], scenario.goal[0]) - 1, max(scenario.start[0], scenario.goal[0]) + 1
+    )
+    ax.set_ylim(-half - 0.4, half + 0.4)
+    ax.set_aspect("equal")
+    ax.set_xlabel("s along the row (m)")
+    ax.set_ylabel("d lateral (m)")
+    ax.set_title(
+        f"{scenario.name}: {summary['reason']}, max deviation {summary['max_deviation_m']:.3f} m"
+    )
+    ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.25), ncol=5, fontsize=7)
+    fig.tight_layout()
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=130)
+    plt.close(fig)
+    return out

@@ -20,6 +20,7 @@ from mower_ctl.config.scenario import (
     CONFIG_DIR,
     SCENARIO_DIR,
     Scenario,
+    World,
     load_planner_sets,
     load_scenario,
 )
@@ -49,6 +50,7 @@ class Config:
     control: ControlConfig = param(default_factory=ControlConfig, doc="path tracking")
     safety: SafetyConfig = param(default_factory=SafetyConfig, doc="the supervisor")
     mission: MissionConfig = param(default_factory=MissionConfig, doc="row passes")
+    site: World = param(default_factory=World, doc="datum and row geometry of the orchard")
     gnss: GnssConfig = param(default_factory=GnssConfig, doc="RTK GNSS receiver")
     imu: ImuConfig = param(default_factory=ImuConfig, doc="WitMotion IMU")
     fusion: FusionConfig = param(default_factory=FusionConfig, doc="pose EKF")

@@ -1,0 +1,359 @@
+"""The composition root: configuration -> drivers + core + loop (ARCHITECTURE.md).
+
+The only core-side module that imports drivers. Each tick (``Controller.tick``):
+drain every driver without blocking; fusion; perception and planning per completed scan;
+control; the safety gate; the CAN command. The same object runs on the vehicle
+(``run_realtime``) and in lockstep simulation (the simulator calls ``loop.tick``).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from drivers.canbus import open_bus
+from drivers.gnss import GnssDriver
+from drivers.imu import ImuDriver
+from drivers.lidar import LidarReceiver
+from drivers.motors import DriveSet
+from drivers.odometry import SkidSteerOdometry
+from mower_ctl.config import Config
+from mower_ctl.config.scenario import World
+from mower_ctl.control import (
+    MotionLimiter,
+    ReferencePlanner,
+    RowPose,
+    approach_speed_mps,
+    pure_pursuit_curvature,
+)
+from mower_ctl.fusion import PoseEkf
+from mower_ctl.geo import RowFrame
+from mower_ctl.loop import Loop, Task
+from mower_ctl.messages import GnssFix, ImuSample, Pose2D, Scan
+from mower_ctl.perception import RowGeometry, perceive, zone_count
+from mower_ctl.safety import Decision, Inputs, State, Supervisor, gate
+
+log = logging.getLogger(__name__)
+
+LOOP_PERIOD_S = 0.02
+STOPPED_SPEED_MPS = 0.02
+
+
+@dataclass
+class Devices:
+    lidar: LidarReceiver
+    gnss: GnssDriver
+    imu: ImuDriver
+    drives: DriveSet
+
+    def close(self) -> None:
+        self.lidar.close()
+        self.gnss.close()
+        self.imu.close()
+        self.drives.bus.shutdown()
+
+
+def open_devices(
+    cfg: Config,
+    clock: Callable[[], float],
+    sleep: Callable[[float], None] | None = None,
+    lidar_overrides: dict | None = None,
+) -> Devices:
+    """Open every device of the configuration (real OS interfaces, also in simulation)."""
+    g, i = cfg.gnss, cfg.imu
+    lidar = LidarReceiver(cfg.lidar, clock=clock, **(lidar_overrides or {}))
+    gnss = GnssDriver(
+        g.port,
+        g.baud,
+        require_checksum=g.require_checksum,
+        must_exist=g.must_exist,
+        stale_after_s=g.stale_after_s,
+        gst_max_age_s=g.gst_max_age_s,
+        port_file=g.port_file,
+    )
+    imu = ImuDriver(
+        i.port,
+        i.baud,
+        must_exist=i.must_exist,
+        stale_after_s=i.stale_after_s,
+        port_file=i.port_file,
+    )
+    bus = open_bus(cfg.drives.can)
+    drives = DriveSet.from_config(cfg.drives, bus, clock=clock, sleep=sleep)
+    return Devices(lidar, gnss, imu, drives)
+
+
+@dataclass
+class Telemetry:
+    """What the controller did, for the status line and the run summary."""
+
+    fused_xy: list[tuple[float, float]] = field(default_factory=list)
+    scans: int = 0
+    obstacles: int = 0
+    nearest_obstacle_m: float = math.inf
+    last_command: tuple[float, float] = (0.0, 0.0)
+    blade_on: bool = False
+    pass_index: int = 0
+    mission_done: bool = False
+
+
+class Controller:
+    """Drivers, fusion, perception, planner, tracker and supervisor in one fixed-rate loop."""
+
+    def __init__(self, cfg: Config, site: World, row_width_m: float, devices: Devices):
+        self.cfg = cfg
+        self.dev = devices
+        self.rows = RowFrame.from_world(site)
+        self.row_width_m = row_width_m
+        self.row_geometry = RowGeometry(
+            site.row_origin_enu_m[0], site.row_origin_enu_m[1], site.row_bearing_deg, row_width_m
+        )
+        self.ekf = PoseEkf.from_config(cfg, site.datum)
+        self.odometry = SkidSteerOdometry.from_config(cfg.drives)
+        self.supervisor = Supervisor(cfg.safety, blade_enabled=cfg.mission.blade)
+        params = cfg.planner[cfg.control.planner_set]
+        self.planner = ReferencePlanner(cfg.control, params, row_width_m)
+        self.limiter = MotionLimiter(cfg.control, cfg.drives.track_width_m)
+        self.passes = cfg.mission.passes
+        self.telemetry = Telemetry()
+        self.stop_polygon = np.array(cfg.safety.stop_zone.polygon())
+        self.slow_polygon = np.array(cfg.safety.slow_zone.polygon())
+        self.obstacles_sd = np.zeros((0, 2))
+        self.obstacle_radii = np.zeros(0)
+        self.last_scan_s: float | None = None
+        self.last_imu_s: float | None = None
+        self.last_fix: GnssFix | None = None
+        self.last_usable_fix_s: float | None = None
+        self.last_pose_update_s: float | None = None
+        self.pose: Pose2D | None = None
+        self._last_replan_s = -math.inf
+        self._pending_scan: Scan | None = None
+        self._roll_pitch = (0.0, 0.0)
+        self._faulted_handled = False
+        self._prev_tick_s: float | None = None
+        self.decision: Decision = self.supervisor.last
+        self.loop = Loop(
+            LOOP_PERIOD_S,
+            [
+                Task("sense", LOOP_PERIOD_S, 0.004, self._sense),
+                Task("perceive", LOOP_PERIOD_S, 0.012, self._perceive),
+                Task("control", LOOP_PERIOD_S, 0.003, self._control),
+            ],
+        )
+
+    # ------------------------------------------------------------ start and stop
+
+    def start(self, now_s: float, drive_timeout_s: float = 5.0) -> None:
+        """Open the serial devices and bring up the drives (blocking, with timeouts)."""
+        self.dev.gnss.start(now_s)
+        self.dev.imu.start(now_s)
+        self.dev.drives.start(drive_timeout_s)
+
+    def begin_mission(self) -> None:
+        self.supervisor.start()
+
+    def request_stop(self, reason: str) -> None:
+        self.supervisor.request_stop(reason)
+
+    def shutdown(self) -> None:
+        """Drives disabled and the bus left quiet (after a controlled stop, or at once)."""
+        self.dev.drives.command(0.0, 0.0)
+        self.dev.drives.stop()
+
+    # ------------------------------------------------------------ the tasks
+
+    def _sense(self, now: float) -> None:
+        d = self.dev
+        for scan in d.lidar.poll(now):
+            self._pending_scan = scan  # the newest completed revolution
+            self.last_scan_s = scan.stamp_s
+            self.telemetry.scans += 1
+        fused = False
+        for msg in d.gnss.poll(now):
+            if isinstance(msg, GnssFix):
+                self.last_fix = msg
+                self.last_usable_fix_s = msg.stamp_s
+            self.ekf.handle(msg)
+            fused = True
+        for sample in d.imu.poll(now):
+            self.last_imu_s = sample.stamp_s
+            if isinstance(sample, ImuSample) and math.isfinite(sample.rpy_rad[0]):
+                self._roll_pitch = (sample.rpy_rad[0], sample.rpy_rad[1])
+            self.ekf.handle(sample)
+            fused = True
+        odo = self.odometry.update(d.drives.poll(now))
+        if odo is not None:
+            self.ekf.handle(odo)
+            fused = True
+        if fused:  # the fused pose is as fresh as its newest measurement
+            self.last_pose_update_s = now
+        self.pose = self.ekf.pose(now)
+        self.telemetry.fused_xy.append((self.pose.x_m, self.pose.y_m))
+
+    def _perceive(self, now: float) -> None:
+        scan, self._pending_scan = self._pending_scan, None
+        if scan is not None and self.pose is not None and math.isfinite(self.pose.sigma_xy_m):
+            res = perceive(
+                scan.points,
+                self.pose,
+                self.cfg.lidar.mount,
+                self.cfg.perception,
+                self.row_geometry,
+                roll_rad=self._roll_pitch[0],
+                pitch_rad=self._roll_pitch[1],
+                scan_stamp_s=scan.stamp_s,
+            )
+            self.supervisor.zones(
+                zone_count(res, self.stop_polygon), zone_count(res, self.slow_polygon)
+            )
+            if res.obstacles:
+                xy = np.array([(o.x_m, o.y_m) for o in res.obstacles])
+                self.obstacles_sd = self.rows.to_row_array(xy)
+                self.obstacle_radii = np.array([o.radius_m for o in res.obstacles])
+            else:
+                self.obstacles_sd, self.obstacle_radii = np.zeros((0, 2)), np.zeros(0)
+            self.telemetry.obstacles = len(res.obstacles)
+            self._replan(now)
+        elif now - self._last_replan_s >= self.cfg.control.replan_period_s:
+            self._replan(now)
+
+    def _replan(self, now: float) -> None:
+        if self.pose is None or self.telemetry.mission_done:
+            return
+        s, _ = self.rows.to_row(self.pose.x_m, self.pose.y_m)
+        goal = self.passes[self.telemetry.pass_index].end
+        lane = (
+            np.abs(self.obstacles_sd[:, 1]) < self.row_width_m / 2.0
+            if len(self.obstacles_sd)
+            else np.zeros(0, dtype=bool)
+        )
+        self.planner.update(goal, self.obstacles_sd[lane], self.obstacle_radii[lane], s)
+        self._last_replan_s = now
+
+    def _row_pose(self) -> RowPose:
+        p = self.pose
+        assert p is not None
+        s, d = self.rows.to_row(p.x_m, p.y_m)
+        return RowPose(s, d, self.rows.yaw_to_row(p.yaw_rad))
+
+    def _control(self, now: float) -> None:
+        dt = LOOP_PERIOD_S if self._prev_tick_s is None else max(now - self._prev_tick_s, 1e-3)
+        self._prev_tick_s = now
+        left = right = 0.0
+        decision = self.supervisor.last
+        if (
+            decision.state is State.RUNNING
+            and self.pose is not None
+            and self.planner.field is not None
+            and not self.telemetry.mission_done
+        ):
+            rp = self._row_pose()
+            goal = self.passes[self.telemetry.pass_index].end
+            to_goal = math.hypot(goal[0] - rp.s_m, goal[1] - rp.d_m)
+            if to_goal <= self.cfg.control.goal_tolerance_m or rp.s_m >= goal[0]:
+                self._next_pass(now)
+            else:
+                ref = self.planner.reference(rp)
+                k = pure_pursuit_curvature(ref, rp, self.cfg.control.pursuit_m)
+                v_want = min(
+                    self.cfg.control.cruise_mps * decision.speed_scale,
+                    approach_speed_mps(self.cfg.control, to_goal),
+                )
+                m = self.limiter.step(v_want, k, dt)
+                left, right = self.limiter.wheels(m)
+        else:
+            self.limiter.reset()
+        self._gate_and_send(now, left, right)
+
+    def _next_pass(self, now: float) -> None:
+        t = self.telemetry
+        if t.pass_index + 1 < len(self.passes):
+            t.pass_index += 1
+            self._replan(now)
+            log.info("row pass %d of %d", t.pass_index + 1, len(self.passes))
+        else:
+            t.mission_done = True
+            self.request_stop("mission_complete")
+
+    def _inputs(self, now: float) -> Inputs:
+        h = self.dev.drives.health(now)
+        nodes = getattr(h, "nodes", ())
+        faults = tuple(
+            f"drive node {n.node_id}: fault"
+            + (f" ({n.last_emcy_name})" if n.last_emcy_name else "")
+            for n in nodes
+            if n.fault
+        )
+        hb_age = max((n.heartbeat_age_s for n in nodes), default=math.inf)
+        if any(n.heartbeat_lost for n in nodes):
+            hb_age = math.inf
+        fix = self.last_fix
+        fresh_fix = fix is not None and now - fix.stamp_s <= self.cfg.gnss.stale_after_s
+        pose = self.pose
+        return Inputs(
+            now_s=now,
+            lidar_last_s=self.last_scan_s,
+            imu_last_s=self.last_imu_s,
+            pose_last_s=self.last_pose_update_s,
+            gnss_quality=fix.quality if fresh_fix else 0,
+            gnss_last_usable_s=self.last_usable_fix_s,
+            pose_sigma_xy_m=pose.sigma_xy_m if pose is not None else math.inf,
+            drives_enabled=self.dev.drives.started,
+            drive_heartbeat_age_s=hb_age,
+            drive_faults=faults,
+        )
+
+    def _gate_and_send(self, now: float, left: float, right: float) -> None:
+        sup = self.supervisor
+        self.decision = d = sup.update(self._inputs(now))
+        g = gate(left, right, d)
+        drives = self.dev.drives
+        if d.state is State.FAULT:
+            if not self._faulted_handled:
+                drives.quick_stop()
+                self._faulted_handled = True
+        else:
+            self._faulted_handled = False
+            if drives.started:
+                drives.command(g.left_mps, g.right_mps)
+        if (
+            d.state is State.STOPPING
+            and self.pose is not None
+            and abs(self.pose.speed_mps) < STOPPED_SPEED_MPS
+        ):
+            self.shutdown()
+            sup.finished_stopping()
+        drives.tick(now)
+        self.telemetry.last_command = (g.left_mps, g.right_mps)
+        self.telemetry.blade_on = g.blade_on
+        if self.pose is not None and len(self.obstacles_sd):
+            rp = self._row_pose()
+            dist = np.hypot(self.obstacles_sd[:, 0] - rp.s_m, self.obstacles_sd[:, 1] - rp.d_m)
+            self.telemetry.nearest_obstacle_m = float(dist.min() - self.obstacle_radii.min())
+        else:
+            self.telemetry.nearest_obstacle_m = math.inf
+
+    # ------------------------------------------------------------ status
+
+    def status_line(self, now: float) -> str:
+        p, d, t = self.pose, self.decision, self.telemetry
+        fix = self.last_fix
+        q = fix.quality if fix is not None else 0
+        pos = (
+            "pose -"
+            if p is None
+            else (
+                f"s,d {self._row_pose().s_m:6.2f},{self._row_pose().d_m:+5.2f} m "
+                f"v {p.speed_mps:4.2f} m/s sigma {p.sigma_xy_m * 100:4.1f} cm"
+            )
+        )
+        near = "-" if not math.isfinite(t.nearest_obstacle_m) else f"{t.nearest_obstacle_m:.2f} m"
+        why = f" ({','.join(d.reasons)})" if d.reasons and d.state is not State.RUNNING else ""
+        return (
+            f"t {now:7.2f} {d.state.value}{why} {pos} gga {q} nearest {near} "
+            f"blade {'on' if t.blade_on else 'off'}"
+        )

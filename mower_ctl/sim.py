@@ -1,0 +1,302 @@
+"""``mower-ctl --sim``: the full controller against the simulated orchard of a scenario.
+
+Nothing is mocked: the controller's real drivers open a UDP socket on loopback, the ptys of
+the simulated GNSS and IMU, and a python-can virtual bus to the drive emulators. In
+lockstep the simulator writes the bytes of each 20 ms step, then the loop ticks at the new
+simulated time: deterministic and faster than real time. ``--realtime`` paces the same
+steps on the wall clock (SIGTERM/SIGINT then end in a controlled stop).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+import json
+import logging
+import math
+import os
+import signal
+import tempfile
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+from mower_ctl.app import LOOP_PERIOD_S, Controller, open_devices
+from mower_ctl.clock import MonotonicClock, SimClock
+from mower_ctl.config import CONFIG_DIR, Config, Scenario, load_config, load_scenario
+from mower_ctl.config.control import RowPass
+from mower_ctl.control import inflate, planner_lane_width_m
+from mower_ctl.planning.apf import plan
+from mower_ctl.planning.evaluation import segment_point_distances
+from mower_ctl.safety import State
+from sim_hw.orchard import Fault, SimOrchard
+
+log = logging.getLogger(__name__)
+DEFAULT_SCENARIO = CONFIG_DIR / "scenarios" / "paper_field_1.yaml"
+DEFAULT_CONFIG = CONFIG_DIR / "sim.yaml"
+READY_TIMEOUT_S = 10.0
+_channel_ids = itertools.count()
+
+
+def sim_config(cfg: Config, sc: Scenario, device_file: Path) -> Config:
+    """The controller configuration for a scenario: its lane, its row pass, sim devices."""
+    r = dataclasses.replace
+    return r(
+        cfg,
+        gnss=r(cfg.gnss, port_file=str(device_file), must_exist=True),
+        imu=r(cfg.imu, port_file=str(device_file), must_exist=True),
+        mission=r(
+            cfg.mission, passes=(RowPass(start=sc.start, end=sc.goal),), row_width_m=sc.row.width_m
+        ),
+        drives=r(
+            cfg.drives,
+            can=r(cfg.drives.can, channel=f"mower-sim-{os.getpid()}-{next(_channel_ids)}"),
+        ),
+    )
+
+
+def reference_plan(cfg: Config, sc: Scenario) -> np.ndarray:
+    """The planner's offline plan for the scenario, as the controller sees the lane: the same
+    method and parameters, obstacles inflated by the half width, rows moved in by it."""
+    c = cfg.control
+    obs = np.array([o.at for o in sc.obstacles], float).reshape(-1, 2)
+    radii = np.array([o.radius_m for o in sc.obstacles], float)
+    res = plan(
+        c.method,
+        cfg.planner[c.planner_set],
+        planner_lane_width_m(sc.row.width_m, c.half_width_m),
+        sc.start,
+        sc.goal,
+        obs,
+        inflate(radii, c.half_width_m),
+    )
+    return res.path
+
+
+def max_deviation_m(path: np.ndarray, reference: np.ndarray) -> float:
+    """Largest distance from a true path point to the reference polyline."""
+    if len(path) == 0 or len(reference) < 2:
+        return math.nan
+    worst = 0.0
+    for chunk in np.array_split(path, max(1, len(path) // 500)):
+        d = segment_point_distances(reference[:-1], reference[1:], chunk).min(axis=0)
+        worst = max(worst, float(d.max()))
+    return worst
+
+
+class SimRun:
+    """One simulated run: orchard, devices, controller; ``run()`` returns the summary."""
+
+    def __init__(
+        self,
+        scenario: Scenario,
+        cfg: Config,
+        *,
+        faults: tuple[Fault, ...] = (),
+        realtime: bool = False,
+        speedup: float | None = None,
+        duration_s: float | None = None,
+        status: Callable[[str], None] | None = None,
+        workdir: Path | None = None,
+        seed: int = 0,
+    ):
+        self.sc = scenario
+        self.faults = faults
+        self.realtime = realtime
+        self.speedup = speedup
+        self.status = status
+        self.tmp = workdir or Path(tempfile.mkdtemp(prefix="mower-sim-"))
+        device_file = self.tmp / "devices.json"
+        self.cfg = sim_config(cfg, scenario, device_file)
+        self.clock = SimClock()
+        self.wall = MonotonicClock()
+        length = math.dist(scenario.start, scenario.goal)
+        self.duration_s = duration_s or 60.0 + 4.0 * length / self.cfg.control.cruise_mps
+        lidar_over = {"bind_address": "127.0.0.1", "bind_port": 0, "source_address": "127.0.0.1"}
+        self.devices = open_devices(
+            self.cfg, self.clock.now, sleep=self._advance, lidar_overrides=lidar_over
+        )
+        g = self.cfg.gnss
+        self.orchard = SimOrchard(
+            scenario,
+            self.cfg.drives,
+            lidar_target=self.devices.lidar.address,
+            lidar_mount=self.cfg.lidar.mount,
+            device_file=device_file,
+            faults=faults,
+            lever_arm_m=(g.lever_arm_x_m, g.lever_arm_y_m),
+            seed=seed,
+        )
+        self.ctl = Controller(self.cfg, scenario.world, scenario.row.width_m, self.devices)
+        self._stop_signal: str | None = None
+        self._wall_t0 = 0.0
+
+    # ------------------------------------------------------------ time
+
+    def _advance(self, dt_s: float) -> None:
+        """Move the world by dt (writing its bytes), then the clock; paced when asked."""
+        t0 = self.clock.now()
+        self.orchard.step(t0, t0 + dt_s)
+        self.clock.advance(dt_s)
+        rate = 1.0 if self.realtime else self.speedup
+        if rate:
+            self.wall.sleep_until(self._wall_t0 + self.clock.now() / rate)
+
+    def _on_signal(self, signum: int, _frame: object) -> None:
+        self._stop_signal = signal.Signals(signum).name.lower()
+
+    # ------------------------------------------------------------ the run
+
+    def run(self) -> dict:
+        self._wall_t0 = self.wall.now()
+        old = {s: signal.signal(s, self._on_signal) for s in (signal.SIGTERM, signal.SIGINT)}
+        try:
+            return self._run()
+        finally:
+            for s, h in old.items():
+                signal.signal(s, h)
+            self.close()
+
+    def _run(self) -> dict:
+        ctl, dt = self.ctl, LOOP_PERIOD_S
+        ctl.start(self.clock.now())
+        ready_by = self.clock.now() + READY_TIMEOUT_S
+        while ctl.decision.state is State.INIT and self.clock.now() < ready_by:
+            self._advance(dt)
+            ctl.loop.tick(self.clock.now())
+        ctl.begin_mission()
+        last_status = -math.inf
+        end = self.duration_s
+        while self.clock.now() < end:
+            if self._stop_signal:
+                ctl.request_stop(self._stop_signal)
+                self._stop_signal = None
+                end = min(end, self.clock.now() + 10.0)
+            self._advance(dt)
+            now = self.clock.now()
+            ctl.loop.tick(now)
+            wall = self.wall.now()
+            if self.status and wall - last_status >= 0.5:
+                last_status = wall
+                self.status(ctl.status_line(now))
+            if ctl.decision.state in (State.STOPPED, State.FAULT) and (
+                ctl.decision.state is State.STOPPED or self._fault_settled(now)
+            ):
+                break
+        if ctl.decision.state not in (State.STOPPED,):
+            ctl.shutdown()
+        return self.summary()
+
+    def _fault_settled(self, now: float) -> bool:
+        """A fault ends the run once the vehicle has stood still for a second."""
+        v = self.orchard.vehicle
+        if abs(v.speed_mps) > 0.01:
+            self._still_since = None
+            return False
+        if getattr(self, "_still_since", None) is None:
+            self._still_since = now
+        return now - self._still_since >= 1.0
+
+    # ------------------------------------------------------------ results
+
+    def summary(self) -> dict:
+        tr, sc, ctl = self.orchard.truth, self.sc, self.ctl
+        path = np.array(tr.sd)
+        ref = reference_plan(self.cfg, sc)
+        final = path[-1]
+        reached = math.dist(final, sc.goal) <= self.cfg.control.goal_tolerance_m + 0.1
+        collided = bool(tr.collisions)
+        success = reached and not collided and tr.row_crossings == 0
+        state = ctl.decision.state
+        if success:
+            reason = "success"
+        elif collided:
+            reason = "collision"
+        elif tr.row_crossings:
+            reason = "row_crossing"
+        elif state is State.FAULT:
+            reason = "fault: " + ",".join(ctl.decision.reasons)
+        elif state in (State.STOPPING, State.STOPPED) and not reached:
+            reason = "stopped: " + ",".join(ctl.decision.reasons)
+        else:
+            reason = "goal_not_reached"
+        return {
+            "scenario": sc.name,
+            "success": success,
+            "reason": reason,
+            "collisions": tr.collisions,
+            "row_crossings": tr.row_crossings,
+            "path_length_m": tr.path_length_m,
+            "reference_length_m": float(np.hypot(*np.diff(ref, axis=0).T).sum()),
+            "max_deviation_m": max_deviation_m(path, ref),
+            "min_clearance_m": tr.min_clearance_m if math.isfinite(tr.min_clearance_m) else None,
+            "sim_time_s": self.clock.now(),
+            "wall_time_s": self.wall.now() - self._wall_t0,
+            "omega_max_deg_s": math.degrees(tr.max_yaw_rate_radps),
+            "final_state": state.value,
+            "final_sd_m": [float(final[0]), float(final[1])],
+            "faults": [f"{f.kind}@{f.t_s:g}" for f in self.faults],
+            "stops": [{"t_s": round(s.t_s, 3), "reason": s.reason} for s in ctl.supervisor.stops],
+            "drive_faults": [
+                {"t_s": round(s.t_s, 3), "reason": s.reason} for s in ctl.supervisor.faults
+            ],
+            "loop": ctl.loop.summary(),
+            "_reference": ref,
+            "_true_sd": path,
+            "_fused_sd": ctl.rows.to_row_array(np.array(ctl.telemetry.fused_xy).reshape(-1, 2)),
+            "_truth": tr,
+        }
+
+    def close(self) -> None:
+        self.orchard.close()
+        self.devices.close()
+
+
+def public(summary: dict) -> dict:
+    """The JSON-able part of a summary (keys without a leading underscore)."""
+    return {k: v for k, v in summary.items() if not k.startswith("_")}
+
+
+def run_cli(args) -> int:
+    """``mower-ctl --sim ...``: load, validate (before any device opens), run, report."""
+    from mower_ctl.config import ConfigError
+
+    try:
+        sc = load_scenario(args.scenario or DEFAULT_SCENARIO)
+        cfg = load_config(args.config or DEFAULT_CONFIG)
+        faults = tuple(Fault.parse(f) for f in (args.fault or ()))
+    except (ConfigError, ValueError) as exc:
+        print(exc, flush=True)
+        return 2
+    run = SimRun(
+        sc,
+        cfg,
+        faults=faults,
+        realtime=args.realtime,
+        speedup=args.speedup,
+        duration_s=args.duration,
+        status=lambda line: print(line, flush=True),
+    )
+    t0 = time.monotonic()
+    summary = run.run()
+    s = public(summary)
+    clear = s["min_clearance_m"]
+    print(
+        f"{s['scenario']}: {'SUCCESS' if s['success'] else 'FAILED'} ({s['reason']}); "
+        f"path {s['path_length_m']:.2f} m vs reference {s['reference_length_m']:.2f} m, "
+        f"max deviation {s['max_deviation_m']:.3f} m, min clearance "
+        f"{'-' if clear is None else round(clear, 3)} m, collisions {len(s['collisions'])}, row crossings {s['row_crossings']}, "
+        f"stops {len(s['stops'])}, final {s['final_state']}; sim {s['sim_time_s']:.1f} s in "
+        f"{time.monotonic() - t0:.1f} s wall",
+        flush=True,
+    )
+    if args.summary_json:
+        Path(args.summary_json).write_text(json.dumps(s, indent=2) + "\n")
+    if args.plot:
+        from mower_ctl.plot import plot_sim_run
+
+        plot_sim_run(sc, summary, args.plot)
+        print(f"plot: {args.plot}")
+    return 0

@@ -1,0 +1,50 @@
+"""``mower-ctl [--config FILE]``: the controller on the vehicle's real devices."""
+
+from __future__ import annotations
+
+import logging
+import signal
+import sys
+from pathlib import Path
+
+from mower_ctl.app import Controller, open_devices
+from mower_ctl.clock import MonotonicClock
+from mower_ctl.config import ConfigError, load_config
+from mower_ctl.safety import State
+
+log = logging.getLogger(__name__)
+DEFAULT_VEHICLE_CONFIG = Path("/etc/mower-ctl/mower.yaml")
+
+
+def run_vehicle(args) -> int:
+    path = Path(args.config) if args.config else DEFAULT_VEHICLE_CONFIG
+    try:
+        cfg = load_config(path)
+    except ConfigError as exc:
+        print(exc, file=sys.stderr, flush=True)
+        return 2
+    clock = MonotonicClock()
+    devices = open_devices(cfg, clock.now)
+    ctl = Controller(cfg, cfg.site, cfg.mission.row_width_m, devices)
+    stop = {"reason": None}
+
+    def on_signal(signum: int, _frame: object) -> None:
+        stop["reason"] = signal.Signals(signum).name.lower()
+
+    signal.signal(signal.SIGTERM, on_signal)
+    signal.signal(signal.SIGINT, on_signal)
+    ctl.start(clock.now())
+    ctl.begin_mission()
+
+    def should_stop() -> bool:
+        if stop["reason"]:
+            ctl.request_stop(stop["reason"])
+            stop["reason"] = None
+        return ctl.decision.state is State.STOPPED
+
+    try:
+        ctl.loop.run(clock, should_stop)
+    finally:
+        ctl.shutdown()
+        devices.close()
+    return 0

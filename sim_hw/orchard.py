@@ -1,0 +1,293 @@
+"""The simulated orchard with all its devices: the other end of every controller driver.
+
+``SimOrchard.step(t_from, t_to)`` advances the drive emulators, moves the vehicle with their
+wheel speeds, and writes what the devices would send in that interval: VLP-16 packets to
+the LiDAR address (loopback), NMEA and WitMotion bytes to ptys, TPDOs and heartbeats on the
+CAN bus. It also keeps the truth (path, collisions of the real footprint, row crossings)
+for the run's summary, and plays the injected faults. It never uses the controller's core.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from sim_hw.drives import SimDrives
+from sim_hw.gnss_emitter import Degradation, GnssEmitter, GnssSimParams
+from sim_hw.imu_emitter import ImuEmitter, ImuSimParams
+from sim_hw.lidar_emitter import LidarEmitter, SensorPose
+from sim_hw.pty_device import PtyDevice, write_device_paths
+from sim_hw.state import TrueState
+from sim_hw.vehicle import SkidSteerVehicle
+from sim_hw.world import KIND_OBSTACLE, OrchardWorld, Solid
+
+FAULT_KINDS = (
+    "lidar-silence",
+    "gnss-loss",
+    "rtk-float",
+    "imu-silence",
+    "drive-heartbeat",
+    "drive-fault",
+    "person",
+)
+PERSON_RADIUS_M = 0.25
+PERSON_HEIGHT_M = 1.7
+PERSON_AHEAD_M = 2.0
+PERSON_STAY_S = 10.0
+_FOREVER = 1e9
+
+
+@dataclass(frozen=True, slots=True)
+class Fault:
+    kind: str
+    t_s: float
+    duration_s: float = _FOREVER
+
+    @staticmethod
+    def parse(text: str) -> Fault:
+        """``KIND@T`` or ``KIND@T+DURATION`` (seconds of simulation time)."""
+        m = re.fullmatch(r"([a-z-]+)@([0-9.]+)(?:\+([0-9.]+))?", text.strip())
+        if not m or m.group(1) not in FAULT_KINDS:
+            raise ValueError(
+                f"--fault {text!r}: expected KIND@T[+DURATION] with KIND one of "
+                + ", ".join(FAULT_KINDS)
+            )
+        dur = (
+            float(m.group(3))
+            if m.group(3)
+            else (PERSON_STAY_S if m.group(1) == "person" else _FOREVER)
+        )
+        return Fault(m.group(1), float(m.group(2)), dur)
+
+    @property
+    def t_end_s(self) -> float:
+        return self.t_s + self.duration_s
+
+
+@dataclass(frozen=True, slots=True)
+class Footprint:
+    """The vehicle's real outline: a rectangle around the reference point (axle centre)."""
+
+    front_m: float = 0.5
+    rear_m: float = 0.35
+    half_width_m: float = 0.33
+
+    def distance_to(self, px: float, py: float, x: float, y: float, yaw: float) -> float:
+        """Distance from point (px, py) to the rectangle of a vehicle at (x, y, yaw); 0 inside."""
+        c, s = math.cos(yaw), math.sin(yaw)
+        dx, dy = px - x, py - y
+        lx, ly = c * dx + s * dy, -s * dx + c * dy
+        ex = max(lx - self.front_m, -self.rear_m - lx, 0.0)
+        ey = max(abs(ly) - self.half_width_m, 0.0)
+        return math.hypot(ex, ey)
+
+
+@dataclass
+class Truth:
+    t_s: list[float] = field(default_factory=list)
+    xy: list[tuple[float, float]] = field(default_factory=list)
+    sd: list[tuple[float, float]] = field(default_factory=list)
+    yaw_rad: list[float] = field(default_factory=list)
+    collisions: list[dict] = field(default_factory=list)
+    row_crossings: int = 0
+    min_clearance_m: float = math.inf
+    max_yaw_rate_radps: float = 0.0
+    path_length_m: float = 0.0
+    _in_collision: set = field(default_factory=set)
+    _outside_row: bool = False
+
+
+class SimOrchard:
+    """A scenario's world with its virtual devices, stepped by the simulation clock."""
+
+    def __init__(
+        self,
+        scenario: Any,
+        drives_cfg: Any,
+        *,
+        lidar_target: tuple[str, int],
+        lidar_mount: Any,
+        device_file: str | Path,
+        start_sd: tuple[float, float] | None = None,
+        faults: tuple[Fault, ...] = (),
+        footprint: Footprint | None = None,
+        lever_arm_m: tuple[float, float] = (0.0, 0.0),
+        seed: int = 0,
+        lidar_range_noise_m: float = 0.01,
+        drive_boot_delay_s: dict[int, float] | None = None,
+    ):
+        self.scenario = scenario
+        self.faults = tuple(faults)
+        self.footprint = footprint or Footprint()
+        self.base_world = OrchardWorld.from_scenario(scenario)
+        self.world = self.base_world
+        self.frame = self.base_world.frame
+        w = scenario.world
+        datum = (w.datum.lat_deg, w.datum.lon_deg, w.datum.alt_m)
+        s0, d0 = start_sd if start_sd is not None else scenario.start
+        x0, y0 = self.frame.to_enu(s0, d0)
+        self.vehicle = SkidSteerVehicle(
+            track_width_m=drives_cfg.track_width_m,
+            x_m=float(x0),
+            y_m=float(y0),
+            yaw_rad=self.frame.yaw_rad,
+        )
+        self.mount = lidar_mount
+        self.lidar = LidarEmitter(
+            self.world, target=lidar_target, seed=seed, range_noise_m=lidar_range_noise_m
+        )
+        gnss_schedule = tuple(
+            Degradation(f.t_s, f.t_end_s, "silent" if f.kind == "gnss-loss" else "rtk_float")
+            for f in self.faults
+            if f.kind in ("gnss-loss", "rtk-float")
+        )
+        self.gnss_dev = PtyDevice(Path(device_file).parent / "gnss")
+        self.imu_dev = PtyDevice(Path(device_file).parent / "imu")
+        self.gnss = GnssEmitter(
+            GnssSimParams(
+                datum=datum, schedule=gnss_schedule, lever_arm_m=lever_arm_m, seed=seed + 1
+            ),
+            self.gnss_dev,
+        )
+        imu_silent = tuple((f.t_s, f.t_end_s) for f in self.faults if f.kind == "imu-silence")
+        self.imu = ImuEmitter(ImuSimParams(silent=imu_silent, seed=seed + 2), self.imu_dev)
+        self.drives = SimDrives(drives_cfg, seed=seed + 3, boot_delay_s=drive_boot_delay_s)
+        self.device_file = write_device_paths(
+            device_file, {"gnss": self.gnss_dev.device_path, "imu": self.imu_dev.device_path}
+        )
+        self.truth = Truth()
+        self.t_s = 0.0
+        self._person: Solid | None = None
+        self._done_faults: set[int] = set()
+        self._record(0.0)
+
+    # ------------------------------------------------------------------ state
+
+    def true_state(self) -> TrueState:
+        v = self.vehicle
+        return TrueState(v.x_m, v.y_m, v.yaw_rad, v.speed_mps, v.yaw_rate_radps)
+
+    def true_row_pose(self) -> tuple[float, float, float]:
+        s, d = self.frame.from_enu(self.vehicle.x_m, self.vehicle.y_m)
+        return float(s), float(d), self.vehicle.yaw_rad - self.frame.yaw_rad
+
+    def _sensor_pose(self) -> SensorPose:
+        v = self.vehicle
+        z = float(self.world.ground_height(v.x_m, v.y_m))
+        slope = math.radians(self.scenario.world.ground_slope_deg)
+        # pitch of the vehicle on the slope along its heading (nose up going up the slope)
+        pitch = -math.atan(math.tan(slope) * math.cos(v.yaw_rad - self.frame.yaw_rad))
+        return SensorPose.from_vehicle(v.x_m, v.y_m, z, v.yaw_rad, self.mount, pitch_rad=pitch)
+
+    # ------------------------------------------------------------------ faults
+
+    def _apply_faults(self, t: float) -> None:
+        for k, f in enumerate(self.faults):
+            if f.kind == "person":
+                if f.t_s <= t < f.t_end_s and self._person is None and k not in self._done_faults:
+                    self._done_faults.add(k)
+                    v = self.vehicle
+                    px = v.x_m + PERSON_AHEAD_M * math.cos(v.yaw_rad)
+                    py = v.y_m + PERSON_AHEAD_M * math.sin(v.yaw_rad)
+                    s, d = self.frame.from_enu(px, py)
+                    z0 = float(self.world.ground_height(px, py))
+                    self._person = Solid(
+                        px,
+                        py,
+                        PERSON_RADIUS_M,
+                        z0,
+                        z0 + PERSON_HEIGHT_M,
+                        KIND_OBSTACLE,
+                        False,
+                        float(s),
+                        float(d),
+                    )
+                    self._set_world([*self.base_world.solids, self._person])
+                elif t >= f.t_end_s and self._person is not None:
+                    self._person = None  # walks away
+                    self._set_world(list(self.base_world.solids))
+                continue
+            if t < f.t_s or k in self._done_faults:
+                continue
+            if f.kind == "drive-heartbeat":
+                self._done_faults.add(k)
+                next(iter(self.drives.nodes())).disconnect()
+            elif f.kind == "drive-fault":
+                self._done_faults.add(k)
+                next(iter(self.drives.nodes())).inject_overcurrent()
+
+    def _set_world(self, solids: list[Solid]) -> None:
+        self.world = OrchardWorld(self.frame, solids, self.base_world.ground_slope_deg)
+        self.lidar.world = self.world
+
+    def lidar_silent(self, t: float) -> bool:
+        return any(f.kind == "lidar-silence" and f.t_s <= t < f.t_end_s for f in self.faults)
+
+    # ------------------------------------------------------------------ stepping
+
+    def step(self, t_from: float, t_to: float) -> None:
+        dt = t_to - t_from
+        if dt <= 0:
+            return
+        self._apply_faults(t_from)
+        pose_from = self._sensor_pose()
+        self.drives.step(dt)
+        self.vehicle.step_drives(dt, self.drives)
+        pose_to = self._sensor_pose()
+        st = self.true_state()
+        self.gnss.step(t_from, t_to, st)
+        self.imu.step(t_from, t_to, st)
+        if self.lidar_silent(t_from):
+            self.lidar.next_packet = math.ceil(t_to / self.lidar.packet_time_s - 1e-9)
+        else:
+            self.lidar.step(t_from, t_to, pose_from, pose_to)
+        self.t_s = t_to
+        self._record(t_to)
+
+    def _record(self, t: float) -> None:
+        tr, v, fp = self.truth, self.vehicle, self.footprint
+        s, d = self.frame.from_enu(v.x_m, v.y_m)
+        if tr.xy:
+            tr.path_length_m += math.hypot(v.x_m - tr.xy[-1][0], v.y_m - tr.xy[-1][1])
+        tr.t_s.append(t)
+        tr.xy.append((v.x_m, v.y_m))
+        tr.sd.append((float(s), float(d)))
+        tr.yaw_rad.append(v.yaw_rad)
+        tr.max_yaw_rate_radps = max(tr.max_yaw_rate_radps, abs(v.yaw_rate_radps))
+        half = self.frame.width_m / 2.0
+        outside = abs(float(d)) >= half
+        if outside and not tr._outside_row:
+            tr.row_crossings += 1
+        tr._outside_row = outside
+        for o in self.world.solids:
+            gap = fp.distance_to(o.x_m, o.y_m, v.x_m, v.y_m, v.yaw_rad) - o.radius_m
+            if o.kind == KIND_OBSTACLE:
+                tr.min_clearance_m = min(tr.min_clearance_m, gap)
+            key = (o.x_m, o.y_m)
+            if gap <= 0.0:
+                if key not in tr._in_collision:
+                    tr._in_collision.add(key)
+                    tr.collisions.append(
+                        {
+                            "t_s": round(t, 3),
+                            "s_m": o.s_m,
+                            "d_m": o.d_m,
+                            "kind": "obstacle" if o.kind == KIND_OBSTACLE else "trunk",
+                        }
+                    )
+            else:
+                tr._in_collision.discard(key)
+
+    def close(self) -> None:
+        self.lidar.close()
+        self.drives.shutdown()
+        self.gnss_dev.close()
+        self.imu_dev.close()
+
+    def path_sd(self) -> np.ndarray:
+        return np.array(self.truth.sd)
