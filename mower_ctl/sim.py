@@ -287,7 +287,8 @@ def run_cli(args) -> int:
         f"{s['scenario']}: {'SUCCESS' if s['success'] else 'FAILED'} ({s['reason']}); "
         f"path {s['path_length_m']:.2f} m vs reference {s['reference_length_m']:.2f} m, "
         f"max deviation {s['max_deviation_m']:.3f} m, min clearance "
-        f"{'-' if clear is None else round(clear, 3)} m, collisions {len(s['collisions'])}, row crossings {s['row_crossings']}, "
+        f"{'-' if clear is None else round(clear, 3)} m, collisions {len(s['collisions'])}, "
+        f"row crossings {s['row_crossings']}, "
         f"stops {len(s['stops'])}, final {s['final_state']}; sim {s['sim_time_s']:.1f} s in "
         f"{time.monotonic() - t0:.1f} s wall",
         flush=True,
