@@ -35,7 +35,7 @@ from mower_ctl.geo import RowFrame
 from mower_ctl.loop import Loop, Task
 from mower_ctl.messages import GnssFix, ImuSample, Pose2D, Scan
 from mower_ctl.perception import RowGeometry, perceive, zone_count
-from mower_ctl.safety import Decision, Inputs, State, Supervisor, gate
+from mower_ctl.safety import Decision, Inputs, IntrusionMonitor, State, Supervisor, gate
 
 log = logging.getLogger(__name__)
 
@@ -115,6 +115,7 @@ class Controller:
         self.ekf = PoseEkf.from_config(cfg, site.datum)
         self.odometry = SkidSteerOdometry.from_config(cfg.drives)
         self.supervisor = Supervisor(cfg.safety, blade_enabled=cfg.mission.blade)
+        self.intrusion = IntrusionMonitor(cfg.safety)
         params = cfg.planner[cfg.control.planner_set]
         self.planner = ReferencePlanner(cfg.control, params, row_width_m)
         self.limiter = MotionLimiter(cfg.control, cfg.drives.track_width_m)
@@ -210,8 +211,10 @@ class Controller:
             self.supervisor.zones(
                 zone_count(res, self.stop_polygon), zone_count(res, self.slow_polygon)
             )
+            world = [(o.x_m, o.y_m) for o in res.obstacles]
+            self.intrusion.update(world, self._to_vehicle(world))
             if res.obstacles:
-                xy = np.array([(o.x_m, o.y_m) for o in res.obstacles])
+                xy = np.array(world)
                 self.obstacles_sd = self.rows.to_row_array(xy)
                 self.obstacle_radii = np.array([o.radius_m for o in res.obstacles])
             else:
@@ -220,6 +223,15 @@ class Controller:
             self._replan(now)
         elif now - self._last_replan_s >= self.cfg.control.replan_period_s:
             self._replan(now)
+
+    def _to_vehicle(self, world: list[tuple[float, float]]) -> list[tuple[float, float]]:
+        p = self.pose
+        assert p is not None
+        c, s = math.cos(p.yaw_rad), math.sin(p.yaw_rad)
+        return [
+            (c * (x - p.x_m) + s * (y - p.y_m), -s * (x - p.x_m) + c * (y - p.y_m))
+            for x, y in world
+        ]
 
     def _replan(self, now: float) -> None:
         if self.pose is None or self.telemetry.mission_done:
@@ -231,7 +243,7 @@ class Controller:
             if len(self.obstacles_sd)
             else np.zeros(0, dtype=bool)
         )
-        self.planner.update(goal, self.obstacles_sd[lane], self.obstacle_radii[lane], s)
+        self.planner.update(goal, self.obstacles_sd[lane], self.obstacle_radii[lane], s, now)
         self._last_replan_s = now
 
     def _row_pose(self) -> RowPose:
@@ -305,12 +317,13 @@ class Controller:
             drives_enabled=self.dev.drives.started,
             drive_heartbeat_age_s=hb_age,
             drive_faults=faults,
+            intrusion=self.intrusion.active,
         )
 
     def _gate_and_send(self, now: float, left: float, right: float) -> None:
         sup = self.supervisor
         self.decision = d = sup.update(self._inputs(now))
-        g = gate(left, right, d)
+        g = gate(left, right, d, self.cfg.control.max_wheel_mps)
         drives = self.dev.drives
         if d.state is State.FAULT:
             if not self._faulted_handled:

@@ -41,7 +41,18 @@ def planner_lane_width_m(row_width_m: float, half_width_m: float) -> float:
 
 
 class ReferencePlanner:
-    """Holds the field for the current obstacles; rolls it out from each pose."""
+    """Holds the field for the current obstacles; rolls it out from each pose.
+
+    The field (for improved-plus: its navigation grid, ~10 ms) is rebuilt only when it would
+    differ: a new goal, an obstacle that appeared, vanished or moved by more than
+    ``MOVED_M`` (perception jitters by centimetres between scans), the robot nearing the end
+    of the grid window, or ``MAX_AGE_S`` since the last build.
+    """
+
+    MOVED_M = 0.1
+    MAX_AGE_S = 1.0
+    WINDOW_BEHIND_M = 2.0
+    WINDOW_MARGIN_M = 3.0
 
     def __init__(self, cfg: ControlConfig, params: ApfParams, row_width_m: float):
         self.cfg = cfg
@@ -49,22 +60,59 @@ class ReferencePlanner:
         self.lane_m = planner_lane_width_m(row_width_m, cfg.half_width_m)
         self.field: FieldPlanner | None = None
         self.goal: tuple[float, float] | None = None
+        self.builds = 0
+        self._built: tuple[np.ndarray, np.ndarray, float, float] | None = None
+
+    def _stale(
+        self, goal, obstacles: np.ndarray, radii: np.ndarray, s_now: float, now_s: float
+    ) -> bool:
+        if self._built is None or goal != self.goal:
+            return True
+        obs0, rad0, s0, t0 = self._built
+        if now_s - t0 >= self.MAX_AGE_S or s_now - s0 > self.WINDOW_MARGIN_M:
+            return True
+        if len(obs0) != len(obstacles):
+            return True
+        if len(obstacles) == 0:
+            return False
+        # every obstacle has a counterpart within MOVED_M (and a similar radius)
+        dist = np.hypot(*(obstacles[:, None, :] - obs0[None, :, :]).transpose(2, 0, 1))
+        j = dist.argmin(axis=1)
+        return bool(
+            np.any(dist[np.arange(len(j)), j] > self.MOVED_M)
+            or np.any(np.abs(radii - rad0[j]) > self.MOVED_M)
+        )
 
     def update(
-        self, goal: tuple[float, float], obstacles: np.ndarray, radii: np.ndarray, s_now: float
-    ) -> None:
-        """Rebuild the field (per scan, or when the goal changes)."""
-        window = (s_now - 2.0, s_now + self.cfg.lookahead_m + 3.0)
+        self,
+        goal: tuple[float, float],
+        obstacles: np.ndarray,
+        radii: np.ndarray,
+        s_now: float,
+        now_s: float = 0.0,
+    ) -> bool:
+        """Rebuild the field if it changed; True when rebuilt."""
+        obstacles = np.asarray(obstacles, float).reshape(-1, 2)
+        radii = np.asarray(radii, float).reshape(-1)
+        if not self._stale(goal, obstacles, radii, s_now, now_s):
+            return False
+        window = (
+            s_now - self.WINDOW_BEHIND_M,
+            s_now + self.cfg.lookahead_m + self.WINDOW_MARGIN_M + 1.0,
+        )
         self.goal = goal
         self.field = FieldPlanner(
             self.cfg.method,
             self.params,
             self.lane_m,
             goal,
-            np.asarray(obstacles, float).reshape(-1, 2),
+            obstacles,
             inflate(radii, self.cfg.half_width_m),
             s_range=window,
         )
+        self._built = (obstacles, radii, s_now, now_s)
+        self.builds += 1
+        return True
 
     def reference(self, pose: RowPose) -> np.ndarray:
         """The rollout (N, 2) from the pose, at most ``lookahead_m`` long."""

@@ -40,6 +40,7 @@ class Inputs:
     drives_enabled: bool
     drive_heartbeat_age_s: float  # the oldest of all drives
     drive_faults: tuple[str, ...] = ()
+    intrusion: bool = False
 
 
 @dataclass(frozen=True, slots=True)
@@ -146,6 +147,8 @@ class Supervisor:
             pause.append("gnss_lost")
         if self._stop_zone.occupied:
             pause.append("obstacle_stop_zone")
+        if i.intrusion:
+            pause.append("intrusion")
         scale = 1.0
         if i.gnss_quality != FixQuality.RTK_FIXED:
             scale = min(scale, c.degraded_speed_scale)
@@ -211,10 +214,79 @@ class Gated:
     reduced: bool = field(default=False)
 
 
-def gate(left_mps: float, right_mps: float, d: Decision) -> Gated:
-    """The last stage before CAN: only reduces or zeroes; NaN/inf become zero (and stop)."""
+def gate(left_mps: float, right_mps: float, d: Decision, max_wheel_mps: float) -> Gated:
+    """The last stage before CAN: only reduces or zeroes; NaN/inf become zero (and stop).
+
+    Outside RUNNING both wheels are zero. In RUNNING no wheel may exceed
+    ``speed_scale * max_wheel_mps``; a command over that cap is scaled down as a whole (the
+    curvature stays), one within it passes unchanged (the tracker already slowed down).
+    """
     if not (math.isfinite(left_mps) and math.isfinite(right_mps)):
         return Gated(0.0, 0.0, False, True)
-    k = d.speed_scale if d.state is State.RUNNING else 0.0
-    k = min(max(k, 0.0), 1.0)
-    return Gated(left_mps * k, right_mps * k, d.blade_on and d.state is State.RUNNING, k < 1.0)
+    if d.state is not State.RUNNING:
+        return Gated(0.0, 0.0, False, bool(left_mps or right_mps))
+    cap = min(max(d.speed_scale, 0.0), 1.0) * max_wheel_mps
+    peak = max(abs(left_mps), abs(right_mps))
+    k = 1.0 if peak <= cap else cap / peak
+    return Gated(left_mps * k, right_mps * k, d.blade_on, k < 1.0)
+
+
+@dataclass
+class _Track:
+    x_m: float
+    y_m: float
+    misses: int = 0
+
+
+class IntrusionMonitor:
+    """Something that *appears* close ahead (a person stepping in) stops the vehicle.
+
+    Static obstacles are seen from far away and avoided by the planner; an obstacle that
+    was not in the previous scans and shows up inside the intrusion box (vehicle frame) is
+    an intruder. The vehicle stays stopped while anything remains near the intruder's last
+    place, and resumes ``clear_scans`` scans after it has gone.
+    """
+
+    def __init__(self, cfg: SafetyConfig):
+        self.cfg = cfg
+        self.known: list[tuple[float, float]] = []
+        self.history = 0
+        self.intruders: list[_Track] = []
+
+    @property
+    def active(self) -> bool:
+        return bool(self.intruders)
+
+    def update(
+        self, world_xy: list[tuple[float, float]], vehicle_xy: list[tuple[float, float]]
+    ) -> bool:
+        c = self.cfg
+        z = c.intrusion_zone
+        match = c.intrusion_match_m
+
+        def near(p: tuple[float, float], pts: list[tuple[float, float]], r: float) -> bool:
+            return any(math.hypot(p[0] - q[0], p[1] - q[1]) <= r for q in pts)
+
+        if self.history >= c.intrusion_history_scans:
+            for w, v in zip(world_xy, vehicle_xy, strict=True):
+                inside = z.x_min_m <= v[0] <= z.x_max_m and abs(v[1]) <= z.half_width_m
+                if (
+                    inside
+                    and not near(w, self.known, match)
+                    and not near(w, [(t.x_m, t.y_m) for t in self.intruders], match)
+                ):
+                    self.intruders.append(_Track(w[0], w[1]))
+        for t in self.intruders:
+            here = [w for w in world_xy if math.hypot(w[0] - t.x_m, w[1] - t.y_m) <= 2 * match]
+            if here:
+                t.x_m, t.y_m = here[0]
+                t.misses = 0
+            else:
+                t.misses += 1
+        self.intruders = [t for t in self.intruders if t.misses < c.zone_clear_scans]
+        # what the robot has seen recently (intruders excluded: they stay intruders)
+        self.known = [
+            w for w in world_xy if not near(w, [(t.x_m, t.y_m) for t in self.intruders], match)
+        ]
+        self.history += 1
+        return self.active

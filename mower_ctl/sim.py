@@ -132,6 +132,7 @@ class SimRun:
         self.ctl = Controller(self.cfg, scenario.world, scenario.row.width_m, self.devices)
         self._stop_signal: str | None = None
         self._wall_t0 = 0.0
+        self.trace: list[tuple[float, str, bool, float]] = []  # t, state, blade, true speed
 
     # ------------------------------------------------------------ time
 
@@ -177,6 +178,14 @@ class SimRun:
             self._advance(dt)
             now = self.clock.now()
             ctl.loop.tick(now)
+            self.trace.append(
+                (
+                    now,
+                    ctl.decision.state.value,
+                    ctl.telemetry.blade_on,
+                    self.orchard.vehicle.speed_mps,
+                )
+            )
             wall = self.wall.now()
             if self.status and wall - last_status >= 0.5:
                 last_status = wall
@@ -243,6 +252,11 @@ class SimRun:
                 {"t_s": round(s.t_s, 3), "reason": s.reason} for s in ctl.supervisor.faults
             ],
             "loop": ctl.loop.summary(),
+            "drive_states": {
+                str(e.node_id): {"cia402": e.state.name, "nmt": e.nmt.name}
+                for e in self.orchard.drives.nodes()
+            },
+            "planner_builds": ctl.planner.builds,
             "_reference": ref,
             "_true_sd": path,
             "_fused_sd": ctl.rows.to_row_array(np.array(ctl.telemetry.fused_xy).reshape(-1, 2)),

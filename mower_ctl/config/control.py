@@ -27,9 +27,9 @@ class ControlConfig:
 class ZoneConfig:
     """A box ahead of the vehicle, vehicle frame (x forward, y left), metres."""
 
-    x_min_m: float = param(0.2, ge=-5, le=20)
-    x_max_m: float = param(1.2, gt=-5, le=30)
-    half_width_m: float = param(0.45, gt=0, le=5)
+    x_min_m: float = param(0.5, ge=-5, le=20)
+    x_max_m: float = param(1.4, gt=-5, le=30)
+    half_width_m: float = param(0.42, gt=0, le=5)
     min_points: int = param(5, ge=1, le=10000, doc="non-ground points that count as occupied")
 
     def __post_init__(self) -> None:
@@ -54,8 +54,14 @@ class SafetyConfig:
     blade_max_sigma_xy_m: float = param(0.1, gt=0, le=10)
     stop_zone: ZoneConfig = param(default_factory=ZoneConfig)
     slow_zone: ZoneConfig = param(
-        default_factory=lambda: ZoneConfig(x_min_m=0.2, x_max_m=3.0, half_width_m=0.6)
+        default_factory=lambda: ZoneConfig(x_min_m=0.5, x_max_m=2.5, half_width_m=0.45)
     )
+    intrusion_zone: ZoneConfig = param(
+        default_factory=lambda: ZoneConfig(x_min_m=0.3, x_max_m=3.0, half_width_m=1.0),
+        doc="an obstacle that appears in here (not seen before) stops the vehicle",
+    )
+    intrusion_match_m: float = param(0.4, gt=0, le=5, doc="same obstacle as before within")
+    intrusion_history_scans: int = param(5, ge=1, le=100, doc="scans seen before judging")
     zone_debounce_scans: int = param(2, ge=1, le=50, doc="scans in a row to enter a zone")
     zone_clear_scans: int = param(10, ge=1, le=500, doc="clear scans in a row to leave it")
     resume_delay_s: float = param(1.0, ge=0, le=60, doc="wait this after a pause clears")

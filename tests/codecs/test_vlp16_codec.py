@@ -44,8 +44,10 @@ def test_layout_and_tables():
     assert bt.vertical_offset_m[0] == pytest.approx(0.01123, abs=1e-4)
     assert bt.vertical_offset_m[15] == pytest.approx(-0.01123, abs=1e-4)
     t = vlp16.slot_time_offsets_s(dual=False)
-    assert t[0, 0] == 0.0 and t[0, 16] == pytest.approx(55.296e-6) and t[11, 31] == pytest.approx(
-        23 * 55.296e-6 + 15 * 2.304e-6
+    assert (
+        t[0, 0] == 0.0
+        and t[0, 16] == pytest.approx(55.296e-6)
+        and t[11, 31] == pytest.approx(23 * 55.296e-6 + 15 * 2.304e-6)
     )
 
 

@@ -17,7 +17,7 @@ from mower_ctl.control import (
     pure_pursuit_curvature,
 )
 from mower_ctl.loop import Loop, Task
-from mower_ctl.safety import Decision, Inputs, State, Supervisor, gate
+from mower_ctl.safety import Decision, Inputs, IntrusionMonitor, State, Supervisor, gate
 
 # ------------------------------------------------------------------ loop
 
@@ -199,16 +199,37 @@ def test_controlled_stop():
 
 def test_gate_only_reduces_and_never_passes_nan():
     run = Decision(State.RUNNING, 0.5, (), True)
-    g = gate(0.4, -0.2, run)
-    assert (g.left_mps, g.right_mps, g.blade_on) == (0.2, -0.1, True)
+    g = gate(0.4, -0.2, run, max_wheel_mps=1.2)  # within 0.5 x 1.2: unchanged
+    assert (g.left_mps, g.right_mps, g.blade_on) == (0.4, -0.2, True)
+    g = gate(1.0, 0.5, run, max_wheel_mps=1.2)  # over the 0.6 cap: scaled as a whole
+    assert (g.left_mps, g.right_mps) == pytest.approx((0.6, 0.3)) and g.reduced
     for bad in (math.nan, math.inf, -math.inf):
-        g = gate(bad, 0.3, run)
+        g = gate(bad, 0.3, run, 1.2)
         assert (g.left_mps, g.right_mps, g.blade_on) == (0.0, 0.0, False)
     for st in (State.PAUSED, State.FAULT, State.STOPPING, State.READY):
-        g = gate(0.4, 0.4, Decision(st, 1.0, (), True))
+        g = gate(0.4, 0.4, Decision(st, 1.0, (), True), 1.2)
         assert (g.left_mps, g.right_mps, g.blade_on) == (0.0, 0.0, False)
     rng = np.random.default_rng(0)
     for l, r, k in rng.uniform([-2, -2, -1], [2, 2, 2], size=(500, 3)):
-        g = gate(l, r, Decision(State.RUNNING, k, (), False))
+        g = gate(l, r, Decision(State.RUNNING, k, (), False), 1.2)
         assert abs(g.left_mps) <= abs(l) and abs(g.right_mps) <= abs(r)
         assert g.left_mps * l >= 0 and g.right_mps * r >= 0
+        assert max(abs(g.left_mps), abs(g.right_mps)) <= max(k, 0) * 1.2 + 1e-12
+
+
+def test_intrusion_only_for_what_appears_close_and_clears_when_gone():
+    cfg = SafetyConfig()
+    mon = IntrusionMonitor(cfg)
+    static = [(4.0, 0.1)]  # seen from afar, then approached
+    for k in range(8):
+        x = 4.0 - 0.3 * k
+        assert not mon.update(static, [(x, 0.1)])
+    person = (12.0, 0.0)
+    assert mon.update(static + [person], [(1.0, 0.1), (2.0, 0.0)])
+    for _ in range(20):  # stays while the person stands there (moving a little)
+        assert mon.update(static + [(12.05, 0.1)], [(1.0, 0.1), (2.0, 0.1)])
+    for _ in range(cfg.zone_clear_scans - 1):
+        assert mon.update(static, [(1.0, 0.1)])
+    assert not mon.update(static, [(1.0, 0.1)])
+    # something new but far ahead or beside the lane is not an intrusion
+    assert not mon.update(static + [(30.0, 0.0)], [(1.0, 0.1), (20.0, 0.0)])
