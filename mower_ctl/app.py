@@ -28,12 +28,14 @@ from mower_ctl.control import (
     ReferencePlanner,
     RowPose,
     approach_speed_mps,
+    corridor_polygon,
     pure_pursuit_curvature,
 )
 from mower_ctl.fusion import PoseEkf
 from mower_ctl.geo import RowFrame
 from mower_ctl.loop import Loop, Task
 from mower_ctl.messages import GnssFix, ImuSample, Pose2D, Scan
+from mower_ctl.obstacles import ObstacleMemory
 from mower_ctl.perception import RowGeometry, perceive, zone_count
 from mower_ctl.safety import Decision, Inputs, IntrusionMonitor, State, Supervisor, gate
 
@@ -116,13 +118,13 @@ class Controller:
         self.odometry = SkidSteerOdometry.from_config(cfg.drives)
         self.supervisor = Supervisor(cfg.safety, blade_enabled=cfg.mission.blade)
         self.intrusion = IntrusionMonitor(cfg.safety)
+        self.memory = ObstacleMemory()
         params = cfg.planner[cfg.control.planner_set]
         self.planner = ReferencePlanner(cfg.control, params, row_width_m)
         self.limiter = MotionLimiter(cfg.control, cfg.drives.track_width_m)
         self.passes = cfg.mission.passes
         self.telemetry = Telemetry()
-        self.stop_polygon = np.array(cfg.safety.stop_zone.polygon())
-        self.slow_polygon = np.array(cfg.safety.slow_zone.polygon())
+        self.reference_sd: np.ndarray | None = None  # the last rollout, row frame
         self.obstacles_sd = np.zeros((0, 2))
         self.obstacle_radii = np.zeros(0)
         self.last_scan_s: float | None = None
@@ -209,20 +211,33 @@ class Controller:
                 scan_stamp_s=scan.stamp_s,
             )
             self.supervisor.zones(
-                zone_count(res, self.stop_polygon), zone_count(res, self.slow_polygon)
+                zone_count(res, self._zone(self.cfg.safety.stop_zone)),
+                zone_count(res, self._zone(self.cfg.safety.slow_zone)),
             )
             world = [(o.x_m, o.y_m) for o in res.obstacles]
             self.intrusion.update(world, self._to_vehicle(world))
             if res.obstacles:
-                xy = np.array(world)
-                self.obstacles_sd = self.rows.to_row_array(xy)
-                self.obstacle_radii = np.array([o.radius_m for o in res.obstacles])
+                sd = self.rows.to_row_array(np.array(world))
+                radii = np.array([o.radius_m for o in res.obstacles])
             else:
-                self.obstacles_sd, self.obstacle_radii = np.zeros((0, 2)), np.zeros(0)
+                sd, radii = np.zeros((0, 2)), np.zeros(0)
+            self.memory.update(sd, radii, now)
+            self.obstacles_sd, self.obstacle_radii = self.memory.arrays()
             self.telemetry.obstacles = len(res.obstacles)
             self._replan(now)
         elif now - self._last_replan_s >= self.cfg.control.replan_period_s:
             self._replan(now)
+
+    def _zone(self, z) -> np.ndarray:
+        """A safety zone (vehicle frame): the band the vehicle will sweep along its planned
+        path from ``x_min_m`` to ``x_max_m`` ahead; straight ahead when there is no plan."""
+        ref = self.reference_sd
+        if ref is None or len(ref) < 2 or self.decision.state is not State.RUNNING:
+            return np.array(z.polygon())
+        xy = self.rows.to_enu_array(ref)
+        veh = np.array(self._to_vehicle([tuple(p) for p in xy]))
+        veh = np.vstack([[0.0, 0.0], veh])  # from the vehicle itself
+        return corridor_polygon(veh, z.x_min_m, z.x_max_m, z.half_width_m)
 
     def _to_vehicle(self, world: list[tuple[float, float]]) -> list[tuple[float, float]]:
         p = self.pose
@@ -270,6 +285,7 @@ class Controller:
                 self._next_pass(now)
             else:
                 ref = self.planner.reference(rp)
+                self.reference_sd = ref
                 k = pure_pursuit_curvature(ref, rp, self.cfg.control.pursuit_m)
                 v_want = min(
                     self.cfg.control.cruise_mps * decision.speed_scale,

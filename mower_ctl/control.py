@@ -96,10 +96,8 @@ class ReferencePlanner:
         radii = np.asarray(radii, float).reshape(-1)
         if not self._stale(goal, obstacles, radii, s_now, now_s):
             return False
-        window = (
-            s_now - self.WINDOW_BEHIND_M,
-            s_now + self.cfg.lookahead_m + self.WINDOW_MARGIN_M + 1.0,
-        )
+        ahead = max(self.cfg.horizon_m, self.cfg.lookahead_m + self.WINDOW_MARGIN_M + 1.0)
+        window = (s_now - self.WINDOW_BEHIND_M, min(s_now + ahead, goal[0] + 1.0))
         self.goal = goal
         self.field = FieldPlanner(
             self.cfg.method,
@@ -183,3 +181,37 @@ class MotionLimiter:
 def approach_speed_mps(cfg: ControlConfig, dist_to_goal_m: float) -> float:
     """The speed from which the vehicle can still stop at the goal (v^2 = 2 a d)."""
     return math.sqrt(2.0 * cfg.decel_mps2 * 0.5 * max(dist_to_goal_m - cfg.goal_tolerance_m, 0.0))
+
+
+def corridor_polygon(
+    path_xy: np.ndarray, start_m: float, end_m: float, half_width_m: float
+) -> np.ndarray:
+    """The band of ``half_width_m`` around the stretch [start_m, end_m] of arc length of a
+    path (vehicle frame, (N, 2)): the ground the vehicle will sweep. Returns the polygon's
+    vertices, left side forward then right side back. A path shorter than ``end_m`` is
+    extended straight along its last direction."""
+    p = np.asarray(path_xy, float).reshape(-1, 2)
+    if len(p) < 2:
+        p = np.array([[0.0, 0.0], [1.0, 0.0]])
+    seg = np.diff(p, axis=0)
+    seglen = np.hypot(seg[:, 0], seg[:, 1])
+    keep = seglen > 1e-9
+    p = np.vstack([p[:1], p[1:][keep]])
+    seg, seglen = seg[keep], seglen[keep]
+    if len(seg) == 0:
+        p, seg, seglen = np.array([[0.0, 0.0], [1.0, 0.0]]), np.array([[1.0, 0.0]]), np.ones(1)
+    arc = np.concatenate([[0.0], np.cumsum(seglen)])
+    if arc[-1] < end_m:  # extend straight
+        u = seg[-1] / seglen[-1]
+        p = np.vstack([p, p[-1] + u * (end_m - arc[-1])])
+        arc = np.append(arc, end_m)
+    samples = np.linspace(start_m, end_m, max(3, int((end_m - start_m) / 0.1) + 1))
+    x = np.interp(samples, arc, p[:, 0])
+    y = np.interp(samples, arc, p[:, 1])
+    tx, ty = np.gradient(x), np.gradient(y)
+    n = np.hypot(tx, ty)
+    n[n == 0] = 1.0
+    nx, ny = -ty / n, tx / n
+    left = np.stack([x + half_width_m * nx, y + half_width_m * ny], axis=1)
+    right = np.stack([x - half_width_m * nx, y - half_width_m * ny], axis=1)
+    return np.vstack([left, right[::-1]])

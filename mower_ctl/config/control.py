@@ -12,6 +12,9 @@ class ControlConfig:
     method: str = param("improved-plus", choices=("improved", "improved-plus"))
     planner_set: str = param("paper_field", doc="a named set of the planner section")
     lookahead_m: float = param(5.0, gt=0.5, le=30, doc="planner rollout ahead of the pose")
+    horizon_m: float = param(
+        30.0, gt=1, le=200, doc="the navigation grid reaches this far ahead (or to the goal)"
+    )
     pursuit_m: float = param(0.6, gt=0.05, le=5, doc="pure-pursuit look-ahead distance")
     cruise_mps: float = param(0.5, gt=0, le=3, doc="mowing speed")
     max_yaw_rate_radps: float = param(0.8, gt=0, le=5)
@@ -25,7 +28,8 @@ class ControlConfig:
 
 @dataclass(frozen=True, slots=True)
 class ZoneConfig:
-    """A box ahead of the vehicle, vehicle frame (x forward, y left), metres."""
+    """A band of ``half_width_m`` along the planned path, from ``x_min_m`` to ``x_max_m`` of
+    path length ahead of the vehicle (a box straight ahead when there is no plan)."""
 
     x_min_m: float = param(0.5, ge=-5, le=20)
     x_max_m: float = param(1.4, gt=-5, le=30)
