@@ -27,3 +27,17 @@ bench: $(STAMP)
 
 clean:
 	rm -rf $(VENV) out .pytest_cache .ruff_cache
+
+# ---- deployment on the vehicle (docs/deploy.md); the work is in systemd/install.sh ----
+# make install [PREFIX=/opt/mower-ctl] [DESTDIR=/path/to/staging] [INSTALL_PYTHON=/usr/bin/python3]
+PREFIX ?= /opt/mower-ctl
+DESTDIR ?=
+INSTALL_PYTHON ?= $(shell test -x /usr/bin/python3 && echo /usr/bin/python3 || command -v python3)
+
+.PHONY: install uninstall
+
+install:
+	PREFIX='$(PREFIX)' DESTDIR='$(DESTDIR)' PYTHON='$(INSTALL_PYTHON)' sh systemd/install.sh install
+
+uninstall:
+	PREFIX='$(PREFIX)' DESTDIR='$(DESTDIR)' sh systemd/install.sh uninstall
