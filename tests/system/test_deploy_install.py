@@ -8,6 +8,7 @@ install: about as long.
 from __future__ import annotations
 
 import hashlib
+import json
 import os
 import shutil
 import subprocess
@@ -138,6 +139,177 @@ def test_installed_script_runs_at_prefix(dest: Path, tmp_path: Path):
     if r.returncode != 0 and ("mount" in r.stderr or "unshare" in r.stderr):
         pytest.skip(f"no private mount namespace here: {r.stderr.strip()[:200]}")
     assert r.returncode == 0 and r.stdout.strip() == "OK", r.stdout + r.stderr
+
+
+FAKE_LOOP = r"""
+# Stands in for `mower-ctl --config ...` (the vehicle loop is wired by app.py): the same sd_notify
+# calls through the installed mower_ctl.sdnotify, plus probes of what the sandbox allows.
+import errno, grp, json, mmap, os, pwd, signal, socket, threading, time
+import numpy, scipy.linalg
+from mower_ctl.sdnotify import ServiceLink
+
+STATE, LOGS = "/var/lib/mower-ctl", "/var/log/mower-ctl"
+runs = os.path.join(STATE, "runs")
+run = int(open(runs).read()) + 1 if os.path.exists(runs) else 1
+with open(runs, "w") as f:
+    f.write(str(run))
+
+def attempt(fn):
+    try:
+        fn()
+        return "ok"
+    except OSError as e:
+        return errno.errorcode.get(e.errno, str(e.errno))
+
+def write(path):
+    return attempt(lambda: open(path, "w").close())
+
+status = dict(ln.split(":\t", 1) for ln in open("/proc/self/status").read().splitlines()
+              if ":\t" in ln)
+thread_policy = []
+t = threading.Thread(target=lambda: thread_policy.append(os.sched_getscheduler(0)))
+t.start(); t.join()
+probe = os.path.join(STATE, "umask-probe")
+open(probe, "w").close()
+a = numpy.random.default_rng(1).random((50, 50))
+facts = {
+    "user": pwd.getpwuid(os.getuid()).pw_name,
+    "groups": sorted(grp.getgrgid(g).gr_name for g in os.getgroups()),
+    "cap_eff": status["CapEff"].strip(), "cap_bnd": status["CapBnd"].strip(),
+    "no_new_privs": status["NoNewPrivs"].strip(), "seccomp": status["Seccomp"].strip(),
+    "policy": os.sched_getscheduler(0) & ~os.SCHED_RESET_ON_FORK,
+    "priority": os.sched_getparam(0).sched_priority, "thread_policy": thread_policy[0],
+    "raise_priority": attempt(lambda: os.sched_setscheduler(0, os.SCHED_FIFO,
+                                                            os.sched_param(90))),
+    "write_etc": write("/etc/mower-ctl/x"), "write_opt": write("/opt/mower-ctl/x"),
+    "write_usr": write("/usr/x"),
+    "write_state": write(os.path.join(STATE, "x")), "write_logs": write(os.path.join(LOGS, "x")),
+    "state_mode": oct(os.stat(STATE).st_mode & 0o777),
+    "file_mode": oct(os.stat(probe).st_mode & 0o777),
+    "wx_mmap": attempt(lambda: mmap.mmap(-1, 4096, prot=7)),
+    "af_packet": attempt(lambda: socket.socket(socket.AF_PACKET, socket.SOCK_RAW)),
+    "af_inet6": attempt(lambda: socket.socket(socket.AF_INET6, socket.SOCK_DGRAM)),
+    "af_netlink": attempt(lambda: socket.socket(socket.AF_NETLINK, socket.SOCK_RAW)),
+    "pid1_visible": os.path.exists("/proc/1/status"),
+    "numpy": float(numpy.linalg.det(scipy.linalg.expm(a * 0.01))) > 0,
+    "watchdog_usec": os.environ.get("WATCHDOG_USEC"),
+}
+u = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+u.bind(("127.0.0.1", 0))
+u.settimeout(2)
+u.sendto(b"lidar", u.getsockname())
+facts["udp_loopback"] = u.recv(16).decode()
+with open(os.path.join(STATE, f"facts-{run}.json"), "w") as f:
+    json.dump(facts, f)
+
+stop = []
+signal.signal(signal.SIGTERM, lambda *_: stop.append(1))
+link = ServiceLink.from_env()
+t0 = time.monotonic()
+while not stop:
+    now = time.monotonic()
+    el = now - t0
+    if run == 1 and el > 2.5:
+        time.sleep(60)  # the loop hangs: no tick, no WATCHDOG=1; systemd must abort and restart
+    up = el > 0.5
+    link.tick(now, healthy=True, drives_enabled=up, sensors_fresh=up,
+              status=f"RUNNING run {run}" if up else "INIT waiting for sensors")
+    time.sleep(0.02)
+link.stopping("STOPPING: drives disabled")
+"""
+
+CHECKER = """#!/bin/sh
+show() { systemctl show mower-ctl.service -p NRestarts -p Result -p StatusText -p ActiveState \
+    -p SubState -p ExecMainStatus -p WatchdogUSec -p Type; }
+i=0
+while [ $i -lt 120 ]; do
+    [ "$(systemctl show -p StatusText --value mower-ctl.service)" = "RUNNING run 2" ] && break
+    sleep 0.25; i=$((i+1))
+done
+show > /results/running.txt
+systemctl stop mower-ctl.service
+show > /results/stopped.txt
+journalctl -u mower-ctl.service --no-pager -o cat > /results/journal.txt 2>&1
+cp /var/lib/mower-ctl/facts-*.json /results/ 2>/dev/null
+id mower > /results/id.txt 2>&1
+systemctl poweroff --no-block
+"""
+
+
+def test_service_under_systemd_in_a_container(dest: Path, tmp_path: Path):
+    """Boots this machine's systemd in a container (systemd-nspawn --volatile=yes) with the
+    installed unit, sysusers file and venv; a stand-in loop (the real sd_notify calls) probes the
+    sandbox. Checks: READY, STATUS in systemctl show, a stalled loop aborted by the watchdog and
+    restarted, SIGTERM -> STOPPING -> clean stop, the user, RT policy, file system, sockets."""
+    if os.geteuid() != 0 or shutil.which("systemd-nspawn") is None:
+        pytest.skip("needs root and systemd-nspawn (apt-get install systemd-container)")
+    stage = tmp_path / "stage"
+    res = tmp_path / "results"
+    for d in (stage, res, stage / "dropin"):
+        d.mkdir(parents=True)
+        d.chmod(0o755)
+    (stage / "fake_loop.py").write_text(FAKE_LOOP)
+    (stage / "checker.sh").write_text(CHECKER)
+    (stage / "checker.sh").chmod(0o755)
+    (stage / "can0.service").write_text(
+        "[Unit]\nDescription=stand-in for can0 (no CAN in the container)\n"
+        "[Service]\nType=oneshot\nRemainAfterExit=yes\nExecStart=/bin/true\n")
+    (stage / "dropin/test.conf").write_text(
+        "[Service]\nExecStart=\n"
+        "ExecStart=/opt/mower-ctl/venv/bin/python /opt/mower-ctl-test/fake_loop.py\n"
+        "LimitCORE=0\n")
+    (stage / "checker.service").write_text(
+        "[Unit]\nDescription=test checker\nWants=mower-ctl.service\n"
+        "[Service]\nType=oneshot\nExecStart=/opt/mower-ctl-test/checker.sh\n")
+    unitdir = dest / "etc/systemd/system"
+    binds = {
+        f"{dest}{PREFIX}": PREFIX,
+        str(stage): "/opt/mower-ctl-test",
+        str(dest / "etc/mower-ctl"): "/etc/mower-ctl",
+        str(unitdir / "mower-ctl.service"): "/etc/systemd/system/mower-ctl.service",
+        str(stage / "can0.service"): "/etc/systemd/system/mower-ctl-can0.service",
+        str(stage / "dropin"): "/etc/systemd/system/mower-ctl.service.d",
+        str(stage / "checker.service"): "/etc/systemd/system/checker.service",
+        str(dest / "usr/lib/sysusers.d/mower-ctl.conf"): "/etc/sysusers.d/mower-ctl.conf",
+    }
+    cmd = ["systemd-nspawn", "-q", "-D", "/", "--volatile=yes", "--register=no", "--keep-unit",
+           "--console=pipe", f"--bind={res}:/results",
+           *(f"--bind-ro={src}:{dst}" for src, dst in binds.items()),
+           "-b", "systemd.unit=checker.service", "systemd.firstboot=off"]
+    env = {**os.environ, "SYSTEMD_COLORS": "0"}
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=180, env=env, cwd="/")
+    if not (res / "stopped.txt").exists():
+        pytest.skip(f"the container did not boot here (rc {r.returncode}): {r.stderr[-500:]}")
+
+    def show(name: str) -> dict[str, str]:
+        return dict(ln.split("=", 1) for ln in (res / name).read_text().splitlines())
+
+    journal = (res / "journal.txt").read_text()
+    running, stopped = show("running.txt"), show("stopped.txt")
+    diag = f"{running}\n{stopped}\n{journal[-3000:]}"
+    assert running["StatusText"] == "RUNNING run 2", diag
+    assert running["ActiveState"] == "active" and running["Type"] == "notify", diag
+    assert running["WatchdogUSec"] in ("2s", "2000000"), diag
+    assert running["NRestarts"] == "1", diag  # the stalled first run was restarted
+    assert "Watchdog timeout" in journal and "SIGABRT" in journal, diag
+    assert stopped["ActiveState"] == "inactive" and stopped["Result"] == "success", diag
+    assert stopped["StatusText"] == "STOPPING: drives disabled", diag
+
+    facts = json.loads((res / "facts-2.json").read_text())
+    assert facts["user"] == "mower" and "dialout" in facts["groups"], facts
+    assert facts["cap_eff"] == facts["cap_bnd"] == "0000000000000000", facts
+    assert facts["no_new_privs"] == "1" and facts["seccomp"] == "2", facts
+    assert facts["policy"] == os.SCHED_FIFO and facts["priority"] == 40, facts
+    assert facts["thread_policy"] == os.SCHED_OTHER, facts
+    assert facts["raise_priority"] == "EPERM", facts
+    assert facts["write_etc"] == facts["write_opt"] == facts["write_usr"] == "EROFS", facts
+    assert facts["write_state"] == facts["write_logs"] == "ok", facts
+    assert facts["state_mode"] == "0o700" and facts["file_mode"] == "0o600", facts
+    assert facts["wx_mmap"] in ("EPERM", "EACCES"), facts
+    assert facts["af_packet"] == facts["af_inet6"] == "EAFNOSUPPORT", facts
+    assert facts["af_netlink"] == "ok" and facts["udp_loopback"] == "lidar", facts
+    assert facts["pid1_visible"] is False and facts["numpy"] is True, facts
+    assert facts["watchdog_usec"] == "2000000", facts
 
 
 def test_reinstall_keeps_edited_config_and_uninstall_removes_the_rest(dest: Path):
