@@ -195,13 +195,10 @@ class ServiceLink:
         self, now: float, *, healthy: bool, drives_enabled: bool, sensors_fresh: bool,
         status: str | None = None,
     ) -> None:
-        if not self.notifier.enabled:
-            return
         if self.readiness.update(drives_enabled, sensors_fresh):
-            self.notifier.ready(status)
-            if status is not None:
+            if self.notifier.ready(status) and status is not None:
                 self._status_sent, self._status_sent_at = status, now
-        elif status is not None and status != self._status_sent and (
+        elif self.notifier.enabled and status is not None and status != self._status_sent and (
             self._status_sent_at is None
             or now - self._status_sent_at >= self.status_min_interval_s
         ):
@@ -210,6 +207,11 @@ class ServiceLink:
                 self._status_sent = status
         if self.watchdog is not None and self.watchdog.tick(now, healthy):
             self.notifier.watchdog()
+
+    @property
+    def ready(self) -> bool:
+        """True once READY=1 was due (drives enabled, sensors fresh), with or without systemd."""
+        return self.readiness.ready
 
     def stopping(self, status: str | None = "STOPPING") -> None:
         self.notifier.stopping(status)

@@ -145,7 +145,8 @@ def test_installed_script_runs_at_prefix(dest: Path, tmp_path: Path):
 FAKE_LOOP = r"""
 # Stands in for `mower-ctl --config ...` (the vehicle loop is wired by app.py): the same sd_notify
 # calls through the installed mower_ctl.sdnotify, plus probes of what the sandbox allows.
-import errno, grp, json, mmap, os, pwd, signal, socket, threading, time
+import errno, faulthandler, grp, json, mmap, os, pwd, signal, socket, threading, time
+faulthandler.enable()  # on the watchdog's SIGABRT: every thread's traceback into the journal
 import numpy, scipy.linalg
 from mower_ctl.sdnotify import ServiceLink
 
@@ -298,6 +299,7 @@ def test_service_under_systemd_in_a_container(dest: Path, tmp_path: Path):
     assert running["WatchdogUSec"] in ("2s", "2000000"), diag
     assert running["NRestarts"] == "1", diag  # the stalled first run was restarted
     assert "Watchdog timeout" in journal and "SIGABRT" in journal, diag
+    assert "Fatal Python error: Aborted" in journal and "fake_loop.py" in journal, diag
     assert stopped["ActiveState"] == "inactive" and stopped["Result"] == "success", diag
     assert stopped["StatusText"] == "STOPPING: drives disabled", diag
 

@@ -58,7 +58,10 @@ def test_no_notify_socket_is_a_silent_noop():
     assert n.sent == 0 and n.send_errors == 0
     link = ServiceLink(n)
     assert link.watchdog is None
-    link.tick(0.0, healthy=True, drives_enabled=True, sensors_fresh=True, status="RUNNING")
+    link.tick(0.0, healthy=True, drives_enabled=False, sensors_fresh=True, status="INIT")
+    assert not link.ready
+    link.tick(0.1, healthy=True, drives_enabled=True, sensors_fresh=True, status="RUNNING")
+    assert link.ready and n.sent == 0 and n.send_errors == 0
     link.stopping()
 
 
