@@ -1,8 +1,9 @@
 """make install / make uninstall into a temporary DESTDIR (issue 7): the documented layout, the
 installed controller runs, an edited configuration survives a second install and the uninstall.
 
-One real install (a fresh venv, pip from the local wheel cache): about half a minute; a second
-install: about as long.
+One real install (a fresh venv; pip reads the configured package index and reuses the local
+wheel cache): about half a minute; the second install and the container run: about 25 s more.
+MOWER_CTL_SKIP_INSTALL_TESTS=1 skips this module for a quick run.
 """
 
 from __future__ import annotations
@@ -21,7 +22,11 @@ import pytest
 ROOT = Path(__file__).resolve().parents[2]
 PREFIX = "/opt/mower-ctl"
 
-pytestmark = pytest.mark.skipif(shutil.which("make") is None, reason="make is not installed")
+pytestmark = [
+    pytest.mark.skipif(shutil.which("make") is None, reason="make is not installed"),
+    pytest.mark.skipif(os.environ.get("MOWER_CTL_SKIP_INSTALL_TESTS") == "1",
+                       reason="MOWER_CTL_SKIP_INSTALL_TESTS=1 (a quick run)"),
+]
 
 
 def install_python() -> str:
@@ -330,8 +335,19 @@ def test_reinstall_keeps_edited_config_and_uninstall_removes_the_rest(dest: Path
     mine = etc / "site.yaml"
     mine.write_text("operator: file\n")
     untouched = etc / "scenarios/paper_sim_1.yaml"
+    # A file as an older release shipped it, never edited since: the manifest holds its hash.
+    older = etc / "scenarios/paper_field_1.yaml"
+    older.write_text("# as the previous release shipped it\n")
+    mpath = dest / PREFIX.lstrip("/") / "share/mower-ctl/manifest"
+    old_digest = hashlib.sha256(older.read_bytes()).hexdigest()
+    older_path = "/" + str(older.relative_to(dest))
+    mpath.write_text("".join(
+        f"config {old_digest} {p}\n" if p == older_path else f"{k} {h} {p}\n"
+        for k, h, p in manifest(dest)))
 
     r = make("install", dest)
+    assert older.read_bytes() == (ROOT / "config/scenarios/paper_field_1.yaml").read_bytes()
+    assert not older.with_name(older.name + ".dist").exists()
     for path, extra in edited.items():
         assert path.read_text().endswith(extra), path
         dist = path.with_name(path.name + ".dist")
