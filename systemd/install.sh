@@ -35,8 +35,9 @@ D=$DESTDIR
 
 say() { printf '%s\n' "$*"; }
 sha() { sha256sum "$1" | cut -d' ' -f1; }
+OLD=/dev/null  # the previous manifest (a copy), if any
 # The hash recorded for a path in the previous manifest, or nothing.
-old_hash() { [ -f "$D$MANIFEST.old" ] && awk -v p="$1" '$1 == "config" && $3 == p { print $2 }' "$D$MANIFEST.old" || true; }
+old_hash() { awk -v p="$1" '$1 == "config" && $3 == p { print $2 }' "$OLD"; }
 
 NEW=
 record() { printf '%s\n' "$*" >> "$NEW"; }
@@ -67,7 +68,7 @@ put_config() {  # put_config SRC DEST: never overwrite an edited file
     cur=$(sha "$D$2")
     prev=$(old_hash "$2")
     if [ "$cur" = "$new" ]; then
-        [ -n "$prev" ] && record "config $new $2"  # ours and unchanged
+        if [ -n "$prev" ]; then record "config $new $2"; fi  # ours and unchanged
         rm -f "$D$2.dist"
     elif [ -n "$prev" ] && [ "$cur" = "$prev" ]; then
         install -m 0644 "$1" "$D$2"  # the previous shipped version, never edited: upgrade it
@@ -76,7 +77,7 @@ put_config() {  # put_config SRC DEST: never overwrite an edited file
     else
         install -m 0644 "$1" "$D$2.dist"
         record "file - $2.dist"
-        [ -n "$prev" ] && record "config $prev $2"  # still ours: uninstall keeps it while edited
+        if [ -n "$prev" ]; then record "config $prev $2"; fi  # ours: kept by uninstall while edited
         say "kept edited $D$2; the shipped version is $D$2.dist"
     fi
 }
@@ -87,12 +88,15 @@ do_install() {
     trap 'rm -rf "$tmp"' EXIT
     NEW=$tmp/manifest
     : > "$NEW"
-    [ -f "$D$MANIFEST" ] && mv "$D$MANIFEST" "$D$MANIFEST.old"
-    if [ -f "$D$MANIFEST.old" ]; then  # directories an earlier install created stay ours
-        awk '$1 == "dir" { print $3 }' "$D$MANIFEST.old" | while read -r dir; do
-            [ -d "$D$dir" ] && record "dir - $dir"
-        done
+    # The old manifest stays in place until the new one is complete: a failed install can be
+    # repeated or uninstalled.
+    if [ -f "$D$MANIFEST" ]; then
+        OLD=$tmp/manifest.old
+        cp "$D$MANIFEST" "$OLD"
     fi
+    awk '$1 == "dir" { print $3 }' "$OLD" | while read -r dir; do
+        if [ -d "$D$dir" ]; then record "dir - $dir"; fi  # directories created earlier stay ours
+    done
     mkdirs "$PREFIX" "$(dirname "$MANIFEST")"
 
     venv=$PREFIX/venv
@@ -105,7 +109,7 @@ do_install() {
         # point the venv at its final place
         for f in "$D$venv"/bin/* "$D$venv/pyvenv.cfg"; do
             [ -f "$f" ] && [ ! -L "$f" ] && grep -Iq . "$f" 2>/dev/null || continue
-            grep -q "$D$venv" "$f" && sed -i "s#$D$venv#$venv#g" "$f"
+            if grep -q "$D$venv" "$f"; then sed -i "s#$D$venv#$venv#g" "$f"; fi
         done
         "$D$venv/bin/python" -m compileall -q -f -j 0 -s "$D" -p / "$D$venv/lib" >/dev/null
     fi
@@ -120,14 +124,15 @@ do_install() {
     put docs/deploy.md "$PREFIX/share/doc/mower-ctl/deploy.md" 0644
     put_config systemd/99-mower-ctl.rules "$UDEVDIR/99-mower-ctl.rules"
     put_config systemd/can0.env "$SYSCONFDIR/can0.env"
-    for f in config/*.yaml; do [ -f "$f" ] && put_config "$f" "$SYSCONFDIR/${f#config/}"; done
+    for f in config/*.yaml; do
+        if [ -f "$f" ]; then put_config "$f" "$SYSCONFDIR/${f#config/}"; fi
+    done
     for f in config/scenarios/*.yaml; do
-        [ -f "$f" ] && put_config "$f" "$SYSCONFDIR/scenarios/${f#config/scenarios/}"
+        if [ -f "$f" ]; then put_config "$f" "$SYSCONFDIR/scenarios/${f#config/scenarios/}"; fi
     done
 
     record "file - $MANIFEST"
     install -m 0644 "$NEW" "$D$MANIFEST"
-    rm -f "$D$MANIFEST.old"
     say "installed; manifest: $D$MANIFEST"
 
     if [ -z "$D" ]; then

@@ -359,6 +359,12 @@ def test_reinstall_keeps_edited_config_and_uninstall_removes_the_rest(dest: Path
     assert (dest / PREFIX.lstrip("/") / "venv/bin/mower-ctl").exists()
 
     rows = manifest(dest)
+    # A failed install (here: no usable Python) leaves the previous manifest as it was.
+    failed = subprocess.run(["make", "--no-print-directory", "install", f"DESTDIR={dest}",
+                             "INSTALL_PYTHON=/bin/false"], cwd=ROOT, capture_output=True,
+                            text=True, timeout=120)
+    assert failed.returncode != 0 and manifest(dest) == rows
+
     make("uninstall", dest)
     left = sorted(str(p.relative_to(dest)) for p in dest.rglob("*") if p.is_file())
     assert left == sorted(str(p.relative_to(dest)) for p in (*edited, mine))

@@ -254,3 +254,10 @@ def test_realtime_policy_survives_dropping_every_capability():
     if r.returncode != 0 and "chrt" in r.stderr and "failed" in r.stderr:
         pytest.skip(f"this machine refuses SCHED_FIFO: {r.stderr.strip()}")
     assert r.returncode == 0 and r.stdout.strip() == "ok", r.stderr
+
+
+@pytest.mark.skipif(shutil.which("shellcheck") is None, reason="shellcheck is not installed")
+def test_install_script_passes_shellcheck():
+    r = subprocess.run(["shellcheck", "-s", "sh", "-S", "warning", str(SYSTEMD / "install.sh")],
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0, r.stdout
