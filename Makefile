@@ -34,10 +34,15 @@ PREFIX ?= /opt/mower-ctl
 DESTDIR ?=
 INSTALL_PYTHON ?= $(shell test -x /usr/bin/python3 && echo /usr/bin/python3 || command -v python3)
 
-.PHONY: install uninstall
+.PHONY: install uninstall deploy-test-deps
 
 install:
 	PREFIX='$(PREFIX)' DESTDIR='$(DESTDIR)' PYTHON='$(INSTALL_PYTHON)' sh systemd/install.sh install
 
 uninstall:
 	PREFIX='$(PREFIX)' DESTDIR='$(DESTDIR)' sh systemd/install.sh uninstall
+
+# Debian packages that let the deployment tests run fully (without them those parts skip):
+# systemd-nspawn boots the installed unit under systemd in a container; shellcheck lints install.sh.
+deploy-test-deps:
+	apt-get install -y --no-install-recommends systemd-container shellcheck

@@ -21,6 +21,7 @@
 # The base interpreter ($PYTHON, /usr/bin/python3 by default) must exist at the same path on the
 # target, and must not live under /home or /root (the service has ProtectHome=yes).
 set -eu
+umask 022  # the service (user mower) must read the venv and the configuration
 
 ACTION=${1:?usage: install.sh install|uninstall}
 PREFIX=${PREFIX:-/opt/mower-ctl}
