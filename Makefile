@@ -13,7 +13,9 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 sim: $(STAMP)
-	$(VENV)/bin/mower-ctl plan --paper --plot-dir out/plots
+	mkdir -p out
+	$(VENV)/bin/mower-ctl --sim --plot out/sim.png --summary-json out/sim.json
+	$(VENV)/bin/mower-ctl plan --paper --plot-dir out/plots > out/plan.txt && echo "planner tables: out/plan.txt, figures: out/plots/"
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check mower_ctl drivers sim_hw tests bench

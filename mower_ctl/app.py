@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import logging
 import math
+import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -38,6 +39,7 @@ from mower_ctl.messages import GnssFix, ImuSample, Pose2D, Scan
 from mower_ctl.obstacles import ObstacleMemory
 from mower_ctl.perception import RowGeometry, perceive, zone_count
 from mower_ctl.safety import Decision, Inputs, IntrusionMonitor, State, Supervisor, gate
+from mower_ctl.sdnotify import ServiceLink
 
 log = logging.getLogger(__name__)
 
@@ -106,8 +108,17 @@ class Telemetry:
 class Controller:
     """Drivers, fusion, perception, planner, tracker and supervisor in one fixed-rate loop."""
 
-    def __init__(self, cfg: Config, site: World, row_width_m: float, devices: Devices):
+    def __init__(
+        self,
+        cfg: Config,
+        site: World,
+        row_width_m: float,
+        devices: Devices,
+        service: ServiceLink | None = None,
+    ):
         self.cfg = cfg
+        self.service = service if service is not None else ServiceLink.from_env()
+        self._tick_started_s: float | None = None
         self.dev = devices
         self.rows = RowFrame.from_world(site)
         self.row_width_m = row_width_m
@@ -160,6 +171,8 @@ class Controller:
         self.supervisor.start()
 
     def request_stop(self, reason: str) -> None:
+        if self.supervisor.state is not State.STOPPING:
+            self.service.stopping(f"STOPPING ({reason})")
         self.supervisor.request_stop(reason)
 
     def shutdown(self) -> None:
@@ -170,6 +183,7 @@ class Controller:
     # ------------------------------------------------------------ the tasks
 
     def _sense(self, now: float) -> None:
+        self._tick_started_s = time.perf_counter()
         d = self.dev
         for scan in d.lidar.poll(now):
             self._pending_scan = scan  # the newest completed revolution
@@ -357,6 +371,7 @@ class Controller:
             self.shutdown()
             sup.finished_stopping()
         drives.tick(now)
+        self._notify(now, d)
         self.telemetry.last_command = (g.left_mps, g.right_mps)
         self.telemetry.blade_on = g.blade_on
         if self.pose is not None and len(self.obstacles_sd):
@@ -365,6 +380,19 @@ class Controller:
             self.telemetry.nearest_obstacle_m = float(dist.min() - self.obstacle_radii.min())
         else:
             self.telemetry.nearest_obstacle_m = math.inf
+
+    def _notify(self, now: float, d: Decision) -> None:
+        """systemd: READY once the drives are enabled and every sensor is fresh; WATCHDOG
+        only from a tick that kept its period (a stalled loop stops feeding); STATUS."""
+        busy = time.perf_counter() - (self._tick_started_s or time.perf_counter())
+        stale = any(r.endswith("_stale") or r in ("gnss_lost", "pose_uncertain") for r in d.reasons)
+        self.service.tick(
+            now,
+            healthy=busy < LOOP_PERIOD_S,
+            drives_enabled=self.dev.drives.started,
+            sensors_fresh=not stale and d.state is not State.INIT,
+            status=d.state.value + (f" ({','.join(d.reasons)})" if d.reasons else ""),
+        )
 
     # ------------------------------------------------------------ status
 

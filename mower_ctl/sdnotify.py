@@ -100,8 +100,11 @@ class SdNotifier:
         except OSError as exc:
             self.send_errors += 1
             if self.last_error is None:
-                log.warning("sd_notify to %s failed: %s (counting further failures)",
-                            self.notify_socket, exc)
+                log.warning(
+                    "sd_notify to %s failed: %s (counting further failures)",
+                    self.notify_socket,
+                    exc,
+                )
             self.last_error = str(exc)
             return False
         self.sent += 1
@@ -125,8 +128,12 @@ class SdNotifier:
             self._sock = None
 
     def health(self) -> dict[str, object]:
-        return {"enabled": self.enabled, "sent": self.sent, "send_errors": self.send_errors,
-                "last_error": self.last_error}
+        return {
+            "enabled": self.enabled,
+            "sent": self.sent,
+            "send_errors": self.send_errors,
+            "last_error": self.last_error,
+        }
 
 
 def _status_field(text: str) -> str:
@@ -192,15 +199,25 @@ class ServiceLink:
         return cls(SdNotifier.from_env(environ))
 
     def tick(
-        self, now: float, *, healthy: bool, drives_enabled: bool, sensors_fresh: bool,
+        self,
+        now: float,
+        *,
+        healthy: bool,
+        drives_enabled: bool,
+        sensors_fresh: bool,
         status: str | None = None,
     ) -> None:
         if self.readiness.update(drives_enabled, sensors_fresh):
             if self.notifier.ready(status) and status is not None:
                 self._status_sent, self._status_sent_at = status, now
-        elif self.notifier.enabled and status is not None and status != self._status_sent and (
-            self._status_sent_at is None
-            or now - self._status_sent_at >= self.status_min_interval_s
+        elif (
+            self.notifier.enabled
+            and status is not None
+            and status != self._status_sent
+            and (
+                self._status_sent_at is None
+                or now - self._status_sent_at >= self.status_min_interval_s
+            )
         ):
             self._status_sent_at = now  # a failed send is retried after the interval, not per tick
             if self.notifier.status(status):

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import faulthandler
 import logging
 import signal
 import sys
@@ -17,6 +18,7 @@ DEFAULT_VEHICLE_CONFIG = Path("/etc/mower-ctl/mower.yaml")
 
 
 def run_vehicle(args) -> int:
+    faulthandler.enable()  # a watchdog SIGABRT leaves the hung loop's traceback in the journal
     path = Path(args.config) if args.config else DEFAULT_VEHICLE_CONFIG
     try:
         cfg = load_config(path)

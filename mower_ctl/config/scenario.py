@@ -7,6 +7,7 @@ optional ``world`` part places the lane on the Earth for the simulator.
 from __future__ import annotations
 
 import math
+import os
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -15,7 +16,18 @@ from typing import Any
 from mower_ctl.config.planner import PAPER_SETS, ApfParams
 from mower_ctl.config.schema import ConfigError, build, load_yaml, param
 
-CONFIG_DIR = Path(__file__).resolve().parents[2] / "config"
+
+def _config_dir() -> Path:
+    """The shipped configuration: $MOWER_CTL_CONFIG_DIR, the source tree's config/ (editable
+    installs and checkouts), or /etc/mower-ctl where `make install` puts it."""
+    env = os.environ.get("MOWER_CTL_CONFIG_DIR")
+    if env:
+        return Path(env)
+    tree = Path(__file__).resolve().parents[2] / "config"
+    return tree if tree.is_dir() else Path("/etc/mower-ctl")
+
+
+CONFIG_DIR = _config_dir()
 SCENARIO_DIR = CONFIG_DIR / "scenarios"
 PAPER_SCENARIOS = (
     "paper_sim_1",

@@ -24,23 +24,33 @@ PREFIX = "/opt/mower-ctl"
 
 pytestmark = [
     pytest.mark.skipif(shutil.which("make") is None, reason="make is not installed"),
-    pytest.mark.skipif(os.environ.get("MOWER_CTL_SKIP_INSTALL_TESTS") == "1",
-                       reason="MOWER_CTL_SKIP_INSTALL_TESTS=1 (a quick run)"),
+    pytest.mark.skipif(
+        os.environ.get("MOWER_CTL_SKIP_INSTALL_TESTS") == "1",
+        reason="MOWER_CTL_SKIP_INSTALL_TESTS=1 (a quick run)",
+    ),
 ]
 
 
 def install_python() -> str:
     """The Makefile's default (/usr/bin/python3) when it can make a venv, else this Python."""
     sys_py = "/usr/bin/python3"
-    ok = Path(sys_py).exists() and subprocess.run(
-        [sys_py, "-c", "import ensurepip, venv"], capture_output=True
-    ).returncode == 0
+    ok = (
+        Path(sys_py).exists()
+        and subprocess.run([sys_py, "-c", "import ensurepip, venv"], capture_output=True).returncode
+        == 0
+    )
     return sys_py if ok else getattr(sys, "_base_executable", sys.executable)
 
 
 def make(target: str, destdir: Path, **extra: str) -> subprocess.CompletedProcess[str]:
-    args = ["make", "--no-print-directory", target, f"DESTDIR={destdir}",
-            f"INSTALL_PYTHON={install_python()}", *(f"{k}={v}" for k, v in extra.items())]
+    args = [
+        "make",
+        "--no-print-directory",
+        target,
+        f"DESTDIR={destdir}",
+        f"INSTALL_PYTHON={install_python()}",
+        *(f"{k}={v}" for k, v in extra.items()),
+    ]
     r = subprocess.run(args, cwd=ROOT, capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
     return r
@@ -53,8 +63,10 @@ def manifest(dest: Path) -> list[tuple[str, str, str]]:
 
 def shipped_configs() -> dict[str, Path]:
     out = {f"etc/mower-ctl/{p.name}": p for p in sorted((ROOT / "config").glob("*.yaml"))}
-    out |= {f"etc/mower-ctl/scenarios/{p.name}": p
-            for p in sorted((ROOT / "config/scenarios").glob("*.yaml"))}
+    out |= {
+        f"etc/mower-ctl/scenarios/{p.name}": p
+        for p in sorted((ROOT / "config/scenarios").glob("*.yaml"))
+    }
     out["etc/mower-ctl/can0.env"] = ROOT / "systemd/can0.env"
     out["etc/udev/rules.d/99-mower-ctl.rules"] = ROOT / "systemd/99-mower-ctl.rules"
     return out
@@ -69,12 +81,14 @@ def dest(tmp_path_factory) -> Path:
 
 def test_layout(dest: Path):
     venv = dest / PREFIX.lstrip("/") / "venv"
-    for rel in ("etc/systemd/system/mower-ctl.service",
-                "etc/systemd/system/mower-ctl-can0.service",
-                "usr/lib/sysusers.d/mower-ctl.conf",
-                "opt/mower-ctl/share/doc/mower-ctl/deploy.md",
-                "opt/mower-ctl/share/mower-ctl/manifest",
-                *shipped_configs()):
+    for rel in (
+        "etc/systemd/system/mower-ctl.service",
+        "etc/systemd/system/mower-ctl-can0.service",
+        "usr/lib/sysusers.d/mower-ctl.conf",
+        "opt/mower-ctl/share/doc/mower-ctl/deploy.md",
+        "opt/mower-ctl/share/mower-ctl/manifest",
+        *shipped_configs(),
+    ):
         assert (dest / rel).is_file(), rel
     for rel, src in shipped_configs().items():
         assert (dest / rel).read_bytes() == src.read_bytes(), rel
@@ -98,8 +112,7 @@ def test_venv_points_at_its_final_prefix(dest: Path):
     venv = dest / PREFIX.lstrip("/") / "venv"
     shebang = (venv / "bin/mower-ctl").read_text().splitlines()[0]
     assert shebang == f"#!{PREFIX}/venv/bin/python"
-    r = subprocess.run(["grep", "-rl", "--", str(dest), str(dest)], capture_output=True,
-                       text=True)
+    r = subprocess.run(["grep", "-rl", "--", str(dest), str(dest)], capture_output=True, text=True)
     assert r.stdout == "", f"files still naming DESTDIR: {r.stdout[:1000]}"
 
 
@@ -116,16 +129,32 @@ def test_installed_controller_runs_from_destdir(dest: Path, tmp_path: Path):
     venv = dest / PREFIX.lstrip("/") / "venv"
     py, exe = str(venv / "bin/python"), str(venv / "bin/mower-ctl")
     env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "VIRTUAL_ENV")}
-    r = subprocess.run([py, exe, "check-config", str(_a_config(dest, tmp_path))],
-                       capture_output=True, text=True, cwd=tmp_path, env=env, timeout=120)
+    r = subprocess.run(
+        [py, exe, "check-config", str(_a_config(dest, tmp_path))],
+        capture_output=True,
+        text=True,
+        cwd=tmp_path,
+        env=env,
+        timeout=120,
+    )
     assert r.returncode == 0 and r.stdout.strip() == "OK", r.stdout + r.stderr
-    where = subprocess.run([py, "-c", "import mower_ctl; print(mower_ctl.__file__)"],
-                           capture_output=True, text=True, cwd=tmp_path, env=env)
+    where = subprocess.run(
+        [py, "-c", "import mower_ctl; print(mower_ctl.__file__)"],
+        capture_output=True,
+        text=True,
+        cwd=tmp_path,
+        env=env,
+    )
     assert where.stdout.startswith(str(venv)), where.stdout + where.stderr
     scenario = dest / "etc/mower-ctl/scenarios/paper_sim_1.yaml"
-    r = subprocess.run([py, exe, "plan", "--scenario", str(scenario), "--method", "improved",
-                        "--json"], capture_output=True, text=True, cwd=tmp_path, env=env,
-                       timeout=120)
+    r = subprocess.run(
+        [py, exe, "plan", "--scenario", str(scenario), "--method", "improved", "--json"],
+        capture_output=True,
+        text=True,
+        cwd=tmp_path,
+        env=env,
+        timeout=120,
+    )
     assert r.returncode == 0 and '"success": true' in r.stdout, r.stderr
 
 
@@ -140,8 +169,13 @@ def test_installed_script_runs_at_prefix(dest: Path, tmp_path: Path):
     )
     if shutil.which("unshare") is None:
         pytest.skip("no unshare")
-    r = subprocess.run(["unshare", "-m", "sh", "-c", script], capture_output=True, text=True,
-                       cwd=tmp_path, timeout=120)
+    r = subprocess.run(
+        ["unshare", "-m", "sh", "-c", script],
+        capture_output=True,
+        text=True,
+        cwd=tmp_path,
+        timeout=120,
+    )
     if r.returncode != 0 and ("mount" in r.stderr or "unshare" in r.stderr):
         pytest.skip(f"no private mount namespace here: {r.stderr.strip()[:200]}")
     assert r.returncode == 0 and r.stdout.strip() == "OK", r.stdout + r.stderr
@@ -260,14 +294,17 @@ def test_service_under_systemd_in_a_container(dest: Path, tmp_path: Path):
     (stage / "checker.sh").chmod(0o755)
     (stage / "can0.service").write_text(
         "[Unit]\nDescription=stand-in for can0 (no CAN in the container)\n"
-        "[Service]\nType=oneshot\nRemainAfterExit=yes\nExecStart=/bin/true\n")
+        "[Service]\nType=oneshot\nRemainAfterExit=yes\nExecStart=/bin/true\n"
+    )
     (stage / "dropin/test.conf").write_text(
         "[Service]\nExecStart=\n"
         "ExecStart=/opt/mower-ctl/venv/bin/python /opt/mower-ctl-test/fake_loop.py\n"
-        "LimitCORE=0\n")
+        "LimitCORE=0\n"
+    )
     (stage / "checker.service").write_text(
         "[Unit]\nDescription=test checker\nWants=mower-ctl.service\n"
-        "[Service]\nType=oneshot\nExecStart=/opt/mower-ctl-test/checker.sh\n")
+        "[Service]\nType=oneshot\nExecStart=/opt/mower-ctl-test/checker.sh\n"
+    )
     unitdir = dest / "etc/systemd/system"
     binds = {
         f"{dest}{PREFIX}": PREFIX,
@@ -280,11 +317,22 @@ def test_service_under_systemd_in_a_container(dest: Path, tmp_path: Path):
         str(dest / "usr/lib/sysusers.d/mower-ctl.conf"): "/etc/sysusers.d/mower-ctl.conf",
     }
     machine = f"mower-test-{uuid.uuid4().hex[:12]}"  # concurrent runs must not collide
-    cmd = ["systemd-nspawn", "-q", "-D", "/", "--volatile=yes", "--register=no", "--keep-unit",
-           f"--machine={machine}",
-           "--console=pipe", f"--bind={res}:/results",
-           *(f"--bind-ro={src}:{dst}" for src, dst in binds.items()),
-           "-b", "systemd.unit=checker.service", "systemd.firstboot=off"]
+    cmd = [
+        "systemd-nspawn",
+        "-q",
+        "-D",
+        "/",
+        "--volatile=yes",
+        "--register=no",
+        "--keep-unit",
+        f"--machine={machine}",
+        "--console=pipe",
+        f"--bind={res}:/results",
+        *(f"--bind-ro={src}:{dst}" for src, dst in binds.items()),
+        "-b",
+        "systemd.unit=checker.service",
+        "systemd.firstboot=off",
+    ]
     env = {**os.environ, "SYSTEMD_COLORS": "0"}
     try:
         r = subprocess.run(cmd, capture_output=True, text=True, timeout=180, env=env, cwd="/")
@@ -327,9 +375,11 @@ def test_service_under_systemd_in_a_container(dest: Path, tmp_path: Path):
 
 def test_reinstall_keeps_edited_config_and_uninstall_removes_the_rest(dest: Path):
     etc = dest / "etc/mower-ctl"
-    edited = {etc / "can0.env": "CAN_BITRATE=250000\n",
-              etc / "scenarios/paper_sim_2.yaml": "# my lane\n",
-              dest / "etc/udev/rules.d/99-mower-ctl.rules": "# my adapters\n"}
+    edited = {
+        etc / "can0.env": "CAN_BITRATE=250000\n",
+        etc / "scenarios/paper_sim_2.yaml": "# my lane\n",
+        dest / "etc/udev/rules.d/99-mower-ctl.rules": "# my adapters\n",
+    }
     for path, extra in edited.items():
         path.write_text(path.read_text() + extra)
     mine = etc / "site.yaml"
@@ -341,9 +391,12 @@ def test_reinstall_keeps_edited_config_and_uninstall_removes_the_rest(dest: Path
     mpath = dest / PREFIX.lstrip("/") / "share/mower-ctl/manifest"
     old_digest = hashlib.sha256(older.read_bytes()).hexdigest()
     older_path = "/" + str(older.relative_to(dest))
-    mpath.write_text("".join(
-        f"config {old_digest} {p}\n" if p == older_path else f"{k} {h} {p}\n"
-        for k, h, p in manifest(dest)))
+    mpath.write_text(
+        "".join(
+            f"config {old_digest} {p}\n" if p == older_path else f"{k} {h} {p}\n"
+            for k, h, p in manifest(dest)
+        )
+    )
 
     r = make("install", dest)
     assert older.read_bytes() == (ROOT / "config/scenarios/paper_field_1.yaml").read_bytes()
@@ -360,17 +413,22 @@ def test_reinstall_keeps_edited_config_and_uninstall_removes_the_rest(dest: Path
 
     rows = manifest(dest)
     # A failed install (here: no usable Python) leaves the previous manifest as it was.
-    failed = subprocess.run(["make", "--no-print-directory", "install", f"DESTDIR={dest}",
-                             "INSTALL_PYTHON=/bin/false"], cwd=ROOT, capture_output=True,
-                            text=True, timeout=120)
+    failed = subprocess.run(
+        ["make", "--no-print-directory", "install", f"DESTDIR={dest}", "INSTALL_PYTHON=/bin/false"],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert failed.returncode != 0 and manifest(dest) == rows
 
     make("uninstall", dest)
     left = sorted(str(p.relative_to(dest)) for p in dest.rglob("*") if p.is_file())
     assert left == sorted(str(p.relative_to(dest)) for p in (*edited, mine))
     for kind, _, path in rows:
-        if kind in ("file", "tree") or (kind == "config" and Path(dest, path.lstrip("/"))
-                                        not in edited):
+        if kind in ("file", "tree") or (
+            kind == "config" and Path(dest, path.lstrip("/")) not in edited
+        ):
             assert not (dest / path.lstrip("/")).exists(), path
     assert not (dest / "opt").exists() and not (dest / "usr").exists()
     assert not (dest / "etc/systemd").exists()

@@ -51,7 +51,10 @@ def test_systemd_analyze_verify_accepts_the_units(tmp_path: Path):
         (tmp_path / u.name).write_text(text)
     r = subprocess.run(
         ["systemd-analyze", "verify", "--man=no", "mower-ctl.service", "mower-ctl-can0.service"],
-        cwd=tmp_path, capture_output=True, text=True, timeout=60,
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=60,
     )
     ours = [ln for ln in (r.stdout + r.stderr).splitlines() if "mower-ctl" in ln]
     assert r.returncode == 0 and not ours, r.stdout + r.stderr
@@ -63,15 +66,23 @@ def test_verify_rejects_a_broken_unit(tmp_path: Path):
     text = UNIT.read_text().replace("/opt/mower-ctl/venv/bin/mower-ctl", sys.executable)
     (tmp_path / "mower-ctl.service").write_text(text.replace("WatchdogSec=", "WatchdogSecs="))
     shutil.copy(CAN_UNIT, tmp_path)
-    r = subprocess.run(["systemd-analyze", "verify", "--man=no", "mower-ctl.service"],
-                       cwd=tmp_path, capture_output=True, text=True, timeout=60)
+    r = subprocess.run(
+        ["systemd-analyze", "verify", "--man=no", "mower-ctl.service"],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert "WatchdogSecs" in r.stdout + r.stderr
 
 
 def exposure(unit: Path) -> float:
     r = subprocess.run(
         ["systemd-analyze", "security", "--offline=yes", unit.name],
-        cwd=unit.parent, capture_output=True, text=True, timeout=60,
+        cwd=unit.parent,
+        capture_output=True,
+        text=True,
+        timeout=60,
     )
     m = re.search(r"Overall exposure level for \S+: (\d+(?:\.\d+)?)", r.stdout)
     assert m, r.stdout + r.stderr
@@ -116,12 +127,16 @@ def test_service_settings():
     assert one(s, "Service.DevicePolicy") == "closed"
     assert {"/dev/gnss rw", "/dev/imu rw"} <= set(s["Service.DeviceAllow"])
     assert set(one(s, "Service.RestrictAddressFamilies").split()) == {
-        "AF_UNIX", "AF_INET", "AF_CAN", "AF_NETLINK"
+        "AF_UNIX",
+        "AF_INET",
+        "AF_CAN",
+        "AF_NETLINK",
     }
     assert one(s, "Service.IPAddressDeny") == "any"
     assert set(one(s, "Service.IPAddressAllow").split()) == {"localhost", "192.168.1.0/24"}
     assert set(one(s, "Service.ReadWritePaths").split()) == {
-        "/var/lib/mower-ctl", "/var/log/mower-ctl"
+        "/var/lib/mower-ctl",
+        "/var/log/mower-ctl",
     }
     assert s["Service.SystemCallFilter"][0] == "@system-service"
     # the CAN link is up before the controller starts
@@ -136,8 +151,11 @@ def test_can_link_unit_and_its_defaults():
     assert "bitrate ${CAN_BITRATE}" in starts and "restart-ms ${CAN_RESTART_MS}" in starts
     assert starts.rstrip().endswith("up")
     assert "BindsTo" in str(s) and "mower-ctl.service" in one(s, "Unit.Before")
-    env = dict(ln.split("=", 1) for ln in (SYSTEMD / "can0.env").read_text().splitlines()
-               if ln and not ln.startswith("#"))
+    env = dict(
+        ln.split("=", 1)
+        for ln in (SYSTEMD / "can0.env").read_text().splitlines()
+        if ln and not ln.startswith("#")
+    )
     assert env == {"CAN_BITRATE": "500000", "CAN_RESTART_MS": "100"}
     assert "CAN_BITRATE=500000" in one(s, "Service.Environment")
 
@@ -184,14 +202,15 @@ def test_sysusers_creates_the_service_user(tmp_path: Path):
     conf = tmp_path / "usr/lib/sysusers.d/mower-ctl.conf"
     conf.parent.mkdir(parents=True)
     shutil.copy(SYSTEMD / "mower-ctl.sysusers", conf)
-    r = subprocess.run(["systemd-sysusers", f"--root={tmp_path}"], capture_output=True,
-                       text=True, timeout=60)
+    r = subprocess.run(
+        ["systemd-sysusers", f"--root={tmp_path}"], capture_output=True, text=True, timeout=60
+    )
     assert r.returncode == 0, r.stderr
-    user = [ln.split(":") for ln in (etc / "passwd").read_text().splitlines()
-            if ln.startswith("mower:")]
+    user = [
+        ln.split(":") for ln in (etc / "passwd").read_text().splitlines() if ln.startswith("mower:")
+    ]
     assert user and int(user[0][2]) < 1000 and user[0][6] == "/usr/sbin/nologin"
-    dialout = [ln for ln in (etc / "group").read_text().splitlines()
-               if ln.startswith("dialout:")]
+    dialout = [ln for ln in (etc / "group").read_text().splitlines() if ln.startswith("dialout:")]
     assert dialout[0].split(":")[3].split(",") == ["mower"]
 
 
@@ -213,8 +232,9 @@ sys.exit(main(["plan", "--paper", "--method", "improved", "--json"]))
 
 def test_stack_runs_with_memory_deny_write_execute():
     """MemoryDenyWriteExecute=yes: the kernel's equivalent (prctl PR_SET_MDWE, Linux 6.3)."""
-    r = subprocess.run([sys.executable, "-c", MDWE_CHILD], capture_output=True, text=True,
-                       timeout=120, cwd=ROOT)
+    r = subprocess.run(
+        [sys.executable, "-c", MDWE_CHILD], capture_output=True, text=True, timeout=120, cwd=ROOT
+    )
     if r.returncode == 77:
         pytest.skip("kernel without PR_SET_MDWE")
     assert r.returncode == 0, r.stderr[-2000:]
@@ -241,15 +261,30 @@ def _can_set_fifo() -> bool:
     return os.geteuid() == 0 and all(shutil.which(t) for t in ("chrt", "setpriv"))
 
 
-@pytest.mark.skipif(not _can_set_fifo() or not Path("/usr/bin/python3").exists(),
-                    reason="needs root, setpriv and /usr/bin/python3")
+@pytest.mark.skipif(
+    not _can_set_fifo() or not Path("/usr/bin/python3").exists(),
+    reason="needs root, setpriv and /usr/bin/python3",
+)
 def test_realtime_policy_survives_dropping_every_capability():
     """What systemd does for CPUSchedulingPolicy=fifo + CPUSchedulingResetOnFork=yes with
     CapabilityBoundingSet= empty: set SCHED_FIFO as root, then drop the user and every
     capability, then exec. The loop keeps FIFO 40; threads it starts run SCHED_OTHER."""
-    cmd = ["chrt", "--reset-on-fork", "--fifo", "40", "setpriv", "--reuid=65534",
-           "--regid=65534", "--clear-groups", "--inh-caps=-all", "--bounding-set=-all",
-           "--no-new-privs", "/usr/bin/python3", "-c", RT_CHILD]
+    cmd = [
+        "chrt",
+        "--reset-on-fork",
+        "--fifo",
+        "40",
+        "setpriv",
+        "--reuid=65534",
+        "--regid=65534",
+        "--clear-groups",
+        "--inh-caps=-all",
+        "--bounding-set=-all",
+        "--no-new-privs",
+        "/usr/bin/python3",
+        "-c",
+        RT_CHILD,
+    ]
     r = subprocess.run(cmd, capture_output=True, text=True, timeout=60, cwd="/")
     if r.returncode != 0 and "chrt" in r.stderr and "failed" in r.stderr:
         pytest.skip(f"this machine refuses SCHED_FIFO: {r.stderr.strip()}")
@@ -258,6 +293,10 @@ def test_realtime_policy_survives_dropping_every_capability():
 
 @pytest.mark.skipif(shutil.which("shellcheck") is None, reason="shellcheck is not installed")
 def test_install_script_passes_shellcheck():
-    r = subprocess.run(["shellcheck", "-s", "sh", "-S", "warning", str(SYSTEMD / "install.sh")],
-                       capture_output=True, text=True, timeout=60)
+    r = subprocess.run(
+        ["shellcheck", "-s", "sh", "-S", "warning", str(SYSTEMD / "install.sh")],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert r.returncode == 0, r.stdout

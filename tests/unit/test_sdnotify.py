@@ -87,8 +87,9 @@ def test_send_error_is_counted_not_raised(tmp_path: Path):
     assert n.send_errors == 2 and n.sent == 0 and n.last_error
     link = ServiceLink(n)
     for i in range(100):
-        link.tick(i * TICK_S, healthy=True, drives_enabled=True, sensors_fresh=True,
-                  status=f"RUNNING {i}")
+        link.tick(
+            i * TICK_S, healthy=True, drives_enabled=True, sensors_fresh=True, status=f"RUNNING {i}"
+        )
     assert n.sent == 0 and n.send_errors < 20  # status retries are rate limited too
 
 
@@ -133,8 +134,11 @@ def test_readiness_gate_once():
 def test_simulated_run(receiver: Receiver):
     """Startup, a healthy run, a stall, an unhealthy spell, recovery, controlled stop."""
     link = ServiceLink.from_env(
-        {"NOTIFY_SOCKET": receiver.env_name, "WATCHDOG_USEC": str(WATCHDOG_USEC),
-         "WATCHDOG_PID": str(os.getpid())}
+        {
+            "NOTIFY_SOCKET": receiver.env_name,
+            "WATCHDOG_USEC": str(WATCHDOG_USEC),
+            "WATCHDOG_PID": str(os.getpid()),
+        }
     )
     timeout_s = WATCHDOG_USEC * 1e-6
     log: list[tuple[float, str]] = []
@@ -186,13 +190,24 @@ def test_simulated_run(receiver: Receiver):
 
 
 def test_status_rate_limited_but_latest_delivered(receiver: Receiver):
-    link = ServiceLink(SdNotifier.from_env({"NOTIFY_SOCKET": receiver.env_name}),
-                       status_min_interval_s=0.5)
+    link = ServiceLink(
+        SdNotifier.from_env({"NOTIFY_SOCKET": receiver.env_name}), status_min_interval_s=0.5
+    )
     for i in range(100):
-        link.tick(i * TICK_S, healthy=True, drives_enabled=False, sensors_fresh=False,
-                  status=f"INIT tick {i}")
-    link.tick(100 * TICK_S + 0.5, healthy=True, drives_enabled=False, sensors_fresh=False,
-              status="INIT tick 99")
+        link.tick(
+            i * TICK_S,
+            healthy=True,
+            drives_enabled=False,
+            sensors_fresh=False,
+            status=f"INIT tick {i}",
+        )
+    link.tick(
+        100 * TICK_S + 0.5,
+        healthy=True,
+        drives_enabled=False,
+        sensors_fresh=False,
+        status="INIT tick 99",
+    )
     got = receiver.drain()
     assert 4 <= len(got) <= 6 and got[0] == "STATUS=INIT tick 0"
     assert got[-1] == "STATUS=INIT tick 99"
