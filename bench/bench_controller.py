@@ -1,0 +1,127 @@
+"""Controller benchmark: lockstep speed, real-time jitter, CPU, and scan-to-command latency.
+
+    python bench/bench_controller.py [--realtime-s 60] [--scenario FILE]
+
+1. Lockstep speed: simulated seconds per wall second for paper field 1 (goal >= 5).
+2. A real-time run (the simulator and the controller in one process, paced on the wall
+   clock): tick period jitter p99, overruns per task, CPU share of one core used by the
+   controller's tasks (goal < 25 %) and by the whole process (controller plus simulator).
+3. Latency from the last UDP packet of a scan (its sendto on loopback) to the wheel command
+   that used that scan going onto the CAN bus: p50 and p99 (goal p99 < 15 ms). In this
+   process the simulator sends a tick's packets just before the tick; a real sensor spreads
+   them over the period, which adds up to one loop period (20 ms) of waiting in the socket,
+   printed beside the measured numbers.
+
+Printed, never asserted; ratios are against the simulated time of the same run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import resource
+import statistics
+import time
+
+import numpy as np
+
+from mower_ctl.app import LOOP_PERIOD_S
+from mower_ctl.config import load_config, load_scenario
+from mower_ctl.sim import DEFAULT_CONFIG, DEFAULT_SCENARIO, SimRun, public
+
+
+def cpu_s() -> float:
+    r = resource.getrusage(resource.RUSAGE_SELF)
+    return r.ru_utime + r.ru_stime
+
+
+def lockstep(scenario, cfg) -> None:
+    run = SimRun(scenario, cfg)
+    t0 = time.perf_counter()
+    s = public(run.run())
+    wall = time.perf_counter() - t0
+    print(
+        f"lockstep: {scenario.name}: {s['sim_time_s']:.1f} simulated s in {wall:.1f} wall s "
+        f"= {s['sim_time_s'] / wall:.2f} x real time (goal >= 5); success {s['success']}"
+    )
+
+
+def realtime(scenario, cfg, seconds: float) -> None:
+    run = SimRun(scenario, cfg, realtime=True, duration_s=seconds)
+    ctl, orchard = run.ctl, run.orchard
+    sent_at: list[float] = []  # wall time of each tick's last LiDAR sendto
+    latencies: list[float] = []
+    ticks: list[float] = []
+    lidar_step = orchard.lidar.step
+
+    def timed_lidar_step(*a, **kw):
+        n = lidar_step(*a, **kw)
+        if n:
+            sent_at.append(time.perf_counter())
+        return n
+
+    orchard.lidar.step = timed_lidar_step
+    scans_seen = [0]
+    command = ctl.dev.drives.command
+
+    def timed_command(left, right):
+        command(left, right)
+        if ctl.telemetry.scans != scans_seen[0] and sent_at:  # this tick used a new scan
+            scans_seen[0] = ctl.telemetry.scans
+            latencies.append(time.perf_counter() - sent_at[-1])
+
+    ctl.dev.drives.command = timed_command
+    tick = ctl.loop.tick
+
+    def timed_tick(now):
+        ticks.append(time.perf_counter())
+        tick(now)
+
+    ctl.loop.tick = timed_tick
+    c0, w0 = cpu_s(), time.perf_counter()
+    s = public(run.run())
+    cpu, wall = cpu_s() - c0, time.perf_counter() - w0
+    periods = np.diff(np.array(ticks[len(ticks) // 20 :]))  # past the start-up
+    jitter = np.abs(periods - LOOP_PERIOD_S)
+    task_s = sum(
+        sum(t.stats.durations_s) / max(len(t.stats.durations_s), 1) * t.stats.runs
+        for t in ctl.loop.tasks
+    )
+    print(f"\nreal time: {s['sim_time_s']:.1f} s of {scenario.name} ({s['reason']})")
+    print(
+        f"  tick period {LOOP_PERIOD_S * 1e3:.0f} ms: jitter p50 "
+        f"{np.percentile(jitter, 50) * 1e3:.2f} ms, p99 {np.percentile(jitter, 99) * 1e3:.2f} ms, "
+        f"max {jitter.max() * 1e3:.2f} ms "
+        f"over {len(periods)} ticks"
+    )
+    for name, st in s["loop"].items():
+        print(
+            f"  task {name:<9} runs {st['runs']:>5} overruns {st['overruns']:>4} "
+            f"(budget {st['budget_ms']:.1f} ms) p99 {st['p99_ms']:.2f} ms max {st['max_ms']:.2f} ms"
+        )
+    print(
+        f"  CPU of one core: controller tasks {100 * task_s / wall:.1f} % (goal < 25 %), "
+        f"whole process incl. the simulator {100 * cpu / wall:.1f} %"
+    )
+    if latencies:
+        lat = np.array(latencies) * 1e3
+        print(
+            f"  last scan packet -> wheel command on the bus: p50 {np.percentile(lat, 50):.2f} ms, "
+            f"p99 {np.percentile(lat, 99):.2f} ms over {len(lat)} scans (goal p99 < 15 ms); "
+            f"a real sensor adds 0-{LOOP_PERIOD_S * 1e3:.0f} ms of socket wait "
+            f"(median {statistics.median([0, LOOP_PERIOD_S]) * 1e3:.0f} ms)"
+        )
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--scenario", default=str(DEFAULT_SCENARIO))
+    ap.add_argument("--realtime-s", type=float, default=60.0)
+    a = ap.parse_args()
+    sc = load_scenario(a.scenario)
+    cfg = load_config(DEFAULT_CONFIG)
+    lockstep(sc, cfg)
+    realtime(sc, cfg, a.realtime_s)
+
+
+if __name__ == "__main__":
+    main()
