@@ -3,8 +3,11 @@
 from __future__ import annotations
 
 import re
+import shutil
+import subprocess
 
 import can
+import pytest
 
 from tests.drivers.drive_rig import Rig, drain, sniffer, zlac_config
 
@@ -48,3 +51,30 @@ def test_bus_run_logged_in_candump_format(tmp_path):
         (m.arbitration_id, bytes(m.data)) for m in seen
     ]
     assert all(abs(a.timestamp - b.timestamp) < 1e-5 for a, b in zip(back, seen, strict=True))
+
+
+@pytest.mark.skipif(shutil.which("log2asc") is None, reason="can-utils (log2asc) not installed")
+def test_can_utils_reads_the_log(tmp_path):
+    """can-utils' own parser (log2asc) reads every frame of the python-can log."""
+    rig = Rig(zlac_config())
+    listen = sniffer(rig.cfg)
+    path = tmp_path / "drives.log"
+    logger = can.Logger(str(path))
+    try:
+        rig.ds.start(timeout_s=1.0)
+        rig.run(0.3, 0.2, 0.2)
+        seen = drain(listen)
+        for msg in seen:
+            logger.on_message_received(msg)
+    finally:
+        logger.stop()
+        listen.shutdown()
+        rig.close()
+    iface = CANDUMP_LINE.match(path.read_text().splitlines()[0]).group(2)
+    out = subprocess.run(
+        ["log2asc", "-I", str(path), iface], capture_output=True, text=True, check=True
+    ).stdout
+    rows = [ln.split() for ln in out.splitlines() if re.match(r"^\s*\d+\.\d+ 1 ", ln)]
+    assert len(rows) == len(seen) > 100
+    assert [int(r[2], 16) for r in rows] == [m.arbitration_id for m in seen]
+    assert [bytes.fromhex("".join(r[6:])) for r in rows] == [bytes(m.data) for m in seen]
