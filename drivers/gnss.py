@@ -2,17 +2,12 @@
 
 from __future__ import annotations
 
-from drivers.nmea import GnssMessage, NmeaStream
-from drivers.serial_port import SerialReader, port_from_file
-from mower_ctl.messages import Health
+from drivers.nmea import NmeaStream
+from drivers.serial_port import SerialDevice
 
 
-class GnssDriver:
-    """``start(now)`` (may raise DeviceNotFoundError), ``poll(now)``, ``health(now)``, ``close()``.
-
-    ``port_file``: a JSON file of device paths (written by the simulator); when given, the
-    port is read from it under the key ``"gnss"`` at start.
-    """
+class GnssDriver(SerialDevice):
+    """NMEA from the receiver; ``poll`` returns GnssFix, GnssHeading and GnssVelocity."""
 
     def __init__(
         self,
@@ -26,22 +21,13 @@ class GnssDriver:
         port_file: str = "",
         name: str = "gnss",
     ) -> None:
-        self.codec = NmeaStream(require_checksum=require_checksum, gst_max_age_s=gst_max_age_s)
-        self._port_file = port_file
-        self.reader = SerialReader(
-            name, port, self.codec, baud, must_exist=must_exist, stale_after_s=stale_after_s
+        codec = NmeaStream(require_checksum=require_checksum, gst_max_age_s=gst_max_age_s)
+        super().__init__(
+            name,
+            port,
+            codec,
+            baud,
+            must_exist=must_exist,
+            stale_after_s=stale_after_s,
+            port_file=port_file,
         )
-
-    def start(self, now_s: float) -> None:
-        if self._port_file:
-            self.reader.url = port_from_file(self._port_file, self.reader.name)
-        self.reader.start(now_s)
-
-    def poll(self, now_s: float) -> list[GnssMessage]:
-        return self.reader.poll(now_s)
-
-    def health(self, now_s: float | None = None) -> Health:
-        return self.reader.health(now_s)
-
-    def close(self) -> None:
-        self.reader.close()

@@ -209,3 +209,43 @@ class SerialReader:
             detail = "ok"
             ok = True
         return Health(name=self.name, ok=ok, counters=counters, detail=detail)
+
+
+class SerialDevice:
+    """A codec behind a :class:`SerialReader`: the shape of every serial device driver.
+
+    ``start(now)`` (may raise DeviceNotFoundError), ``poll(now)``, ``health(now)``,
+    ``close()``. ``port_file``: a JSON file of device paths (written by the simulator); when
+    given, the port is read from it under the device's name at start.
+    """
+
+    def __init__(
+        self,
+        name: str,
+        port: str,
+        codec: Codec,
+        baud: int,
+        *,
+        must_exist: bool,
+        stale_after_s: float,
+        port_file: str = "",
+    ) -> None:
+        self.codec = codec
+        self._port_file = port_file
+        self.reader = SerialReader(
+            name, port, codec, baud, must_exist=must_exist, stale_after_s=stale_after_s
+        )
+
+    def start(self, now_s: float) -> None:
+        if self._port_file:
+            self.reader.url = port_from_file(self._port_file, self.reader.name)
+        self.reader.start(now_s)
+
+    def poll(self, now_s: float) -> list[Any]:
+        return self.reader.poll(now_s)
+
+    def health(self, now_s: float | None = None) -> Health:
+        return self.reader.health(now_s)
+
+    def close(self) -> None:
+        self.reader.close()

@@ -66,12 +66,40 @@ RETURN_BOTH = RETURN_STRONGEST | RETURN_LAST
 PRODUCT_IDS = {"VLP16": 0x22, "PuckHiRes": 0x24}
 _ELEVATIONS_DEG = {
     "VLP16": (
-        -15.0, 1.0, -13.0, 3.0, -11.0, 5.0, -9.0, 7.0,
-        -7.0, 9.0, -5.0, 11.0, -3.0, 13.0, -1.0, 15.0,
+        -15.0,
+        1.0,
+        -13.0,
+        3.0,
+        -11.0,
+        5.0,
+        -9.0,
+        7.0,
+        -7.0,
+        9.0,
+        -5.0,
+        11.0,
+        -3.0,
+        13.0,
+        -1.0,
+        15.0,
     ),
     "PuckHiRes": (
-        -10.0, 0.67, -8.67, 2.0, -7.33, 3.33, -6.0, 4.67,
-        -4.67, 6.0, -3.33, 7.33, -2.0, 8.67, -0.67, 10.0,
+        -10.0,
+        0.67,
+        -8.67,
+        2.0,
+        -7.33,
+        3.33,
+        -6.0,
+        4.67,
+        -4.67,
+        6.0,
+        -3.33,
+        7.33,
+        -2.0,
+        8.67,
+        -0.67,
+        10.0,
     ),
 }
 MODELS = tuple(PRODUCT_IDS)
@@ -219,9 +247,7 @@ def as_packet_array(payloads: bytes | bytearray | memoryview | np.ndarray) -> np
         return np.ascontiguousarray(raw)
     if raw.ndim == 1 and raw.size % PACKET_SIZE == 0:
         return raw.reshape(-1, PACKET_SIZE)
-    raise FrameError(
-        f"payloads must be whole {PACKET_SIZE}-byte packets (got shape {raw.shape})"
-    )
+    raise FrameError(f"payloads must be whole {PACKET_SIZE}-byte packets (got shape {raw.shape})")
 
 
 def packet_view(packets: np.ndarray) -> np.ndarray:
@@ -306,9 +332,7 @@ def decode_packets(
     if np.all(rmodes == first_mode):
         return _decode_uniform(rec, first_mode, tables, ref)
     # Mixed modes in one batch (a mode change on the device): decode each group.
-    parts = [
-        _decode_uniform(rec[rmodes == m], int(m), tables, ref) for m in np.unique(rmodes)
-    ]
+    parts = [_decode_uniform(rec[rmodes == m], int(m), tables, ref) for m in np.unique(rmodes)]
     out = np.concatenate(parts)
     return out[np.argsort(out["time_s"], kind="stable")]
 

@@ -27,6 +27,15 @@ def _matplotlib():
     return plt
 
 
+def _save(plt, fig, out: str | Path) -> Path:
+    fig.tight_layout()
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=130)
+    plt.close(fig)
+    return out
+
+
 def plot_plans(scenario: Scenario, results: Sequence[PlanResult], out: str | Path) -> Path:
     """What the paper's Figures 6-11 show: rows, obstacles and their elliptic scopes, paths."""
     plt = _matplotlib()
@@ -72,12 +81,7 @@ def plot_plans(scenario: Scenario, results: Sequence[PlanResult], out: str | Pat
     ax.set_ylabel("d lateral (m)")
     ax.set_title(f"{scenario.name} ({scenario.planner_set})")
     ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.25), ncol=4, fontsize=7)
-    fig.tight_layout()
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=130)
-    plt.close(fig)
-    return out
+    return _save(plt, fig, out)
 
 
 def plot_sim_run(scenario: Scenario, summary: dict, out: str | Path) -> Path:
@@ -120,9 +124,4 @@ def plot_sim_run(scenario: Scenario, summary: dict, out: str | Path) -> Path:
         f"{scenario.name}: {summary['reason']}, max deviation {summary['max_deviation_m']:.3f} m"
     )
     ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.25), ncol=5, fontsize=7)
-    fig.tight_layout()
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=130)
-    plt.close(fig)
-    return out
+    return _save(plt, fig, out)

@@ -16,16 +16,15 @@ from tests.drivers.drive_rig import Rig, drain, sniffer, zlac_config
 CANDUMP_LINE = re.compile(r"^\((\d+\.\d{6})\) (\S+) ([0-9A-F]{3})#([0-9A-F]*)(?: [RT])?$")
 
 
-def test_bus_run_logged_in_candump_format(tmp_path):
+def log_a_run(path, seconds: float) -> list[can.Message]:
+    """Start the drives, drive a while, and log every frame the bus carried to ``path``."""
     rig = Rig(zlac_config())
     listen = sniffer(rig.cfg)
-    path = tmp_path / "drives.log"
     logger = can.Logger(str(path))  # .log -> CanutilsLogWriter (candump -l format)
-    seen: list[can.Message] = []
     try:
         assert isinstance(logger, can.CanutilsLogWriter)
         rig.ds.start(timeout_s=1.0)
-        rig.run(0.5, 0.3, 0.3)
+        rig.run(seconds, 0.3, 0.3)
         seen = drain(listen)
         for msg in seen:
             logger.on_message_received(msg)
@@ -33,6 +32,12 @@ def test_bus_run_logged_in_candump_format(tmp_path):
         logger.stop()
         listen.shutdown()
         rig.close()
+    return seen
+
+
+def test_bus_run_logged_in_candump_format(tmp_path):
+    path = tmp_path / "drives.log"
+    seen = log_a_run(path, 0.5)
     lines = path.read_text().splitlines()
     assert len(lines) == len(seen) > 200
     frames = []
@@ -56,20 +61,8 @@ def test_bus_run_logged_in_candump_format(tmp_path):
 @pytest.mark.skipif(shutil.which("log2asc") is None, reason="can-utils (log2asc) not installed")
 def test_can_utils_reads_the_log(tmp_path):
     """can-utils' own parser (log2asc) reads every frame of the python-can log."""
-    rig = Rig(zlac_config())
-    listen = sniffer(rig.cfg)
     path = tmp_path / "drives.log"
-    logger = can.Logger(str(path))
-    try:
-        rig.ds.start(timeout_s=1.0)
-        rig.run(0.3, 0.2, 0.2)
-        seen = drain(listen)
-        for msg in seen:
-            logger.on_message_received(msg)
-    finally:
-        logger.stop()
-        listen.shutdown()
-        rig.close()
+    seen = log_a_run(path, 0.3)
     iface = CANDUMP_LINE.match(path.read_text().splitlines()[0]).group(2)
     out = subprocess.run(
         ["log2asc", "-I", str(path), iface], capture_output=True, text=True, check=True
