@@ -14,3 +14,4 @@ drives:
   track_width_m: 0.60                 # effective, for skid steer
   accel_mps2: 0.5
   decel_mps2: 1.0
+  blade: {node_id: 3, profile: cia402, rpm: 3000}   # the cutting motor, behind the interlock

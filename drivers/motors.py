@@ -96,7 +96,13 @@ class _Node:
         return self.statusword is not None and co.statusword_has_fault(self.statusword)
 
 
+BLADE = "blade"  # the channel name of the blade motor: commanded in rpm, moves no wheel
+BLADE_RAMP_RPM_PER_S = 3000.0  # spin-up and braking of the blade motor
+
+
 def _side(wheel: str) -> str:
+    if wheel == BLADE:
+        return BLADE
     if wheel.endswith("_left") or wheel == "left":
         return "left"
     if wheel.endswith("_right") or wheel == "right":
@@ -163,6 +169,7 @@ class DriveSet:
         self._next_heartbeat_s = 0.0
         self._want_enabled = False
         self._last_command: tuple[float, float] = (0.0, 0.0)
+        self._blade_rpm = 0.0
         self._started_at = 0.0
 
     @classmethod
@@ -189,6 +196,9 @@ class DriveSet:
             )
             for n in cfg.nodes
         ]
+        blade = getattr(cfg, "blade", None)
+        if blade is not None:
+            nodes.append((blade.node_id, blade.profile, {1: (BLADE, False)}))
         return cls(
             bus,
             nodes,
@@ -243,8 +253,11 @@ class DriveSet:
             if c is None:
                 values.append(0)
                 continue
-            mps = left_mps if c.side == "left" else right_mps
-            units = round(self.mps_to_rpm(mps) * c.sign * scale)
+            if c.side == BLADE:
+                rpm = self._blade_rpm
+            else:
+                rpm = self.mps_to_rpm(left_mps if c.side == "left" else right_mps)
+            units = round(rpm * c.sign * scale)
             values.append(max(_INT32_MIN, min(_INT32_MAX, units)))
         data = co.pack_pdo(node.rpdo_maps[2], values)
         self._send(co.CanFrame(co.rpdo_cob_id(2, node.node_id), data))
@@ -362,15 +375,19 @@ class DriveSet:
 
     # ------------------------------------------------------------ the loop's API
 
-    def command(self, left_mps: float, right_mps: float) -> None:
-        """Send both sides' target speeds (one RPDO per node); NaN/inf become 0."""
+    def command(self, left_mps: float, right_mps: float, blade_rpm: float = 0.0) -> None:
+        """Send both sides' target speeds and the blade's (one RPDO per node); NaN/inf -> 0."""
         if not (math.isfinite(left_mps) and math.isfinite(right_mps)):
             self.counters["nonfinite_commands"] += 1
             left_mps = right_mps = 0.0
+        if not math.isfinite(blade_rpm):
+            self.counters["nonfinite_commands"] += 1
+            blade_rpm = 0.0
         if not self.started:
             self.counters["commands_not_started"] += 1
             return
         self._last_command = (left_mps, right_mps)
+        self._blade_rpm = blade_rpm
         for node in self.nodes.values():
             self._send_targets(node, left_mps, right_mps)
 
@@ -392,6 +409,8 @@ class DriveSet:
             node.fresh = False
             vscale = node.profile.actual_scale(self.counts_per_rev)
             for c in node.channels:
+                if c.side == BLADE:
+                    continue  # not a wheel: no WheelState, no odometry
                 raw_v = node.velocity_raw.get(c.subindex, 0)
                 raw_p = node.position_raw.get(c.subindex, 0)
                 out.append(
@@ -705,8 +724,13 @@ class DriveSet:
         )
         w(n, co.OD_ABORT_CONNECTION, 0, co.ABORT_CONNECTION_QUICK_STOP, 2, signed=True)
         w(n, co.OD_MODES, 0, co.MODE_PROFILE_VELOCITY, 1, signed=True)
-        accel = node.profile.accel_value(self.mps_to_rpm(self.accel_mps2), self.counts_per_rev)
-        decel = node.profile.accel_value(self.mps_to_rpm(self.decel_mps2), self.counts_per_rev)
+        if any(c.side == BLADE for c in node.channels):  # the blade ramps in rpm/s
+            accel_rpm_s = decel_rpm_s = BLADE_RAMP_RPM_PER_S
+        else:
+            accel_rpm_s = self.mps_to_rpm(self.accel_mps2)
+            decel_rpm_s = self.mps_to_rpm(self.decel_mps2)
+        accel = node.profile.accel_value(accel_rpm_s, self.counts_per_rev)
+        decel = node.profile.accel_value(decel_rpm_s, self.counts_per_rev)
         for ch in node.profile.channels:
             sub = node.profile.subindex(ch)
             w(n, co.OD_PROFILE_ACCEL, sub, accel, 4)

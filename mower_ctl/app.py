@@ -33,7 +33,7 @@ from mower_ctl.control import (
     pure_pursuit_curvature,
 )
 from mower_ctl.fusion import PoseEkf
-from mower_ctl.geo import RowFrame
+from mower_ctl.geo import LocalFrame, RowFrame
 from mower_ctl.loop import Loop, Task
 from mower_ctl.messages import GnssFix, ImuSample, Pose2D, Scan
 from mower_ctl.obstacles import ObstacleMemory
@@ -91,6 +91,27 @@ def open_devices(
     return Devices(lidar, gnss, imu, drives)
 
 
+@dataclass(frozen=True, slots=True)
+class Pass:
+    start: tuple[float, float]  # row frame
+    end: tuple[float, float]
+
+
+def resolve_passes(passes, site: World, rows: RowFrame) -> tuple[Pass, ...]:
+    """Row passes in the row frame; WGS84 ends go through the site's datum."""
+    local = LocalFrame.from_world(site)
+
+    def row_point(sd, wgs) -> tuple[float, float]:
+        if sd is not None:
+            return (float(sd[0]), float(sd[1]))
+        e, n, _ = local.to_enu(wgs[0], wgs[1], site.datum.alt_m)
+        return rows.to_row(e, n)
+
+    return tuple(
+        Pass(row_point(p.start, p.start_wgs84), row_point(p.end, p.end_wgs84)) for p in passes
+    )
+
+
 @dataclass
 class Telemetry:
     """What the controller did, for the status line and the run summary."""
@@ -133,7 +154,7 @@ class Controller:
         params = cfg.planner[cfg.control.planner_set]
         self.planner = ReferencePlanner(cfg.control, params, row_width_m)
         self.limiter = MotionLimiter(cfg.control, cfg.drives.track_width_m)
-        self.passes = cfg.mission.passes
+        self.passes = resolve_passes(cfg.mission.passes, site, self.rows)
         self.telemetry = Telemetry()
         self.reference_sd: np.ndarray | None = None  # the last rollout, row frame
         self.obstacles_sd = np.zeros((0, 2))
@@ -144,7 +165,6 @@ class Controller:
         self.last_usable_fix_s: float | None = None
         self.last_pose_update_s: float | None = None
         self.pose: Pose2D | None = None
-        self._last_replan_s = -math.inf
         self._pending_scan: Scan | None = None
         self._roll_pitch = (0.0, 0.0)
         self._faulted_handled = False
@@ -156,6 +176,9 @@ class Controller:
                 Task("sense", LOOP_PERIOD_S, 0.004, self._sense),
                 Task("perceive", LOOP_PERIOD_S, 0.012, self._perceive),
                 Task("control", LOOP_PERIOD_S, 0.003, self._control),
+                # after the command is on the bus: a new scan's obstacles reach the field
+                # one tick later, and a grid rebuild never delays a command
+                Task("replan", cfg.control.replan_period_s, 0.03, self._replan),
             ],
         )
 
@@ -238,9 +261,6 @@ class Controller:
             self.memory.update(sd, radii, now)
             self.obstacles_sd, self.obstacle_radii = self.memory.arrays()
             self.telemetry.obstacles = len(res.obstacles)
-            self._replan(now)
-        elif now - self._last_replan_s >= self.cfg.control.replan_period_s:
-            self._replan(now)
 
     def _zone(self, z) -> np.ndarray:
         """A safety zone (vehicle frame): the band the vehicle will sweep along its planned
@@ -273,7 +293,6 @@ class Controller:
             else np.zeros(0, dtype=bool)
         )
         self.planner.update(goal, self.obstacles_sd[lane], self.obstacle_radii[lane], s, now)
-        self._last_replan_s = now
 
     def _row_pose(self) -> RowPose:
         p = self.pose
@@ -362,7 +381,12 @@ class Controller:
         else:
             self._faulted_handled = False
             if drives.started:
-                drives.command(g.left_mps, g.right_mps)
+                blade = self.cfg.drives.blade
+                drives.command(
+                    g.left_mps,
+                    g.right_mps,
+                    blade.rpm if (g.blade_on and blade is not None) else 0.0,
+                )
         if (
             d.state is State.STOPPING
             and self.pose is not None

@@ -132,7 +132,8 @@ class SimRun:
         self.ctl = Controller(self.cfg, scenario.world, scenario.row.width_m, self.devices)
         self._stop_signal: str | None = None
         self._wall_t0 = 0.0
-        self.trace: list[tuple[float, str, bool, float]] = []  # t, state, blade, true speed
+        # t, state, blade commanded, true speed, true blade rpm
+        self.trace: list[tuple[float, str, bool, float, float]] = []
 
     # ------------------------------------------------------------ time
 
@@ -184,6 +185,7 @@ class SimRun:
                     ctl.decision.state.value,
                     ctl.telemetry.blade_on,
                     self.orchard.vehicle.speed_mps,
+                    self.orchard.drives.blade_rpm(),
                 )
             )
             wall = self.wall.now()

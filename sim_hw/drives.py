@@ -709,6 +709,22 @@ class SimDrives:
             )
             for ch, c in node.channels.items():
                 self._wheels.append((c.wheel, node.node_id, ch, -1.0 if c.invert else 1.0))
+        self.blade: DriveEmulator | None = None
+        blade = getattr(cfg, "blade", None)
+        if blade is not None:  # the blade motor: one more drive on the bus, moving no wheel
+            self.blade = DriveEmulator(
+                open_bus(cfg.can, **dict(bus_kwargs or {})),
+                blade.node_id,
+                blade.profile,
+                counts_per_rev=cfg.wheel.counts_per_rev,
+                seed=seed + len(self.emulators),
+                **emulator_kwargs,
+            )
+            self.emulators[blade.node_id] = self.blade
+
+    def blade_rpm(self) -> float:
+        """True blade motor speed (0 without a blade drive)."""
+        return self.blade.motor_rpm(1) if self.blade is not None else 0.0
 
     def emulator(self, node_id: int) -> DriveEmulator:
         return self.emulators[node_id]

@@ -23,7 +23,12 @@ class ControlConfig:
     max_wheel_mps: float = param(1.2, gt=0, le=5)
     half_width_m: float = param(0.35, gt=0, le=2, doc="obstacles are inflated by this")
     goal_tolerance_m: float = param(0.15, gt=0, le=2, doc="a row pass ends within this")
-    replan_period_s: float = param(0.1, gt=0, le=2, doc="navigation grid rebuild period")
+    replan_period_s: float = param(
+        0.02,
+        gt=0,
+        le=2,
+        doc="how often the planner looks for changed obstacles (rebuilds only on a change)",
+    )
 
 
 @dataclass(frozen=True, slots=True)
@@ -73,8 +78,22 @@ class SafetyConfig:
 
 @dataclass(frozen=True, slots=True)
 class RowPass:
-    start: tuple[float, float] = param(doc="(s, d) row frame, metres")
-    end: tuple[float, float] = param()
+    """One pass along a row: its ends in the row frame, or in WGS84 (on the vehicle)."""
+
+    start: tuple[float, float] | None = param(None, doc="(s, d) row frame, metres")
+    end: tuple[float, float] | None = param(None)
+    start_wgs84: tuple[float, float] | None = param(None, doc="(lat_deg, lon_deg)")
+    end_wgs84: tuple[float, float] | None = param(None)
+
+    def __post_init__(self) -> None:
+        for key in ("start", "end"):
+            a, b = getattr(self, key), getattr(self, key + "_wgs84")
+            if (a is None) == (b is None):
+                raise ValueError(f"{key}: give exactly one of {key} and {key}_wgs84")
+        for key in ("start_wgs84", "end_wgs84"):
+            v = getattr(self, key)
+            if v is not None and not (-90 <= v[0] <= 90 and -180 <= v[1] <= 180):
+                raise ValueError(f"{key}: must be [lat -90..90, lon -180..180] (got {list(v)})")
 
 
 @dataclass(frozen=True, slots=True)

@@ -209,7 +209,7 @@ def _build(cls: type[T], data: Mapping[str, Any], path: str, ctx: _Ctx) -> Any:
         elif f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
             ctx.fail(sub, "is required", None)
             bad = True
-    if bad or ctx.problems:
+    if bad:
         return _BAD
     try:
         obj = cls(**kwargs)

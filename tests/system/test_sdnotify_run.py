@@ -65,7 +65,8 @@ def test_notifications_of_a_realtime_run():
     dogs = [t for t, m in got if m == "WATCHDOG=1"]
     healthy = [t for t in dogs if t_ready <= t <= t_stop]
     gaps = [b - a for a, b in zip(healthy, healthy[1:], strict=False)]
-    assert len(healthy) >= 5 and max(gaps) <= 0.6  # at least twice per WatchdogSec (1 s)
+    # fed every WatchdogSec/2 (0.5 s); systemd needs one within every WatchdogSec (1 s)
+    assert len(healthy) >= 5 and sorted(gaps)[len(gaps) // 2] <= 0.55 and max(gaps) < 0.9
     assert not [t for t in dogs if t_stop + 0.1 < t < t_cont]  # none while stalled
     assert [t for t in dogs if t > t_cont + 0.1]  # feeding again once it runs
     assert any(m.startswith("STATUS=RUNNING") for m in msgs)

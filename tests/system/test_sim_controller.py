@@ -40,8 +40,20 @@ def speed_at(r, t):
 
 
 def assert_blade_off_when_stopped(r):
-    bad = [(t, st) for t, st, blade, _ in r.trace if blade and st != "RUNNING"]
+    """Never commanded outside RUNNING, and the real blade motor (the emulated drive on the
+    bus) spins down: below 5 % of its speed within 2 s of leaving RUNNING."""
+    bad = [(t, st) for t, st, blade, _, _ in r.trace if blade and st != "RUNNING"]
     assert not bad, bad[:3]
+    rpm = CFG.drives.blade.rpm
+    assert max(row[4] for row in r.trace) > 0.9 * rpm  # it did mow
+    left = None
+    for t, st, _, _, blade_rpm in r.trace:
+        if st != "RUNNING":
+            left = t if left is None else left
+            if t - left > 2.0:
+                assert abs(blade_rpm) < 0.05 * rpm, (t, st, blade_rpm)
+        else:
+            left = None
 
 
 @pytest.mark.parametrize("name", PAPER_SCENARIOS)

@@ -1,0 +1,39 @@
+"""Mission row passes: row-frame ends or WGS84 ends on the vehicle."""
+
+import pytest
+
+from mower_ctl.app import resolve_passes
+from mower_ctl.config import ConfigError, load_config
+from mower_ctl.config.control import RowPass
+from mower_ctl.config.scenario import Datum, World
+from mower_ctl.geo import LocalFrame, RowFrame
+
+
+def test_wgs84_ends_land_on_their_row_points():
+    site = World(
+        datum=Datum(48.137, 11.575, 520.0), row_origin_enu_m=(5.0, -3.0), row_bearing_deg=30.0
+    )
+    rows, local = RowFrame.from_world(site), LocalFrame.from_world(site)
+    want = [((0.0, 0.2), (40.0, -0.3)), ((40.0, 4.0), (0.0, 4.0))]
+    passes = []
+    for start, end in want:
+        geo = [local.to_geodetic(*rows.to_enu(*p), 0.0)[:2] for p in (start, end)]
+        passes.append(RowPass(start_wgs84=geo[0], end_wgs84=geo[1]))
+    got = resolve_passes(tuple(passes) + (RowPass(start=(1.0, 2.0), end=(3.0, 4.0)),), site, rows)
+    for (start, end), p in zip(want, got, strict=False):
+        assert p.start == pytest.approx(start, abs=1e-3) and p.end == pytest.approx(end, abs=1e-3)
+    assert got[-1].start == (1.0, 2.0) and got[-1].end == (3.0, 4.0)
+
+
+def test_a_pass_needs_exactly_one_form_of_each_end(tmp_path):
+    p = tmp_path / "m.yaml"
+    p.write_text(
+        "mission:\n  passes:\n    - {start: [0, 0], start_wgs84: [48.1, 11.5], "
+        "end: [20, 0]}\n    - {end_wgs84: [95, 11.5], start: [0, 0]}\n"
+    )
+    with pytest.raises(ConfigError) as e:
+        load_config(p)
+    text = str(e.value)
+    assert "mission.passes[0].start: give exactly one of start and start_wgs84" in text
+    assert "mission.passes[1].end_wgs84: must be [lat -90..90" in text
+    assert str(p) in text
