@@ -6,11 +6,12 @@
 2. A real-time run (the simulator and the controller in one process, paced on the wall
    clock): tick period jitter p99, overruns per task, CPU share of one core used by the
    controller's tasks (goal < 25 %) and by the whole process (controller plus simulator).
-3. Latency from the last UDP packet of a scan (its sendto on loopback) to the wheel command
-   that used that scan going onto the CAN bus: p50 and p99 (goal p99 < 15 ms). In this
-   process the simulator sends a tick's packets just before the tick; a real sensor spreads
-   them over the period, which adds up to one loop period (20 ms) of waiting in the socket,
-   printed beside the measured numbers.
+3. Latency from the last UDP packet of a scan to the wheel command that used that scan
+   going onto the CAN bus: p50 and p99 (goal p99 < 15 ms). The simulator sends the packets
+   of each 20 ms step at its start, then waits for the wall clock; the tick that follows
+   is when the step's last packet would have left a real sensor, so the latency is taken
+   from the start of that tick. A real sensor's packet waits in the socket until the next
+   tick: up to one loop period (20 ms) more, printed beside the measured numbers.
 
 Printed, never asserted; ratios are against the simulated time of the same run.
 """
@@ -47,27 +48,17 @@ def lockstep(scenario, cfg) -> None:
 
 def realtime(scenario, cfg, seconds: float) -> None:
     run = SimRun(scenario, cfg, realtime=True, duration_s=seconds)
-    ctl, orchard = run.ctl, run.orchard
-    sent_at: list[float] = []  # wall time of each tick's last LiDAR sendto
+    ctl = run.ctl
     latencies: list[float] = []
     ticks: list[float] = []
-    lidar_step = orchard.lidar.step
-
-    def timed_lidar_step(*a, **kw):
-        n = lidar_step(*a, **kw)
-        if n:
-            sent_at.append(time.perf_counter())
-        return n
-
-    orchard.lidar.step = timed_lidar_step
     scans_seen = [0]
     command = ctl.dev.drives.command
 
-    def timed_command(left, right):
-        command(left, right)
-        if ctl.telemetry.scans != scans_seen[0] and sent_at:  # this tick used a new scan
+    def timed_command(left, right, blade_rpm=0.0):
+        command(left, right, blade_rpm)
+        if ctl.telemetry.scans != scans_seen[0] and ticks:  # this tick used a new scan
             scans_seen[0] = ctl.telemetry.scans
-            latencies.append(time.perf_counter() - sent_at[-1])
+            latencies.append(time.perf_counter() - ticks[-1])
 
     ctl.dev.drives.command = timed_command
     tick = ctl.loop.tick
