@@ -8,6 +8,9 @@ import signal
 import sys
 from pathlib import Path
 
+from drivers.canopen_codec import SdoError
+from drivers.motors import DriveError
+from drivers.serial_port import DeviceNotFoundError
 from mower_ctl.app import Controller, open_devices
 from mower_ctl.clock import MonotonicClock
 from mower_ctl.config import ConfigError, load_config
@@ -26,7 +29,11 @@ def run_vehicle(args) -> int:
         print(exc, file=sys.stderr, flush=True)
         return 2
     clock = MonotonicClock()
-    devices = open_devices(cfg, clock.now)
+    try:
+        devices = open_devices(cfg, clock.now)
+    except (OSError, ValueError) as exc:  # a socket that cannot bind, a bus that will not open
+        print(f"mower-ctl: cannot open the devices of {path}: {exc}", file=sys.stderr, flush=True)
+        return 1
     ctl = Controller(cfg, cfg.site, cfg.mission.row_width_m, devices)
     stop = {"reason": None}
 
@@ -35,7 +42,13 @@ def run_vehicle(args) -> int:
 
     signal.signal(signal.SIGTERM, on_signal)
     signal.signal(signal.SIGINT, on_signal)
-    ctl.start(clock.now())
+    try:
+        ctl.start(clock.now())
+    except (DeviceNotFoundError, DriveError, SdoError, OSError) as exc:
+        print(f"mower-ctl: start failed ({path}): {exc}", file=sys.stderr, flush=True)
+        ctl.shutdown()
+        devices.close()
+        return 1
     ctl.begin_mission()
 
     def should_stop() -> bool:
