@@ -35,6 +35,7 @@ import numpy as np
 from scipy import ndimage
 
 from mower_ctl.config.lidar import MountPose, PerceptionConfig
+from mower_ctl.geo import RowFrame
 from mower_ctl.messages import Obstacle, Pose2D
 
 log = logging.getLogger(__name__)
@@ -62,11 +63,9 @@ class RowGeometry:
         )
 
     def to_row(self, x: np.ndarray | float, y: np.ndarray | float) -> tuple[np.ndarray, np.ndarray]:
-        b = math.radians(self.bearing_deg)
-        sx, sy = math.sin(b), math.cos(b)
-        ex = np.asarray(x, dtype=float) - self.origin_x_m
-        ey = np.asarray(y, dtype=float) - self.origin_y_m
-        return ex * sx + ey * sy, -ex * sy + ey * sx
+        """ENU -> (s, d), arrays in and out (the geometry of :class:`mower_ctl.geo.RowFrame`)."""
+        frame = RowFrame((self.origin_x_m, self.origin_y_m), self.bearing_deg)
+        return frame.to_row(np.asarray(x, dtype=float), np.asarray(y, dtype=float))
 
 
 @dataclass(frozen=True, slots=True)
