@@ -45,6 +45,7 @@ log = logging.getLogger(__name__)
 
 LOOP_PERIOD_S = 0.02
 STOPPED_SPEED_MPS = 0.02
+RESET_WAIT_S = 2.0  # an operator's reset waits this long for the drives to clear their fault
 
 
 @dataclass
@@ -168,6 +169,7 @@ class Controller:
         self._pending_scan: Scan | None = None
         self._roll_pitch = (0.0, 0.0)
         self._faulted_handled = False
+        self._reset_until_s: float | None = None
         self._prev_tick_s: float | None = None
         self.decision: Decision = self.supervisor.last
         self.loop = Loop(
@@ -192,6 +194,17 @@ class Controller:
 
     def begin_mission(self) -> None:
         self.supervisor.start()
+
+    def reset_fault(self) -> bool:
+        """The operator's explicit reset: clear the drives' faults, re-enable them, and leave
+        FAULT if nothing faulty remains (the supervisor re-checks every input next tick)."""
+        if self.supervisor.state is not State.FAULT:
+            return False
+        self.dev.drives.reset_fault()
+        self.dev.drives.enable()
+        self._reset_until_s = (self._prev_tick_s or 0.0) + RESET_WAIT_S
+        log.warning("fault reset by the operator: waiting for the drives to clear it")
+        return True
 
     def request_stop(self, reason: str) -> None:
         if self.supervisor.state is not State.STOPPING:
@@ -371,7 +384,15 @@ class Controller:
 
     def _gate_and_send(self, now: float, left: float, right: float) -> None:
         sup = self.supervisor
-        self.decision = d = sup.update(self._inputs(now))
+        inputs = self._inputs(now)
+        if self._reset_until_s is not None:  # an operator's reset, once the drives agree
+            if not inputs.drive_faults and inputs.drive_heartbeat_age_s < math.inf:
+                sup.reset()
+                self._reset_until_s = None
+            elif now > self._reset_until_s:
+                log.error("fault reset refused: %s", ", ".join(inputs.drive_faults) or "heartbeat")
+                self._reset_until_s = None
+        self.decision = d = sup.update(inputs)
         g = gate(left, right, d, self.cfg.control.max_wheel_mps)
         drives = self.dev.drives
         if d.state is State.FAULT:

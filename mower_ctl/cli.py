@@ -216,6 +216,13 @@ def build_run_parser() -> argparse.ArgumentParser:
     ap.add_argument("--plot", metavar="PNG")
     ap.add_argument("--summary-json", metavar="FILE")
     ap.add_argument("--fault", action="append", metavar="KIND@T", help="repeatable")
+    ap.add_argument(
+        "--reset-at",
+        action="append",
+        type=float,
+        metavar="T",
+        help="--sim: the operator resets a latched fault at sim time T (vehicle: SIGUSR1)",
+    )
     return ap
 
 

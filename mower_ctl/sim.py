@@ -101,7 +101,9 @@ class SimRun:
         status: Callable[[str], None] | None = None,
         workdir: Path | None = None,
         seed: int = 0,
+        resets_s: tuple[float, ...] = (),
     ):
+        self.resets_s = sorted(resets_s)  # sim times of an operator's fault reset
         self.sc = scenario
         self.faults = faults
         self.realtime = realtime
@@ -178,6 +180,9 @@ class SimRun:
                 end = min(end, self.clock.now() + 10.0)
             self._advance(dt)
             now = self.clock.now()
+            if self.resets_s and now >= self.resets_s[0]:
+                self.resets_s.pop(0)
+                ctl.reset_fault()
             ctl.loop.tick(now)
             self.trace.append(
                 (
@@ -193,7 +198,8 @@ class SimRun:
                 last_status = wall
                 self.status(ctl.status_line(now))
             if ctl.decision.state in (State.STOPPED, State.FAULT) and (
-                ctl.decision.state is State.STOPPED or self._fault_settled(now)
+                ctl.decision.state is State.STOPPED
+                or (not self.resets_s and self._fault_settled(now))
             ):
                 break
         if ctl.decision.state not in (State.STOPPED,):

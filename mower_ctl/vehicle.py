@@ -40,8 +40,14 @@ def run_vehicle(args) -> int:
     def on_signal(signum: int, _frame: object) -> None:
         stop["reason"] = signal.Signals(signum).name.lower()
 
+    reset = {"asked": False}
+
+    def on_reset(_signum: int, _frame: object) -> None:  # systemctl kill -s USR1 mower-ctl
+        reset["asked"] = True
+
     signal.signal(signal.SIGTERM, on_signal)
     signal.signal(signal.SIGINT, on_signal)
+    signal.signal(signal.SIGUSR1, on_reset)
     try:
         ctl.start(clock.now())
     except (DeviceNotFoundError, DriveError, SdoError, OSError) as exc:
@@ -52,6 +58,9 @@ def run_vehicle(args) -> int:
     ctl.begin_mission()
 
     def should_stop() -> bool:
+        if reset["asked"]:
+            reset["asked"] = False
+            ctl.reset_fault()
         if stop["reason"]:
             ctl.request_stop(stop["reason"])
             stop["reason"] = None

@@ -210,3 +210,21 @@ def test_sigterm_in_realtime_mode_disables_the_drives_and_exits_0(tmp_path):
     for node in s["drive_states"].values():
         assert node["cia402"] != "OPERATION_ENABLED" and node["nmt"] == "STOPPED"
     assert s["collisions"] == []
+
+
+def state_at(r, t):
+    return min(r.trace, key=lambda row: abs(row[0] - t))[1]
+
+
+def test_a_latched_fault_clears_only_on_an_explicit_reset():
+    sc = load_scenario(paper_scenario_path("paper_field_1"))
+    r = SimRun(sc, CFG, faults=(Fault.parse("drive-fault@8"),), resets_s=(12.0,))
+    s = r.run()
+    assert state_at(r, 11.9) == "FAULT"  # latched until the operator resets it
+    assert state_at(r, 12.5) == "RUNNING"
+    assert s["success"], public(s)
+    assert len(s["drive_faults"]) == 1
+    # a reset does not clear what is still faulty: a drive that stopped answering
+    r = SimRun(sc, CFG, faults=(Fault.parse("drive-heartbeat@8"),), resets_s=(10.0,), duration_s=15)
+    s = r.run()
+    assert s["final_state"] == "FAULT" and state_at(r, 12.5) == "FAULT"
