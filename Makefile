@@ -27,3 +27,19 @@ bench: $(STAMP)
 
 clean:
 	rm -rf $(VENV) out .pytest_cache .ruff_cache
+
+# Hardware-in-loop: mower-sim + mower-ctl on vcan0 (tests/hil). Directly where the kernel has
+# vcan (root); else in a throwaway qemu VM (virtme-ng, no KVM needed). See README.
+HIL_APT := qemu-system-x86 linux-image-amd64 can-utils busybox-static kmod
+.PHONY: hil
+hil: $(STAMP)
+	@if [ -e /sys/class/net/vcan0 ] || modprobe vcan 2>/dev/null; then \
+		command -v candump >/dev/null || apt-get install -y can-utils; \
+		sh hil/run_suite.sh; \
+	else \
+		echo "make hil: no vcan in this kernel: running the suite in a VM"; \
+		dpkg -s $(HIL_APT) >/dev/null 2>&1 || \
+			(apt-get update && DEBIAN_FRONTEND=noninteractive apt-get install -y $(HIL_APT)); \
+		test -x $(VENV)/bin/vng || $(PY) -m pip install --quiet virtme-ng; \
+		sh hil/run_in_vm.sh; \
+	fi

@@ -8,7 +8,7 @@ import sys
 from pathlib import Path
 
 from mower_ctl.app import Controller, open_devices
-from mower_ctl.clock import MonotonicClock
+from mower_ctl.clock import realtime_clock
 from mower_ctl.config import ConfigError, load_config
 from mower_ctl.safety import State
 
@@ -23,7 +23,7 @@ def run_vehicle(args) -> int:
     except ConfigError as exc:
         print(exc, file=sys.stderr, flush=True)
         return 2
-    clock = MonotonicClock()
+    clock = realtime_clock()  # MOWER_TIME_SCALE=K dilates time (HIL under emulation)
     devices = open_devices(cfg, clock.now)
     ctl = Controller(cfg, cfg.site, cfg.mission.row_width_m, devices)
     stop = {"reason": None}

@@ -1,0 +1,40 @@
+#!/bin/sh
+# The HIL suite on a machine with SocketCAN (a Linux laptop, or the throwaway VM of
+# run_in_vm.sh): creates vcan0 if needed (root), measures the CPU speed and one CAN
+# request/response round trip, chooses the time dilation K, runs tests/hil.
+#   HIL_TIME_SCALE=K   force K (default: guest cpu / HIL_HOST_CPU_S rounded up, else 1)
+#   HIL_HOST_CPU_S     the host's `calibrate cpu` seconds (run_in_vm.sh passes it)
+#   HIL_OUT            where logs, candump recordings and results go (default out/hil)
+set -u
+cd "$(dirname "$0")/.."
+PY=${PY:-.venv/bin/python}
+CH=${HIL_CAN_CHANNEL:-vcan0}
+OUT=${HIL_OUT:-$PWD/out/hil}
+export HIL_OUT=$OUT HIL_CAN_CHANNEL=$CH PYTHONDONTWRITEBYTECODE=1
+mkdir -p "$OUT"
+t0=$(date +%s)
+if [ ! -e "/sys/class/net/$CH" ]; then
+    modprobe vcan || { echo "HIL: modprobe vcan failed"; echo 3 > "$OUT/rc"; exit 3; }
+    ip link add dev "$CH" type vcan && ip link set up "$CH" \
+        || { echo "HIL: cannot create $CH (root needed)"; echo 3 > "$OUT/rc"; exit 3; }
+fi
+cpu=$($PY -m tests.hil.calibrate cpu)
+rtt=$($PY -m tests.hil.calibrate rtt "$CH")
+if [ -n "${HIL_TIME_SCALE:-}" ]; then
+    K=$HIL_TIME_SCALE
+elif [ -n "${HIL_HOST_CPU_S:-}" ]; then
+    K=$($PY -c "import math,sys; print(max(1, math.ceil(float(sys.argv[1]) / float(sys.argv[2]))))" "$cpu" "$HIL_HOST_CPU_S")
+else
+    K=1
+fi
+# pytest's per-test timeout scales with K (the slowest run is ~90 s of controller time)
+TMO=$($PY -c "import sys; print(int(float(sys.argv[1]) * 200 + 300))" "$K")
+echo "HIL calibration: cpu ${cpu} s (host ${HIL_HOST_CPU_S:-n/a} s), CAN request/response round trip $(
+    $PY -c "import sys; print(round(float(sys.argv[1]) * 1e3, 3))" "$rtt") ms, time scale K=$K" \
+    | tee "$OUT/calibration.txt"
+MOWER_TIME_SCALE=$K $PY -m pytest -p no:cacheprovider -m hil tests/hil -v -s -rA \
+    --timeout="$TMO" --junitxml="$OUT/junit.xml" ${HIL_PYTEST_ARGS:-}
+rc=$?
+echo "HIL: suite exit $rc, time scale K=$K, $(( $(date +%s) - t0 )) s" | tee -a "$OUT/calibration.txt"
+echo $rc > "$OUT/rc"
+exit $rc
