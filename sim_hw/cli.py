@@ -72,6 +72,12 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="S",
         help="exit once the vehicle, having moved, stood still this long (sim s)",
     )
+    ap.add_argument(
+        "--wait-for",
+        metavar="FILE",
+        help="start the clock (t = 0) only once FILE exists: devices are up, the world waits "
+        "for a controller that is slow to start (imports under emulation take minutes)",
+    )
     ap.add_argument("--summary-json", metavar="FILE")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--quiet", action="store_true", help="no status lines")
@@ -137,6 +143,10 @@ class Standalone:
             f"faults {[f'{f.kind}@{f.t_s:g}' for f in self.faults]}",
             flush=True,
         )
+        if a.wait_for:
+            while not Path(a.wait_for).exists() and self.stop_reason is None:
+                time.sleep(0.05)
+            print(f"mower-sim: {a.wait_for} exists: the clock starts", flush=True)
         wall0 = time.monotonic()
         next_trace = 0.0
         next_status = 0.0

@@ -95,9 +95,17 @@ class HilRun:
         self.workdir.mkdir(parents=True, exist_ok=True)
         self.device_file = self.workdir / "devices.json"
         self.summary_file = self.workdir / "sim-summary.json"
+        self.go_file = self.workdir / "controller-ready"
         self.candump_file = self.workdir / "candump.log"
+        for stale in (self.device_file, self.summary_file, self.go_file):
+            stale.unlink(missing_ok=True)
         self.lidar_port = free_udp_port()
-        self.env = {**os.environ, TIME_SCALE_ENV: f"{self.k:g}", "PYTHONUNBUFFERED": "1"}
+        self.env = {
+            **os.environ,
+            TIME_SCALE_ENV: f"{self.k:g}",
+            "PYTHONUNBUFFERED": "1",
+            "PYTHONFAULTHANDLER": "1",
+        }
         cfg = yaml.safe_load(HIL_CONFIG.read_text())
         cfg["drives"]["can"]["channel"] = CHANNEL
         cfg["lidar"]["bind_port"] = self.lidar_port
@@ -125,16 +133,30 @@ class HilRun:
             "--duration", f"{self.duration_s:g}",
             "--exit-when-still", f"{self.exit_when_still_s:g}",
             "--summary-json", str(self.summary_file),
+            "--wait-for", str(self.go_file),
         ]  # fmt: skip
         for f in self.faults:
             argv += ["--fault", f]
         self._spawn("sim", argv)
-        deadline = time.monotonic() + 30.0 * max(1.0, self.k / 4)
-        while not self.device_file.exists():
+        # mower-ctl's own entry point, its imports done before mower-sim's clock starts
+        launcher = [sys.executable, "-m", "tests.hil.ctl_launcher"]
+        self._spawn(
+            "ctl",
+            [
+                *launcher,
+                str(self.device_file),
+                str(self.go_file),
+                "--",
+                "--config",
+                str(self.ctl_config),
+            ],
+        )
+        deadline = time.monotonic() + 60.0 + 30.0 * self.k
+        while not self.go_file.exists():
             assert self.procs["sim"].poll() is None, self.log("sim")
-            assert time.monotonic() < deadline, "mower-sim did not publish its devices"
+            assert self.procs["ctl"].poll() is None, self.log("ctl")
+            assert time.monotonic() < deadline, "mower-ctl and mower-sim did not come up"
             time.sleep(0.1)
-        self._spawn("ctl", [str(BIN / "mower-ctl"), "--config", str(self.ctl_config)])
 
     def log(self, name: str) -> str:
         p = self.workdir / f"{name}.out"

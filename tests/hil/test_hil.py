@@ -59,7 +59,7 @@ def test_paper_field_1_reaches_goal(hil_dir):
     run = HilRun(hil_dir, duration_s=SIM_RUN_S)
     try:
         run.start()
-        rc = run.procs["ctl"].wait(run.k * SIM_RUN_S + 60)
+        rc = run.procs["ctl"].wait(run.k * SIM_RUN_S + 400)
         summary = run.wait_sim(run.k * 10 + 30)
     finally:
         frames = run.close()
@@ -81,7 +81,7 @@ def _fault_run(hil_dir, fault: str, t_fault_s: float) -> tuple[HilRun, dict, lis
     run = HilRun(hil_dir, faults=(f"{fault}@{t_fault_s:g}",), duration_s=t_fault_s + 30)
     try:
         run.start()
-        summary = run.wait_sim(run.k * (t_fault_s + 40) + 60)
+        summary = run.wait_sim(run.k * (t_fault_s + 40) + 400)
         run.stop_controller(run.k * 5 + 5)
     finally:
         frames = run.close()
@@ -98,7 +98,7 @@ def _fault_run(hil_dir, fault: str, t_fault_s: float) -> tuple[HilRun, dict, lis
 
 
 def test_lidar_silence_stops(hil_dir):
-    run, summary, frames = _fault_run(hil_dir, "lidar-silence", 8.0)
+    run, summary, frames = _fault_run(hil_dir, "lidar-silence", 6.0)
     # the controller stayed alive and commands zero speed
     assert times(frames, CTL_HB)
     for n in NODES:
@@ -109,7 +109,7 @@ def test_lidar_silence_stops(hil_dir):
 
 
 def test_drive_heartbeat_loss_stops(hil_dir):
-    run, summary, frames = _fault_run(hil_dir, "drive-heartbeat", 8.0)
+    run, summary, frames = _fault_run(hil_dir, "drive-heartbeat", 6.0)
     hb1 = times(frames, co.HEARTBEAT_BASE + 1)
     t_cut = hb1[-1]
     assert times(frames, co.HEARTBEAT_BASE + 2)[-1] > t_cut + 1.0 * run.k  # node 2 lives on
@@ -131,7 +131,7 @@ def test_killed_controller_drives_quick_stop(hil_dir):
     run = HilRun(hil_dir, duration_s=SIM_RUN_S)
     try:
         run.start()
-        run.wait_until_s(6.0, run.k * 40 + 60)
+        run.wait_until_s(3.0, run.k * 40 + 400)
         s_kill = run.sim_status()[1]
         run.kill_controller()
         summary = run.wait_sim(run.k * 20 + 30)
