@@ -18,7 +18,7 @@ t0=$(date +%s)
 {
     PATH=$PWD/$VENV/bin:$PATH "$VENV/bin/vng" --run "$KERNEL" --disable-kvm --force-9p \
         --memory "${HIL_VM_MEMORY:-1G}" --cpus "${HIL_VM_CPUS:-2}" --rwdir="$OUT" \
-        --exec "env HIL_HOST_CPU_S=$host_cpu HIL_OUT=$OUT ${HIL_TIME_SCALE:+HIL_TIME_SCALE=$HIL_TIME_SCALE} \
+        --exec "env HIL_HOST_CPU_S=$host_cpu HIL_OUT=$OUT ${HIL_TIME_SCALE:+HIL_TIME_SCALE=$HIL_TIME_SCALE} ${HIL_LOAD:+HIL_LOAD=$HIL_LOAD} \
                 HIL_PYTEST_ARGS='${HIL_PYTEST_ARGS:-}' sh $PWD/hil/run_suite.sh" </dev/null
     echo $? > "$OUT.vm-rc"
 } 2>&1 | cat

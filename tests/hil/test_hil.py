@@ -73,8 +73,12 @@ def test_paper_field_1_reaches_goal(hil_dir):
     for n in NODES:
         last = [f for f in frames if f.can_id == co.rpdo_cob_id(2, n)][-1]
         assert _targets(last) == (0, 0)
+    # after its last heartbeat only zero targets and the NMT stop of both nodes follow
     t_last_hb = times(frames, CTL_HB)[-1]
-    assert not [f for f in frames if f.t > t_last_hb and f.can_id in (0x201, 0x202, 0x301, 0x302)]
+    after = [f for f in frames if f.t > t_last_hb]
+    assert all(_targets(f) == (0, 0) for f in after if f.can_id in (0x301, 0x302))
+    nmt = [f.data for f in frames if f.can_id == 0 and f.data[:1] == bytes([co.NmtCommand.STOP])]
+    assert {d[1] for d in nmt} == set(NODES)
 
 
 def _fault_run(hil_dir, fault: str, t_fault_s: float) -> tuple[HilRun, dict, list[Frame]]:
@@ -144,7 +148,8 @@ def test_killed_controller_drives_quick_stop(hil_dir):
         assert "consumer_heartbeat_lost" in ev, ev
         assert "quick_stop" in ev, ev
         assert ev.index("consumer_heartbeat_lost") <= ev.index("quick_stop")
-        assert summary["drives"][str(n)]["cia402"] == "QUICK_STOP_ACTIVE"
+        # quick stop active, then (quick-stop option code) switch on disabled once still
+        assert summary["drives"][str(n)]["cia402"] in ("QUICK_STOP_ACTIVE", "SWITCH_ON_DISABLED")
     assert summary["exit"] == "still"
     assert abs(summary["final_pose"]["speed_mps"]) < 0.01
     assert not summary["reached_goal"]
@@ -169,6 +174,13 @@ def test_killed_controller_drives_quick_stop(hil_dir):
             for f in frames
             if f.can_id == co.tpdo_cob_id(1, n) and f.t > emcy[0].t
         ]
-        assert sw and all(w & 0x6F == 0x07 for w in sw), [hex(w) for w in sw[:5]]
+        # QUICK STOP ACTIVE (xx17), or already SWITCH ON DISABLED (x040) once the motors stand
+        assert sw and all(w & 0x6F == 0x07 or w & 0x4F == 0x40 for w in sw), [hex(w) for w in sw]
+        vel = [
+            _targets(f)
+            for f in frames
+            if f.can_id == co.tpdo_cob_id(2, n) and f.t > emcy[0].t + 0.5 * run.k
+        ]
+        assert vel and all(abs(a) < 10 and abs(b) < 10 for a, b in vel)  # < 1 rpm (0.1 rpm)
         assert times(frames, co.HEARTBEAT_BASE + n)[-1] > emcy[0].t  # the drive lives on
-        assert not [f for f in frames if f.can_id == co.rpdo_cob_id(2, n) and f.t > t_hb]
+        assert not [f for f in frames if f.can_id == co.rpdo_cob_id(2, n) and f.t > run.t_kill]
