@@ -14,11 +14,14 @@ rm -rf "$OUT" && mkdir -p "$OUT"
 host_cpu=$("$VENV/bin/python" -m tests.hil.calibrate cpu)
 echo "HIL: host cpu ${host_cpu} s; booting $KERNEL under qemu (no KVM)"
 t0=$(date +%s)
+# qemu's TCG (7.2) runs numpy's AVX2/AVX-512 kernels wrongly (np.argsort segfaulted in the
+# guest): the guest uses numpy's baseline (x86-64-v2) code paths and OpenBLAS's SSE4 kernels
+GUEST_ENV="NPY_DISABLE_CPU_FEATURES='X86_V3 X86_V4 AVX512_ICL AVX512_SPR' OPENBLAS_CORETYPE=Nehalem"
 # qemu reopens a regular-file stdout (truncating it): always hand it a pipe
 {
     PATH=$PWD/$VENV/bin:$PATH "$VENV/bin/vng" --run "$KERNEL" --disable-kvm --force-9p \
         --memory "${HIL_VM_MEMORY:-1G}" --cpus "${HIL_VM_CPUS:-2}" --rwdir="$OUT" \
-        --exec "env HIL_HOST_CPU_S=$host_cpu HIL_OUT=$OUT ${HIL_TIME_SCALE:+HIL_TIME_SCALE=$HIL_TIME_SCALE} ${HIL_LOAD:+HIL_LOAD=$HIL_LOAD} \
+        --exec "env HIL_HOST_CPU_S=$host_cpu $GUEST_ENV HIL_OUT=$OUT ${HIL_TIME_SCALE:+HIL_TIME_SCALE=$HIL_TIME_SCALE} ${HIL_LOAD:+HIL_LOAD=$HIL_LOAD} \
                 HIL_PYTEST_ARGS='${HIL_PYTEST_ARGS:-}' sh $PWD/hil/run_suite.sh" </dev/null
     echo $? > "$OUT.vm-rc"
 } 2>&1 | cat
