@@ -4,8 +4,8 @@
 # request/response round trip, chooses the time dilation K, runs tests/hil.
 #   HIL_TIME_SCALE=K   force K (default: slowdown x HIL_LOAD rounded up, else 1)
 #   HIL_LOAD           cores both processes need at K = 1 on the host (measured 0.45:
-#                      mower-sim 0.27, mower-ctl ~0.2); default 0.5, so the guest's two
-#                      vCPUs carry them at about half load
+#                      mower-sim 0.27, mower-ctl ~0.2); default 1.0 (K = slowdown): at 0.5 a
+#                      start-up stall of 3.4 s wall outlasted the drives' consumer time
 #   HIL_HOST_CPU_S     the host's `calibrate cpu` seconds (run_in_vm.sh passes it)
 #   HIL_OUT            where logs, candump recordings and results go (default out/hil)
 set -u
@@ -27,13 +27,13 @@ if [ -n "${HIL_TIME_SCALE:-}" ]; then
     K=$HIL_TIME_SCALE
 elif [ -n "${HIL_HOST_CPU_S:-}" ]; then
     K=$($PY -c "import math,sys; a=[float(x) for x in sys.argv[1:]]; print(max(1, math.ceil(a[0] / a[1] * a[2])))" \
-        "$cpu" "$HIL_HOST_CPU_S" "${HIL_LOAD:-0.5}")
+        "$cpu" "$HIL_HOST_CPU_S" "${HIL_LOAD:-1.0}")
 else
     K=1
 fi
 # pytest's per-test timeout scales with K (the slowest run is ~90 s of controller time)
 TMO=$($PY -c "import sys; print(int(float(sys.argv[1]) * 200 + 300))" "$K")
-echo "HIL calibration: cpu ${cpu} s (host ${HIL_HOST_CPU_S:-n/a} s, load ${HIL_LOAD:-0.5}), CAN request/response round trip $(
+echo "HIL calibration: cpu ${cpu} s (host ${HIL_HOST_CPU_S:-n/a} s, load ${HIL_LOAD:-1.0}), CAN request/response round trip $(
     $PY -c "import sys; print(round(float(sys.argv[1]) * 1e3, 3))" "$rtt") ms, time scale K=$K" \
     | tee "$OUT/calibration.txt"
 MOWER_TIME_SCALE=$K $PY -m pytest -p no:cacheprovider -m hil tests/hil -v -s -rA \
