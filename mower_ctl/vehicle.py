@@ -12,7 +12,7 @@ from drivers.canopen_codec import SdoError
 from drivers.motors import DriveError
 from drivers.serial_port import DeviceNotFoundError
 from mower_ctl.app import Controller, open_devices
-from mower_ctl.clock import MonotonicClock
+from mower_ctl.clock import realtime_clock
 from mower_ctl.config import ConfigError, load_config
 from mower_ctl.safety import State
 
@@ -28,7 +28,7 @@ def run_vehicle(args) -> int:
     except ConfigError as exc:
         print(exc, file=sys.stderr, flush=True)
         return 2
-    clock = MonotonicClock()
+    clock = realtime_clock()  # MOWER_TIME_SCALE=K dilates time (HIL under emulation)
     try:
         devices = open_devices(cfg, clock.now)
     except (OSError, ValueError) as exc:  # a socket that cannot bind, a bus that will not open
