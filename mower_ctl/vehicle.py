@@ -63,8 +63,12 @@ def run_vehicle(args) -> int:
             ctl.reset_fault()
         if stop["reason"]:
             ctl.request_stop(stop["reason"])
+            stop["asked"] = stop["reason"]
             stop["reason"] = None
-        return ctl.decision.state is State.STOPPED
+        # a stop ends the run once the vehicle stands: after the controlled stop, or at once
+        # in FAULT (the drives were quick-stopped when it latched; shutdown disables them)
+        state = ctl.decision.state
+        return state is State.STOPPED or (state is State.FAULT and bool(stop.get("asked")))
 
     try:
         ctl.loop.run(clock, should_stop)
