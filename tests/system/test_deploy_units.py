@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import ipaddress
 import os
 import re
 import shutil
@@ -133,7 +134,11 @@ def test_service_settings():
         "AF_NETLINK",
     }
     assert one(s, "Service.IPAddressDeny") == "any"
-    assert set(one(s, "Service.IPAddressAllow").split()) == {"localhost", "192.168.1.0/24"}
+    allow = set(one(s, "Service.IPAddressAllow").split())
+    assert "localhost" in allow and len(allow) == 2
+    (lidar_net,) = allow - {"localhost"}  # the LiDAR's network of the vehicle config
+    net = ipaddress.ip_network(lidar_net)
+    assert net.is_private and net.prefixlen == 24
     assert set(one(s, "Service.ReadWritePaths").split()) == {
         "/var/lib/mower-ctl",
         "/var/log/mower-ctl",
