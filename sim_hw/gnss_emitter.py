@@ -28,7 +28,7 @@ from drivers.nmea import (
     render_ths,
 )
 from sim_hw.pty_device import PtyDevice
-from sim_hw.state import TrueState
+from sim_hw.state import TrueState, emit_due
 
 MODES = ("rtk_fixed", "rtk_float", "single", "dgps", "no_fix", "silent")
 QUALITY_BY_MODE = {"rtk_fixed": 4, "rtk_float": 5, "dgps": 2, "single": 1, "no_fix": 0}
@@ -98,15 +98,7 @@ class GnssEmitter:
 
     def step(self, t_from_s: float, t_to_s: float, state: TrueState) -> bytes:
         """All sentences due in the interval (also written to the device when there is one)."""
-        out = bytearray()
-        k0 = math.floor(t_from_s * self.p.rate_hz + 1e-9) + 1
-        k1 = math.floor(t_to_s * self.p.rate_hz + 1e-9)
-        for k in range(k0, k1 + 1):
-            t = k / self.p.rate_hz
-            out += self.epoch(t, state.extrapolate(t - t_to_s))
-        if self.device is not None and out:
-            self.device.write(bytes(out))
-        return bytes(out)
+        return emit_due(t_from_s, t_to_s, self.p.rate_hz, state, self.epoch, self.device)
 
     def _gauss_markov(self, t_s: float, sigma: float) -> np.ndarray:
         """Slow error: a unit Gauss-Markov process scaled by the current mode's sigma, so a

@@ -16,7 +16,7 @@ import numpy as np
 from drivers.witmotion import encode_sample
 from mower_ctl.messages import ImuSample
 from sim_hw.pty_device import PtyDevice
-from sim_hw.state import TrueState
+from sim_hw.state import TrueState, emit_due
 
 G_MPS2 = 9.80665
 
@@ -56,15 +56,8 @@ class ImuEmitter:
         return self.device.device_path if self.device is not None else ""
 
     def step(self, t_from_s: float, t_to_s: float, state: TrueState) -> bytes:
-        out = bytearray()
-        k0 = math.floor(t_from_s * self.p.rate_hz + 1e-9) + 1
-        k1 = math.floor(t_to_s * self.p.rate_hz + 1e-9)
-        for k in range(k0, k1 + 1):
-            t = k / self.p.rate_hz
-            out += self.sample(t, state.extrapolate(t - t_to_s))
-        if self.device is not None and out:
-            self.device.write(bytes(out))
-        return bytes(out)
+        """All samples due in the interval (also written to the device when there is one)."""
+        return emit_due(t_from_s, t_to_s, self.p.rate_hz, state, self.sample, self.device)
 
     def sample(self, t_s: float, st: TrueState) -> bytes:
         p = self.p

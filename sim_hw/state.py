@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 
 @dataclass(frozen=True, slots=True)
@@ -29,3 +31,24 @@ class TrueState:
             self.yaw_rate_radps,
             self.accel_mps2,
         )
+
+
+def emit_due(
+    t_from_s: float,
+    t_to_s: float,
+    rate_hz: float,
+    state: TrueState,
+    render: Callable[[float, TrueState], bytes],
+    device: Any = None,
+) -> bytes:
+    """The bytes of every output instant k / rate in (t_from, t_to], each rendered from the
+    state extrapolated back to its instant, also written to ``device`` when there is one."""
+    out = bytearray()
+    k0 = math.floor(t_from_s * rate_hz + 1e-9) + 1
+    k1 = math.floor(t_to_s * rate_hz + 1e-9)
+    for k in range(k0, k1 + 1):
+        t = k / rate_hz
+        out += render(t, state.extrapolate(t - t_to_s))
+    if device is not None and out:
+        device.write(bytes(out))
+    return bytes(out)
