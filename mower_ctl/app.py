@@ -11,6 +11,7 @@ from __future__ import annotations
 import logging
 import math
 import time
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -45,6 +46,7 @@ log = logging.getLogger(__name__)
 
 LOOP_PERIOD_S = 0.02
 STOPPED_SPEED_MPS = 0.02
+FUSED_TRACK_MAX = 180_000  # one hour of fused poses at 50 Hz
 RESET_WAIT_S = 2.0  # an operator's reset waits this long for the drives to clear their fault
 
 
@@ -117,7 +119,8 @@ def resolve_passes(passes, site: World, rows: RowFrame) -> tuple[Pass, ...]:
 class Telemetry:
     """What the controller did, for the status line and the run summary."""
 
-    fused_xy: list[tuple[float, float]] = field(default_factory=list)
+    # the fused track for plots: bounded, so a vehicle that runs for days does not grow
+    fused_xy: deque = field(default_factory=lambda: deque(maxlen=FUSED_TRACK_MAX))
     scans: int = 0
     obstacles: int = 0
     nearest_obstacle_m: float = math.inf

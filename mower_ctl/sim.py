@@ -267,7 +267,9 @@ class SimRun:
             "planner_builds": ctl.planner.builds,
             "_reference": ref,
             "_true_sd": path,
-            "_fused_sd": ctl.rows.to_row_array(np.array(ctl.telemetry.fused_xy).reshape(-1, 2)),
+            "_fused_sd": ctl.rows.to_row_array(
+                np.array(list(ctl.telemetry.fused_xy)).reshape(-1, 2)
+            ),
             "_truth": tr,
         }
 
