@@ -20,6 +20,13 @@ log = logging.getLogger(__name__)
 DEFAULT_VEHICLE_CONFIG = Path("/etc/mower-ctl/mower.yaml")
 
 
+def run_is_over(state: State, stop_asked: bool) -> bool:
+    """A stop ends the run once the vehicle stands: after the controlled stop, or at once in
+    FAULT (the drives were quick-stopped when it latched; shutdown disables them). Without a
+    stop request nothing ends it: a latched fault waits for the operator's reset."""
+    return state is State.STOPPED or (state is State.FAULT and stop_asked)
+
+
 def run_vehicle(args) -> int:
     faulthandler.enable()  # a watchdog SIGABRT leaves the hung loop's traceback in the journal
     path = Path(args.config) if args.config else DEFAULT_VEHICLE_CONFIG
@@ -65,10 +72,7 @@ def run_vehicle(args) -> int:
             ctl.request_stop(stop["reason"])
             stop["asked"] = stop["reason"]
             stop["reason"] = None
-        # a stop ends the run once the vehicle stands: after the controlled stop, or at once
-        # in FAULT (the drives were quick-stopped when it latched; shutdown disables them)
-        state = ctl.decision.state
-        return state is State.STOPPED or (state is State.FAULT and bool(stop.get("asked")))
+        return run_is_over(ctl.decision.state, bool(stop.get("asked")))
 
     try:
         ctl.loop.run(clock, should_stop)

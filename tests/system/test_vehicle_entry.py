@@ -32,3 +32,15 @@ def test_missing_or_malformed_configuration(tmp_path):
     assert p.returncode == 2
     assert f"{bad}: safety.lidar_timeout_s: must be > 0 and <= 10 (got -1)" in p.stderr
     assert "Traceback" not in p.stderr
+
+
+def test_when_a_vehicle_run_ends():
+    from mower_ctl.safety import State
+    from mower_ctl.vehicle import run_is_over
+
+    # SIGTERM in FAULT ends at once (a controlled stop never comes from FAULT)
+    assert run_is_over(State.FAULT, stop_asked=True)
+    assert not run_is_over(State.FAULT, stop_asked=False)  # waits for the operator's reset
+    assert run_is_over(State.STOPPED, stop_asked=True)
+    for st in (State.RUNNING, State.PAUSED, State.STOPPING, State.READY, State.INIT):
+        assert not run_is_over(st, stop_asked=True) and not run_is_over(st, stop_asked=False)
