@@ -4,11 +4,12 @@ One non-blocking UDP socket (large SO_RCVBUF). ``poll(now)`` drains every datagr
 ``recvfrom_into`` a preallocated staging buffer, keeps only 1206-byte payloads from the one
 accepted source address, copies them into a preallocated packet array, validates the new
 packets in one vectorized pass (block flags, azimuths, mode byte), estimates packet loss from
-timestamp gaps, and cuts a scan when the azimuth passes ``cut_azimuth_deg``. A scan is one
-vectorized :func:`drivers.vlp16.decode_packets` call over its packets; the packet that
-straddles the cut contributes its points before the cut to the old scan and the rest to the
-new one. The partial revolution before the first cut is discarded (counted). Nothing on the
-network can make it raise: bad input is dropped and counted by reason in :meth:`health`.
+timestamp gaps, and cuts a scan when the azimuth passes ``cut_azimuth_deg``. Packets are
+decoded (:func:`drivers.vlp16.decode_packets`, vectorized per batch) as they arrive, so the
+tick that completes a scan decodes only its last packets; the packet that straddles the cut
+contributes its points before the cut to the old scan and the rest to the new one. The partial
+revolution before the first cut is discarded (counted). Nothing on the network can make it
+raise: bad input is dropped and counted by reason in :meth:`health`.
 
 The receiver reads its settings from plain keyword arguments or from any object with the same
 attribute names (the ``lidar`` config section); it never imports the configuration package.
@@ -106,6 +107,12 @@ class LidarReceiver:
         cap = self.max_packets_per_scan + 64
         self._pkts = np.zeros((cap, vlp16.PACKET_SIZE), dtype=np.uint8)
         self._n = 0  # packets in the buffer
+        # points of buffer packets decoded ahead of the cut: the lead packet alone (its points
+        # before the cut are dropped at assembly), then whole batches; the newest packet of
+        # the buffer is never decoded ahead (it may become the trail packet of a scan)
+        self._lead_pts: np.ndarray | None = None
+        self._body_pts: list[np.ndarray] = []
+        self._decoded = 0  # buffer packets [0, _decoded) are in _lead_pts and _body_pts
         self._started = False  # a cut has been seen: the buffer holds the current scan
         self._prev_last_phase: int | None = None
         self._last_stamp_us: int | None = None
@@ -189,6 +196,7 @@ class LidarReceiver:
                 more = True
             if self._n > start:
                 self._accept(start, now, scans)
+                self._decode_ahead()
             if not more:
                 break
         return scans
@@ -263,6 +271,7 @@ class LidarReceiver:
             c["scan_overflow"] += 1
             self._n = 0
             self._started = False
+            self._forget_decoded()
 
     def _cut_at(self, row: int, inside: bool, now: float, scans: list[Scan]) -> None:
         """Packet ``row`` starts a new scan; emit the scan before it (if complete)."""
@@ -278,18 +287,57 @@ class LidarReceiver:
         self._n = len(rest)
         self._pkts[: self._n] = rest
         self._started = True
+        self._forget_decoded()
+
+    # ------------------------------------------------------------------ decoding
+
+    def _decode(self, packets: np.ndarray) -> np.ndarray:
+        """Points of buffer packets, ``time_s`` from the buffer's first packet (the scan's)."""
+        ref_us = int(vlp16.packet_view(self._pkts[:1])["stamp_us"][0])
+        return vlp16.decode_packets(
+            packets, self._forced_mode, model=self.model, strict=False, reference_stamp_us=ref_us
+        )
+
+    def _decode_ahead(self) -> None:
+        """Decode the packets that arrived, all but the newest (see ``_decoded``)."""
+        if not self._started:
+            return  # before the first cut nothing becomes a scan
+        upto = self._n - 1
+        if self._decoded == 0 and upto >= 1:
+            self._lead_pts = self._decode(self._pkts[:1])
+            self._decoded = 1
+        if upto > self._decoded:
+            self._body_pts.append(self._decode(self._pkts[self._decoded : upto]))
+            self._decoded = upto
+
+    def _forget_decoded(self) -> None:
+        self._lead_pts, self._body_pts, self._decoded = None, [], 0
+
+    def _phase_deg(self, pts: np.ndarray) -> np.ndarray:
+        return np.mod(pts["azimuth_deg"] - np.float32(self.cut_azimuth_deg), np.float32(360.0))
+
+    def _scan_points(self, end: int) -> np.ndarray:
+        """Points of buffer packets [0, end): the lead packet only after the cut, the trail
+        packet (``end - 1``, never decoded ahead) only before it."""
+        empty = np.empty(0, dtype=vlp16.POINT_DTYPE)
+        if end < 2:
+            return empty  # one packet is both lead and trail: nothing lies inside the scan
+        assert self._decoded < end  # the trail packet is never decoded ahead
+        lead = self._lead_pts if self._decoded else self._decode(self._pkts[:1])
+        body = list(self._body_pts)
+        first_undecoded = max(self._decoded, 1)
+        if end - 1 > first_undecoded:
+            body.append(self._decode(self._pkts[first_undecoded : end - 1]))
+        trail = self._decode(self._pkts[end - 1 : end])
+        assert lead is not None
+        lead = lead[self._phase_deg(lead) < 180.0]
+        trail = trail[self._phase_deg(trail) >= 180.0]
+        pts = np.concatenate([lead, *body, trail])
+        keep = (pts["distance_m"] >= self.min_range_m) & (pts["distance_m"] <= self.max_range_m)
+        return pts[keep]
 
     def _assemble(self, packets: np.ndarray, now: float) -> Scan | None:
-        mode = self._forced_mode
-        pts = vlp16.decode_packets(packets, mode, model=self.model, strict=False)
-        n_lead = len(vlp16.decode_packets(packets[:1], mode, model=self.model, strict=False))
-        n_trail = len(vlp16.decode_packets(packets[-1:], mode, model=self.model, strict=False))
-        phase = np.mod(pts["azimuth_deg"] - np.float32(self.cut_azimuth_deg), np.float32(360.0))
-        keep = (pts["distance_m"] >= self.min_range_m) & (pts["distance_m"] <= self.max_range_m)
-        keep[:n_lead] &= phase[:n_lead] < 180.0  # the lead packet: only after the cut
-        tail = slice(len(pts) - n_trail, len(pts))
-        keep[tail] &= phase[tail] >= 180.0  # the trailing packet: only before the cut
-        pts = pts[keep]
+        pts = self._scan_points(len(packets))
         rec = vlp16.packet_view(packets)
         first_us = int(rec["stamp_us"][0])
         dual = int(rec["return_mode"][-1]) == vlp16.ReturnMode.DUAL

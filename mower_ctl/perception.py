@@ -396,6 +396,10 @@ def zone_count(result_or_points: PerceptionResult | np.ndarray, polygon: np.ndar
         if isinstance(result_or_points, PerceptionResult)
         else np.asarray(result_or_points)
     )
-    if len(pts) == 0:
+    poly = np.asarray(polygon, dtype=np.float64).reshape(-1, 2)
+    if len(pts) == 0 or len(poly) < 3:
         return 0
-    return int(np.count_nonzero(points_in_polygon(pts[:, :2], polygon)))
+    (x0, y0), (x1, y1) = poly.min(axis=0), poly.max(axis=0)
+    x, y = pts[:, 0], pts[:, 1]
+    near = pts[(x >= x0) & (x <= x1) & (y >= y0) & (y <= y1), :2]  # the polygon's box first
+    return int(np.count_nonzero(points_in_polygon(near, poly))) if len(near) else 0

@@ -1,11 +1,13 @@
 """Emulated CANopen CiA 402 motor drives on a python-can bus (the other end of drivers.motors).
 
-Each :class:`DriveEmulator` owns its own python-can bus object on the shared channel and
-speaks byte-exact CANopen through :mod:`drivers.canopen_codec`: an object dictionary behind an
-expedited SDO server (abort codes for unknown objects, read-only writes, bad lengths, PDO
-mapping errors), NMT, the boot-up message, the heartbeat producer, the consumer heartbeat with
-its communication-loss behaviour (0x6007: a controller that dies makes the drive quick-stop),
-the CiA 402 state machine, PDOs by the maps the controller writes, motor dynamics with
+The emulated nodes of a :class:`SimDrives` share one python-can bus object (one socket on a
+SocketCAN channel): every received frame reaches every node, and a frame one node sends
+reaches its siblings too, as on a real bus. Each :class:`DriveEmulator` speaks byte-exact
+CANopen through :mod:`drivers.canopen_codec`: an object dictionary behind an expedited SDO
+server (abort codes for unknown objects, read-only writes, bad lengths, PDO mapping errors),
+NMT, the boot-up message, the heartbeat producer, the consumer heartbeat with its
+communication-loss behaviour (0x6007: a controller that dies makes the drive quick-stop), the
+CiA 402 state machine, PDOs by the maps the controller writes, motor dynamics with
 acceleration limits and a little noise, and encoder counts.
 
 Lockstep: nothing runs by itself. ``step(dt)`` advances the emulator's own clock, drains the
@@ -21,6 +23,7 @@ import math
 import random
 import threading
 import time
+from collections import deque
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
@@ -84,12 +87,67 @@ class _Stats:
     by_kind: dict[str, int] = field(default_factory=dict)
 
 
+class SharedBus:
+    """One python-can bus for several emulated nodes: :meth:`port` gives each node a bus-like
+    object. A frame is received once and handed to every port (python-can's virtual bus
+    deep-copies each frame for every bus object on its channel: one object for all nodes
+    instead of one per node removes most of that); a port's ``send`` goes on the bus and
+    into its siblings' inboxes. Nodes never modify a received message, so ports share it."""
+
+    def __init__(self, bus: can.BusABC) -> None:
+        self.bus = bus
+        self._ports: list[BusPort] = []
+
+    def port(self) -> BusPort:
+        p = BusPort(self)
+        self._ports.append(p)
+        return p
+
+    def pump(self) -> None:
+        """Move every frame waiting on the bus into every port's inbox (never blocks)."""
+        while (msg := self.bus.recv(timeout=0.0)) is not None:
+            for p in self._ports:
+                p.inbox.append(msg)
+
+    def send_from(self, sender: BusPort, msg: can.Message) -> None:
+        self.bus.send(msg)
+        for p in self._ports:
+            if p is not sender:
+                p.inbox.append(msg)
+
+    def release(self, port: BusPort) -> None:
+        """A port is done; the bus shuts down with the last one."""
+        if port in self._ports:
+            self._ports.remove(port)
+            if not self._ports:
+                self.bus.shutdown()
+
+
+class BusPort:
+    """What one emulated node sees of a :class:`SharedBus`: send, recv (non-blocking), shutdown."""
+
+    def __init__(self, shared: SharedBus) -> None:
+        self.shared = shared
+        self.inbox: deque[can.Message] = deque()
+
+    def send(self, msg: can.Message) -> None:
+        self.shared.send_from(self, msg)
+
+    def recv(self, timeout: float = 0.0) -> can.Message | None:
+        if not self.inbox:
+            self.shared.pump()
+        return self.inbox.popleft() if self.inbox else None
+
+    def shutdown(self) -> None:
+        self.shared.release(self)
+
+
 class DriveEmulator:
     """One CANopen drive node (profile ``zlac8015d`` or ``cia402``) on a python-can bus."""
 
     def __init__(
         self,
-        bus: can.BusABC,
+        bus: can.BusABC | BusPort,
         node_id: int,
         profile: DriveProfile | str,
         *,
@@ -676,7 +734,7 @@ class DriveEmulator:
 
 
 class SimDrives:
-    """The emulated drives of a ``drives`` configuration section, each on its own bus object.
+    """The emulated drives of a ``drives`` configuration section, on one shared bus object.
 
     ``wheel_speeds_mps()`` gives each wheel's true ground speed (forward positive), which a
     vehicle model integrates; ``step(dt)`` advances every emulator in lockstep.
@@ -695,10 +753,10 @@ class SimDrives:
         self.cfg = cfg
         self.emulators: dict[int, DriveEmulator] = {}
         self._wheels: list[tuple[str, int, int, float]] = []  # wheel, node, channel, sign
+        self.bus = SharedBus(open_bus(cfg.can, **dict(bus_kwargs or {})))
         for k, node in enumerate(cfg.nodes):
-            bus = open_bus(cfg.can, **dict(bus_kwargs or {}))
             self.emulators[node.node_id] = DriveEmulator(
-                bus,
+                self.bus.port(),
                 node.node_id,
                 node.profile,
                 counts_per_rev=cfg.wheel.counts_per_rev,
@@ -713,7 +771,7 @@ class SimDrives:
         blade = getattr(cfg, "blade", None)
         if blade is not None:  # the blade motor: one more drive on the bus, moving no wheel
             self.blade = DriveEmulator(
-                open_bus(cfg.can, **dict(bus_kwargs or {})),
+                self.bus.port(),
                 blade.node_id,
                 blade.profile,
                 counts_per_rev=cfg.wheel.counts_per_rev,

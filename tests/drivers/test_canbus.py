@@ -98,3 +98,41 @@ def test_bus_errors_are_counted_not_raised():
     assert ds.counters["rx_errors"] == 1
     assert ds.counters["tx_errors"] == 2  # our heartbeat and the RPDO
     assert not ds.health(0.0).ok
+
+
+def test_shared_bus_delivers_like_a_real_bus():
+    """The emulators' one bus object: an outside frame reaches every port once, a port's
+    frame reaches the bus and its siblings but not itself; the bus closes with its last port."""
+    from sim_hw.drives import SharedBus
+
+    cfg = CanBusConfig("virtual", f"sb-{uuid.uuid4().hex[:6]}", 500_000)
+    outside = canbus.open_bus(cfg)
+    shared = SharedBus(canbus.open_bus(cfg))
+    p1, p2, p3 = shared.port(), shared.port(), shared.port()
+    try:
+        for i in range(3):
+            outside.send(
+                can.Message(arbitration_id=0x600 + i, data=bytes([i]), is_extended_id=False)
+            )
+        assert [p2.recv().arbitration_id for _ in range(3)] == [0x600, 0x601, 0x602]
+        assert p2.recv() is None
+        assert [m.arbitration_id for m in (p1.recv(), p1.recv(), p1.recv())] == [
+            0x600,
+            0x601,
+            0x602,
+        ]
+        p1.send(can.Message(arbitration_id=0x181, data=b"\x07", is_extended_id=False))
+        assert outside.recv(timeout=1.0).arbitration_id == 0x181
+        assert p1.recv() is None  # no echo to the sender
+        got3 = [p3.recv() for _ in range(4)]
+        assert [m.arbitration_id for m in got3] == [0x600, 0x601, 0x602, 0x181]
+        assert p2.recv().data == b"\x07" and p2.recv() is None
+        p1.shutdown()
+        p2.shutdown()
+        outside.send(can.Message(arbitration_id=0x77F, data=b"\x05", is_extended_id=False))
+        assert p3.recv().arbitration_id == 0x77F  # still open for the last port
+        p3.shutdown()
+        with pytest.raises(can.CanOperationError):
+            shared.bus.send(can.Message(arbitration_id=0x1, data=b"", is_extended_id=False))
+    finally:
+        outside.shutdown()

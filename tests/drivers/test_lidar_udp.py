@@ -249,3 +249,49 @@ def test_a_sensor_that_does_not_turn_overflows_without_scans(world):
     # (after 53 and 106 packets), the last 45 of 151 wait
     assert c["scan_overflow"] == 2
     assert not rx.health(0.2).ok
+
+
+def _one_shot(stream: list[bytes], first: int, count: int, cut_deg: float) -> np.ndarray:
+    """A scan decoded in one call from its packets (the receiver decodes ahead in batches)."""
+    packets = b"".join(stream[first : first + count])
+    pts = vlp16.decode_packets(packets)
+    n_lead = len(vlp16.decode_packets(stream[first]))
+    n_trail = len(vlp16.decode_packets(stream[first + count - 1]))
+    phase = np.mod(pts["azimuth_deg"] - np.float32(cut_deg), np.float32(360.0))
+    keep = np.ones(len(pts), dtype=bool)
+    keep[:n_lead] &= phase[:n_lead] < 180.0
+    keep[len(pts) - n_trail :] &= phase[len(pts) - n_trail :] >= 180.0
+    return pts[keep]
+
+
+@pytest.mark.parametrize("batch", [1, 2, 9, 60])
+def test_scans_do_not_depend_on_how_packets_arrive_in_polls(world, batch):
+    """Decoding ahead, packet by packet or in batches, gives the points of a one-shot decode
+    of the scan's packets, the straddling packet split at the cut."""
+    pose = _pose(world)
+    data = LidarEmitter(world, send=False, seed=3, range_noise_m=0.0).render(0.0, 0.45, pose)
+    size = vlp16.PACKET_SIZE
+    stream = [data[o : o + size] for o in range(0, len(data), size)]
+    stamps = [int(vlp16.packet_view(np.frombuffer(p, np.uint8))["stamp_us"][0]) for p in stream]
+    tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    tx.bind((LOOP, 0))
+    cut = 123.4
+    with LidarReceiver(
+        bind_address=LOOP, bind_port=0, source_address=LOOP, cut_azimuth_deg=cut, min_range_m=0.0
+    ) as rx:
+        try:
+            scans = []
+            for i in range(0, len(stream), batch):
+                for p in stream[i : i + batch]:
+                    tx.sendto(p, rx.address)
+                scans += rx.poll(i * 1.327e-3)
+        finally:
+            tx.close()
+    assert len(scans) == 4  # cuts at 34, 134, ... 434 ms; the partial first revolution dropped
+    for s in scans:
+        first = stamps.index(round(s.device_time_s * 1e6))
+        want = _one_shot(stream, first, s.packets, cut)
+        assert len(want) > 15000
+        assert len(s.points) == len(want)
+        for name in ("x", "y", "z", "distance_m", "azimuth_deg", "time_s", "ring"):
+            np.testing.assert_array_equal(s.points[name], want[name], err_msg=name)

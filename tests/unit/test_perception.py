@@ -235,3 +235,16 @@ def test_moving_vehicle_scan_is_deskewed():
     fixed = worst(P.perceive(pts, pose, MOUNT, CFG, rows, scan_stamp_s=5.0))
     assert skewed > 0.05  # the uncorrected centres are off by up to the distance driven
     assert fixed < 0.05
+
+
+def test_zone_count_box_prefilter_counts_what_the_polygon_test_counts():
+    rng = np.random.default_rng(5)
+    pts = rng.uniform(-6, 6, size=(5000, 3))
+    for _ in range(20):
+        k = int(rng.integers(3, 9))
+        ang = np.sort(rng.uniform(0, 2 * np.pi, k))
+        r = rng.uniform(0.5, 4.0, k)
+        poly = np.column_stack([rng.uniform(-2, 2) + r * np.cos(ang), r * np.sin(ang)])
+        want = int(np.count_nonzero(P.points_in_polygon(pts[:, :2], poly)))
+        assert P.zone_count(pts, poly) == want
+        assert want > 0
