@@ -13,7 +13,9 @@
    from the start of that tick. A real sensor's packet waits in the socket until the next
    tick: up to one loop period (20 ms) more, printed beside the measured numbers.
 
-Printed, never asserted; ratios are against the simulated time of the same run.
+Printed, never asserted; ratios are against the simulated time of the same run, and the
+latency tail against an anchor in the same command: a fixed workload as long as the median
+scan-to-command chain, run as often, shows how much of the tail is the machine itself.
 """
 
 from __future__ import annotations
@@ -101,6 +103,49 @@ def realtime(scenario, cfg, seconds: float) -> None:
             f"a real sensor adds 0-{LOOP_PERIOD_S * 1e3:.0f} ms of socket wait "
             f"(median {statistics.median([0, LOOP_PERIOD_S]) * 1e3:.0f} ms)"
         )
+        print(
+            f"  latency p99/p50 {np.percentile(lat, 99) / np.percentile(lat, 50):.2f}; "
+            f"{100 * np.mean(lat > 15.0):.1f} % of scans over 15 ms"
+        )
+        machine_anchor(float(np.percentile(lat, 50)), len(lat))
+
+
+def _fixed_work(n: int) -> float:
+    """A fixed mix of numpy and Python work (the anchor's unit)."""
+    a = np.arange(4096, dtype=np.float64)
+    acc = 0.0
+    for _ in range(n):
+        acc += float(np.sqrt(a * 1.0001 + 1.0).sum())
+    return acc
+
+
+def machine_anchor(chain_ms: float, runs: int) -> None:
+    """The same command's anchor for the latency tail: a fixed workload as long as the median
+    scan-to-command chain, run ``runs`` times one tick apart. Its p99 over its p50 is what
+    this machine does to any work of that length (a noisy host stalls a process for tens of
+    milliseconds a few times a second); the controller's tail compares against it."""
+    n = 1
+    while True:
+        t0 = time.perf_counter()
+        _fixed_work(n)
+        if (time.perf_counter() - t0) * 1e3 >= chain_ms:
+            break
+        n *= 2
+    per = (time.perf_counter() - t0) / n
+    n = max(1, round(chain_ms * 1e-3 / per))
+    d = []
+    for _ in range(runs):
+        t0 = time.perf_counter()
+        _fixed_work(n)
+        d.append(time.perf_counter() - t0)
+        time.sleep(LOOP_PERIOD_S)
+    x = np.array(d) * 1e3
+    print(
+        f"  anchor: a fixed workload of the chain's median length, {runs} runs one tick apart: "
+        f"p50 {np.percentile(x, 50):.2f} ms, p99 {np.percentile(x, 99):.2f} ms "
+        f"(p99/p50 {np.percentile(x, 99) / np.percentile(x, 50):.2f}); "
+        f"{100 * np.mean(x > 15.0):.1f} % of runs over 15 ms"
+    )
 
 
 def main() -> None:

@@ -292,11 +292,15 @@ class LidarReceiver:
     # ------------------------------------------------------------------ decoding
 
     def _decode(self, packets: np.ndarray) -> np.ndarray:
-        """Points of buffer packets, ``time_s`` from the buffer's first packet (the scan's)."""
+        """Points of buffer packets within the range limits, ``time_s`` from the buffer's
+        first packet (the scan's)."""
         ref_us = int(vlp16.packet_view(self._pkts[:1])["stamp_us"][0])
-        return vlp16.decode_packets(
+        pts = vlp16.decode_packets(
             packets, self._forced_mode, model=self.model, strict=False, reference_stamp_us=ref_us
         )
+        d = pts["distance_m"]
+        keep = (d >= self.min_range_m) & (d <= self.max_range_m)
+        return pts if keep.all() else pts[keep]
 
     def _decode_ahead(self) -> None:
         """Decode the packets that arrived, all but the newest (see ``_decoded``)."""
@@ -332,9 +336,7 @@ class LidarReceiver:
         assert lead is not None
         lead = lead[self._phase_deg(lead) < 180.0]
         trail = trail[self._phase_deg(trail) >= 180.0]
-        pts = np.concatenate([lead, *body, trail])
-        keep = (pts["distance_m"] >= self.min_range_m) & (pts["distance_m"] <= self.max_range_m)
-        return pts[keep]
+        return np.concatenate([lead, *body, trail])
 
     def _assemble(self, packets: np.ndarray, now: float) -> Scan | None:
         pts = self._scan_points(len(packets))

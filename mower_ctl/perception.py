@@ -136,7 +136,21 @@ def sensor_to_vehicle(
     if roll_rad or pitch_rad:
         lv = rotation_zyx(roll_rad, pitch_rad, 0.0)
         r, t = lv @ r, lv @ t
-    return (xyz @ r.T.astype(np.float32)) + t.astype(np.float32)
+    return _affine(np.asarray(xyz, dtype=np.float32), r, t)
+
+
+def _affine(xyz: np.ndarray, r: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """(N, 3) float32 ``xyz @ r.T + t`` column by column (a 3x3 matmul over N rows is slow)."""
+    r32, t32 = r.astype(np.float32), t.astype(np.float32)
+    x, y, z = xyz[:, 0], xyz[:, 1], xyz[:, 2]
+    out = np.empty((len(xyz), 3), dtype=np.float32)
+    for i in range(3):
+        col = out[:, i]
+        np.multiply(x, r32[i, 0], out=col)
+        col += y * r32[i, 1]
+        col += z * r32[i, 2]
+        col += t32[i]
+    return out
 
 
 def deskew(
@@ -144,18 +158,24 @@ def deskew(
 ) -> np.ndarray:
     """Vehicle-frame points measured ``dt_s`` after the pose -> the frame of the pose.
 
-    Constant speed and yaw rate over the scan (an arc); ``dt_s`` may be negative.
+    Constant speed and yaw rate over the scan (an arc); ``dt_s`` may be negative. Float32
+    (the points' own precision: a scan spans 0.1 s, so ``dt_s`` keeps 10 ns steps).
     """
-    th = yaw_rate_radps * dt_s
-    if abs(yaw_rate_radps) > 1e-6:
-        fx = np.sin(th) / yaw_rate_radps
-        fy = (1.0 - np.cos(th)) / yaw_rate_radps
-    else:
-        fx, fy = dt_s, 0.5 * yaw_rate_radps * dt_s**2
+    dt = np.asarray(dt_s, dtype=np.float32)
+    w = np.float32(yaw_rate_radps)
+    th = dt * w
     c, s = np.cos(th), np.sin(th)
-    out = xyz.copy()
-    out[:, 0] = c * xyz[:, 0] - s * xyz[:, 1] + speed_mps * fx
-    out[:, 1] = s * xyz[:, 0] + c * xyz[:, 1] + speed_mps * fy
+    if abs(yaw_rate_radps) > 1e-6:
+        fx = s / w
+        fy = (np.float32(1.0) - c) / w
+    else:
+        fx, fy = dt, np.float32(0.5) * w * dt * dt
+    v = np.float32(speed_mps)
+    x, y = xyz[:, 0], xyz[:, 1]
+    out = np.empty_like(xyz, dtype=np.float32)
+    out[:, 0] = c * x - s * y + v * fx
+    out[:, 1] = s * x + c * y + v * fy
+    out[:, 2] = xyz[:, 2]
     return out
 
 
@@ -165,11 +185,20 @@ def vehicle_to_world_xy(xy: np.ndarray, pose: Pose2D) -> np.ndarray:
     return np.stack([pose.x_m + c * x - s * y, pose.y_m + s * x + c * y], axis=-1)
 
 
-def roi_mask(xyz: np.ndarray, cfg: PerceptionConfig, mount: MountPose) -> np.ndarray:
-    x, y = xyz[:, 0], xyz[:, 1]
-    m = (x >= cfg.roi_x_min_m) & (x <= cfg.roi_x_max_m)
-    m &= (y >= cfg.roi_y_min_m) & (y <= cfg.roi_y_max_m)
-    m &= (x - mount.x_m) ** 2 + (y - mount.y_m) ** 2 >= cfg.min_range_m**2
+def roi_mask(
+    xyz: np.ndarray,
+    cfg: PerceptionConfig,
+    mount: MountPose,
+    *,
+    margin_m: float = 0.0,
+    min_range: bool = True,
+) -> np.ndarray:
+    """Points inside the region of interest (grown by ``margin_m``), beyond the minimum range."""
+    x, y, g = xyz[:, 0], xyz[:, 1], margin_m
+    m = (x >= cfg.roi_x_min_m - g) & (x <= cfg.roi_x_max_m + g)
+    m &= (y >= cfg.roi_y_min_m - g) & (y <= cfg.roi_y_max_m + g)
+    if min_range:
+        m &= (x - mount.x_m) ** 2 + (y - mount.y_m) ** 2 >= cfg.min_range_m**2
     return m
 
 
@@ -330,8 +359,16 @@ def perceive(
         and points.dtype.names
         and "time_s" in points.dtype.names
     ):
-        dt = (scan_stamp_s - pose.stamp_s) + points["time_s"].astype(np.float64)
-        xyz = deskew(xyz, dt, pose.speed_mps, pose.yaw_rate_radps).astype(np.float32)
+        dt = (scan_stamp_s - pose.stamp_s) + points["time_s"]
+        # only points that de-skewing can bring into the region of interest: it moves a
+        # point by at most |v| |dt| plus the arc |yaw rate| |dt| of its range
+        dt_max = float(np.max(np.abs(dt))) if len(dt) else 0.0
+        reach = math.hypot(
+            max(abs(cfg.roi_x_min_m), cfg.roi_x_max_m), max(-cfg.roi_y_min_m, cfg.roi_y_max_m)
+        )
+        margin = dt_max * (abs(pose.speed_mps) + abs(pose.yaw_rate_radps) * (reach + 1.0))
+        near = roi_mask(xyz, cfg, mount, margin_m=margin + 0.01, min_range=False)
+        xyz = deskew(xyz[near], dt[near], pose.speed_mps, pose.yaw_rate_radps)
     xyz = xyz[roi_mask(xyz, cfg, mount)]
     ground = fit_ground(xyz, cfg)
     h = xyz[:, 2] - ground.height(xyz[:, 0], xyz[:, 1])

@@ -248,3 +248,24 @@ def test_zone_count_box_prefilter_counts_what_the_polygon_test_counts():
         want = int(np.count_nonzero(P.points_in_polygon(pts[:, :2], poly)))
         assert P.zone_count(pts, poly) == want
         assert want > 0
+
+
+@pytest.mark.parametrize("speed, yaw_rate", [(1.5, 0.0), (0.8, 0.6), (-0.5, -0.4)])
+def test_region_prefilter_keeps_every_point_deskewing_brings_in(speed, yaw_rate):
+    """perceive culls points before de-skewing them; the points it keeps are exactly those
+    that de-skewing everything and then cutting the region of interest keeps."""
+    rng = np.random.default_rng(11)
+    n = 40000
+    pts = np.zeros(n, dtype=vlp16.POINT_DTYPE)
+    pts["x"] = rng.uniform(CFG.roi_x_min_m - 1.5, CFG.roi_x_max_m + 1.5, n)
+    pts["y"] = rng.uniform(CFG.roi_y_min_m - 1.5, CFG.roi_y_max_m + 1.5, n)
+    pts["z"] = rng.uniform(-1.0, 0.5, n)
+    pts["time_s"] = np.sort(rng.uniform(0.0, 0.1, n))
+    pose = Pose2D(5.0, 0.0, 0.0, 0.0, speed_mps=speed, yaw_rate_radps=yaw_rate)
+    res = P.perceive(pts, pose, MOUNT, CFG, scan_stamp_s=4.95)  # dt from -0.05 to +0.05 s
+    veh = P.sensor_to_vehicle(P.xyz_of(pts), MOUNT)
+    every = P.deskew(veh, 4.95 - 5.0 + pts["time_s"], speed, yaw_rate)
+    want = int(np.count_nonzero(P.roi_mask(every, CFG, MOUNT)))
+    moved = np.count_nonzero(P.roi_mask(every, CFG, MOUNT) != P.roi_mask(veh, CFG, MOUNT))
+    assert moved > 20  # the test means something: de-skewing moves points across the border
+    assert res.points_in == want
