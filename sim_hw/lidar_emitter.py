@@ -21,6 +21,7 @@ import socket
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -28,6 +29,15 @@ from drivers import vlp16
 from sim_hw.world import KIND_NONE, OrchardWorld
 
 log = logging.getLogger(__name__)
+
+ArrayOrFloat = np.ndarray | float
+
+
+class _PacketPoses(NamedTuple):
+    """Per packet: sensor position (3, n) and rotation sensor -> ENU (3, 3, n)."""
+
+    pos_m: np.ndarray
+    rot: np.ndarray
 
 
 @dataclass(frozen=True, slots=True)
@@ -74,11 +84,11 @@ class SensorPose:
         return _rot(self.roll_rad, self.pitch_rad, self.yaw_rad)
 
 
-def _rot(roll: float, pitch: float, yaw: float) -> np.ndarray:
-    """R = Rz(yaw) Ry(pitch) Rx(roll)."""
-    cr, sr = math.cos(roll), math.sin(roll)
-    cp, sp = math.cos(pitch), math.sin(pitch)
-    cy, sy = math.cos(yaw), math.sin(yaw)
+def _rot(roll: ArrayOrFloat, pitch: ArrayOrFloat, yaw: ArrayOrFloat) -> np.ndarray:
+    """R = Rz(yaw) Ry(pitch) Rx(roll): (3, 3), or (3, 3, n) for (n,) angle arrays."""
+    cr, sr = np.cos(roll), np.sin(roll)
+    cp, sp = np.cos(pitch), np.sin(pitch)
+    cy, sy = np.cos(yaw), np.sin(yaw)
     return np.array(
         [
             [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
@@ -86,6 +96,14 @@ def _rot(roll: float, pitch: float, yaw: float) -> np.ndarray:
             [-sp, cp * sr, cp * cr],
         ]
     )
+
+
+def _intensity_by_kind(world: OrchardWorld) -> np.ndarray:
+    """Lookup table: reflectivity of each kind of surface (0 = nothing hit)."""
+    lut = np.zeros(256, dtype=np.uint8)
+    for k, v in world.INTENSITY.items():
+        lut[k] = v
+    return lut
 
 
 class LidarEmitter:
@@ -126,6 +144,8 @@ class LidarEmitter:
         self._cos_w = np.tile(np.cos(w), 2)  # per slot 0..31
         self._sin_w = np.tile(np.sin(w), 2)
         self._offset = np.tile(bt.vertical_offset_m, 2)
+        # fraction of the block-to-block azimuth step reached by each slot (as the decoder has it)
+        self._slot_fraction = vlp16.slot_time_offsets_s(False)[0] / vlp16.BLOCK_TIME_S
         cols = np.arange(vlp16.BLOCKS_PER_PACKET) // (2 if self.dual else 1)
         self._block_t = cols * vlp16.BLOCK_TIME_S
         self.next_packet = 0
@@ -166,64 +186,84 @@ class LidarEmitter:
         if idx.size == 0:
             return b""
         self.next_packet = int(idx[-1]) + 1
-        n = idx.size
-        t_pkt = idx * self.packet_time_s
-        t_blk = t_pkt[:, None] + self._block_t[None, :]
-        az_deg = np.mod(self.start_azimuth_deg + self.rpm * 6.0 * t_blk, 360.0)
+        t_pkt_s = idx * self.packet_time_s
+        t_blk_s = t_pkt_s[:, None] + self._block_t[None, :]
+        az_deg = np.mod(self.start_azimuth_deg + self.rpm * 6.0 * t_blk_s, 360.0)
         az_cd = np.mod(np.rint(az_deg * 100.0), 36000).astype(np.int64)
-        slot_az = np.radians(vlp16.slot_azimuths_deg(az_cd, self.dual))  # (n, 12, 32)
-        cw = self._cos_w[None, None, :]
-        d_sensor = np.stack(
-            [
-                cw * np.cos(slot_az),
-                -cw * np.sin(slot_az),
-                np.broadcast_to(self._sin_w[None, None, :], slot_az.shape),
-            ],
-            axis=-1,
-        ).reshape(-1, 3)
-        off = np.broadcast_to(self._offset[None, None, :], slot_az.shape).reshape(-1)
-        if pose_to is None or t_to <= t_from:
-            rot = pose.rotation()
-            dirs = d_sensor @ rot.T
-            origins = np.array([pose.x_m, pose.y_m, pose.z_m])[None, :] + off[:, None] * rot[:, 2]
-        else:
-            f = np.clip((t_pkt - t_from) / (t_to - t_from), 0.0, 1.0)
-            a, b = pose, pose_to
-            dyaw = math.remainder(b.yaw_rad - a.yaw_rad, 2 * math.pi)
-            rots = np.stack(
-                [
-                    _rot(
-                        a.roll_rad + fi * (b.roll_rad - a.roll_rad),
-                        a.pitch_rad + fi * (b.pitch_rad - a.pitch_rad),
-                        a.yaw_rad + fi * dyaw,
-                    )
-                    for fi in f
-                ]
-            )  # (n, 3, 3), one per packet
-            pos = np.array([a.x_m, a.y_m, a.z_m]) + f[:, None] * np.array(
-                [b.x_m - a.x_m, b.y_m - a.y_m, b.z_m - a.z_m]
-            )
-            per = vlp16.SLOTS_PER_PACKET
-            dirs = np.einsum("nij,nkj->nki", rots, d_sensor.reshape(n, per, 3)).reshape(-1, 3)
-            origins = (
-                pos[:, None, :] + off.reshape(n, per)[:, :, None] * rots[:, None, :, 2]
-            ).reshape(-1, 3)
-        rng_m, kind = self.world.cast(origins, dirs, self.max_range_m)
+        poses = self._packet_poses(t_pkt_s, t_from, t_to, pose, pose_to)
+        origins, dirs = self._rays(az_cd, poses)
+        rng_m, kind = self.world.cast(
+            origins.T, dirs.T, self.max_range_m, ray_group=vlp16.SLOTS_PER_BLOCK
+        )
         if self.range_noise_m > 0:
             rng_m = rng_m + self._rng.normal(0.0, self.range_noise_m, size=rng_m.shape)
         rng_m = np.where((kind == KIND_NONE) | ~np.isfinite(rng_m) | (rng_m <= 0), 0.0, rng_m)
-        inten = np.zeros(kind.shape, dtype=np.uint8)
-        for k, v in self.world.INTENSITY.items():
-            inten[kind == k] = v
-        stamp_us = np.rint((t_pkt + self.device_clock_offset_s) * 1e6).astype(np.int64)
+        shape = (idx.size, vlp16.BLOCKS_PER_PACKET, vlp16.SLOTS_PER_BLOCK)
+        stamp_us = np.rint((t_pkt_s + self.device_clock_offset_s) * 1e6).astype(np.int64)
         return vlp16.encode_packets(
             az_cd / 100.0,
-            rng_m.reshape(n, 12, 32),
-            inten.reshape(n, 12, 32),
+            rng_m.reshape(shape),
+            _intensity_by_kind(self.world)[kind].reshape(shape),
             stamp_us,
             self.return_mode,
             model=self.model,
         )
+
+    def _packet_poses(
+        self,
+        t_pkt_s: np.ndarray,
+        t_from: float,
+        t_to: float,
+        pose: SensorPose,
+        pose_to: SensorPose | None,
+    ) -> _PacketPoses:
+        """Each packet's sensor position and rotation: ``pose``, or interpolated to ``pose_to``."""
+        if pose_to is None or t_to <= t_from:
+            f = np.zeros_like(t_pkt_s)
+            pose_to = pose
+        else:
+            f = np.clip((t_pkt_s - t_from) / (t_to - t_from), 0.0, 1.0)
+        a, b = pose, pose_to
+        dyaw_rad = math.remainder(b.yaw_rad - a.yaw_rad, 2 * math.pi)
+        rot = _rot(
+            a.roll_rad + f * (b.roll_rad - a.roll_rad),
+            a.pitch_rad + f * (b.pitch_rad - a.pitch_rad),
+            a.yaw_rad + f * dyaw_rad,
+        )  # (3, 3, n)
+        pos_m = (
+            np.array([a.x_m, a.y_m, a.z_m])[:, None]
+            + np.array([b.x_m - a.x_m, b.y_m - a.y_m, b.z_m - a.z_m])[:, None] * f[None, :]
+        )
+        return _PacketPoses(pos_m, rot)
+
+    def _rays(self, az_cd: np.ndarray, poses: _PacketPoses) -> tuple[np.ndarray, np.ndarray]:
+        """(3, n * 384) ENU origins and unit directions of every slot's ray.
+
+        A slot's azimuth is its block's ``A`` plus the packet's per-slot advance ``delta``
+        (:func:`drivers.vlp16.slot_azimuths_deg`), so with ``cos(A + delta)`` expanded, the
+        trigonometry runs per block and per (packet, slot) instead of per ray. The sensor-frame
+        ray ``(cw cos az, -cw sin az, sw)`` rotated by R is ``cos A * P - sin A * Q + S`` with
+        ``P = cw (cos delta R0 - sin delta R1)``, ``Q = cw (sin delta R0 + cos delta R1)``,
+        ``S = sw R2`` (R0, R1, R2: R's columns), all per (packet, slot).
+        """
+        n = az_cd.shape[0]
+        blk_rad = np.radians(az_cd / 100.0)[:, :, None]  # (n, 12, 1)
+        cos_blk, sin_blk = np.cos(blk_rad), np.sin(blk_rad)
+        step_cd = vlp16.block_azimuth_steps(az_cd, self.dual)  # (n, 1)
+        delta_rad = np.radians(step_cd * self._slot_fraction / 100.0)[:, None, :]  # (n, 1, 32)
+        cos_d, sin_d = np.cos(delta_rad), np.sin(delta_rad)
+        r = poses.rot[:, :, :, None, None]  # (3, 3, n, 1, 1)
+        shape = (3, n, vlp16.BLOCKS_PER_PACKET, vlp16.SLOTS_PER_BLOCK)
+        dirs = np.empty(shape)
+        origins = np.empty(shape)
+        for i in range(3):
+            p = self._cos_w * (cos_d * r[i, 0] - sin_d * r[i, 1])
+            q = self._cos_w * (sin_d * r[i, 0] + cos_d * r[i, 1])
+            np.multiply(cos_blk, p, out=dirs[i])
+            dirs[i] -= sin_blk * q
+            dirs[i] += self._sin_w * r[i, 2]
+            origins[i] = poses.pos_m[i, :, None, None] + self._offset * r[i, 2]
+        return origins.reshape(3, -1), dirs.reshape(3, -1)
 
     # ------------------------------------------------------------------ sending
 

@@ -7,10 +7,10 @@ north). Trunks are vertical cylinders every ``tree_spacing_m`` along s in [0, ro
 d = +-L/2; obstacles are cylinders or boxes (a square of side 2 r, aligned with the row) of
 their height standing on the ground; the ground is a plane rising ``ground_slope_deg`` along +s.
 
-Ray casting is vectorized: the ground for every ray at once, and each solid only for the rays
-whose horizontal bearing falls inside the solid's angular extent seen from the sensor (found
-by binary search over the sorted ray bearings), so a revolution of 29k rays against dozens of
-trunks costs a few milliseconds.
+Ray casting is vectorized: the ground for every ray at once, and each solid only for the groups
+of rays (a firing block's 32) whose horizontal bearings overlap the solid's angular extent seen
+from the sensor (one vectorized solids x groups test), so the 5760 rays of a 20 ms simulation
+step against dozens of trunks cost a fraction of a millisecond.
 """
 
 from __future__ import annotations
@@ -18,6 +18,7 @@ from __future__ import annotations
 import logging
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -102,6 +103,7 @@ class OrchardWorld:
             dtype=float,
         ).reshape(-1, 7)
         self._solid_arr = arr
+        self._solid_cols = np.ascontiguousarray(arr.T)  # (7, solids): one row per field
 
     # ------------------------------------------------------------------ construction
 
@@ -172,114 +174,175 @@ class OrchardWorld:
     # ------------------------------------------------------------------ ray casting
 
     def cast(
-        self, origins: np.ndarray, dirs: np.ndarray, max_range_m: float = 100.0
+        self,
+        origins: np.ndarray,
+        dirs: np.ndarray,
+        max_range_m: float = 100.0,
+        *,
+        ray_group: int = 1,
     ) -> tuple[np.ndarray, np.ndarray]:
-        """Ranges (m, inf = nothing within ``max_range_m``) and kinds of (N, 3) unit rays."""
+        """Ranges (m, inf = nothing within ``max_range_m``) and kinds of (N, 3) unit rays.
+
+        Solids are culled per group of ``ray_group`` consecutive rays (N must be a multiple),
+        which is exact for any grouping and cheapest when a group's rays point nearly the same
+        way (a VLP-16 firing block). Columns are read as they are: pass ``a.T`` of a (3, N)
+        array to avoid strided access.
+        """
         o = np.asarray(origins, dtype=np.float64)
         u = np.asarray(dirs, dtype=np.float64)
-        n = u.shape[0]
-        best = np.full(n, np.inf)
-        kind = np.zeros(n, dtype=np.uint8)
-        # ground plane, every ray
-        den = u @ self._gn
-        num = self._gc - o @ self._gn
+        if ray_group < 1 or u.shape[0] % ray_group:
+            raise ValueError(f"{u.shape[0]} rays do not make groups of {ray_group}")
+        rays = _Rays(*o.T, *u.T)
+        gn = self._gn
+        den = rays.ux * gn[0] + rays.uy * gn[1] + rays.uz * gn[2]
+        num = self._gc - (rays.ox * gn[0] + rays.oy * gn[1] + rays.oz * gn[2])
         with np.errstate(divide="ignore", invalid="ignore"):
             tg = num / den
         hit = (den < -1e-9) & (tg > 0)
-        best[hit] = tg[hit]
-        kind[hit] = KIND_GROUND
-        if len(self.solids):
-            self._cast_solids(o, u, best, kind)
+        best = np.where(hit, tg, np.inf)
+        kind = np.where(hit, KIND_GROUND, KIND_NONE).astype(np.uint8)
+        if len(self.solids) and len(best):
+            self._cast_solids(rays, best, kind, max_range_m, ray_group)
         far = best > max_range_m
         best[far] = np.inf
         kind[far] = KIND_NONE
         return best, kind
 
     def _cast_solids(
-        self, o: np.ndarray, u: np.ndarray, best: np.ndarray, kind: np.ndarray
+        self, rays: _Rays, best: np.ndarray, kind: np.ndarray, max_range_m: float, group: int
     ) -> None:
-        cx0, cy0 = float(o[:, 0].mean()), float(o[:, 1].mean())
-        spread = float(np.max(np.hypot(o[:, 0] - cx0, o[:, 1] - cy0))) if len(o) else 0.0
-        phi = np.arctan2(u[:, 1], u[:, 0])
-        order = np.argsort(phi, kind="stable")
-        phi_sorted = phi[order]
-        arr = self._solid_arr
-        dx, dy = arr[:, 0] - cx0, arr[:, 1] - cy0
-        dist = np.hypot(dx, dy)
-        bound = arr[:, 2] * np.where(arr[:, 6] > 0, math.sqrt(2.0), 1.0) + spread + 0.02
-        theta = np.arctan2(dy, dx)
-        with np.errstate(invalid="ignore"):
-            half = np.where(dist > bound, np.arcsin(np.clip(bound / dist, 0, 1)), np.pi)
-        for j in range(arr.shape[0]):
-            if half[j] >= np.pi:
-                cand = order
-            else:
-                lo, hi = theta[j] - half[j], theta[j] + half[j]
-                parts = []
-                for a, b in _wrapped_intervals(lo, hi):
-                    i0 = int(np.searchsorted(phi_sorted, a, side="left"))
-                    i1 = int(np.searchsorted(phi_sorted, b, side="right"))
-                    if i1 > i0:
-                        parts.append(order[i0:i1])
-                if not parts:
-                    continue
-                cand = parts[0] if len(parts) == 1 else np.concatenate(parts)
-            t = (
-                self._hit_box(j, o[cand], u[cand])
-                if arr[j, 6] > 0
-                else self._hit_cyl(j, o[cand], u[cand])
-            )
-            closer = t < best[cand]
-            if np.any(closer):
-                idx = cand[closer]
-                best[idx] = t[closer]
-                kind[idx] = int(arr[j, 5])
+        """Lower ``best`` (and set ``kind``) where a ray meets a solid before what it hit.
 
-    def _hit_cyl(self, j: int, o: np.ndarray, u: np.ndarray) -> np.ndarray:
-        cx, cy, r, z0, z1 = self._solid_arr[j, :5]
-        ox, oy = o[:, 0] - cx, o[:, 1] - cy
-        a = u[:, 0] ** 2 + u[:, 1] ** 2
-        b = ox * u[:, 0] + oy * u[:, 1]
-        c = ox**2 + oy**2 - r * r
-        disc = b * b - a * c
-        t = np.full(len(u), np.inf)
-        with np.errstate(invalid="ignore", divide="ignore"):
-            ts = (-b - np.sqrt(disc)) / a
-            z = o[:, 2] + ts * u[:, 2]
-            side = (disc >= 0) & (a > 1e-12) & (ts > 0) & (z >= z0) & (z <= z1) & (c > 0)
-            t[side] = ts[side]
-            # top cap, for rays looking down onto it
-            tc = (z1 - o[:, 2]) / u[:, 2]
-            px, py = ox + tc * u[:, 0], oy + tc * u[:, 1]
-            cap = (u[:, 2] < 0) & (tc > 0) & (px * px + py * py <= r * r) & (tc < t)
-        t[cap] = tc[cap]
-        return t
+        Every (solid, ray) pair that the culling keeps is tested in one batch, cylinders and
+        boxes each with their own parameters gathered per pair; on equal distances the solid
+        listed first wins (as when they are tested one after the other).
+        """
+        overlap = _solid_group_overlap(self._solid_arr, rays, max_range_m, group)
+        j, g = np.nonzero(overlap)
+        ray = (g[:, None] * group + np.arange(group)).ravel()
+        solid = np.repeat(j, group)
+        t = np.empty(len(ray))
+        cyl = self._solid_cols[6, solid] == 0
+        t[cyl] = self._hit_pairs(rays, ray[cyl], solid[cyl], box=False)
+        if not cyl.all():
+            t[~cyl] = self._hit_pairs(rays, ray[~cyl], solid[~cyl], box=True)
+        _keep_nearest(best, kind, ray, t, self._solid_cols[5, solid].astype(np.uint8))
 
-    def _hit_box(self, j: int, o: np.ndarray, u: np.ndarray) -> np.ndarray:
-        cx, cy, h, z0, z1 = self._solid_arr[j, :5]
-        (sx, sy), (dx, dy) = self.frame.us, self.frame.ud
-        px, py = o[:, 0] - cx, o[:, 1] - cy
-        lo = np.stack([px * sx + py * sy, px * dx + py * dy, o[:, 2]], axis=1)
-        lu = np.stack([u[:, 0] * sx + u[:, 1] * sy, u[:, 0] * dx + u[:, 1] * dy, u[:, 2]], axis=1)
-        bmin = np.array([-h, -h, z0])
-        bmax = np.array([h, h, z1])
-        with np.errstate(divide="ignore", invalid="ignore"):
-            t1 = (bmin - lo) / lu
-            t2 = (bmax - lo) / lu
-        tmin = np.nanmax(np.minimum(t1, t2), axis=1)
-        tmax = np.nanmin(np.maximum(t1, t2), axis=1)
-        hit = (tmin <= tmax) & (tmin > 0)
-        return np.where(hit, tmin, np.inf)
+    def _hit_pairs(self, rays: _Rays, ray: np.ndarray, solid: np.ndarray, box: bool) -> np.ndarray:
+        """Distance along ``rays[ray[i]]`` to ``solid[i]`` (all cylinders or all boxes)."""
+        sub = _Rays(*(c[ray] for c in rays))
+        cx, cy, size, z0, z1 = self._solid_cols[:5, solid]
+        if box:
+            return _hit_boxes(sub, self.frame, cx, cy, size, z0, z1)
+        return _hit_cylinders(sub, cx, cy, size, z0, z1)
 
 
-def _wrapped_intervals(lo: float, hi: float) -> list[tuple[float, float]]:
-    """[lo, hi] on the circle as intervals inside [-pi, pi]."""
-    out = []
-    if lo < -math.pi:
-        out.append((lo + 2 * math.pi, math.pi))
-        lo = -math.pi
-    if hi > math.pi:
-        out.append((-math.pi, hi - 2 * math.pi))
-        hi = math.pi
-    out.append((lo, hi))
-    return out
+class _Rays(NamedTuple):
+    """Ray origins and unit directions, one array per component."""
+
+    ox: np.ndarray
+    oy: np.ndarray
+    oz: np.ndarray
+    ux: np.ndarray
+    uy: np.ndarray
+    uz: np.ndarray
+
+
+def _solid_group_overlap(
+    arr: np.ndarray, rays: _Rays, max_range_m: float, group: int
+) -> np.ndarray:
+    """(solids, ray groups) mask: may a ray of the group meet the solid?
+
+    Seen from the centre of the ray origins' bounding box, a solid spans the bearings within
+    ``half`` of ``theta`` (its bounding circle grown by the origins' spread); a group spans
+    ``width`` around its first ray's bearing. A group can meet a solid only if the two
+    intervals overlap, and only solids whose bounding circle starts within ``max_range_m``;
+    every group may meet a solid whose bounding circle holds the sensor.
+    """
+    x_lo, x_hi = float(rays.ox.min()), float(rays.ox.max())
+    y_lo, y_hi = float(rays.oy.min()), float(rays.oy.max())
+    cx0, cy0 = 0.5 * (x_lo + x_hi), 0.5 * (y_lo + y_hi)
+    spread_m = 0.5 * math.hypot(x_hi - x_lo, y_hi - y_lo)
+    dx, dy = arr[:, 0] - cx0, arr[:, 1] - cy0
+    dist_m = np.hypot(dx, dy)
+    bound_m = arr[:, 2] * np.where(arr[:, 6] > 0, math.sqrt(2.0), 1.0) + spread_m + 0.02
+    theta = np.arctan2(dy, dx)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        half = np.where(dist_m > bound_m, np.arcsin(np.clip(bound_m / dist_m, 0, 1)), np.pi)
+    phi = np.arctan2(rays.uy, rays.ux).reshape(-1, group)
+    centre = phi[:, 0]
+    width = _abs_angle(phi - centre[:, None]).max(axis=1)
+    overlap = _abs_angle(theta[:, None] - centre[None, :]) <= half[:, None] + width[None, :]
+    overlap |= (half >= np.pi)[:, None]
+    overlap &= (dist_m - bound_m <= max_range_m)[:, None]
+    return overlap
+
+
+def _hit_cylinders(
+    r: _Rays, cx: np.ndarray, cy: np.ndarray, rad: np.ndarray, z0: np.ndarray, z1: np.ndarray
+) -> np.ndarray:
+    """Distance along each ray to its vertical cylinder (side or top cap; inf = missed)."""
+    ox, oy = r.ox - cx, r.oy - cy
+    a = r.ux * r.ux + r.uy * r.uy
+    b = ox * r.ux + oy * r.uy
+    c = ox * ox + oy * oy - rad * rad
+    disc = b * b - a * c
+    with np.errstate(invalid="ignore", divide="ignore"):
+        ts = (-b - np.sqrt(disc)) / a
+        z = r.oz + ts * r.uz
+        side = (disc >= 0) & (a > 1e-12) & (ts > 0) & (z >= z0) & (z <= z1) & (c > 0)
+        t = np.where(side, ts, np.inf)
+        # top cap, for rays looking down onto it
+        tc = (z1 - r.oz) / r.uz
+        px, py = ox + tc * r.ux, oy + tc * r.uy
+        cap = (r.uz < 0) & (tc > 0) & (px * px + py * py <= rad * rad) & (tc < t)
+    return np.where(cap, tc, t)
+
+
+def _hit_boxes(
+    r: _Rays,
+    frame: RowFrame,
+    cx: np.ndarray,
+    cy: np.ndarray,
+    half_side: np.ndarray,
+    z0: np.ndarray,
+    z1: np.ndarray,
+) -> np.ndarray:
+    """Distance along each ray to its row-aligned box (inf = missed): a slab test in the row
+    frame (s, d, z), ignoring NaN slabs (a ray in a face plane)."""
+    (sx, sy), (dx, dy) = frame.us, frame.ud
+    px, py = r.ox - cx, r.oy - cy
+    axes = (
+        (px * sx + py * sy, r.ux * sx + r.uy * sy, -half_side, half_side),
+        (px * dx + py * dy, r.ux * dx + r.uy * dy, -half_side, half_side),
+        (r.oz, r.uz, z0, z1),
+    )
+    t_in = np.full(len(r.ox), np.nan)
+    t_out = np.full(len(r.ox), np.nan)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        for lo, lu, b_min, b_max in axes:
+            t1, t2 = (b_min - lo) / lu, (b_max - lo) / lu
+            t_in = np.fmax(t_in, np.minimum(t1, t2))
+            t_out = np.fmin(t_out, np.maximum(t1, t2))
+    hit = (t_in <= t_out) & (t_in > 0)
+    return np.where(hit, t_in, np.inf)
+
+
+def _keep_nearest(
+    best: np.ndarray, kind: np.ndarray, ray: np.ndarray, t: np.ndarray, t_kind: np.ndarray
+) -> None:
+    """best[ray] = min(best[ray], t) and its kind; a ray may repeat (the earliest wins ties)."""
+    sel = np.flatnonzero(t < best[ray])
+    if not len(sel):
+        return
+    order = sel[np.lexsort((t[sel], ray[sel]))]
+    r = ray[order]
+    first = order[np.r_[True, r[1:] != r[:-1]]]
+    best[ray[first]] = t[first]
+    kind[ray[first]] = t_kind[first]
+
+
+def _abs_angle(a: np.ndarray) -> np.ndarray:
+    """|a| wrapped into [0, pi] for angles a in (-2 pi, 2 pi) (differences of bearings)."""
+    a = np.abs(a)
+    return np.minimum(a, 2 * math.pi - a)

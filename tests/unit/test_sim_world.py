@@ -13,6 +13,7 @@ from mower_ctl.config.scenario import scenario_from_mapping
 from sim_hw.lidar_emitter import LidarEmitter, SensorPose
 from sim_hw.world import KIND_GROUND, KIND_NONE, KIND_OBSTACLE, KIND_TRUNK, OrchardWorld, RowFrame
 from tests.codecs.test_vlp16_codec import _cross_check
+from tests.unit.lidar_reference import reference_cast, reference_rays, reference_render
 
 
 def make_world(bearing=0.0, origin=(0.0, 0.0), slope=0.0, obstacles=None) -> OrchardWorld:
@@ -133,3 +134,83 @@ def test_simulated_packets_cross_check_with_velodyne_decoder():
     data = LidarEmitter(w, send=False).render(0.0, 0.12, SensorPose(0.5, 0.5, 0.9))
     packets = [data[i : i + 1206] for i in range(0, len(data), 1206)]
     assert _cross_check(packets) > 15000
+
+
+# ---------------------------------------------------------------- fast path against reference
+
+_MOVES = {
+    "static": (SensorPose(0.3, 1.0, 0.9, 0.02, -0.05, 1.2), None),
+    "moving": (
+        SensorPose(0.3, 1.0, 0.9, 0.02, -0.05, 1.2),
+        SensorPose(0.35, 1.02, 0.91, 0.025, -0.045, 1.25),
+    ),
+    "yaw across pi": (
+        SensorPose(0.0, 0.5, 0.9, 0.0, 0.04, 3.1),
+        SensorPose(0.0, 0.5, 0.9, 0, 0, -3.1),
+    ),
+    "beside a trunk": (SensorPose(-1.75, 2.0, 0.9, 0.0, 0.0, 0.3), None),  # trunk at (-2, 2)
+}
+
+
+@pytest.mark.parametrize("move", sorted(_MOVES))
+@pytest.mark.parametrize("dual", [False, True])
+def test_render_matches_the_reference_implementation(move, dual):
+    w = make_world(slope=3.0, bearing=20.0, origin=(1.0, 2.0))
+    pose, pose_to = _MOVES[move]
+    mode = vlp16.ReturnMode.DUAL if dual else vlp16.ReturnMode.STRONGEST
+    kw = dict(send=False, return_mode=mode, start_azimuth_deg=33.0, seed=4)
+    fast, ref = LidarEmitter(w, **kw), LidarEmitter(w, **kw)
+    for t0, t1 in ((0.0, 0.02), (0.02, 0.1), (0.1, 0.23)):  # a step, a revolution and more
+        a = fast.render(t0, t1, pose, pose_to)
+        b = reference_render(ref, t0, t1, pose, pose_to, brute=True)
+        _assert_same_packets(a, b)
+    assert fast.next_packet == ref.next_packet
+
+
+def _assert_same_packets(a: bytes, b: bytes) -> None:
+    """Equal but for distances one 2 mm unit apart where a range sits on a rounding edge."""
+    pa, pb = vlp16.as_packet_array(a), vlp16.as_packet_array(b)
+    assert pa.shape == pb.shape
+    ra, rb = vlp16.packet_view(pa), vlp16.packet_view(pb)
+    da = ra["blocks"]["returns"]["distance"].astype(int)
+    db = rb["blocks"]["returns"]["distance"].astype(int)
+    assert np.abs(da - db).max() <= 1 and np.count_nonzero(da != db) <= 2
+    same = np.frombuffer(a, np.uint8) == np.frombuffer(b, np.uint8)
+    assert np.count_nonzero(~same) <= 4  # the two bytes of at most two distances
+
+
+@pytest.mark.parametrize("max_range_m", [100.0, 6.0])
+@pytest.mark.parametrize("group", [1, 32])
+def test_cast_matches_brute_force_for_any_grouping(max_range_m, group):
+    w = make_world(slope=-4.0, bearing=75.0, origin=(-2.0, 3.0))
+    rng = np.random.default_rng(7)
+    n = 32 * 400
+    x, y = w.frame.to_enu(rng.uniform(-1, 20, n), rng.uniform(-2.5, 2.5, n))
+    o = np.column_stack([x, y, rng.uniform(0.2, 3.0, n)])
+    u = rng.normal(size=(n, 3))
+    u[: n // 2, 2] *= 0.2  # half of them nearly horizontal, more of them meet trunks
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    got_m, got_kind = w.cast(o, u, max_range_m, ray_group=group)
+    ref_m, ref_kind = reference_cast(w, o, u, max_range_m, brute=True)
+    assert np.array_equal(got_kind, ref_kind)
+    assert {KIND_TRUNK, KIND_OBSTACLE} <= set(got_kind.tolist())
+    hit = np.isfinite(ref_m)
+    assert np.array_equal(np.isfinite(got_m), hit)
+    assert np.abs(got_m[hit] - ref_m[hit]).max() < 1e-9
+    box = w.obstacles[1]
+    end = o + u * np.where(hit, got_m, 0.0)[:, None]
+    on_box = (got_kind == KIND_OBSTACLE) & (
+        np.hypot(end[:, 0] - box.x_m, end[:, 1] - box.y_m) < 0.5
+    )
+    assert box.box and np.count_nonzero(on_box) > 10
+
+
+def test_emitter_rays_match_the_per_slot_trigonometry():
+    w = make_world()
+    em = LidarEmitter(w, send=False, start_azimuth_deg=359.9)
+    pose, pose_to = _MOVES["moving"]
+    idx = em.packet_times(0.0, 0.1)
+    az_cd, o_ref, u_ref = reference_rays(em, idx, 0.0, 0.1, pose, pose_to)
+    poses = em._packet_poses(idx * em.packet_time_s, 0.0, 0.1, pose, pose_to)
+    o, u = em._rays(az_cd, poses)
+    assert np.abs(o.T - o_ref).max() < 1e-12 and np.abs(u.T - u_ref).max() < 1e-12
