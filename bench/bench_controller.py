@@ -56,11 +56,15 @@ def realtime(scenario, cfg, seconds: float) -> None:
     scans_seen = [0]
     command = ctl.dev.drives.command
 
+    chain: list[tuple[float, float]] = []  # (sense, perceive) of each tick that used a scan
+
     def timed_command(left, right, blade_rpm=0.0):
         command(left, right, blade_rpm)
         if ctl.telemetry.scans != scans_seen[0] and ticks:  # this tick used a new scan
             scans_seen[0] = ctl.telemetry.scans
             latencies.append(time.perf_counter() - ticks[-1])
+            sense, perceive = ctl.loop.task("sense"), ctl.loop.task("perceive")
+            chain.append((sense.stats.last_s, perceive.stats.last_s))
 
     ctl.dev.drives.command = timed_command
     tick = ctl.loop.tick
@@ -103,9 +107,12 @@ def realtime(scenario, cfg, seconds: float) -> None:
             f"a real sensor adds 0-{LOOP_PERIOD_S * 1e3:.0f} ms of socket wait "
             f"(median {statistics.median([0, LOOP_PERIOD_S]) * 1e3:.0f} ms)"
         )
+        sense_ms, perceive_ms = np.median(np.array(chain), axis=0) * 1e3
         print(
             f"  latency p99/p50 {np.percentile(lat, 99) / np.percentile(lat, 50):.2f}; "
-            f"{100 * np.mean(lat > 15.0):.1f} % of scans over 15 ms"
+            f"{100 * np.mean(lat > 15.0):.1f} % of scans over 15 ms; in the ticks that used a "
+            f"scan, median sense {sense_ms:.2f} ms, perceive {perceive_ms:.2f} ms, the rest "
+            f"(control to the bus) {np.percentile(lat, 50) - sense_ms - perceive_ms:.2f} ms"
         )
         machine_anchor(float(np.percentile(lat, 50)), len(lat))
 

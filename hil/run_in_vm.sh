@@ -4,7 +4,7 @@
 # shared writable. No KVM needed (--disable-kvm: software emulation); the suite scales its
 # time by the measured slowdown. Result: exit status, stdout, out/hil/{rc,calibration.txt,...}.
 set -u
-cd "$(dirname "$0")/.."
+cd "$(dirname "$0")/.." || exit 3
 VENV=${VENV:-.venv}
 OUT=$PWD/out/hil
 KERNEL=${HIL_KERNEL:-$(ls /boot/vmlinuz-* 2>/dev/null | sort -V | tail -n 1)}

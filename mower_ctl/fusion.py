@@ -178,11 +178,18 @@ class PoseEkf:
         if angle:
             y[0, 0] = wrap_pi(float(y[0, 0]))
         S = H @ self.ekf.P @ H.T + R
-        try:
-            d2 = (y.T @ np.linalg.solve(S, y)).item()
-        except np.linalg.LinAlgError:
-            self._count(f"{source}_singular")
-            return False
+        if S.shape == (1, 1):  # one measured quantity (most updates): no solve needed
+            s00 = float(S[0, 0])
+            if not s00 > 0.0:
+                self._count(f"{source}_singular")
+                return False
+            d2 = float(y[0, 0]) ** 2 / s00
+        else:
+            try:
+                d2 = (y.T @ np.linalg.solve(S, y)).item()
+            except np.linalg.LinAlgError:
+                self._count(f"{source}_singular")
+                return False
         if not math.isfinite(d2) or d2 > gate:
             self._count(f"{source}_rejected")
             return False

@@ -221,6 +221,9 @@ class NavigationFunction:
         self.values = dist
 
         self._flow_s, self._flow_d = self._descent_flow(goal, p.lookahead_m)
+        # descent() reads four cells per call, many times per tick: Python floats in nested
+        # lists index and multiply several times faster than numpy scalars
+        self._flow_rows = (self._flow_s.tolist(), self._flow_d.tolist())
 
     def _descent_flow(self, goal: np.ndarray, lookahead_m: float) -> tuple[np.ndarray, np.ndarray]:
         """Per cell, the unit direction of steepest descent toward the cells on a circle of
@@ -270,14 +273,15 @@ class NavigationFunction:
         fj = min(max((d - g.d_min_m) / g.cell_m, 0.0), g.nd - 1.000001)
         i, j = int(fi), int(fj)
         ti, tj = fi - i, fj - j
-        FS, FD = self._flow_s, self._flow_d
+        FS, FD = self._flow_rows
+        s0, s1, d0, d1 = FS[i], FS[i + 1], FD[i], FD[i + 1]
         w00, w10, w01, w11 = (1 - ti) * (1 - tj), ti * (1 - tj), (1 - ti) * tj, ti * tj
-        vs = w00 * FS[i, j] + w10 * FS[i + 1, j] + w01 * FS[i, j + 1] + w11 * FS[i + 1, j + 1]
-        vd = w00 * FD[i, j] + w10 * FD[i + 1, j] + w01 * FD[i, j + 1] + w11 * FD[i + 1, j + 1]
+        vs = w00 * s0[j] + w10 * s1[j] + w01 * s0[j + 1] + w11 * s1[j + 1]
+        vd = w00 * d0[j] + w10 * d1[j] + w01 * d0[j + 1] + w11 * d1[j + 1]
         if vs * vs + vd * vd < 0.25:
             ni, nj = i + (ti >= 0.5), j + (tj >= 0.5)
-            return float(FS[ni, nj]), float(FD[ni, nj])
-        return float(vs), float(vd)
+            return FS[ni][nj], FD[ni][nj]
+        return vs, vd
 
     def value(self, P: np.ndarray) -> np.ndarray:
         """The navigation function at points (P, 2), bilinear between cell centres."""

@@ -305,3 +305,13 @@ def test_install_script_passes_shellcheck():
         timeout=60,
     )
     assert r.returncode == 0, r.stdout
+
+
+@pytest.mark.skipif(shutil.which("shellcheck") is None, reason="shellcheck is not installed")
+@pytest.mark.parametrize("script", ["hil/run_suite.sh", "hil/run_in_vm.sh", ".ci/run"])
+def test_hil_and_ci_scripts_pass_shellcheck(script):
+    path = SYSTEMD.parent / script
+    r = subprocess.run(
+        ["shellcheck", "-S", "warning", str(path)], capture_output=True, text=True, timeout=60
+    )
+    assert r.returncode == 0, r.stdout

@@ -217,3 +217,25 @@ def test_imu_yaw_alone_initializes_and_tracks_heading() -> None:
     p = ekf.pose(5.0)
     assert p.yaw_rad == pytest.approx(math.radians(30.0), abs=1e-3)
     assert p.sigma_yaw_rad < math.radians(3.0)
+
+
+def test_scalar_gate_is_the_chi_square_of_the_innovation() -> None:
+    """One-quantity updates gate on y^2 / S (what a solve gives for 1x1), accept below the
+    gate, reject above it, and count a non-positive S as singular."""
+    ekf = PoseEkf(DATUM)
+    H = np.zeros((1, ekf.x.size))
+    H[0, 4] = 1.0  # any one state
+    s_want = float(ekf.P[4, 4]) + 0.01
+    gate = 3.84
+    y_edge = math.sqrt(gate * s_want)
+    assert ekf._update(
+        "t", np.array([[0.99 * y_edge]]), H, np.zeros((1, 1)), np.eye(1) * 0.01, gate
+    )
+    ekf = PoseEkf(DATUM)
+    assert not ekf._update(
+        "t", np.array([[1.01 * y_edge]]), H, np.zeros((1, 1)), np.eye(1) * 0.01, gate
+    )
+    assert ekf.counters == {"t_rejected": 1}
+    ekf.P[4, 4] = 0.0
+    assert not ekf._update("t", np.array([[0.1]]), H, np.zeros((1, 1)), np.zeros((1, 1)), gate)
+    assert ekf.counters["t_singular"] == 1
