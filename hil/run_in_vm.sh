@@ -21,7 +21,7 @@ GUEST_ENV="NPY_DISABLE_CPU_FEATURES='X86_V3 X86_V4 AVX512_ICL AVX512_SPR' OPENBL
 {
     PATH=$PWD/$VENV/bin:$PATH "$VENV/bin/vng" --run "$KERNEL" --disable-kvm --force-9p \
         --memory "${HIL_VM_MEMORY:-1G}" --cpus "${HIL_VM_CPUS:-2}" --rwdir="$OUT" \
-        --exec "env HIL_HOST_CPU_S=$host_cpu $GUEST_ENV HIL_OUT=$OUT ${HIL_TIME_SCALE:+HIL_TIME_SCALE=$HIL_TIME_SCALE} ${HIL_LOAD:+HIL_LOAD=$HIL_LOAD} \
+        --exec "env HIL_HOST_CPU_S=$host_cpu $GUEST_ENV HIL_OUT=$OUT ${HIL_TIME_SCALE:+HIL_TIME_SCALE=$HIL_TIME_SCALE} ${HIL_LOAD:+HIL_LOAD=$HIL_LOAD} ${HIL_B2B:+HIL_B2B=$HIL_B2B} \
                 HIL_PYTEST_ARGS='${HIL_PYTEST_ARGS:-}' sh $PWD/hil/run_suite.sh" </dev/null
     echo $? > "$OUT.vm-rc"
 } 2>&1 | cat

@@ -45,6 +45,16 @@ echo "HIL calibration: cpu ${cpu} s (host ${HIL_HOST_CPU_S:-n/a} s, load ${HIL_L
 MOWER_TIME_SCALE=$K $PY -m pytest -p no:cacheprovider -m hil tests/hil -v -s -rA \
     --timeout="$TMO" --junitxml="$OUT/junit.xml" ${HIL_PYTEST_ARGS:-}
 rc=$?
+# the drives' back-to-back suite (tests/drivers, lockstep, no wall-clock bounds) on this
+# SocketCAN channel: DriveSet and emulators over real CAN_RAW sockets instead of python-can's
+# virtual bus (HIL_B2B=0 skips it)
+if [ "${HIL_B2B:-1}" != 0 ]; then
+    MOWER_VCAN=$CH $PY -m pytest -p no:cacheprovider tests/drivers/test_drives_b2b.py \
+        -k SocketCan -q -rA --junitxml="$OUT/junit-b2b.xml"
+    b2b=$?
+    echo "HIL: drives back-to-back on $CH exit $b2b" | tee -a "$OUT/calibration.txt"
+    [ "$rc" != 0 ] || rc=$b2b
+fi
 echo "HIL: suite exit $rc, time scale K=$K, $(( $(date +%s) - t0 )) s" | tee -a "$OUT/calibration.txt"
 echo $rc > "$OUT/rc"
 exit $rc

@@ -179,6 +179,7 @@ class DriveEmulator:
             ch: _Motor(counts_f=float(initial_counts)) for ch in self.profile.channels
         }
         self.od: dict[tuple[int, int], _Obj] = {}
+        self._maps: dict[int, co.PdoMap] = {}
         self._pdos_t = {n: _Pdo(n) for n in range(1, 5)}
         self._next_hb_s = math.inf
         self._consumer_last_s: float | None = None
@@ -268,6 +269,7 @@ class DriveEmulator:
             od[(co.OD_PROFILE_DECEL, s)].value = self.profile.accel_value(1000.0, self.cpr)
             od[(co.OD_QUICK_STOP_DECEL, s)].value = self.profile.accel_value(10000.0, self.cpr)
         self.od = od
+        self._maps: dict[int, co.PdoMap] = {}  # PDO maps as read from the OD, by map index
         self._update_feedback_objects(noise=False)
 
     def read(self, index: int, subindex: int = 0) -> int:
@@ -545,6 +547,7 @@ class DriveEmulator:
         ):
             return co.ABORT_INVALID_VALUE
         obj.value = value
+        self._maps.pop(index, None)  # a map entry changed: read that map again
         if index == co.OD_CONTROLWORD:
             self._controlword(value)
         return 0
@@ -552,6 +555,13 @@ class DriveEmulator:
     # ------------------------------------------------------------ PDOs
 
     def _pdo_map(self, map_index: int) -> co.PdoMap:
+        """The map at ``map_index`` (0x1600.., 0x1A00..), read from the OD once per change."""
+        pdo_map = self._maps.get(map_index)
+        if pdo_map is None:
+            pdo_map = self._maps[map_index] = self._read_pdo_map(map_index)
+        return pdo_map
+
+    def _read_pdo_map(self, map_index: int) -> co.PdoMap:
         count = self.od[(map_index, 0)].value
         out = []
         for s in range(1, count + 1):

@@ -108,3 +108,33 @@ def test_nmt_reset_reboots_and_stopped_is_silent(pair):
     assert frames(host) == [(0x703, b"\x00")]
     assert emu.nmt == co.NmtState.PRE_OPERATIONAL
     assert emu.read(co.OD_PRODUCER_HEARTBEAT) == 0  # back to defaults
+
+
+def test_a_remapped_tpdo_sends_its_new_layout(pair):
+    """The emulator keeps each PDO map as read from its object dictionary; a remap by SDO
+    while the PDO is disabled takes effect at the next transmission."""
+    host, emu = pair
+    emu.step(0.06)
+    host.send(to_message(co.encode_nmt(co.NmtCommand.START, 3)))
+    emu.step(0.001)
+    assert write(host, emu, co.OD_TPDO_COMM, 2, 1, 1).kind == co.SdoKind.DOWNLOAD  # every SYNC
+
+    def one_tpdo() -> bytes:
+        host.send(to_message(co.encode_sync()))
+        emu.step(0.001)
+        (data,) = [d for i, d in frames(host) if i == 0x183]
+        return data
+
+    before = one_tpdo()
+    assert len(before) == 2 + 4  # the default map: statusword and position
+    assert (
+        write(host, emu, co.OD_TPDO_COMM, 1, 0x183 | co.PDO_COB_INVALID, 4).kind
+        == co.SdoKind.DOWNLOAD
+    )
+    assert write(host, emu, co.OD_TPDO_MAP, 0, 0, 1).kind == co.SdoKind.DOWNLOAD
+    entry = co.PdoEntry(co.OD_STATUSWORD, 0, 16).mapping_value
+    assert write(host, emu, co.OD_TPDO_MAP, 1, entry, 4).kind == co.SdoKind.DOWNLOAD
+    assert write(host, emu, co.OD_TPDO_MAP, 0, 1, 1).kind == co.SdoKind.DOWNLOAD
+    assert write(host, emu, co.OD_TPDO_COMM, 1, 0x183, 4).kind == co.SdoKind.DOWNLOAD
+    after = one_tpdo()
+    assert after == before[:2]  # statusword only
