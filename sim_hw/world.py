@@ -337,7 +337,10 @@ def _keep_nearest(
         return
     order = sel[np.lexsort((t[sel], ray[sel]))]
     r = ray[order]
-    first = order[np.r_[True, r[1:] != r[:-1]]]
+    starts = np.empty(len(r), dtype=bool)  # the first (nearest) entry of each ray
+    starts[0] = True
+    np.not_equal(r[1:], r[:-1], out=starts[1:])
+    first = order[starts]
     best[ray[first]] = t[first]
     kind[ray[first]] = t_kind[first]
 
