@@ -1,8 +1,9 @@
 """Controller benchmark: lockstep speed, real-time jitter, CPU, and scan-to-command latency.
 
-    python bench/bench_controller.py [--realtime-s 60] [--scenario FILE]
+    python bench/bench_controller.py [--realtime-s 60] [--lockstep-runs 3] [--scenario FILE]
 
-1. Lockstep speed: simulated seconds per wall second for paper field 1 (goal >= 5).
+1. Lockstep speed: simulated seconds per wall second for paper field 1 (goal >= 5), each of
+   a few runs and their median.
 2. A real-time run (the simulator and the controller in one process, paced on the wall
    clock): tick period jitter p99, overruns per task, CPU share of one core used by the
    controller's tasks (goal < 25 %) and by the whole process (controller plus simulator).
@@ -37,15 +38,21 @@ def cpu_s() -> float:
     return r.ru_utime + r.ru_stime
 
 
-def lockstep(scenario, cfg) -> None:
-    run = SimRun(scenario, cfg)
-    t0 = time.perf_counter()
-    s = public(run.run())
-    wall = time.perf_counter() - t0
-    print(
-        f"lockstep: {scenario.name}: {s['sim_time_s']:.1f} simulated s in {wall:.1f} wall s "
-        f"= {s['sim_time_s'] / wall:.2f} x real time (goal >= 5); success {s['success']}"
-    )
+def lockstep(scenario, cfg, runs: int = 3) -> None:
+    """``runs`` whole lockstep runs; each one's speed and their median (the host is noisy)."""
+    speeds = []
+    for _ in range(runs):
+        run = SimRun(scenario, cfg)
+        t0 = time.perf_counter()
+        s = public(run.run())
+        wall = time.perf_counter() - t0
+        speeds.append(s["sim_time_s"] / wall)
+        print(
+            f"lockstep: {scenario.name}: {s['sim_time_s']:.1f} simulated s in {wall:.1f} wall "
+            f"s = {speeds[-1]:.2f} x real time; success {s['success']}"
+        )
+    median = statistics.median(speeds)
+    print(f"lockstep: median of {runs} runs {median:.2f} x real time (goal >= 5)")
 
 
 def realtime(scenario, cfg, seconds: float) -> None:
@@ -159,10 +166,11 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--scenario", default=str(DEFAULT_SCENARIO))
     ap.add_argument("--realtime-s", type=float, default=60.0)
+    ap.add_argument("--lockstep-runs", type=int, default=3)
     a = ap.parse_args()
     sc = load_scenario(a.scenario)
     cfg = load_config(DEFAULT_CONFIG)
-    lockstep(sc, cfg)
+    lockstep(sc, cfg, a.lockstep_runs)
     realtime(sc, cfg, a.realtime_s)
 
 
