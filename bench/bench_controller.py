@@ -55,6 +55,38 @@ def lockstep(scenario, cfg, runs: int = 3) -> None:
     print(f"lockstep: median of {runs} runs {median:.2f} x real time (goal >= 5)")
 
 
+def breakdown(scenario, cfg) -> None:
+    """One lockstep run with a timer around each part of a step: where the time goes."""
+    run = SimRun(scenario, cfg)
+    spent: dict[str, float] = {}
+
+    def timed(name, fn):
+        def wrapper(*args, **kwargs):
+            t0 = time.perf_counter()
+            out = fn(*args, **kwargs)
+            spent[name] = spent.get(name, 0.0) + time.perf_counter() - t0
+            return out
+
+        return wrapper
+
+    o, ctl = run.orchard, run.ctl
+    o.lidar.render = timed("simulator: VLP-16 render", o.lidar.render)
+    o.drives.step = timed("simulator: drive emulators", o.drives.step)
+    o.gnss.step = timed("simulator: GNSS", o.gnss.step)
+    o.imu.step = timed("simulator: IMU", o.imu.step)
+    o.step = timed("simulator (all)", o.step)
+    ctl.dev.lidar.poll = timed("sense: LiDAR receive and decode", ctl.dev.lidar.poll)
+    ctl.ekf.handle = timed("sense: EKF", ctl.ekf.handle)
+    for t in ctl.loop.tasks:
+        t.fn = timed(f"controller task {t.name}", t.fn)
+    t0 = time.perf_counter()
+    public(run.run())
+    wall = time.perf_counter() - t0
+    print(f"lockstep breakdown ({wall:.1f} s wall, shares of it):")
+    for name, sec in sorted(spent.items()):
+        print(f"  {name:<34} {sec:6.2f} s {100 * sec / wall:5.1f} %")
+
+
 def realtime(scenario, cfg, seconds: float) -> None:
     run = SimRun(scenario, cfg, realtime=True, duration_s=seconds)
     ctl = run.ctl
@@ -171,6 +203,7 @@ def main() -> None:
     sc = load_scenario(a.scenario)
     cfg = load_config(DEFAULT_CONFIG)
     lockstep(sc, cfg, a.lockstep_runs)
+    breakdown(sc, cfg)
     realtime(sc, cfg, a.realtime_s)
 
 
