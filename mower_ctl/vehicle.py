@@ -17,6 +17,7 @@ from mower_ctl.config import ConfigError, load_config
 from mower_ctl.safety import State
 
 log = logging.getLogger(__name__)
+STATUS_PERIOD_S = 1.0
 DEFAULT_VEHICLE_CONFIG = Path("/etc/mower-ctl/mower.yaml")
 
 
@@ -64,7 +65,13 @@ def run_vehicle(args) -> int:
         return 1
     ctl.begin_mission()
 
+    status = {"next_s": clock.now()}
+
     def should_stop() -> bool:
+        now = clock.now()
+        if now >= status["next_s"]:  # once a second into the journal (what --sim prints)
+            status["next_s"] = now + STATUS_PERIOD_S
+            log.info("%s", ctl.status_line(now))
         if reset["asked"]:
             reset["asked"] = False
             ctl.reset_fault()
@@ -79,4 +86,5 @@ def run_vehicle(args) -> int:
     finally:
         ctl.shutdown()
         devices.close()
+        log.info("end: %s; fusion %s", ctl.status_line(clock.now()), ctl.ekf.counters)
     return 0
