@@ -4,12 +4,18 @@ Each side's travel is the mean of its wheels' count increments (int32 wrap-aroun
 times ``2 pi r / (counts_per_rev * gear_ratio)``; distance = (left + right) / 2 and
 dyaw = (right - left) / track_width, with the *effective* track width of a skid-steer
 vehicle (larger than the geometric one because the wheels slip sideways when turning).
+
+The increment's speed and yaw rate come from the drives' own velocity readings
+(WheelState.velocity_mps, object 0x606C) when every side has one: the count increment over
+the gap between two *receive* times is only as good as the host's timing, and TPDOs that
+arrive in bursts (a busy host, a USB-CAN adapter) make it jump by tens of percent.
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Iterable, Mapping
+from dataclasses import replace
 from typing import Any
 
 from mower_ctl.messages import Odometry, WheelState
@@ -74,18 +80,28 @@ class SkidSteerOdometry:
             return None
         stamp = max(s.stamp_s for s in states)
         deltas: dict[str, list[float]] = {"left": [], "right": []}
+        speeds: dict[str, list[float]] = {"left": [], "right": []}
         for s in states:
+            side = self._side(s.wheel)
             old = self._last.get(s.wheel)
             self._last[s.wheel] = s.position_counts
             if old is not None:
-                d = count_delta(s.position_counts, old) * self.m_per_count
-                deltas[self._side(s.wheel)].append(d)
+                deltas[side].append(count_delta(s.position_counts, old) * self.m_per_count)
+            if math.isfinite(s.velocity_mps):
+                speeds[side].append(s.velocity_mps)
         prev_stamp, self._last_stamp_s = self._last_stamp_s, stamp
         if prev_stamp is None or not deltas["left"] or not deltas["right"]:
             return None
         left = sum(deltas["left"]) / len(deltas["left"])
         right = sum(deltas["right"]) / len(deltas["right"])
-        return odometry_increment(left, right, self.track_width_m, stamp, stamp - prev_stamp)
+        inc = odometry_increment(left, right, self.track_width_m, stamp, stamp - prev_stamp)
+        if not (speeds["left"] and speeds["right"]):
+            return inc
+        vl = sum(speeds["left"]) / len(speeds["left"])
+        vr = sum(speeds["right"]) / len(speeds["right"])
+        return replace(
+            inc, speed_mps=0.5 * (vl + vr), yaw_rate_radps=(vr - vl) / self.track_width_m
+        )
 
 
 def odometry_increment(

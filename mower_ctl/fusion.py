@@ -221,8 +221,9 @@ class PoseEkf:
 
     def on_odometry(self, m: Odometry) -> None:
         self.predict_to(m.stamp_s)
-        speed = m.distance_m / m.dt_s if m.dt_s > 0 else m.speed_mps
-        rate = m.dyaw_rad / m.dt_s if m.dt_s > 0 else m.yaw_rate_radps
+        # the drives' measured speed and yaw rate (drivers.odometry): counts over the host's
+        # receive-time gaps jitter with the host and made the gate refuse RTK fixes
+        speed, rate = m.speed_mps, m.yaw_rate_radps
         if not (math.isfinite(speed) and math.isfinite(rate)):
             self._count("odometry_invalid")
             return

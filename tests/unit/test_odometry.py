@@ -15,12 +15,12 @@ R, CPR, TRACK = 0.15, 4096, 0.6
 M_PER_COUNT = 2 * math.pi * R / CPR
 
 
-def states(t, fl, rl, fr, rr):
+def states(t, fl, rl, fr, rr, v_left=math.nan, v_right=math.nan):
     return [
-        WheelState(t, "front_left", 0.0, fl),
-        WheelState(t, "rear_left", 0.0, rl),
-        WheelState(t, "front_right", 0.0, fr),
-        WheelState(t, "rear_right", 0.0, rr),
+        WheelState(t, "front_left", v_left, fl),
+        WheelState(t, "rear_left", v_left, rl),
+        WheelState(t, "front_right", v_right, fr),
+        WheelState(t, "rear_right", v_right, rr),
     ]
 
 
@@ -112,3 +112,24 @@ def test_vehicle_model_arc_and_straight():
         veh.step(t / steps, 0.3, 0.5)
     assert veh.yaw_rad == pytest.approx(math.pi / 2)
     assert veh.x_m == pytest.approx(1.2) and veh.y_m == pytest.approx(1.2)
+
+
+def test_speed_is_the_drives_measurement_not_counts_over_receive_gaps():
+    """Feedback that arrives in bursts: the distance still adds up from the counts, but the
+    speed and yaw rate are the drives' own readings, not counts over the receive-time gap."""
+    o = odo()
+    v_l, v_r = 0.48, 0.52
+    o.update(states(0.0, 0, 0, 0, 0, v_l, v_r))
+    step = round(0.5 * 0.02 / M_PER_COUNT)  # 20 ms of travel at 0.5 m/s
+    # two 20 ms feedback periods arrive 5 ms apart (the second poll came late)
+    inc = o.update(states(0.005, 2 * step, 2 * step, 2 * step, 2 * step, v_l, v_r))
+    assert inc.distance_m == pytest.approx(2 * step * M_PER_COUNT)
+    assert inc.distance_m / inc.dt_s == pytest.approx(4.0, rel=0.02)  # counts over the gap
+    assert inc.speed_mps == pytest.approx(0.5)
+    assert inc.yaw_rate_radps == pytest.approx((v_r - v_l) / TRACK)
+    # without velocity readings (NaN): counts over the gap, as before
+    o2 = odo()
+    o2.update(states(0.0, 0, 0, 0, 0))
+    assert o2.update(states(0.04, 2 * step, 2 * step, 2 * step, 2 * step)).speed_mps == (
+        pytest.approx(0.5, rel=0.02)
+    )
