@@ -326,14 +326,14 @@ class LidarReceiver:
         empty = np.empty(0, dtype=vlp16.POINT_DTYPE)
         if end < 2:
             return empty  # one packet is both lead and trail: nothing lies inside the scan
-        assert self._decoded < end  # the trail packet is never decoded ahead
-        lead = self._lead_pts if self._decoded else self._decode(self._pkts[:1])
+        if self._decoded >= end:  # never (the trail is not decoded ahead); a driver must not raise
+            self._forget_decoded()
+        lead = self._lead_pts if self._lead_pts is not None else self._decode(self._pkts[:1])
         body = list(self._body_pts)
         first_undecoded = max(self._decoded, 1)
         if end - 1 > first_undecoded:
             body.append(self._decode(self._pkts[first_undecoded : end - 1]))
         trail = self._decode(self._pkts[end - 1 : end])
-        assert lead is not None
         lead = lead[self._phase_deg(lead) < 180.0]
         trail = trail[self._phase_deg(trail) >= 180.0]
         return np.concatenate([lead, *body, trail])
