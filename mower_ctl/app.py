@@ -165,8 +165,9 @@ class Controller:
         self.obstacle_radii = np.zeros(0)
         self.last_scan_s: float | None = None
         self.last_imu_s: float | None = None
-        self.last_fix: GnssFix | None = None
-        self.last_usable_fix_s: float | None = None
+        self.last_fix: GnssFix | None = None  # the newest fix, used or not (status line)
+        self.last_used_fix: GnssFix | None = None  # the newest fix the pose filter used
+        self._pose_reset_seen_s: float | None = None
         self.last_pose_update_s: float | None = None
         self.pose: Pose2D | None = None
         self._pending_scan: Scan | None = None
@@ -230,10 +231,13 @@ class Controller:
             self.telemetry.scans += 1
         fused = False
         for msg in d.gnss.poll(now):
+            used = self.ekf.handle(msg)
             if isinstance(msg, GnssFix):
                 self.last_fix = msg
-                self.last_usable_fix_s = msg.stamp_s
-            self.ekf.handle(msg)
+                if used:  # a fix the gate refuses is no better than none for safety
+                    self.last_used_fix = msg
+        if self.ekf.last_reset_s != self._pose_reset_seen_s:
+            self._follow_pose_reset()
             fused = True
         for sample in d.imu.poll(now):
             self.last_imu_s = sample.stamp_s
@@ -249,6 +253,22 @@ class Controller:
             self.last_pose_update_s = now
         self.pose = self.ekf.pose(now)
         self.telemetry.fused_xy.append((self.pose.x_m, self.pose.y_m))
+
+    def _follow_pose_reset(self) -> None:
+        """The filter re-initialized its position from GNSS (fusion.py): what was mapped with
+        the old position (obstacle memory, the intrusion monitor's view) jumps with it."""
+        self._pose_reset_seen_s = self.ekf.last_reset_s
+        dx, dy = self.ekf.last_reset_shift_m
+        s0, d0 = self.rows.to_row(0.0, 0.0)
+        s1, d1 = self.rows.to_row(dx, dy)
+        self.memory.shift(s1 - s0, d1 - d0)
+        self.obstacles_sd, self.obstacle_radii = self.memory.arrays()
+        self.intrusion.shift(dx, dy)
+        log.warning(
+            "pose re-initialized from GNSS after %.1f s of rejected fixes: moved %.2f m",
+            self.cfg.fusion.gnss_reset_after_s,
+            math.hypot(dx, dy),
+        )
 
     def _perceive(self, now: float) -> None:
         scan, self._pending_scan = self._pending_scan, None
@@ -368,7 +388,7 @@ class Controller:
         hb_age = max((n.heartbeat_age_s for n in nodes), default=math.inf)
         if any(n.heartbeat_lost for n in nodes):
             hb_age = math.inf
-        fix = self.last_fix
+        fix = self.last_used_fix
         fresh_fix = fix is not None and now - fix.stamp_s <= self.cfg.gnss.stale_after_s
         pose = self.pose
         return Inputs(
@@ -377,7 +397,8 @@ class Controller:
             imu_last_s=self.last_imu_s,
             pose_last_s=self.last_pose_update_s,
             gnss_quality=fix.quality if fresh_fix else 0,
-            gnss_last_usable_s=self.last_usable_fix_s,
+            gnss_last_used_s=fix.stamp_s if fix is not None else None,
+            pose_reset_s=self.ekf.last_reset_s,
             pose_sigma_xy_m=pose.sigma_xy_m if pose is not None else math.inf,
             drives_enabled=self.dev.drives.started,
             drive_heartbeat_age_s=hb_age,

@@ -23,6 +23,12 @@ process noise (honestly: nothing is frozen when an input stops). Absolute update
 
 Every update passes a Mahalanobis gate (chi-square, 1 or 2 dof) first: an RTK jump or a
 multipath outlier is rejected and counted in ``counters`` (``<source>_rejected``).
+
+The gate cannot lock the filter out: when every fix has been rejected for
+``fusion.gnss_reset_after_s``, the filter (not the receiver) is taken to be wrong and the
+position is re-initialized from the fix (``gnss_reset``; ``last_reset_s`` tells the
+supervisor, which pauses the robot over the jump; ``last_reset_shift_m`` lets what was mapped
+with the old position move with it; yaw is kept, so the jump is a pure translation).
 """
 
 from __future__ import annotations
@@ -90,6 +96,9 @@ class PoseEkf:
         self.have_position = False
         self.have_yaw = False
         self.last_gnss_s = -math.inf
+        self.last_reset_s: float | None = None
+        self.last_reset_shift_m = (0.0, 0.0)  # the position's jump (ENU) at that reset
+        self._rejected_since_s: float | None = None  # first fix of the current rejected run
         self._last_imu_yaw_s = -math.inf
         self.counters: dict[str, int] = {}
 
@@ -206,18 +215,19 @@ class PoseEkf:
 
     # ------------------------------------------------------------ inputs
 
-    def handle(self, msg: object) -> None:
-        """Route one message (unknown types are ignored)."""
+    def handle(self, msg: object) -> bool:
+        """Route one message (unknown types are ignored); True when a fix was used."""
         if isinstance(msg, Odometry):
             self.on_odometry(msg)
         elif isinstance(msg, ImuSample):
             self.on_imu(msg)
         elif isinstance(msg, GnssFix):
-            self.on_fix(msg)
+            return self.on_fix(msg)
         elif isinstance(msg, GnssHeading):
             self.on_heading(msg)
         elif isinstance(msg, GnssVelocity):
             pass  # RMC/VTG speed and course are useless at mowing speed
+        return False
 
     def on_odometry(self, m: Odometry) -> None:
         self.predict_to(m.stamp_s)
@@ -325,14 +335,15 @@ class PoseEkf:
             return max(m.sigma_lon_m, floor), max(m.sigma_lat_m, floor)
         return s, s
 
-    def on_fix(self, m: GnssFix) -> None:
+    def on_fix(self, m: GnssFix) -> bool:
+        """Use one fix; True when it updated (or re-initialized) the position."""
         sig = self.fix_sigmas(m)
         if sig is None or m.quality <= 0:
             self._count("gnss_unusable")
-            return
+            return False
         if not (math.isfinite(m.lat_deg) and math.isfinite(m.lon_deg)):
             self._count("gnss_unusable")
-            return
+            return False
         self.predict_to(m.stamp_s)
         alt = m.alt_m if math.isfinite(m.alt_m) else self.frame.h0_m
         e, n, _u = self.frame.to_enu(m.lat_deg, m.lon_deg, alt)
@@ -342,27 +353,47 @@ class PoseEkf:
         lx, ly = self.lever
         ax = lx * cy - ly * sy  # lever arm rotated into ENU
         ay = lx * sy + ly * cy
-        R = np.diag([sig[0] ** 2, sig[1] ** 2])
         if not self.have_position:
-            P = self.ekf.P
-            self.ekf.x[IX, 0] = e - ax
-            self.ekf.x[IY, 0] = n - ay
-            P[IX, :] = P[IY, :] = 0.0
-            P[:, IX] = P[:, IY] = 0.0
-            lever_var = 0.0 if self.have_yaw else lx * lx + ly * ly
-            P[IX, IX] = sig[0] ** 2 + lever_var
-            P[IY, IY] = sig[1] ** 2 + lever_var
-            self.have_position = True
-            self.last_gnss_s = m.stamp_s
-            self._count("gnss_init")
-            return
+            self._set_position(m, e - ax, n - ay, sig, "gnss_init")
+            return True
         H = np.zeros((2, N))
         H[0, IX] = H[1, IY] = 1.0
         H[0, IYAW] = -ay
         H[1, IYAW] = ax
         hx = np.array([[float(x[IX]) + ax], [float(x[IY]) + ay]])
+        R = np.diag([sig[0] ** 2, sig[1] ** 2])
         if self._update("gnss", np.array([[e], [n]]), H, hx, R, self.cfg.gate_chi2_2dof):
             self.last_gnss_s = m.stamp_s
+            self._rejected_since_s = None
+            return True
+        if self._rejected_since_s is None:
+            self._rejected_since_s = m.stamp_s
+        reset_after = self.cfg.gnss_reset_after_s
+        if reset_after > 0.0 and m.stamp_s - self._rejected_since_s >= reset_after:
+            old_x, old_y = float(x[IX]), float(x[IY])
+            self._set_position(m, e - ax, n - ay, sig, "gnss_reset")
+            self.last_reset_s = m.stamp_s
+            self.last_reset_shift_m = (e - ax - old_x, n - ay - old_y)
+            return True
+        return False
+
+    def _set_position(
+        self, m: GnssFix, x_m: float, y_m: float, sig: tuple[float, float], counter: str
+    ) -> None:
+        """Position from one fix alone: its cross-covariances forgotten, its own variance."""
+        P = self.ekf.P
+        self.ekf.x[IX, 0] = x_m
+        self.ekf.x[IY, 0] = y_m
+        P[IX, :] = P[IY, :] = 0.0
+        P[:, IX] = P[:, IY] = 0.0
+        lx, ly = self.lever
+        lever_var = 0.0 if self.have_yaw else lx * lx + ly * ly
+        P[IX, IX] = sig[0] ** 2 + lever_var
+        P[IY, IY] = sig[1] ** 2 + lever_var
+        self.have_position = True
+        self.last_gnss_s = m.stamp_s
+        self._rejected_since_s = None
+        self._count(counter)
 
     # ------------------------------------------------------------ output
 

@@ -51,6 +51,12 @@ class ObstacleMemory:
                 best.hits += 1
         self.items = [it for it in self.items if now_s - it.last_seen_s <= self.memory_s]
 
+    def shift(self, ds_m: float, dd_m: float) -> None:
+        """Move everything remembered: the pose it was mapped with jumped by (ds, dd)."""
+        for it in self.items:
+            it.s_m += ds_m
+            it.d_m += dd_m
+
     def arrays(self) -> tuple[np.ndarray, np.ndarray]:
         """(M, 2) centres and (M,) radii of what is remembered."""
         if not self.items:

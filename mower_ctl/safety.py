@@ -34,13 +34,14 @@ class Inputs:
     lidar_last_s: float | None
     imu_last_s: float | None
     pose_last_s: float | None
-    gnss_quality: int  # of the last fix (FixQuality); 0 when none
-    gnss_last_usable_s: float | None  # last fix with a position
+    gnss_quality: int  # of the last fix the pose filter used (FixQuality); 0 when none
+    gnss_last_used_s: float | None  # that fix's time (a fix the gate rejects does not count)
     pose_sigma_xy_m: float
     drives_enabled: bool
     drive_heartbeat_age_s: float  # the oldest of all drives
     drive_faults: tuple[str, ...] = ()
     intrusion: bool = False
+    pose_reset_s: float | None = None  # the pose filter re-initialized its position then
 
 
 @dataclass(frozen=True, slots=True)
@@ -143,8 +144,10 @@ class Supervisor:
             pause.append("pose_stale")
         if not (i.pose_sigma_xy_m <= c.max_sigma_xy_m):  # NaN counts as bad
             pause.append("pose_uncertain")
-        if _age(now, i.gnss_last_usable_s) > c.gnss_no_fix_stop_s:
+        if _age(now, i.gnss_last_used_s) > c.gnss_no_fix_stop_s:
             pause.append("gnss_lost")
+        if _age(now, i.pose_reset_s) < c.pose_reset_pause_s:
+            pause.append("pose_reset")
         if self._stop_zone.occupied:
             pause.append("obstacle_stop_zone")
         if i.intrusion:
@@ -256,6 +259,13 @@ class IntrusionMonitor:
     @property
     def active(self) -> bool:
         return bool(self.intruders)
+
+    def shift(self, dx_m: float, dy_m: float) -> None:
+        """Move what was seen (world frame): the pose it was placed with jumped by (dx, dy)."""
+        self.known = [(x + dx_m, y + dy_m) for x, y in self.known]
+        for t in self.intruders:
+            t.x_m += dx_m
+            t.y_m += dy_m
 
     def update(
         self, world_xy: list[tuple[float, float]], vehicle_xy: list[tuple[float, float]]

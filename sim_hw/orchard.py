@@ -30,6 +30,7 @@ FAULT_KINDS = (
     "lidar-silence",
     "gnss-loss",
     "rtk-float",
+    "gnss-jump",
     "imu-silence",
     "drive-heartbeat",
     "drive-fault",
@@ -39,6 +40,7 @@ PERSON_RADIUS_M = 0.25
 PERSON_HEIGHT_M = 1.7
 PERSON_AHEAD_M = 2.0
 PERSON_STAY_S = 10.0
+GNSS_JUMP_M = 0.5  # gnss-jump: fixes that agree with one another, this far ahead along the row
 _FOREVER = 1e9
 
 
@@ -141,10 +143,20 @@ class SimOrchard:
         self.lidar = LidarEmitter(
             self.world, target=lidar_target, seed=seed, range_noise_m=lidar_range_noise_m
         )
+        mode = {"gnss-loss": "silent", "rtk-float": "rtk_float", "gnss-jump": "rtk_fixed"}
+        jump = (
+            GNSS_JUMP_M * math.cos(self.frame.yaw_rad),
+            GNSS_JUMP_M * math.sin(self.frame.yaw_rad),
+        )
         gnss_schedule = tuple(
-            Degradation(f.t_s, f.t_end_s, "silent" if f.kind == "gnss-loss" else "rtk_float")
+            Degradation(
+                f.t_s,
+                f.t_end_s,
+                mode[f.kind],
+                offset_enu_m=jump if f.kind == "gnss-jump" else (0.0, 0.0),
+            )
             for f in self.faults
-            if f.kind in ("gnss-loss", "rtk-float")
+            if f.kind in mode
         )
         self.gnss_dev = PtyDevice(Path(device_file).parent / "gnss")
         self.imu_dev = PtyDevice(Path(device_file).parent / "imu")

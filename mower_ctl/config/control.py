@@ -56,7 +56,12 @@ class SafetyConfig:
     imu_timeout_s: float = param(0.2, gt=0, le=10)
     drive_heartbeat_timeout_s: float = param(0.5, gt=0, le=10)
     pose_timeout_s: float = param(1.0, gt=0, le=10)
-    gnss_no_fix_stop_s: float = param(3.0, gt=0, le=60, doc="no usable fix this long: stop")
+    gnss_no_fix_stop_s: float = param(
+        3.0, gt=0, le=60, doc="no fix the pose filter used for this long: stop"
+    )
+    pose_reset_pause_s: float = param(
+        1.0, ge=0, le=60, doc="stop this long when the pose filter re-initializes its position"
+    )
     degraded_speed_scale: float = param(0.5, gt=0, le=1, doc="below RTK fixed: slow down")
     slow_speed_scale: float = param(0.4, gt=0, le=1, doc="something in the slow zone")
     max_sigma_xy_m: float = param(0.25, gt=0, le=10, doc="worse pose uncertainty: stop")

@@ -86,4 +86,10 @@ class FusionConfig:
     )
     gate_chi2_1dof: float = param(10.83, gt=0, doc="Mahalanobis gate, 1 dof (99.9 %)")
     gate_chi2_2dof: float = param(13.82, gt=0, doc="Mahalanobis gate, 2 dof (99.9 %)")
+    gnss_reset_after_s: float = param(
+        2.0,
+        ge=0,
+        le=60,
+        doc="every fix rejected this long: re-initialize the position from the fix (0: never)",
+    )
     max_predict_step_s: float = param(0.05, gt=0, le=1.0, doc="predict in sub-steps of this size")

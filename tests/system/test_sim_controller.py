@@ -123,6 +123,24 @@ def test_rtk_float_slows_and_the_blade_stops():
     assert speed_at(r, 11.0) <= CFG.safety.degraded_speed_scale * CRUISE + 0.03
 
 
+def test_a_gnss_jump_pauses_over_the_pose_reset_and_the_row_is_completed():
+    # Fixes that agree with one another 0.5 m ahead of the truth (a wrong RTK fix), and 6 s
+    # later back: each time the gate rejects them until the filter re-initializes from them.
+    r, s = run(faults=["gnss-jump@8+6"])
+    assert s["success"], public(s)
+    after = CFG.fusion.gnss_reset_after_s
+    resets = [st["t_s"] for st in s["stops"] if "pose_reset" in st["reason"]]
+    assert len(resets) == 2
+    assert resets[0] == pytest.approx(8.0 + after, abs=0.2)
+    assert resets[1] == pytest.approx(14.0 + after, abs=0.2)
+    # while every fix is refused: as without a fix (slow, blade off); paused over each jump
+    assert speed_at(r, 9.5) <= CFG.safety.degraded_speed_scale * CRUISE + 0.03
+    assert speed_at(r, 9.5) > 0.1
+    for t in resets:
+        assert speed_at(r, t + CFG.safety.pose_reset_pause_s - 0.2) == pytest.approx(0, abs=0.01)
+    assert_blade_off_when_stopped(r)
+
+
 def test_imu_silence_stops():
     r, s = run(faults=["imu-silence@6"], duration_s=9)
     stop = s["stops"][0]

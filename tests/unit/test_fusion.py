@@ -177,6 +177,38 @@ def test_2m_jump_is_rejected_and_counted() -> None:
     assert max(run.arr("err_xy", 19.0, 23.0)) <= 0.05
 
 
+def test_a_lasting_offset_resets_the_position_after_the_configured_time() -> None:
+    # A wrong RTK fix (or a filter that has drifted): the fixes agree with one another but not
+    # with the filter. A 1 s jump is an outlier (above); 2 s of nothing but rejections is a
+    # filter that the gate would otherwise lock out for good.
+    offset = (0.6, -0.4)
+    run = simulate((Degradation(20.0, 40.0, offset_enu_m=offset),), duration_s=30.0)
+    ekf = run.ekf
+    assert ekf is not None
+    after = FusionConfig().gnss_reset_after_s
+    assert ekf.counters["gnss_reset"] == 1
+    assert ekf.last_reset_s == pytest.approx(20.0 + after, abs=0.11)
+    assert 10 * after - 1 <= ekf.counters["gnss_rejected"] <= 10 * after + 1
+    # Before the reset it dead-reckons on (and stays near the truth); after, it follows the
+    # fixes, and accepts them again.
+    assert max(run.arr("err_xy", 19.0, 20.0 + after - 0.05)) <= 0.06
+    err = run.arr("err_xy", 20.0 + after + 0.5)
+    assert np.all(np.abs(err - math.hypot(*offset)) <= 0.06)
+    assert run.arr("gnss_age", 20.0 + after + 0.5).max() <= 0.11
+
+
+def test_with_the_reset_off_the_gate_refuses_every_later_fix() -> None:
+    run = simulate(
+        (Degradation(20.0, 40.0, offset_enu_m=(0.6, -0.4)),),
+        duration_s=30.0,
+        fusion=FusionConfig(gnss_reset_after_s=0.0),
+    )
+    ekf = run.ekf
+    assert ekf is not None and "gnss_reset" not in ekf.counters
+    assert ekf.counters["gnss_rejected"] >= 99
+    assert run.gnss_age[-1] == pytest.approx(10.0, abs=0.15)
+
+
 def test_degraded_float_and_no_fix() -> None:
     run = simulate(
         (Degradation(10.0, 15.0, "rtk_float"), Degradation(15.0, 18.0, "no_fix")),

@@ -17,6 +17,7 @@ from mower_ctl.control import (
     pure_pursuit_curvature,
 )
 from mower_ctl.loop import Loop, Task
+from mower_ctl.obstacles import ObstacleMemory
 from mower_ctl.safety import Decision, Inputs, IntrusionMonitor, State, Supervisor, gate
 
 # ------------------------------------------------------------------ loop
@@ -114,7 +115,7 @@ def inputs(now, **kw):
         imu_last_s=now,
         pose_last_s=now,
         gnss_quality=4,
-        gnss_last_usable_s=now,
+        gnss_last_used_s=now,
         pose_sigma_xy_m=0.02,
         drives_enabled=True,
         drive_heartbeat_age_s=0.05,
@@ -149,10 +150,22 @@ def test_gnss_degraded_slows_then_lost_stops():
     sup = running_supervisor()
     d = sup.update(inputs(1.0, gnss_quality=5))  # RTK float
     assert d.state is State.RUNNING and d.speed_scale == 0.5 and not d.blade_on
-    d = sup.update(inputs(5.0, gnss_quality=0, gnss_last_usable_s=2.1))
+    d = sup.update(inputs(5.0, gnss_quality=0, gnss_last_used_s=2.1))
     assert d.state is State.RUNNING
-    d = sup.update(inputs(5.2, gnss_quality=0, gnss_last_usable_s=2.1))
+    d = sup.update(inputs(5.2, gnss_quality=0, gnss_last_used_s=2.1))
     assert d.state is State.PAUSED and "gnss_lost" in d.reasons
+
+
+def test_a_pose_reset_pauses_the_robot_over_the_jump():
+    sup = running_supervisor()
+    d = sup.update(inputs(5.0, pose_reset_s=5.0))
+    assert d.state is State.PAUSED and "pose_reset" in d.reasons and not d.blade_on
+    d = sup.update(inputs(5.0 + SafetyConfig().pose_reset_pause_s - 0.01, pose_reset_s=5.0))
+    assert d.state is State.PAUSED
+    t = 5.0 + SafetyConfig().pose_reset_pause_s + 0.01
+    assert "pose_reset" not in sup.update(inputs(t, pose_reset_s=5.0)).reasons
+    t += SafetyConfig().resume_delay_s + 0.02
+    assert sup.update(inputs(t, pose_reset_s=5.0)).state is State.RUNNING
 
 
 def test_pause_resumes_after_the_delay_and_records_the_stop():
@@ -233,3 +246,21 @@ def test_intrusion_only_for_what_appears_close_and_clears_when_gone():
     assert not mon.update(static, [(1.0, 0.1)])
     # something new but far ahead or beside the lane is not an intrusion
     assert not mon.update(static + [(30.0, 0.0)], [(1.0, 0.1), (20.0, 0.0)])
+
+
+def test_after_a_pose_jump_what_was_seen_moves_with_it():
+    cfg = SafetyConfig()
+    for shifted in (True, False):
+        mon = IntrusionMonitor(cfg)
+        for k in range(8):  # a post approached: 1.5 m ahead at the end
+            assert not mon.update([(4.0, 0.1)], [(3.6 - 0.3 * k, 0.1)])
+        # the pose jumps 0.5 m back along x: the same post is now placed 0.5 m further on
+        if shifted:
+            mon.shift(0.5, 0.0)
+        assert mon.update([(4.5, 0.1)], [(1.5, 0.1)]) is (not shifted)
+    memory = ObstacleMemory()
+    memory.update(np.array([[4.0, 0.1]]), np.array([0.2]), 0.0)
+    memory.shift(0.5, -0.2)
+    memory.update(np.array([[4.5, -0.1]]), np.array([0.2]), 0.1)
+    centres, radii = memory.arrays()
+    assert centres.tolist() == [[4.5, pytest.approx(-0.1)]] and memory.items[0].hits == 2
