@@ -22,6 +22,7 @@ scan-to-command chain, run as often, shows how much of the tail is the machine i
 from __future__ import annotations
 
 import argparse
+import os
 import resource
 import statistics
 import time
@@ -36,6 +37,17 @@ from mower_ctl.sim import DEFAULT_CONFIG, DEFAULT_SCENARIO, SimRun, public
 def cpu_s() -> float:
     r = resource.getrusage(resource.RUSAGE_SELF)
     return r.ru_utime + r.ru_stime
+
+
+def steal_s() -> float:
+    """CPU time the hypervisor took from this virtual machine (all CPUs; /proc/stat's steal
+    column in USER_HZ ticks), or NaN where the kernel does not tell."""
+    try:
+        with open("/proc/stat") as f:
+            fields = f.readline().split()
+        return int(fields[8]) / os.sysconf("SC_CLK_TCK")
+    except (OSError, IndexError, ValueError):
+        return float("nan")
 
 
 def lockstep(scenario, cfg, runs: int = 3) -> None:
@@ -113,9 +125,10 @@ def realtime(scenario, cfg, seconds: float) -> None:
         tick(now)
 
     ctl.loop.tick = timed_tick
-    c0, w0 = cpu_s(), time.perf_counter()
+    c0, w0, st0 = cpu_s(), time.perf_counter(), steal_s()
     s = public(run.run())
     cpu, wall = cpu_s() - c0, time.perf_counter() - w0
+    stolen = steal_s() - st0
     periods = np.diff(np.array(ticks[len(ticks) // 20 :]))  # past the start-up
     jitter = np.abs(periods - LOOP_PERIOD_S)
     task_s = sum(
@@ -137,6 +150,10 @@ def realtime(scenario, cfg, seconds: float) -> None:
     print(
         f"  CPU of one core: controller tasks {100 * task_s / wall:.1f} % (goal < 25 %), "
         f"whole process incl. the simulator {100 * cpu / wall:.1f} %"
+    )
+    print(
+        f"  the hypervisor's steal over the run: {stolen:.2f} s of {os.cpu_count()} CPUs x "
+        f"{wall:.1f} s ({100 * stolen / (wall * (os.cpu_count() or 1)):.1f} %)"
     )
     if latencies:
         lat = np.array(latencies) * 1e3
@@ -180,6 +197,7 @@ def machine_anchor(chain_ms: float, runs: int) -> None:
     per = (time.perf_counter() - t0) / n
     n = max(1, round(chain_ms * 1e-3 / per))
     d = []
+    st0, w0 = steal_s(), time.perf_counter()
     for _ in range(runs):
         t0 = time.perf_counter()
         _fixed_work(n)
@@ -190,7 +208,8 @@ def machine_anchor(chain_ms: float, runs: int) -> None:
         f"  anchor: a fixed workload of the chain's median length, {runs} runs one tick apart: "
         f"p50 {np.percentile(x, 50):.2f} ms, p99 {np.percentile(x, 99):.2f} ms "
         f"(p99/p50 {np.percentile(x, 99) / np.percentile(x, 50):.2f}); "
-        f"{100 * np.mean(x > 15.0):.1f} % of runs over 15 ms"
+        f"{100 * np.mean(x > 15.0):.1f} % of runs over 15 ms; steal meanwhile "
+        f"{100 * (steal_s() - st0) / ((time.perf_counter() - w0) * (os.cpu_count() or 1)):.1f} %"
     )
 
 

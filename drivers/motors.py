@@ -168,6 +168,7 @@ class DriveSet:
         self._heartbeat_on = False
         self._next_heartbeat_s = 0.0
         self._want_enabled = False
+        self._holding = False  # every node enabled and told nothing since: leaving is a fault
         self._last_command: tuple[float, float] = (0.0, 0.0)
         self._blade_rpm = 0.0
         self._started_at = 0.0
@@ -400,6 +401,7 @@ class DriveSet:
             n.state == co.Cia402State.OPERATION_ENABLED for n in self.nodes.values()
         ):
             self._want_enabled = False  # enabled once; never re-enable by itself later
+            self._holding = True
         for node in self.nodes.values():
             self._check_heartbeat(node, now)
             if self._want_enabled:
@@ -428,6 +430,11 @@ class DriveSet:
     def tick(self, now: float) -> None:
         """Send the controller heartbeat if due (``poll`` does this too)."""
         self._tick_heartbeat(now)
+
+    def keep_alive(self) -> None:
+        """The controller heartbeat if due by the drive set's own clock (the loop calls this
+        between its tasks): alive means the loop makes progress, not that a thread runs."""
+        self._tick_heartbeat(self.clock())
 
     def _check_heartbeat(self, node: _Node, now: float) -> None:
         if not self.started or node.heartbeat_lost:
@@ -468,17 +475,18 @@ class DriveSet:
             node.enable_sent_for = None
             self._send_targets(node, 0.0, 0.0)
         self._want_enabled = True
+        self._holding = False
 
     def quick_stop(self) -> None:
         """Controlword quick stop to every drive (they ramp down with their quick-stop decel)."""
-        self._want_enabled = False
+        self._want_enabled = self._holding = False
         for node in self.nodes.values():
             self._send_controlword(node, int(co.Controlword.QUICK_STOP))
         self.counters["quick_stops"] += 1
 
     def reset_fault(self) -> None:
         """Zero targets, then a rising edge of controlword bit 7; call ``enable()`` after."""
-        self._want_enabled = False
+        self._want_enabled = self._holding = False
         for node in self.nodes.values():
             self._send_targets(node, 0.0, 0.0)
             if node.last_cw & 0x80:
@@ -488,7 +496,7 @@ class DriveSet:
 
     def stop(self) -> None:
         """Zero targets, disable (shutdown), NMT stop; then our heartbeat ends: the bus is quiet."""
-        self._want_enabled = False
+        self._want_enabled = self._holding = False
         for node in self.nodes.values():
             self._send_targets(node, 0.0, 0.0)
             self._send_controlword(node, int(co.Controlword.SHUTDOWN))
@@ -520,6 +528,16 @@ class DriveSet:
                     cia402_state=n.state.name,
                     statusword=n.statusword if n.statusword is not None else -1,
                     fault=n.fault,
+                    dropped_out=self._holding
+                    and (
+                        (n.statusword is not None and n.state != co.Cia402State.OPERATION_ENABLED)
+                        or n.nmt_state != co.NmtState.OPERATIONAL
+                        or n.rebooted
+                        or (  # feedback came, then stopped
+                            n.last_feedback_s is not None
+                            and fb_age > self.drive_heartbeat_timeout_s
+                        )
+                    ),
                     heartbeat_age_s=age,
                     heartbeat_lost=n.heartbeat_lost,
                     feedback_age_s=fb_age,
@@ -534,6 +552,7 @@ class DriveSet:
         detail = "; ".join(
             f"node {h.node_id}: {h.cia402_state} nmt {h.nmt_state}"
             + (" heartbeat lost" if h.heartbeat_lost else "")
+            + (" (left operation enabled by itself)" if h.dropped_out else "")
             + (" feedback stale" if h.feedback_age_s > self.drive_heartbeat_timeout_s else "")
             + (f" EMCY 0x{h.last_emcy_code:04X}" if h.last_emcy_code else "")
             for h in bad
@@ -666,6 +685,7 @@ class DriveSet:
         for n in self.nodes.values():
             n.rebooted = False
             n.heartbeat_lost = False
+            n.last_feedback_s = None
         try:
             self._start(deadline, timeout_s)
         except (DriveError, co.SdoError):
@@ -674,6 +694,7 @@ class DriveSet:
         self._started_at = self.clock()
         self.started = True
         self._want_enabled = False
+        self._holding = True
         log.info("drives %s started", sorted(self.nodes))
 
     def _start(self, deadline: float, timeout_s: float) -> None:

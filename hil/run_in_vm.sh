@@ -11,7 +11,9 @@ KERNEL=${HIL_KERNEL:-$(ls /boot/vmlinuz-* 2>/dev/null | sort -V | tail -n 1)}
 [ -n "$KERNEL" ] || { echo "HIL: no kernel in /boot (apt-get install linux-image-amd64)"; exit 3; }
 command -v "$VENV/bin/vng" >/dev/null || { echo "HIL: $VENV/bin/vng missing"; exit 3; }
 rm -rf "$OUT" && mkdir -p "$OUT"
-host_cpu=$("$VENV/bin/python" -m tests.hil.calibrate cpu)
+# the host's reference: best of 15 runs 0.3 s apart (about 6 s; one run right after a busy
+# moment measured 0.251 s against 0.152-0.18 s idle, and K came out 7 instead of 10-13)
+host_cpu=$("$VENV/bin/python" -m tests.hil.calibrate cpu 15 0.3)
 echo "HIL: host cpu ${host_cpu} s; booting $KERNEL under qemu (no KVM)"
 t0=$(date +%s)
 # qemu's TCG (7.2) runs numpy's AVX2/AVX-512 kernels wrongly (np.argsort segfaulted in the

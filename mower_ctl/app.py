@@ -186,6 +186,10 @@ class Controller:
                 # one tick later, and a grid rebuild never delays a command
                 Task("replan", cfg.control.replan_period_s, 0.03, self._replan),
             ],
+            # our heartbeat between tasks, not only once a tick: one slow tick (a first grid
+            # build under emulation) must not starve the drives' consumer timeout; a hung
+            # task still does, and the drives stop by themselves
+            after_each=devices.drives.keep_alive,
         )
 
     # ------------------------------------------------------------ start and stop
@@ -380,10 +384,11 @@ class Controller:
         h = self.dev.drives.health(now)
         nodes = getattr(h, "nodes", ())
         faults = tuple(
-            f"drive node {n.node_id}: fault"
+            f"drive node {n.node_id}: "
+            + ("fault" if n.fault else n.cia402_state.lower())
             + (f" ({n.last_emcy_name})" if n.last_emcy_name else "")
             for n in nodes
-            if n.fault
+            if n.fault or n.dropped_out  # a drive that stopped by itself is not running
         )
         hb_age = max((n.heartbeat_age_s for n in nodes), default=math.inf)
         if any(n.heartbeat_lost for n in nodes):

@@ -41,12 +41,17 @@ class Loop:
     """Runs due tasks each tick, in table order (drain, fuse, plan, control, gate, send)."""
 
     def __init__(
-        self, period_s: float, tasks: list[Task], timer: Callable[[], float] = time.perf_counter
+        self,
+        period_s: float,
+        tasks: list[Task],
+        timer: Callable[[], float] = time.perf_counter,
+        after_each: Callable[[], None] | None = None,
     ):
         if period_s <= 0:
             raise ValueError("period_s must be > 0")
         self.period_s = period_s
         self.tasks = tasks
+        self.after_each = after_each  # after every task that ran (the drives' keep-alive)
         self._timer = timer
         self.ticks = 0
         self.tick_jitter_s: deque = deque(maxlen=8192)
@@ -75,6 +80,8 @@ class Loop:
             st.durations_s.append(dt)
             if dt > t.budget_s:
                 st.overruns += 1
+            if self.after_each is not None:
+                self.after_each()
             t.next_due_s += t.period_s
             if t.next_due_s <= now:  # fell more than a period behind: catch up, count
                 missed = int((now - t.next_due_s) // t.period_s) + 1

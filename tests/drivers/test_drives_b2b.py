@@ -208,6 +208,19 @@ class DrivesBackToBack:
         rig.run(1.5, 0.3, 0.3)
         assert all(abs(e.motor_rpm(1)) > 15 for e in emus)
 
+    def test_keep_alive_between_tasks_holds_the_drives_through_a_long_tick(self, make_rig):
+        rig = self.started(make_rig)
+        rig.run(0.5, 0.3, 0.3)
+        consumer_s = rig.cfg.consumer_timeout_ms / 1000.0
+        end = rig.clock.t + 5 * consumer_s
+        while rig.clock.t < end:  # one long tick: tasks of 10 ms, no poll, no command
+            rig.ds.keep_alive()
+            for _ in range(5):
+                rig.advance(rig.dt_s)
+        assert all(e.first_event("consumer_heartbeat_lost") is None for e in rig.sim.nodes())
+        rig.run(0.1)
+        assert rig.ds.health().ok
+
     def test_drive_heartbeat_loss_reported_within_timeout(self, make_rig):
         rig = self.started(make_rig)
         rig.run(0.5, 0.2, 0.2)
@@ -223,7 +236,8 @@ class DrivesBackToBack:
         assert not h.ok and "node 2" in h.detail and "heartbeat lost" in h.detail
         n1, n2 = h.nodes
         assert n1.ok and not n1.heartbeat_lost
-        assert n2.heartbeat_lost and n2.heartbeat_age_s >= 0.4
+        assert n2.heartbeat_lost and n2.heartbeat_age_s >= 0.4 and n2.dropped_out
+        assert not n1.dropped_out
         # the cut drive heard nothing from us either: it quick-stopped on its own
         assert rig.sim.emulator(2).first_event("quick_stop") is not None
 
@@ -269,7 +283,7 @@ class DrivesBackToBack:
         rig.run(0.2, 0.2, 0.2)
         h = rig.ds.health()
         n1 = h.nodes[0]
-        assert not h.ok and not n1.ok
+        assert not h.ok and not n1.ok and n1.dropped_out
         assert n1.errors["bootups"] == 2 and n1.nmt_state == "PRE_OPERATIONAL"
         assert n1.feedback_age_s >= 0.19  # no TPDOs from a pre-operational node
         assert h.nodes[1].ok

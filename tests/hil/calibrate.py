@@ -1,6 +1,7 @@
 """Measurements that choose the HIL time dilation factor (``hil/run_suite.sh``).
 
-``python -m tests.hil.calibrate cpu``           seconds for a fixed Python + numpy workload
+``python -m tests.hil.calibrate cpu [N [P]]``   seconds for a fixed Python + numpy workload
+                                                (best of N runs, P seconds apart)
 ``python -m tests.hil.calibrate rtt vcan0``     median request/response round trip on a
                                                 SocketCAN channel (responder in a 2nd process)
 The guest's slowdown is its cpu seconds over the host's; K is that ratio, rounded up.
@@ -19,8 +20,9 @@ REQ_ID, RESP_ID = 0x601, 0x581  # SDO request to node 1 and its response
 UPLOAD_1000 = bytes([0x40, 0x00, 0x10, 0x00, 0, 0, 0, 0])  # SDO upload 0x1000:00
 
 
-def cpu_seconds(repeat: int = 5) -> float:
-    """Best of ``repeat`` runs of a workload shaped like the loop: Python and small arrays."""
+def cpu_seconds(repeat: int = 5, pause_s: float = 0.0) -> float:
+    """Best of ``repeat`` runs of a workload shaped like the loop: Python and small arrays,
+    ``pause_s`` apart (so that a few seconds of a noisy host cannot spoil every run)."""
     rng = np.random.default_rng(1)
     pts = rng.normal(size=(20000, 3))
     best = float("inf")
@@ -33,6 +35,7 @@ def cpu_seconds(repeat: int = 5) -> float:
             d = np.hypot(pts[:, 0], pts[:, 1])
             acc += float(np.sort(d)[100]) + float(pts[d < 1.0].mean())
         best = min(best, time.perf_counter() - t0)
+        time.sleep(pause_s)
     return best
 
 
@@ -80,8 +83,10 @@ def rtt_seconds(channel: str, n: int = 50) -> float:
 
 
 def main(argv: list[str]) -> int:
-    if argv[:1] == ["cpu"]:
-        print(f"{cpu_seconds():.4f}")
+    if argv[:1] == ["cpu"] and len(argv) <= 3:
+        repeat = int(argv[1]) if len(argv) > 1 else 5
+        pause_s = float(argv[2]) if len(argv) > 2 else 0.0
+        print(f"{cpu_seconds(repeat, pause_s):.4f}")
     elif argv[:1] == ["rtt"] and len(argv) == 2:
         print(f"{rtt_seconds(argv[1]):.6f}")
     elif argv[:1] == ["echo"] and len(argv) == 2:

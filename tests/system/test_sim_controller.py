@@ -161,6 +161,25 @@ def test_drive_faults_latch_and_stop(kind):
     assert_blade_off_when_stopped(r)
 
 
+def test_a_controller_stall_past_the_drives_consumer_time_is_a_fault_not_running():
+    # The loop hangs for 0.4 s (a start-up stall under emulation did this in the HIL suite):
+    # the drives' consumer time (3 x 100 ms) runs out and they quick-stop by themselves; their
+    # heartbeats wait in the socket, so the controller sees no heartbeat loss when it wakes.
+    # It must see that the drives stopped running, not go on RUNNING with a robot that stands.
+    sc = load_scenario(paper_scenario_path("paper_field_1"))
+    r = SimRun(sc, CFG, duration_s=14)
+    tick = r.ctl.loop.tick
+    r.ctl.loop.tick = lambda now: None if 8.0 <= now < 8.4 else tick(now)
+    s = r.run()
+    assert CFG.drives.consumer_timeout_ms < 400
+    assert s["final_state"] == "FAULT"
+    fault = s["drive_faults"][0]
+    assert 8.4 <= fault["t_s"] <= 8.4 + 0.2, fault
+    assert "switch_on_disabled" in fault["reason"] and "heartbeat error" in fault["reason"]
+    assert speed_at(r, s["sim_time_s"]) == pytest.approx(0.0, abs=0.01)
+    assert_blade_off_when_stopped(r)
+
+
 def test_person_stepping_in_stops_then_the_row_completes():
     r, s = run(faults=["person@10"])
     assert s["success"], public(s)

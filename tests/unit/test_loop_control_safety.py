@@ -54,6 +54,21 @@ def test_a_late_loop_counts_skipped_deadlines_and_does_not_replay_them():
     assert len(n) == 3 and loop.task("t").stats.skipped == 9
 
 
+def test_after_each_runs_between_the_tasks_that_ran():
+    seen = []
+    loop = Loop(
+        0.02,
+        [
+            Task("a", 0.02, 1.0, lambda now: seen.append("a")),
+            Task("b", 0.1, 1.0, lambda now: seen.append("b")),
+        ],
+        after_each=lambda: seen.append("|"),
+    )
+    loop.tick(0.0)
+    loop.tick(0.02)  # b is not due
+    assert seen == ["a", "|", "b", "|", "a", "|"]
+
+
 def test_run_paces_on_the_clock():
     clock = SimClock()
     n = []
