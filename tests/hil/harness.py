@@ -162,6 +162,13 @@ class HilRun:
         p = self.workdir / f"{name}.out"
         return p.read_text(errors="replace")[-4000:] if p.exists() else ""
 
+    def fusion_counters(self) -> dict[str, int]:
+        """The pose filter's counters from mower-ctl's last journal line ("...; fusion {...}")."""
+        text = (self.workdir / "ctl.out").read_text(errors="replace")
+        m = re.findall(r"; fusion (\{[^}]*\})", text)
+        assert m, "no fusion counters in ctl.out"
+        return {k: int(v) for k, v in re.findall(r"'(\w+)': (\d+)", m[-1])}
+
     def sim_status(self) -> tuple[float, float, float, float] | None:
         """The newest status line of mower-sim: (t, s, d, v)."""
         last = None

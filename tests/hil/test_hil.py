@@ -69,6 +69,16 @@ def test_paper_field_1_reaches_goal(hil_dir):
     assert summary["collisions"] == []
     assert summary["row_crossings"] == 0
     _check_common_rates(frames, run.k)
+    # never a heartbeat gap the drives' consumer time would notice (start-up included)
+    hb = times(frames, CTL_HB)
+    gap = max(b - a for a, b in zip(hb, hb[1:], strict=False))
+    assert gap < CONSUMER_TIMEOUT_S * run.k, f"controller heartbeat gap {gap:.2f} s wall"
+    # the pose filter used the RTK fixes (a drifted filter refused most of them once)
+    c = run.fusion_counters()
+    used, refused = c.get("gnss_accepted", 0), c.get("gnss_rejected", 0)
+    print(f"HIL fusion: {c}")
+    assert used > 100 and refused <= 0.05 * (used + refused), c
+    assert "gnss_reset" not in c, c
     # the controller ended the mission: zero targets, then its heartbeat stops for good
     for n in NODES:
         last = [f for f in frames if f.can_id == co.rpdo_cob_id(2, n)][-1]
