@@ -83,12 +83,17 @@ def test_paper_field_1_reaches_goal(hil_dir):
     for n in NODES:
         last = [f for f in frames if f.can_id == co.rpdo_cob_id(2, n)][-1]
         assert _targets(last) == (0, 0)
-    # after its last heartbeat only zero targets and the NMT stop of both nodes follow
-    t_last_hb = times(frames, CTL_HB)[-1]
-    after = [f for f in frames if f.t > t_last_hb]
-    assert all(_targets(f) == (0, 0) for f in after if f.can_id in (0x301, 0x302))
-    nmt = [f.data for f in frames if f.can_id == 0 and f.data[:1] == bytes([co.NmtCommand.STOP])]
-    assert {d[1] for d in nmt} == set(NODES)
+    # the robot was brought to rest with zero targets before the NMT stop of both nodes;
+    # from the NMT stop on, the controller sends only zero targets and no heartbeat (the
+    # last heartbeat may precede the last slow-down command: it is due once a period)
+    stops = [f for f in frames if f.can_id == 0 and f.data[:1] == bytes([co.NmtCommand.STOP])]
+    assert {f.data[1] for f in stops} == set(NODES)
+    t_stop = stops[0].t
+    rpdo = [f for f in frames if f.can_id in (0x301, 0x302)]
+    last_moving = max(f.t for f in rpdo if _targets(f) != (0, 0))
+    assert t_stop - last_moving > 2 * PDO_PERIOD_S * run.k  # zero targets in between
+    assert all(_targets(f) == (0, 0) for f in rpdo if f.t >= t_stop)
+    assert times(frames, CTL_HB)[-1] < t_stop
 
 
 def _fault_run(hil_dir, fault: str, t_fault_s: float) -> tuple[HilRun, dict, list[Frame]]:
