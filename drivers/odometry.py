@@ -9,10 +9,15 @@ The increment's speed and yaw rate come from the drives' own velocity readings
 (WheelState.velocity_mps, object 0x606C) when every side has one: the count increment over
 the gap between two *receive* times is only as good as the host's timing, and TPDOs that
 arrive in bursts (a busy host, a USB-CAN adapter) make it jump by tens of percent.
+The velocity readings are checked against the counts over windows of ``CHECK_WINDOW_S``
+(where receive-time jitter averages out): a side whose integrated velocity misses its count
+distance by more than ``CHECK_TOL_M`` + ``CHECK_TOL_FRACTION`` (a frozen or mis-scaled
+0x606C) makes the speed come from the counts until a later window agrees again.
 """
 
 from __future__ import annotations
 
+import logging
 import math
 from collections.abc import Iterable, Mapping
 from dataclasses import replace
@@ -20,7 +25,12 @@ from typing import Any
 
 from mower_ctl.messages import Odometry, WheelState
 
+log = logging.getLogger(__name__)
+
 _SPAN = 1 << 32
+CHECK_WINDOW_S = 0.5
+CHECK_TOL_M = 0.05
+CHECK_TOL_FRACTION = 0.2
 
 
 def count_delta(new_counts: int, old_counts: int, bits: int = 32) -> int:
@@ -49,6 +59,10 @@ class SkidSteerOdometry:
         self._sides = dict(wheels) if wheels else {}
         self._last: dict[str, int] = {}
         self._last_stamp_s: float | None = None
+        self.velocity_trusted = True  # the drives' velocity agreed with the counts (or untested)
+        self.counters: dict[str, int] = {"velocity_disagrees": 0}
+        self._window_s = 0.0
+        self._window_m = {"left": [0.0, 0.0], "right": [0.0, 0.0]}  # [counts, velocity x dt]
 
     @classmethod
     def from_config(cls, cfg: Any) -> SkidSteerOdometry:
@@ -94,14 +108,41 @@ class SkidSteerOdometry:
             return None
         left = sum(deltas["left"]) / len(deltas["left"])
         right = sum(deltas["right"]) / len(deltas["right"])
-        inc = odometry_increment(left, right, self.track_width_m, stamp, stamp - prev_stamp)
+        dt = stamp - prev_stamp
+        inc = odometry_increment(left, right, self.track_width_m, stamp, dt)
         if not (speeds["left"] and speeds["right"]):
             return inc
         vl = sum(speeds["left"]) / len(speeds["left"])
         vr = sum(speeds["right"]) / len(speeds["right"])
+        self._check_velocity(left, right, vl * dt, vr * dt, dt)
+        if not self.velocity_trusted:
+            return inc
         return replace(
             inc, speed_mps=0.5 * (vl + vr), yaw_rate_radps=(vr - vl) / self.track_width_m
         )
+
+    def _check_velocity(self, left_m: float, right_m: float, vl_m: float, vr_m: float, dt: float):
+        """Integrate both sides' count and velocity distances; judge once a window is full."""
+        w = self._window_m
+        for side, counts_m, vel_m in (("left", left_m, vl_m), ("right", right_m, vr_m)):
+            w[side][0] += counts_m
+            w[side][1] += vel_m
+        self._window_s += dt
+        if self._window_s < CHECK_WINDOW_S:
+            return
+        agree = all(abs(c - v) <= CHECK_TOL_M + CHECK_TOL_FRACTION * abs(c) for c, v in w.values())
+        if not agree:
+            self.counters["velocity_disagrees"] += 1
+        if agree != self.velocity_trusted:
+            log.warning(
+                "odometry: the drives' velocity %s the counts (%s): speed from %s",
+                "agrees with" if agree else "disagrees with",
+                ", ".join(f"{k} {c:.3f} vs {v:.3f} m" for k, (c, v) in w.items()),
+                "the velocity" if agree else "the counts",
+            )
+        self.velocity_trusted = agree
+        self._window_s = 0.0
+        self._window_m = {"left": [0.0, 0.0], "right": [0.0, 0.0]}
 
 
 def odometry_increment(

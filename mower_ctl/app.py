@@ -240,9 +240,9 @@ class Controller:
                 self.last_fix = msg
                 if used:  # a fix the gate refuses is no better than none for safety
                     self.last_used_fix = msg
+            fused = True
         if self.ekf.last_reset_s != self._pose_reset_seen_s:
             self._follow_pose_reset()
-            fused = True
         for sample in d.imu.poll(now):
             self.last_imu_s = sample.stamp_s
             if isinstance(sample, ImuSample) and math.isfinite(sample.rpy_rad[0]):

@@ -86,5 +86,10 @@ def run_vehicle(args) -> int:
     finally:
         ctl.shutdown()
         devices.close()
-        log.info("end: %s; fusion %s", ctl.status_line(clock.now()), ctl.ekf.counters)
+        log.info(
+            "end: %s; fusion %s; odometry %s",
+            ctl.status_line(clock.now()),
+            ctl.ekf.counters,
+            ctl.odometry.counters,
+        )
     return 0

@@ -133,3 +133,27 @@ def test_speed_is_the_drives_measurement_not_counts_over_receive_gaps():
     assert o2.update(states(0.04, 2 * step, 2 * step, 2 * step, 2 * step)).speed_mps == (
         pytest.approx(0.5, rel=0.02)
     )
+
+
+def test_a_frozen_velocity_reading_is_caught_by_the_counts():
+    """Counts say 0.5 m/s; the drives' velocity object says 0 (frozen 0x606C). Over one
+    check window the two disagree and the speed comes from the counts; when the readings
+    agree again (through bursty receive times) they are used again."""
+    from drivers.odometry import CHECK_WINDOW_S
+
+    o = odo()
+    step = round(0.5 * 0.02 / M_PER_COUNT)  # counts per 20 ms at 0.5 m/s
+    c, t, speeds = 0, 0.0, []
+    o.update(states(t, c, c, c, c, 0.0, 0.0))
+    for _ in range(round(2 * CHECK_WINDOW_S / 0.02)):
+        t, c = t + 0.02, c + step
+        speeds.append(o.update(states(t, c, c, c, c, 0.0, 0.0)).speed_mps)
+    assert not o.velocity_trusted and o.counters["velocity_disagrees"] >= 1
+    assert speeds[0] == 0.0  # trusted until the first window is judged
+    assert speeds[-1] == pytest.approx(0.5, rel=0.02)
+    # the velocity comes back (0.5 m/s) while feedback arrives in bursts of two
+    for k in range(round(2 * CHECK_WINDOW_S / 0.02)):
+        t, c = t + (0.035 if k % 2 else 0.005), c + step
+        inc = o.update(states(t, c, c, c, c, 0.5, 0.5))
+    assert o.velocity_trusted
+    assert inc.speed_mps == 0.5
