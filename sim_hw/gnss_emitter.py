@@ -38,15 +38,16 @@ KSXT_POS_QUALITY = {4: 3, 5: 2, 2: 1, 1: 1, 0: 0}
 
 @dataclass(frozen=True, slots=True)
 class Degradation:
-    """From ``t_start_s`` to ``t_end_s``: a mode, and/or a position offset (a jump) in ENU."""
+    """From ``t_start_s`` to ``t_end_s``: a mode, and/or a position offset (a jump) in ENU.
+    ``mode=None`` (a jump alone) keeps whatever mode the receiver is in meanwhile."""
 
     t_start_s: float
     t_end_s: float
-    mode: str = "rtk_fixed"
+    mode: str | None = None
     offset_enu_m: tuple[float, float] = (0.0, 0.0)
 
     def __post_init__(self) -> None:
-        if self.mode not in MODES:
+        if self.mode is not None and self.mode not in MODES:
             raise ValueError(f"mode must be one of {MODES}")
 
 
@@ -92,7 +93,7 @@ class GnssEmitter:
         mode, off = self.p.mode, (0.0, 0.0)
         for d in self.p.schedule:
             if d.t_start_s <= t_s < d.t_end_s:
-                mode = d.mode
+                mode = d.mode if d.mode is not None else mode
                 off = (off[0] + d.offset_enu_m[0], off[1] + d.offset_enu_m[1])
         return mode, off
 

@@ -143,7 +143,7 @@ class SimOrchard:
         self.lidar = LidarEmitter(
             self.world, target=lidar_target, seed=seed, range_noise_m=lidar_range_noise_m
         )
-        mode = {"gnss-loss": "silent", "rtk-float": "rtk_float", "gnss-jump": "rtk_fixed"}
+        mode = {"gnss-loss": "silent", "rtk-float": "rtk_float", "gnss-jump": None}
         jump = (
             GNSS_JUMP_M * math.cos(self.frame.yaw_rad),
             GNSS_JUMP_M * math.sin(self.frame.yaw_rad),

@@ -271,3 +271,13 @@ def test_scalar_gate_is_the_chi_square_of_the_innovation() -> None:
     ekf.P[4, 4] = 0.0
     assert not ekf._update("t", np.array([[0.1]]), H, np.zeros((1, 1)), np.zeros((1, 1)), gate)
     assert ekf.counters["t_singular"] == 1
+
+
+def test_a_jump_alone_keeps_the_receivers_mode_of_the_moment() -> None:
+    # gnss-jump and rtk-float overlapping: the fixes are float *and* offset, in either order
+    for order in (1, -1):
+        sched = (Degradation(5.0, 15.0, "rtk_float"), Degradation(8.0, 12.0, offset_enu_m=(1, 0)))
+        em = GnssEmitter(GnssSimParams(schedule=sched[::order]))
+        assert em.mode_at(10.0) == ("rtk_float", (1.0, 0.0))
+        assert em.mode_at(13.0) == ("rtk_float", (0.0, 0.0))
+        assert em.mode_at(16.0) == ("rtk_fixed", (0.0, 0.0))
