@@ -90,6 +90,7 @@ class HilRun:
     k: float = field(default_factory=time_scale)
     procs: dict[str, subprocess.Popen] = field(default_factory=dict)
     t_kill: float | None = None
+    t_dead: float | None = None
 
     def __post_init__(self) -> None:
         self.workdir.mkdir(parents=True, exist_ok=True)
@@ -190,9 +191,10 @@ class HilRun:
             time.sleep(0.2)
 
     def kill_controller(self) -> None:
-        self.t_kill = time.time()
+        self.t_kill = time.time()  # the signal is sent (the process may still run a moment)
         self.procs["ctl"].send_signal(signal.SIGKILL)
         self.procs["ctl"].wait(10)
+        self.t_dead = time.time()  # reaped: nothing it sends can come after this
 
     def wait_sim(self, timeout_wall_s: float) -> dict:
         try:

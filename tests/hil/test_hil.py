@@ -198,4 +198,4 @@ def test_killed_controller_drives_quick_stop(hil_dir):
         ]
         assert vel and all(abs(a) < 10 and abs(b) < 10 for a, b in vel)  # < 1 rpm (0.1 rpm)
         assert times(frames, co.HEARTBEAT_BASE + n)[-1] > emcy[0].t  # the drive lives on
-        assert not [f for f in frames if f.can_id == co.rpdo_cob_id(2, n) and f.t > run.t_kill]
+        assert not [f for f in frames if f.can_id == co.rpdo_cob_id(2, n) and f.t > run.t_dead]
