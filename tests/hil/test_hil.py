@@ -20,6 +20,9 @@ CTL_HB = co.HEARTBEAT_BASE + 127  # 0x77F
 HB_PERIOD_S = 0.1  # controller_heartbeat_ms and the drives' producer period (500 ms / 5)
 PDO_PERIOD_S = 0.02  # the loop's control rate (RPDO2) and the drives' TPDO event timer
 CONSUMER_TIMEOUT_S = 0.3  # 3 x our heartbeat: the drives' consumer heartbeat time
+# the controller's "stopped" speed (app.STOPPED_SPEED_MPS, 0.02 m/s) on a 0.15 m wheel in the
+# zlac8015d's velocity units of 0.1 rpm: 0.02 / (2 pi 0.15) x 60 x 10 = 12.7
+AT_REST_DECI_RPM = 13
 SIM_RUN_S = 90.0  # paper field 1 takes about 50 s of controller time
 
 
@@ -83,15 +86,20 @@ def test_paper_field_1_reaches_goal(hil_dir):
     for n in NODES:
         last = [f for f in frames if f.can_id == co.rpdo_cob_id(2, n)][-1]
         assert _targets(last) == (0, 0)
-    # the robot was brought to rest with zero targets before the NMT stop of both nodes;
-    # from the NMT stop on, the controller sends only zero targets and no heartbeat (the
-    # last heartbeat may precede the last slow-down command: it is due once a period)
+    # the robot was at rest when the NMT stop of both nodes came: every channel's last
+    # velocity reading before it under the controller's "stopped" speed, and a zero target
+    # sent to each node before it; from the NMT stop on only zero targets and no heartbeat
+    # (the last heartbeat may precede the last slow-down command: it is due once a period)
     stops = [f for f in frames if f.can_id == 0 and f.data[:1] == bytes([co.NmtCommand.STOP])]
     assert {f.data[1] for f in stops} == set(NODES)
     t_stop = stops[0].t
-    rpdo = [f for f in frames if f.can_id in (0x301, 0x302)]
-    last_moving = max(f.t for f in rpdo if _targets(f) != (0, 0))
-    assert t_stop - last_moving > 2 * PDO_PERIOD_S * run.k  # zero targets in between
+    for n in NODES:
+        before = [f for f in frames if f.t < t_stop]
+        vel = [f for f in before if f.can_id == co.tpdo_cob_id(2, n)][-1]
+        assert all(abs(v) < AT_REST_DECI_RPM for v in _targets(vel)), (n, _targets(vel))
+        rpdo = [f for f in before if f.can_id == co.rpdo_cob_id(2, n)]
+        assert _targets(rpdo[-1]) == (0, 0), (n, _targets(rpdo[-1]))
+    rpdo = [f for f in frames if f.can_id in (co.rpdo_cob_id(2, 1), co.rpdo_cob_id(2, 2))]
     assert all(_targets(f) == (0, 0) for f in rpdo if f.t >= t_stop)
     assert times(frames, CTL_HB)[-1] < t_stop
 
