@@ -169,6 +169,7 @@ class DriveSet:
         self._next_heartbeat_s = 0.0
         self._want_enabled = False
         self._holding = False  # every node enabled and told nothing since: leaving is a fault
+        self._holding_since_s: float | None = None  # the first poll's time once holding
         self._last_command: tuple[float, float] = (0.0, 0.0)
         self._blade_rpm = 0.0
         self._started_at = 0.0
@@ -296,8 +297,8 @@ class DriveSet:
             elif kind == "emcy":
                 self._on_emcy(node, co.decode_emcy(data), now)
             elif kind.startswith("tpdo"):
-                self._on_tpdo(node, int(kind[4]), data)
-                node.last_feedback_s = now
+                if self._on_tpdo(node, int(kind[4]), data):
+                    node.last_feedback_s = now  # wheel feedback, not a bare statusword
             elif kind == "sdo_tx":
                 node.alive = True
                 self.counters["sdo_unexpected"] += 1
@@ -340,11 +341,13 @@ class DriveSet:
                 emcy.error_register,
             )
 
-    def _on_tpdo(self, node: _Node, number: int, data: bytes) -> None:
+    def _on_tpdo(self, node: _Node, number: int, data: bytes) -> bool:
+        """Apply one TPDO; True when it carried wheel feedback (velocity or position)."""
         pdo_map = node.tpdo_maps.get(number)
         if pdo_map is None:
             node.errors["unmapped_pdo"] += 1
-            return
+            return False
+        wheel = False
         values = co.unpack_pdo(pdo_map, data)
         for entry, value in zip(pdo_map, values, strict=True):
             if entry.index == co.OD_STATUSWORD:
@@ -361,6 +364,8 @@ class DriveSet:
             elif entry.index == co.OD_POSITION_ACTUAL:
                 node.position_raw[entry.subindex] = value
                 node.fresh = True
+            wheel = wheel or entry.index in (co.OD_VELOCITY_ACTUAL, co.OD_POSITION_ACTUAL)
+        return wheel
 
     def _drain(self, now: float) -> None:
         while True:
@@ -397,11 +402,13 @@ class DriveSet:
         self._drain(now)
         self._tick_heartbeat(now)
         out: list[WheelState] = []
+        if self._holding and self._holding_since_s is None:
+            self._holding_since_s = now  # on the caller's clock, as health() is asked
         if self._want_enabled and all(
             n.state == co.Cia402State.OPERATION_ENABLED for n in self.nodes.values()
         ):
             self._want_enabled = False  # enabled once; never re-enable by itself later
-            self._holding = True
+            self._holding, self._holding_since_s = True, now
         for node in self.nodes.values():
             self._check_heartbeat(node, now)
             if self._want_enabled:
@@ -504,12 +511,31 @@ class DriveSet:
         self.started = False
         self._heartbeat_on = False
 
+    def _dropout_reason(self, n: _Node, now: float, fb_age_s: float) -> str:
+        """Why a node that was enabled (and told nothing since) no longer runs, or ""."""
+        if not self._holding:
+            return ""
+        if n.rebooted:
+            return "rebooted"
+        if n.nmt_state != co.NmtState.OPERATIONAL:
+            return f"nmt {n.nmt_state.name.lower() if n.nmt_state is not None else 'unknown'}"
+        if n.statusword is not None and n.state != co.Cia402State.OPERATION_ENABLED:
+            return n.state.name.lower()
+        timeout = self.drive_heartbeat_timeout_s
+        if n.last_feedback_s is not None and fb_age_s > timeout:
+            return f"no feedback for {1e3 * fb_age_s:.0f} ms"
+        since = self._holding_since_s
+        if n.last_feedback_s is None and since is not None and now - since > timeout:
+            return f"no feedback in the {1e3 * (now - since):.0f} ms since enabled"
+        return ""
+
     def health(self, now: float | None = None) -> DrivesHealth:
         now = self.clock() if now is None else now
         nodes = []
         for n in self.nodes.values():
             age = now - n.last_heartbeat_s if n.last_heartbeat_s is not None else math.inf
             fb_age = now - n.last_feedback_s if n.last_feedback_s is not None else math.inf
+            reason = self._dropout_reason(n, now, fb_age)
             ok = (
                 self.started
                 and not n.heartbeat_lost
@@ -528,16 +554,8 @@ class DriveSet:
                     cia402_state=n.state.name,
                     statusword=n.statusword if n.statusword is not None else -1,
                     fault=n.fault,
-                    dropped_out=self._holding
-                    and (
-                        (n.statusword is not None and n.state != co.Cia402State.OPERATION_ENABLED)
-                        or n.nmt_state != co.NmtState.OPERATIONAL
-                        or n.rebooted
-                        or (  # feedback came, then stopped
-                            n.last_feedback_s is not None
-                            and fb_age > self.drive_heartbeat_timeout_s
-                        )
-                    ),
+                    dropped_out=bool(reason),
+                    dropout_reason=reason,
                     heartbeat_age_s=age,
                     heartbeat_lost=n.heartbeat_lost,
                     feedback_age_s=fb_age,
@@ -694,7 +712,7 @@ class DriveSet:
         self._started_at = self.clock()
         self.started = True
         self._want_enabled = False
-        self._holding = True
+        self._holding, self._holding_since_s = True, None
         log.info("drives %s started", sorted(self.nodes))
 
     def _start(self, deadline: float, timeout_s: float) -> None:

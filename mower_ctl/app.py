@@ -385,7 +385,7 @@ class Controller:
         nodes = getattr(h, "nodes", ())
         faults = tuple(
             f"drive node {n.node_id}: "
-            + ("fault" if n.fault else n.cia402_state.lower())
+            + ("fault" if n.fault else n.dropout_reason)
             + (f" ({n.last_emcy_name})" if n.last_emcy_name else "")
             for n in nodes
             if n.fault or n.dropped_out  # a drive that stopped by itself is not running

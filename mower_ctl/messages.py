@@ -200,9 +200,10 @@ class DriveNodeHealth:
     heartbeat_lost: bool
     # enabled, then stopped running without being told: left OPERATION_ENABLED (a quick stop
     # or fault of its own, e.g. on a consumer heartbeat timeout), left NMT OPERATIONAL (a
-    # reboot), or its feedback stopped; the drive set never re-enables by itself
+    # reboot), or its feedback stopped or never came; the drive set never re-enables by itself
     dropped_out: bool = False
-    feedback_age_s: float = float("inf")  # since the last TPDO
+    dropout_reason: str = ""  # e.g. "switch_on_disabled", "rebooted", "no feedback for 620 ms"
+    feedback_age_s: float = float("inf")  # since the last wheel feedback (velocity/position TPDO)
     last_emcy_code: int | None = None  # 0 = error reset
     last_emcy_register: int | None = None
     last_emcy_name: str = ""

@@ -288,6 +288,26 @@ class DrivesBackToBack:
         assert n1.feedback_age_s >= 0.19  # no TPDOs from a pre-operational node
         assert h.nodes[1].ok
 
+    def test_drive_that_never_sends_wheel_feedback_drops_out(self, make_rig):
+        """A drive that takes its PDO configuration, enables, sends its statusword and
+        heartbeat, but never a velocity or position TPDO: the odometry would get nothing, so
+        after the feedback timeout (100 ms here) it counts as dropped out, with the reason."""
+        rig = make_rig()
+        emu = rig.sim.emulator(2)
+        send = emu._send_tpdo
+        emu._send_tpdo = lambda number: send(number) if number == 1 else None
+        rig.ds.start(timeout_s=2.0)
+        rig.run(0.05, 0.2, 0.2)
+        n2 = rig.ds.health().nodes[1]
+        assert n2.cia402_state == "OPERATION_ENABLED" and not n2.dropped_out  # not yet
+        rig.run(0.1, 0.2, 0.2)
+        n1, n2 = rig.ds.health().nodes
+        assert not n2.ok and n2.dropped_out and n2.feedback_age_s == math.inf
+        assert n2.dropout_reason.startswith("no feedback in the ")
+        assert 100 < int(n2.dropout_reason.split()[4]) <= 170  # ms since enabled
+        assert n1.ok and not n1.dropped_out and n1.dropout_reason == ""
+        assert n2.frames["tpdo1"] > 0  # the statusword alone is not wheel feedback
+
     # ------------------------------------------------------------ SDO errors
 
     def test_sdo_abort_names_node_and_object(self, make_rig):
