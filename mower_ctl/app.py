@@ -287,9 +287,10 @@ class Controller:
                 pitch_rad=self._roll_pitch[1],
                 scan_stamp_s=scan.stamp_s,
             )
+            path = self._planned_path_vehicle()
             self.supervisor.zones(
-                zone_count(res, self._zone(self.cfg.safety.stop_zone)),
-                zone_count(res, self._zone(self.cfg.safety.slow_zone)),
+                zone_count(res, self._zone(self.cfg.safety.stop_zone, path)),
+                zone_count(res, self._zone(self.cfg.safety.slow_zone, path)),
             )
             world = [(o.x_m, o.y_m) for o in res.obstacles]
             self.intrusion.update(world, self._to_vehicle(world))
@@ -302,25 +303,35 @@ class Controller:
             self.obstacles_sd, self.obstacle_radii = self.memory.arrays()
             self.telemetry.obstacles = len(res.obstacles)
 
-    def _zone(self, z) -> np.ndarray:
-        """A safety zone (vehicle frame): the band the vehicle will sweep along its planned
-        path from ``x_min_m`` to ``x_max_m`` ahead; straight ahead when there is no plan."""
+    def _planned_path_vehicle(self) -> np.ndarray | None:
+        """The last rollout in the vehicle frame, from the vehicle itself; None without a
+        plan or when not RUNNING (the zones then lie straight ahead)."""
         ref = self.reference_sd
         if ref is None or len(ref) < 2 or self.decision.state is not State.RUNNING:
-            return np.array(z.polygon())
-        xy = self.rows.to_enu_array(ref)
-        veh = np.array(self._to_vehicle([tuple(p) for p in xy]))
-        veh = np.vstack([[0.0, 0.0], veh])  # from the vehicle itself
-        return corridor_polygon(veh, z.x_min_m, z.x_max_m, z.half_width_m)
+            return None
+        veh = self._to_vehicle_array(self.rows.to_enu_array(ref))
+        return np.vstack([[0.0, 0.0], veh])
 
-    def _to_vehicle(self, world: list[tuple[float, float]]) -> list[tuple[float, float]]:
+    @staticmethod
+    def _zone(z, path_vehicle: np.ndarray | None) -> np.ndarray:
+        """A safety zone (vehicle frame): the band the vehicle will sweep along its planned
+        path from ``x_min_m`` to ``x_max_m`` ahead; straight ahead when there is no plan."""
+        if path_vehicle is None:
+            return np.array(z.polygon())
+        return corridor_polygon(path_vehicle, z.x_min_m, z.x_max_m, z.half_width_m)
+
+    def _to_vehicle_array(self, xy: np.ndarray) -> np.ndarray:
+        """ENU points (N, 2) -> the vehicle frame of the fused pose."""
         p = self.pose
         assert p is not None
         c, s = math.cos(p.yaw_rad), math.sin(p.yaw_rad)
-        return [
-            (c * (x - p.x_m) + s * (y - p.y_m), -s * (x - p.x_m) + c * (y - p.y_m))
-            for x, y in world
-        ]
+        dx, dy = xy[:, 0] - p.x_m, xy[:, 1] - p.y_m
+        return np.column_stack([c * dx + s * dy, -s * dx + c * dy])
+
+    def _to_vehicle(self, world: list[tuple[float, float]]) -> list[tuple[float, float]]:
+        if not world:
+            return []
+        return [tuple(v) for v in self._to_vehicle_array(np.array(world)).tolist()]
 
     def _replan(self, now: float) -> None:
         if self.pose is None or self.telemetry.mission_done:

@@ -45,12 +45,15 @@ class ReferencePlanner:
 
     The field (for improved-plus: its navigation grid, ~10 ms) is rebuilt only when it would
     differ: a new goal, an obstacle that appeared, vanished or moved by more than
-    ``MOVED_M`` (perception jitters by centimetres between scans), the robot nearing the end
-    of the grid window, or ``MAX_AGE_S`` since the last build.
+    ``MOVED_M`` (perception jitters by centimetres between scans; compared with the obstacles
+    of the last build, so a slow drift adds up), the robot nearing either end of the grid
+    window (ahead, or back behind its start after a pose reset), or ``MAX_AGE_S`` since the
+    last build (a backstop only: an unchanged field rebuilt is the same field, and each
+    build of the navigation grid costs tens of milliseconds).
     """
 
     MOVED_M = 0.1
-    MAX_AGE_S = 1.0
+    MAX_AGE_S = 5.0
     WINDOW_BEHIND_M = 2.0
     WINDOW_MARGIN_M = 3.0
 
@@ -70,6 +73,8 @@ class ReferencePlanner:
             return True
         obs0, rad0, s0, t0 = self._built
         if now_s - t0 >= self.MAX_AGE_S or s_now - s0 > self.WINDOW_MARGIN_M:
+            return True
+        if s0 - s_now > self.WINDOW_BEHIND_M / 2.0:
             return True
         if len(obs0) != len(obstacles):
             return True

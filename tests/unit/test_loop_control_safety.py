@@ -120,6 +120,28 @@ def test_reference_planner_goes_round_an_inflated_obstacle():
     assert np.abs(ref[:, 1]).max() <= 2.0 - cfg.half_width_m - 0.2 + 1e-9
 
 
+def test_reference_planner_rebuilds_exactly_when_the_field_would_change():
+    rp = ReferencePlanner(ControlConfig(), PAPER_FIELD, 4.0)
+    goal, obs, rad = (20.0, 0.0), np.array([[6.0, 0.3], [9.0, -0.4]]), np.array([0.1, 0.15])
+    assert rp.update(goal, obs, rad, s_now=0.0, now_s=0.0)  # the first build
+    jitter = obs + [[0.04, -0.03], [-0.05, 0.02]]  # perception noise: the same field
+    steps = [rp.update(goal, jitter, rad, s_now=0.5 * k, now_s=0.1 * k) for k in range(1, 7)]
+    assert steps == [False] * 6 and rp.builds == 1  # 3 m travelled, 0.6 s, nothing changed
+    assert rp.update(goal, jitter, rad, s_now=3.1, now_s=0.7)  # near the window's far end
+    b = rp.builds
+    assert not rp.update(goal, jitter, rad, s_now=3.1, now_s=4.0)
+    assert rp.update(goal, jitter, rad, s_now=3.1, now_s=5.8)  # the age backstop (5 s)
+    assert rp.update(goal, jitter, rad, s_now=1.9, now_s=5.9)  # moved back 1.2 m (a reset)
+    assert rp.update(goal, jitter[:1], rad[:1], s_now=1.9, now_s=6.0)  # one vanished
+    assert rp.update(goal, jitter, rad, s_now=1.9, now_s=6.1)  # it came back
+    drifted = jitter + [[0.06, 0.0], [0.0, 0.0]]
+    assert not rp.update(goal, drifted, rad, s_now=1.9, now_s=6.2)  # 6 cm from the build
+    assert rp.update(goal, drifted + [[0.05, 0.0], [0, 0]], rad, s_now=1.9, now_s=6.3)
+    assert rp.update(goal, drifted, rad + [0.0, 0.12], s_now=1.9, now_s=6.4)  # grew
+    assert rp.update((20.0, 0.5), drifted, rad, s_now=1.9, now_s=6.5)  # a new goal
+    assert rp.builds == b + 7
+
+
 # ------------------------------------------------------------------ safety
 
 
