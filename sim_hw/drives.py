@@ -180,6 +180,7 @@ class DriveEmulator:
         }
         self.od: dict[tuple[int, int], _Obj] = {}
         self._maps: dict[int, co.PdoMap] = {}
+        self._rpdo_cobs: dict[int, int] | None = None
         self._pdos_t = {n: _Pdo(n) for n in range(1, 5)}
         self._next_hb_s = math.inf
         self._consumer_last_s: float | None = None
@@ -270,6 +271,7 @@ class DriveEmulator:
             od[(co.OD_QUICK_STOP_DECEL, s)].value = self.profile.accel_value(10000.0, self.cpr)
         self.od = od
         self._maps: dict[int, co.PdoMap] = {}  # PDO maps as read from the OD, by map index
+        self._rpdo_cobs: dict[int, int] | None = None  # valid RPDO COB-ID -> its comm index
         self._update_feedback_objects(noise=False)
 
     def read(self, index: int, subindex: int = 0) -> int:
@@ -548,6 +550,8 @@ class DriveEmulator:
             return co.ABORT_INVALID_VALUE
         obj.value = value
         self._maps.pop(index, None)  # a map entry changed: read that map again
+        if co.OD_RPDO_COMM <= index < co.OD_RPDO_COMM + 4:
+            self._rpdo_cobs = None
         if index == co.OD_CONTROLWORD:
             self._controlword(value)
         return 0
@@ -570,24 +574,33 @@ class DriveEmulator:
             out.append(co.PdoEntry(entry.index, entry.subindex, entry.bits, target.signed))
         return tuple(out)
 
+    def _rpdo_index(self, can_id: int) -> int | None:
+        """The RPDO (0..3) this node receives on ``can_id``, or None: every node sees every
+        frame on the bus, most of them the others' PDOs (the table follows the OD)."""
+        if self._rpdo_cobs is None:
+            self._rpdo_cobs = {}
+            for i in range(4):
+                cob = self.od[(co.OD_RPDO_COMM + i, 1)].value
+                if not cob & co.PDO_COB_INVALID:
+                    self._rpdo_cobs.setdefault(cob & 0x7FF, i)
+        return self._rpdo_cobs.get(can_id)
+
     def _handle_rpdo(self, can_id: int, data: bytes) -> None:
-        for i in range(4):
-            cob = self.od[(co.OD_RPDO_COMM + i, 1)].value
-            if cob & co.PDO_COB_INVALID or (cob & 0x7FF) != can_id:
-                continue
-            pdo_map = self._pdo_map(co.OD_RPDO_MAP + i)
-            try:
-                values = co.unpack_pdo(pdo_map, data)
-            except co.FrameError:
-                self.stats.bad_rpdo += 1
-                self._send(co.encode_emcy(self.node_id, co.Emcy(0x8210, 0x11)))  # PDO length
-                return
-            self.stats.rpdo += 1
-            for entry, value in zip(pdo_map, values, strict=True):
-                self.od[(entry.index, entry.subindex)].value = value
-                if entry.index == co.OD_CONTROLWORD:
-                    self._controlword(value)
+        i = self._rpdo_index(can_id)
+        if i is None:
             return
+        pdo_map = self._pdo_map(co.OD_RPDO_MAP + i)
+        try:
+            values = co.unpack_pdo(pdo_map, data)
+        except co.FrameError:
+            self.stats.bad_rpdo += 1
+            self._send(co.encode_emcy(self.node_id, co.Emcy(0x8210, 0x11)))  # PDO length
+            return
+        self.stats.rpdo += 1
+        for entry, value in zip(pdo_map, values, strict=True):
+            self.od[(entry.index, entry.subindex)].value = value
+            if entry.index == co.OD_CONTROLWORD:
+                self._controlword(value)
 
     def _send_tpdo(self, number: int) -> None:
         cob = self.od[(co.OD_TPDO_COMM + number - 1, 1)].value
