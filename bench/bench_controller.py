@@ -3,7 +3,8 @@
     python bench/bench_controller.py [--realtime-s 60] [--lockstep-runs 3] [--scenario FILE]
 
 1. Lockstep speed: simulated seconds per wall second for paper field 1 (goal >= 5), each of
-   a few runs and their median.
+   a few runs, their median, and the fastest run step by step (the host's stalls removed),
+   beside how often the host held up a busy loop in the same command.
 2. A real-time run (the simulator and the controller in one process, paced on the wall
    clock): tick period jitter p99, overruns per task, CPU share of one core used by the
    controller's tasks (goal < 25 %) and by the whole process (controller plus simulator).
@@ -51,20 +52,58 @@ def steal_s() -> float:
 
 
 def lockstep(scenario, cfg, runs: int = 3) -> None:
-    """``runs`` whole lockstep runs; each one's speed and their median (the host is noisy)."""
+    """``runs`` whole lockstep runs; each one's speed, their median, and the speed of the
+    fastest of the runs step by step: the runs are identical (same seed, same work), so per
+    step the fastest run is the one the host disturbed least; that sum is what this code
+    does on an undisturbed machine (it also drops a step's cache misses, so it is a bound)."""
     speeds = []
+    steps: list[np.ndarray] = []
     for _ in range(runs):
         run = SimRun(scenario, cfg)
+        marks: list[float] = []
+        tick = run.ctl.loop.tick
+
+        def marked(now, tick=tick, marks=marks):
+            marks.append(time.perf_counter())  # one mark per simulated step and tick
+            tick(now)
+
+        run.ctl.loop.tick = marked
         t0 = time.perf_counter()
         s = public(run.run())
         wall = time.perf_counter() - t0
         speeds.append(s["sim_time_s"] / wall)
+        steps.append(np.diff(np.array(marks)))
         print(
             f"lockstep: {scenario.name}: {s['sim_time_s']:.1f} simulated s in {wall:.1f} wall "
             f"s = {speeds[-1]:.2f} x real time; success {s['success']}"
         )
     median = statistics.median(speeds)
-    print(f"lockstep: median of {runs} runs {median:.2f} x real time (goal >= 5)")
+    n = min(len(d) for d in steps)
+    fastest = np.min(np.stack([d[:n] for d in steps]), axis=0)
+    print(
+        f"lockstep: median of {runs} runs {median:.2f} x real time (goal >= 5); step by step "
+        f"the fastest of the {runs}: {n * LOOP_PERIOD_S / fastest.sum():.2f} x"
+    )
+    host_stalls()
+
+
+def host_stalls(seconds: float = 5.0) -> None:
+    """What the host does to a busy loop meanwhile: gaps between two clock reads (the
+    process was not running) over 5 and 15 ms, per second (the anchor of the speeds above)."""
+    gaps = []
+    t_end = time.perf_counter() + seconds
+    last = time.perf_counter()
+    while last < t_end:
+        t = time.perf_counter()
+        if t - last > 0.002:
+            gaps.append(t - last)
+        last = t
+    g = np.array(gaps)
+    print(
+        f"host: a busy loop of {seconds:.0f} s was held up {np.sum(g > 0.005) / seconds:.1f} "
+        f"times a second for > 5 ms, {np.sum(g > 0.015) / seconds:.1f} for > 15 ms "
+        f"(longest {1e3 * g.max() if len(g) else 0.0:.1f} ms)"
+    )
 
 
 def breakdown(scenario, cfg) -> None:
