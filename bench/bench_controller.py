@@ -32,12 +32,17 @@ import numpy as np
 
 from mower_ctl.app import LOOP_PERIOD_S
 from mower_ctl.config import load_config, load_scenario
+from mower_ctl.rtproc import keep_freed_memory
 from mower_ctl.sim import DEFAULT_CONFIG, DEFAULT_SCENARIO, SimRun, public
 
 
 def cpu_s() -> float:
     r = resource.getrusage(resource.RUSAGE_SELF)
     return r.ru_utime + r.ru_stime
+
+
+def minor_faults() -> int:
+    return resource.getrusage(resource.RUSAGE_SELF).ru_minflt
 
 
 def steal_s() -> float:
@@ -148,19 +153,25 @@ def realtime(scenario, cfg, seconds: float) -> None:
 
     chain: list[tuple[float, float]] = []  # (sense, perceive) of each tick that used a scan
 
+    faults: list[int] = []  # minor page faults of each tick that used a scan
+
     def timed_command(left, right, blade_rpm=0.0):
         command(left, right, blade_rpm)
         if ctl.telemetry.scans != scans_seen[0] and ticks:  # this tick used a new scan
             scans_seen[0] = ctl.telemetry.scans
             latencies.append(time.perf_counter() - ticks[-1])
+            faults.append(minor_faults() - tick_faults[0])
             sense, perceive = ctl.loop.task("sense"), ctl.loop.task("perceive")
             chain.append((sense.stats.last_s, perceive.stats.last_s))
 
     ctl.dev.drives.command = timed_command
     tick = ctl.loop.tick
 
+    tick_faults = [0]
+
     def timed_tick(now):
         ticks.append(time.perf_counter())
+        tick_faults[0] = minor_faults()
         tick(now)
 
     ctl.loop.tick = timed_tick
@@ -208,6 +219,14 @@ def realtime(scenario, cfg, seconds: float) -> None:
             f"{100 * np.mean(lat > 15.0):.1f} % of scans over 15 ms; in the ticks that used a "
             f"scan, median sense {sense_ms:.2f} ms, perceive {perceive_ms:.2f} ms, the rest "
             f"(control to the bus) {np.percentile(lat, 50) - sense_ms - perceive_ms:.2f} ms"
+        )
+        f = np.array(faults)
+        slow = lat > 15.0
+        print(
+            f"  page faults in the ticks that used a scan: {f.sum()} in all, "
+            f"{np.count_nonzero(f)} ticks with any; in the ticks over 15 ms "
+            f"{f[slow].mean() if slow.any() else 0.0:.1f} on average, in the others "
+            f"{f[~slow].mean():.1f} (mower_ctl/rtproc.py)"
         )
         machine_anchor(float(np.percentile(lat, 50)), len(lat))
 
@@ -258,6 +277,7 @@ def main() -> None:
     ap.add_argument("--realtime-s", type=float, default=60.0)
     ap.add_argument("--lockstep-runs", type=int, default=3)
     a = ap.parse_args()
+    print(f"allocator: freed memory kept in the process: {keep_freed_memory()}")
     sc = load_scenario(a.scenario)
     cfg = load_config(DEFAULT_CONFIG)
     lockstep(sc, cfg, a.lockstep_runs)

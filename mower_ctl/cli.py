@@ -23,6 +23,7 @@ from mower_ctl.config import ConfigError, Scenario, load_config, load_planner_se
 from mower_ctl.config.scenario import PAPER_SCENARIOS, paper_scenario_path
 from mower_ctl.messages import PlanResult
 from mower_ctl.planning.apf import METHODS, plan
+from mower_ctl.rtproc import keep_freed_memory
 
 log = logging.getLogger(__name__)
 EXIT_BAD_INPUT = 2
@@ -237,6 +238,7 @@ def main(argv: list[str] | None = None) -> int:
         args = build_parser().parse_args(argv)
         return int(args.func(args))
     args = build_run_parser().parse_args(argv)
+    keep_freed_memory()  # no page faults in the loop's steady state (rtproc.py)
     if args.sim:
         from mower_ctl.sim import run_cli
 
