@@ -30,6 +30,7 @@ from pathlib import Path
 
 from mower_ctl.clock import TIME_SCALE_ENV, time_scale_from_env
 from mower_ctl.config import CONFIG_DIR, ConfigError, load_config, load_scenario
+from mower_ctl.rtproc import keep_freed_memory
 from sim_hw.orchard import Fault, SimOrchard
 
 log = logging.getLogger(__name__)
@@ -259,6 +260,7 @@ class Standalone:
 def main(argv: list[str] | None = None) -> int:
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
     args = build_parser().parse_args(argv)
+    keep_freed_memory()  # a paced simulator must not stall on page faults either
     try:
         sim = Standalone(args)
     except (ConfigError, ValueError) as exc:
