@@ -106,6 +106,7 @@ class FieldPlanner:
         # how far along s an obstacle can act: its ellipse or circle semi-axis
         self._reach = params.rho0_m
         self.nav: NavigationFunction | None = None
+        self._turn_limit_rad = params.step_m / params.plus_min_turn_radius_m  # per step
         if method == "improved-plus":
             lo, hi = s_range if s_range is not None else (self._gs - 25.0, self._gs + 2.0)
             if lo <= self._gs <= hi:  # room beyond the goal, for the descent circle
@@ -176,7 +177,7 @@ class FieldPlanner:
         want = math.atan2(vd, vs)
         if prev_heading_rad is None:
             return want
-        limit = self.p.step_m / self.p.plus_min_turn_radius_m
+        limit = self._turn_limit_rad
         delta = (want - prev_heading_rad + math.pi) % (2 * math.pi) - math.pi
         return prev_heading_rad + max(-limit, min(limit, delta))
 
@@ -209,27 +210,31 @@ class FieldPlanner:
         l = p.step_m
         half = self.width_m / 2.0
         gs, gd = self._gs, self._gd
+        tol = p.goal_tolerance_m
+        heading, hits, cos, sin, hypot = self.heading, self._hits, math.cos, math.sin, math.hypot
+        obstacles = bool(self._radius_list)
         s, d = float(start[0]), float(start[1])
         path = [(s, d)]
-        best = [math.hypot(s - gs, d - gd)]
+        best = [hypot(s - gs, d - gd)]  # closest approach to the goal so far (stall check)
         W = p.stall_window_steps
         need = p.stall_min_progress * W * l
         theta = heading0_rad
         reason = "max_steps"
         for i in range(1, max_steps + 1):
-            theta = self.heading(s, d, theta)
-            sn, dn = s + l * math.cos(theta), d + l * math.sin(theta)
+            theta = heading(s, d, theta)
+            sn, dn = s + l * cos(theta), d + l * sin(theta)
             path.append((sn, dn))
-            if self._hits(s, d, sn, dn):
+            if obstacles and hits(s, d, sn, dn):
                 reason = "collision"
                 break
             if abs(dn) >= half:
                 reason = "boundary_collision"
                 break
             s, d = sn, dn
-            rho_g = math.hypot(s - gs, d - gd)
-            best.append(min(best[-1], rho_g))
-            if stop_at_goal and rho_g <= p.goal_tolerance_m:
+            rho_g = hypot(s - gs, d - gd)
+            if check_stall:
+                best.append(min(best[-1], rho_g))
+            if stop_at_goal and rho_g <= tol:
                 reason = "success"
                 break
             if check_stall and i >= W and best[i - W] - best[i] < need:

@@ -1,0 +1,54 @@
+"""The simulator's truth: contacts of the real footprint and the minimum clearance."""
+
+import numpy as np
+import pytest
+
+from mower_ctl.config import load_config, load_scenario
+from mower_ctl.sim import DEFAULT_CONFIG, DEFAULT_SCENARIO, sim_config
+from sim_hw.orchard import SimOrchard
+from sim_hw.world import KIND_OBSTACLE
+
+
+@pytest.fixture
+def orchard(tmp_path):
+    sc = load_scenario(DEFAULT_SCENARIO)  # paper field 1: obstacles at (4, 0.6), (8, -0.8) ...
+    cfg = sim_config(load_config(DEFAULT_CONFIG), sc, tmp_path / "devices.json")
+    o = SimOrchard(
+        sc,
+        cfg.drives,
+        lidar_target=("127.0.0.1", 9),
+        lidar_mount=cfg.lidar.mount,
+        device_file=tmp_path / "devices.json",
+    )
+    yield o
+    o.close()
+
+
+def test_contacts_are_counted_once_each_and_the_clearance_is_the_exact_minimum(orchard):
+    o, fp = orchard, orchard.footprint
+    # a pass along the row at d = 0, then onto the first obstacle twice, with a turn
+    poses = [(s, 0.0, 0.0) for s in np.arange(0.0, 3.0, 0.25)]
+    poses += [(3.5, 0.35, 0.3), (3.55, 0.4, 0.3), (2.0, 0.0, 0.0), (3.45, 0.3, 1.2)]
+    poses += [(2.0, 1.75, 0.0)]  # sideways into the trunk at s = 2 of the left row
+    obstacles = [s for s in o.world.solids if s.kind == KIND_OBSTACLE]
+    clearance, want = [], []
+    for k, (s, d, yaw) in enumerate(poses):
+        x, y = o.frame.to_enu(s, d)
+        o.vehicle.x_m, o.vehicle.y_m = float(x), float(y)
+        o.vehicle.yaw_rad = o.frame.yaw_rad + yaw
+        o._record(0.1 * k)
+        clearance.append(o.truth.min_clearance_m)
+        # by brute force: every obstacle against the exact outline, the minimum so far
+        here = min(
+            fp.distance_to(b.x_m, b.y_m, o.vehicle.x_m, o.vehicle.y_m, o.vehicle.yaw_rad)
+            - b.radius_m
+            for b in obstacles
+        )
+        want.append(min(want[-1], here) if want else here)
+    hits = o.truth.collisions
+    assert [(c["s_m"], c["d_m"], c["kind"]) for c in hits] == [(4.0, 0.6, "obstacle")] * 2 + [
+        (2.0, 2.0, "trunk")
+    ]
+    assert [c["t_s"] for c in hits] == [1.2, 1.5, 1.6]  # entered, stayed, left, entered again
+    assert clearance == pytest.approx(want, abs=1e-12)
+    assert want[0] > 3.0 and want[-1] < 0.0
