@@ -6,7 +6,8 @@ accepted source address, copies them into a preallocated packet array, validates
 packets in one vectorized pass (block flags, azimuths, mode byte), estimates packet loss from
 timestamp gaps, and cuts a scan when the azimuth passes ``cut_azimuth_deg``. Packets are
 decoded (:func:`drivers.vlp16.decode_packets`, vectorized per batch) as they arrive, so the
-tick that completes a scan decodes only its last packets; the packet that straddles the cut
+tick that completes a scan decodes only its last packets (and leaves the next scan's first
+packets to the next poll: the scan goes to perception sooner); the packet that straddles the cut
 contributes its points before the cut to the old scan and the rest to the new one. The partial
 revolution before the first cut is discarded (counted). Nothing on the network can make it
 raise: bad input is dropped and counted by reason in :meth:`health`.
@@ -196,7 +197,8 @@ class LidarReceiver:
                 more = True
             if self._n > start:
                 self._accept(start, now, scans)
-                self._decode_ahead()
+                if not scans:  # a completed scan is due now, the next one's decoding is not
+                    self._decode_ahead()
             if not more:
                 break
         return scans

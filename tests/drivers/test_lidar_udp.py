@@ -295,3 +295,33 @@ def test_scans_do_not_depend_on_how_packets_arrive_in_polls(world, batch):
         assert len(s.points) == len(want)
         for name in ("x", "y", "z", "distance_m", "azimuth_deg", "time_s", "ring"):
             np.testing.assert_array_equal(s.points[name], want[name], err_msg=name)
+
+
+def test_the_poll_that_completes_a_scan_leaves_the_next_scans_decoding_to_the_next(world):
+    """The scan is due now; the packets after the cut are decoded one poll later (the scan's
+    points are the same either way: the test above)."""
+    pose = _pose(world)
+    data = LidarEmitter(world, send=False, seed=3, range_noise_m=0.0).render(0.0, 0.25, pose)
+    size = vlp16.PACKET_SIZE
+    stream = [data[o : o + size] for o in range(0, len(data), size)]
+    tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    tx.bind((LOOP, 0))
+    with LidarReceiver(
+        bind_address=LOOP, bind_port=0, source_address=LOOP, cut_azimuth_deg=123.4, min_range_m=0.0
+    ) as rx:
+        try:
+            states = []  # per poll: scans completed, packets buffered, packets decoded ahead
+            for i in range(0, len(stream), 15):  # 15 packets a poll, as a 20 ms tick gets
+                for p in stream[i : i + 15]:
+                    tx.sendto(p, rx.address)
+                n = len(rx.poll(i * 1.327e-3))
+                states.append((n, rx._n, rx._decoded))
+        finally:
+            tx.close()
+    done = [k for k, (n, _, _) in enumerate(states) if n]
+    assert len(done) == 2  # cuts at 34 and 134 ms (the partial first revolution dropped)
+    for k in done:
+        _, buffered, ahead = states[k]
+        assert buffered > 1 and ahead == 0  # the next scan's packets wait
+        _, buffered, ahead = states[k + 1]
+        assert ahead == buffered - 1  # decoded one poll later, all but the newest
