@@ -53,3 +53,24 @@ def test_freed_blocks_stay_in_the_process_so_the_loop_takes_no_page_faults():
 
 def test_the_set_up_reports_success_on_glibc():
     assert keep_freed_memory() is GLIBC
+
+
+class _Refusing:
+    """A C library whose mallopt refuses every option (returns 0)."""
+
+    def __init__(self, *_a, **_k):
+        self.mallopt = lambda _opt, _value: 0
+
+
+def test_no_glibc_or_a_refused_option_leaves_the_process_as_it_was(monkeypatch, caplog):
+    import mower_ctl.rtproc as rt
+
+    def missing(*_a, **_k):
+        raise OSError("no libc here")
+
+    monkeypatch.setattr(rt.ctypes, "CDLL", missing)
+    assert rt.keep_freed_memory() is False
+    monkeypatch.setattr(rt.ctypes, "CDLL", _Refusing)
+    with caplog.at_level("WARNING", logger="mower_ctl.rtproc"):
+        assert rt.keep_freed_memory() is False
+    assert "mallopt refused" in caplog.text
