@@ -302,7 +302,7 @@ class LidarReceiver:
         )
         d = pts["distance_m"]
         keep = (d >= self.min_range_m) & (d <= self.max_range_m)
-        return pts if keep.all() else pts[keep]
+        return pts if keep.all() else vlp16.select_points(pts, keep)
 
     def _decode_ahead(self) -> None:
         """Decode the packets that arrived, all but the newest (see ``_decoded``)."""
@@ -336,9 +336,9 @@ class LidarReceiver:
         if end - 1 > first_undecoded:
             body.append(self._decode(self._pkts[first_undecoded : end - 1]))
         trail = self._decode(self._pkts[end - 1 : end])
-        lead = lead[self._phase_deg(lead) < 180.0]
-        trail = trail[self._phase_deg(trail) >= 180.0]
-        return np.concatenate([lead, *body, trail])
+        lead = vlp16.select_points(lead, self._phase_deg(lead) < 180.0)
+        trail = vlp16.select_points(trail, self._phase_deg(trail) >= 180.0)
+        return vlp16.concat_points([lead, *body, trail])
 
     def _assemble(self, packets: np.ndarray, now: float) -> Scan | None:
         pts = self._scan_points(len(packets))

@@ -125,6 +125,25 @@ POINT_DTYPE = np.dtype(
 )
 assert POINT_DTYPE.itemsize == 32 and POINT_DTYPE.fields["intensity"][1] == 20
 _PACKED_SHIFT = {"ring": 8, "return_type": 16, "channel": 24}  # little-endian u4 at byte 20
+_POINT_WORDS = POINT_DTYPE.itemsize // 8  # a point row as plain 64-bit words
+
+
+def _as_words(points: np.ndarray) -> np.ndarray:
+    return np.ascontiguousarray(points).view(np.uint64).reshape(-1, _POINT_WORDS)
+
+
+def concat_points(parts: list[np.ndarray]) -> np.ndarray:
+    """``np.concatenate`` of point arrays, copied as plain words (numpy copies a structured
+    dtype field by field: about 25 times slower for a scan)."""
+    if not parts:
+        return np.empty(0, dtype=POINT_DTYPE)
+    return np.concatenate([_as_words(p) for p in parts]).reshape(-1).view(POINT_DTYPE)
+
+
+def select_points(points: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """``points[mask]`` for a boolean mask, copied as plain words (as :func:`concat_points`)."""
+    return _as_words(points)[mask].reshape(-1).view(POINT_DTYPE)
+
 
 _RETURN_DTYPE = np.dtype([("distance", "<u2"), ("reflectivity", "u1")])
 _BLOCK_DTYPE = np.dtype(
@@ -333,7 +352,7 @@ def decode_packets(
         return _decode_uniform(rec, first_mode, tables, ref)
     # Mixed modes in one batch (a mode change on the device): decode each group.
     parts = [_decode_uniform(rec[rmodes == m], int(m), tables, ref) for m in np.unique(rmodes)]
-    out = np.concatenate(parts)
+    out = concat_points(parts)
     return out[np.argsort(out["time_s"], kind="stable")]
 
 

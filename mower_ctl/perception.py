@@ -27,6 +27,7 @@ safety stop and slow zones).
 
 from __future__ import annotations
 
+import functools
 import logging
 import math
 from dataclasses import dataclass
@@ -205,6 +206,12 @@ def roi_mask(
 # ---------------------------------------------------------------- ground
 
 
+@functools.cache
+def _shrinking_thresholds(final_m: float, iterations: int) -> tuple[float, ...]:
+    """The seed residual thresholds of the ground fit: 1 m down to ``final_m``, geometrically."""
+    return tuple(float(t) for t in np.geomspace(1.0, final_m, iterations))
+
+
 def fit_ground(xyz: np.ndarray, cfg: PerceptionConfig) -> GroundPlane:
     """Lowest point per cell, then a least-squares plane with shrinking outlier rejection."""
     if len(xyz) < 3:
@@ -218,18 +225,18 @@ def fit_ground(xyz: np.ndarray, cfg: PerceptionConfig) -> GroundPlane:
     ncell = int(key.max()) + 1
     zmin = np.full(ncell, np.inf, dtype=np.float32)
     np.minimum.at(zmin, key, z)
-    is_seed = z == zmin[key]
-    # one seed per cell (ties: the first)
-    sk = key[is_seed]
-    _, first = np.unique(sk, return_index=True)
-    seeds = xyz[is_seed][first].astype(np.float64)
+    # one seed per cell: its lowest point (ties: the first), in the order of the cells
+    at = np.flatnonzero(z == zmin[key])
+    first = np.full(ncell, len(z), dtype=np.int64)
+    np.minimum.at(first, key[at], at)
+    seeds = xyz[first[first < len(z)]].astype(np.float64)
     if len(seeds) < 3:
         return GroundPlane(0.0, 0.0, 0.0, len(seeds), fallback=True)
     a = np.column_stack([seeds[:, 0], seeds[:, 1], np.ones(len(seeds))])
     zs = seeds[:, 2]
     use = np.ones(len(seeds), dtype=bool)
     coef = np.array([0.0, 0.0, float(np.median(zs))])
-    thresholds = np.geomspace(1.0, cfg.ground_outlier_m, cfg.ground_iterations)
+    thresholds = _shrinking_thresholds(cfg.ground_outlier_m, cfg.ground_iterations)
     # start from the robust level (median seed height) and shrink toward the fine threshold
     for thr in thresholds:
         res = zs - a @ coef
@@ -288,7 +295,7 @@ def describe_clusters(
         return []
     lab = labels[ok]
     p = xyz[ok, :2].astype(np.float64) - np.asarray(sensor_xy)
-    h = height[ok]
+    h = height[ok].astype(np.float64)  # ufunc.at is fast only with matching dtypes
     k = int(lab.max()) + 1
     cnt = np.bincount(lab, minlength=k)
     sx = np.bincount(lab, p[:, 0], k)

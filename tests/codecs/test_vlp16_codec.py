@@ -297,3 +297,20 @@ def test_fuzz_flagged_random_packets_decode(packets: list[bytes], dual: bool):
     assert np.all((pts["azimuth_deg"] >= 0) & (pts["azimuth_deg"] < 360))
     assert np.all(pts["distance_m"] <= 65535 * 0.002 + 1e-3)
     assert len(pts) <= 384 * len(fixed)
+
+
+def test_concat_and_select_points_equal_numpys_structured_copies():
+    *_, payload = synthetic(6, seed=5)
+    pts = vlp16.decode_packets(payload)
+    parts = [pts[:100], pts[100:100], pts[100:1500], pts[1500:]]
+    joined = vlp16.concat_points(parts)
+    assert joined.dtype == vlp16.POINT_DTYPE and np.array_equal(joined, np.concatenate(parts))
+    assert len(vlp16.concat_points([])) == 0
+    mask = pts["distance_m"] > 40.0
+    assert 0 < mask.sum() < len(pts)
+    assert np.array_equal(vlp16.select_points(pts, mask), pts[mask])
+    strided = pts[::3]  # not contiguous: copied first
+    assert np.array_equal(
+        vlp16.select_points(strided, strided["ring"] < 4), strided[strided["ring"] < 4]
+    )
+    assert len(vlp16.select_points(pts, np.zeros(len(pts), bool))) == 0
