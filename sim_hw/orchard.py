@@ -88,6 +88,17 @@ class Footprint:
         ey = max(abs(ly) - self.half_width_m, 0.0)
         return math.hypot(ex, ey)
 
+    def distances_to(
+        self, px: np.ndarray, py: np.ndarray, x: float, y: float, yaw: float
+    ) -> np.ndarray:
+        """:meth:`distance_to` of every point (px[i], py[i]) at once."""
+        c, s = math.cos(yaw), math.sin(yaw)
+        dx, dy = px - x, py - y
+        lx, ly = c * dx + s * dy, -s * dx + c * dy
+        ex = np.maximum(np.maximum(lx - self.front_m, -self.rear_m - lx), 0.0)
+        ey = np.maximum(np.abs(ly) - self.half_width_m, 0.0)
+        return np.hypot(ex, ey)
+
 
 @dataclass
 class Truth:
@@ -276,12 +287,19 @@ class SimOrchard:
         if outside and not tr._outside_row:
             tr.row_crossings += 1
         tr._outside_row = outside
-        for o in self.world.solids:
-            gap = fp.distance_to(o.x_m, o.y_m, v.x_m, v.y_m, v.yaw_rad) - o.radius_m
-            if o.kind == KIND_OBSTACLE:
-                tr.min_clearance_m = min(tr.min_clearance_m, gap)
+        cols = self.world.solid_columns  # x, y, radius, z0, z1, kind, box
+        if not cols.shape[1]:
+            return
+        gaps = fp.distances_to(cols[0], cols[1], v.x_m, v.y_m, v.yaw_rad) - cols[2]
+        obstacle = cols[5] == KIND_OBSTACLE
+        if obstacle.any():
+            tr.min_clearance_m = min(tr.min_clearance_m, float(gaps[obstacle].min()))
+        touching = set(np.flatnonzero(gaps <= 0.0).tolist())
+        if not touching and not tr._in_collision:
+            return
+        for i, o in enumerate(self.world.solids):
             key = (o.x_m, o.y_m)
-            if gap <= 0.0:
+            if i in touching:
                 if key not in tr._in_collision:
                     tr._in_collision.add(key)
                     tr.collisions.append(

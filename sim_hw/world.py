@@ -164,6 +164,11 @@ class OrchardWorld:
         return self._grade * s
 
     @property
+    def solid_columns(self) -> np.ndarray:
+        """(7, solids): x, y, radius (half side of a box), z0, z1, kind, box; one row each."""
+        return self._solid_cols
+
+    @property
     def trunks(self) -> list[Solid]:
         return [o for o in self.solids if o.kind == KIND_TRUNK]
 
@@ -221,10 +226,12 @@ class OrchardWorld:
         j, g = np.nonzero(overlap)
         ray = (g[:, None] * group + np.arange(group)).ravel()
         solid = np.repeat(j, group)
-        t = np.empty(len(ray))
         cyl = self._solid_cols[6, solid] == 0
-        t[cyl] = self._hit_pairs(rays, ray[cyl], solid[cyl], box=False)
-        if not cyl.all():
+        if cyl.all():
+            t = self._hit_pairs(rays, ray, solid, box=False)
+        else:
+            t = np.empty(len(ray))
+            t[cyl] = self._hit_pairs(rays, ray[cyl], solid[cyl], box=False)
             t[~cyl] = self._hit_pairs(rays, ray[~cyl], solid[~cyl], box=True)
         _keep_nearest(best, kind, ray, t, self._solid_cols[5, solid].astype(np.uint8))
 
@@ -332,17 +339,12 @@ def _keep_nearest(
     best: np.ndarray, kind: np.ndarray, ray: np.ndarray, t: np.ndarray, t_kind: np.ndarray
 ) -> None:
     """best[ray] = min(best[ray], t) and its kind; a ray may repeat (the earliest wins ties)."""
-    sel = np.flatnonzero(t < best[ray])
-    if not len(sel):
-        return
-    order = sel[np.lexsort((t[sel], ray[sel]))]
-    r = ray[order]
-    starts = np.empty(len(r), dtype=bool)  # the first (nearest) entry of each ray
-    starts[0] = True
-    np.not_equal(r[1:], r[:-1], out=starts[1:])
-    first = order[starts]
-    best[ray[first]] = t[first]
-    kind[ray[first]] = t_kind[first]
+    before = best[ray]
+    np.minimum.at(best, ray, t)
+    win = np.flatnonzero((t < before) & (t == best[ray]))
+    if len(win):
+        win = win[::-1]  # repeated indices: numpy assigns the last, so the earliest pair wins
+        kind[ray[win]] = t_kind[win]
 
 
 def _abs_angle(a: np.ndarray) -> np.ndarray:
