@@ -130,6 +130,21 @@ def sensor_to_vehicle(
     xyz: np.ndarray, mount: MountPose, roll_rad: float = 0.0, pitch_rad: float = 0.0
 ) -> np.ndarray:
     """Sensor frame -> vehicle frame (then levelled by the vehicle's roll and pitch if given)."""
+    xyz = np.asarray(xyz, dtype=np.float32)
+    return _to_vehicle_columns(xyz[:, 0], xyz[:, 1], xyz[:, 2], mount, roll_rad, pitch_rad).T
+
+
+def _to_vehicle_columns(
+    x: np.ndarray,
+    y: np.ndarray,
+    z: np.ndarray,
+    mount: MountPose,
+    roll_rad: float,
+    pitch_rad: float,
+) -> np.ndarray:
+    """(3, N) float32 vehicle-frame coordinates of sensor-frame x, y, z (any strides: the
+    fields of a decoded point array are read in place). One contiguous row per axis: the
+    3x3 product as a matmul over N rows is slow, row by row it is a few vector passes."""
     r = rotation_zyx(
         math.radians(mount.roll_deg), math.radians(mount.pitch_deg), math.radians(mount.yaw_deg)
     )
@@ -137,20 +152,14 @@ def sensor_to_vehicle(
     if roll_rad or pitch_rad:
         lv = rotation_zyx(roll_rad, pitch_rad, 0.0)
         r, t = lv @ r, lv @ t
-    return _affine(np.asarray(xyz, dtype=np.float32), r, t)
-
-
-def _affine(xyz: np.ndarray, r: np.ndarray, t: np.ndarray) -> np.ndarray:
-    """(N, 3) float32 ``xyz @ r.T + t`` column by column (a 3x3 matmul over N rows is slow)."""
     r32, t32 = r.astype(np.float32), t.astype(np.float32)
-    x, y, z = xyz[:, 0], xyz[:, 1], xyz[:, 2]
-    out = np.empty((len(xyz), 3), dtype=np.float32)
+    out = np.empty((3, len(x)), dtype=np.float32)
     for i in range(3):
-        col = out[:, i]
-        np.multiply(x, r32[i, 0], out=col)
-        col += y * r32[i, 1]
-        col += z * r32[i, 2]
-        col += t32[i]
+        row = out[i]
+        np.multiply(x, r32[i, 0], out=row)
+        row += y * r32[i, 1]
+        row += z * r32[i, 2]
+        row += t32[i]
     return out
 
 
@@ -354,7 +363,11 @@ def perceive(
     the points are de-skewed to ``pose.stamp_s`` using the pose's speed and yaw rate: at
     mowing speed the robot moves several centimetres during one revolution.
     """
-    xyz = sensor_to_vehicle(xyz_of(points), mount, roll_rad, pitch_rad)
+    if points.dtype.names is not None:  # the decoder's fields, read in place
+        fields = points["x"], points["y"], points["z"]
+        xyz = _to_vehicle_columns(*fields, mount, roll_rad, pitch_rad).T  # (N, 3) view
+    else:
+        xyz = sensor_to_vehicle(xyz_of(points), mount, roll_rad, pitch_rad)
     moving = (
         math.isfinite(pose.speed_mps)
         and math.isfinite(pose.yaw_rate_radps)

@@ -125,6 +125,10 @@ def test_sloped_and_pitched_with_imu_pitch_finds_obstacles():
     truth = np.array(PAPER_FIELD_1)
     dist = np.linalg.norm(found[:, None, :] - truth[None, :, :], axis=2)
     assert len(found) == 4 and np.all(dist.min(axis=0) < 0.1)
+    # the decoder's structured points and the same x, y, z as an (N, 3) array: one result
+    plain = P.perceive(P.xyz_of(pts), pose, MOUNT, CFG, rows, pitch_rad=pitch)
+    assert plain.obstacles == res.obstacles and plain.row_members == res.row_members
+    assert np.array_equal(plain.nonground_vehicle, res.nonground_vehicle)
 
 
 def test_box_and_large_cylinder_centres_and_radii():
