@@ -213,10 +213,24 @@ def corridor_polygon(
     samples = np.linspace(start_m, end_m, max(3, int((end_m - start_m) / 0.1) + 1))
     x = np.interp(samples, arc, p[:, 0])
     y = np.interp(samples, arc, p[:, 1])
-    tx, ty = np.gradient(x), np.gradient(y)
+    tx, ty = _differences(x), _differences(y)
     n = np.hypot(tx, ty)
     n[n == 0] = 1.0
     nx, ny = -ty / n, tx / n
-    left = np.stack([x + half_width_m * nx, y + half_width_m * ny], axis=1)
-    right = np.stack([x - half_width_m * nx, y - half_width_m * ny], axis=1)
-    return np.vstack([left, right[::-1]])
+    k = len(x)
+    out = np.empty((2 * k, 2))
+    out[:k, 0] = x + half_width_m * nx  # left side forward
+    out[:k, 1] = y + half_width_m * ny
+    out[k:, 0] = (x - half_width_m * nx)[::-1]  # right side back
+    out[k:, 1] = (y - half_width_m * ny)[::-1]
+    return out
+
+
+def _differences(f: np.ndarray) -> np.ndarray:
+    """``np.gradient(f)`` of a 1-D array of at least 2 samples (central inside, one-sided
+    at the ends), without its general-case overhead."""
+    g = np.empty_like(f)
+    g[1:-1] = (f[2:] - f[:-2]) / 2.0
+    g[0] = f[1] - f[0]
+    g[-1] = f[-1] - f[-2]
+    return g
