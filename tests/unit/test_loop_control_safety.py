@@ -13,7 +13,9 @@ from mower_ctl.control import (
     MotionLimiter,
     ReferencePlanner,
     RowPose,
+    _differences,
     approach_speed_mps,
+    corridor_polygon,
     pure_pursuit_curvature,
 )
 from mower_ctl.loop import Loop, Task
@@ -140,6 +142,30 @@ def test_reference_planner_rebuilds_exactly_when_the_field_would_change():
     assert rp.update(goal, drifted, rad + [0.0, 0.12], s_now=1.9, now_s=6.4)  # grew
     assert rp.update((20.0, 0.5), drifted, rad, s_now=1.9, now_s=6.5)  # a new goal
     assert rp.builds == b + 7
+
+
+def test_corridor_polygon_is_the_band_swept_along_the_path():
+    hw = 0.4
+    # straight path: the rectangle [start, end] x [-hw, hw], extended past the path's end
+    poly = corridor_polygon(np.array([[0.0, 0.0], [1.0, 0.0], [2.0, 0.0]]), 0.5, 3.0, hw)
+    k = len(poly) // 2
+    assert k == 26 and np.allclose(poly[:, 0].min(), 0.5) and np.allclose(poly[:, 0].max(), 3.0)
+    assert np.allclose(poly[:k, 1], hw) and np.allclose(poly[k:, 1], -hw)
+    assert np.all(np.diff(poly[:k, 0]) > 0) and np.all(np.diff(poly[k:, 0]) < 0)  # left fwd
+    # an arc of radius 3 m turning left: left side at 3 - hw from the centre, right at 3 + hw
+    a = np.linspace(0.0, 1.2, 60)
+    arc = np.column_stack([3.0 * np.sin(a), 3.0 - 3.0 * np.cos(a)])
+    poly = corridor_polygon(arc, 0.0, 3.0, hw)
+    k = len(poly) // 2
+    r = np.hypot(poly[:, 0], poly[:, 1] - 3.0)
+    assert np.allclose(r[:k], 3.0 - hw, atol=2e-3) and np.allclose(r[k:], 3.0 + hw, atol=2e-3)
+    # no usable path (a point, repeated points): the band straight ahead
+    for degenerate in (np.zeros((1, 2)), np.zeros((4, 2))):
+        poly = corridor_polygon(degenerate, 0.0, 1.0, hw)
+        assert np.allclose(np.abs(poly[:, 1]), hw) and np.allclose(poly[:, 0].max(), 1.0)
+    for n in (2, 3, 41):
+        f = np.random.default_rng(n).normal(size=n)
+        assert np.array_equal(_differences(f), np.gradient(f))
 
 
 # ------------------------------------------------------------------ safety
