@@ -230,9 +230,7 @@ class LidarReceiver:
         ok = vlp16.valid_packets(rec)
         c["dropped_bad_flag"] += int(ok.size - np.count_nonzero(ok))
         if self._forced_mode is None:
-            mode_ok = (rec["return_mode"] >= vlp16.ReturnMode.STRONGEST) & (
-                rec["return_mode"] <= vlp16.ReturnMode.DUAL
-            )
+            mode_ok = vlp16.known_modes(rec["return_mode"])
             c["dropped_bad_mode"] += int(np.count_nonzero(ok & ~mode_ok))
             ok &= mode_ok
         if not ok.all():
@@ -364,7 +362,7 @@ class LidarReceiver:
         backwards = gap > vlp16.HOUR_US // 2
         c["out_of_order"] += int(np.count_nonzero(backwards))
         interval_us = np.where(
-            modes == vlp16.ReturnMode.DUAL,
+            modes == int(vlp16.ReturnMode.DUAL),
             vlp16.PACKET_TIME_DUAL_S * 1e6,
             vlp16.PACKET_TIME_SINGLE_S * 1e6,
         )

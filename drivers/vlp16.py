@@ -274,6 +274,16 @@ def packet_view(packets: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(packets).view(PACKET_DTYPE).reshape(-1)
 
 
+_MODE_CODES = (int(ReturnMode.STRONGEST), int(ReturnMode.DUAL))  # plain ints: an IntEnum
+# operand costs numpy several microseconds per comparison
+
+
+def known_modes(modes: np.ndarray) -> np.ndarray:
+    """(n,) bool: the return mode byte is one of :class:`ReturnMode`'s."""
+    lo, hi = _MODE_CODES
+    return (modes >= lo) & (modes <= hi)
+
+
 def valid_packets(rec: np.ndarray) -> np.ndarray:
     """(n,) bool: every block flag is FF EE and every azimuth is below 360 deg."""
     blocks = rec["blocks"]
@@ -330,7 +340,7 @@ def decode_packets(
     forced = _mode_code(return_mode)
     modes = rec["return_mode"]
     if forced is None:
-        known = (modes >= ReturnMode.STRONGEST) & (modes <= ReturnMode.DUAL)
+        known = known_modes(modes)
         n_unknown = int(np.count_nonzero(ok & ~known))
         if n_unknown:
             if strict:

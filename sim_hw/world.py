@@ -199,8 +199,11 @@ class OrchardWorld:
             raise ValueError(f"{u.shape[0]} rays do not make groups of {ray_group}")
         rays = _Rays(*o.T, *u.T)
         gn = self._gn
-        den = rays.ux * gn[0] + rays.uy * gn[1] + rays.uz * gn[2]
-        num = self._gc - (rays.ox * gn[0] + rays.oy * gn[1] + rays.oz * gn[2])
+        if self._grade == 0.0:  # level ground z = 0 (the same numbers, fewer passes)
+            den, num = rays.uz, -rays.oz
+        else:
+            den = rays.ux * gn[0] + rays.uy * gn[1] + rays.uz * gn[2]
+            num = self._gc - (rays.ox * gn[0] + rays.oy * gn[1] + rays.oz * gn[2])
         with np.errstate(divide="ignore", invalid="ignore"):
             tg = num / den
         hit = (den < -1e-9) & (tg > 0)
