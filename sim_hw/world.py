@@ -344,10 +344,12 @@ def _keep_nearest(
     """best[ray] = min(best[ray], t) and its kind; a ray may repeat (the earliest wins ties)."""
     before = best[ray]
     np.minimum.at(best, ray, t)
-    win = np.flatnonzero((t < before) & (t == best[ray]))
+    win = np.flatnonzero((t < before) & (t == best[ray]))  # pairs that set their ray's best
     if len(win):
-        win = win[::-1]  # repeated indices: numpy assigns the last, so the earliest pair wins
-        kind[ray[win]] = t_kind[win]
+        r = ray[win]
+        first = np.full(len(best), len(t), dtype=np.intp)
+        np.minimum.at(first, r, win)  # of several (equal distances), the earliest pair
+        kind[r] = t_kind[first[r]]
 
 
 def _abs_angle(a: np.ndarray) -> np.ndarray:

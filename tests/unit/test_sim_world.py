@@ -11,7 +11,15 @@ from drivers import vlp16
 from mower_ctl.config.planner import PAPER_SETS
 from mower_ctl.config.scenario import scenario_from_mapping
 from sim_hw.lidar_emitter import LidarEmitter, SensorPose
-from sim_hw.world import KIND_GROUND, KIND_NONE, KIND_OBSTACLE, KIND_TRUNK, OrchardWorld, RowFrame
+from sim_hw.world import (
+    KIND_GROUND,
+    KIND_NONE,
+    KIND_OBSTACLE,
+    KIND_TRUNK,
+    OrchardWorld,
+    RowFrame,
+    Solid,
+)
 from tests.codecs.test_vlp16_codec import _cross_check
 from tests.unit.lidar_reference import reference_cast, reference_rays, reference_render
 
@@ -203,6 +211,26 @@ def test_cast_matches_brute_force_for_any_grouping(max_range_m, group):
         np.hypot(end[:, 0] - box.x_m, end[:, 1] - box.y_m) < 0.5
     )
     assert box.box and np.count_nonzero(on_box) > 10
+
+
+def test_cast_level_ground_and_coincident_solids_the_first_listed_wins():
+    base = make_world()  # level ground: the cast's shortcut for z = 0
+    assert base.ground_slope_deg == 0.0
+    twin = Solid(3.0, 1.0, 0.3, 0.0, 1.5, KIND_TRUNK)  # then an obstacle in the same place
+    w = OrchardWorld(base.frame, [twin, Solid(3.0, 1.0, 0.3, 0.0, 1.5, KIND_OBSTACLE)])
+    rng = np.random.default_rng(3)
+    n = 32 * 100
+    o = np.column_stack([np.zeros(n), np.zeros(n), np.full(n, 0.8)])
+    a = np.arctan2(1.0, 3.0) + rng.uniform(-0.15, 0.15, n)
+    e = rng.uniform(-0.3, 0.2, n)
+    u = np.column_stack([np.cos(e) * np.cos(a), np.cos(e) * np.sin(a), np.sin(e)])
+    got_m, got_kind = w.cast(o, u, 100.0, ray_group=32)
+    ref_m, ref_kind = reference_cast(w, o, u, 100.0, brute=True)
+    assert np.array_equal(got_kind, ref_kind) and np.array_equal(got_m, ref_m)
+    assert np.count_nonzero(got_kind == KIND_TRUNK) > 100  # the twins are hit, as a trunk
+    assert KIND_OBSTACLE not in got_kind and KIND_GROUND in got_kind
+    down = u[:, 2] < -0.05
+    assert np.all(got_m[down] <= 0.8 / -u[down, 2] + 1e-9)  # the ground at z = 0, or nearer
 
 
 def test_emitter_rays_match_the_per_slot_trigonometry():
