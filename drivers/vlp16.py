@@ -274,8 +274,8 @@ def packet_view(packets: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(packets).view(PACKET_DTYPE).reshape(-1)
 
 
-_MODE_CODES = (int(ReturnMode.STRONGEST), int(ReturnMode.DUAL))  # plain ints: an IntEnum
-# operand costs numpy several microseconds per comparison
+# plain ints: numpy takes several microseconds longer to compare an array with an IntEnum
+_MODE_CODES = (int(ReturnMode.STRONGEST), int(ReturnMode.DUAL))
 
 
 def known_modes(modes: np.ndarray) -> np.ndarray:

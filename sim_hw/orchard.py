@@ -79,19 +79,11 @@ class Footprint:
     rear_m: float = 0.35
     half_width_m: float = 0.33
 
-    def distance_to(self, px: float, py: float, x: float, y: float, yaw: float) -> float:
-        """Distance from point (px, py) to the rectangle of a vehicle at (x, y, yaw); 0 inside."""
-        c, s = math.cos(yaw), math.sin(yaw)
-        dx, dy = px - x, py - y
-        lx, ly = c * dx + s * dy, -s * dx + c * dy
-        ex = max(lx - self.front_m, -self.rear_m - lx, 0.0)
-        ey = max(abs(ly) - self.half_width_m, 0.0)
-        return math.hypot(ex, ey)
-
     def distances_to(
         self, px: np.ndarray, py: np.ndarray, x: float, y: float, yaw: float
     ) -> np.ndarray:
-        """:meth:`distance_to` of every point (px[i], py[i]) at once."""
+        """Distance from each point (px[i], py[i]) to the rectangle of a vehicle at (x, y,
+        yaw); 0 inside."""
         c, s = math.cos(yaw), math.sin(yaw)
         dx, dy = px - x, py - y
         lx, ly = c * dx + s * dy, -s * dx + c * dy

@@ -1,5 +1,7 @@
 """The simulator's truth: contacts of the real footprint and the minimum clearance."""
 
+import math
+
 import numpy as np
 import pytest
 
@@ -24,6 +26,15 @@ def orchard(tmp_path):
     o.close()
 
 
+def outline_distance(fp, px: float, py: float, x: float, y: float, yaw: float) -> float:
+    """The brute-force reference: point (px, py) to the footprint rectangle at (x, y, yaw)."""
+    c, s = math.cos(yaw), math.sin(yaw)
+    lx, ly = c * (px - x) + s * (py - y), -s * (px - x) + c * (py - y)
+    ex = max(lx - fp.front_m, -fp.rear_m - lx, 0.0)
+    ey = max(abs(ly) - fp.half_width_m, 0.0)
+    return math.hypot(ex, ey)
+
+
 def test_contacts_are_counted_once_each_and_the_clearance_is_the_exact_minimum(orchard):
     o, fp = orchard, orchard.footprint
     # a pass along the row at d = 0, then onto the first obstacle twice, with a turn
@@ -40,7 +51,7 @@ def test_contacts_are_counted_once_each_and_the_clearance_is_the_exact_minimum(o
         clearance.append(o.truth.min_clearance_m)
         # by brute force: every obstacle against the exact outline, the minimum so far
         here = min(
-            fp.distance_to(b.x_m, b.y_m, o.vehicle.x_m, o.vehicle.y_m, o.vehicle.yaw_rad)
+            outline_distance(fp, b.x_m, b.y_m, o.vehicle.x_m, o.vehicle.y_m, o.vehicle.yaw_rad)
             - b.radius_m
             for b in obstacles
         )
