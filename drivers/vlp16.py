@@ -129,6 +129,8 @@ _POINT_WORDS = POINT_DTYPE.itemsize // 8  # a point row as plain 64-bit words
 
 
 def _as_words(points: np.ndarray) -> np.ndarray:
+    if points.dtype != POINT_DTYPE:  # a word copy of any other layout would scramble it
+        raise TypeError(f"expected decoded points ({POINT_DTYPE}), got {points.dtype}")
     return np.ascontiguousarray(points).view(np.uint64).reshape(-1, _POINT_WORDS)
 
 

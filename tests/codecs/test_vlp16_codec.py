@@ -314,3 +314,5 @@ def test_concat_and_select_points_equal_numpys_structured_copies():
         vlp16.select_points(strided, strided["ring"] < 4), strided[strided["ring"] < 4]
     )
     assert len(vlp16.select_points(pts, np.zeros(len(pts), bool))) == 0
+    with pytest.raises(TypeError, match="decoded points"):
+        vlp16.concat_points([pts, np.zeros(3, dtype=[("x", "<f4")])])
