@@ -5,12 +5,22 @@ carry their allowed range in metadata (``param(default, gt=0, ...)``). ``build(c
 walks the mapping, rejects unknown keys, wrong types and out-of-range values, and collects
 *every* problem as ``<file>: <key.path>: <what is allowed> (got <value>)`` before raising one
 :class:`ConfigError`. Nothing here opens a device; only :func:`load_yaml` reads a file.
+
+Whatever a file holds, reading and validating it ends in a value or a ConfigError, in bounded
+time and memory: :func:`load_yaml` refuses files over ``MAX_FILE_BYTES``, text that is not
+UTF-8, lists and mappings nested deeper than ``MAX_DEPTH``, more than ``MAX_NODES`` values,
+scalars over ``MAX_SCALAR_CHARS``, duplicate keys (naming both lines), anchors and aliases,
+and tagged scalars that do not convert (``!!float fast``). Every value an error quotes goes
+through :func:`short` (a bounded repr) and a ConfigError shows at most ``MAX_SHOWN`` problems.
+Sequences and mappings may carry ``min_items``/``max_items`` and their keys a range of their
+own (``keys=dict(ge=1, le=8)`` or ``keys=dict(choices=...)``).
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
+import reprlib
 import types
 import typing
 from collections.abc import Mapping
@@ -22,12 +32,41 @@ import yaml
 T = TypeVar("T")
 
 
+MAX_SHOWN = 40  # problems a ConfigError's text lists (all stay in ``problems``)
+
+
 class ConfigError(ValueError):
-    """Every problem found in one configuration source, one per line."""
+    """Every problem found in one configuration source, one per line (the first MAX_SHOWN)."""
 
     def __init__(self, problems: list[str]):
         self.problems = list(problems)
-        super().__init__("\n".join(self.problems))
+        shown = self.problems[:MAX_SHOWN]
+        if len(self.problems) > MAX_SHOWN:
+            shown.append(f"... and {len(self.problems) - MAX_SHOWN} more problems")
+        super().__init__("\n".join(shown))
+
+
+class _ShortRepr(reprlib.Repr):
+    """reprlib's bounded repr; an integer too long for ``repr`` gives its digit count."""
+
+    def repr_int(self, x: int, level: int) -> str:
+        if x.bit_length() > 128:
+            digits = int(x.bit_length() * math.log10(2)) + 1
+            return f"<an integer of about {digits} digits>"
+        return repr(x)
+
+
+_SHORT = _ShortRepr()
+_SHORT.maxlevel = 3
+_SHORT.maxstring = 60
+_SHORT.maxother = 60
+_SHORT.maxlist = _SHORT.maxtuple = _SHORT.maxset = _SHORT.maxdict = 6
+
+
+def short(value: Any, limit: int = 80) -> str:
+    """A repr of ``value`` bounded in length and in the work it takes (any value, any size)."""
+    text = _SHORT.repr(value)
+    return text if len(text) <= limit else text[: limit - 3] + "..."
 
 
 def param(
@@ -40,9 +79,27 @@ def param(
     choices: tuple[Any, ...] | None = None,
     doc: str = "",
     default_factory: Any = dataclasses.MISSING,
+    min_items: int | None = None,
+    max_items: int | None = None,
+    keys: Mapping[str, Any] | None = None,
 ) -> Any:
-    """A dataclass field with its allowed range (checked by :func:`build`)."""
-    meta = {"gt": gt, "ge": ge, "lt": lt, "le": le, "choices": choices, "doc": doc}
+    """A dataclass field with its allowed range (checked by :func:`build`).
+
+    ``gt``/``ge``/``lt``/``le``/``choices`` apply to a scalar or to every element of a list or
+    value of a mapping; ``min_items``/``max_items`` to the length of a variable-length list or
+    a mapping; ``keys`` is the range of a mapping's keys, as a dict of the same names.
+    """
+    meta = {
+        "gt": gt,
+        "ge": ge,
+        "lt": lt,
+        "le": le,
+        "choices": choices,
+        "doc": doc,
+        "min_items": min_items,
+        "max_items": max_items,
+        "keys": keys,
+    }
     if default_factory is not dataclasses.MISSING:
         return dataclasses.field(default_factory=default_factory, metadata=meta)
     return dataclasses.field(default=default, metadata=meta)
@@ -80,15 +137,28 @@ class _Ctx:
 
     def fail(self, path: str, text: str, got: Any) -> None:
         where = path if path else "(top level)"
-        shown = got if isinstance(got, int | float) and not isinstance(got, bool) else repr(got)
-        self.problems.append(f"{self.source}: {where}: {text} (got {shown})")
+        self.problems.append(f"{self.source}: {where}: {text} (got {short(got)})")
 
 
 _BAD = object()  # marks a value that failed validation (the problem is already recorded)
 
 
-def _join(path: str, key: Any) -> str:
-    return f"{path}.{key}" if path else str(key)
+def join_key(path: str, key: Any) -> str:
+    """``path.key``, with a long or odd key quoted short."""
+    name = key if isinstance(key, str) and len(key) <= 60 else short(key, 60)
+    return f"{path}.{name}" if path else name
+
+
+_ELEMENT = {"min_items": None, "max_items": None, "keys": None}  # not passed to elements
+
+
+def _items_ok(value: Any, path: str, ctx: _Ctx, meta: Mapping[str, Any]) -> bool:
+    lo, hi = meta.get("min_items"), meta.get("max_items")
+    if (lo is not None and len(value) < lo) or (hi is not None and len(value) > hi):
+        bounds = [f">= {lo}" if lo is not None else "", f"<= {hi}" if hi is not None else ""]
+        ctx.fail(path, f"must have {' and '.join(t for t in bounds if t)} entries", len(value))
+        return False
+    return True
 
 
 def _convert(tp: Any, value: Any, path: str, ctx: _Ctx, meta: Mapping[str, Any]) -> Any:
@@ -127,7 +197,10 @@ def _convert(tp: Any, value: Any, path: str, ctx: _Ctx, meta: Mapping[str, Any])
         if isinstance(value, bool) or not isinstance(value, int | float):
             ctx.fail(path, "must be a number" + _suffix(meta), value)
             return _BAD
-        v = float(value)
+        try:
+            v = float(value)
+        except OverflowError:  # an integer beyond the float range
+            v = math.inf
         if not math.isfinite(v):
             ctx.fail(path, "must be a finite number", value)
             return _BAD
@@ -135,6 +208,9 @@ def _convert(tp: Any, value: Any, path: str, ctx: _Ctx, meta: Mapping[str, Any])
     if tp is str:
         if not isinstance(value, str):
             ctx.fail(path, "must be a string", value)
+            return _BAD
+        if any(c < " " or c == "\x7f" for c in value):
+            ctx.fail(path, "must be a string without control characters", value)
             return _BAD
         choices = meta.get("choices")
         if choices is not None and value not in choices:
@@ -145,14 +221,19 @@ def _convert(tp: Any, value: Any, path: str, ctx: _Ctx, meta: Mapping[str, Any])
         if not isinstance(value, list | tuple):
             ctx.fail(path, "must be a list", value)
             return _BAD
+        element = {**meta, **_ELEMENT}
         if len(args) == 2 and args[1] is Ellipsis:
-            items = [_convert(args[0], v, f"{path}[{i}]", ctx, meta) for i, v in enumerate(value)]
+            if not _items_ok(value, path, ctx, meta):
+                return _BAD
+            items = [
+                _convert(args[0], v, f"{path}[{i}]", ctx, element) for i, v in enumerate(value)
+            ]
         else:
             if len(value) != len(args):
                 ctx.fail(path, f"must be a list of {len(args)} values", value)
                 return _BAD
             items = [
-                _convert(a, v, f"{path}[{i}]", ctx, meta)
+                _convert(a, v, f"{path}[{i}]", ctx, element)
                 for i, (a, v) in enumerate(zip(args, value, strict=True))
             ]
         return _BAD if any(i is _BAD for i in items) else tuple(items)
@@ -160,11 +241,15 @@ def _convert(tp: Any, value: Any, path: str, ctx: _Ctx, meta: Mapping[str, Any])
         if not isinstance(value, Mapping):
             ctx.fail(path, "must be a mapping", value)
             return _BAD
+        if not _items_ok(value, path, ctx, meta):
+            return _BAD
         ktype, vtype = args if args else (str, Any)
+        kmeta = meta.get("keys") or {}
+        element = {**meta, **_ELEMENT}
         out = {}
         for k, v in value.items():
-            kk = _convert(ktype, k, _join(path, k), ctx, {})
-            vv = _convert(vtype, v, _join(path, k), ctx, meta)
+            kk = _convert(ktype, k, join_key(path, k) + " (key)", ctx, kmeta)
+            vv = _convert(vtype, v, join_key(path, k), ctx, element)
             if kk is not _BAD and vv is not _BAD:
                 out[kk] = vv
         return types.MappingProxyType(out)
@@ -195,11 +280,11 @@ def _build(cls: type[T], data: Mapping[str, Any], path: str, ctx: _Ctx) -> Any:
     fields = {f.name: f for f in dataclasses.fields(cls) if f.init}
     for key in data:
         if key not in fields:
-            ctx.fail(_join(path, key), "unknown key; allowed: " + ", ".join(sorted(fields)), key)
+            ctx.fail(join_key(path, key), "unknown key; allowed: " + ", ".join(sorted(fields)), key)
     kwargs: dict[str, Any] = {}
     bad = False
     for name, f in fields.items():
-        sub = _join(path, name)
+        sub = join_key(path, name)
         if name in data:
             v = _convert(hints[name], data[name], sub, ctx, f.metadata)
             if v is _BAD:
@@ -234,16 +319,185 @@ def build(cls: type[T], data: Any, source: str = "<config>", path: str = "") -> 
     return obj
 
 
+# ------------------------------------------------------------------ reading a file
+#
+# A configuration file is a few kilobytes of plain mappings, lists and scalars. Anchors and
+# aliases are refused altogether, not limited: no shipped file uses them, a value then reads
+# where it is written, and 632 bytes of aliases nested 9 deep no longer expand to 9^9 values
+# in the checks or in an error message (a "billion laughs").
+
+MAX_FILE_BYTES = 256 * 1024
+MAX_DEPTH = 32  # mappings and lists inside one another
+MAX_NODES = 50_000  # values (scalars, lists, mappings) in one file
+MAX_SCALAR_CHARS = 4096
+
+
+class _Refused(yaml.YAMLError):
+    """A file the loader will not read: ``text`` says why, at ``mark`` or at ``path``."""
+
+    def __init__(self, text: str, mark: Any = None, path: str | None = None, line: bool = True):
+        super().__init__(text)
+        self.text, self.mark, self.path, self.line = text, mark, path, line
+
+
+def _where(mark: Any) -> str:
+    return f"line {mark.line + 1}, column {mark.column + 1}" if mark is not None else "?"
+
+
+_TAG_PREFIX = "tag:yaml.org,2002:"
+
+
+def _tag(tag: str) -> str:
+    return "!!" + tag[len(_TAG_PREFIX) :] if tag.startswith(_TAG_PREFIX) else tag
+
+
+class _Loader(yaml.SafeLoader):
+    """``yaml.SafeLoader`` with the limits above: each refusal is a :class:`_Refused`."""
+
+    def __init__(self, stream: str):
+        super().__init__(stream)
+        self._depth = 0
+        self._nodes = 0
+        self._paths: dict[int, str] = {}
+
+    def compose_node(self, parent: Any, index: Any) -> Any:
+        event = self.peek_event()
+        if isinstance(event, yaml.AliasEvent) or getattr(event, "anchor", None) is not None:
+            kind = f"*{event.anchor}" if isinstance(event, yaml.AliasEvent) else f"&{event.anchor}"
+            raise _Refused(
+                f"anchors and aliases are not allowed in configuration (got {short(kind)})",
+                event.start_mark,
+            )
+        self._nodes += 1
+        if self._nodes > MAX_NODES:
+            raise _Refused(f"at most {MAX_NODES} values in a file", event.start_mark)
+        if isinstance(event, yaml.ScalarEvent) and len(event.value) > MAX_SCALAR_CHARS:
+            raise _Refused(
+                f"a value may have at most {MAX_SCALAR_CHARS} characters (got {len(event.value)})",
+                event.start_mark,
+            )
+        nested = isinstance(event, yaml.SequenceStartEvent | yaml.MappingStartEvent)
+        if nested:
+            self._depth += 1
+            if self._depth > MAX_DEPTH:
+                raise _Refused(
+                    f"lists and mappings may nest at most {MAX_DEPTH} deep", event.start_mark
+                )
+        try:
+            return super().compose_node(parent, index)
+        finally:
+            if nested:
+                self._depth -= 1
+
+    def construct_document(self, node: Any) -> Any:
+        self._paths = {}
+        self._record_paths(node, "")
+        return super().construct_document(node)
+
+    def _record_paths(self, node: Any, path: str) -> None:
+        """The key path of every node (for the messages); nesting is bounded by MAX_DEPTH."""
+        self._paths[id(node)] = path
+        if isinstance(node, yaml.MappingNode):
+            for k, v in node.value:
+                name = k.value if isinstance(k, yaml.ScalarNode) else "?"
+                self._paths[id(k)] = path
+                self._record_paths(v, join_key(path, name))
+        elif isinstance(node, yaml.SequenceNode):
+            for i, v in enumerate(node.value):
+                self._record_paths(v, f"{path}[{i}]")
+
+    def construct_object(self, node: Any, deep: bool = False) -> Any:
+        try:
+            return super().construct_object(node, deep)
+        except (ValueError, TypeError, KeyError, IndexError, AttributeError, OverflowError) as e:
+            # a tagged or implicit scalar that its constructor cannot convert:
+            # `!!float fast`, `!!int 0.5x`, an empty `!!float`, `!!timestamp 2001-13-45`,
+            # an integer of more than 4300 digits
+            got = node.value if isinstance(node, yaml.ScalarNode) else node.id
+            raise _Refused(
+                f"must be a valid {_tag(node.tag)} value (got {short(got)})",
+                node.start_mark,
+                self._paths.get(id(node)),
+            ) from e
+
+    def construct_mapping(self, node: Any, deep: bool = False) -> Any:
+        if not isinstance(node, yaml.MappingNode):
+            return super().construct_mapping(node, deep)
+        for key_node, _ in node.value:
+            if key_node.tag == _TAG_PREFIX + "merge":
+                raise _Refused(
+                    "merge keys (<<) are not allowed in configuration",
+                    key_node.start_mark,
+                    self._paths.get(id(node)),
+                )
+        self.flatten_mapping(node)
+        path = self._paths.get(id(node), "")
+        out: dict[Any, Any] = {}
+        lines: dict[Any, int] = {}
+        for key_node, value_node in node.value:
+            key = self.construct_object(key_node, deep=deep)
+            try:
+                hash(key)
+            except TypeError:
+                raise _Refused(
+                    f"a key must be a scalar (got {short(key)})", key_node.start_mark, path
+                ) from None
+            line = key_node.start_mark.line + 1
+            if key in lines:
+                raise _Refused(
+                    f"a key may appear once (given at lines {lines[key]} and {line})",
+                    key_node.start_mark,
+                    join_key(path, key),
+                    line=False,
+                )
+            lines[key] = line
+            out[key] = self.construct_object(value_node, deep=deep)
+        return out
+
+
+def _decode_utf8(raw: bytes, p: Path) -> str:
+    try:
+        return raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        line = raw.count(b"\n", 0, exc.start) + 1
+        bad = raw[exc.start : exc.start + 4]
+        raise ConfigError(
+            [f"{p}: line {line}, byte {exc.start}: must be UTF-8 text (got {short(bad)})"]
+        ) from None
+
+
 def load_yaml(path: str | Path) -> Any:
-    """Read a YAML file with ``yaml.safe_load``; errors name the file."""
+    """Read a YAML configuration file within the limits above; every refusal names the file."""
     p = Path(path)
     try:
-        text = p.read_text(encoding="utf-8")
+        with p.open("rb") as f:
+            raw = f.read(MAX_FILE_BYTES + 1)
     except OSError as exc:
         raise ConfigError([f"{p}: cannot read: {exc.strerror or exc}"]) from exc
+    if len(raw) > MAX_FILE_BYTES:
+        raise ConfigError([f"{p}: a configuration file may have at most {MAX_FILE_BYTES} bytes"])
+    text = _decode_utf8(raw, p)
+    loader = None
     try:
-        return yaml.safe_load(text)
+        loader = _Loader(text)  # the reader refuses unprintable characters here
+        return loader.get_single_data()
+    except _Refused as exc:
+        where = exc.path if exc.path else _where(exc.mark)
+        show = exc.path and exc.line and exc.mark is not None
+        at = f" (line {exc.mark.line + 1})" if show else ""
+        raise ConfigError([f"{p}: {where}: {exc.text}{at}"]) from None
+    except yaml.reader.ReaderError as exc:  # a control character: say where, not the stream
+        line = text.count("\n", 0, exc.position) + 1
+        raise ConfigError(
+            [f"{p}: line {line} not valid YAML: unacceptable character #x{exc.character:04x}"]
+        ) from None
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f" line {mark.line + 1}, column {mark.column + 1}" if mark else ""
-        raise ConfigError([f"{p}:{where} not valid YAML: {getattr(exc, 'problem', exc)}"]) from exc
+        problem = " ".join(str(getattr(exc, "problem", None) or exc).split())
+        if len(problem) > 200:
+            problem = problem[:197] + "..."
+        raise ConfigError([f"{p}:{where} not valid YAML: {problem}"]) from None
+    finally:
+        if loader is not None:
+            loader.dispose()
