@@ -11,10 +11,11 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
+from mower_ctl.config.checks import config_problems, prefixed
 from mower_ctl.config.control import ControlConfig, MissionConfig, SafetyConfig
 from mower_ctl.config.drives import DrivesConfig
 from mower_ctl.config.lidar import LidarConfig, PerceptionConfig
-from mower_ctl.config.planner import PAPER_SETS, ApfParams
+from mower_ctl.config.planner import MAX_PLANNER_SETS, PAPER_SETS, ApfParams
 from mower_ctl.config.pose import FusionConfig, GnssConfig, ImuConfig
 from mower_ctl.config.scenario import (
     CONFIG_DIR,
@@ -44,7 +45,9 @@ class Config:
     """The whole controller configuration (config/mower.yaml, config/sim.yaml)."""
 
     planner: Mapping[str, ApfParams] = param(
-        default_factory=lambda: dict(PAPER_SETS), doc="named APF parameter sets"
+        default_factory=lambda: dict(PAPER_SETS),
+        max_items=MAX_PLANNER_SETS,
+        doc="named APF parameter sets",
     )
     drives: DrivesConfig = param(default_factory=DrivesConfig, doc="CAN motor drives (issue 5)")
     control: ControlConfig = param(default_factory=ControlConfig, doc="path tracking")
@@ -59,10 +62,15 @@ class Config:
 
 
 def load_config(path: str | Path) -> Config:
-    """Read and validate a configuration file; ConfigError lists every problem found."""
+    """Read and validate a configuration file; ConfigError lists every problem found, the
+    rules that span sections (config/checks.py) once every section is valid."""
     data = load_yaml(path)
-    cfg = build(Config, data, str(path))
-    # Named sets given in the file extend (and may replace) the paper's defaults.
-    sets = dict(PAPER_SETS)
-    sets.update(cfg.planner)
-    return build(Config, {**(data or {}), "planner": sets}, str(path))
+    source = str(path)
+    if isinstance(data, Mapping) and isinstance(data.get("planner"), Mapping):
+        # Named sets given in the file extend (and may replace) the paper's defaults.
+        data = {**data, "planner": {**PAPER_SETS, **data["planner"]}}
+    cfg = build(Config, data, source)
+    problems = config_problems(cfg)
+    if problems:
+        raise ConfigError(prefixed(source, problems))
+    return cfg

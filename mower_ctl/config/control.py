@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from mower_ctl.config.scenario import MAX_ROW_LENGTH_M
 from mower_ctl.config.schema import param
 
 
@@ -85,10 +86,12 @@ class SafetyConfig:
 class RowPass:
     """One pass along a row: its ends in the row frame, or in WGS84 (on the vehicle)."""
 
-    start: tuple[float, float] | None = param(None, doc="(s, d) row frame, metres")
-    end: tuple[float, float] | None = param(None)
-    start_wgs84: tuple[float, float] | None = param(None, doc="(lat_deg, lon_deg)")
-    end_wgs84: tuple[float, float] | None = param(None)
+    start: tuple[float, float] | None = param(
+        None, ge=-MAX_ROW_LENGTH_M, le=MAX_ROW_LENGTH_M, doc="(s, d) row frame, metres"
+    )
+    end: tuple[float, float] | None = param(None, ge=-MAX_ROW_LENGTH_M, le=MAX_ROW_LENGTH_M)
+    start_wgs84: tuple[float, float] | None = param(None, ge=-180, le=180, doc="(lat_deg, lon_deg)")
+    end_wgs84: tuple[float, float] | None = param(None, ge=-180, le=180)
 
     def __post_init__(self) -> None:
         for key in ("start", "end"):
@@ -106,7 +109,9 @@ class MissionConfig:
     """Row passes driven in turn (row frame of the world section's row)."""
 
     passes: tuple[RowPass, ...] = param(
-        default_factory=lambda: (RowPass(start=(0.0, 0.0), end=(20.0, 0.0)),)
+        default_factory=lambda: (RowPass(start=(0.0, 0.0), end=(20.0, 0.0)),),
+        min_items=1,
+        max_items=1000,
     )
     row_width_m: float = param(4.0, gt=0.5, le=20)
     blade: bool = param(True, doc="mow while driving (the blade interlock still applies)")

@@ -21,6 +21,33 @@ WHEEL_NAMES = (
 )
 PROFILE_NAMES = ("zlac8015d", "cia402")
 PROFILE_CHANNELS = {"zlac8015d": (1, 2), "cia402": (1,)}
+# python-can 4.x's interface names (can.interfaces.VALID_INTERFACES; config may not import
+# can): a typo is a configuration error here, not an exception when the bus opens.
+CAN_INTERFACES = (
+    "canalystii",
+    "cantact",
+    "etas",
+    "gs_usb",
+    "iscan",
+    "ixxat",
+    "kvaser",
+    "neousys",
+    "neovi",
+    "nican",
+    "nixnet",
+    "pcan",
+    "robotell",
+    "seeedstudio",
+    "serial",
+    "slcan",
+    "socketcan",
+    "socketcand",
+    "systec",
+    "udp_multicast",
+    "usb2can",
+    "vector",
+    "virtual",
+)
 BITRATES = (10_000, 20_000, 50_000, 125_000, 250_000, 500_000, 800_000, 1_000_000)
 
 
@@ -31,7 +58,9 @@ def wheel_side(wheel: str) -> str:
 
 @dataclass(frozen=True, slots=True)
 class CanBusConfig:
-    interface: str = param("socketcan", doc="python-can interface: socketcan, virtual, ...")
+    interface: str = param(
+        "socketcan", choices=CAN_INTERFACES, doc="python-can interface: socketcan, virtual, ..."
+    )
     channel: str = param("can0", doc="python-can channel: can0, vcan0, a virtual bus name")
     bitrate: int = param(500_000, choices=BITRATES, doc="bit/s (set by ip link for socketcan)")
 
@@ -46,7 +75,9 @@ class ChannelConfig:
 class NodeConfig:
     node_id: int = param(ge=1, le=127)
     profile: str = param(choices=PROFILE_NAMES)
-    channels: Mapping[int, ChannelConfig] = param(doc="drive channel -> wheel")
+    channels: Mapping[int, ChannelConfig] = param(
+        keys={"ge": 1, "le": 2}, max_items=2, doc="drive channel -> wheel"
+    )
 
     def __post_init__(self) -> None:
         allowed = PROFILE_CHANNELS[self.profile]
@@ -96,7 +127,9 @@ class DrivesConfig:
         100, ge=10, le=10_000, doc="our heartbeat period; the drives quick-stop when it is lost"
     )
     drive_heartbeat_timeout_ms: int = param(500, ge=20, le=60_000)
-    nodes: tuple[NodeConfig, ...] = param(default_factory=_default_nodes)
+    nodes: tuple[NodeConfig, ...] = param(
+        default_factory=_default_nodes, max_items=len(WHEEL_NAMES), doc="one wheel or more each"
+    )
     wheel: WheelConfig = param(default_factory=WheelConfig)
     track_width_m: float = param(0.60, gt=0, le=5.0, doc="effective, for skid steer")
     accel_mps2: float = param(0.5, gt=0, le=20)

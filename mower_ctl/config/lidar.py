@@ -6,9 +6,17 @@ perception functions take :class:`PerceptionConfig` and the mounting pose from h
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 from mower_ctl.config.schema import param
+
+# The lowest beam's elevation (degrees, sensor frame) of each model: a fact of the sensor,
+# stated in drivers/vlp16.py (``_ELEVATIONS_DEG``). The configuration may not import the
+# drivers (import-linter), so the two numbers are repeated here; a test compares them with
+# ``drivers.vlp16.beam_table(model)``. The load-time checks use them to refuse a mount and
+# range limits with which the lowest ring cannot see the ground (config/checks.py).
+LOWEST_BEAM_ELEVATION_DEG = {"VLP16": -15.0, "PuckHiRes": -10.0}
 
 
 @dataclass(frozen=True, slots=True)
@@ -34,12 +42,52 @@ class LidarConfig:
     return_mode: str = param(
         "auto", choices=("auto", "strongest", "last", "dual"), doc="auto = trust the packet"
     )
-    rcvbuf_bytes: int = param(4 * 1024 * 1024, ge=65536, doc="SO_RCVBUF request")
+    rcvbuf_bytes: int = param(4 * 1024 * 1024, ge=65536, le=1 << 28, doc="SO_RCVBUF request")
     max_packets_per_scan: int = param(400, ge=16, le=4000, doc="emit a scan anyway beyond this")
-    stale_after_s: float = param(0.5, gt=0, doc="health is not ok without a scan this long")
-    min_range_m: float = param(0.3, ge=0, doc="closer returns are dropped (the robot itself)")
+    stale_after_s: float = param(0.5, gt=0, le=10, doc="health is not ok without a scan this long")
+    min_range_m: float = param(
+        0.3, ge=0, le=130, doc="closer returns are dropped (the robot itself)"
+    )
     max_range_m: float = param(100.0, gt=0, le=131, doc="farther returns are dropped")
     mount: MountPose = param(default_factory=MountPose)
+
+
+def lowest_beam_ground_hit_m(model: str, mount: MountPose) -> tuple[float, float] | None:
+    """Where the lowest beam, at the azimuth that points straight ahead of the vehicle, meets
+    flat ground: (slant range, horizontal distance) from the sensor; None if it never does.
+
+    Rotation as perception's mounting transform: R = Rz(yaw) Ry(pitch) Rx(roll), sensor ->
+    vehicle (a positive pitch tilts the beams down).
+    """
+    e = math.radians(LOWEST_BEAM_ELEVATION_DEG[model])
+    r, p, y = (math.radians(a) for a in (mount.roll_deg, mount.pitch_deg, mount.yaw_deg))
+    cr, sr, cp, sp, cy, sy = (
+        math.cos(r),
+        math.sin(r),
+        math.cos(p),
+        math.sin(p),
+        math.cos(y),
+        math.sin(y),
+    )
+    rows = (
+        (cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr),
+        (sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr),
+        (-sp, cp * sr, cp * cr),
+    )
+    best: tuple[float, float, float] | None = None
+    for k in range(3600):  # the sensor azimuth whose beam heads closest to +x
+        a = math.radians(k / 10.0)
+        u = (math.cos(e) * math.cos(a), math.cos(e) * math.sin(a), math.sin(e))
+        v = tuple(sum(m * c for m, c in zip(row, u, strict=True)) for row in rows)
+        heading = v[0] / (math.hypot(v[0], v[1]) or 1e-12)
+        if best is None or heading > best[0]:
+            best = (heading, math.hypot(v[0], v[1]), v[2])
+    assert best is not None
+    _, horizontal, down = best
+    if down >= -1e-9 or mount.z_m <= 0:
+        return None
+    slant = mount.z_m / -down
+    return slant, slant * horizontal
 
 
 @dataclass(frozen=True, slots=True)
@@ -50,14 +98,18 @@ class PerceptionConfig:
     roi_x_max_m: float = param(25.0, gt=0, le=100)
     roi_y_min_m: float = param(-8.0, ge=-50, le=0)
     roi_y_max_m: float = param(8.0, gt=0, le=50)
-    min_range_m: float = param(0.6, ge=0, doc="points closer to the sensor are the robot")
-    max_height_m: float = param(2.5, gt=0, doc="ignore points higher above the ground (canopy)")
+    min_range_m: float = param(0.6, ge=0, le=10, doc="points closer to the sensor are the robot")
+    max_height_m: float = param(
+        2.5, gt=0, le=20, doc="ignore points higher above the ground (canopy)"
+    )
     ground_cell_m: float = param(1.0, gt=0.1, le=5, doc="cell of the lowest-point ground seeds")
     ground_threshold_m: float = param(0.12, gt=0, le=1, doc="non-ground: above the ground by more")
     ground_outlier_m: float = param(0.2, gt=0, le=2, doc="seed residual rejected by the plane fit")
     ground_iterations: int = param(4, ge=1, le=20)
     max_ground_tilt_deg: float = param(20.0, gt=0, le=45, doc="reject a steeper fitted plane")
     cluster_cell_m: float = param(0.15, gt=0.02, le=1, doc="grid cell of the 2D clustering")
-    cluster_min_points: int = param(3, ge=1)
-    row_band_m: float = param(0.35, gt=0, doc="row member: ||d| - L/2| within this band")
-    max_obstacle_radius_m: float = param(2.0, gt=0, doc="bigger clusters are split by the grid")
+    cluster_min_points: int = param(3, ge=1, le=10_000)
+    row_band_m: float = param(0.35, gt=0, le=5, doc="row member: ||d| - L/2| within this band")
+    max_obstacle_radius_m: float = param(
+        2.0, gt=0, le=20, doc="bigger clusters are split by the grid"
+    )

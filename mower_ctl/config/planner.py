@@ -11,34 +11,43 @@ from mower_ctl.config.schema import param
 class ApfParams:
     """Gains and geometry of the potential fields. Every ambiguous choice of the paper is here."""
 
-    k_att: float = param(15.0, gt=0, doc="attraction gain k, eq. (1)-(2)")
-    eta_rep: float = param(30.0, ge=0, doc="repulsion gain eta, eq. (3)-(6)")
-    eta_edge: float = param(40.0, ge=0, doc="tree-row boundary gain eta_edge, eq. (7)")
-    rho0_m: float = param(3.0, gt=0, doc="obstacle influence semi-axis along the row")
-    rho1_m: float | None = param(None, gt=0, doc="semi-axis across the row; None = rho0/2")
-    step_m: float = param(0.1, gt=0, le=1.0, doc="planning step l, eq. (14)-(15)")
-    robot_radius_m: float = param(0.5, gt=0, doc="R of the goal-distance factor, eq. (4)")
-    d_star_factor: float = param(2.0, gt=0, doc="choice: d* = factor * rho0, eq. (1)")
-    edge_v: float | None = param(None, gt=0, doc="choice: v of eq. (7); None = L^2/48")
-    goal_tolerance_m: float = param(0.1, gt=0, doc="choice: goal reached within this distance")
-    traditional_m: float = param(1.0, ge=0, doc="exponent m of traditional-m1's rho_g^m factor")
-    max_length_factor: float = param(3.0, ge=1, doc="give up after this many straight lengths")
-    stall_window_steps: int = param(60, ge=5, doc="local-minimum test window (steps)")
+    k_att: float = param(15.0, gt=0, le=1000, doc="attraction gain k, eq. (1)-(2)")
+    eta_rep: float = param(30.0, ge=0, le=1000, doc="repulsion gain eta, eq. (3)-(6)")
+    eta_edge: float = param(40.0, ge=0, le=1000, doc="tree-row boundary gain eta_edge, eq. (7)")
+    rho0_m: float = param(3.0, gt=0, le=20, doc="obstacle influence semi-axis along the row")
+    rho1_m: float | None = param(None, gt=0, le=20, doc="semi-axis across the row; None = rho0/2")
+    step_m: float = param(0.1, ge=0.01, le=1.0, doc="planning step l, eq. (14)-(15)")
+    robot_radius_m: float = param(0.5, gt=0, le=5, doc="R of the goal-distance factor, eq. (4)")
+    d_star_factor: float = param(2.0, gt=0, le=100, doc="choice: d* = factor * rho0, eq. (1)")
+    edge_v: float | None = param(None, gt=0, le=1000, doc="choice: v of eq. (7); None = L^2/48")
+    goal_tolerance_m: float = param(
+        0.1, gt=0, le=2, doc="choice: goal reached within this distance"
+    )
+    traditional_m: float = param(
+        1.0, ge=0, le=10, doc="exponent m of traditional-m1's rho_g^m factor"
+    )
+    max_length_factor: float = param(
+        3.0, ge=1, le=10, doc="give up after this many straight lengths"
+    )
+    stall_window_steps: int = param(60, ge=5, le=10_000, doc="local-minimum test window (steps)")
     stall_min_progress: float = param(
         0.1, gt=0, lt=1, doc="a stall: goal distance improved < this fraction of the window travel"
     )
     plus_margin_m: float = param(
         0.2,
         ge=0,
+        le=2,
         doc="improved-plus: the travel cost rises within this beyond the hard clearance "
         "(0.2 m past the radius). 0.1-0.25 all solve the benchmark; 0.25 makes paper sim 2 "
         "20.25 m, just over the paper's 20.24",
     )
-    plus_row_margin_m: float = param(0.3, ge=0, doc="improved-plus: wanted distance inside rows")
-    plus_min_turn_radius_m: float = param(
-        1.2, gt=0, doc="improved-plus: smallest turning radius of the rollout"
+    plus_row_margin_m: float = param(
+        0.3, ge=0, le=2, doc="improved-plus: wanted distance inside rows"
     )
-    plus_grid_m: float = param(0.05, gt=0, le=0.25, doc="improved-plus: navigation grid cell")
+    plus_min_turn_radius_m: float = param(
+        1.2, gt=0, le=20, doc="improved-plus: smallest turning radius of the rollout"
+    )
+    plus_grid_m: float = param(0.05, ge=0.01, le=0.25, doc="improved-plus: navigation grid cell")
 
     def __post_init__(self) -> None:
         if self.rho1_m is not None and self.rho1_m > self.rho0_m:
@@ -60,3 +69,4 @@ class ApfParams:
 PAPER_SIM = ApfParams(k_att=15.0, eta_rep=20.0, eta_edge=35.0, rho0_m=2.0, step_m=0.05)
 PAPER_FIELD = ApfParams(k_att=15.0, eta_rep=30.0, eta_edge=40.0, rho0_m=3.0, step_m=0.1)
 PAPER_SETS = {"paper_sim": PAPER_SIM, "paper_field": PAPER_FIELD}
+MAX_PLANNER_SETS = 64  # named sets in one file

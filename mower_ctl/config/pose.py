@@ -32,17 +32,24 @@ from mower_ctl.config.schema import param
 DEFAULT_SIGMA_BY_QUALITY_M: Mapping[int, float] = MappingProxyType(
     {4: 0.02, 5: 0.3, 2: 0.8, 1: 2.5}
 )
+# The GGA qualities of a measured position: 1 GPS, 2 DGPS, 3 PPS, 4 RTK fixed, 5 RTK float.
+# 0 (no fix), 6 (dead reckoning), 7 (manual input) and 8 (simulation) are not measurements.
+GGA_QUALITIES = (1, 2, 3, 4, 5)
+# Serial line rates (termios; GNSS receivers and the WitMotion IMU use these).
+BAUD_RATES = (1200, 2400, 4800, 9600, 19200, 38400, 57600, 115200, 230400, 460800, 921600)
 
 
 @dataclass(frozen=True, slots=True)
 class GnssConfig:
     port: str = param("/dev/gnss", doc="device path (udev name), pty or socket:// URL")
     port_file: str = param("", doc="JSON of device paths written by sim_hw; read key 'gnss'")
-    baud: int = param(115200, gt=0)
+    baud: int = param(115200, choices=BAUD_RATES)
     must_exist: bool = param(True, doc="fail at start when the device path does not exist")
     require_checksum: bool = param(True)
-    stale_after_s: float = param(0.5, gt=0, doc="no message for this long: stale")
-    gst_max_age_s: float = param(1.5, gt=0, doc="GST older than this is not merged into a fix")
+    stale_after_s: float = param(0.5, gt=0, le=10, doc="no message for this long: stale")
+    gst_max_age_s: float = param(
+        1.5, gt=0, le=60, doc="GST older than this is not merged into a fix"
+    )
     lever_arm_x_m: float = param(0.0, ge=-5, le=5, doc="antenna position, forward of reference")
     lever_arm_y_m: float = param(0.0, ge=-5, le=5, doc="antenna position, left of reference")
     heading_offset_deg: float = param(
@@ -56,36 +63,43 @@ class GnssConfig:
 class ImuConfig:
     port: str = param("/dev/imu", doc="device path (udev name), pty or socket:// URL")
     port_file: str = param("", doc="JSON of device paths written by sim_hw; read key 'imu'")
-    baud: int = param(115200, gt=0)
+    baud: int = param(115200, choices=BAUD_RATES)
     must_exist: bool = param(True)
-    stale_after_s: float = param(0.1, gt=0)
+    stale_after_s: float = param(0.1, gt=0, le=10)
     yaw_offset_deg: float = param(0.0, ge=-180, le=180, doc="IMU yaw minus vehicle yaw (ccw)")
     use_gyro: bool = param(True)
-    gyro_sigma_radps: float = param(0.01, gt=0, doc="z rate noise used by the EKF")
+    gyro_sigma_radps: float = param(0.01, gt=0, le=10, doc="z rate noise used by the EKF")
     use_yaw: bool = param(True, doc="use the IMU's absolute yaw (magnetometer-aided)")
     yaw_sigma_deg: float = param(3.0, gt=0, le=90)
-    yaw_update_period_s: float = param(0.2, ge=0, doc="at most one IMU yaw update per period")
+    yaw_update_period_s: float = param(
+        0.2, ge=0, le=60, doc="at most one IMU yaw update per period"
+    )
 
 
 @dataclass(frozen=True, slots=True)
 class FusionConfig:
-    accel_noise_mps2: float = param(0.3, gt=0, doc="process noise on speed (white accel)")
-    yaw_accel_noise_radps2: float = param(0.5, gt=0, doc="process noise on yaw rate")
-    gyro_bias_walk_radps: float = param(2e-4, gt=0, doc="bias random walk per sqrt(s)")
-    odo_scale_walk: float = param(1e-4, gt=0, doc="odometry scale random walk per sqrt(s)")
-    pose_noise_m: float = param(0.002, ge=0, doc="extra position process noise per sqrt(s)")
-    init_gyro_bias_sigma_radps: float = param(0.02, gt=0)
-    init_odo_scale_sigma: float = param(0.05, gt=0)
-    odo_speed_sigma_mps: float = param(0.02, gt=0, doc="odometry speed noise")
-    odo_yaw_rate_sigma_radps: float = param(0.2, gt=0, doc="skid-steer yaw rate noise")
-    gst_sigma_floor_m: float = param(0.008, gt=0, doc="GST sigmas are never trusted below this")
+    accel_noise_mps2: float = param(0.3, gt=0, le=100, doc="process noise on speed (white accel)")
+    yaw_accel_noise_radps2: float = param(0.5, gt=0, le=100, doc="process noise on yaw rate")
+    gyro_bias_walk_radps: float = param(2e-4, gt=0, le=1, doc="bias random walk per sqrt(s)")
+    odo_scale_walk: float = param(1e-4, gt=0, le=1, doc="odometry scale random walk per sqrt(s)")
+    pose_noise_m: float = param(0.002, ge=0, le=10, doc="extra position process noise per sqrt(s)")
+    init_gyro_bias_sigma_radps: float = param(0.02, gt=0, le=1)
+    init_odo_scale_sigma: float = param(0.05, gt=0, le=1)
+    odo_speed_sigma_mps: float = param(0.02, gt=0, le=10, doc="odometry speed noise")
+    odo_yaw_rate_sigma_radps: float = param(0.2, gt=0, le=10, doc="skid-steer yaw rate noise")
+    gst_sigma_floor_m: float = param(
+        0.008, gt=0, le=10, doc="GST sigmas are never trusted below this"
+    )
     sigma_by_quality_m: Mapping[int, float] = param(
         default_factory=lambda: DEFAULT_SIGMA_BY_QUALITY_M,
         gt=0,
+        le=100,
+        keys={"choices": GGA_QUALITIES},
+        max_items=len(GGA_QUALITIES),
         doc="GGA quality -> horizontal sigma (m) without GST; unlisted qualities are ignored",
     )
-    gate_chi2_1dof: float = param(10.83, gt=0, doc="Mahalanobis gate, 1 dof (99.9 %)")
-    gate_chi2_2dof: float = param(13.82, gt=0, doc="Mahalanobis gate, 2 dof (99.9 %)")
+    gate_chi2_1dof: float = param(10.83, gt=0, le=1000, doc="Mahalanobis gate, 1 dof (99.9 %)")
+    gate_chi2_2dof: float = param(13.82, gt=0, le=1000, doc="Mahalanobis gate, 2 dof (99.9 %)")
     gnss_reset_after_s: float = param(
         2.0,
         ge=0,

@@ -13,8 +13,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from mower_ctl.config.planner import PAPER_SETS, ApfParams
-from mower_ctl.config.schema import ConfigError, build, load_yaml, param
+from mower_ctl.config.checks import prefixed, scenario_problems
+from mower_ctl.config.planner import MAX_PLANNER_SETS, PAPER_SETS, ApfParams
+from mower_ctl.config.schema import ConfigError, build, join_key, load_yaml, param, short
 
 
 def _config_dir() -> Path:
@@ -29,6 +30,8 @@ def _config_dir() -> Path:
 
 CONFIG_DIR = _config_dir()
 SCENARIO_DIR = CONFIG_DIR / "scenarios"
+MAX_ROW_LENGTH_M = 1000.0  # the longest row; row-frame coordinates lie within +-this
+MAX_OBSTACLES = 500  # obstacles of one scenario (the paper's have 4 or 6)
 PAPER_SCENARIOS = (
     "paper_sim_1",
     "paper_sim_2",
@@ -41,12 +44,16 @@ PAPER_SCENARIOS = (
 
 @dataclass(frozen=True, slots=True)
 class Row:
-    width_m: float = param(4.0, gt=0, le=20, doc="L: tree rows at d = +-width/2")
+    width_m: float = param(
+        4.0, ge=1.5, le=20, doc="L: tree rows at d = +-width/2 (a lane for the robot inside)"
+    )
 
 
 @dataclass(frozen=True, slots=True)
 class ObstacleSpec:
-    at: tuple[float, float] = param(doc="centre (s, d) in metres")
+    at: tuple[float, float] = param(
+        ge=-MAX_ROW_LENGTH_M, le=MAX_ROW_LENGTH_M, doc="centre (s, d) in metres"
+    )
     radius_m: float = param(0.1, gt=0, le=5)
     height_m: float = param(1.0, gt=0, le=10)
     shape: str = param("cylinder", choices=("cylinder", "box"), doc="box: square of side 2 r")
@@ -55,9 +62,9 @@ class ObstacleSpec:
 @dataclass(frozen=True, slots=True)
 class PaperResult:
     success: bool = param()
-    s_total_m: float = param(gt=0)
-    omega_max: float = param(ge=0, doc="degrees per planning step")
-    vf: float | None = param(None, ge=0)
+    s_total_m: float = param(gt=0, le=10_000)
+    omega_max: float = param(ge=0, le=180, doc="degrees per planning step")
+    vf: float | None = param(None, ge=0, le=1000)
 
 
 @dataclass(frozen=True, slots=True)
@@ -70,11 +77,11 @@ class Datum:
 @dataclass(frozen=True, slots=True)
 class World:
     datum: Datum = param(default_factory=lambda: Datum(36.2, 117.1, 150.0))
-    row_origin_enu_m: tuple[float, float] = param((0.0, 0.0))
+    row_origin_enu_m: tuple[float, float] = param((0.0, 0.0), ge=-1e5, le=1e5, doc="from the datum")
     row_bearing_deg: float = param(0.0, ge=-360, le=360, doc="+s direction, clockwise from north")
     tree_spacing_m: float = param(2.0, gt=0.2, le=20)
     trunk_radius_m: float = param(0.1, gt=0, le=1)
-    row_length_m: float = param(25.0, gt=0, le=1000)
+    row_length_m: float = param(25.0, gt=0, le=MAX_ROW_LENGTH_M)
     ground_slope_deg: float = param(0.0, ge=-20, le=20, doc="slope along +s")
 
 
@@ -84,10 +91,10 @@ class Scenario:
     planner: ApfParams = param()
     planner_set: str = param("inline")
     row: Row = param(default_factory=Row)
-    start: tuple[float, float] = param((0.0, 0.0))
-    goal: tuple[float, float] = param((20.0, 0.0))
-    obstacles: tuple[ObstacleSpec, ...] = param(default_factory=tuple)
-    paper: Mapping[str, PaperResult] = param(default_factory=dict)
+    start: tuple[float, float] = param((0.0, 0.0), ge=-MAX_ROW_LENGTH_M, le=MAX_ROW_LENGTH_M)
+    goal: tuple[float, float] = param((20.0, 0.0), ge=-MAX_ROW_LENGTH_M, le=MAX_ROW_LENGTH_M)
+    obstacles: tuple[ObstacleSpec, ...] = param(default_factory=tuple, max_items=MAX_OBSTACLES)
+    paper: Mapping[str, PaperResult] = param(default_factory=dict, max_items=16)
     world: World = param(default_factory=World)
     source: str = field(default="<scenario>", compare=False)
 
@@ -125,12 +132,14 @@ def load_planner_sets(path: str | Path = _PLANNER_YAML) -> dict[str, ApfParams]:
         return dict(PAPER_SETS)
     data = load_yaml(p)
     if not isinstance(data, Mapping):
-        raise ConfigError([f"{p}: must be a mapping of parameter-set names"])
+        raise ConfigError([f"{p}: must be a mapping of parameter-set names (got {short(data)})"])
+    if len(data) > MAX_PLANNER_SETS:
+        raise ConfigError([f"{p}: at most {MAX_PLANNER_SETS} parameter sets (got {len(data)})"])
     out: dict[str, ApfParams] = {}
     problems: list[str] = []
     for name, body in data.items():
         try:
-            out[str(name)] = build(ApfParams, body, str(p), str(name))
+            out[str(name)] = build(ApfParams, body, str(p), join_key("", name))
         except ConfigError as exc:
             problems += exc.problems
     if problems:
@@ -142,7 +151,7 @@ def scenario_from_mapping(
     data: Any, source: str = "<scenario>", planner_sets: Mapping[str, ApfParams] | None = None
 ) -> Scenario:
     if not isinstance(data, Mapping):
-        raise ConfigError([f"{source}: must be a mapping (got {type(data).__name__})"])
+        raise ConfigError([f"{source}: must be a mapping (got {short(data)})"])
     data = dict(data)
     sets = dict(planner_sets) if planner_sets is not None else load_planner_sets()
     spec = data.get("planner", "paper_sim")
@@ -151,7 +160,7 @@ def scenario_from_mapping(
             raise ConfigError(
                 [
                     f"{source}: planner: must be one of {', '.join(sorted(sets))} or a mapping "
-                    f"(got {spec!r})"
+                    f"(got {short(spec)})"
                 ]
             )
         data["planner"] = sets[spec]
@@ -160,10 +169,15 @@ def scenario_from_mapping(
         data["planner"] = build(ApfParams, spec, source, "planner")
         data["planner_set"] = "inline"
     else:
-        raise ConfigError([f"{source}: planner: must be a set name or a mapping (got {spec!r})"])
+        raise ConfigError(
+            [f"{source}: planner: must be a set name or a mapping (got {short(spec)})"]
+        )
     data.pop("source", None)
     sc = build(Scenario, data, source)
     object.__setattr__(sc, "source", source)
+    problems = scenario_problems(sc)
+    if problems:
+        raise ConfigError(prefixed(source, problems))
     return sc
 
 

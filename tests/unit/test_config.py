@@ -33,7 +33,7 @@ def test_out_of_range_names_file_key_and_range(tmp_path):
     p = write(tmp_path, "sim.yaml", "planner:\n  paper_sim: {rho0_m: -2}\n")
     with pytest.raises(ConfigError) as e:
         load_config(p)
-    assert str(e.value) == f"{p}: planner.paper_sim.rho0_m: must be > 0 (got -2)"
+    assert str(e.value) == f"{p}: planner.paper_sim.rho0_m: must be > 0 and <= 20 (got -2)"
 
 
 def test_unknown_keys_and_wrong_types_all_reported(tmp_path):
@@ -49,9 +49,9 @@ def test_unknown_keys_and_wrong_types_all_reported(tmp_path):
     with pytest.raises(ConfigError) as e:
         load_config(p)
     text = str(e.value)
-    assert f"{p}: planner.paper_field.k_att: must be a number > 0 (got 'fast')" in text
+    assert f"{p}: planner.paper_field.k_att: must be a number > 0 and <= 1000 (got 'fast')" in text
     assert "planner.paper_field.rho0m: unknown key" in text
-    assert "planner.paper_field.step_m: must be > 0 and <= 1.0 (got 2)" in text
+    assert "planner.paper_field.step_m: must be >= 0.01 and <= 1.0 (got 2)" in text
     assert f"{p}: nonsense: unknown key" in text
     assert len(e.value.problems) == 4
 
@@ -88,8 +88,13 @@ obstacles:
     [
         (4.0, "[3.0, 0.2]", "[3.0, 0.2]", "goal: must not lie inside obstacles[0]"),
         (4.0, "[20.0, 0.0]", "[5.0, 1.95]", "obstacles[0].at: must lie inside the rows"),
-        (-4.0, "[20.0, 0.0]", "[5.0, 0.0]", "row.width_m: must be > 0 and <= 20 (got -4.0)"),
-        (4.0, "[20.0, 0.0]", "[5.0, abc]", "obstacles[0].at[1]: must be a number (got 'abc')"),
+        (-4.0, "[20.0, 0.0]", "[5.0, 0.0]", "row.width_m: must be >= 1.5 and <= 20 (got -4.0)"),
+        (
+            4.0,
+            "[20.0, 0.0]",
+            "[5.0, abc]",
+            "obstacles[0].at[1]: must be a number >= -1000.0 and <= 1000.0 (got 'abc')",
+        ),
         (4.0, "[20.0]", "[5.0, 0.0]", "goal: must be a list of 2 values"),
     ],
 )
@@ -119,6 +124,6 @@ def test_check_config_command(tmp_path, capsys):
     assert main(["check-config", str(bad)]) == 2
     out = capsys.readouterr().out.strip().splitlines()
     assert out == [
-        f"{bad}: planner.paper_sim.rho0_m: must be > 0 (got -2)",
-        f"{bad}: planner.paper_sim.step_m: must be > 0 and <= 1.0 (got 0)",
+        f"{bad}: planner.paper_sim.rho0_m: must be > 0 and <= 20 (got -2)",
+        f"{bad}: planner.paper_sim.step_m: must be >= 0.01 and <= 1.0 (got 0)",
     ]

@@ -1,0 +1,253 @@
+"""Rules that span sections, checked when a file is loaded (``load_config``, scenarios).
+
+Each rule returns problems in the schema's style, ``<key.path>: <what is allowed> (got
+<value>)`` (the loader prefixes the file). They are load-time checks, not ``__post_init__``:
+code and tests may still build a deliberately inconsistent configuration with
+``dataclasses.replace`` (a blind LiDAR, to test the runtime check that catches one).
+
+What they guarantee, with the numbers below:
+- a plan and a controller tick finish in bounded time and memory: the planner's navigation
+  grids have a bounded number of cells (``navigation_grid_cells`` follows
+  ``mower_ctl.planning.navgrid.Grid.covering``; a test compares them), a rollout a bounded
+  number of steps;
+- the LiDAR can see what the supervisor relies on: the lowest ring meets the ground inside
+  the range limits, the range and the perception ROI cover the safety zones, and a person
+  fits between the ground threshold and the height limit.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+from mower_ctl.config.lidar import lowest_beam_ground_hit_m
+from mower_ctl.config.schema import short
+
+# The offline plan (``mower-ctl plan``) covers the whole way from start to goal: a 1000 m row
+# 8 m wide in 5 cm cells is 3.2 M cells; each costs about 500 bytes while Dijkstra runs
+# (1.6 M cells: 0.8 GB, 3 s on the reference machine).
+PLAN_MAX_GRID_CELLS = 4_000_000
+# The controller rebuilds its window grid inside the 50 Hz loop (the shipped 32 m x 3.3 m
+# window in 5 cm cells: 43 k cells, about 40 ms): at most about half a second a rebuild.
+CONTROL_MAX_GRID_CELLS = 500_000
+# Steps of one offline rollout (planner.max_length_factor x straight length / step_m).
+PLAN_MAX_STEPS = 500_000
+# Steps of the controller's rollout, every tick (control.lookahead_m / step_m).
+CONTROL_MAX_ROLLOUT_STEPS = 1000
+# Room the robot's centre has across a lane once the rows move in by its half width.
+MIN_LANE_M = 0.6
+# A person must be visible between the ground threshold and the height limit.
+PERSON_BAND_M = 1.0
+
+# The controller's window (mower_ctl.control.ReferencePlanner): this far behind the robot,
+# lookahead plus this margin plus a metre ahead at least, and a metre beyond a goal inside.
+_WINDOW_BEHIND_M = 2.0
+_WINDOW_MARGIN_M = 3.0
+
+
+def navigation_grid_cells(length_m: float, width_m: float, cell_m: float) -> int:
+    """Cells of a navigation grid over ``length_m`` x ``width_m`` (navgrid.Grid.covering)."""
+    return (math.floor(length_m / cell_m) + 1) * (math.floor(width_m / cell_m) + 1)
+
+
+def plan_steps(max_length_factor: float, length_m: float, step_m: float) -> int:
+    """The step limit of an offline rollout (``mower_ctl.planning.apf.max_steps_for``)."""
+    return int(math.ceil(max_length_factor * length_m / step_m)) + 50
+
+
+def controller_window_m(control: Any) -> float:
+    """The longest s range of the controller's navigation grid window."""
+    ahead = max(control.horizon_m, control.lookahead_m + _WINDOW_MARGIN_M + 1.0)
+    return _WINDOW_BEHIND_M + ahead + 2.0  # + 1 m either side around a goal inside it
+
+
+# ------------------------------------------------------------------ the controller
+
+
+def control_problems(cfg: Any, row_width_m: float, row_width_key: str) -> list[str]:
+    """Planner set, lane, navigation grid and rollout of the controller (``cfg``: a Config)
+    in a row ``row_width_m`` wide (given by ``row_width_key``)."""
+    c = cfg.control
+    if c.planner_set not in cfg.planner:
+        names = ", ".join(sorted(cfg.planner))
+        return [
+            f"control.planner_set: must name a set of the planner section: {names} "
+            f"(got {short(c.planner_set)})"
+        ]
+    p = cfg.planner[c.planner_set]
+    out = []
+    lane = row_width_m - 2.0 * c.half_width_m
+    if lane < MIN_LANE_M:
+        out.append(
+            f"control.half_width_m: must leave a lane of at least {MIN_LANE_M} m in the "
+            f"{row_width_m:g} m row of {row_width_key}: <= "
+            f"{(row_width_m - MIN_LANE_M) / 2.0:g} (got {c.half_width_m:g})"
+        )
+        return out
+    if c.method == "improved-plus":
+        window = controller_window_m(c)
+        cells = navigation_grid_cells(window, lane, p.plus_grid_m)
+        if cells > CONTROL_MAX_GRID_CELLS:
+            out.append(
+                f"planner.{c.planner_set}.plus_grid_m: the controller's navigation grid "
+                f"({window:g} m of control.horizon_m/lookahead_m x the {lane:g} m lane) "
+                f"must have at most {CONTROL_MAX_GRID_CELLS} cells "
+                f"(got {p.plus_grid_m:g}: {cells} cells)"
+            )
+    steps = math.ceil(c.lookahead_m / p.step_m)
+    if steps > CONTROL_MAX_ROLLOUT_STEPS:
+        out.append(
+            f"control.lookahead_m: at most {CONTROL_MAX_ROLLOUT_STEPS} steps of "
+            f"planner.{c.planner_set}.step_m = {p.step_m:g} m every tick: "
+            f"<= {CONTROL_MAX_ROLLOUT_STEPS * p.step_m:g} (got {c.lookahead_m:g})"
+        )
+    return out
+
+
+def mission_problems(cfg: Any) -> list[str]:
+    """Row passes given in the row frame lie inside the site's row (WGS84 ends are resolved
+    through the datum when the controller starts)."""
+    out = []
+    length, half = cfg.site.row_length_m, cfg.mission.row_width_m / 2.0
+    for i, p in enumerate(cfg.mission.passes):
+        for key in ("start", "end"):
+            sd = getattr(p, key)
+            if sd is not None and not (0.0 <= sd[0] <= length and abs(sd[1]) < half):
+                out.append(
+                    f"mission.passes[{i}].{key}: must lie inside the row, 0 <= s <= "
+                    f"site.row_length_m = {length:g} and |d| < mission.row_width_m / 2 = "
+                    f"{half:g} (got {list(sd)})"
+                )
+    return out
+
+
+# ------------------------------------------------------------------ the LiDAR
+
+
+def _zones(safety: Any) -> tuple[tuple[str, Any], ...]:
+    return (
+        ("safety.stop_zone", safety.stop_zone),
+        ("safety.slow_zone", safety.slow_zone),
+        ("safety.intrusion_zone", safety.intrusion_zone),
+    )
+
+
+def lidar_problems(cfg: Any) -> list[str]:
+    """The LiDAR's range limits, mount and perception against what safety relies on."""
+    lid, per, mount = cfg.lidar, cfg.perception, cfg.lidar.mount
+    out = []
+    if lid.min_range_m >= lid.max_range_m:
+        out.append(
+            f"lidar.min_range_m: must be < lidar.max_range_m = {lid.max_range_m:g} "
+            f"(got {lid.min_range_m:g})"
+        )
+    near = cfg.safety.stop_zone.x_min_m
+    if lid.min_range_m > near:
+        out.append(
+            f"lidar.min_range_m: must not exceed the distance to the stop zone's near edge, "
+            f"safety.stop_zone.x_min_m = {near:g} (got {lid.min_range_m:g})"
+        )
+    hit = lowest_beam_ground_hit_m(lid.model, mount)
+    if hit is None:
+        out.append(
+            f"lidar.mount.pitch_deg: the lowest beam of the {lid.model} must descend to the "
+            f"ground ahead (got {mount.pitch_deg:g} with z_m {mount.z_m:g})"
+        )
+    else:
+        slant, ground = hit
+        if not lid.min_range_m <= slant <= lid.max_range_m:
+            out.append(
+                f"lidar.min_range_m, lidar.max_range_m: the lowest beam of the {lid.model} "
+                f"meets the ground {slant:.2f} m from the sensor (lidar.mount z_m "
+                f"{mount.z_m:g}, pitch_deg {mount.pitch_deg:g}); the range limits must "
+                f"contain it (got [{lid.min_range_m:g}, {lid.max_range_m:g}])"
+            )
+        x_hit = mount.x_m + ground
+        if ground < per.min_range_m or x_hit > per.roi_x_max_m:
+            out.append(
+                f"perception.min_range_m, perception.roi_x_max_m: the lowest beam meets the "
+                f"ground {ground:.2f} m ahead of the sensor (x = {x_hit:.2f} m); perception "
+                f"must keep it (got min_range_m {per.min_range_m:g}, roi_x_max_m "
+                f"{per.roi_x_max_m:g})"
+            )
+    offset = math.hypot(mount.x_m, mount.y_m)
+    for key, z in _zones(cfg.safety):
+        # any point of a corridor of path length x_max_m lies within x_max_m + half_width_m
+        # of the vehicle's reference point
+        reach = math.hypot(z.x_max_m + z.half_width_m + offset, mount.z_m)
+        if lid.max_range_m < reach:
+            out.append(
+                f"lidar.max_range_m: must reach the far edge of {key} ({reach:.2f} m from "
+                f"the sensor) (got {lid.max_range_m:g})"
+            )
+        box = (z.x_min_m, z.x_max_m, -z.half_width_m, z.half_width_m)
+        roi = (per.roi_x_min_m, per.roi_x_max_m, per.roi_y_min_m, per.roi_y_max_m)
+        if not (roi[0] <= box[0] and box[1] <= roi[1] and roi[2] <= box[2] and box[3] <= roi[3]):
+            out.append(
+                f"perception.roi_*: the region of interest must contain {key}, x "
+                f"[{box[0]:g}, {box[1]:g}] y [{box[2]:g}, {box[3]:g}] "
+                f"(got x [{roi[0]:g}, {roi[1]:g}] y [{roi[2]:g}, {roi[3]:g}])"
+            )
+    band = per.max_height_m - per.ground_threshold_m
+    if band < PERSON_BAND_M:
+        out.append(
+            f"perception.max_height_m: must exceed perception.ground_threshold_m = "
+            f"{per.ground_threshold_m:g} by at least {PERSON_BAND_M:g} m, a band in which a "
+            f"person is seen: >= {per.ground_threshold_m + PERSON_BAND_M:g} "
+            f"(got {per.max_height_m:g})"
+        )
+    return out
+
+
+def config_problems(cfg: Any) -> list[str]:
+    """Every cross-section rule of a controller configuration loaded from a file."""
+    return (
+        control_problems(cfg, cfg.mission.row_width_m, "mission.row_width_m")
+        + mission_problems(cfg)
+        + lidar_problems(cfg)
+    )
+
+
+def run_problems(cfg: Any, scenario: Any) -> list[str]:
+    """The rules for a configuration run on a scenario's lane (``mower-ctl --sim``: the
+    scenario's row width and row pass replace the mission's)."""
+    return control_problems(cfg, scenario.row.width_m, "the scenario's row.width_m")
+
+
+# ------------------------------------------------------------------ a scenario
+
+
+def scenario_problems(sc: Any) -> list[str]:
+    """Start and goal inside the row; the offline plan's grid and rollout bounded."""
+    out = []
+    length, half = sc.world.row_length_m, sc.row.width_m / 2.0
+    for key in ("start", "goal"):
+        s = getattr(sc, key)[0]
+        if not 0.0 <= s <= length:
+            out.append(
+                f"{key}: must lie along the row, 0 <= s <= world.row_length_m = {length:g} "
+                f"(got {list(getattr(sc, key))})"
+            )
+    p = sc.planner
+    span = abs(sc.goal[0] - sc.start[0]) + 4.0  # plan(): 2 m beyond either end
+    cells = navigation_grid_cells(span, 2.0 * half, p.plus_grid_m)
+    if cells > PLAN_MAX_GRID_CELLS:
+        out.append(
+            f"planner.plus_grid_m: the plan's navigation grid ({span:g} m x {2 * half:g} m) "
+            f"must have at most {PLAN_MAX_GRID_CELLS} cells (got {p.plus_grid_m:g}: {cells} "
+            "cells)"
+        )
+    length_m = math.dist(sc.start, sc.goal)
+    steps = plan_steps(p.max_length_factor, length_m, p.step_m)
+    if steps > PLAN_MAX_STEPS:
+        out.append(
+            f"planner.max_length_factor: a rollout of {length_m:.1f} m x max_length_factor / "
+            f"step_m {p.step_m:g} m must have at most {PLAN_MAX_STEPS} steps "
+            f"(got {p.max_length_factor:g}: {steps} steps)"
+        )
+    return out
+
+
+def prefixed(source: str, problems: list[str], path: str = "") -> list[str]:
+    """Problems as ConfigError lines of ``source`` (optionally under a key path)."""
+    return [f"{source}: {path + '.' if path else ''}{line}" for line in problems]
