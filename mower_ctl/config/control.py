@@ -17,16 +17,16 @@ class ControlConfig:
         30.0, gt=1, le=200, doc="the navigation grid reaches this far ahead (or to the goal)"
     )
     pursuit_m: float = param(0.6, gt=0.05, le=5, doc="pure-pursuit look-ahead distance")
-    cruise_mps: float = param(0.5, gt=0, le=3, doc="mowing speed")
-    max_yaw_rate_radps: float = param(0.8, gt=0, le=5)
-    accel_mps2: float = param(0.5, gt=0, le=5)
-    decel_mps2: float = param(1.0, gt=0, le=10)
-    max_wheel_mps: float = param(1.2, gt=0, le=5)
-    half_width_m: float = param(0.35, gt=0, le=2, doc="obstacles are inflated by this")
-    goal_tolerance_m: float = param(0.15, gt=0, le=2, doc="a row pass ends within this")
+    cruise_mps: float = param(0.5, ge=0.05, le=3, doc="mowing speed")
+    max_yaw_rate_radps: float = param(0.8, ge=0.05, le=5)
+    accel_mps2: float = param(0.5, ge=0.05, le=5)
+    decel_mps2: float = param(1.0, ge=0.05, le=10)
+    max_wheel_mps: float = param(1.2, ge=0.05, le=5)
+    half_width_m: float = param(0.35, ge=0.05, le=2, doc="obstacles are inflated by this")
+    goal_tolerance_m: float = param(0.15, ge=0.01, le=2, doc="a row pass ends within this")
     replan_period_s: float = param(
         0.02,
-        gt=0,
+        ge=0.02,
         le=2,
         doc="how often the planner looks for changed obstacles (rebuilds only on a change)",
     )

@@ -93,8 +93,8 @@ class NodeConfig:
 
 @dataclass(frozen=True, slots=True)
 class WheelConfig:
-    radius_m: float = param(0.15, gt=0, le=1.0)
-    gear_ratio: float = param(1.0, gt=0, le=1000, doc="motor revolutions per wheel revolution")
+    radius_m: float = param(0.15, ge=0.02, le=1.0)
+    gear_ratio: float = param(1.0, ge=0.01, le=1000, doc="motor revolutions per wheel revolution")
     counts_per_rev: int = param(4096, ge=1, le=1 << 24, doc="encoder counts per motor rev")
 
 
@@ -131,9 +131,9 @@ class DrivesConfig:
         default_factory=_default_nodes, max_items=len(WHEEL_NAMES), doc="one wheel or more each"
     )
     wheel: WheelConfig = param(default_factory=WheelConfig)
-    track_width_m: float = param(0.60, gt=0, le=5.0, doc="effective, for skid steer")
-    accel_mps2: float = param(0.5, gt=0, le=20)
-    decel_mps2: float = param(1.0, gt=0, le=20)
+    track_width_m: float = param(0.60, ge=0.1, le=5.0, doc="effective, for skid steer")
+    accel_mps2: float = param(0.5, ge=0.05, le=20)
+    decel_mps2: float = param(1.0, ge=0.05, le=20)
     # Optional keys (defaults derived from the ones above).
     controller_node_id: int = param(127, ge=1, le=127, doc="node id of our heartbeat")
     drive_heartbeat_ms: int | None = param(

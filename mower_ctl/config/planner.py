@@ -11,17 +11,19 @@ from mower_ctl.config.schema import param
 class ApfParams:
     """Gains and geometry of the potential fields. Every ambiguous choice of the paper is here."""
 
-    k_att: float = param(15.0, gt=0, le=1000, doc="attraction gain k, eq. (1)-(2)")
+    k_att: float = param(15.0, ge=0.01, le=1000, doc="attraction gain k, eq. (1)-(2)")
     eta_rep: float = param(30.0, ge=0, le=1000, doc="repulsion gain eta, eq. (3)-(6)")
     eta_edge: float = param(40.0, ge=0, le=1000, doc="tree-row boundary gain eta_edge, eq. (7)")
-    rho0_m: float = param(3.0, gt=0, le=20, doc="obstacle influence semi-axis along the row")
-    rho1_m: float | None = param(None, gt=0, le=20, doc="semi-axis across the row; None = rho0/2")
+    rho0_m: float = param(3.0, ge=0.05, le=20, doc="obstacle influence semi-axis along the row")
+    rho1_m: float | None = param(
+        None, ge=0.05, le=20, doc="semi-axis across the row; None = rho0/2"
+    )
     step_m: float = param(0.1, ge=0.01, le=1.0, doc="planning step l, eq. (14)-(15)")
-    robot_radius_m: float = param(0.5, gt=0, le=5, doc="R of the goal-distance factor, eq. (4)")
-    d_star_factor: float = param(2.0, gt=0, le=100, doc="choice: d* = factor * rho0, eq. (1)")
-    edge_v: float | None = param(None, gt=0, le=1000, doc="choice: v of eq. (7); None = L^2/48")
+    robot_radius_m: float = param(0.5, ge=0.01, le=5, doc="R of the goal-distance factor, eq. (4)")
+    d_star_factor: float = param(2.0, ge=0.01, le=100, doc="choice: d* = factor * rho0, eq. (1)")
+    edge_v: float | None = param(None, ge=0.001, le=1000, doc="choice: v of eq. (7); None = L^2/48")
     goal_tolerance_m: float = param(
-        0.1, gt=0, le=2, doc="choice: goal reached within this distance"
+        0.1, ge=0.001, le=2, doc="choice: goal reached within this distance"
     )
     traditional_m: float = param(
         1.0, ge=0, le=10, doc="exponent m of traditional-m1's rho_g^m factor"
@@ -45,7 +47,7 @@ class ApfParams:
         0.3, ge=0, le=2, doc="improved-plus: wanted distance inside rows"
     )
     plus_min_turn_radius_m: float = param(
-        1.2, gt=0, le=20, doc="improved-plus: smallest turning radius of the rollout"
+        1.2, ge=0.01, le=20, doc="improved-plus: smallest turning radius of the rollout"
     )
     plus_grid_m: float = param(0.05, ge=0.01, le=0.25, doc="improved-plus: navigation grid cell")
 

@@ -56,7 +56,7 @@ class GnssConfig:
         0.0, ge=-180, le=180, doc="reported dual-antenna heading minus vehicle heading (cw)"
     )
     use_heading: bool = param(True, doc="use the dual-antenna heading (HDT/THS/KSXT)")
-    heading_sigma_deg: float = param(0.3, gt=0, le=45)
+    heading_sigma_deg: float = param(0.3, ge=0.001, le=45)
 
 
 @dataclass(frozen=True, slots=True)
@@ -68,9 +68,9 @@ class ImuConfig:
     stale_after_s: float = param(0.1, gt=0, le=10)
     yaw_offset_deg: float = param(0.0, ge=-180, le=180, doc="IMU yaw minus vehicle yaw (ccw)")
     use_gyro: bool = param(True)
-    gyro_sigma_radps: float = param(0.01, gt=0, le=10, doc="z rate noise used by the EKF")
+    gyro_sigma_radps: float = param(0.01, ge=1e-5, le=10, doc="z rate noise used by the EKF")
     use_yaw: bool = param(True, doc="use the IMU's absolute yaw (magnetometer-aided)")
-    yaw_sigma_deg: float = param(3.0, gt=0, le=90)
+    yaw_sigma_deg: float = param(3.0, ge=0.001, le=90)
     yaw_update_period_s: float = param(
         0.2, ge=0, le=60, doc="at most one IMU yaw update per period"
     )
@@ -78,32 +78,36 @@ class ImuConfig:
 
 @dataclass(frozen=True, slots=True)
 class FusionConfig:
-    accel_noise_mps2: float = param(0.3, gt=0, le=100, doc="process noise on speed (white accel)")
-    yaw_accel_noise_radps2: float = param(0.5, gt=0, le=100, doc="process noise on yaw rate")
-    gyro_bias_walk_radps: float = param(2e-4, gt=0, le=1, doc="bias random walk per sqrt(s)")
-    odo_scale_walk: float = param(1e-4, gt=0, le=1, doc="odometry scale random walk per sqrt(s)")
+    accel_noise_mps2: float = param(
+        0.3, ge=1e-4, le=100, doc="process noise on speed (white accel)"
+    )
+    yaw_accel_noise_radps2: float = param(0.5, ge=1e-4, le=100, doc="process noise on yaw rate")
+    gyro_bias_walk_radps: float = param(2e-4, ge=1e-7, le=1, doc="bias random walk per sqrt(s)")
+    odo_scale_walk: float = param(1e-4, ge=1e-7, le=1, doc="odometry scale random walk per sqrt(s)")
     pose_noise_m: float = param(0.002, ge=0, le=10, doc="extra position process noise per sqrt(s)")
-    init_gyro_bias_sigma_radps: float = param(0.02, gt=0, le=1)
-    init_odo_scale_sigma: float = param(0.05, gt=0, le=1)
-    odo_speed_sigma_mps: float = param(0.02, gt=0, le=10, doc="odometry speed noise")
-    odo_yaw_rate_sigma_radps: float = param(0.2, gt=0, le=10, doc="skid-steer yaw rate noise")
+    init_gyro_bias_sigma_radps: float = param(0.02, ge=1e-6, le=1)
+    init_odo_scale_sigma: float = param(0.05, ge=1e-6, le=1)
+    odo_speed_sigma_mps: float = param(0.02, ge=1e-4, le=10, doc="odometry speed noise")
+    odo_yaw_rate_sigma_radps: float = param(0.2, ge=1e-4, le=10, doc="skid-steer yaw rate noise")
     gst_sigma_floor_m: float = param(
-        0.008, gt=0, le=10, doc="GST sigmas are never trusted below this"
+        0.008, ge=1e-4, le=10, doc="GST sigmas are never trusted below this"
     )
     sigma_by_quality_m: Mapping[int, float] = param(
         default_factory=lambda: DEFAULT_SIGMA_BY_QUALITY_M,
-        gt=0,
+        ge=1e-3,
         le=100,
         keys={"choices": GGA_QUALITIES},
         max_items=len(GGA_QUALITIES),
         doc="GGA quality -> horizontal sigma (m) without GST; unlisted qualities are ignored",
     )
-    gate_chi2_1dof: float = param(10.83, gt=0, le=1000, doc="Mahalanobis gate, 1 dof (99.9 %)")
-    gate_chi2_2dof: float = param(13.82, gt=0, le=1000, doc="Mahalanobis gate, 2 dof (99.9 %)")
+    gate_chi2_1dof: float = param(10.83, ge=0.1, le=1000, doc="Mahalanobis gate, 1 dof (99.9 %)")
+    gate_chi2_2dof: float = param(13.82, ge=0.1, le=1000, doc="Mahalanobis gate, 2 dof (99.9 %)")
     gnss_reset_after_s: float = param(
         2.0,
         ge=0,
         le=60,
         doc="every fix rejected this long: re-initialize the position from the fix (0: never)",
     )
-    max_predict_step_s: float = param(0.05, gt=0, le=1.0, doc="predict in sub-steps of this size")
+    max_predict_step_s: float = param(
+        0.05, ge=0.001, le=1.0, doc="predict in sub-steps of this size"
+    )

@@ -200,7 +200,7 @@ def test_bad_scenario_is_rejected_before_any_device_opens(tmp_path, capsys):
     t0 = time.monotonic()
     assert main(["--sim", "--scenario", str(bad)]) == 2
     out = capsys.readouterr().out
-    assert f"{bad}: row.width_m: must be > 0" in out
+    assert f"{bad}: row.width_m: must be >= 1.5" in out
     assert time.monotonic() - t0 < 2.0
     cfg = tmp_path / "c.yaml"
     cfg.write_text("drives: {track_width_m: 0}\n")

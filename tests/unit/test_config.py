@@ -33,7 +33,7 @@ def test_out_of_range_names_file_key_and_range(tmp_path):
     p = write(tmp_path, "sim.yaml", "planner:\n  paper_sim: {rho0_m: -2}\n")
     with pytest.raises(ConfigError) as e:
         load_config(p)
-    assert str(e.value) == f"{p}: planner.paper_sim.rho0_m: must be > 0 and <= 20 (got -2)"
+    assert str(e.value) == f"{p}: planner.paper_sim.rho0_m: must be >= 0.05 and <= 20 (got -2)"
 
 
 def test_unknown_keys_and_wrong_types_all_reported(tmp_path):
@@ -49,7 +49,8 @@ def test_unknown_keys_and_wrong_types_all_reported(tmp_path):
     with pytest.raises(ConfigError) as e:
         load_config(p)
     text = str(e.value)
-    assert f"{p}: planner.paper_field.k_att: must be a number > 0 and <= 1000 (got 'fast')" in text
+    k_att = "planner.paper_field.k_att: must be a number >= 0.01 and <= 1000 (got 'fast')"
+    assert f"{p}: {k_att}" in text
     assert "planner.paper_field.rho0m: unknown key" in text
     assert "planner.paper_field.step_m: must be >= 0.01 and <= 1.0 (got 2)" in text
     assert f"{p}: nonsense: unknown key" in text
@@ -124,6 +125,6 @@ def test_check_config_command(tmp_path, capsys):
     assert main(["check-config", str(bad)]) == 2
     out = capsys.readouterr().out.strip().splitlines()
     assert out == [
-        f"{bad}: planner.paper_sim.rho0_m: must be > 0 and <= 20 (got -2)",
+        f"{bad}: planner.paper_sim.rho0_m: must be >= 0.05 and <= 20 (got -2)",
         f"{bad}: planner.paper_sim.step_m: must be >= 0.01 and <= 1.0 (got 0)",
     ]

@@ -1,9 +1,10 @@
 """Every bad configuration or scenario file is a clean ConfigError (issue 14).
 
 Each case goes through the three loaders (``load_config``, ``load_scenario``,
-``load_planner_sets``) and the two commands that read a file (``mower-ctl check-config FILE``
-and ``mower-ctl plan --scenario FILE``): the error names the file and the key or the line,
-the command exits 2 and prints no traceback.
+``load_planner_sets``) and the commands that read a file (``mower-ctl check-config FILE``,
+``mower-ctl plan --scenario FILE``, the vehicle entry ``mower-ctl --config FILE`` and
+``mower-ctl --sim --config/--scenario FILE``): the error names the file and the key or the
+line, the command exits 2 and prints no traceback.
 """
 
 from __future__ import annotations
@@ -34,7 +35,7 @@ def write(tmp_path, name, text: str | bytes):
     return p
 
 
-def refused_everywhere(p, capsys, expected: str) -> str:
+def refused_everywhere(p, capfd, expected: str) -> str:
     """The file is a ConfigError for every loader and exits 2 from both commands."""
     for name, load in LOADERS.items():
         with pytest.raises(ConfigError) as e:
@@ -43,11 +44,20 @@ def refused_everywhere(p, capsys, expected: str) -> str:
         assert text.startswith(f"{p}: "), (name, text)
         assert expected in text, (name, text)
     assert main(["check-config", str(p)]) == 2
-    out, err = capsys.readouterr()
+    out, err = capfd.readouterr()
     assert expected in out and "Traceback" not in out + err
     assert main(["plan", "--scenario", str(p)]) == 2
-    out, err = capsys.readouterr()
+    out, err = capfd.readouterr()
     assert expected in err and "Traceback" not in out + err
+    # the vehicle entry and the simulation read the same files before opening any device
+    for argv in (
+        ["--config", str(p)],
+        ["--sim", "--config", str(p)],
+        ["--sim", "--scenario", str(p)],
+    ):
+        assert main(argv) == 2, argv
+        out, err = capfd.readouterr()
+        assert expected in out + err and "Traceback" not in out + err, argv
     return text
 
 
@@ -61,13 +71,13 @@ def refused_everywhere(p, capsys, expected: str) -> str:
         ("!!bool maybe", "must be a valid !!bool value (got 'maybe')"),
     ],
 )
-def test_tags_that_do_not_convert(tmp_path, capsys, value, expected):
+def test_tags_that_do_not_convert(tmp_path, capfd, value, expected):
     p = write(tmp_path, "tag.yaml", f"name: x\nplanner:\n  paper_sim:\n    k_att: {value}\n")
-    text = refused_everywhere(p, capsys, expected)
+    text = refused_everywhere(p, capfd, expected)
     assert f"{p}: planner.paper_sim.k_att: {expected} (line 4)" == text
 
 
-def test_an_integer_beyond_float_range(tmp_path, capsys):
+def test_an_integer_beyond_float_range(tmp_path, capfd):
     p = write(tmp_path, "big.yaml", "planner:\n  paper_sim: {k_att: 1" + "0" * 400 + "}\n")
     with pytest.raises(ConfigError) as e:
         load_config(p)
@@ -81,14 +91,14 @@ def test_an_integer_beyond_float_range(tmp_path, capsys):
     with pytest.raises(ConfigError, match=r"planner.k_att: must be a finite number"):
         load_scenario(s)
     assert main(["plan", "--scenario", str(s)]) == 2
-    assert "Traceback" not in "".join(capsys.readouterr())
+    assert "Traceback" not in "".join(capfd.readouterr())
 
 
-def test_integers_of_more_digits_than_python_converts(tmp_path, capsys):
+def test_integers_of_more_digits_than_python_converts(tmp_path, capfd):
     # decimal: beyond 4300 digits int() refuses; the loader refuses any scalar over 4096
     digits = "1" + "0" * 5000
     p = write(tmp_path, "digits.yaml", f"planner:\n  paper_sim: {{stall_window_steps: {digits}}}\n")
-    refused_everywhere(p, capsys, "line 2, column 35: a value may have at most 4096 characters")
+    refused_everywhere(p, capfd, "line 2, column 35: a value may have at most 4096 characters")
     # hexadecimal has no digit limit in int(), but str() of the result has: the message
     # must still print (a bounded description, not the number)
     hexa = "0x" + "f" * 4000
@@ -101,27 +111,27 @@ def test_integers_of_more_digits_than_python_converts(tmp_path, capsys):
     )
 
 
-def test_a_file_that_is_not_utf8(tmp_path, capsys):
+def test_a_file_that_is_not_utf8(tmp_path, capfd):
     raw = "name: t\nplanner: paper_sim\n# caf\xe9\n".encode("latin-1")
     p = write(tmp_path, "latin1.yaml", raw)
     at = raw.index(b"\xe9")
     assert at == 32
-    refused_everywhere(p, capsys, f"line 3, byte {at}: must be UTF-8 text (got b'\\xe9\\n')")
+    refused_everywhere(p, capfd, f"line 3, byte {at}: must be UTF-8 text (got b'\\xe9\\n')")
 
 
-def test_unprintable_characters(tmp_path, capsys):
+def test_unprintable_characters(tmp_path, capfd):
     p = write(tmp_path, "nul.yaml", b"name: t\x00\n")
-    refused_everywhere(p, capsys, "line 1 not valid YAML: unacceptable character #x0000")
+    refused_everywhere(p, capfd, "line 1 not valid YAML: unacceptable character #x0000")
 
 
 @pytest.mark.parametrize("opening, closing", [("[", "]"), ("{a: ", "}"), ("- ", "")])
-def test_lists_nested_3000_deep(tmp_path, capsys, opening, closing):
+def test_lists_nested_3000_deep(tmp_path, capfd, opening, closing):
     if opening == "- ":  # block style, compact: "- - - 1" nests three lists
         text = "- " * 3000 + "1\n"
     else:
         text = "planner: " + opening * 3000 + "1" + closing * 3000 + "\n"
     p = write(tmp_path, "deep.yaml", text)
-    refused_everywhere(p, capsys, f"lists and mappings may nest at most {MAX_DEPTH} deep")
+    refused_everywhere(p, capfd, f"lists and mappings may nest at most {MAX_DEPTH} deep")
 
 
 def test_nesting_up_to_the_limit_is_read(tmp_path):
@@ -142,12 +152,12 @@ BILLION_LAUGHS = (
 )
 
 
-def test_billion_laughs_is_refused_without_expanding(tmp_path, capsys):
+def test_billion_laughs_is_refused_without_expanding(tmp_path, capfd):
     p = write(tmp_path, "laughs.yaml", BILLION_LAUGHS)
     assert p.stat().st_size < 700
     tracemalloc.start()
     try:
-        text = refused_everywhere(p, capsys, "anchors and aliases are not allowed in configuration")
+        text = refused_everywhere(p, capfd, "anchors and aliases are not allowed in configuration")
         _, peak = tracemalloc.get_traced_memory()
     finally:
         tracemalloc.stop()
@@ -169,12 +179,12 @@ def test_an_alias_alone_and_merge_keys_are_refused(tmp_path):
     )
 
 
-def test_duplicate_keys_name_both_lines(tmp_path, capsys):
+def test_duplicate_keys_name_both_lines(tmp_path, capfd):
     sim = (CONFIG_DIR / "sim.yaml").read_text()
     p = write(tmp_path, "sim.yaml", sim + "drives: {}\n")
     n = sim.count("\n") + 1
     assert main(["check-config", str(p)]) == 2
-    out = capsys.readouterr().out.strip()
+    out = capfd.readouterr().out.strip()
     assert out == f"{p}: drives: a key may appear once (given at lines 2 and {n})"
     nested = write(tmp_path, "n.yaml", "planner:\n  paper_sim:\n    k_att: 1\n    k_att: 2\n")
     for load in LOADERS.values():

@@ -173,6 +173,18 @@ def test_issue_values_that_validated_and_then_crashed(tmp_path):
         "planner:\n  paper_field: {stall_window_steps: 100000000, max_length_factor: 1000000}\n": (
             "planner.paper_field.max_length_factor: must be >= 1 and <= 10 (got 1000000)"
         ),
+        # found by the fuzz: R^2 underflows to 0 in eq. (4) (ZeroDivisionError in the plan)
+        "planner:\n  paper_field: {robot_radius_m: 1.0e-300}\n": (
+            "planner.paper_field.robot_radius_m: must be >= 0.01 and <= 5 (got 1e-300)"
+        ),
+        # 2e298 predict sub-steps per tick
+        "fusion: {max_predict_step_s: 1.0e-300}\n": (
+            "fusion.max_predict_step_s: must be >= 0.001 and <= 1.0 (got 1e-300)"
+        ),
+        # a 5 s simulation would be 8e301 s long by default (60 s + 4 x length / cruise)
+        "control: {cruise_mps: 1.0e-300}\n": (
+            "control.cruise_mps: must be >= 0.05 and <= 3 (got 1e-300)"
+        ),
     }
     for text, expected in cases.items():
         p = write(tmp_path, "c.yaml", text)

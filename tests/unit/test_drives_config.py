@@ -63,7 +63,7 @@ def test_rejections_name_the_problem():
         r"drives.yaml: controller_heartbeat_ms: must be >= 10 and <= 10000 \(got 0\)",
     )
     bad({"can": {"interface": "socketcan", "channel": "can0", "bitrate": 123}}, "can.bitrate")
-    bad({"wheel": {"radius_m": -1}}, r"wheel.radius_m: must be > 0")
+    bad({"wheel": {"radius_m": -1}}, r"wheel.radius_m: must be >= 0.02 and <= 1.0 \(got -1\)")
     bad({"nodes": [node(0, channels={1: {"wheel": "front_left"}})]}, r"nodes\[0\].node_id")
     bad({"nodes": [node(1, channels={1: {"wheel": "left_front"}})]}, "must be one of front_left")
     bad(
