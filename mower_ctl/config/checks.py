@@ -7,9 +7,9 @@ code and tests may still build a deliberately inconsistent configuration with
 
 What they guarantee, with the numbers below:
 - a plan and a controller tick finish in bounded time and memory: the planner's navigation
-  grids have a bounded number of cells (``navigation_grid_cells`` follows
-  ``mower_ctl.planning.navgrid.Grid.covering``; a test compares them), a rollout a bounded
-  number of steps;
+  grids and perception's clustering grid have a bounded number of cells (the cell counts
+  follow ``mower_ctl.planning.navgrid.Grid.covering`` and ``perception.perceive``; tests
+  compare them), a rollout a bounded number of steps;
 - the LiDAR can see what the supervisor relies on: the lowest ring meets the ground inside
   the range limits, the range and the perception ROI cover the safety zones, and a person
   fits between the ground threshold and the height limit.
@@ -34,6 +34,9 @@ CONTROL_MAX_GRID_CELLS = 500_000
 PLAN_MAX_STEPS = 500_000
 # Steps of the controller's rollout, every tick (control.lookahead_m / step_m).
 CONTROL_MAX_ROLLOUT_STEPS = 1000
+# The clustering grid of one scan (perception.perceive: the ROI in cluster_cell_m cells),
+# labelled every scan within the perception task's 12 ms (1 M cells: about 9 ms).
+PERCEPTION_MAX_CLUSTER_CELLS = 1_000_000
 # Room the robot's centre has across a lane once the rows move in by its half width.
 MIN_LANE_M = 0.6
 # A person must be visible between the ground threshold and the height limit.
@@ -48,6 +51,13 @@ _WINDOW_MARGIN_M = 3.0
 def navigation_grid_cells(length_m: float, width_m: float, cell_m: float) -> int:
     """Cells of a navigation grid over ``length_m`` x ``width_m`` (navgrid.Grid.covering)."""
     return (math.floor(length_m / cell_m) + 1) * (math.floor(width_m / cell_m) + 1)
+
+
+def cluster_grid_cells(per: Any) -> int:
+    """Cells of perception's clustering grid (the shape ``perception.perceive`` makes)."""
+    c = per.cluster_cell_m
+    nx = math.ceil((per.roi_x_max_m - per.roi_x_min_m) / c) + 1
+    return nx * (math.ceil((per.roi_y_max_m - per.roi_y_min_m) / c) + 1)
 
 
 def plan_steps(max_length_factor: float, length_m: float, step_m: float) -> int:
@@ -188,6 +198,14 @@ def lidar_problems(cfg: Any) -> list[str]:
                 f"[{box[0]:g}, {box[1]:g}] y [{box[2]:g}, {box[3]:g}] "
                 f"(got x [{roi[0]:g}, {roi[1]:g}] y [{roi[2]:g}, {roi[3]:g}])"
             )
+    cells = cluster_grid_cells(per)
+    if cells > PERCEPTION_MAX_CLUSTER_CELLS:
+        out.append(
+            f"perception.cluster_cell_m: the clustering grid over the region of interest "
+            f"({per.roi_x_max_m - per.roi_x_min_m:g} m x {per.roi_y_max_m - per.roi_y_min_m:g} m)"
+            f" must have at most {PERCEPTION_MAX_CLUSTER_CELLS} cells "
+            f"(got {per.cluster_cell_m:g}: {cells} cells)"
+        )
     band = per.max_height_m - per.ground_threshold_m
     if band < PERSON_BAND_M:
         out.append(

@@ -14,12 +14,15 @@ import numpy as np
 import pytest
 
 from drivers import vlp16
+from mower_ctl import perception
 from mower_ctl.cli import main
 from mower_ctl.config import Config, ConfigError, load_config, load_scenario
 from mower_ctl.config.checks import (
     CONTROL_MAX_GRID_CELLS,
+    PERCEPTION_MAX_CLUSTER_CELLS,
     PLAN_MAX_GRID_CELLS,
     PLAN_MAX_STEPS,
+    cluster_grid_cells,
     config_problems,
     controller_window_m,
     navigation_grid_cells,
@@ -31,6 +34,7 @@ from mower_ctl.config.lidar import (
     LOWEST_BEAM_ELEVATION_DEG,
     LidarConfig,
     MountPose,
+    PerceptionConfig,
     lowest_beam_ground_hit_m,
 )
 from mower_ctl.config.planner import PAPER_FIELD
@@ -38,6 +42,7 @@ from mower_ctl.config.pose import GGA_QUALITIES
 from mower_ctl.config.scenario import CONFIG_DIR, PAPER_SCENARIOS, Scenario, paper_scenario_path
 from mower_ctl.config.schema import build
 from mower_ctl.control import ReferencePlanner, planner_lane_width_m
+from mower_ctl.messages import Pose2D
 from mower_ctl.perception import sensor_to_vehicle
 from mower_ctl.planning.apf import max_steps_for
 from mower_ctl.planning.navgrid import Grid
@@ -318,6 +323,34 @@ def test_lidar_configuration_must_see_what_safety_needs(tmp_path, capsys, text, 
     assert e.value.problems == [f"{p}: {line}" for line in expected]
     assert main(["check-config", str(p)]) == 2
     assert capsys.readouterr().out.splitlines() == e.value.problems
+
+
+def test_the_clustering_grid_is_bounded(tmp_path, monkeypatch):
+    per = PerceptionConfig(roi_x_min_m=-50, roi_x_max_m=100, roi_y_min_m=-50, cluster_cell_m=0.05)
+    shapes = []
+    real = perception.cluster_2d
+
+    def spy(xy, cell_m, origin, shape):
+        shapes.append(shape)
+        return real(xy, cell_m, origin, shape)
+
+    monkeypatch.setattr(perception, "cluster_2d", spy)
+    points = np.array([[5.0, 0.0, 0.0], [6.0, 1.0, 0.5], [7.0, -1.0, 1.0]], dtype=np.float32)
+    perception.perceive(points, Pose2D(0.0, 0.0, 0.0, 0.0), MountPose(), per)
+    assert cluster_grid_cells(per) == shapes[0][0] * shapes[0][1] == 3001 * 1161
+    p = write(
+        tmp_path,
+        "c.yaml",
+        "perception: {roi_x_min_m: -50, roi_x_max_m: 100, roi_y_min_m: -50, "
+        "cluster_cell_m: 0.05}\n",
+    )
+    with pytest.raises(ConfigError) as e:
+        load_config(p)
+    assert e.value.problems == [
+        f"{p}: perception.cluster_cell_m: the clustering grid over the region of interest "
+        f"(150 m x 58 m) must have at most {PERCEPTION_MAX_CLUSTER_CELLS} cells (got 0.05: "
+        f"{3001 * 1161} cells)"
+    ]
 
 
 def test_a_pitched_mount_that_still_sees_the_ground_passes(tmp_path):
