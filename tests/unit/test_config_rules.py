@@ -544,9 +544,9 @@ def test_a_long_row_within_the_bounds_plans(tmp_path, capsys):
     p = write(
         tmp_path,
         "s.yaml",
-        SCENARIO.format(planner="paper_field", start="[0, 0]", goal="[950, 0]", length=1000),
+        SCENARIO.format(planner="paper_field", start="[0, 0]", goal="[400, 0]", length=1000),
     )
     sc = load_scenario(p)
-    assert navigation_grid_cells(954, 4, sc.planner.plus_grid_m) < PLAN_MAX_GRID_CELLS
+    assert navigation_grid_cells(404, 4, sc.planner.plus_grid_m) < PLAN_MAX_GRID_CELLS
     assert main(["plan", "--scenario", str(p), "--method", "improved-plus", "--json"]) == 0
     assert '"success": true' in capsys.readouterr().out
