@@ -24,13 +24,16 @@ from sim_hw.lidar_emitter import LidarEmitter, SensorPose
 from sim_hw.pty_device import PtyDevice, write_device_paths
 from sim_hw.state import TrueState
 from sim_hw.vehicle import SkidSteerVehicle
-from sim_hw.world import KIND_OBSTACLE, OrchardWorld, Solid
+from sim_hw.world import KIND_OBSTACLE, KIND_PERSON, OrchardWorld, Solid
 
 FAULT_KINDS = (
     "lidar-silence",
+    "lidar-blind",
+    "lidar-flood",
     "gnss-loss",
     "rtk-float",
     "gnss-jump",
+    "gnss-implausible",
     "imu-silence",
     "drive-heartbeat",
     "drive-fault",
@@ -40,8 +43,14 @@ PERSON_RADIUS_M = 0.25
 PERSON_HEIGHT_M = 1.7
 PERSON_AHEAD_M = 2.0
 PERSON_STAY_S = 10.0
+LIDAR_FLOOD_COPIES = 10  # lidar-flood: every packet 10 times, from the sensor's address
 GNSS_JUMP_M = 0.5  # gnss-jump: fixes that agree with one another, this far ahead along the row
 _FOREVER = 1e9
+_KIND_NAMES = {KIND_OBSTACLE: "obstacle", KIND_PERSON: "person"}
+_SECONDS = r"(\d+(?:\.\d*)?|\.\d+)"  # a plain decimal number: no sign, exponent, nan or inf
+# How long a fault lasts without +D: a person walks away, an over-current trips the drive once
+# (the drive stays in FAULT until a reset); every other fault lasts to the end of the run.
+DEFAULT_DURATION_S = {"person": PERSON_STAY_S, "drive-fault": 0.0}
 
 
 @dataclass(frozen=True, slots=True)
@@ -52,19 +61,25 @@ class Fault:
 
     @staticmethod
     def parse(text: str) -> Fault:
-        """``KIND@T`` or ``KIND@T+DURATION`` (seconds of simulation time)."""
-        m = re.fullmatch(r"([a-z-]+)@([0-9.]+)(?:\+([0-9.]+))?", text.strip())
-        if not m or m.group(1) not in FAULT_KINDS:
+        """``KIND@T`` or ``KIND@T+D``: at T seconds of simulation time, for D seconds.
+
+        ``drive-heartbeat``: the drive neither sends nor answers for D s, then is back;
+        ``drive-fault``: its over-current cause lasts D s (a reset before then is refused);
+        either way the controller stays in FAULT until the operator's reset."""
+        m = re.fullmatch(rf"([a-z-]+)@{_SECONDS}(?:\+{_SECONDS})?", text.strip())
+        kinds = ", ".join(FAULT_KINDS)
+        if not m:
             raise ValueError(
-                f"--fault {text!r}: expected KIND@T[+DURATION] with KIND one of "
-                + ", ".join(FAULT_KINDS)
+                f"--fault {text!r}: expected KIND@T or KIND@T+D (T >= 0 and D > 0, seconds "
+                f"of simulation time, plain decimals) with KIND one of {kinds}"
             )
-        dur = (
-            float(m.group(3))
-            if m.group(3)
-            else (PERSON_STAY_S if m.group(1) == "person" else _FOREVER)
-        )
-        return Fault(m.group(1), float(m.group(2)), dur)
+        kind, t_s = m.group(1), float(m.group(2))
+        if kind not in FAULT_KINDS:
+            raise ValueError(f"--fault {text!r}: unknown kind {kind!r}; one of {kinds}")
+        given = float(m.group(3)) if m.group(3) else None
+        if not math.isfinite(t_s) or (given is not None and not 0 < given < math.inf):
+            raise ValueError(f"--fault {text!r}: T must be finite and >= 0, D finite and > 0")
+        return Fault(kind, t_s, DEFAULT_DURATION_S.get(kind, _FOREVER) if given is None else given)
 
     @property
     def t_end_s(self) -> float:
@@ -100,7 +115,8 @@ class Truth:
     yaw_rad: list[float] = field(default_factory=list)
     collisions: list[dict] = field(default_factory=list)
     row_crossings: int = 0
-    min_clearance_m: float = math.inf
+    min_clearance_m: float = math.inf  # to objects and people
+    min_person_clearance_m: float = math.inf  # footprint to a person's surface
     max_yaw_rate_radps: float = 0.0
     path_length_m: float = 0.0
     _in_collision: set = field(default_factory=set)
@@ -146,7 +162,12 @@ class SimOrchard:
         self.lidar = LidarEmitter(
             self.world, target=lidar_target, seed=seed, range_noise_m=lidar_range_noise_m
         )
-        mode = {"gnss-loss": "silent", "rtk-float": "rtk_float", "gnss-jump": None}
+        mode = {
+            "gnss-loss": "silent",
+            "rtk-float": "rtk_float",
+            "gnss-jump": None,
+            "gnss-implausible": "implausible",
+        }
         jump = (
             GNSS_JUMP_M * math.cos(self.frame.yaw_rad),
             GNSS_JUMP_M * math.sin(self.frame.yaw_rad),
@@ -178,7 +199,10 @@ class SimOrchard:
         self.truth = Truth()
         self.t_s = 0.0
         self._person: Solid | None = None
+        # the person faults' truth: [appeared at, left at (inf while there), x, y] (ENU)
+        self.person_history: list[list[float]] = []
         self._done_faults: set[int] = set()
+        self._ended_faults: set[int] = set()
         self._record(0.0)
 
     # ------------------------------------------------------------------ state
@@ -217,31 +241,40 @@ class SimOrchard:
                         PERSON_RADIUS_M,
                         z0,
                         z0 + PERSON_HEIGHT_M,
-                        KIND_OBSTACLE,
+                        KIND_PERSON,
                         False,
                         float(s),
                         float(d),
                     )
                     self._set_world([*self.base_world.solids, self._person])
+                    self.person_history.append([t, math.inf, px, py])
                 elif t >= f.t_end_s and self._person is not None:
                     self._person = None  # walks away
+                    self.person_history[-1][1] = t
                     self._set_world(list(self.base_world.solids))
                 continue
-            if t < f.t_s or k in self._done_faults:
+            if t < f.t_s or f.kind not in ("drive-heartbeat", "drive-fault"):
                 continue
-            if f.kind == "drive-heartbeat":
+            node = next(iter(self.drives.nodes()))
+            if k not in self._done_faults:
                 self._done_faults.add(k)
-                next(iter(self.drives.nodes())).disconnect()
-            elif f.kind == "drive-fault":
-                self._done_faults.add(k)
-                next(iter(self.drives.nodes())).inject_overcurrent()
+                if f.kind == "drive-fault":
+                    node.inject_overcurrent(lasts_s=f.duration_s)
+                else:
+                    node.disconnect()
+            elif f.kind == "drive-heartbeat" and t >= f.t_end_s and k not in self._ended_faults:
+                self._ended_faults.add(k)
+                node.reconnect()
 
     def _set_world(self, solids: list[Solid]) -> None:
         self.world = OrchardWorld(self.frame, solids, self.base_world.ground_slope_deg)
         self.lidar.world = self.world
 
+    def _active(self, kind: str, t: float) -> bool:
+        return any(f.kind == kind and f.t_s <= t < f.t_end_s for f in self.faults)
+
     def lidar_silent(self, t: float) -> bool:
-        return any(f.kind == "lidar-silence" and f.t_s <= t < f.t_end_s for f in self.faults)
+        return self._active("lidar-silence", t)
 
     # ------------------------------------------------------------------ stepping
 
@@ -260,6 +293,8 @@ class SimOrchard:
         if self.lidar_silent(t_from):
             self.lidar.next_packet = math.ceil(t_to / self.lidar.packet_time_s - 1e-9)
         else:
+            self.lidar.blind = self._active("lidar-blind", t_from)
+            self.lidar.copies = LIDAR_FLOOD_COPIES if self._active("lidar-flood", t_from) else 1
             self.lidar.step(t_from, t_to, pose_from, pose_to)
         self.t_s = t_to
         self._record(t_to)
@@ -283,9 +318,12 @@ class SimOrchard:
         if not cols.shape[1]:
             return
         gaps = fp.distances_to(cols[0], cols[1], v.x_m, v.y_m, v.yaw_rad) - cols[2]
-        obstacle = cols[5] == KIND_OBSTACLE
+        person = cols[5] == KIND_PERSON
+        obstacle = person | (cols[5] == KIND_OBSTACLE)
         if obstacle.any():
             tr.min_clearance_m = min(tr.min_clearance_m, float(gaps[obstacle].min()))
+        if person.any():
+            tr.min_person_clearance_m = min(tr.min_person_clearance_m, float(gaps[person].min()))
         touching = set(np.flatnonzero(gaps <= 0.0).tolist())
         if not touching and not tr._in_collision:
             return
@@ -299,7 +337,7 @@ class SimOrchard:
                             "t_s": round(t, 3),
                             "s_m": o.s_m,
                             "d_m": o.d_m,
-                            "kind": "obstacle" if o.kind == KIND_OBSTACLE else "trunk",
+                            "kind": _KIND_NAMES.get(o.kind, "trunk"),
                         }
                     )
             else:
