@@ -172,6 +172,15 @@ def lidar_problems(cfg: Any) -> list[str]:
                 f"{mount.z_m:g}, pitch_deg {mount.pitch_deg:g}); the range limits must "
                 f"contain it (got [{lid.min_range_m:g}, {lid.max_range_m:g}])"
             )
+        if slant > per.visible_max_ground_range_m:
+            # every other ring meets the ground farther: none can prove the scan sees
+            # (mower_ctl.visibility.proof_rings), so every scan would count as blind
+            out.append(
+                f"perception.visible_max_ground_range_m: the lowest beam of the {lid.model} "
+                f"meets the ground {slant:.2f} m from the sensor; a scan proves it sees by "
+                f"rings that meet it within this: >= {slant:.2f} "
+                f"(got {per.visible_max_ground_range_m:g})"
+            )
         x_hit = mount.x_m + ground
         if ground < per.min_range_m or x_hit > per.roi_x_max_m:
             out.append(

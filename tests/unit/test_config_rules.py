@@ -46,6 +46,7 @@ from mower_ctl.messages import Pose2D
 from mower_ctl.perception import sensor_to_vehicle
 from mower_ctl.planning.apf import max_steps_for
 from mower_ctl.planning.navgrid import Grid
+from mower_ctl.visibility import MIN_PROOF_RINGS, proof_rings
 
 SHIPPED_CONFIGS = ("sim.yaml", "mower.yaml", "hil.yaml")
 
@@ -351,6 +352,23 @@ def test_the_clustering_grid_is_bounded(tmp_path, monkeypatch):
         f"(150 m x 58 m) must have at most {PERCEPTION_MAX_CLUSTER_CELLS} cells (got 0.05: "
         f"{3001 * 1161} cells)"
     ]
+
+
+def test_no_ring_could_prove_a_scan_sees(tmp_path):
+    p = write(tmp_path, "c.yaml", "lidar: {mount: {z_m: 3.2}}\n")
+    with pytest.raises(ConfigError) as e:
+        load_config(p)
+    slant = 3.2 / math.sin(math.radians(15.0))
+    assert e.value.problems == [
+        f"{p}: perception.visible_max_ground_range_m: the lowest beam of the VLP16 meets the "
+        f"ground {slant:.2f} m from the sensor; a scan proves it sees by rings that meet it "
+        f"within this: >= {slant:.2f} (got 12)"
+    ]
+    # the runtime proof agrees: no ring of the sensor qualifies with that mount
+    mount = MountPose(z_m=3.2)
+    elevations = tuple(vlp16.beam_table("VLP16").elevation_deg)
+    assert len(proof_rings(elevations, mount, 0.3, 12.0)) == 0
+    assert len(proof_rings(elevations, MountPose(), 0.3, 12.0)) >= MIN_PROOF_RINGS
 
 
 def test_a_pitched_mount_that_still_sees_the_ground_passes(tmp_path):
