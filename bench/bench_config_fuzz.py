@@ -13,7 +13,8 @@ on SocketCAN, mower.yaml and hil.yaml, are not simulated: this machine has no So
 Printed: the counts of ConfigError / OK / traceback / hang, the share simulated, and one
 line per traceback or hang with its seed (``mutate(random.Random(seed))`` replays it).
 The goal is zero tracebacks and zero hangs. Each worker is a process of its own with a
-memory limit; a case that outlives its bound (SIGALRM in the worker, and a kill from here
+memory limit (a mutation the generator itself fails to make is counted apart, as
+``harness``); a case that outlives its bound (SIGALRM in the worker, and a kill from here
 as the backstop for a stage stuck in C) counts as a hang, a worker that dies as a traceback.
 """
 
@@ -46,7 +47,11 @@ def _worker(conn, sim_every: int) -> None:
         seed = conn.recv()
         if seed is None:
             return
-        m = cm.mutate(random.Random(seed))
+        try:
+            m = cm.mutate(random.Random(seed))
+        except Exception as exc:  # noqa: BLE001 - the generator's fault, not the product's
+            conn.send((seed, "-", "-", (), "harness", "mutate", repr(exc)[:300], False))
+            continue
         o = cm.outcome(m, simulate=sim_every > 0 and seed % sim_every == 0)
         conn.send((seed, m.kind, m.source.name, m.ops, o.result, o.stage, o.detail, o.simulated))
 
@@ -100,7 +105,7 @@ def run(n: int, seed0: int, workers: int, sim_every: int, log) -> collections.Co
                 counts[res] += 1
                 kinds[(kind, res)] += 1
                 counts["simulated"] += int(simulated)
-                if res in ("traceback", "hang"):
+                if res in ("traceback", "hang", "harness"):
                     report(f"{res.upper()} seed {seed} {name} {'+'.join(ops)} {stage}: {detail}")
             elif w.proc.sentinel in ready or now - w.since > BACKSTOP_S:
                 res = "hang" if w.proc.is_alive() else "traceback"
@@ -140,6 +145,8 @@ def run(n: int, seed0: int, workers: int, sim_every: int, log) -> collections.Co
     report(f"  OK          {counts['ok']:>7}  (of them simulated 5 s: {counts['simulated']})")
     report(f"  traceback   {counts['traceback']:>7}")
     report(f"  hang        {counts['hang']:>7}")
+    if counts["harness"]:
+        report(f"  (mutations the generator failed to make: {counts['harness']})")
     for kind in ("config", "planner", "scenario"):
         report(
             f"  {kind:<9} error {kinds[(kind, 'error')]:>6}  ok {kinds[(kind, 'ok')]:>6}  "

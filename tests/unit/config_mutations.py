@@ -386,12 +386,19 @@ def op_aliases(rnd: random.Random, tree: Any, kind: str) -> Any:
     return tree
 
 
+MAX_GROWN = 6000  # entries of a grown list (beyond every max_items of the schema)
+
+
 def op_grow(rnd: random.Random, tree: Any, kind: str) -> Any:
-    lists = [(p, c) for p, c in _containers(tree) if isinstance(c, list) and c]
+    """A list made longer by copies of its entries (at most MAX_GROWN, and not again a list
+    grown before: three growths of nested lists were 5000^3 values)."""
+    lists = [(p, c) for p, c in _containers(tree) if isinstance(c, list) and 0 < len(c) <= 100]
     if not lists:
         return tree
     _, lst = rnd.choice(lists)
-    n = rnd.choice((2, 10, 501, 1001, 5000))
+    n = min(rnd.choice((2, 10, 501, 1001, 5000)), MAX_GROWN - len(lst))
+    if sum(1 for _ in _leaves(lst)) > 100 * len(lst):
+        return tree
     lst.extend(copy.deepcopy(lst[i % len(lst)]) for i in range(n))
     return tree
 
