@@ -27,6 +27,7 @@ import multiprocessing as mp
 import os
 import random
 import resource
+import signal
 import sys
 import time
 from multiprocessing.connection import wait
@@ -87,54 +88,59 @@ def run(n: int, seed0: int, workers: int, sim_every: int, log) -> collections.Co
             log.write(line + "\n")
             log.flush()
 
-    for w in pool:
-        w.give(next(seeds))
-    busy = list(pool)
-    while busy:
-        ready = wait([w.conn for w in busy] + [w.proc.sentinel for w in busy], 5.0)
-        now = time.monotonic()
-        for w in list(busy):
-            result = None
-            if w.conn in ready:
-                try:
-                    result = w.conn.recv()
-                except EOFError:
-                    result = None
-            if result is not None:
-                seed, kind, name, ops, res, stage, detail, simulated = result
-                counts[res] += 1
-                kinds[(kind, res)] += 1
-                counts["simulated"] += int(simulated)
-                if res in ("traceback", "hang", "harness"):
-                    report(f"{res.upper()} seed {seed} {name} {'+'.join(ops)} {stage}: {detail}")
-            elif w.proc.sentinel in ready or now - w.since > BACKSTOP_S:
-                res = "hang" if w.proc.is_alive() else "traceback"
-                counts[res] += 1
-                why = "killed after the backstop" if res == "hang" else "the worker died"
-                report(f"{res.upper()} seed {w.seed}: {why} (exit {w.proc.exitcode})")
+    try:
+        for w in pool:
+            w.give(next(seeds))
+        busy = list(pool)
+        while busy:
+            ready = wait([w.conn for w in busy] + [w.proc.sentinel for w in busy], 5.0)
+            now = time.monotonic()
+            for w in list(busy):
+                result = None
+                if w.conn in ready:
+                    try:
+                        result = w.conn.recv()
+                    except EOFError:
+                        result = None
+                if result is not None:
+                    seed, kind, name, ops, res, stage, detail, simulated = result
+                    counts[res] += 1
+                    kinds[(kind, res)] += 1
+                    counts["simulated"] += int(simulated)
+                    if res in ("traceback", "hang", "harness"):
+                        report(
+                            f"{res.upper()} seed {seed} {name} {'+'.join(ops)} {stage}: {detail}"
+                        )
+                elif w.proc.sentinel in ready or now - w.since > BACKSTOP_S:
+                    res = "hang" if w.proc.is_alive() else "traceback"
+                    counts[res] += 1
+                    why = "killed after the backstop" if res == "hang" else "the worker died"
+                    report(f"{res.upper()} seed {w.seed}: {why} (exit {w.proc.exitcode})")
+                    w.kill()
+                    busy.remove(w)
+                    pool.remove(w)
+                    w = Worker(ctx, sim_every)
+                    pool.append(w)
+                    busy.append(w)
+                else:
+                    continue
+                done += 1
+                nxt = next(seeds, None)
+                if nxt is None:
+                    w.conn.send(None)
+                    busy.remove(w)
+                else:
+                    w.give(nxt)
+            if now - last > 60:
+                last = now
+                rate = done / max(now - t0, 1e-9)
+                report(f"... {done}/{n} in {now - t0:.0f} s ({rate:.1f}/s): {dict(counts)}")
+        for w in pool:
+            w.proc.join(timeout=10)
+    finally:  # a SIGTERM (SystemExit) or an error here: no worker outlives the run
+        for w in pool:
+            if w.proc.is_alive():
                 w.kill()
-                busy.remove(w)
-                pool.remove(w)
-                w = Worker(ctx, sim_every)
-                pool.append(w)
-                busy.append(w)
-            else:
-                continue
-            done += 1
-            nxt = next(seeds, None)
-            if nxt is None:
-                w.conn.send(None)
-                busy.remove(w)
-            else:
-                w.give(nxt)
-        if now - last > 60:
-            last = now
-            rate = done / max(now - t0, 1e-9)
-            report(f"... {done}/{n} in {now - t0:.0f} s ({rate:.1f}/s): {dict(counts)}")
-    for w in pool:
-        w.proc.join(timeout=10)
-        if w.proc.is_alive():
-            w.kill()
     counts["seconds"] = int(time.monotonic() - t0)
     report("")
     report(
@@ -163,6 +169,7 @@ def main() -> int:
     ap.add_argument("--sim-every", type=int, default=200, help="0: never simulate")
     ap.add_argument("--log", type=Path)
     args = ap.parse_args()
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(3))
     log = args.log.open("a") if args.log else None
     try:
         counts = run(args.n, args.seed, args.workers, args.sim_every, log)
