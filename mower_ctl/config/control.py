@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from mower_ctl.config.scenario import MAX_ROW_LENGTH_M
 from mower_ctl.config.schema import param
 
 
@@ -16,16 +17,16 @@ class ControlConfig:
         30.0, gt=1, le=200, doc="the navigation grid reaches this far ahead (or to the goal)"
     )
     pursuit_m: float = param(0.6, gt=0.05, le=5, doc="pure-pursuit look-ahead distance")
-    cruise_mps: float = param(0.5, gt=0, le=3, doc="mowing speed")
-    max_yaw_rate_radps: float = param(0.8, gt=0, le=5)
-    accel_mps2: float = param(0.5, gt=0, le=5)
-    decel_mps2: float = param(1.0, gt=0, le=10)
-    max_wheel_mps: float = param(1.2, gt=0, le=5)
-    half_width_m: float = param(0.35, gt=0, le=2, doc="obstacles are inflated by this")
-    goal_tolerance_m: float = param(0.15, gt=0, le=2, doc="a row pass ends within this")
+    cruise_mps: float = param(0.5, ge=0.05, le=3, doc="mowing speed")
+    max_yaw_rate_radps: float = param(0.8, ge=0.05, le=5)
+    accel_mps2: float = param(0.5, ge=0.05, le=5)
+    decel_mps2: float = param(1.0, ge=0.05, le=10)
+    max_wheel_mps: float = param(1.2, ge=0.05, le=5)
+    half_width_m: float = param(0.35, ge=0.05, le=2, doc="obstacles are inflated by this")
+    goal_tolerance_m: float = param(0.15, ge=0.01, le=2, doc="a row pass ends within this")
     replan_period_s: float = param(
         0.02,
-        gt=0,
+        ge=0.02,
         le=2,
         doc="how often the planner looks for changed obstacles (rebuilds only on a change)",
     )
@@ -97,10 +98,12 @@ class SafetyConfig:
 class RowPass:
     """One pass along a row: its ends in the row frame, or in WGS84 (on the vehicle)."""
 
-    start: tuple[float, float] | None = param(None, doc="(s, d) row frame, metres")
-    end: tuple[float, float] | None = param(None)
-    start_wgs84: tuple[float, float] | None = param(None, doc="(lat_deg, lon_deg)")
-    end_wgs84: tuple[float, float] | None = param(None)
+    start: tuple[float, float] | None = param(
+        None, ge=-MAX_ROW_LENGTH_M, le=MAX_ROW_LENGTH_M, doc="(s, d) row frame, metres"
+    )
+    end: tuple[float, float] | None = param(None, ge=-MAX_ROW_LENGTH_M, le=MAX_ROW_LENGTH_M)
+    start_wgs84: tuple[float, float] | None = param(None, ge=-180, le=180, doc="(lat_deg, lon_deg)")
+    end_wgs84: tuple[float, float] | None = param(None, ge=-180, le=180)
 
     def __post_init__(self) -> None:
         for key in ("start", "end"):
@@ -118,7 +121,9 @@ class MissionConfig:
     """Row passes driven in turn (row frame of the world section's row)."""
 
     passes: tuple[RowPass, ...] = param(
-        default_factory=lambda: (RowPass(start=(0.0, 0.0), end=(20.0, 0.0)),)
+        default_factory=lambda: (RowPass(start=(0.0, 0.0), end=(20.0, 0.0)),),
+        min_items=1,
+        max_items=1000,
     )
     row_width_m: float = param(4.0, gt=0.5, le=20)
     blade: bool = param(True, doc="mow while driving (the blade interlock still applies)")
