@@ -30,9 +30,9 @@ import time
 
 import numpy as np
 
+from mower_base.rtproc import keep_freed_memory
 from mower_ctl.app import LOOP_PERIOD_S
 from mower_ctl.config import load_config, load_scenario
-from mower_ctl.rtproc import keep_freed_memory
 from mower_ctl.sim import DEFAULT_CONFIG, DEFAULT_SCENARIO, SimRun, public
 
 
@@ -226,7 +226,7 @@ def realtime(scenario, cfg, seconds: float) -> None:
             f"  page faults in the ticks that used a scan: {f.sum()} in all, "
             f"{np.count_nonzero(f)} ticks with any; in the ticks over 15 ms "
             f"{f[slow].mean() if slow.any() else 0.0:.1f} on average, in the others "
-            f"{f[~slow].mean():.1f} (mower_ctl/rtproc.py)"
+            f"{f[~slow].mean():.1f} (mower_base/rtproc.py)"
         )
         machine_anchor(float(np.percentile(lat, 50)), len(lat))
 

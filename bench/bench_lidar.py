@@ -26,11 +26,11 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from drivers import pcap, vlp16  # noqa: E402
+from mower_base.messages import Pose2D  # noqa: E402
 from mower_ctl import perception as P  # noqa: E402
 from mower_ctl.config.lidar import MountPose, PerceptionConfig  # noqa: E402
 from mower_ctl.config.planner import PAPER_SETS  # noqa: E402
 from mower_ctl.config.scenario import scenario_from_mapping  # noqa: E402
-from mower_ctl.messages import Pose2D  # noqa: E402
 from sim_hw.lidar_emitter import LidarEmitter, SensorPose  # noqa: E402
 from sim_hw.world import OrchardWorld  # noqa: E402
 

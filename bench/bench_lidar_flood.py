@@ -15,7 +15,7 @@ VLP-16 packets rendered by sim_hw's emitter over 127.0.0.1. Phases, in one proce
 5. valid flood at full rate: the same as fast as the sender can (the issue's replay: one poll
    of the old receiver lasted the whole flood and held every scan of it).
 
-As the controller on the vehicle (``systemd/mower-ctl.service``, ``mower_ctl/rtproc.py``), the
+As the controller on the vehicle (``systemd/mower-ctl.service``, ``mower_base/rtproc.py``), the
 polling process runs SCHED_FIFO at priority 40 where it may (the senders do not: reset on
 fork) and keeps freed memory in its heap; ``--no-fifo`` leaves the policy alone.
 
@@ -50,8 +50,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from drivers import vlp16  # noqa: E402
 from drivers.lidar import LidarReceiver  # noqa: E402
+from mower_base.rtproc import keep_freed_memory  # noqa: E402
 from mower_ctl.config.scenario import scenario_from_mapping  # noqa: E402
-from mower_ctl.rtproc import keep_freed_memory  # noqa: E402
 from sim_hw.lidar_emitter import LidarEmitter, SensorPose  # noqa: E402
 from sim_hw.world import OrchardWorld  # noqa: E402
 

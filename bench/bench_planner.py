@@ -19,10 +19,10 @@ import time
 
 import numpy as np
 
+from mower_base.scenario import paper_scenario_path
 from mower_ctl.cli import plan_scenario
 from mower_ctl.config import load_scenario
 from mower_ctl.config.planner import PAPER_FIELD
-from mower_ctl.config.scenario import paper_scenario_path
 from mower_ctl.planning.apf import METHODS, FieldPlanner
 
 LOOKAHEAD_M = 5.0

@@ -14,8 +14,8 @@ from pathlib import Path
 import pynmea2
 
 from drivers.nmea import NmeaStream, render_gga, render_gst, render_hdt, render_rmc
+from mower_base.messages import GnssFix, GnssHeading, ImuSample, Odometry
 from mower_ctl.fusion import PoseEkf
-from mower_ctl.messages import GnssFix, GnssHeading, ImuSample, Odometry
 
 LOGS = Path(__file__).resolve().parents[1] / "tests" / "data" / "nmea"  # gpsd's, BSD-2-Clause
 

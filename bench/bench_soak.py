@@ -28,9 +28,9 @@ import time
 
 import numpy as np
 
+from mower_base.rtproc import keep_freed_memory
+from mower_base.scenario import paper_scenario_path
 from mower_ctl.config import load_config, load_scenario
-from mower_ctl.config.scenario import paper_scenario_path
-from mower_ctl.rtproc import keep_freed_memory
 from mower_ctl.sim import DEFAULT_CONFIG, SimRun, public
 
 TRACK_S = 0.5  # sim seconds between samples of the true and fused pose

@@ -57,7 +57,7 @@ from typing import Any
 import numpy as np
 
 from drivers import vlp16
-from mower_ctl.messages import Health, Scan
+from mower_base.messages import Health, Scan
 
 log = logging.getLogger(__name__)
 

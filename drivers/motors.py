@@ -26,7 +26,7 @@ import can
 from drivers import canopen_codec as co
 from drivers.canbus import to_message
 from drivers.drive_profiles import DriveProfile, get_profile
-from mower_ctl.messages import DriveNodeHealth, DrivesHealth, WheelState
+from mower_base.messages import DriveNodeHealth, DrivesHealth, WheelState
 
 log = logging.getLogger(__name__)
 

@@ -68,7 +68,7 @@ from dataclasses import dataclass, field
 
 import pynmea2
 
-from mower_ctl.messages import GnssFix, GnssHeading, GnssVelocity
+from mower_base.messages import GnssFix, GnssHeading, GnssVelocity
 
 log = logging.getLogger(__name__)
 

@@ -23,7 +23,7 @@ from collections.abc import Iterable, Mapping
 from dataclasses import replace
 from typing import Any
 
-from mower_ctl.messages import Odometry, WheelState
+from mower_base.messages import Odometry, WheelState
 
 log = logging.getLogger(__name__)
 

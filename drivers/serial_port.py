@@ -22,7 +22,7 @@ from typing import Any, Protocol
 
 import serial
 
-from mower_ctl.messages import Health
+from mower_base.messages import Health
 
 log = logging.getLogger(__name__)
 

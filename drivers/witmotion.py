@@ -21,7 +21,7 @@ import struct
 from collections import Counter
 from dataclasses import dataclass, field
 
-from mower_ctl.messages import ImuSample
+from mower_base.messages import ImuSample
 
 G_MPS2 = 9.80665
 HEADER = 0x55

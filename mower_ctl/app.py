@@ -23,8 +23,9 @@ from drivers.imu import ImuDriver
 from drivers.lidar import LidarReceiver
 from drivers.motors import DriveSet
 from drivers.odometry import SkidSteerOdometry
+from mower_base.messages import GnssFix, ImuSample, Pose2D, Scan
+from mower_base.scenario import World
 from mower_ctl.config import Config, ConfigError
-from mower_ctl.config.scenario import World
 from mower_ctl.control import (
     MotionLimiter,
     ReferencePlanner,
@@ -36,7 +37,6 @@ from mower_ctl.control import (
 from mower_ctl.fusion import PoseEkf
 from mower_ctl.geo import LocalFrame, RowFrame
 from mower_ctl.loop import Loop, Task
-from mower_ctl.messages import GnssFix, ImuSample, Pose2D, Scan
 from mower_ctl.obstacles import ObstacleMemory
 from mower_ctl.people import NOBODY, PeopleCheck, check_people
 from mower_ctl.perception import RowGeometry, perceive, zone_count

@@ -7,7 +7,7 @@ mower-ctl plan --paper [--plot-dir DIR]            all six paper scenarios
 mower-ctl plan --random N --seed S [--params NAME] the randomized benchmark
 mower-ctl check-config FILE                        OK, or every error (exit 0 or 2)
 
-Exit codes (mower_ctl.cmdline): 0 success, 1 the run failed, 2 bad usage or
+Exit codes (mower_base.cmdline): 0 success, 1 the run failed, 2 bad usage or
 configuration, 141 stdout closed early (``| head``). The epilogs of the parsers say what
 each means for each command; README.md has the same table.
 """
@@ -25,12 +25,12 @@ from pathlib import Path
 
 import numpy as np
 
-from mower_ctl.cmdline import EXIT_BAD_USAGE, number_in, run_command
+from mower_base.cmdline import EXIT_BAD_USAGE, number_in, run_command
+from mower_base.messages import PlanResult
+from mower_base.rtproc import keep_freed_memory
+from mower_base.scenario import PAPER_SCENARIOS, paper_scenario_path
 from mower_ctl.config import ConfigError, Scenario, load_config, load_planner_sets, load_scenario
-from mower_ctl.config.scenario import PAPER_SCENARIOS, paper_scenario_path
-from mower_ctl.messages import PlanResult
 from mower_ctl.planning.apf import METHODS, plan
-from mower_ctl.rtproc import keep_freed_memory
 
 log = logging.getLogger(__name__)
 
@@ -419,7 +419,7 @@ def _main(argv: list[str]) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """The console script; returns the exit code (mower_ctl.cmdline)."""
+    """The console script; returns the exit code (mower_base.cmdline)."""
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
     logging.getLogger("matplotlib").setLevel(logging.WARNING)
     return run_command(lambda: _main(sys.argv[1:] if argv is None else list(argv)))

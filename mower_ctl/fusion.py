@@ -38,11 +38,7 @@ import math
 import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter
 
-from mower_ctl.config import Config
-from mower_ctl.config.pose import FusionConfig, GnssConfig, ImuConfig
-from mower_ctl.config.scenario import Datum
-from mower_ctl.geo import LocalFrame, heading_deg_to_yaw_rad, wrap_pi
-from mower_ctl.messages import (
+from mower_base.messages import (
     GnssFix,
     GnssHeading,
     GnssVelocity,
@@ -51,6 +47,10 @@ from mower_ctl.messages import (
     Odometry,
     Pose2D,
 )
+from mower_base.scenario import Datum
+from mower_ctl.config import Config
+from mower_ctl.config.pose import FusionConfig, GnssConfig, ImuConfig
+from mower_ctl.geo import LocalFrame, heading_deg_to_yaw_rad, wrap_pi
 
 IX, IY, IYAW, IV, IW, IB, IK = range(7)
 N = 7

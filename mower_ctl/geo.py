@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 import pymap3d
 
-from mower_ctl.config.scenario import World
+from mower_base.scenario import World
 
 
 def wrap_pi(a: float) -> float:

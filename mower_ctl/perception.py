@@ -36,9 +36,9 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import ndimage
 
+from mower_base.messages import Obstacle, Pose2D
 from mower_ctl.config.lidar import MountPose, PerceptionConfig
 from mower_ctl.geo import RowFrame
-from mower_ctl.messages import Obstacle, Pose2D
 
 log = logging.getLogger(__name__)
 

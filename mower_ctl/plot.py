@@ -7,8 +7,8 @@ from pathlib import Path
 
 import numpy as np
 
+from mower_base.messages import PlanResult
 from mower_ctl.config import Scenario
-from mower_ctl.messages import PlanResult
 
 _COLOURS = {
     "improved": "tab:blue",

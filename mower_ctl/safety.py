@@ -16,8 +16,8 @@ import math
 from dataclasses import dataclass, field
 from enum import Enum
 
+from mower_base.messages import FixQuality
 from mower_ctl.config.control import SafetyConfig
-from mower_ctl.messages import FixQuality
 
 
 class State(str, Enum):

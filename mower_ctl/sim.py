@@ -24,9 +24,9 @@ from pathlib import Path
 
 import numpy as np
 
-from mower_ctl import cmdline
+from mower_base import cmdline
+from mower_base.clock import MonotonicClock, SimClock
 from mower_ctl.app import LOOP_PERIOD_S, Controller, drivable_passes, open_devices
-from mower_ctl.clock import MonotonicClock, SimClock
 from mower_ctl.config import CONFIG_DIR, Config, Scenario, load_config, load_scenario
 from mower_ctl.config.control import RowPass
 from mower_ctl.control import inflate, planner_lane_width_m

@@ -11,9 +11,9 @@ from pathlib import Path
 from drivers.canopen_codec import SdoError
 from drivers.motors import DriveError
 from drivers.serial_port import DeviceNotFoundError
-from mower_ctl import cmdline
+from mower_base import cmdline
+from mower_base.clock import realtime_clock
 from mower_ctl.app import Controller, drivable_passes, open_devices
-from mower_ctl.clock import realtime_clock
 from mower_ctl.config import ConfigError, load_config
 from mower_ctl.safety import State
 

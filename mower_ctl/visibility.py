@@ -25,8 +25,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from mower_base.messages import Scan
 from mower_ctl.config.lidar import MountPose, PerceptionConfig
-from mower_ctl.messages import Scan
 
 MIN_PROOF_RINGS = 2
 

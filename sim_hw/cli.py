@@ -9,7 +9,7 @@ simulation time paced on absolute deadlines of ``time.monotonic``.
 Time dilation: with ``--time-scale K`` (default: ``MOWER_TIME_SCALE``, else 1) one second of
 simulation time lasts K wall seconds, so every rate of the devices (LiDAR rpm, GNSS and IMU
 rates, TPDO timers, heartbeats, the drives' consumer timeout) is K times slower on the wall
-clock. The controller reads the same variable (``mower_ctl.clock.realtime_clock``).
+clock. The controller reads the same variable (``mower_base.clock.realtime_clock``).
 
 On exit (SIGTERM, SIGINT, ``--duration``, or ``--exit-when-still``) it writes the truth as
 JSON to ``--summary-json``: path length, collisions, row crossings, final pose, whether the
@@ -30,16 +30,18 @@ import sys
 import time
 from pathlib import Path
 
-from mower_ctl.clock import TIME_SCALE_ENV, time_scale_from_env
-from mower_ctl.cmdline import (
+from mower_base.clock import TIME_SCALE_ENV, time_scale_from_env
+from mower_base.cmdline import (
     EXIT_BAD_USAGE,
     EXIT_OK,
     EXIT_RUN_FAILED,
     number_in,
     run_command,
 )
-from mower_ctl.config import CONFIG_DIR, ConfigError, load_config, load_scenario
-from mower_ctl.rtproc import keep_freed_memory
+from mower_base.params import ConfigError
+from mower_base.rtproc import keep_freed_memory
+from mower_base.scenario import CONFIG_DIR, load_scenario
+from mower_ctl.config import load_config  # until the simulator has its own rig (issue 15, 5)
 from sim_hw.orchard import Fault, SimOrchard
 
 log = logging.getLogger(__name__)
@@ -315,7 +317,7 @@ class Standalone:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """The console script; returns the exit code (mower_ctl.cmdline)."""
+    """The console script; returns the exit code (mower_base.cmdline)."""
     return run_command(lambda: _main(argv))
 
 

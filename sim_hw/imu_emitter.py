@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from drivers.witmotion import encode_sample
-from mower_ctl.messages import ImuSample
+from mower_base.messages import ImuSample
 from sim_hw.pty_device import PtyDevice
 from sim_hw.state import TrueState, emit_due
 

@@ -11,21 +11,15 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
+from mower_base.params import ConfigError, build, load_yaml, param
+from mower_base.scenario import CONFIG_DIR, SCENARIO_DIR, Scenario, World
 from mower_ctl.config.checks import config_problems, prefixed
 from mower_ctl.config.control import ControlConfig, MissionConfig, SafetyConfig
 from mower_ctl.config.drives import DrivesConfig
 from mower_ctl.config.lidar import LidarConfig, PerceptionConfig
 from mower_ctl.config.planner import MAX_PLANNER_SETS, PAPER_SETS, ApfParams
 from mower_ctl.config.pose import FusionConfig, GnssConfig, ImuConfig
-from mower_ctl.config.scenario import (
-    CONFIG_DIR,
-    SCENARIO_DIR,
-    Scenario,
-    World,
-    load_planner_sets,
-    load_scenario,
-)
-from mower_ctl.config.schema import ConfigError, build, load_yaml, param
+from mower_ctl.config.scenario import load_planner_sets, load_scenario
 
 __all__ = [
     "CONFIG_DIR",

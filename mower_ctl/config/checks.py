@@ -20,8 +20,8 @@ from __future__ import annotations
 import math
 from typing import Any
 
+from mower_base.params import short
 from mower_ctl.config.lidar import lowest_beam_ground_hit_m
-from mower_ctl.config.schema import short
 
 # The offline plan (``mower-ctl plan``) covers the whole way from start to goal: a 1000 m row
 # 8 m wide in 5 cm cells is 3.2 M cells; each costs about 500 bytes while Dijkstra runs
@@ -244,17 +244,10 @@ def run_problems(cfg: Any, scenario: Any) -> list[str]:
 # ------------------------------------------------------------------ a scenario
 
 
-def scenario_problems(sc: Any) -> list[str]:
-    """Start and goal inside the row; the offline plan's grid and rollout bounded."""
+def planner_problems(sc: Any) -> list[str]:
+    """The offline plan's grid and rollout of a scenario bounded (its planner resolved)."""
     out = []
-    length, half = sc.world.row_length_m, sc.row.width_m / 2.0
-    for key in ("start", "goal"):
-        s = getattr(sc, key)[0]
-        if not 0.0 <= s <= length:
-            out.append(
-                f"{key}: must lie along the row, 0 <= s <= world.row_length_m = {length:g} "
-                f"(got {list(getattr(sc, key))})"
-            )
+    half = sc.row.width_m / 2.0
     p = sc.planner
     span = abs(sc.goal[0] - sc.start[0]) + 4.0  # plan(): 2 m beyond either end
     cells = navigation_grid_cells(span, 2.0 * half, p.plus_grid_m)

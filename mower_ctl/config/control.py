@@ -4,8 +4,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from mower_ctl.config.scenario import MAX_ROW_LENGTH_M
-from mower_ctl.config.schema import param
+from mower_base.params import param
+from mower_base.scenario import MAX_ROW_LENGTH_M
 
 
 @dataclass(frozen=True, slots=True)

@@ -9,7 +9,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 from dataclasses import dataclass
 
-from mower_ctl.config.schema import param
+from mower_base.params import param
 
 WHEEL_NAMES = (
     "front_left",

@@ -10,7 +10,7 @@ import ipaddress
 import math
 from dataclasses import dataclass
 
-from mower_ctl.config.schema import param
+from mower_base.params import param
 
 # The lowest beam's elevation (degrees, sensor frame) of each model: a fact of the sensor,
 # stated in drivers/vlp16.py (``_ELEVATIONS_DEG``). The configuration may not import the

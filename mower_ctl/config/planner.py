@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, replace
 
-from mower_ctl.config.schema import param
+from mower_base.params import param
 
 
 @dataclass(frozen=True, slots=True)

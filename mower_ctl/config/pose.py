@@ -25,7 +25,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from types import MappingProxyType
 
-from mower_ctl.config.schema import param
+from mower_base.params import param
 
 # GGA quality -> 1-sigma horizontal position noise (m) when no GST is available.
 # Qualities not listed (0 none, 3 PPS, 6 dead reckoning, 7 manual, 8 simulation) are not used.

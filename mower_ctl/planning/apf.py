@@ -55,8 +55,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from mower_base.messages import PlanResult
 from mower_ctl.config.planner import ApfParams
-from mower_ctl.messages import PlanResult
 from mower_ctl.planning import evaluation as ev
 from mower_ctl.planning import fields
 from mower_ctl.planning.navgrid import NavigationFunction, NavParams

@@ -13,8 +13,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from mower_base.messages import PlanResult
 from mower_ctl.config.planner import ApfParams
-from mower_ctl.messages import PlanResult
 from mower_ctl.planning.apf import REASONS, plan
 from mower_ctl.planning.navgrid import solvable
 

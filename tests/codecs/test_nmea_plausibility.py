@@ -23,7 +23,7 @@ from drivers.nmea import (
     NmeaStream,
     frame,
 )
-from mower_ctl.messages import GnssFix, GnssHeading, GnssVelocity
+from mower_base.messages import GnssFix, GnssHeading, GnssVelocity
 
 
 def gga(

@@ -21,7 +21,7 @@ from drivers.nmea import (
     render_rmc,
     render_ths,
 )
-from mower_ctl.messages import GnssFix, GnssHeading, GnssVelocity
+from mower_base.messages import GnssFix, GnssHeading, GnssVelocity
 from tests.datafiles import NMEA_DIR
 
 LOGS = NMEA_DIR  # gpsd's regression captures (tests/data/nmea/SOURCE.md, BSD-2-Clause)

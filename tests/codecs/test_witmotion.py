@@ -18,7 +18,7 @@ from drivers.witmotion import (
     encode_quat,
     encode_sample,
 )
-from mower_ctl.messages import ImuSample
+from mower_base.messages import ImuSample
 
 EXAMPLE = bytes.fromhex("55 53 00 00 00 00 00 40 00 00 E8")
 

@@ -16,6 +16,7 @@ import can
 
 from drivers.canbus import open_bus
 from drivers.motors import DriveSet
+from mower_base.messages import WheelState
 from mower_ctl.config.drives import (
     CanBusConfig,
     ChannelConfig,
@@ -23,7 +24,6 @@ from mower_ctl.config.drives import (
     NodeConfig,
     WheelConfig,
 )
-from mower_ctl.messages import WheelState
 from sim_hw.drives import SimDrives
 from sim_hw.vehicle import SkidSteerVehicle
 

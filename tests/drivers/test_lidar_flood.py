@@ -13,10 +13,10 @@ import pytest
 
 from drivers import vlp16
 from drivers.lidar import LidarReceiver
+from mower_base.params import ConfigError, build
 from mower_ctl.config import load_config
 from mower_ctl.config.lidar import LidarConfig
 from mower_ctl.config.scenario import scenario_from_mapping
-from mower_ctl.config.schema import ConfigError, build
 from sim_hw.lidar_emitter import LidarEmitter, SensorPose
 from sim_hw.world import OrchardWorld
 

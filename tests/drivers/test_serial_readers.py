@@ -14,8 +14,8 @@ from drivers.gnss import GnssDriver
 from drivers.imu import ImuDriver
 from drivers.nmea import NmeaStream, render_gga
 from drivers.serial_port import DeviceNotFoundError, SerialReader
+from mower_base.messages import GnssFix, GnssHeading, GnssVelocity, ImuSample
 from mower_ctl.config import ConfigError, load_config
-from mower_ctl.messages import GnssFix, GnssHeading, GnssVelocity, ImuSample
 from sim_hw.gnss_emitter import Degradation, GnssEmitter, GnssSimParams
 from sim_hw.imu_emitter import ImuEmitter
 from sim_hw.pty_device import PtyDevice, write_device_paths

@@ -22,7 +22,7 @@ from pathlib import Path
 
 import yaml
 
-from mower_ctl.clock import TIME_SCALE_ENV, time_scale_from_env
+from mower_base.clock import TIME_SCALE_ENV, time_scale_from_env
 
 REPO = Path(__file__).resolve().parents[2]
 BIN = Path(sys.executable).parent

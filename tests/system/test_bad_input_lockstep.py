@@ -12,8 +12,8 @@ from __future__ import annotations
 
 import pytest
 
+from mower_base.scenario import paper_scenario_path
 from mower_ctl.config import load_scenario
-from mower_ctl.config.scenario import paper_scenario_path
 from mower_ctl.sim import SimRun, public
 from sim_hw.orchard import Fault
 from tests.system.test_sim_controller import CFG, CRUISE, speed_at

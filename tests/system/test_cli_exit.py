@@ -15,8 +15,8 @@ from pathlib import Path
 
 import pytest
 
+from mower_base.scenario import paper_scenario_path
 from mower_ctl.config import load_config, load_scenario
-from mower_ctl.config.scenario import paper_scenario_path
 from mower_ctl.sim import DEFAULT_CONFIG, SimRun, exit_code, public
 from sim_hw.orchard import Fault
 

@@ -177,8 +177,8 @@ def test_service_settings():
     assert one(s, "Service.NotifyAccess") == "main"
     assert one(s, "Service.Restart") == "on-failure"
     # a run that ended in FAULT (exit 1) or a bad configuration (2) is not restarted: the
-    # operator must look (mower_ctl.cmdline's exit codes)
-    from mower_ctl import cmdline
+    # operator must look (mower_base.cmdline's exit codes)
+    from mower_base import cmdline
 
     assert one(s, "Service.RestartPreventExitStatus").split() == [
         str(cmdline.EXIT_RUN_FAILED),

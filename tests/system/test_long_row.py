@@ -20,8 +20,8 @@ import dataclasses
 import numpy as np
 import pytest
 
+from mower_base.scenario import paper_scenario_path
 from mower_ctl.config import load_config, load_scenario
-from mower_ctl.config.scenario import paper_scenario_path
 from mower_ctl.sim import DEFAULT_CONFIG, SimRun, public
 
 pytestmark = pytest.mark.timeout(400)

@@ -12,8 +12,8 @@ import math
 
 import pytest
 
+from mower_base.scenario import ObstacleSpec, paper_scenario_path
 from mower_ctl.config import load_scenario
-from mower_ctl.config.scenario import ObstacleSpec, paper_scenario_path
 from mower_ctl.sim import SimRun, public
 from sim_hw.orchard import PERSON_RADIUS_M, Fault
 from tests.system.test_sim_controller import CFG, speed_at

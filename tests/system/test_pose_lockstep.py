@@ -9,11 +9,11 @@ import numpy as np
 
 from drivers.gnss import GnssDriver
 from drivers.imu import ImuDriver
+from mower_base.messages import Odometry
 from mower_ctl.config import Config
 from mower_ctl.config.pose import GnssConfig
 from mower_ctl.fusion import PoseEkf
 from mower_ctl.geo import RowFrame, wrap_pi
-from mower_ctl.messages import Odometry
 from sim_hw.gnss_emitter import GnssEmitter, GnssSimParams
 from sim_hw.imu_emitter import ImuEmitter
 from sim_hw.pty_device import PtyDevice

@@ -33,10 +33,11 @@ from typing import Any
 
 import yaml
 
+from mower_base.params import MAX_SHOWN
+from mower_base.scenario import CONFIG_DIR, PAPER_SCENARIOS, Scenario
 from mower_ctl.config import Config, ConfigError, load_config, load_planner_sets, load_scenario
 from mower_ctl.config.planner import ApfParams
-from mower_ctl.config.scenario import CONFIG_DIR, PAPER_SCENARIOS, Scenario, scenario_from_mapping
-from mower_ctl.config.schema import MAX_SHOWN
+from mower_ctl.config.scenario import scenario_from_mapping
 
 SOURCES = (
     ("config", CONFIG_DIR / "sim.yaml"),

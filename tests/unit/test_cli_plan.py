@@ -5,8 +5,8 @@ import json
 import numpy as np
 import pytest
 
+from mower_base.scenario import paper_scenario_path
 from mower_ctl.cli import main
-from mower_ctl.config.scenario import paper_scenario_path
 
 KEYS = {
     "scenario",

@@ -4,10 +4,10 @@ import textwrap
 
 import pytest
 
+from mower_base.scenario import CONFIG_DIR, PAPER_SCENARIOS, paper_scenario_path
 from mower_ctl.cli import main
 from mower_ctl.config import Config, ConfigError, load_config, load_planner_sets, load_scenario
 from mower_ctl.config.planner import PAPER_SETS
-from mower_ctl.config.scenario import CONFIG_DIR, PAPER_SCENARIOS, paper_scenario_path
 
 
 def write(tmp_path, name, text):

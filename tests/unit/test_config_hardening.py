@@ -14,10 +14,10 @@ import tracemalloc
 
 import pytest
 
+from mower_base.params import MAX_DEPTH, MAX_FILE_BYTES, MAX_SHOWN, short
+from mower_base.scenario import CONFIG_DIR
 from mower_ctl.cli import main
 from mower_ctl.config import ConfigError, load_config, load_planner_sets, load_scenario
-from mower_ctl.config.scenario import CONFIG_DIR
-from mower_ctl.config.schema import MAX_DEPTH, MAX_FILE_BYTES, MAX_SHOWN, short
 
 LOADERS = {
     "config": load_config,

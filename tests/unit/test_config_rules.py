@@ -14,6 +14,9 @@ import numpy as np
 import pytest
 
 from drivers import vlp16
+from mower_base.messages import Pose2D
+from mower_base.params import build
+from mower_base.scenario import CONFIG_DIR, PAPER_SCENARIOS, Scenario, paper_scenario_path
 from mower_ctl import perception
 from mower_ctl.cli import main
 from mower_ctl.config import Config, ConfigError, load_config, load_scenario
@@ -39,10 +42,7 @@ from mower_ctl.config.lidar import (
 )
 from mower_ctl.config.planner import PAPER_FIELD
 from mower_ctl.config.pose import GGA_QUALITIES
-from mower_ctl.config.scenario import CONFIG_DIR, PAPER_SCENARIOS, Scenario, paper_scenario_path
-from mower_ctl.config.schema import build
 from mower_ctl.control import ReferencePlanner, planner_lane_width_m
-from mower_ctl.messages import Pose2D
 from mower_ctl.perception import sensor_to_vehicle
 from mower_ctl.planning.apf import max_steps_for
 from mower_ctl.planning.navgrid import Grid

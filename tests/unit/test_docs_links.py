@@ -16,16 +16,9 @@ SHARED = "../" + "shared"
 # virtual environment, caches, build output, out/) are not part of the repository.
 SCANNED = (
     "README.md", "Makefile", "pyproject.toml", ".ci", "bench", "config", "docs", "drivers",
-    "hil", "mower_ctl", "sim_hw", "systemd", "tests",
+    "hil", "mower_base", "mower_ctl", "sim_hw", "systemd", "tests",
 )  # fmt: skip
 GENERATED = {".venv", "out", "build", ".pytest_cache", ".ruff_cache", ".hypothesis", ".git"}
-
-# The README still points at the architecture note outside the repository until
-# docs/architecture.md exists. This is the one known exception: when that README line goes,
-# set ARCHITECTURE_PENDING to None (test_the_pending_exception_is_still_needed says so).
-ARCHITECTURE_PENDING: str | None = (
-    "`" + SHARED + "/design/ARCHITECTURE.md`; `make lint` enforces the dependency rules."
-)
 
 _FENCE = re.compile(r"^ {0,3}(`{3,}|~{3,}).*?^ {0,3}\1[`~]*[ \t]*$", re.M | re.S)
 _CODE_SPAN = re.compile(r"(`+)(?:(?!\1).)+?\1", re.S)
@@ -132,16 +125,8 @@ def test_every_relative_link_resolves_inside_the_repository(md):
 
 
 def test_nothing_points_at_the_shared_folder():
-    hits = [h for h in shared_mentions(REPO) if h != ("README.md", ARCHITECTURE_PENDING)]
+    hits = shared_mentions(REPO)
     assert hits == [], f"these lines point outside the repository: {hits}"
-
-
-def test_the_pending_exception_is_still_needed():
-    if ARCHITECTURE_PENDING is None:
-        return
-    assert ("README.md", ARCHITECTURE_PENDING) in shared_mentions(REPO, ("README.md",)), (
-        "the README no longer has the line ARCHITECTURE_PENDING names: set it to None"
-    )
 
 
 # ------------------------------------------------------------------ the checkers themselves

@@ -14,10 +14,10 @@ import pytest
 
 from drivers.nmea import NmeaStream, frame, render_gga, render_gst, render_hdt
 from drivers.witmotion import WitMotionStream
+from mower_base.messages import GnssFix, GnssHeading, ImuSample, Odometry
 from mower_ctl.config.pose import FusionConfig, GnssConfig, ImuConfig
 from mower_ctl.fusion import GST_SIGMA_MAX_M, PoseEkf
 from mower_ctl.geo import LocalFrame, RowFrame, wrap_pi
-from mower_ctl.messages import GnssFix, GnssHeading, ImuSample, Odometry
 from sim_hw.gnss_emitter import Degradation, GnssEmitter, GnssSimParams
 from sim_hw.imu_emitter import ImuEmitter, ImuSimParams
 from sim_hw.state import TrueState

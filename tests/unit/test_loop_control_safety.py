@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from mower_ctl.clock import SimClock
+from mower_base.clock import SimClock
 from mower_ctl.config.control import ControlConfig, SafetyConfig
 from mower_ctl.config.planner import PAPER_FIELD
 from mower_ctl.control import (

@@ -2,10 +2,10 @@
 
 import pytest
 
+from mower_base.scenario import Datum, World
 from mower_ctl.app import resolve_passes
 from mower_ctl.config import ConfigError, load_config
 from mower_ctl.config.control import RowPass
-from mower_ctl.config.scenario import Datum, World
 from mower_ctl.geo import LocalFrame, RowFrame
 
 
@@ -44,11 +44,11 @@ def test_a_pass_against_the_row_direction_is_a_config_error_not_a_crash(tmp_path
     # length and the loop died of "negative dimensions are not allowed"
     import dataclasses
 
+    from mower_base.scenario import World, paper_scenario_path
     from mower_ctl.app import drivable_passes
     from mower_ctl.cli import main
     from mower_ctl.config import ConfigError, load_scenario
     from mower_ctl.config.control import RowPass
-    from mower_ctl.config.scenario import World, paper_scenario_path
     from mower_ctl.sim import DEFAULT_CONFIG, SimRun
 
     there, back = RowPass(start=(0.0, 0.0), end=(20.0, 0.0)), RowPass(start=(20, 0), end=(2, 0))

@@ -7,8 +7,8 @@ import math
 import pytest
 
 from drivers.odometry import SkidSteerOdometry, count_delta, integrate, odometry_increment
+from mower_base.messages import WheelState
 from mower_ctl.config.drives import DrivesConfig
-from mower_ctl.messages import WheelState
 from sim_hw.vehicle import SkidSteerVehicle
 
 R, CPR, TRACK = 0.15, 4096, 0.6

@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 
 from drivers.vlp16 import beam_table
+from mower_base.messages import Scan
 from mower_ctl.config.control import SafetyConfig
 from mower_ctl.config.lidar import MountPose, PerceptionConfig
-from mower_ctl.messages import Scan
 from mower_ctl.obstacles import ObstacleMemory
 from mower_ctl.people import check_people, path_stretch
 from mower_ctl.perception import could_be_person

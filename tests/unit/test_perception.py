@@ -8,11 +8,11 @@ import numpy as np
 import pytest
 
 from drivers import vlp16
+from mower_base.messages import Pose2D
 from mower_ctl import perception as P
 from mower_ctl.config.lidar import MountPose, PerceptionConfig
 from mower_ctl.config.planner import PAPER_SETS
 from mower_ctl.config.scenario import scenario_from_mapping
-from mower_ctl.messages import Pose2D
 from sim_hw.lidar_emitter import LidarEmitter, SensorPose
 from sim_hw.world import OrchardWorld
 

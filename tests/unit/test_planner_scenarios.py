@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
+from mower_base.scenario import PAPER_SCENARIOS, paper_scenario_path
 from mower_ctl.cli import plan_scenario
 from mower_ctl.config import load_scenario
-from mower_ctl.config.scenario import PAPER_SCENARIOS, paper_scenario_path
 
 
 @pytest.fixture(scope="module")

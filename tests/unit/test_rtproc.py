@@ -1,4 +1,4 @@
-"""The real-time process set-up: freed memory stays in the process (mower_ctl/rtproc.py)."""
+"""The real-time process set-up: freed memory stays in the process (mower_base/rtproc.py)."""
 
 import json
 import platform
@@ -7,7 +7,7 @@ import sys
 
 import pytest
 
-from mower_ctl.rtproc import keep_freed_memory
+from mower_base.rtproc import keep_freed_memory
 
 # A fresh interpreter allocates, writes and frees a 48 MiB array (larger than glibc's
 # largest dynamic mmap threshold, 32 MiB, so by default it is mmapped and unmapped every
@@ -16,7 +16,7 @@ PROBE = """
 import json, resource, sys
 import numpy as np
 if sys.argv[1] == "tuned":
-    from mower_ctl.rtproc import keep_freed_memory
+    from mower_base.rtproc import keep_freed_memory
     assert keep_freed_memory()
 faults = []
 for _ in range(10):
@@ -63,7 +63,7 @@ class _Refusing:
 
 
 def test_no_glibc_or_a_refused_option_leaves_the_process_as_it_was(monkeypatch, caplog):
-    import mower_ctl.rtproc as rt
+    import mower_base.rtproc as rt
 
     def missing(*_a, **_k):
         raise OSError("no libc here")
@@ -71,6 +71,6 @@ def test_no_glibc_or_a_refused_option_leaves_the_process_as_it_was(monkeypatch, 
     monkeypatch.setattr(rt.ctypes, "CDLL", missing)
     assert rt.keep_freed_memory() is False
     monkeypatch.setattr(rt.ctypes, "CDLL", _Refusing)
-    with caplog.at_level("WARNING", logger="mower_ctl.rtproc"):
+    with caplog.at_level("WARNING", logger="mower_base.rtproc"):
         assert rt.keep_freed_memory() is False
     assert "mallopt refused" in caplog.text

@@ -12,8 +12,8 @@ import tracemalloc
 import numpy as np
 import pytest
 
+from mower_base.scenario import paper_scenario_path
 from mower_ctl.config import load_config, load_scenario
-from mower_ctl.config.scenario import paper_scenario_path
 from mower_ctl.sim import DEFAULT_CONFIG, Trace, max_deviation_m, reference_plan
 from sim_hw.columns import CHUNK_ROWS
 

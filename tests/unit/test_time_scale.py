@@ -7,7 +7,7 @@ import time
 
 import pytest
 
-from mower_ctl.clock import MonotonicClock, ScaledClock, realtime_clock, time_scale_from_env
+from mower_base.clock import MonotonicClock, ScaledClock, realtime_clock, time_scale_from_env
 from sim_hw.cli import main as mower_sim
 
 
