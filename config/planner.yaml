@@ -1,4 +1,4 @@
-# Named APF parameter sets (APF.md "Parameters"). Scenarios name one with `planner: NAME`.
+# Named APF parameter sets (docs/planner.md). Scenarios name one with `planner: NAME`.
 # Keys not given keep their defaults (mower_ctl/config/planner.py documents each).
 paper_sim:        # paper sec. 3.2.1
   k_att: 15.0

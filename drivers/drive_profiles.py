@@ -2,7 +2,7 @@
 
 ``zlac8015d``: one node, two motors on sub-indices 1 and 2 of 0x60FF/0x606C/0x6064/0x6083/
 0x6084; target in rpm, actual velocity in 0.1 rpm, 4096 counts per revolution; acceleration
-and deceleration are ramp times in ms (PROTOCOLS.md; the reference speed of that ramp time,
+and deceleration are ramp times in ms (the vendor manual; the reference speed of that ramp time,
 ``accel_ref_rpm``, is an unverified assumption: check it against the vendor manual).
 
 ``cia402``: one motor per node, sub-index 0, in the standard's default units without a factor

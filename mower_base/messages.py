@@ -36,6 +36,11 @@ class Pose2D:
     sigma_xy_m: float = float("inf")  # 1-sigma horizontal position uncertainty
     sigma_yaw_rad: float = float("inf")
     gnss_age_s: float = float("inf")  # since the last accepted GNSS position update
+    # the filter's position jumps (PX4's reset counters): a consumer that keeps things in
+    # this frame compares reset_count with the one it saw and moves them by the shift
+    reset_count: int = 0  # position re-initializations so far
+    reset_stamp_s: float | None = None  # the last one's time
+    reset_shift_enu_m: tuple[float, float] = (0.0, 0.0)  # the last one's jump (east, north)
 
 
 @dataclass(frozen=True, slots=True)

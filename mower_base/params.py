@@ -21,6 +21,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import reprlib
+import sys
 import types
 import typing
 from collections.abc import Mapping
@@ -105,7 +106,7 @@ def param(
     return dataclasses.field(default=default, metadata=meta)
 
 
-def _range_text(meta: Mapping[str, Any]) -> str | None:
+def range_text(meta: Mapping[str, Any]) -> str | None:
     parts = []
     if meta.get("gt") is not None:
         parts.append(f"> {meta['gt']}")
@@ -259,14 +260,14 @@ def _convert(tp: Any, value: Any, path: str, ctx: _Ctx, meta: Mapping[str, Any])
 
 
 def _suffix(meta: Mapping[str, Any]) -> str:
-    r = _range_text(meta)
+    r = range_text(meta)
     return f" {r}" if r else ""
 
 
 def _ranged(value: float, path: str, ctx: _Ctx, meta: Mapping[str, Any], shown: Any = None) -> Any:
     shown = value if shown is None else shown
     if not _check_range(value, meta):
-        ctx.fail(path, "must be " + (_range_text(meta) or "in range"), shown)
+        ctx.fail(path, "must be " + (range_text(meta) or "in range"), shown)
         return _BAD
     choices = meta.get("choices")
     if choices is not None and value not in choices:
@@ -466,12 +467,20 @@ def _decode_utf8(raw: bytes, p: Path) -> str:
         ) from None
 
 
+STDIN = "-"  # a path that means standard input (``mower-ctl check-config -``)
+
+
 def load_yaml(path: str | Path) -> Any:
-    """Read a YAML configuration file within the limits above; every refusal names the file."""
+    """Read a YAML configuration file within the limits above; every refusal names the file.
+    The path ``-`` reads standard input (named ``<stdin>`` in errors)."""
     p = Path(path)
     try:
-        with p.open("rb") as f:
-            raw = f.read(MAX_FILE_BYTES + 1)
+        if str(path) == STDIN:
+            p = Path("<stdin>")
+            raw = sys.stdin.buffer.read(MAX_FILE_BYTES + 1)
+        else:
+            with p.open("rb") as f:
+                raw = f.read(MAX_FILE_BYTES + 1)
     except OSError as exc:
         raise ConfigError([f"{p}: cannot read: {exc.strerror or exc}"]) from exc
     if len(raw) > MAX_FILE_BYTES:

@@ -5,7 +5,9 @@ mower-ctl --sim [simulation flags]                 the controller against sim_hw
 mower-ctl plan --scenario FILE [--method NAME|all] [--json] [--plot PNG]
 mower-ctl plan --paper [--plot-dir DIR]            all six paper scenarios
 mower-ctl plan --random N --seed S [--params NAME] the randomized benchmark
-mower-ctl check-config FILE                        OK, or every error (exit 0 or 2)
+mower-ctl check-config FILE|-                      OK, or every error (exit 0 or 2)
+mower-ctl config --dump [FILE]                     every key: value, unit, range, default, doc
+mower-ctl config --schema                          JSON Schema of the configuration files
 
 Exit codes (mower_base.cmdline): 0 success, 1 the run failed, 2 bad usage or
 configuration, 141 stdout closed early (``| head``). The epilogs of the parsers say what
@@ -27,9 +29,18 @@ import numpy as np
 
 from mower_base.cmdline import EXIT_BAD_USAGE, number_in, run_command
 from mower_base.messages import PlanResult
+from mower_base.params import STDIN
+from mower_base.params_doc import dump, json_schema
 from mower_base.rtproc import keep_freed_memory
 from mower_base.scenario import PAPER_SCENARIOS, paper_scenario_path
-from mower_ctl.config import ConfigError, Scenario, load_config, load_planner_sets, load_scenario
+from mower_ctl.config import (
+    Config,
+    ConfigError,
+    Scenario,
+    load_config,
+    load_planner_sets,
+    load_scenario,
+)
 from mower_ctl.planning.apf import METHODS, plan
 
 log = logging.getLogger(__name__)
@@ -67,6 +78,17 @@ CHECK_EPILOG = """\
 exit codes:
   0    the file is valid (prints OK)
   2    it is not (prints every error: file, key, allowed range)
+"""
+CONFIG_EPILOG = """\
+examples:
+  mower-ctl config --dump /etc/mower-ctl/mower.yaml | less
+  mower-ctl config --dump config/sim.yaml | mower-ctl check-config -
+  mower-ctl config --schema -o mower-ctl.schema.json
+      then in the YAML file: # yaml-language-server: $schema=mower-ctl.schema.json
+
+exit codes:
+  0    printed
+  2    bad usage, or FILE is not a valid configuration (the errors on stderr)
 """
 # Flags that only a simulated run reads (argparse dest); refused without --sim.
 SIM_ONLY = (
@@ -259,6 +281,29 @@ def _cmd_check_config(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_config(args: argparse.Namespace) -> int:
+    if args.schema:
+        text = json.dumps(json_schema(Config, "mower-ctl configuration"), indent=2) + "\n"
+    else:
+        try:
+            cfg = load_config(args.dump) if args.dump else Config()
+        except ConfigError as exc:
+            print(exc, file=sys.stderr)
+            return EXIT_BAD_USAGE
+        where = args.dump if args.dump not in (None, STDIN) else "standard input"
+        title = (
+            f"mower-ctl configuration: {where} and the embedded defaults for what it leaves out"
+            if args.dump
+            else "mower-ctl configuration: the embedded defaults"
+        )
+        text = dump(cfg, title + "\neach key: its doc; unit; allowed range; default")
+    if args.output:
+        Path(args.output).write_text(text, encoding="utf-8")
+    else:
+        sys.stdout.write(text)
+    return 0
+
+
 def _parser(prog: str, description: str, epilog: str, **kw) -> argparse.ArgumentParser:
     return argparse.ArgumentParser(
         prog=prog,
@@ -322,8 +367,29 @@ def build_parser() -> argparse.ArgumentParser:
         epilog=CHECK_EPILOG,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    c.add_argument("file", help="the YAML file, e.g. /etc/mower-ctl/mower.yaml")
+    c.add_argument("file", help="the YAML file, e.g. /etc/mower-ctl/mower.yaml; - reads stdin")
     c.set_defaults(func=_cmd_check_config)
+    k = sub.add_parser(
+        "config",
+        help="print the effective configuration, or its JSON Schema",
+        description="Print every key of the effective configuration (a file's values, the\n"
+        "embedded defaults for what it leaves out) with its value, unit, range, default and\n"
+        "doc, as YAML that check-config accepts; or write a JSON Schema of the configuration\n"
+        "files for an editor to validate YAML against.",
+        epilog=CONFIG_EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    what = k.add_mutually_exclusive_group(required=True)
+    what.add_argument(
+        "--dump",
+        nargs="?",
+        const="",
+        metavar="FILE",
+        help="the effective configuration of FILE (- reads stdin); without FILE the defaults",
+    )
+    what.add_argument("--schema", action="store_true", help="the JSON Schema")
+    k.add_argument("-o", "--output", metavar="FILE", help="write there instead of stdout")
+    k.set_defaults(func=_cmd_config)
     return ap
 
 
@@ -386,7 +452,7 @@ def build_run_parser() -> argparse.ArgumentParser:
     return ap
 
 
-SUBCOMMANDS = ("plan", "check-config")
+SUBCOMMANDS = ("plan", "check-config", "config")
 
 
 def sim_only_flags_given(ap: argparse.ArgumentParser, args: argparse.Namespace) -> list[str]:

@@ -26,9 +26,10 @@ multipath outlier is rejected and counted in ``counters`` (``<source>_rejected``
 
 The gate cannot lock the filter out: when every fix has been rejected for
 ``fusion.gnss_reset_after_s``, the filter (not the receiver) is taken to be wrong and the
-position is re-initialized from the fix (``gnss_reset``; ``last_reset_s`` tells the
-supervisor, which pauses the robot over the jump; ``last_reset_shift_m`` lets what was mapped
-with the old position move with it; yaw is kept, so the jump is a pure translation).
+position is re-initialized from the fix (``gnss_reset``; yaw is kept, so the jump is a pure
+translation). Every :class:`Pose2D` says so (``reset_count``, ``reset_stamp_s``,
+``reset_shift_enu_m``): the supervisor pauses the robot over the jump, and what was mapped with
+the old position moves with it.
 """
 
 from __future__ import annotations
@@ -99,6 +100,7 @@ class PoseEkf:
         self.have_position = False
         self.have_yaw = False
         self.last_gnss_s = -math.inf
+        self.reset_count = 0
         self.last_reset_s: float | None = None
         self.last_reset_shift_m = (0.0, 0.0)  # the position's jump (ENU) at that reset
         self._rejected_since_s: float | None = None  # first fix of the current rejected run
@@ -378,6 +380,7 @@ class PoseEkf:
         if reset_after > 0.0 and m.stamp_s - self._rejected_since_s >= reset_after:
             old_x, old_y = float(x[IX]), float(x[IY])
             self._set_position(m, e - ax, n - ay, sig, "gnss_reset")
+            self.reset_count += 1
             self.last_reset_s = m.stamp_s
             self.last_reset_shift_m = (e - ax - old_x, n - ay - old_y)
             return True
@@ -425,6 +428,9 @@ class PoseEkf:
             sigma_xy_m=sigma_xy,
             sigma_yaw_rad=sigma_yaw,
             gnss_age_s=t - self.last_gnss_s,
+            reset_count=self.reset_count,
+            reset_stamp_s=self.last_reset_s,
+            reset_shift_enu_m=self.last_reset_shift_m,
         )
 
     @property

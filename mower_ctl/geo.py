@@ -3,7 +3,7 @@
 Pure functions. ENU: x east, y north, z up. Yaw counter-clockwise from east (radians); a
 heading is degrees clockwise from north: yaw = pi/2 - radians(heading). Row frame: s along
 the row from ``origin`` in the direction ``bearing_deg`` (clockwise from north), d lateral,
-positive to the left of +s (ARCHITECTURE.md).
+positive to the left of +s (docs/architecture.md).
 """
 
 from __future__ import annotations
@@ -120,3 +120,11 @@ class RowFrame:
 
     def yaw_from_row(self, row_yaw_rad: float) -> float:
         return wrap_pi(row_yaw_rad + self.yaw_rad)
+
+
+def enu_to_vehicle_xy(xy: np.ndarray, x_m: float, y_m: float, yaw_rad: float) -> np.ndarray:
+    """ENU points (N, 2) -> the vehicle frame of a pose at (x_m, y_m, yaw_rad): x ahead,
+    y to the left."""
+    c, s = math.cos(yaw_rad), math.sin(yaw_rad)
+    dx, dy = xy[:, 0] - x_m, xy[:, 1] - y_m
+    return np.column_stack([c * dx + s * dy, -s * dx + c * dy])

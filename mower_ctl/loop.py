@@ -1,5 +1,5 @@
 """The fixed-rate loop: a task table with rates and time budgets, absolute deadlines,
-overrun statistics, and a plain ``tick(now)`` that a simulator can step (ARCHITECTURE.md).
+overrun statistics, and a plain ``tick(now)`` that a simulator can step (docs/architecture.md).
 
 One thread. Each task runs when its absolute deadline is due (``next += period``), so rates
 do not drift; a task that runs longer than its budget counts an overrun. ``run`` paces the
@@ -46,12 +46,14 @@ class Loop:
         tasks: list[Task],
         timer: Callable[[], float] = time.perf_counter,
         after_each: Callable[[], None] | None = None,
+        after_tick: Callable[[], None] | None = None,
     ):
         if period_s <= 0:
             raise ValueError("period_s must be > 0")
         self.period_s = period_s
         self.tasks = tasks
         self.after_each = after_each  # after every task that ran (the drives' keep-alive)
+        self.after_tick = after_tick  # once the tick's tasks ran (the frame is complete)
         self._timer = timer
         self.ticks = 0
         self.tick_jitter_s: deque = deque(maxlen=8192)
@@ -87,6 +89,8 @@ class Loop:
                 missed = int((now - t.next_due_s) // t.period_s) + 1
                 st.skipped += missed
                 t.next_due_s += missed * t.period_s
+        if self.after_tick is not None:
+            self.after_tick()
 
     def run(self, clock, should_stop: Callable[[], bool]) -> None:
         """Pace ticks at ``period_s`` with absolute deadlines until ``should_stop()``."""

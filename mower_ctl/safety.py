@@ -1,6 +1,6 @@
 """The safety supervisor: states, staleness timeouts, zones, the blade interlock, the gate.
 
-States (ARCHITECTURE.md): INIT -> READY -> RUNNING <-> PAUSED -> STOPPING -> STOPPED, and
+States (docs/architecture.md): INIT -> READY -> RUNNING <-> PAUSED -> STOPPING -> STOPPED, and
 FAULT, which latches until an explicit :meth:`Supervisor.reset`. A stale or invalid source
 means stop, never "all clear"; so does a LiDAR whose scans come but cannot see
 (``lidar_blind``, mower_ctl/visibility.py), a flooded LiDAR link (``lidar_flooded``: its
@@ -30,6 +30,57 @@ class State(str, Enum):
     FAULT = "FAULT"
 
 
+class Reason(str, Enum):
+    """Why the supervisor is not RUNNING (or why it slows), one word each: the status line,
+    the journal, the run summary and (later) the operator interface speak these."""
+
+    INIT = "init"
+    LIDAR_STALE = "lidar_stale"
+    LIDAR_BLIND = "lidar_blind"  # scans come but cannot prove they see
+    LIDAR_FLOODED = "lidar_flooded"  # the link is flooded: its scans are late data
+    IMU_STALE = "imu_stale"
+    POSE_STALE = "pose_stale"
+    POSE_UNCERTAIN = "pose_uncertain"
+    GNSS_LOST = "gnss_lost"
+    POSE_RESET = "pose_reset"
+    OBSTACLE_STOP_ZONE = "obstacle_stop_zone"
+    INTRUSION = "intrusion"
+    PERSON_AHEAD = "person_ahead"
+    DRIVE_FAULT = "drive_fault"  # which drive and why: Decision.detail
+    DRIVE_HEARTBEAT_LOST = "drive_heartbeat_lost"
+    MISSION_COMPLETE = "mission_complete"
+    SIGTERM = "sigterm"
+    SIGINT = "sigint"
+
+    def __str__(self) -> str:
+        return self.value
+
+
+# A sensor that is lost or cannot be trusted (systemd's readiness waits for none of these).
+SENSOR_LOSS = frozenset(
+    {
+        Reason.LIDAR_STALE,
+        Reason.LIDAR_BLIND,
+        Reason.LIDAR_FLOODED,
+        Reason.IMU_STALE,
+        Reason.POSE_STALE,
+        Reason.POSE_UNCERTAIN,
+        Reason.GNSS_LOST,
+    }
+)
+
+
+def reasons_text(reasons: tuple[Reason, ...], detail: tuple[str, ...] = ()) -> str:
+    """``a,b,c``: each reason's word, a drive fault as the drives' own words."""
+    words: list[str] = []
+    for r in reasons:
+        if r is Reason.DRIVE_FAULT and detail:
+            words.extend(detail)
+        else:
+            words.append(r.value)
+    return ",".join(words)
+
+
 @dataclass(frozen=True, slots=True)
 class Inputs:
     """What the supervisor looks at each tick; times are the loop clock's seconds."""
@@ -56,8 +107,13 @@ class Inputs:
 class Decision:
     state: State
     speed_scale: float  # 0..1 applied to the tracker's command
-    reasons: tuple[str, ...]
+    reasons: tuple[Reason, ...]
     blade_on: bool
+    detail: tuple[str, ...] = ()  # the drives' fault words behind Reason.DRIVE_FAULT
+
+    @property
+    def text(self) -> str:
+        return reasons_text(self.reasons, self.detail)
 
 
 @dataclass
@@ -95,7 +151,8 @@ class Supervisor:
         self.cfg = cfg
         self.blade_enabled = blade_enabled
         self.state = State.INIT
-        self.fault_reasons: tuple[str, ...] = ()
+        self.fault_reasons: tuple[Reason, ...] = ()
+        self.fault_detail: tuple[str, ...] = ()
         self.stops: list[Stop] = []
         self.faults: list[Stop] = []
         self._stop_zone = _Zone(cfg.zone_debounce_scans, cfg.zone_clear_scans)
@@ -104,8 +161,8 @@ class Supervisor:
         self._started = False
         self._stop_requested = False
         self._finished = False
-        self._stopping_reason = ""
-        self.last: Decision = Decision(State.INIT, 0.0, ("init",), False)
+        self._stopping_reason = Reason.INIT
+        self.last: Decision = Decision(State.INIT, 0.0, (Reason.INIT,), False)
 
     # ------------------------------------------------------------ events
 
@@ -118,11 +175,11 @@ class Supervisor:
         """The mission may run (from READY)."""
         self._started = True
 
-    def request_stop(self, reason: str) -> None:
+    def request_stop(self, reason: Reason | str) -> None:
         """Controlled stop (SIGTERM, mission complete): decelerate, then STOPPED."""
         if not self._stop_requested:
             self._stop_requested = True
-            self._stopping_reason = reason
+            self._stopping_reason = Reason(reason)
 
     def finished_stopping(self) -> None:
         self._finished = True
@@ -132,39 +189,40 @@ class Supervisor:
         if self.state is State.FAULT:
             self.state = State.READY
             self.fault_reasons = ()
+            self.fault_detail = ()
             return True
         return False
 
     # ------------------------------------------------------------ the decision
 
-    def _hazards(self, i: Inputs) -> tuple[list[str], list[str], float]:
+    def _hazards(self, i: Inputs) -> tuple[list[Reason], list[Reason], float]:
         """(faults that latch, reasons to pause, speed scale)."""
         c, now = self.cfg, i.now_s
-        faults = list(i.drive_faults)
+        faults = [Reason.DRIVE_FAULT] if i.drive_faults else []
         if i.drives_enabled and i.drive_heartbeat_age_s > c.drive_heartbeat_timeout_s:
-            faults.append("drive_heartbeat_lost")
-        pause: list[str] = []
+            faults.append(Reason.DRIVE_HEARTBEAT_LOST)
+        pause: list[Reason] = []
         if _age(now, i.lidar_last_s) > c.lidar_timeout_s:  # a scan that cannot see is none
             blind = _age(now, i.lidar_blind_last_s) <= c.lidar_timeout_s
-            pause.append("lidar_blind" if blind else "lidar_stale")
+            pause.append(Reason.LIDAR_BLIND if blind else Reason.LIDAR_STALE)
         if i.lidar_flooded:
-            pause.append("lidar_flooded")
+            pause.append(Reason.LIDAR_FLOODED)
         if _age(now, i.imu_last_s) > c.imu_timeout_s:
-            pause.append("imu_stale")
+            pause.append(Reason.IMU_STALE)
         if _age(now, i.pose_last_s) > c.pose_timeout_s:
-            pause.append("pose_stale")
+            pause.append(Reason.POSE_STALE)
         if not (i.pose_sigma_xy_m <= c.max_sigma_xy_m):  # NaN counts as bad
-            pause.append("pose_uncertain")
+            pause.append(Reason.POSE_UNCERTAIN)
         if _age(now, i.gnss_last_used_s) > c.gnss_no_fix_stop_s:
-            pause.append("gnss_lost")
+            pause.append(Reason.GNSS_LOST)
         if _age(now, i.pose_reset_s) < c.pose_reset_pause_s:
-            pause.append("pose_reset")
+            pause.append(Reason.POSE_RESET)
         if self._stop_zone.occupied:
-            pause.append("obstacle_stop_zone")
+            pause.append(Reason.OBSTACLE_STOP_ZONE)
         if i.intrusion:
-            pause.append("intrusion")
+            pause.append(Reason.INTRUSION)
         if i.person_ahead:
-            pause.append("person_ahead")
+            pause.append(Reason.PERSON_AHEAD)
         scale = 1.0
         if i.gnss_quality != FixQuality.RTK_FIXED:
             scale = min(scale, c.degraded_speed_scale)
@@ -177,15 +235,17 @@ class Supervisor:
         st = self.state
         if faults and st not in (State.FAULT, State.STOPPED):
             self.fault_reasons = tuple(faults)
-            self.faults.append(Stop(i.now_s, ",".join(faults)))
+            self.fault_detail = tuple(i.drive_faults)
+            words = reasons_text(self.fault_reasons, self.fault_detail)
+            self.faults.append(Stop(i.now_s, words))
             if st in (State.RUNNING, State.PAUSED, State.STOPPING):
-                self.stops.append(Stop(i.now_s, ",".join(faults)))
+                self.stops.append(Stop(i.now_s, words))
             st = State.FAULT
         elif st is State.FAULT:
             pass  # latched
         elif self._stop_requested and st not in (State.STOPPED,):
             if st is not State.STOPPING and st in (State.RUNNING, State.PAUSED):
-                self.stops.append(Stop(i.now_s, self._stopping_reason))
+                self.stops.append(Stop(i.now_s, self._stopping_reason.value))
             st = State.STOPPED if self._finished else State.STOPPING
         elif st is State.INIT:
             if i.drives_enabled and not pause:
@@ -196,7 +256,7 @@ class Supervisor:
         elif st is State.RUNNING:
             if pause:
                 st = State.PAUSED
-                self.stops.append(Stop(i.now_s, ",".join(pause)))
+                self.stops.append(Stop(i.now_s, reasons_text(tuple(pause))))
                 self._clear_since_s = None
         elif st is State.PAUSED:
             if pause:
@@ -207,9 +267,10 @@ class Supervisor:
                 if i.now_s - self._clear_since_s >= self.cfg.resume_delay_s:
                     st = State.RUNNING
         self.state = st
-        reasons: tuple[str, ...]
+        reasons: tuple[Reason, ...]
+        detail: tuple[str, ...] = ()
         if st is State.FAULT:
-            reasons = self.fault_reasons
+            reasons, detail = self.fault_reasons, self.fault_detail
         elif st is State.STOPPING or st is State.STOPPED:
             reasons = (self._stopping_reason,)
         else:
@@ -224,7 +285,7 @@ class Supervisor:
             and not pause
             and not i.person_near_blade
         )
-        self.last = Decision(st, scale if st is State.RUNNING else 0.0, reasons, blade)
+        self.last = Decision(st, scale if st is State.RUNNING else 0.0, reasons, blade, detail)
         return self.last
 
 

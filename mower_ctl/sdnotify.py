@@ -1,6 +1,6 @@
 """systemd readiness, status and watchdog (the sd_notify protocol), without a dependency.
 
-The protocol (PROTOCOLS.md): newline-separated ``KEY=VALUE`` fields in one datagram to the
+The protocol (sd_notify(3)): newline-separated ``KEY=VALUE`` fields in one datagram to the
 AF_UNIX socket named in ``$NOTIFY_SOCKET`` (a leading ``@`` names the abstract namespace).
 ``$WATCHDOG_USEC`` gives the watchdog timeout; ``$WATCHDOG_PID``, when set, names the one
 process that is expected to feed it.

@@ -26,10 +26,11 @@ import numpy as np
 
 from mower_base import cmdline
 from mower_base.clock import MonotonicClock, SimClock
-from mower_ctl.app import LOOP_PERIOD_S, Controller, drivable_passes, open_devices
+from mower_ctl.app import LOOP_PERIOD_S, Controller, open_devices
 from mower_ctl.config import CONFIG_DIR, Config, Scenario, load_config, load_scenario
 from mower_ctl.config.control import RowPass
 from mower_ctl.control import inflate, planner_lane_width_m
+from mower_ctl.navigate import drivable_passes
 from mower_ctl.planning.apf import plan
 from mower_ctl.planning.evaluation import polyline_distances_m
 from mower_ctl.safety import State
@@ -269,9 +270,9 @@ class SimRun:
         elif tr.row_crossings:
             reason = "row_crossing"
         elif state is State.FAULT:
-            reason = "fault: " + ",".join(ctl.decision.reasons)
+            reason = "fault: " + ctl.decision.text
         elif state in (State.STOPPING, State.STOPPED) and not reached:
-            reason = "stopped: " + ",".join(ctl.decision.reasons)
+            reason = "stopped: " + ctl.decision.text
         else:
             reason = "goal_not_reached"
         return {

@@ -13,8 +13,9 @@ from drivers.motors import DriveError
 from drivers.serial_port import DeviceNotFoundError
 from mower_base import cmdline
 from mower_base.clock import realtime_clock
-from mower_ctl.app import Controller, drivable_passes, open_devices
+from mower_ctl.app import Controller, open_devices
 from mower_ctl.config import ConfigError, load_config
+from mower_ctl.navigate import drivable_passes
 from mower_ctl.safety import State
 
 log = logging.getLogger(__name__)

@@ -1,5 +1,5 @@
 # The paper's obstacle list is garbled here ("4.0 0.2 8.0 -0.8; 16.0 0.7; 16 -0.6");
-# this is the most plausible reading (APF.md).
+# this is the most plausible reading (docs/planner.md).
 name: paper field 2
 planner: paper_field
 row: {width_m: 4.0}

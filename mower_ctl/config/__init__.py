@@ -11,7 +11,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
-from mower_base.params import ConfigError, build, load_yaml, param
+from mower_base.params import STDIN, ConfigError, build, load_yaml, param
 from mower_base.scenario import CONFIG_DIR, SCENARIO_DIR, Scenario, World
 from mower_ctl.config.checks import config_problems, prefixed
 from mower_ctl.config.control import ControlConfig, MissionConfig, SafetyConfig
@@ -59,7 +59,7 @@ def load_config(path: str | Path) -> Config:
     """Read and validate a configuration file; ConfigError lists every problem found, the
     rules that span sections (config/checks.py) once every section is valid."""
     data = load_yaml(path)
-    source = str(path)
+    source = "<stdin>" if str(path) == STDIN else str(path)
     if isinstance(data, Mapping) and isinstance(data.get("planner"), Mapping):
         # Named sets given in the file extend (and may replace) the paper's defaults.
         data = {**data, "planner": {**PAPER_SETS, **data["planner"]}}

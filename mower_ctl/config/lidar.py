@@ -139,7 +139,7 @@ def lowest_beam_ground_hit_m(model: str, mount: MountPose) -> tuple[float, float
 
 @dataclass(frozen=True, slots=True)
 class PerceptionConfig:
-    """Ground removal, clustering and the row/obstacle split (ARCHITECTURE.md, perception)."""
+    """Ground removal, clustering and the row/obstacle split (docs/architecture.md, "The tick")."""
 
     roi_x_min_m: float = param(-3.0, ge=-50, le=0, doc="vehicle frame region of interest")
     roi_x_max_m: float = param(25.0, gt=0, le=100)

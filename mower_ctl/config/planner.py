@@ -1,4 +1,4 @@
-"""Planner parameter sets (APF.md, "Parameters"). Pure data; the planner reads it."""
+"""Planner parameter sets (docs/planner.md). Pure data; the planner reads it."""
 
 from __future__ import annotations
 
@@ -25,7 +25,7 @@ class ApfParams:
     goal_tolerance_m: float = param(
         0.1, ge=0.001, le=2, doc="choice: goal reached within this distance"
     )
-    traditional_m: float = param(
+    traditional_exponent: float = param(
         1.0, ge=0, le=10, doc="exponent m of traditional-m1's rho_g^m factor"
     )
     max_length_factor: float = param(

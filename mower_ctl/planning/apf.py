@@ -3,7 +3,7 @@
 Methods (by these names):
 
 ``improved``
-    The paper's method, faithful to APF.md: capped attraction with the distance factor
+    The paper's method, as docs/planner.md reads it: capped attraction with the distance factor
     (eq. 1-2), elliptic repulsion scopes with the goal-distance factor (eq. 3-6), the tree-row
     boundary field (eq. 7), heading atan2 of the total force (eq. 8) and fixed steps
     (eq. 14-15). Every ambiguous choice is a field of :class:`ApfParams`.
@@ -12,7 +12,7 @@ Methods (by these names):
 ``traditional-m1``
     Khatib's repulsion times the goal-distance factor rho_g^m (Ge and Cui), m = 1.
 ``improved-plus``
-    Our improvement on the paper. Running the paper's field shows three faults (APF.md):
+    Our improvement on the paper. Running the paper's field shows three faults (docs/planner.md):
     local minima in front of obstacle groups, heading kinks where a repulsion scope is
     entered (F_rep1 jumps at the ellipse edge), and a boundary valley that is centred on the
     lane instead of the goal. improved-plus keeps the paper's idea (one scalar potential
@@ -160,7 +160,7 @@ class FieldPlanner:
             return {
                 "attraction": fields.attraction_quadratic(s, d, gs, gd, p.k_att),
                 "repulsion": fields.repulsion_goal_factor(
-                    s, d, near, gs, gd, p.eta_rep, p.rho0_m, p.traditional_m
+                    s, d, near, gs, gd, p.eta_rep, p.rho0_m, p.traditional_exponent
                 ),
             }
         assert self.nav is not None

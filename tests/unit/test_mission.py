@@ -3,10 +3,10 @@
 import pytest
 
 from mower_base.scenario import Datum, World
-from mower_ctl.app import resolve_passes
 from mower_ctl.config import ConfigError, load_config
 from mower_ctl.config.control import RowPass
 from mower_ctl.geo import LocalFrame, RowFrame
+from mower_ctl.navigate import resolve_passes
 
 
 def test_wgs84_ends_land_on_their_row_points():
@@ -45,10 +45,10 @@ def test_a_pass_against_the_row_direction_is_a_config_error_not_a_crash(tmp_path
     import dataclasses
 
     from mower_base.scenario import World, paper_scenario_path
-    from mower_ctl.app import drivable_passes
     from mower_ctl.cli import main
     from mower_ctl.config import ConfigError, load_scenario
     from mower_ctl.config.control import RowPass
+    from mower_ctl.navigate import drivable_passes
     from mower_ctl.sim import DEFAULT_CONFIG, SimRun
 
     there, back = RowPass(start=(0.0, 0.0), end=(20.0, 0.0)), RowPass(start=(20, 0), end=(2, 0))

@@ -89,7 +89,7 @@ def test_ellipse_scope():
     for s, d in [(7.01, 0.0), (5.0, 1.01), (6.5, 0.8)]:
         assert not fields.in_ellipse(s, d, 5.0, 0.0, 2.0, 1.0)
         assert fields.repulsion_elliptic(s, d, o, *GOAL, 20, 2, 1, 0.5) == (0, 0, 0, 0, 0)
-    # the paper's field jumps on entry (F_rep1 is not zero on the edge): APF.md
+    # the paper's field jumps on entry (F_rep1 is not zero on the edge): docs/planner.md
     f1s, f1d, *_ = fields.repulsion_elliptic(6.999, 0.0, o, *GOAL, 20, 2, 1, 0.5)
     assert math.hypot(f1s, f1d) == pytest.approx(0.5 * 20 / 2.0**2, rel=1e-2)
 

@@ -1,4 +1,4 @@
-"""Outcomes of the six paper scenarios (APF.md says what a faithful implementation reaches)."""
+"""Outcomes of the six paper scenarios (docs/planner.md: what a faithful implementation reaches)."""
 
 import numpy as np
 import pytest
@@ -28,7 +28,7 @@ def results():
 def test_traditional_succeeds_in_sim_1(results):
     r = results["paper_sim_1"][1]["traditional"]
     assert r.success and r.reason == "success"
-    assert 21.0 < r.s_total_m < 22.2  # APF.md: about 21.6; the paper 21.72
+    assert 21.0 < r.s_total_m < 22.2  # docs/planner.md: about 21.6; the paper 21.72
     assert r.omega_max_deg_per_step > 30  # oscillates (paper: 72.8)
 
 
@@ -36,7 +36,7 @@ def test_traditional_crosses_the_tree_row_in_sim_3(results):
     r = results["paper_sim_3"][1]["traditional"]
     assert not r.success and r.reason == "boundary_collision"
     assert r.path[-1, 1] <= -2.0  # through the right-hand row at d = -L/2
-    assert 11.0 < r.path[-1, 0] < 14.0  # APF.md: at about s = 12.4
+    assert 11.0 < r.path[-1, 0] < 14.0  # docs/planner.md: at about s = 12.4
 
 
 @pytest.mark.parametrize(
@@ -46,7 +46,7 @@ def test_improved_succeeds_in_the_simulations(results, name, expect):
     sc, res = results[name]
     r = res["improved"]
     assert r.success, r.reason
-    assert r.s_total_m == pytest.approx(expect, abs=0.3)  # APF.md's independent implementation
+    assert r.s_total_m == pytest.approx(expect, abs=0.3)  # docs/planner.md: independent
     assert np.hypot(*(r.path[-1] - sc.goal)) <= sc.planner.goal_tolerance_m
     assert r.min_clearance_m > 0.1  # never touches an obstacle disc
     assert np.abs(r.path[:, 1]).max() < 2.0

@@ -1,0 +1,76 @@
+"""The pose stage: what the drivers gave this tick -> the fused pose (:class:`Localized`).
+
+It owns the filter (fusion.py) and remembers what the supervisor judges freshness by: the
+newest fix the filter used, the newest IMU sample, the newest measurement of any kind. A
+position jump of the filter (a GNSS re-initialization) arrives on the pose itself
+(``Pose2D.reset_count``); this stage turns it into the row frame's shift for the stages that
+keep things in that frame.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+
+from mower_base.messages import GnssFix, ImuSample
+from mower_ctl.frame import Drained, Localized
+from mower_ctl.fusion import PoseEkf
+from mower_ctl.geo import RowFrame
+
+log = logging.getLogger(__name__)
+
+
+class Localizer:
+    def __init__(self, ekf: PoseEkf, rows: RowFrame):
+        self.ekf = ekf
+        self.rows = rows
+        self._last_fix: GnssFix | None = None
+        self._last_used_fix: GnssFix | None = None
+        self._imu_last_s: float | None = None
+        self._pose_update_s: float | None = None
+        self._roll_pitch = (0.0, 0.0)
+        self._resets_seen = 0
+
+    def update(self, d: Drained, now: float) -> Localized:
+        ekf = self.ekf
+        fused = False
+        for msg in d.gnss:
+            used = ekf.handle(msg)
+            if isinstance(msg, GnssFix):
+                self._last_fix = msg
+                if used:  # a fix the gate refuses is no better than none for safety
+                    self._last_used_fix = msg
+            fused = True
+        for sample in d.imu:
+            self._imu_last_s = sample.stamp_s
+            if isinstance(sample, ImuSample) and math.isfinite(sample.rpy_rad[0]):
+                self._roll_pitch = (sample.rpy_rad[0], sample.rpy_rad[1])
+            ekf.handle(sample)
+            fused = True
+        if d.odometry is not None:
+            ekf.handle(d.odometry)
+            fused = True
+        if fused:  # the fused pose is as fresh as its newest measurement
+            self._pose_update_s = now
+        pose = ekf.pose(now)
+        shift = None
+        if pose.reset_count != self._resets_seen:
+            self._resets_seen = pose.reset_count
+            dx, dy = pose.reset_shift_enu_m
+            s0, d0 = self.rows.to_row(0.0, 0.0)
+            s1, d1 = self.rows.to_row(dx, dy)
+            shift = (s1 - s0, d1 - d0)
+            log.warning(
+                "pose re-initialized from GNSS after %.1f s of rejected fixes: moved %.2f m",
+                ekf.cfg.gnss_reset_after_s,
+                math.hypot(dx, dy),
+            )
+        return Localized(
+            pose=pose,
+            last_fix=self._last_fix,
+            last_used_fix=self._last_used_fix,
+            imu_last_s=self._imu_last_s,
+            pose_update_s=self._pose_update_s,
+            roll_pitch_rad=self._roll_pitch,
+            reset_shift_row_m=shift,
+        )

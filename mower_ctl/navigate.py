@@ -1,0 +1,169 @@
+"""The navigation stage: the mission's row passes, the planner's field and the path tracker.
+
+A mission is a list of row passes (``mission.passes``); the controller drives one after the
+other along +s. The planner's field (control.ReferencePlanner over the paper's APF) is rebuilt
+at the replan period around the remembered obstacles, people inflated by the clearance the
+robot keeps from them; each tick the rollout from the fused pose is the reference, pure
+pursuit and the motion limiter turn it into wheel speeds (:class:`Tracking`).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from mower_base.messages import Pose2D
+from mower_base.params import ConfigError
+from mower_base.scenario import World
+from mower_ctl.config import Config
+from mower_ctl.control import (
+    MotionLimiter,
+    ReferencePlanner,
+    RowPose,
+    approach_speed_mps,
+    pure_pursuit_curvature,
+)
+from mower_ctl.frame import Seen, Tracking
+from mower_ctl.geo import LocalFrame, RowFrame, enu_to_vehicle_xy
+from mower_ctl.safety import Decision, State
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True, slots=True)
+class Pass:
+    start: tuple[float, float]  # row frame
+    end: tuple[float, float]
+
+
+def resolve_passes(passes, site: World, rows: RowFrame | None = None) -> tuple[Pass, ...]:
+    """Row passes in the row frame; WGS84 ends go through the site's datum."""
+    local = LocalFrame.from_world(site)
+    rows = rows if rows is not None else RowFrame.from_world(site)
+
+    def row_point(sd, wgs) -> tuple[float, float]:
+        if sd is not None:
+            return (float(sd[0]), float(sd[1]))
+        e, n, _ = local.to_enu(wgs[0], wgs[1], site.datum.alt_m)
+        return rows.to_row(e, n)
+
+    return tuple(
+        Pass(row_point(p.start, p.start_wgs84), row_point(p.end, p.end_wgs84)) for p in passes
+    )
+
+
+def drivable_passes(
+    passes, site: World, rows: RowFrame | None = None, where: str = "mission.passes"
+) -> tuple[Pass, ...]:
+    """:func:`resolve_passes`, or ConfigError for a mission the controller cannot drive: the
+    planner's window runs along +s, so a pass must end further along the row than it starts
+    (such a pass met it with a window of negative length, and the loop died on it)."""
+    out = resolve_passes(passes, site, rows)
+    problems = [
+        f"{where}[{i}]: must end further along the row (+s) than it starts "
+        f"(got s = {p.start[0]:.2f} m to s = {p.end[0]:.2f} m)"
+        for i, p in enumerate(out)
+        if not p.end[0] > p.start[0]
+    ]
+    if not out:
+        problems.append(f"{where}: must name at least one pass (got none)")
+    if problems:
+        raise ConfigError(problems)
+    return out
+
+
+def row_pose(rows: RowFrame, p: Pose2D) -> RowPose:
+    s, d = rows.to_row(p.x_m, p.y_m)
+    return RowPose(s, d, rows.yaw_to_row(p.yaw_rad))
+
+
+class Navigator:
+    def __init__(self, cfg: Config, rows: RowFrame, row_width_m: float, passes: tuple[Pass, ...]):
+        self.cfg = cfg
+        self.rows = rows
+        self.row_width_m = row_width_m
+        self.passes = passes
+        self.planner = ReferencePlanner(
+            cfg.control, cfg.planner[cfg.control.planner_set], row_width_m
+        )
+        self.limiter = MotionLimiter(cfg.control, cfg.drives.track_width_m)
+        self.pass_index = 0
+        self.mission_done = False
+        self.reference_sd: np.ndarray | None = None  # the last rollout, row frame
+
+    def replan(self, pose: Pose2D | None, seen: Seen | None, now: float) -> bool:
+        """Rebuild the field around the remembered obstacles; False when there is none to
+        build (no pose, the mission done, or past the pass's end)."""
+        if pose is None or self.mission_done or seen is None:
+            return False
+        s, _ = self.rows.to_row(pose.x_m, pose.y_m)
+        goal = self.passes[self.pass_index].end
+        if s >= goal[0]:  # past the pass's end (control ends it when running): no window
+            return False
+        sd = seen.obstacles_sd
+        lane = (
+            np.abs(sd[:, 1]) < self.row_width_m / 2.0 if len(sd) else np.zeros(0, dtype=bool)
+        )
+        # people are planned around with the clearance the robot must keep from them
+        radii = seen.radii_m + np.where(seen.persons, self.cfg.safety.person_clearance_m, 0.0)
+        self.planner.update(goal, sd[lane], radii[lane], s, now)
+        return True
+
+    def track(
+        self, pose: Pose2D | None, seen: Seen | None, previous: Decision, dt: float, now: float
+    ) -> Tracking:
+        """The rollout from the pose (also while not running: the supervisor judges the path
+        the robot would take) and, while running, the wheel speeds that follow it."""
+        left = right = 0.0
+        running = previous.state is State.RUNNING
+        complete_now = False
+        if pose is not None and self.planner.field is not None and not self.mission_done:
+            rp = row_pose(self.rows, pose)
+            goal = self.passes[self.pass_index].end
+            to_goal = math.hypot(goal[0] - rp.s_m, goal[1] - rp.d_m)
+            control = self.cfg.control
+            if running and (to_goal <= control.goal_tolerance_m or rp.s_m >= goal[0]):
+                complete_now = self._next_pass(pose, seen, now)
+            else:
+                ref = self.planner.reference(rp)
+                self.reference_sd = ref
+                if running:
+                    k = pure_pursuit_curvature(ref, rp, control.pursuit_m)
+                    v_want = min(
+                        control.cruise_mps * previous.speed_scale,
+                        approach_speed_mps(control, to_goal),
+                    )
+                    m = self.limiter.step(v_want, k, dt)
+                    left, right = self.limiter.wheels(m)
+        if not running:
+            self.limiter.reset()
+        return Tracking(
+            wanted_mps=(left, right),
+            reference_sd=self.reference_sd,
+            pass_index=self.pass_index,
+            mission_done=self.mission_done,
+            mission_complete_now=complete_now,
+        )
+
+    def _next_pass(self, pose: Pose2D, seen: Seen | None, now: float) -> bool:
+        """The next pass (its field built at once); True when the last one just ended."""
+        if self.pass_index + 1 < len(self.passes):
+            self.pass_index += 1
+            self.replan(pose, seen, now)
+            log.info("row pass %d of %d", self.pass_index + 1, len(self.passes))
+            return False
+        self.mission_done = True
+        return True
+
+
+def reference_vehicle(
+    reference_sd: np.ndarray | None, pose: Pose2D | None, rows: RowFrame
+) -> np.ndarray | None:
+    """A rollout (row frame) in the vehicle frame, starting at the vehicle; None without one."""
+    if reference_sd is None or len(reference_sd) < 2 or pose is None:
+        return None
+    xy = enu_to_vehicle_xy(rows.to_enu_array(reference_sd), pose.x_m, pose.y_m, pose.yaw_rad)
+    return np.vstack([[0.0, 0.0], xy])

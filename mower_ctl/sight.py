@@ -1,0 +1,161 @@
+"""The sight stage: a scan -> whether it sees, what is on the lane, the obstacle memory.
+
+A scan that proves it sees (its lower rings' returns, mower_ctl/visibility.py, then the
+ground fit) refreshes the LiDAR for the supervisor; one that does not counts as no scan
+(``lidar_blind``); a scan of a flooded link is late data and is not looked at. Perception
+(perception.py) finds the obstacles; the memory (obstacles.py) keeps them across scans in the
+row frame; the intrusion monitor (safety.py) watches what moves in. A position jump of the
+filter moves what was mapped with the old position (``Localized.reset_shift_row_m``).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+
+import numpy as np
+
+from mower_base.messages import Pose2D, Scan
+from mower_ctl.config import Config
+from mower_ctl.control import corridor_polygon
+from mower_ctl.frame import Localized, ScanOutcome, Seen
+from mower_ctl.geo import RowFrame, enu_to_vehicle_xy
+from mower_ctl.obstacles import ObstacleMemory
+from mower_ctl.perception import RowGeometry, perceive, zone_count
+from mower_ctl.safety import IntrusionMonitor
+from mower_ctl.visibility import scan_visibility
+
+log = logging.getLogger(__name__)
+
+
+def zone_polygon(z, path_vehicle: np.ndarray | None) -> np.ndarray:
+    """A safety zone (vehicle frame): the band the vehicle will sweep along its planned path
+    from ``x_min_m`` to ``x_max_m`` ahead; straight ahead when there is no plan."""
+    if path_vehicle is None:
+        return np.array(z.polygon())
+    return corridor_polygon(path_vehicle, z.x_min_m, z.x_max_m, z.half_width_m)
+
+
+class Sight:
+    def __init__(self, cfg: Config, rows: RowFrame, row_geometry: RowGeometry):
+        self.cfg = cfg
+        self.rows = rows
+        self.row_geometry = row_geometry
+        self.memory = ObstacleMemory()
+        self.intrusion = IntrusionMonitor(cfg.safety)
+        self.scans_blind = 0
+        self._blind_reason = ""
+        self._lidar_last_s: float | None = None
+        self._blind_last_s: float | None = None
+        self._sd, self._radii = self.memory.arrays()
+
+    def memory_changed(self) -> None:
+        """Take the memory's arrays anew (after it changed: a scan, a shift)."""
+        self._sd, self._radii = self.memory.arrays()
+
+    def update(
+        self,
+        scan: Scan | None,
+        flooded: bool,
+        loc: Localized,
+        path_vehicle: np.ndarray | None,
+        now: float,
+    ) -> Seen:
+        """``path_vehicle``: the path the safety zones follow (the last rollout while
+        running, else None: straight ahead)."""
+        if loc.reset_shift_row_m is not None:
+            self._follow_reset(loc)
+        outcome, zones, count = self._look(scan, flooded, loc, path_vehicle, now)
+        return Seen(
+            scan_stamp_s=scan.stamp_s if scan is not None else None,
+            outcome=outcome,
+            blind_reason=self._blind_reason,
+            lidar_last_s=self._lidar_last_s,
+            lidar_blind_last_s=self._blind_last_s,
+            zone_points=zones,
+            obstacles_now=count,
+            obstacles_sd=self._sd,
+            radii_m=self._radii,
+            persons=self.memory.persons(now, self.cfg.safety.person_memory_s),
+            intrusion=self.intrusion.active,
+        )
+
+    def _follow_reset(self, loc: Localized) -> None:
+        ds, dd = loc.reset_shift_row_m
+        self.memory.shift(ds, dd)
+        self.memory_changed()
+        self.intrusion.shift(*loc.pose.reset_shift_enu_m)
+
+    def _look(
+        self,
+        scan: Scan | None,
+        flooded: bool,
+        loc: Localized,
+        path_vehicle: np.ndarray | None,
+        now: float,
+    ) -> tuple[ScanOutcome, tuple[int, int] | None, int]:
+        if scan is None:
+            return ScanOutcome.NONE, None, 0
+        if flooded:  # late data from a backlog: no scan ('lidar_flooded')
+            return ScanOutcome.FLOODED, None, 0
+        lidar, pose = self.cfg.lidar, loc.pose
+        vis = scan_visibility(scan, lidar.mount, lidar.min_range_m, self.cfg.perception)
+        if not vis.sees:
+            self._blind(scan, vis.reason)
+            return ScanOutcome.BLIND, None, 0
+        if not math.isfinite(pose.sigma_xy_m):
+            self._sees(scan)  # perception waits for a pose
+            return ScanOutcome.NO_POSE, None, 0
+        res = perceive(
+            scan.points,
+            pose,
+            lidar.mount,
+            self.cfg.perception,
+            self.row_geometry,
+            roll_rad=loc.roll_pitch_rad[0],
+            pitch_rad=loc.roll_pitch_rad[1],
+            scan_stamp_s=scan.stamp_s,
+        )
+        if res.ground.fallback:
+            self._blind(scan, f"no ground plane ({res.ground.seeds} ground seeds)")
+            return ScanOutcome.BLIND, None, 0
+        self._sees(scan)
+        safety = self.cfg.safety
+        zones = (
+            zone_count(res, zone_polygon(safety.stop_zone, path_vehicle)),
+            zone_count(res, zone_polygon(safety.slow_zone, path_vehicle)),
+        )
+        world = [(o.x_m, o.y_m) for o in res.obstacles]
+        self.intrusion.update(world, _to_vehicle(world, pose))
+        if res.obstacles:
+            sd = self.rows.to_row_array(np.array(world))
+            radii = np.array([o.radius_m for o in res.obstacles])
+        else:
+            sd, radii = np.zeros((0, 2)), np.zeros(0)
+        persons = np.array([o.could_be_person for o in res.obstacles], dtype=bool)
+        self.memory.update(sd, radii, now, persons)
+        self.memory_changed()
+        return ScanOutcome.PERCEIVED, zones, len(res.obstacles)
+
+    def _sees(self, scan: Scan) -> None:
+        if self._blind_reason:
+            log.warning("LiDAR sees again after %d blind scans", self.scans_blind)
+            self._blind_reason = ""
+        last = self._lidar_last_s
+        if last is None or scan.stamp_s - last > self.cfg.safety.lidar_timeout_s:
+            self.intrusion.forget()  # what reappears after a gap did not walk in
+        self._lidar_last_s = scan.stamp_s
+
+    def _blind(self, scan: Scan, reason: str) -> None:
+        if not self._blind_reason:
+            log.warning("LiDAR scan cannot see: %s", reason)
+        self._blind_last_s = scan.stamp_s
+        self.scans_blind += 1
+        self._blind_reason = reason
+
+
+def _to_vehicle(world: list[tuple[float, float]], pose: Pose2D) -> list[tuple[float, float]]:
+    if not world:
+        return []
+    xy = enu_to_vehicle_xy(np.array(world), pose.x_m, pose.y_m, pose.yaw_rad)
+    return [tuple(v) for v in xy.tolist()]
