@@ -29,10 +29,12 @@ at most one scan in the making (``max_packets_per_scan``): memory does not grow 
 traffic. The first chunk always runs, so a lockstep tick (15 or 16 packets) never depends on
 the wall clock; while the link is flooded chunks are of 16, so that this first one costs half.
 
-The sensor is *flooded* once three polls in a row stopped at the cap or the budget, or once
-datagrams arrive (read or dropped by the kernel, over 0.5 s windows of ``now``) faster than
+The sensor is *flooded* once three polls in a row stopped at the cap, or once datagrams arrive (read or dropped by the kernel, over 0.5 s windows of ``now``) faster than
 ``flood_rate_factor`` times the sensor's packet rate (754/s single return, 1508/s dual); it is
-clear after three polls in a row that emptied the socket and a window at a normal rate.
+clear after three polls in a row that emptied the socket and a window at a normal rate. A
+poll stopped by the budget alone says only that this computer was slow for a moment (another
+process had the core): its datagrams wait for the next poll, and at the sensor's own rate
+that is not a flood.
 :attr:`flooded` says so, and :meth:`health` (``ok`` is false while flooded: the scans of a
 flooded link are late or incomplete, and its word ``flooded`` leads ``detail``). Nothing on the
 network can make the receiver raise: bad input is dropped and counted by reason in
@@ -70,7 +72,7 @@ _FIRINGS_DUAL = vlp16.BLOCKS_PER_PACKET
 _CHUNK = 32  # datagrams read between two looks at the clock (a tick of dual-return packets)
 _FLOOD_CHUNK = 16  # while flooded: the first chunk, which always runs, costs half
 _POSITION_PER_POLL = 16  # position packets read a poll (the sensor sends about 3 a tick)
-_FLOOD_POLLS = 3  # polls in a row at the cap or budget before the link counts as flooded
+_FLOOD_POLLS = 3  # polls in a row at the cap before the link counts as flooded
 _RATE_WINDOW_S = 0.5
 _COST_DECAY = 0.9  # per chunk, of the chunk cost estimate
 _COST_MARGIN = 2.0  # a chunk starts only if twice the estimate is left: chunks vary (a chunk
@@ -421,9 +423,12 @@ class LidarReceiver:
         if stop == "empty":
             self._calm_run += 1
             self._limited_run = 0
-        else:
-            c["polls_at_cap" if stop == "cap" else "polls_at_budget"] += 1
+        elif stop == "cap":
+            c["polls_at_cap"] += 1
             self._limited_run += 1
+            self._calm_run = 0
+        else:  # the budget: a slow moment of this computer, or a flood the rate will show
+            c["polls_at_budget"] += 1
             self._calm_run = 0
         if self._window_start_s is None or now < self._window_start_s:
             self._window_start_s, self._window_count = now, 0
@@ -457,7 +462,7 @@ class LidarReceiver:
         c = self.counters
         return (
             f"{self._rate_text()} (the sensor sends {self.sensor_rate_hz:.0f}/s),"
-            f" {self._limited_run} polls in a row at a limit ({c['polls_at_cap']} at the cap of"
+            f" {self._limited_run} polls in a row at the cap ({c['polls_at_cap']} at the cap of"
             f" {self.max_datagrams_per_poll}, {c['polls_at_budget']} at the budget of"
             f" {1e3 * self.poll_budget_s:.1f} ms so far)"
         )

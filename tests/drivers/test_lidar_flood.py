@@ -192,9 +192,10 @@ def test_a_poll_returns_only_the_newest_completed_scan(world, sensor):
 
 
 def test_the_budget_stops_a_poll_and_the_rest_waits(sensor):
-    """A timer 1 ms per reading and a 2 ms budget: each poll reads its first chunk (32; 16 once
-    three such polls made the link flooded) and starts no second one; the datagrams it leaves
-    wait for the next poll."""
+    """A timer 1 ms per reading and a 2 ms budget: each poll reads its first chunk (32) and
+    starts no second one; the datagrams it leaves wait for the next poll. Stopping at the
+    budget says only that the computer was slow: it does not make the link flooded (a slow
+    moment of the vehicle computer would pause the robot; the rate and the cap tell a flood)."""
     ticks = itertools.count()
     with _rx(sensor, timer=lambda: 1e-3 * next(ticks), poll_budget_s=0.002) as rx:
         with _udp(FOREIGN) as other_host:
@@ -207,9 +208,9 @@ def test_the_budget_stops_a_poll_and_the_rest_waits(sensor):
             reads.append(rx.counters["datagrams"] - before)
             flooded.append(rx.flooded)
         c = rx.counters
-    assert reads == [32, 32, 32, 16, 8, 0]
-    assert flooded == [False, False, True, True, True, True]
-    assert c["polls_at_budget"] == 4 and c["polls_at_cap"] == 0
+    assert reads == [32, 32, 32, 24, 0, 0]
+    assert flooded == [False] * 6
+    assert c["polls_at_budget"] == 3 and c["polls_at_cap"] == 0
     assert c["dropped_foreign_source"] == 120
 
 
