@@ -29,12 +29,13 @@ at most one scan in the making (``max_packets_per_scan``): memory does not grow 
 traffic. The first chunk always runs, so a lockstep tick (15 or 16 packets) never depends on
 the wall clock; while the link is flooded chunks are of 16, so that this first one costs half.
 
-The sensor is *flooded* once three polls in a row stopped at the cap, or once datagrams arrive (read or dropped by the kernel, over 0.5 s windows of ``now``) faster than
+The sensor is *flooded* once three polls in a row stopped at the cap, or once datagrams arrive
+(read or dropped by the kernel, over 0.5 s windows of ``now``) faster than
 ``flood_rate_factor`` times the sensor's packet rate (754/s single return, 1508/s dual); it is
-clear after three polls in a row that emptied the socket and a window at a normal rate. A
-poll stopped by the budget alone says only that this computer was slow for a moment (another
-process had the core): its datagrams wait for the next poll, and at the sensor's own rate
-that is not a flood.
+clear after three polls in a row that emptied the socket and a window at a normal rate. A poll
+stopped by the budget alone says only that this computer was slow for a moment (another process
+had the core): its datagrams wait for the next poll, and at the sensor's own rate that is not a
+flood.
 :attr:`flooded` says so, and :meth:`health` (``ok`` is false while flooded: the scans of a
 flooded link are late or incomplete, and its word ``flooded`` leads ``detail``). Nothing on the
 network can make the receiver raise: bad input is dropped and counted by reason in

@@ -2,10 +2,11 @@
 
 Facts (Velodyne VLP-16 User Manual, "Data Packet Format"): a 1206-byte payload holds 12 blocks
 of 100 bytes (flag ``FF EE``, azimuth uint16 LE in 0.01 deg, 32 returns of distance uint16 LE
-in 2 mm units plus reflectivity uint8), then a uint32 LE timestamp (microseconds past the hour), the return
-mode byte and the product byte. Slots 0..15 of a block are firing sequence 0, slots 16..31
-sequence 1. Point times: 55.296 us per sequence, 2.304 us per channel. Azimuth of a slot is
-its block's azimuth advanced by the packet's mean rotation rate times the slot's firing delay.
+in 2 mm units plus reflectivity uint8), then a uint32 LE timestamp (microseconds past the
+hour), the return mode byte and the product byte. Slots 0..15 of a block are firing sequence 0,
+slots 16..31 sequence 1. Point times: 55.296 us per sequence, 2.304 us per channel. Azimuth of
+a slot is its block's azimuth advanced by the packet's mean rotation rate times the slot's
+firing delay.
 
 How the decoder stays fast (no Python loop over packets, blocks or points):
 
