@@ -20,8 +20,8 @@ import can
 
 from drivers import canopen_codec as co
 from drivers.canbus import open_bus, to_message
+from drivers.drive_config import CanBusConfig, DrivesConfig
 from drivers.motors import DriveSet
-from mower_ctl.config.drives import CanBusConfig, DrivesConfig
 from sim_hw.drives import SimDrives
 
 

@@ -403,6 +403,19 @@ def decode_value(data: bytes, signed: bool) -> int:
     return int.from_bytes(data, "little", signed=signed)
 
 
+INT32_MIN, INT32_MAX = -(1 << 31), (1 << 31) - 1
+
+
+def wrap_int32(value: int) -> int:
+    """``value`` as a 32-bit two's-complement counter shows it (wraps around)."""
+    return ((value + (1 << 31)) % (1 << 32)) - (1 << 31)
+
+
+def clamp_int32(value: int) -> int:
+    """``value`` limited to the INTEGER32 range (a target never wraps to the other sign)."""
+    return max(INT32_MIN, min(INT32_MAX, value))
+
+
 @dataclass(frozen=True, slots=True)
 class PdoEntry:
     """One mapped object: ``index:subindex``, ``bits`` wide (8/16/32), signed or not."""

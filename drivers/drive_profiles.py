@@ -8,10 +8,9 @@ and deceleration are ramp times in ms (PROTOCOLS.md; the reference speed of that
 ``cia402``: one motor per node, sub-index 0, in the standard's default units without a factor
 group: velocity in encoder increments per second, acceleration in increments per second^2.
 
-The PDO maps the drive set writes in PRE-OPERATIONAL are built here too, so the controller
-and tests agree on them:
-RPDO1 controlword; RPDO2 target velocity per channel; TPDO1 statusword; TPDO2 velocity actual
-per channel; TPDO3 position actual per channel.
+Each profile converts between motor rpm and its own object values (targets, actual velocity,
+ramps) and names the sub-index of each channel; its PDO maps are :mod:`drivers.cia402.pdo`'s
+for those sub-indices, so the controller, the emulated drives and the tests agree on them.
 """
 
 from __future__ import annotations
@@ -19,6 +18,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from drivers import canopen_codec as co
+from drivers.cia402 import pdo
 
 
 @dataclass(frozen=True, slots=True)
@@ -38,8 +38,18 @@ class DriveProfile:
             raise ValueError(f"profile {self.name} has no channel {channel}")
         return channel if self.per_channel_subindex else 0
 
-    def cpr(self, counts_per_rev: int) -> int:
-        return self.counts_per_rev if self.counts_per_rev is not None else counts_per_rev
+    @property
+    def subindices(self) -> tuple[int, ...]:
+        """The sub-index of each channel, in channel order."""
+        return tuple(self.subindex(c) for c in self.channels)
+
+    def cpr(self, counts_per_rev: int | None) -> int:
+        """Encoder counts per motor revolution: the profile's own, else ``counts_per_rev``."""
+        if self.counts_per_rev is not None:
+            return self.counts_per_rev
+        if counts_per_rev is None:
+            raise ValueError(f"profile {self.name} needs the encoder's counts per revolution")
+        return counts_per_rev
 
     def target_scale(self, counts_per_rev: int) -> float:
         """Target-velocity units per motor rpm."""
@@ -52,6 +62,22 @@ class DriveProfile:
         if self.actual_units_per_rpm is not None:
             return self.actual_units_per_rpm
         return self.cpr(counts_per_rev) / 60.0
+
+    def target_value(self, rpm: float, counts_per_rev: int) -> int:
+        """Target velocity (0x60FF) for ``rpm`` at the motor, within INTEGER32."""
+        return co.clamp_int32(round(rpm * self.target_scale(counts_per_rev)))
+
+    def target_rpm(self, value: int, counts_per_rev: int) -> float:
+        """Motor rpm of a target velocity value (the drive's view of 0x60FF)."""
+        return value / self.target_scale(counts_per_rev)
+
+    def actual_value(self, rpm: float, counts_per_rev: int) -> int:
+        """Velocity actual (0x606C) a drive reports at ``rpm``, as INTEGER32 shows it."""
+        return co.wrap_int32(round(rpm * self.actual_scale(counts_per_rev)))
+
+    def actual_rpm(self, value: int, counts_per_rev: int) -> float:
+        """Motor rpm of a velocity actual value."""
+        return value / self.actual_scale(counts_per_rev)
 
     def accel_value(self, rpm_per_s: float, counts_per_rev: int) -> int:
         """Object value (0x6083/0x6084) for a ramp of ``rpm_per_s`` at the motor."""
@@ -72,26 +98,10 @@ class DriveProfile:
     # ------------------------------------------------------------ PDO maps
 
     def rpdo_maps(self) -> dict[int, co.PdoMap]:
-        return {
-            1: (co.PdoEntry(co.OD_CONTROLWORD, 0, 16),),
-            2: tuple(
-                co.PdoEntry(co.OD_TARGET_VELOCITY, self.subindex(c), 32, True)
-                for c in self.channels
-            ),
-        }
+        return pdo.rpdo_maps(self.subindices)
 
     def tpdo_maps(self) -> dict[int, co.PdoMap]:
-        return {
-            1: (co.PdoEntry(co.OD_STATUSWORD, 0, 16),),
-            2: tuple(
-                co.PdoEntry(co.OD_VELOCITY_ACTUAL, self.subindex(c), 32, True)
-                for c in self.channels
-            ),
-            3: tuple(
-                co.PdoEntry(co.OD_POSITION_ACTUAL, self.subindex(c), 32, True)
-                for c in self.channels
-            ),
-        }
+        return pdo.tpdo_maps(self.subindices)
 
 
 ZLAC8015D = DriveProfile(

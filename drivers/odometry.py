@@ -1,7 +1,8 @@
 """Skid-steer odometry from wheel encoder counts (pure; the drive set supplies WheelState).
 
 Each side's travel is the mean of its wheels' count increments (int32 wrap-around handled)
-times ``2 pi r / (counts_per_rev * gear_ratio)``; distance = (left + right) / 2 and
+times the metres of one count (:class:`drivers.wheels.WheelUnits`; the side of each wheel is
+:func:`drivers.wheels.wheel_side`); distance = (left + right) / 2 and
 dyaw = (right - left) / track_width, with the *effective* track width of a skid-steer
 vehicle (larger than the geometric one because the wheels slip sideways when turning).
 
@@ -19,10 +20,11 @@ from __future__ import annotations
 
 import logging
 import math
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable
 from dataclasses import replace
-from typing import Any
 
+from drivers.drive_config import DrivesConfig
+from drivers.wheels import LEFT, RIGHT, WheelUnits, side_means, wheel_side
 from mower_base.messages import Odometry, WheelState
 
 log = logging.getLogger(__name__)
@@ -50,42 +52,28 @@ class SkidSteerOdometry:
         gear_ratio: float,
         counts_per_rev: int,
         track_width_m: float,
-        wheels: Mapping[str, str] | None = None,
     ) -> None:
-        if radius_m <= 0 or gear_ratio <= 0 or counts_per_rev <= 0 or track_width_m <= 0:
-            raise ValueError("odometry parameters must be positive")
-        self.m_per_count = 2.0 * math.pi * radius_m / (counts_per_rev * gear_ratio)
+        if not track_width_m > 0:
+            raise ValueError(f"track width must be positive (got {track_width_m})")
+        self.m_per_count = WheelUnits(radius_m, gear_ratio, counts_per_rev).m_per_count
         self.track_width_m = track_width_m
-        self._sides = dict(wheels) if wheels else {}
         self._last: dict[str, int] = {}
         self._last_stamp_s: float | None = None
         self.velocity_trusted = True  # the drives' velocity agreed with the counts (or untested)
         self.counters: dict[str, int] = {"velocity_disagrees": 0}
         self._window_s = 0.0
-        self._window_m = {"left": [0.0, 0.0], "right": [0.0, 0.0]}  # [counts, velocity x dt]
+        self._window_m = {LEFT: [0.0, 0.0], RIGHT: [0.0, 0.0]}  # [counts, velocity x dt]
 
     @classmethod
-    def from_config(cls, cfg: Any) -> SkidSteerOdometry:
-        """From the ``drives`` section (duck-typed)."""
-        wheels = {
-            c.wheel: ("left" if c.wheel.endswith("_left") else "right")
-            for n in cfg.nodes
-            for c in n.channels.values()
-        }
+    def from_config(cls, cfg: DrivesConfig) -> SkidSteerOdometry:
+        """From the ``drives`` section."""
+        w = cfg.wheel
         return cls(
-            radius_m=cfg.wheel.radius_m,
-            gear_ratio=cfg.wheel.gear_ratio,
-            counts_per_rev=cfg.wheel.counts_per_rev,
+            radius_m=w.radius_m,
+            gear_ratio=w.gear_ratio,
+            counts_per_rev=w.counts_per_rev,
             track_width_m=cfg.track_width_m,
-            wheels=wheels,
         )
-
-    def _side(self, wheel: str) -> str:
-        side = self._sides.get(wheel)
-        if side is None:
-            side = "left" if wheel.endswith("_left") else "right"
-            self._sides[wheel] = side
-        return side
 
     def update(self, states: Iterable[WheelState]) -> Odometry | None:
         """Increment since the previous call that had data; None for the first or an empty one."""
@@ -93,10 +81,10 @@ class SkidSteerOdometry:
         if not states:
             return None
         stamp = max(s.stamp_s for s in states)
-        deltas: dict[str, list[float]] = {"left": [], "right": []}
-        speeds: dict[str, list[float]] = {"left": [], "right": []}
+        deltas: dict[str, list[float]] = {LEFT: [], RIGHT: []}
+        speeds: dict[str, list[float]] = {LEFT: [], RIGHT: []}
         for s in states:
-            side = self._side(s.wheel)
+            side = wheel_side(s.wheel)
             old = self._last.get(s.wheel)
             self._last[s.wheel] = s.position_counts
             if old is not None:
@@ -104,16 +92,14 @@ class SkidSteerOdometry:
             if math.isfinite(s.velocity_mps):
                 speeds[side].append(s.velocity_mps)
         prev_stamp, self._last_stamp_s = self._last_stamp_s, stamp
-        if prev_stamp is None or not deltas["left"] or not deltas["right"]:
+        if prev_stamp is None or not deltas[LEFT] or not deltas[RIGHT]:
             return None
-        left = sum(deltas["left"]) / len(deltas["left"])
-        right = sum(deltas["right"]) / len(deltas["right"])
+        left, right = side_means(deltas)
         dt = stamp - prev_stamp
         inc = odometry_increment(left, right, self.track_width_m, stamp, dt)
-        if not (speeds["left"] and speeds["right"]):
+        if not (speeds[LEFT] and speeds[RIGHT]):
             return inc
-        vl = sum(speeds["left"]) / len(speeds["left"])
-        vr = sum(speeds["right"]) / len(speeds["right"])
+        vl, vr = side_means(speeds)
         self._check_velocity(left, right, vl * dt, vr * dt, dt)
         if not self.velocity_trusted:
             return inc
@@ -124,7 +110,7 @@ class SkidSteerOdometry:
     def _check_velocity(self, left_m: float, right_m: float, vl_m: float, vr_m: float, dt: float):
         """Integrate both sides' count and velocity distances; judge once a window is full."""
         w = self._window_m
-        for side, counts_m, vel_m in (("left", left_m, vl_m), ("right", right_m, vr_m)):
+        for side, counts_m, vel_m in ((LEFT, left_m, vl_m), (RIGHT, right_m, vr_m)):
             w[side][0] += counts_m
             w[side][1] += vel_m
         self._window_s += dt
@@ -142,7 +128,7 @@ class SkidSteerOdometry:
             )
         self.velocity_trusted = agree
         self._window_s = 0.0
-        self._window_m = {"left": [0.0, 0.0], "right": [0.0, 0.0]}
+        self._window_m = {LEFT: [0.0, 0.0], RIGHT: [0.0, 0.0]}
 
 
 def odometry_increment(

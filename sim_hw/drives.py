@@ -8,7 +8,12 @@ server (abort codes for unknown objects, read-only writes, bad lengths, PDO mapp
 NMT, the boot-up message, the heartbeat producer, the consumer heartbeat with its
 communication-loss behaviour (0x6007: a controller that dies makes the drive quick-stop), the
 CiA 402 state machine, PDOs by the maps the controller writes, motor dynamics with
-acceleration limits and a little noise, and encoder counts.
+acceleration limits and a little noise, and encoder counts. What it shares with the drive set
+it takes from the drivers' pure parts: the CiA 402 transitions
+(:mod:`drivers.cia402.state_machine`), the PDO parameter objects (:mod:`drivers.cia402.pdo`),
+the heartbeat schedule and supervision (:mod:`drivers.cia402.heartbeat`), the motor units of
+each profile (:mod:`drivers.drive_profiles`) and the wheel table and ground units
+(:mod:`drivers.wheels`, through the ``drives`` section).
 
 Lockstep: nothing runs by itself. ``step(dt)`` advances the emulator's own clock, drains the
 bus without blocking, updates the motors and sends what is due. Faults are injected by
@@ -24,7 +29,7 @@ import math
 import random
 import threading
 import time
-from collections import deque
+from collections import defaultdict, deque
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
@@ -33,15 +38,14 @@ import can
 
 from drivers import canopen_codec as co
 from drivers.canbus import open_bus, to_message
+from drivers.cia402 import pdo
+from drivers.cia402.heartbeat import HeartbeatProducer, HeartbeatWatch, consumer_fields
+from drivers.cia402.state_machine import device_transition, fault_reset_edge
+from drivers.drive_config import DrivesConfig
 from drivers.drive_profiles import DriveProfile, get_profile
+from drivers.wheels import WheelChannel, side_means
 
 log = logging.getLogger(__name__)
-
-_INT32 = 1 << 32
-
-
-def _wrap_int32(value: int) -> int:
-    return ((value + (1 << 31)) % _INT32) - (1 << 31)
 
 
 @dataclass
@@ -152,7 +156,7 @@ class DriveEmulator:
         node_id: int,
         profile: DriveProfile | str,
         *,
-        counts_per_rev: int = 4096,
+        counts_per_rev: int | None = None,
         boot_delay_s: float = 0.0,
         seed: int = 0,
         velocity_noise_rpm: float = 0.05,
@@ -183,9 +187,8 @@ class DriveEmulator:
         self._maps: dict[int, co.PdoMap] = {}
         self._rpdo_cobs: dict[int, int] | None = None
         self._pdos_t = {n: _Pdo(n) for n in range(1, 5)}
-        self._next_hb_s = math.inf
-        self._consumer_last_s: float | None = None
-        self._consumer_lost = False
+        self._heartbeat = HeartbeatProducer(0.0)  # 0x1017; off until written
+        self._consumer: HeartbeatWatch | None = None  # 0x1016:1; None while its time is 0
         self._mode_due: tuple[float, int] | None = None
         self._state_due: tuple[float, co.Cia402State] | None = None
         self._last_cw = 0
@@ -216,29 +219,21 @@ class DriveEmulator:
         add(co.OD_PRODUCER_HEARTBEAT, 0, 0, 2)
         add(0x1018, 0, 1, 1, access="ro")
         add(0x1018, 1, 0x0000_05A5, 4, access="ro")  # vendor id (emulator)
-        for i in range(4):
-            add(co.OD_RPDO_COMM + i, 0, 2, 1, access="ro")
-            add(
-                co.OD_RPDO_COMM + i,
-                1,
-                co.RPDO_BASE[i] + n | (0 if i == 0 else co.PDO_COB_INVALID),
-                4,
-            )
-            add(co.OD_RPDO_COMM + i, 2, 255, 1)
-            add(co.OD_TPDO_COMM + i, 0, 5, 1, access="ro")
-            add(
-                co.OD_TPDO_COMM + i,
-                1,
-                co.TPDO_BASE[i] + n | (0 if i == 0 else co.PDO_COB_INVALID),
-                4,
-            )
-            add(co.OD_TPDO_COMM + i, 2, 255, 1)
-            add(co.OD_TPDO_COMM + i, 3, 0, 2)
-            add(co.OD_TPDO_COMM + i, 5, 0, 2)
-            for base in (co.OD_RPDO_MAP, co.OD_TPDO_MAP):
-                add(base + i, 0, 0, 1)
+        for number in pdo.PDO_NUMBERS:
+            off = 0 if number == 1 else co.PDO_COB_INVALID  # only PDO 1 on by default
+            rx, tx = pdo.comm_index(True, number), pdo.comm_index(False, number)
+            add(rx, 0, 2, 1, access="ro")
+            add(rx, 1, co.rpdo_cob_id(number, n) | off, 4)
+            add(rx, 2, pdo.TRANSMISSION_EVENT, 1)
+            add(tx, 0, 5, 1, access="ro")
+            add(tx, 1, co.tpdo_cob_id(number, n) | off, 4)
+            add(tx, 2, pdo.TRANSMISSION_EVENT, 1)
+            add(tx, 3, 0, 2)
+            add(tx, 5, 0, 2)
+            for mapping in (pdo.map_index(True, number), pdo.map_index(False, number)):
+                add(mapping, 0, 0, 1)
                 for s in range(1, 9):
-                    add(base + i, s, 0, 4)
+                    add(mapping, s, 0, 4)
         # Vendor defaults that differ from what the controller wants (it must rewrite them).
         first = self.profile.subindex(self.profile.channels[0])
         od[(co.OD_RPDO_MAP, 0)].value = 1
@@ -273,7 +268,7 @@ class DriveEmulator:
             od[(co.OD_QUICK_STOP_DECEL, s)].value = self.profile.accel_value(10000.0, self.cpr)
         self.od = od
         self._maps: dict[int, co.PdoMap] = {}  # PDO maps as read from the OD, by map index
-        self._rpdo_cobs: dict[int, int] | None = None  # valid RPDO COB-ID -> its comm index
+        self._rpdo_cobs: dict[int, int] | None = None  # valid RPDO COB-ID -> its number
         self._update_feedback_objects(noise=False)
 
     def read(self, index: int, subindex: int = 0) -> int:
@@ -334,9 +329,8 @@ class DriveEmulator:
         self.state = co.Cia402State.SWITCH_ON_DISABLED
         self._set_status()
         self.nmt = co.NmtState.PRE_OPERATIONAL
-        self._consumer_last_s = None
-        self._consumer_lost = False
-        self._next_hb_s = math.inf
+        self._consumer = None
+        self._heartbeat.stop()
         self._event("boot")
         self._send(co.encode_heartbeat(self.node_id, co.NmtState.BOOTUP))
 
@@ -406,23 +400,15 @@ class DriveEmulator:
             self._boot()
 
     def _handle_heartbeat(self, producer: int, data: bytes) -> None:
-        value = self.od[(co.OD_CONSUMER_HEARTBEAT, 1)].value
-        if value == 0 or (value >> 16) & 0x7F != producer:
+        watched, _ = consumer_fields(self.od[(co.OD_CONSUMER_HEARTBEAT, 1)].value)
+        if self._consumer is None or watched != producer or len(data) != 1:
             return
-        if len(data) != 1:
-            return
-        self._consumer_last_s = self.now_s
-        if self._consumer_lost:
-            self._consumer_lost = False
+        if self._consumer.heard(self.now_s):
             self._event("consumer_heartbeat_resumed")
 
     def _monitor_consumer(self) -> None:
-        value = self.od[(co.OD_CONSUMER_HEARTBEAT, 1)].value
-        time_ms = value & 0xFFFF
-        if time_ms == 0 or self._consumer_last_s is None or self._consumer_lost:
-            return
-        if (self.now_s - self._consumer_last_s) * 1000.0 > time_ms:
-            self._consumer_lost = True
+        if self._consumer is not None and self._consumer.expired(self.now_s):
+            _, time_ms = consumer_fields(self.od[(co.OD_CONSUMER_HEARTBEAT, 1)].value)
             self._event("consumer_heartbeat_lost", f"after {time_ms} ms")
             if self.nmt != co.NmtState.STOPPED:  # no EMCY in STOPPED (CiA 301)
                 self._send(co.encode_emcy(self.node_id, co.Emcy(0x8130, 0x11)))
@@ -438,8 +424,9 @@ class DriveEmulator:
         if self.nmt != co.NmtState.OPERATIONAL:
             return
         for p in self._pdos_t.values():
-            cob = self.od[(co.OD_TPDO_COMM + p.number - 1, 1)].value
-            ttype = self.od[(co.OD_TPDO_COMM + p.number - 1, 2)].value
+            comm = pdo.comm_index(False, p.number)
+            cob = self.od[(comm, 1)].value
+            ttype = self.od[(comm, 2)].value
             if cob & co.PDO_COB_INVALID or not 1 <= ttype <= 240:
                 continue
             p.sync_count += 1
@@ -498,10 +485,8 @@ class DriveEmulator:
     def _write(self, index: int, sub: int, value: int) -> int:
         """Apply a write with its side effects; return an abort code or 0."""
         obj = self.od[(index, sub)]
-        if (
-            co.OD_RPDO_COMM <= index < co.OD_RPDO_COMM + 4
-            or co.OD_TPDO_COMM <= index < co.OD_TPDO_COMM + 4
-        ):
+        param = pdo.parameter_of(index)
+        if param is not None and param[0] == "comm":
             if sub == 1:
                 valid_now = not obj.value & co.PDO_COB_INVALID
                 if (
@@ -510,13 +495,10 @@ class DriveEmulator:
                     and (value & 0x7FF) != (obj.value & 0x7FF)
                 ):
                     return co.ABORT_INVALID_VALUE  # change the COB-ID only while disabled
-            if sub == 2 and not (value <= 240 or value >= 254):
+            if sub == 2 and not pdo.valid_transmission_type(value):
                 return co.ABORT_INVALID_VALUE
-        elif (
-            co.OD_RPDO_MAP <= index < co.OD_RPDO_MAP + 4
-            or co.OD_TPDO_MAP <= index < co.OD_TPDO_MAP + 4
-        ):
-            comm = (co.OD_RPDO_COMM if index < co.OD_TPDO_MAP else co.OD_TPDO_COMM) + (index & 0x3)
+        elif param is not None:  # a mapping parameter
+            comm = pdo.comm_index(param[1], param[2])
             if not self.od[(comm, 1)].value & co.PDO_COB_INVALID:
                 return co.ABORT_DEVICE_STATE  # map only while the PDO is disabled
             if sub == 0:
@@ -545,10 +527,12 @@ class DriveEmulator:
                 return co.ABORT_INVALID_VALUE
             self._mode_due = (self.now_s + self.mode_switch_delay_s, value)
         elif index == co.OD_CONSUMER_HEARTBEAT:
-            self._consumer_last_s = None
-            self._consumer_lost = False
+            time_ms = consumer_fields(value)[1]
+            self._consumer = HeartbeatWatch(time_ms / 1000.0) if time_ms else None
         elif index == co.OD_PRODUCER_HEARTBEAT:
-            self._next_hb_s = self.now_s + value / 1000.0 if value else math.inf
+            self._heartbeat = HeartbeatProducer(value / 1000.0)
+            if value:
+                self._heartbeat.start(self.now_s + self._heartbeat.period_s)
         elif (
             index in (co.OD_PROFILE_ACCEL, co.OD_PROFILE_DECEL, co.OD_QUICK_STOP_DECEL)
             and value <= 0
@@ -556,7 +540,7 @@ class DriveEmulator:
             return co.ABORT_INVALID_VALUE
         obj.value = value
         self._maps.pop(index, None)  # a map entry changed: read that map again
-        if co.OD_RPDO_COMM <= index < co.OD_RPDO_COMM + 4:
+        if param is not None and param[:2] == ("comm", True):
             self._rpdo_cobs = None
         if index == co.OD_CONTROLWORD:
             self._controlword(value)
@@ -580,22 +564,22 @@ class DriveEmulator:
             out.append(co.PdoEntry(entry.index, entry.subindex, entry.bits, target.signed))
         return tuple(out)
 
-    def _rpdo_index(self, can_id: int) -> int | None:
-        """The RPDO (0..3) this node receives on ``can_id``, or None: every node sees every
+    def _rpdo_number(self, can_id: int) -> int | None:
+        """The RPDO (1..4) this node receives on ``can_id``, or None: every node sees every
         frame on the bus, most of them the others' PDOs (the table follows the OD)."""
         if self._rpdo_cobs is None:
             self._rpdo_cobs = {}
-            for i in range(4):
-                cob = self.od[(co.OD_RPDO_COMM + i, 1)].value
+            for number in pdo.PDO_NUMBERS:
+                cob = self.od[(pdo.comm_index(True, number), 1)].value
                 if not cob & co.PDO_COB_INVALID:
-                    self._rpdo_cobs.setdefault(cob & 0x7FF, i)
+                    self._rpdo_cobs.setdefault(cob & 0x7FF, number)
         return self._rpdo_cobs.get(can_id)
 
     def _handle_rpdo(self, can_id: int, data: bytes) -> None:
-        i = self._rpdo_index(can_id)
-        if i is None:
+        number = self._rpdo_number(can_id)
+        if number is None:
             return
-        pdo_map = self._pdo_map(co.OD_RPDO_MAP + i)
+        pdo_map = self._pdo_map(pdo.map_index(True, number))
         try:
             values = co.unpack_pdo(pdo_map, data)
         except co.FrameError:
@@ -609,22 +593,20 @@ class DriveEmulator:
                 self._controlword(value)
 
     def _send_tpdo(self, number: int) -> None:
-        cob = self.od[(co.OD_TPDO_COMM + number - 1, 1)].value
-        pdo_map = self._pdo_map(co.OD_TPDO_MAP + number - 1)
+        cob = self.od[(pdo.comm_index(False, number), 1)].value
+        pdo_map = self._pdo_map(pdo.map_index(False, number))
         if not pdo_map:
             return
         values = [self.od[(e.index, e.subindex)].value for e in pdo_map]
         self._send(co.CanFrame(cob & 0x7FF, co.pack_pdo(pdo_map, values)))
 
     def _produce(self) -> None:
-        if self.now_s >= self._next_hb_s:
-            period_s = self.od[(co.OD_PRODUCER_HEARTBEAT, 0)].value / 1000.0
+        if self._heartbeat.due(self.now_s):
             self._send(co.encode_heartbeat(self.node_id, self.nmt))
-            self._next_hb_s = max(self._next_hb_s + period_s, self.now_s) if period_s else math.inf
         if self.nmt != co.NmtState.OPERATIONAL:
             return
         for p in self._pdos_t.values():
-            comm = co.OD_TPDO_COMM + p.number - 1
+            comm = pdo.comm_index(False, p.number)
             cob = self.od[(comm, 1)].value
             ttype = self.od[(comm, 2)].value
             timer_ms = self.od[(comm, 5)].value
@@ -667,11 +649,10 @@ class DriveEmulator:
             self._send(co.encode_emcy(self.node_id, co.Emcy(code, register, vendor)))
 
     def _controlword(self, cw: int) -> None:
-        rising_reset = bool(cw & 0x80) and not self._last_cw & 0x80
+        rising_reset = fault_reset_edge(cw, self._last_cw)
         self._last_cw = cw
-        s = self.state
         S = co.Cia402State
-        if s == S.FAULT:
+        if self.state == S.FAULT:
             if rising_reset and self.now_s < self._fault_cause_until_s:
                 self._event("fault_reset_refused", "the cause persists")
             elif rising_reset:
@@ -683,22 +664,11 @@ class DriveEmulator:
                 self._event("fault_reset")
                 self._send(co.encode_emcy(self.node_id, co.Emcy(0, 0)))
             return
-        if not cw & 0x02:  # disable voltage
-            self._request_state(S.SWITCH_ON_DISABLED)
-        elif not cw & 0x04:  # quick stop
-            if s == S.OPERATION_ENABLED:
-                self._set_state(S.QUICK_STOP_ACTIVE)
-            elif s in (S.READY_TO_SWITCH_ON, S.SWITCHED_ON):
-                self._request_state(S.SWITCH_ON_DISABLED)
-        elif cw & 0x8F == 0x06:  # shutdown
-            if s in (S.SWITCH_ON_DISABLED, S.SWITCHED_ON, S.OPERATION_ENABLED):
-                self._request_state(S.READY_TO_SWITCH_ON)
-        elif cw & 0x8F == 0x07:  # switch on / disable operation
-            if s in (S.READY_TO_SWITCH_ON, S.OPERATION_ENABLED):
-                self._request_state(S.SWITCHED_ON)
-        elif cw & 0x8F == 0x0F:  # enable operation
-            if s in (S.SWITCHED_ON, S.QUICK_STOP_ACTIVE, S.READY_TO_SWITCH_ON):
-                self._request_state(S.OPERATION_ENABLED)
+        target = device_transition(self.state, cw)
+        if target == S.QUICK_STOP_ACTIVE:
+            self._set_state(target)  # a quick stop acts at once
+        elif target is not None:
+            self._request_state(target)
 
     def _apply_due(self) -> None:
         if self._mode_due is not None and self.now_s >= self._mode_due[0]:
@@ -716,13 +686,13 @@ class DriveEmulator:
 
     def _dynamics(self, dt_s: float) -> None:
         S = co.Cia402State
-        running = self.state == S.OPERATION_ENABLED and self.od[(co.OD_MODES_DISPLAY, 0)].value == 3
+        mode = self.od[(co.OD_MODES_DISPLAY, 0)].value
+        running = self.state == S.OPERATION_ENABLED and mode == co.MODE_PROFILE_VELOCITY
         for ch, m in self.motors.items():
             sub = self.profile.subindex(ch)
             if running and not m.faulted:
-                target = self.od[(co.OD_TARGET_VELOCITY, sub)].value / self.profile.target_scale(
-                    self.cpr
-                )
+                value = self.od[(co.OD_TARGET_VELOCITY, sub)].value
+                target = self.profile.target_rpm(value, self.cpr)
             else:
                 target = 0.0
             if self.state in (S.QUICK_STOP_ACTIVE, S.FAULT, S.FAULT_REACTION_ACTIVE):
@@ -755,10 +725,8 @@ class DriveEmulator:
             rpm = m.rpm
             if noise and self.velocity_noise_rpm > 0 and abs(rpm) > 1e-9:
                 rpm += self._rng.gauss(0.0, self.velocity_noise_rpm)
-            self.od[(co.OD_VELOCITY_ACTUAL, sub)].value = _wrap_int32(
-                round(rpm * self.profile.actual_scale(self.cpr))
-            )
-            self.od[(co.OD_POSITION_ACTUAL, sub)].value = _wrap_int32(math.floor(m.counts_f))
+            self.od[(co.OD_VELOCITY_ACTUAL, sub)].value = self.profile.actual_value(rpm, self.cpr)
+            self.od[(co.OD_POSITION_ACTUAL, sub)].value = co.wrap_int32(math.floor(m.counts_f))
 
     def shutdown(self) -> None:
         self.bus.shutdown()
@@ -768,12 +736,14 @@ class SimDrives:
     """The emulated drives of a ``drives`` configuration section, on one shared bus object.
 
     ``wheel_speeds_mps()`` gives each wheel's true ground speed (forward positive), which a
-    vehicle model integrates; ``step(dt)`` advances every emulator in lockstep.
+    vehicle model integrates; ``step(dt)`` advances every emulator in lockstep. The wheel
+    table (which channel turns which wheel, on which side, which way) and the ground units are
+    the section's (:mod:`drivers.wheels`).
     """
 
     def __init__(
         self,
-        cfg: Any,
+        cfg: DrivesConfig,
         *,
         seed: int = 0,
         boot_delay_s: Mapping[int, float] | None = None,
@@ -782,34 +752,32 @@ class SimDrives:
         **emulator_kwargs: Any,
     ) -> None:
         self.cfg = cfg
+        self.units = cfg.units
+        self.wheels = cfg.wheel_channels
         self.emulators: dict[int, DriveEmulator] = {}
-        self._wheels: list[tuple[str, int, int, float]] = []  # wheel, node, channel, sign
         self.bus = SharedBus(open_bus(cfg.can, **dict(bus_kwargs or {})))
         for k, node in enumerate(cfg.nodes):
             self.emulators[node.node_id] = DriveEmulator(
                 self.bus.port(),
                 node.node_id,
                 node.profile,
-                counts_per_rev=cfg.wheel.counts_per_rev,
+                counts_per_rev=self.units.counts_per_rev,
                 boot_delay_s=(boot_delay_s or {}).get(node.node_id, 0.0),
                 seed=seed + k,
                 initial_counts=(initial_counts or {}).get(node.node_id, 0),
                 **emulator_kwargs,
             )
-            for ch, c in node.channels.items():
-                self._wheels.append((c.wheel, node.node_id, ch, -1.0 if c.invert else 1.0))
         self.blade: DriveEmulator | None = None
-        blade = getattr(cfg, "blade", None)
-        if blade is not None:  # the blade motor: one more drive on the bus, moving no wheel
+        if cfg.blade is not None:  # the blade motor: one more drive on the bus, moving no wheel
             self.blade = DriveEmulator(
                 self.bus.port(),
-                blade.node_id,
-                blade.profile,
-                counts_per_rev=cfg.wheel.counts_per_rev,
+                cfg.blade.node_id,
+                cfg.blade.profile,
+                counts_per_rev=self.units.counts_per_rev,
                 seed=seed + len(self.emulators),
                 **emulator_kwargs,
             )
-            self.emulators[blade.node_id] = self.blade
+            self.emulators[cfg.blade.node_id] = self.blade
 
     def blade_rpm(self) -> float:
         """True blade motor speed (0 without a blade drive)."""
@@ -823,19 +791,17 @@ class SimDrives:
             e.step(dt_s)
 
     def wheel_speeds_mps(self) -> dict[str, float]:
-        w = self.cfg.wheel
-        k = 2.0 * math.pi * w.radius_m / 60.0 / w.gear_ratio
-        return {
-            wheel: sign * self.emulators[node].motor_rpm(ch) * k
-            for wheel, node, ch, sign in self._wheels
-        }
+        return {c.wheel: self._ground_mps(c) for c in self.wheels}
 
     def side_speeds_mps(self) -> tuple[float, float]:
         """Mean true ground speed of the left and of the right wheels."""
-        speeds = self.wheel_speeds_mps()
-        left = [v for w, v in speeds.items() if w.endswith("_left")]
-        right = [v for w, v in speeds.items() if w.endswith("_right")]
-        return sum(left) / len(left), sum(right) / len(right)
+        by_side: dict[str, list[float]] = defaultdict(list)
+        for c in self.wheels:
+            by_side[c.side].append(self._ground_mps(c))
+        return side_means(by_side)
+
+    def _ground_mps(self, c: WheelChannel) -> float:
+        return c.sign * self.units.rpm_to_mps(self.emulators[c.node_id].motor_rpm(c.channel))
 
     def nodes(self) -> Iterable[DriveEmulator]:
         return self.emulators.values()

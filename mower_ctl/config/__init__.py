@@ -11,11 +11,11 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
+from drivers.drive_config import DrivesConfig
 from mower_base.params import ConfigError, build, load_yaml, param
 from mower_base.scenario import CONFIG_DIR, SCENARIO_DIR, Scenario, World
 from mower_ctl.config.checks import config_problems, prefixed
 from mower_ctl.config.control import ControlConfig, MissionConfig, SafetyConfig
-from mower_ctl.config.drives import DrivesConfig
 from mower_ctl.config.lidar import LidarConfig, PerceptionConfig
 from mower_ctl.config.planner import MAX_PLANNER_SETS, PAPER_SETS, ApfParams
 from mower_ctl.config.pose import FusionConfig, GnssConfig, ImuConfig

@@ -15,15 +15,15 @@ from typing import Any
 import can
 
 from drivers.canbus import open_bus
-from drivers.motors import DriveSet
-from mower_base.messages import WheelState
-from mower_ctl.config.drives import (
+from drivers.drive_config import (
     CanBusConfig,
     ChannelConfig,
     DrivesConfig,
     NodeConfig,
     WheelConfig,
 )
+from drivers.motors import DriveSet
+from mower_base.messages import WheelState
 from sim_hw.drives import SimDrives
 from sim_hw.vehicle import SkidSteerVehicle
 

@@ -10,8 +10,8 @@ import can
 import pytest
 
 from drivers import canbus
+from drivers.drive_config import CanBusConfig, ChannelConfig, DrivesConfig, NodeConfig
 from drivers.motors import DriveSet
-from mower_ctl.config.drives import CanBusConfig, DrivesConfig
 from sim_hw.drives import SimDrives
 
 
@@ -64,7 +64,7 @@ def test_real_time_start_and_drive():
             ds.poll(time.monotonic())
             time.sleep(0.01)
         assert ds.health().ok, ds.health().detail
-        assert sim.side_speeds_mps()[0] == pytest.approx(ds.rpm_to_mps(19), rel=0.02)
+        assert sim.side_speeds_mps()[0] == pytest.approx(ds.units.rpm_to_mps(19), rel=0.02)
         ds.stop()
     finally:
         stop.set()
@@ -82,17 +82,12 @@ class _BrokenBus:
 
 
 def test_bus_errors_are_counted_not_raised():
-    ds = DriveSet(
-        _BrokenBus(),
-        [(1, "zlac8015d", {1: ("front_left", False), 2: ("front_right", True)})],
-        radius_m=0.15,
-        gear_ratio=1.0,
-        counts_per_rev=4096,
-        accel_mps2=0.5,
-        decel_mps2=1.0,
+    node = NodeConfig(
+        1, "zlac8015d", {1: ChannelConfig("front_left"), 2: ChannelConfig("front_right", True)}
     )
+    ds = DriveSet(_BrokenBus(), replace(DrivesConfig(), nodes=(node,)))
     ds.started = True
-    ds._heartbeat_on = True
+    ds.heartbeat.on = True
     assert ds.poll(0.0) == []
     ds.command(0.1, 0.1)
     assert ds.counters["rx_errors"] == 1

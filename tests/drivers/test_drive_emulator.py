@@ -9,7 +9,7 @@ import pytest
 
 from drivers import canopen_codec as co
 from drivers.canbus import open_bus, to_message
-from mower_ctl.config.drives import CanBusConfig
+from drivers.drive_config import CanBusConfig
 from sim_hw.drives import DriveEmulator
 
 

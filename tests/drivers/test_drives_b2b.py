@@ -78,7 +78,7 @@ class DrivesBackToBack:
             assert emu.read(co.OD_TPDO_COMM + 3, 1) & co.PDO_COB_INVALID
             assert emu.read(co.OD_RPDO_COMM + 2, 1) & co.PDO_COB_INVALID
             # accel: 0.5 m/s^2 at the wheel as the profile's unit
-            rpm_per_s = rig.ds.mps_to_rpm(0.5)
+            rpm_per_s = rig.ds.units.mps_to_rpm(0.5)
             assert emu.read(co.OD_PROFILE_ACCEL, prof.subindex(1)) == prof.accel_value(
                 rpm_per_s, cfg.wheel.counts_per_rev
             )
@@ -101,7 +101,7 @@ class DrivesBackToBack:
         with pytest.raises(DriveStartError, match=r"node\(s\) \[2\] did not boot within 0.50 s"):
             rig.ds.start(timeout_s=0.5)
         assert 0.5 <= rig.clock.t <= 0.52
-        assert not rig.ds._heartbeat_on and not rig.ds.started
+        assert not rig.ds.heartbeat.on and not rig.ds.started
         assert time.perf_counter() - wall < 5.0
 
     # ------------------------------------------------------------ speed and odometry
@@ -110,7 +110,7 @@ class DrivesBackToBack:
     def test_commanded_speeds_come_back_within_1pct(self, make_rig, profile):
         rig = self.started(make_rig, profile)
         # ZLAC takes whole rpm: command speeds that are whole rpm so the 1 % is the loop's
-        left, right = rig.ds.rpm_to_mps(20), rig.ds.rpm_to_mps(32)
+        left, right = rig.ds.units.rpm_to_mps(20), rig.ds.units.rpm_to_mps(32)
         if profile == "cia402":
             left, right = 0.30, -0.45
         rig.run(2.0, left, right)  # ramps done (0.5 m/s^2)
@@ -142,7 +142,7 @@ class DrivesBackToBack:
     def test_odometry_of_an_arc_matches_its_geometry(self, make_rig, profile):
         rig = self.started(make_rig, profile)
         odo = SkidSteerOdometry.from_config(rig.cfg)
-        left, right = rig.ds.rpm_to_mps(20), rig.ds.rpm_to_mps(32)
+        left, right = rig.ds.units.rpm_to_mps(20), rig.ds.units.rpm_to_mps(32)
         pose = (0.0, 0.0, 0.0)
         v0 = (rig.vehicle.x_m, rig.vehicle.y_m, rig.vehicle.yaw_rad)
         assert v0 == (0.0, 0.0, 0.0)
@@ -184,7 +184,7 @@ class DrivesBackToBack:
         rig.run(1.5, 0.5, 0.5)
         emus = list(rig.sim.nodes())
         assert all(abs(e.motor_rpm(1)) > 30 for e in emus)
-        last_hb = [e._consumer_last_s for e in emus]
+        last_hb = [e._consumer.last_s for e in emus]
         rig.run(1.0, controller=False)  # the controller died: no heartbeat, no commands
         for e, hb in zip(emus, last_hb, strict=True):
             lost = e.first_event("consumer_heartbeat_lost")
@@ -228,10 +228,10 @@ class DrivesBackToBack:
         rig.sim.emulator(2).disconnect()
         cut = rig.clock.t
         rig.run(0.5, 0.2, 0.2)
-        assert node.heartbeat_lost
-        last_hb = node.last_heartbeat_s  # poll-stamped reception of the last one
-        assert node.heartbeat_lost_at_s - last_hb <= 0.100 + 0.010 + 1e-9  # timeout + one tick
-        assert node.heartbeat_lost_at_s - cut <= 0.100 + 0.020 + 1e-9  # + stamping delay
+        assert node.heartbeat.lost
+        last_hb = node.heartbeat.last_s  # poll-stamped reception of the last one
+        assert node.heartbeat.lost_at_s - last_hb <= 0.100 + 0.010 + 1e-9  # timeout + one tick
+        assert node.heartbeat.lost_at_s - cut <= 0.100 + 0.020 + 1e-9  # + stamping delay
         h = rig.ds.health()
         assert not h.ok and "node 2" in h.detail and "heartbeat lost" in h.detail
         n1, n2 = h.nodes
@@ -266,7 +266,7 @@ class DrivesBackToBack:
         rig.run(0.2)
         assert rig.ds.health().ok
         rig.run(1.5, 0.4, 0.4)
-        assert rig.sim.side_speeds_mps()[0] == pytest.approx(rig.ds.rpm_to_mps(25), rel=0.01)
+        assert rig.sim.side_speeds_mps()[0] == pytest.approx(rig.ds.units.rpm_to_mps(25), rel=0.01)
 
     def test_quick_stop_command(self, make_rig):
         rig = self.started(make_rig)

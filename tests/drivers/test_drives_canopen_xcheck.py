@@ -13,6 +13,7 @@ import threading
 import time
 import uuid
 from collections.abc import Iterator
+from dataclasses import replace
 
 import canopen
 import pytest
@@ -20,8 +21,8 @@ from canopen.objectdictionary import ODRecord, ODVariable, datatypes
 
 from drivers import canopen_codec as co
 from drivers.canbus import open_bus
+from drivers.drive_config import CanBusConfig, ChannelConfig, DrivesConfig, NodeConfig
 from drivers.motors import DriveSet
-from mower_ctl.config.drives import CanBusConfig
 from sim_hw.drives import DriveEmulator
 
 
@@ -185,16 +186,10 @@ def test_our_sdo_client_and_decoders_against_canopen_local_node(network, channel
     local.nmt.state = "PRE-OPERATIONAL"
     bus = open_bus(CanBusConfig("virtual", channel, 500_000))
     try:
-        ds = DriveSet(
-            bus,
-            [(5, "zlac8015d", {1: ("front_left", False), 2: ("front_right", True)})],
-            radius_m=0.15,
-            gear_ratio=1.0,
-            counts_per_rev=4096,
-            accel_mps2=0.5,
-            decel_mps2=1.0,
-            sdo_timeout_ms=1000,
+        node = NodeConfig(
+            5, "zlac8015d", {1: ChannelConfig("front_left"), 2: ChannelConfig("front_right", True)}
         )
+        ds = DriveSet(bus, replace(DrivesConfig(), nodes=(node,), sdo_timeout_ms=1000))
         local.sdo[0x1000].raw = 0x00020192
         assert ds.sdo_read(5, 0x1000) == 0x00020192
         ds.sdo_write(5, 0x1017, 0, 250, 2)
@@ -212,7 +207,7 @@ def test_our_sdo_client_and_decoders_against_canopen_local_node(network, channel
             ds.sdo_write(5, 0x1017, 0, 1, 4)  # 4 bytes into UNSIGNED16
         assert exc.value.code == 0x06070010
         # our NMT frame understood by canopen's NMT slave
-        ds._send(co.encode_nmt(co.NmtCommand.START, 5))
+        ds.link.send(co.encode_nmt(co.NmtCommand.START, 5))
         deadline = time.monotonic() + 1.0
         while local.nmt.state != "OPERATIONAL" and time.monotonic() < deadline:
             time.sleep(0.005)

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import pytest
 
+from drivers.drive_config import DrivesConfig
 from mower_base.params import build
 from mower_ctl.config import CONFIG_DIR, Config, ConfigError, load_config
-from mower_ctl.config.drives import DrivesConfig
 
 ISSUE_EXAMPLE = {
     "can": {"interface": "socketcan", "channel": "can0", "bitrate": 500000},

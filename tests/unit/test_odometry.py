@@ -6,9 +6,9 @@ import math
 
 import pytest
 
+from drivers.drive_config import DrivesConfig
 from drivers.odometry import SkidSteerOdometry, count_delta, integrate, odometry_increment
 from mower_base.messages import WheelState
-from mower_ctl.config.drives import DrivesConfig
 from sim_hw.vehicle import SkidSteerVehicle
 
 R, CPR, TRACK = 0.15, 4096, 0.6

@@ -1,0 +1,131 @@
+"""The drive set's side of the python-can bus: send, drain, wait, one SDO transfer at a time.
+
+The only module of :mod:`drivers.cia402` that touches a bus (a transport: the simulator never
+imports it). Every frame that is not the answer an SDO transfer waits for goes to
+``dispatch(msg, now)``; ``idle(now)`` runs while a blocking call waits, so the controller's
+heartbeat goes on. Bus errors are counted in ``counters`` (``tx_errors``, ``rx_errors``),
+never raised.
+
+Waiting is injectable: ``sleep(dt)`` is called while blocking calls wait, so lockstep tests
+pass a function that advances the simulated drives and the simulated clock (nothing mocked:
+the frames still cross a python-can bus). Without it, waits block in ``bus.recv(timeout)``.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections import Counter
+from collections.abc import Callable
+
+import can
+
+from drivers import canopen_codec as co
+from drivers.canbus import to_message
+from drivers.cia402.sdo import SdoTransfer
+
+log = logging.getLogger(__name__)
+
+WAIT_STEP_S = 0.001  # one sleep() while a blocking call waits
+RECV_SLICE_S = 0.005  # the longest bus.recv() of a wait without sleep()
+
+
+class BusLink:
+    def __init__(
+        self,
+        bus: can.BusABC,
+        *,
+        counters: Counter[str],
+        clock: Callable[[], float],
+        sleep: Callable[[float], None] | None,
+        dispatch: Callable[[can.Message, float], None],
+        idle: Callable[[float], None],
+        answered: Callable[[int], None],
+    ) -> None:
+        """``answered(node_id)``: a frame came from that node's SDO server for a transfer."""
+        self.bus = bus
+        self.counters = counters
+        self.clock = clock
+        self._sleep = sleep
+        self._dispatch = dispatch
+        self._idle = idle
+        self._answered = answered
+
+    def send(self, frame: co.CanFrame) -> bool:
+        try:
+            self.bus.send(to_message(frame))
+        except can.CanError as exc:
+            self.counters["tx_errors"] += 1
+            log.warning("CAN send of 0x%03X failed: %s", frame.can_id, exc)
+            return False
+        self.counters["tx_frames"] += 1
+        return True
+
+    def drain(self, now: float) -> None:
+        """Dispatch every frame waiting on the bus (never blocks)."""
+        while True:
+            try:
+                msg = self.bus.recv(timeout=0.0)
+            except can.CanError as exc:  # e.g. the interface went down: counted, not raised
+                self.counters["rx_errors"] += 1
+                log.warning("CAN receive failed: %s", exc)
+                return
+            if msg is None:
+                return
+            self._dispatch(msg, now)
+
+    def wait(self, deadline: float, done: Callable[[], bool]) -> bool:
+        """Process frames until ``done()`` or the deadline; ``idle`` runs every round."""
+        while True:
+            now = self.clock()
+            self.drain(now)
+            self._idle(now)
+            if done():
+                return True
+            if now >= deadline:
+                return False
+            if self._sleep is not None:
+                self._sleep(WAIT_STEP_S)
+            else:
+                msg = self.bus.recv(timeout=min(RECV_SLICE_S, max(0.0, deadline - now)))
+                if msg is not None:
+                    self._dispatch(msg, self.clock())
+
+    def pause(self, dt_s: float) -> None:
+        """Wait ``dt_s`` processing frames."""
+        self.wait(self.clock() + dt_s, lambda: False)
+
+    def transfer(self, t: SdoTransfer, timeout_s: float) -> co.SdoMessage:
+        """Send the request, wait for its answer (SdoTimeoutError after ``timeout_s``);
+        SdoAbortError / SdoError as :meth:`SdoTransfer.result` says."""
+        deadline = self.clock() + timeout_s
+        resp: co.SdoMessage | None = None
+        self.send(t.request)
+        while resp is None:
+            now = self.clock()
+            msg = self.bus.recv(timeout=0.0)
+            if msg is None:
+                self._idle(now)
+                if now >= deadline:
+                    break
+                if self._sleep is not None:
+                    self._sleep(WAIT_STEP_S)
+                    continue
+                msg = self.bus.recv(timeout=min(RECV_SLICE_S, max(0.0, deadline - now)))
+                if msg is None:
+                    continue
+            if msg.arbitration_id != t.response_id or msg.is_extended_id or msg.is_remote_frame:
+                self._dispatch(msg, now)
+                continue
+            self.counters["frames_rx"] += 1
+            self._answered(t.node_id)
+            resp = t.answer(bytes(msg.data))
+            if resp is None:
+                self.counters["sdo_unexpected"] += 1  # a stale answer (e.g. to a boot probe)
+        if resp is None:
+            self.counters["sdo_timeouts"] += 1
+            raise t.timeout(timeout_s)
+        try:
+            return t.result(resp)
+        except co.SdoAbortError:
+            self.counters["sdo_aborts"] += 1
+            raise
