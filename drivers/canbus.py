@@ -1,9 +1,9 @@
 """Open a python-can bus from configuration, and convert between python-can and codec frames.
 
-``open_bus(cfg)`` takes any object with ``interface``, ``channel`` and ``bitrate`` (the
-``drives.can`` section): ``socketcan`` on can0 on the vehicle, ``virtual`` in simulation and
-tests; any other python-can interface passes through unchanged. No ``if sim:`` here. A
-SocketCAN bus that cannot open (no SocketCAN in the kernel, no such interface) raises
+``open_bus(cfg)`` takes the ``drives.can`` section (:class:`drivers.drive_config.CanBusConfig`):
+``socketcan`` on can0 on the vehicle, ``virtual`` in simulation and tests; any other
+python-can interface passes through unchanged. No ``if sim:`` here. A SocketCAN bus that
+cannot open (no SocketCAN in the kernel, no such interface) raises
 :class:`CanUnavailableError`, an OSError whose message says what is missing and how to get it.
 """
 
@@ -11,22 +11,17 @@ from __future__ import annotations
 
 import errno
 import logging
-from typing import Any, Protocol
+from typing import Any
 
 import can
 
 from drivers.canopen_codec import CanFrame
+from drivers.drive_config import CanBusConfig
 
 log = logging.getLogger(__name__)
 
 # Interfaces whose bitrate is a property of the link (set by `ip link`), not of the process.
 _NO_BITRATE = frozenset({"socketcan", "virtual"})
-
-
-class BusConfig(Protocol):
-    interface: str
-    channel: str
-    bitrate: int
 
 
 class CanUnavailableError(OSError):
@@ -54,7 +49,7 @@ def socketcan_hint(err: int | None, channel: str) -> str | None:
     return None
 
 
-def open_bus(cfg: BusConfig, **extra: Any) -> can.BusABC:
+def open_bus(cfg: CanBusConfig, **extra: Any) -> can.BusABC:
     """A python-can bus for ``cfg``; ``extra`` keyword arguments pass to ``can.Bus``."""
     kwargs: dict[str, Any] = {"interface": cfg.interface, "channel": cfg.channel}
     if cfg.interface not in _NO_BITRATE:

@@ -9,9 +9,10 @@ bounded by a timeout.
 
 A thin composition of the parts in :mod:`drivers.cia402` (the bus link and its SDO
 transfers, the PDO maps and the set-up writes, the CiA 402 state machine, the heartbeat
-supervision, the node records and the health report) and :mod:`drivers.wheels` (sides, signs,
-units). Waiting is injectable (``sleep``, see :mod:`drivers.cia402.link`): lockstep tests pass
-a function that advances the simulated drives and the simulated clock.
+supervision, the node records, the health report and the start-up procedure) and
+:mod:`drivers.wheels` (sides, signs, units). Waiting is injectable (``sleep``, see
+:mod:`drivers.cia402.link`): lockstep tests pass a function that advances the simulated
+drives and the simulated clock.
 """
 
 from __future__ import annotations
@@ -30,9 +31,8 @@ from drivers.cia402.health import drives_health, node_health
 from drivers.cia402.heartbeat import HeartbeatProducer, HeartbeatWatch
 from drivers.cia402.link import BusLink
 from drivers.cia402.node import DriveNode
-from drivers.cia402.sdo import SdoTransfer
-from drivers.cia402.setup import setup_writes
-from drivers.cia402.state_machine import ENABLE_SEQUENCE, fault_reset_words
+from drivers.cia402.startup import DriveError, DriveStartError, start_nodes
+from drivers.cia402.state_machine import fault_reset_words
 from drivers.drive_config import DrivesConfig
 from drivers.drive_profiles import get_profile
 from drivers.wheels import LEFT, WheelChannel
@@ -40,16 +40,7 @@ from mower_base.messages import DrivesHealth, WheelState
 
 log = logging.getLogger(__name__)
 
-_PROBE_PERIOD_S = 0.1  # a node not heard from yet is asked again (SDO read of 0x1000)
-_STATE_POLL_S = 0.005  # start-up: read the statusword / mode display again after this
-
-
-class DriveError(RuntimeError):
-    """A drive that cannot be brought up or commanded; the message names the node."""
-
-
-class DriveStartError(DriveError):
-    """A node that never booted, or whose enable sequence / mode switch timed out."""
+__all__ = ["DriveError", "DriveSet", "DriveStartError"]
 
 
 class DriveSet:
@@ -68,7 +59,6 @@ class DriveSet:
         self.cfg = cfg
         self.units = cfg.units
         self.timeout_s = cfg.drive_heartbeat_timeout_ms / 1000.0
-        self.sdo_timeout_s = cfg.sdo_timeout_ms / 1000.0
         self.clock = clock
         self.counters: Counter[str] = Counter()
         self.link = BusLink(
@@ -79,7 +69,11 @@ class DriveSet:
             dispatch=self._handle,
             idle=self._tick_heartbeat,
             answered=self._answered,
+            sdo_timeout_s=cfg.sdo_timeout_ms / 1000.0,
         )
+        # Blocking expedited SDO (SdoAbortError / SdoTimeoutError name the node and object).
+        self.sdo_read = self.link.read
+        self.sdo_write = self.link.write
         self.nodes: dict[int, DriveNode] = {}
         table = cfg.wheel_channels
         for n in cfg.nodes:
@@ -295,37 +289,6 @@ class DriveSet:
         ]
         return drives_health(nodes, now, timeout_s=self.timeout_s, counters=self.counters)
 
-    # ------------------------------------------------------------ SDO
-
-    def sdo_read(
-        self,
-        node_id: int,
-        index: int,
-        subindex: int = 0,
-        *,
-        signed: bool = False,
-        timeout_s: float | None = None,
-    ) -> int:
-        """Expedited upload; SdoAbortError / SdoTimeoutError name the node and the object."""
-        t = SdoTransfer.upload(node_id, index, subindex)
-        resp = self.link.transfer(t, self.sdo_timeout_s if timeout_s is None else timeout_s)
-        return t.value(resp, signed)
-
-    def sdo_write(
-        self,
-        node_id: int,
-        index: int,
-        subindex: int,
-        value: int,
-        size: int,
-        *,
-        signed: bool = False,
-        timeout_s: float | None = None,
-    ) -> None:
-        """Expedited download of ``size`` bytes."""
-        t = SdoTransfer.download(node_id, index, subindex, value, size, signed)
-        self.link.transfer(t, self.sdo_timeout_s if timeout_s is None else timeout_s)
-
     # ------------------------------------------------------------ start-up
 
     def start(self, timeout_s: float = 5.0) -> None:
@@ -342,7 +305,7 @@ class DriveSet:
             n.heartbeat.lost = False
             n.last_feedback_s = None
         try:
-            self._start(deadline, timeout_s)
+            start_nodes(self.link, self.nodes, self.cfg, deadline, timeout_s)
         except (DriveError, co.SdoError):
             self.heartbeat.stop()  # a failed start leaves the bus quiet
             raise
@@ -351,81 +314,3 @@ class DriveSet:
         self._want_enabled = False
         self._holding, self._holding_since_s = True, None
         log.info("drives %s started", sorted(self.nodes))
-
-    def _start(self, deadline: float, timeout_s: float) -> None:
-        self._discover(deadline, timeout_s)
-        for node in self.nodes.values():
-            self.link.send(co.encode_nmt(co.NmtCommand.PRE_OPERATIONAL, node.node_id))
-            for w in setup_writes(self.cfg, node.node_id, node.profile, blade=node.blade):
-                self.sdo_write(node.node_id, w.index, w.subindex, w.value, w.size, signed=w.signed)
-        for node in self.nodes.values():
-            self.link.send(co.encode_nmt(co.NmtCommand.START, node.node_id))
-            node.nmt_state = co.NmtState.OPERATIONAL
-        for node in self.nodes.values():
-            self._enable_blocking(node, deadline)
-        for node in self.nodes.values():
-            self._wait_mode(node, deadline)
-
-    def _discover(self, deadline: float, timeout_s: float) -> None:
-        next_probe = dict.fromkeys(self.nodes, self.clock())
-
-        def probe_and_check() -> bool:
-            now = self.clock()
-            missing = [n for n in self.nodes.values() if not n.alive]
-            for n in missing:
-                if now >= next_probe[n.node_id]:
-                    self.link.send(co.encode_sdo_upload_request(n.node_id, co.OD_DEVICE_TYPE, 0))
-                    next_probe[n.node_id] = now + _PROBE_PERIOD_S
-            return not missing
-
-        for n in self.nodes.values():
-            n.alive = False
-        if not self.link.wait(deadline, probe_and_check):
-            missing = sorted(n.node_id for n in self.nodes.values() if not n.alive)
-            raise DriveStartError(
-                f"drive node(s) {missing} did not boot within {timeout_s:.2f} s "
-                "(no boot-up, heartbeat or SDO answer)"
-            )
-
-    def _read_status(self, node: DriveNode) -> int:
-        sw = self.sdo_read(node.node_id, co.OD_STATUSWORD, 0)
-        node.status.statusword = sw
-        return sw
-
-    def _enable_blocking(self, node: DriveNode, deadline: float) -> None:
-        n = node.node_id
-        if co.statusword_has_fault(self._read_status(node)):
-            log.warning("drive node %d in fault at start: resetting", n)
-            for cw in fault_reset_words(None):
-                self.sdo_write(n, co.OD_CONTROLWORD, 0, cw, 2)
-            self._poll_state(node, co.Cia402State.SWITCH_ON_DISABLED, deadline, "fault reset")
-        for cw, want in ENABLE_SEQUENCE:
-            self.sdo_write(n, co.OD_CONTROLWORD, 0, int(cw), 2)
-            node.last_cw = int(cw)
-            self._poll_state(node, want, deadline, f"controlword 0x{int(cw):02X}")
-
-    def _poll_state(
-        self, node: DriveNode, want: co.Cia402State, deadline: float, step: str
-    ) -> None:
-        while True:
-            sw = self._read_status(node)
-            if co.cia402_state(sw) == want:
-                return
-            if self.clock() >= deadline:
-                raise DriveStartError(
-                    f"drive node {node.node_id}: after {step} the statusword 0x6041 is 0x{sw:04X} "
-                    f"({co.cia402_state(sw).name}), wanted {want.name}"
-                )
-            self.link.pause(_STATE_POLL_S)
-
-    def _wait_mode(self, node: DriveNode, deadline: float) -> None:
-        while True:
-            mode = self.sdo_read(node.node_id, co.OD_MODES_DISPLAY, 0, signed=True)
-            if mode == co.MODE_PROFILE_VELOCITY:
-                return
-            if self.clock() >= deadline:
-                raise DriveStartError(
-                    f"drive node {node.node_id}: 0x6061 modes of operation display is {mode}, "
-                    f"wanted {co.MODE_PROFILE_VELOCITY} (profile velocity)"
-                )
-            self.link.pause(_STATE_POLL_S)

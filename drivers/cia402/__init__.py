@@ -12,8 +12,9 @@ Pure (words, frames, state and time given by the caller; no bus):
 - ``node``: what the drive set knows of one node, fed frame by frame;
 - ``health``: the health report from those nodes.
 
-Transport (touches the bus; the simulator never imports it): ``link``, send, drain, wait,
-one SDO transfer at a time.
+Transports (they touch the bus; the simulator never imports them): ``link``, send, drain,
+wait and the SDO client, one transfer at a time; ``startup``, the blocking bring-up of the
+nodes, from boot to OPERATION ENABLED.
 
 The frame codec is :mod:`drivers.canopen_codec`, the motor units of each drive
 :mod:`drivers.drive_profiles`, the wheels (sides, signs, ground units) :mod:`drivers.wheels`,

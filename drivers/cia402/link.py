@@ -1,4 +1,5 @@
-"""The drive set's side of the python-can bus: send, drain, wait, one SDO transfer at a time.
+"""The drive set's side of the python-can bus: send, drain, wait, and the SDO client (one
+expedited transfer at a time, :meth:`BusLink.read` / :meth:`BusLink.write`).
 
 The only module of :mod:`drivers.cia402` that touches a bus (a transport: the simulator never
 imports it). Every frame that is not the answer an SDO transfer waits for goes to
@@ -40,9 +41,12 @@ class BusLink:
         dispatch: Callable[[can.Message, float], None],
         idle: Callable[[float], None],
         answered: Callable[[int], None],
+        sdo_timeout_s: float,
     ) -> None:
-        """``answered(node_id)``: a frame came from that node's SDO server for a transfer."""
+        """``answered(node_id)``: a frame came from that node's SDO server for a transfer;
+        ``sdo_timeout_s``: how long a transfer waits for its answer unless told otherwise."""
         self.bus = bus
+        self.sdo_timeout_s = sdo_timeout_s
         self.counters = counters
         self.clock = clock
         self._sleep = sleep
@@ -94,9 +98,40 @@ class BusLink:
         """Wait ``dt_s`` processing frames."""
         self.wait(self.clock() + dt_s, lambda: False)
 
-    def transfer(self, t: SdoTransfer, timeout_s: float) -> co.SdoMessage:
-        """Send the request, wait for its answer (SdoTimeoutError after ``timeout_s``);
-        SdoAbortError / SdoError as :meth:`SdoTransfer.result` says."""
+    def read(
+        self,
+        node_id: int,
+        index: int,
+        subindex: int = 0,
+        *,
+        signed: bool = False,
+        timeout_s: float | None = None,
+    ) -> int:
+        """Expedited upload; SdoAbortError / SdoTimeoutError name the node and the object."""
+        t = SdoTransfer.upload(node_id, index, subindex)
+        return t.value(self.transfer(t, timeout_s), signed)
+
+    def write(
+        self,
+        node_id: int,
+        index: int,
+        subindex: int,
+        value: int,
+        size: int,
+        *,
+        signed: bool = False,
+        timeout_s: float | None = None,
+    ) -> None:
+        """Expedited download of ``size`` bytes."""
+        self.transfer(
+            SdoTransfer.download(node_id, index, subindex, value, size, signed), timeout_s
+        )
+
+    def transfer(self, t: SdoTransfer, timeout_s: float | None = None) -> co.SdoMessage:
+        """Send the request, wait for its answer (SdoTimeoutError after ``timeout_s``, by
+        default :attr:`sdo_timeout_s`); SdoAbortError / SdoError as
+        :meth:`SdoTransfer.result` says."""
+        timeout_s = self.sdo_timeout_s if timeout_s is None else timeout_s
         deadline = self.clock() + timeout_s
         resp: co.SdoMessage | None = None
         self.send(t.request)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import pytest
 
 from drivers.drive_config import DrivesConfig
@@ -112,3 +114,15 @@ def test_blade_and_cia402_vehicle():
     )
     assert cfg.blade.profile == "cia402" and cfg.blade.rpm == 2800.0
     assert len(cfg.nodes) == 4
+
+
+def test_derived_heartbeat_periods_are_the_sections():
+    """The defaults derived from other keys exist in one place: the section's properties."""
+    base = DrivesConfig()
+    assert replace(base, drive_heartbeat_timeout_ms=1000).drive_heartbeat_period_ms == 200
+    assert replace(base, drive_heartbeat_timeout_ms=40).drive_heartbeat_period_ms == 10
+    assert replace(base, drive_heartbeat_ms=50).drive_heartbeat_period_ms == 50
+    assert replace(base, controller_heartbeat_ms=200).consumer_timeout_ms == 600
+    assert replace(base, consumer_heartbeat_ms=250).consumer_timeout_ms == 250
+    with pytest.raises(ValueError, match="drive_heartbeat_ms must be shorter"):
+        replace(base, drive_heartbeat_timeout_ms=100, drive_heartbeat_ms=100)
