@@ -15,7 +15,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 
 from drivers.drive_profiles import PROFILES
-from drivers.wheels import SIDES, WHEEL_NAMES, WheelChannel, WheelUnits, wheel_side
+from drivers.wheels import SIDES, WHEEL_NAMES, WheelChannel, WheelUnits, wheel_side, wheel_table
 from mower_base.params import param
 
 PROFILE_NAMES = tuple(PROFILES)
@@ -201,14 +201,9 @@ class DrivesConfig:
     @property
     def units(self) -> WheelUnits:
         """Ground <-> motor units of the wheels."""
-        w = self.wheel
-        return WheelUnits(w.radius_m, w.gear_ratio, w.counts_per_rev)
+        return WheelUnits.of(self.wheel)
 
     @property
     def wheel_channels(self) -> tuple[WheelChannel, ...]:
         """The wheel table: every wheel channel, node by node, channel by channel."""
-        return tuple(
-            WheelChannel.of(c.wheel, n.node_id, ch, c.invert)
-            for n in self.nodes
-            for ch, c in sorted(n.channels.items())
-        )
+        return wheel_table(self.nodes)

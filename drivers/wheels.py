@@ -18,7 +18,12 @@ true wheel speeds:
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:  # the section's types, for annotations only (drive_config imports this)
+    from drivers.drive_config import NodeConfig, WheelConfig
 
 LEFT, RIGHT = "left", "right"
 SIDES = (LEFT, RIGHT)
@@ -64,6 +69,15 @@ class WheelChannel:
         return cls(wheel, node_id, channel, wheel_side(wheel), channel_sign(invert))
 
 
+def wheel_table(nodes: Iterable[NodeConfig]) -> tuple[WheelChannel, ...]:
+    """The wheel table of a ``drives`` section's nodes: node by node, channel by channel."""
+    return tuple(
+        WheelChannel.of(c.wheel, n.node_id, ch, c.invert)
+        for n in nodes
+        for ch, c in sorted(n.channels.items())
+    )
+
+
 def side_means(values: dict[str, list[float]]) -> tuple[float, float]:
     """The mean of each side's values, ``(left, right)``."""
     left, right = values[LEFT], values[RIGHT]
@@ -77,6 +91,11 @@ class WheelUnits:
     radius_m: float
     gear_ratio: float
     counts_per_rev: int
+
+    @classmethod
+    def of(cls, wheel: WheelConfig) -> WheelUnits:
+        """The units of a ``drives.wheel`` section."""
+        return cls(wheel.radius_m, wheel.gear_ratio, wheel.counts_per_rev)
 
     def __post_init__(self) -> None:
         if not (self.radius_m > 0 and self.gear_ratio > 0 and self.counts_per_rev > 0):

@@ -102,9 +102,7 @@ def build_parser() -> argparse.ArgumentParser:
         default=2368,
         help="UDP port on 127.0.0.1 the VLP-16 packets go to (default: 2368)",
     )
-    ap.add_argument(
-        "--fault", action="append", default=[], metavar="KIND@T[+D]", help="repeatable"
-    )
+    ap.add_argument("--fault", action="append", default=[], metavar="KIND@T[+D]", help="repeatable")
     ap.add_argument(
         "--duration",
         type=number_in(0.0, low_open=True),

@@ -43,7 +43,7 @@ from drivers.cia402.heartbeat import HeartbeatProducer, HeartbeatWatch, consumer
 from drivers.cia402.state_machine import device_transition, fault_reset_edge
 from drivers.drive_config import DrivesConfig
 from drivers.drive_profiles import DriveProfile, get_profile
-from drivers.wheels import WheelChannel, side_means
+from drivers.wheels import WheelChannel, WheelUnits, side_means, wheel_table
 
 log = logging.getLogger(__name__)
 
@@ -752,8 +752,8 @@ class SimDrives:
         **emulator_kwargs: Any,
     ) -> None:
         self.cfg = cfg
-        self.units = cfg.units
-        self.wheels = cfg.wheel_channels
+        self.units = WheelUnits.of(cfg.wheel)
+        self.wheels = wheel_table(cfg.nodes)
         self.emulators: dict[int, DriveEmulator] = {}
         self.bus = SharedBus(open_bus(cfg.can, **dict(bus_kwargs or {})))
         for k, node in enumerate(cfg.nodes):
