@@ -605,7 +605,9 @@ SIMULATED_SOURCES = tuple((k, p) for k, p in SOURCES if k == "scenario" or p == 
 
 def validating_mutation(rnd: random.Random, tries: int = 60) -> Mutation:
     """The first of up to ``tries`` mutations of sim.yaml or a scenario (the files a 5 s
-    simulation runs) that loads without a ConfigError; the last one drawn if none does."""
+    simulation runs) that loads without a ConfigError and can be simulated here (a mutation
+    that deletes ``drives`` leaves the vehicle's SocketCAN, which this machine may lack);
+    the last one drawn if none does."""
     load = {"config": load_config, "scenario": load_scenario}
     for _ in range(tries):
         m = mutate(rnd, SIMULATED_SOURCES)
@@ -614,10 +616,12 @@ def validating_mutation(rnd: random.Random, tries: int = 60) -> Mutation:
             path.write_bytes(m.data)
             try:
                 with time_bound(LOAD_TIMEOUT_S, "load"):
-                    load[m.kind](path)
+                    loaded = load[m.kind](path)
             except ConfigError:
                 continue
             except Exception:  # noqa: BLE001 - outcome() reports it
                 return m
+        if m.kind == "config" and loaded.drives.can.interface != "virtual":
+            continue
         return m
     return m
