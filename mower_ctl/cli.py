@@ -71,6 +71,7 @@ exit codes:
 # Flags that only a simulated run reads (argparse dest); refused without --sim.
 SIM_ONLY = (
     "scenario",
+    "rig",
     "lockstep",
     "realtime",
     "speedup",
@@ -343,6 +344,12 @@ def build_run_parser() -> argparse.ArgumentParser:
     sim = ap.add_argument_group("simulation (only with --sim)")
     sim.add_argument(
         "--scenario", metavar="FILE", help="the orchard lane (default: paper_field_1)"
+    )
+    sim.add_argument(
+        "--rig",
+        metavar="FILE",
+        help="the simulated robot, its truth apart from the configuration's belief "
+        "(sim_hw/rig.py; default: config/sim-rig.yaml, the nominal robot)",
     )
     mode = sim.add_mutually_exclusive_group()
     mode.add_argument(

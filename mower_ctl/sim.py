@@ -5,6 +5,11 @@ the simulated GNSS and IMU, and a python-can virtual bus to the drive emulators.
 lockstep the simulator writes the bytes of each 20 ms step, then the loop ticks at the new
 simulated time: deterministic and faster than real time. ``--realtime`` paces the same
 steps on the wall clock (SIGTERM/SIGINT then end in a controlled stop).
+
+The controller runs on its configuration (what it believes: config/sim.yaml by default), the
+simulated robot is the rig's (what it is: sim_hw/rig.py, config/sim-rig.yaml by default, the
+nominal robot with the blade drive config/sim.yaml expects). Both ends of the drives' bus are
+on a virtual channel of the runner's own, whatever the rig's ``drives.can`` says.
 """
 
 from __future__ import annotations
@@ -35,10 +40,12 @@ from mower_ctl.planning.evaluation import polyline_distances_m
 from mower_ctl.safety import State
 from sim_hw.columns import Columns
 from sim_hw.orchard import Fault, SimOrchard
+from sim_hw.rig import Rig, RigCan, load_rig
 
 log = logging.getLogger(__name__)
 DEFAULT_SCENARIO = CONFIG_DIR / "scenarios" / "paper_field_1.yaml"
 DEFAULT_CONFIG = CONFIG_DIR / "sim.yaml"
+DEFAULT_RIG = CONFIG_DIR / "sim-rig.yaml"
 READY_TIMEOUT_S = 10.0
 _channel_ids = itertools.count()
 
@@ -58,6 +65,13 @@ def sim_config(cfg: Config, sc: Scenario, device_file: Path) -> Config:
             can=r(cfg.drives.can, channel=f"mower-sim-{os.getpid()}-{next(_channel_ids)}"),
         ),
     )
+
+
+def on_bus(rig: Rig, cfg: Config) -> Rig:
+    """The rig with its drives on the controller's bus (the runner's own virtual channel)."""
+    c = cfg.drives.can
+    drives = dataclasses.replace(rig.drives, can=RigCan(c.interface, c.channel, c.bitrate))
+    return dataclasses.replace(rig, drives=drives)
 
 
 def reference_plan(cfg: Config, sc: Scenario) -> np.ndarray:
@@ -130,6 +144,7 @@ class SimRun:
         workdir: Path | None = None,
         seed: int = 0,
         resets_s: tuple[float, ...] = (),
+        rig: Rig | None = None,
     ):
         self.resets_s = sorted(resets_s)  # sim times of an operator's fault reset
         self.sc = scenario
@@ -157,15 +172,13 @@ class SimRun:
         self.devices = open_devices(
             self.cfg, self.clock.now, sleep=self._advance, lidar_overrides=lidar_over
         )
-        g = self.cfg.gnss
+        self.rig = on_bus(rig if rig is not None else load_rig(DEFAULT_RIG), self.cfg)
         self.orchard = SimOrchard(
             scenario,
-            self.cfg.drives,
+            self.rig,
             lidar_target=self.devices.lidar.address,
-            lidar_mount=self.cfg.lidar.mount,
             device_file=device_file,
             faults=faults,
-            lever_arm_m=(g.lever_arm_x_m, g.lever_arm_y_m),
             seed=seed,
         )
         self.ctl = Controller(self.cfg, scenario.world, scenario.row.width_m, self.devices)
@@ -305,6 +318,7 @@ class SimRun:
                 for e in self.orchard.drives.nodes()
             },
             "planner_builds": ctl.planner.builds,
+            "odo_scale": ctl.ekf.odo_scale,
             "_reference": ref,
             "_true_sd": path,
             "_fused_sd": ctl.rows.to_row_array(np.array(ctl.telemetry.fused_xy).reshape(-1, 2)),
@@ -343,6 +357,7 @@ def run_cli(args) -> int:
     try:
         sc = load_scenario(args.scenario or DEFAULT_SCENARIO)
         cfg = load_config(args.config or DEFAULT_CONFIG)
+        rig = load_rig(args.rig or DEFAULT_RIG)
         faults = tuple(Fault.parse(f) for f in (args.fault or ()))
         passes = sim_config(cfg, sc, Path(os.devnull)).mission.passes
         drivable_passes(passes, sc.world, where=f"{args.scenario or DEFAULT_SCENARIO}: start, goal")
@@ -358,6 +373,7 @@ def run_cli(args) -> int:
         duration_s=args.duration,
         status=lambda line: print(line, flush=True),
         resets_s=tuple(args.reset_at or ()),
+        rig=rig,
     )
     t0 = time.monotonic()
     summary = run.run()

@@ -6,6 +6,10 @@ paths are printed and written to ``--device-file``, which the controller's ``por
 names), VLP-16 packets to 127.0.0.1:``--lidar-port``. The world advances in fixed steps of
 simulation time paced on absolute deadlines of ``time.monotonic``.
 
+The robot is the rig's (``--rig FILE``, sim_hw/rig.py), never the controller's configuration:
+by default the nominal robot (mower_base.robot), its drives wired as config/hil.yaml's
+controller expects them; ``--can-interface``/``--can-channel`` override the rig's bus.
+
 Time dilation: with ``--time-scale K`` (default: ``MOWER_TIME_SCALE``, else 1) one second of
 simulation time lasts K wall seconds, so every rate of the devices (LiDAR rpm, GNSS and IMU
 rates, TPDO timers, heartbeats, the drives' consumer timeout) is K times slower on the wall
@@ -41,13 +45,12 @@ from mower_base.cmdline import (
 from mower_base.params import ConfigError
 from mower_base.rtproc import keep_freed_memory
 from mower_base.scenario import CONFIG_DIR, load_scenario
-from mower_ctl.config import load_config  # until the simulator has its own rig (issue 15, 5)
 from sim_hw.orchard import Fault, SimOrchard
+from sim_hw.rig import CAN_INTERFACES, Rig, load_rig
 
 log = logging.getLogger(__name__)
 
 DEFAULT_SCENARIO = CONFIG_DIR / "scenarios" / "paper_field_1.yaml"
-DEFAULT_CONFIG = CONFIG_DIR / "hil.yaml"
 DEFAULT_DEVICE_FILE = "/tmp/mower-sim/devices.json"
 GOAL_TOLERANCE_M = 0.25  # the controller's goal tolerance (0.15) plus the margin of --sim
 STILL_MPS = 0.01
@@ -81,15 +84,18 @@ def build_parser() -> argparse.ArgumentParser:
         help="the orchard lane (default: paper_field_1)",
     )
     ap.add_argument(
-        "--config",
-        default=str(DEFAULT_CONFIG),
+        "--rig",
         metavar="FILE",
-        help="controller configuration: drives, LiDAR mount, GNSS lever arm (config/hil.yaml)",
+        help="the simulated robot (sim_hw/rig.py): true wheels, track, LiDAR mount, antenna, "
+        "noise, drives on the bus (default: the nominal robot, wired as config/hil.yaml)",
     )
     ap.add_argument(
-        "--can-interface", default="socketcan", help="python-can interface (default: socketcan)"
+        "--can-interface",
+        choices=CAN_INTERFACES,
+        metavar="NAME",
+        help="python-can interface: socketcan, virtual, ... (default: the rig's, socketcan)",
     )
-    ap.add_argument("--can-channel", default="vcan0", help="python-can channel (default: vcan0)")
+    ap.add_argument("--can-channel", help="python-can channel (default: the rig's, vcan0)")
     ap.add_argument(
         "--device-file",
         default=DEFAULT_DEVICE_FILE,
@@ -150,8 +156,7 @@ class Standalone:
     def __init__(self, args: argparse.Namespace):
         self.args = args
         self.sc = load_scenario(args.scenario)
-        cfg = load_config(args.config)
-        self.cfg = cfg
+        rig = load_rig(args.rig) if args.rig else Rig()
         self.faults = tuple(Fault.parse(f) for f in args.fault)
         self.scale = (
             float(args.time_scale) if args.time_scale is not None else time_scale_from_env()
@@ -159,20 +164,20 @@ class Standalone:
         if not (math.isfinite(self.scale) and 1.0 <= self.scale <= 1000.0):
             raise ValueError(f"--time-scale: must be in [1, 1000] (got {self.scale})")
         r = dataclasses.replace
-        drives = r(
-            cfg.drives,
-            can=r(cfg.drives.can, interface=args.can_interface, channel=args.can_channel),
+        bus = rig.drives.can
+        bus = r(
+            bus,
+            interface=args.can_interface or bus.interface,
+            channel=args.can_channel or bus.channel,
         )
-        g = cfg.gnss
+        self.rig = rig = r(rig, drives=r(rig.drives, can=bus))
         Path(args.device_file).parent.mkdir(parents=True, exist_ok=True)
         self.orchard = SimOrchard(
             self.sc,
-            drives,
+            rig,
             lidar_target=("127.0.0.1", int(args.lidar_port)),
-            lidar_mount=cfg.lidar.mount,
             device_file=args.device_file,
             faults=self.faults,
-            lever_arm_m=(g.lever_arm_x_m, g.lever_arm_y_m),
             seed=args.seed,
         )
         self.stop_reason: str | None = None
@@ -196,9 +201,10 @@ class Standalone:
         for s in (signal.SIGTERM, signal.SIGINT):
             signal.signal(s, self._on_signal)
         paths = json.loads(Path(self.orchard.device_file).read_text())
+        bus = self.rig.drives.can
         print(
-            f"mower-sim: {self.sc.name}; time scale {self.scale:g}; CAN {a.can_interface}:"
-            f"{a.can_channel}; gnss {paths['gnss']}; imu {paths['imu']}; "
+            f"mower-sim: {self.sc.name}; rig {a.rig or 'nominal'}; time scale {self.scale:g}; "
+            f"CAN {bus.interface}:{bus.channel}; gnss {paths['gnss']}; imu {paths['imu']}; "
             f"lidar -> 127.0.0.1:{a.lidar_port}; devices {self.orchard.device_file}; "
             f"faults {[f'{f.kind}@{f.t_s:g}' for f in self.faults]}",
             flush=True,

@@ -31,6 +31,7 @@ from sim_hw.world import KIND_NONE, OrchardWorld
 log = logging.getLogger(__name__)
 
 ArrayOrFloat = np.ndarray | float
+RANGE_NOISE_M = 0.01  # white noise of each range (1 sigma); the rig's default (sim_hw/rig.py)
 
 
 class _PacketPoses(NamedTuple):
@@ -118,7 +119,7 @@ class LidarEmitter:
         rpm: float = 600.0,
         model: str = "VLP16",
         return_mode: vlp16.ReturnMode | int = vlp16.ReturnMode.STRONGEST,
-        range_noise_m: float = 0.01,
+        range_noise_m: float = RANGE_NOISE_M,
         max_range_m: float = 100.0,
         start_azimuth_deg: float = 0.0,
         device_clock_offset_s: float = 0.0,

@@ -4,7 +4,9 @@
 wheel speeds, and writes what the devices would send in that interval: VLP-16 packets to
 the LiDAR address (loopback), NMEA and WitMotion bytes to ptys, TPDOs and heartbeats on the
 CAN bus. It also keeps the truth (path, collisions of the real footprint, row crossings)
-for the run's summary, and plays the injected faults. It never uses the controller's core.
+for the run's summary, and plays the injected faults. It never uses the controller's core,
+nor its configuration: the robot in the orchard is the rig's (sim_hw/rig.py), what the
+simulated robot truly is, which a test may make differ from what the controller believes.
 """
 
 from __future__ import annotations
@@ -17,12 +19,14 @@ from typing import Any
 
 import numpy as np
 
+from mower_base.robot import Outline
 from sim_hw.columns import Columns
 from sim_hw.drives import SimDrives
 from sim_hw.gnss_emitter import Degradation, GnssEmitter, GnssSimParams
 from sim_hw.imu_emitter import ImuEmitter, ImuSimParams
 from sim_hw.lidar_emitter import LidarEmitter, SensorPose
 from sim_hw.pty_device import PtyDevice, write_device_paths
+from sim_hw.rig import Rig
 from sim_hw.state import TrueState
 from sim_hw.vehicle import SkidSteerVehicle
 from sim_hw.world import KIND_OBSTACLE, KIND_PERSON, OrchardWorld, Solid
@@ -89,11 +93,16 @@ class Fault:
 
 @dataclass(frozen=True, slots=True)
 class Footprint:
-    """The vehicle's real outline: a rectangle around the reference point (axle centre)."""
+    """The vehicle's real outline (the rig's ``outline``): a rectangle around the reference
+    point (axle centre)."""
 
-    front_m: float = 0.5
-    rear_m: float = 0.35
-    half_width_m: float = 0.33
+    front_m: float
+    rear_m: float
+    half_width_m: float
+
+    @classmethod
+    def of(cls, outline: Outline) -> Footprint:
+        return cls(outline.front_m, outline.rear_m, outline.half_width_m)
 
     def distances_to(
         self, px: np.ndarray, py: np.ndarray, x: float, y: float, yaw: float
@@ -147,22 +156,21 @@ class SimOrchard:
     def __init__(
         self,
         scenario: Any,
-        drives_cfg: Any,
+        rig: Rig,
         *,
         lidar_target: tuple[str, int],
-        lidar_mount: Any,
         device_file: str | Path,
         start_sd: tuple[float, float] | None = None,
         faults: tuple[Fault, ...] = (),
-        footprint: Footprint | None = None,
-        lever_arm_m: tuple[float, float] = (0.0, 0.0),
         seed: int = 0,
-        lidar_range_noise_m: float = 0.01,
         drive_boot_delay_s: dict[int, float] | None = None,
     ):
+        """The world of ``scenario`` with the robot of ``rig`` in it (sim_hw/rig.py: its true
+        wheels, track, LiDAR mount, antenna, noise, outline, and the drives on its bus)."""
         self.scenario = scenario
+        self.rig = rig
         self.faults = tuple(faults)
-        self.footprint = footprint or Footprint()
+        self.footprint = Footprint.of(rig.outline)
         self.base_world = OrchardWorld.from_scenario(scenario)
         self.world = self.base_world
         self.frame = self.base_world.frame
@@ -171,14 +179,14 @@ class SimOrchard:
         s0, d0 = start_sd if start_sd is not None else scenario.start
         x0, y0 = self.frame.to_enu(s0, d0)
         self.vehicle = SkidSteerVehicle(
-            track_width_m=drives_cfg.track_width_m,
+            track_width_m=rig.drives.track_width_m,
             x_m=float(x0),
             y_m=float(y0),
             yaw_rad=self.frame.yaw_rad,
         )
-        self.mount = lidar_mount
+        self.mount = rig.lidar.mount
         self.lidar = LidarEmitter(
-            self.world, target=lidar_target, seed=seed, range_noise_m=lidar_range_noise_m
+            self.world, target=lidar_target, seed=seed, range_noise_m=rig.lidar.range_noise_m
         )
         mode = {
             "gnss-loss": "silent",
@@ -202,15 +210,35 @@ class SimOrchard:
         )
         self.gnss_dev = PtyDevice(Path(device_file).parent / "gnss")
         self.imu_dev = PtyDevice(Path(device_file).parent / "imu")
+        g, a = rig.gnss, rig.gnss.antenna
         self.gnss = GnssEmitter(
             GnssSimParams(
-                datum=datum, schedule=gnss_schedule, lever_arm_m=lever_arm_m, seed=seed + 1
+                datum=datum,
+                schedule=gnss_schedule,
+                lever_arm_m=(a.lever_arm_x_m, a.lever_arm_y_m),
+                heading_offset_deg=a.heading_offset_deg,
+                sigma_by_mode_m=dict(g.sigma_by_mode_m),
+                heading_sigma_deg=g.heading_sigma_deg,
+                seed=seed + 1,
             ),
             self.gnss_dev,
         )
         imu_silent = tuple((f.t_s, f.t_end_s) for f in self.faults if f.kind == "imu-silence")
-        self.imu = ImuEmitter(ImuSimParams(silent=imu_silent, seed=seed + 2), self.imu_dev)
-        self.drives = SimDrives(drives_cfg, seed=seed + 3, boot_delay_s=drive_boot_delay_s)
+        i = rig.imu
+        self.imu = ImuEmitter(
+            ImuSimParams(
+                yaw_offset_deg=i.yaw_offset_deg,
+                gyro_bias_radps=i.gyro_bias_radps,
+                gyro_noise_radps=i.gyro_noise_radps,
+                accel_noise_mps2=i.accel_noise_mps2,
+                yaw_error_sigma_deg=i.yaw_error_sigma_deg,
+                yaw_noise_deg=i.yaw_noise_deg,
+                silent=imu_silent,
+                seed=seed + 2,
+            ),
+            self.imu_dev,
+        )
+        self.drives = SimDrives(rig.drives, seed=seed + 3, boot_delay_s=drive_boot_delay_s)
         self.device_file = write_device_paths(
             device_file, {"gnss": self.gnss_dev.device_path, "imu": self.imu_dev.device_path}
         )

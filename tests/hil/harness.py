@@ -124,13 +124,14 @@ class HilRun:
     def start(self) -> None:
         self._spawn("candump", ["candump", "-L", CHANNEL])
         time.sleep(0.5)
+        # mower-sim's robot: the nominal rig, its drives wired as config/hil.yaml says
+        # (tests/unit/test_rig.py holds the two to agreeing)
         argv = [
             str(BIN / "mower-sim"),
             "--can-interface", "socketcan",
             "--can-channel", CHANNEL,
             "--device-file", str(self.device_file),
             "--lidar-port", str(self.lidar_port),
-            "--config", str(self.ctl_config),
             "--duration", f"{self.duration_s:g}",
             "--exit-when-still", f"{self.exit_when_still_s:g}",
             "--summary-json", str(self.summary_file),

@@ -64,6 +64,7 @@ def test_paper_scenarios(name):
     assert s["final_state"] == "STOPPED"
     assert [st["reason"] for st in s["stops"]] == ["mission_complete"]
     assert s["min_clearance_m"] > 0.1
+    assert s["odo_scale"] == pytest.approx(1.0, abs=0.005)  # the rig's wheels are as believed
     if "field" in name:  # the paper's field test: 0.137 m and 2.3-2.7 % longer
         assert s["max_deviation_m"] <= 0.15
         assert abs(s["path_length_m"] - s["reference_length_m"]) <= 0.03 * s["reference_length_m"]

@@ -13,8 +13,10 @@ import pytest
 import yaml
 
 from mower_ctl.config import CONFIG_DIR, load_config, load_scenario
+from mower_ctl.sim import on_bus
 from mower_ctl.vehicle import run_vehicle
 from sim_hw.orchard import Fault, SimOrchard
+from sim_hw.rig import Rig
 
 
 def run(*args):
@@ -85,12 +87,10 @@ def _vehicle_run(tmp_path, faults, sigterm_at_s):
     cfg = load_config(path)
     orchard = SimOrchard(
         load_scenario(CONFIG_DIR / "scenarios" / "paper_field_1.yaml"),
-        cfg.drives,
+        on_bus(Rig(), cfg),  # the nominal robot, wired as config/hil.yaml expects
         lidar_target=("127.0.0.1", port),
-        lidar_mount=cfg.lidar.mount,
         device_file=devices,
         faults=tuple(Fault.parse(f) for f in faults),
-        lever_arm_m=(cfg.gnss.lever_arm_x_m, cfg.gnss.lever_arm_y_m),
     )
     done = threading.Event()
 

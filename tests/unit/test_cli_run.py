@@ -96,6 +96,7 @@ def test_fault_durations():
         ["--summary-json", "x.json"],
         ["--reset-at", "3"],
         ["--scenario", "s.yaml"],
+        ["--rig", "r.yaml"],
     ],
 )
 def test_simulation_flags_without_sim_are_refused_naming_sim(argv, capsys):

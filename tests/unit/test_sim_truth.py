@@ -7,9 +7,10 @@ import numpy as np
 import pytest
 
 from mower_ctl.config import load_config, load_scenario
-from mower_ctl.sim import DEFAULT_CONFIG, DEFAULT_SCENARIO, sim_config
+from mower_ctl.sim import DEFAULT_CONFIG, DEFAULT_RIG, DEFAULT_SCENARIO, on_bus, sim_config
 from sim_hw.columns import CHUNK_ROWS
 from sim_hw.orchard import SimOrchard
+from sim_hw.rig import load_rig
 from sim_hw.world import KIND_OBSTACLE
 
 
@@ -19,9 +20,8 @@ def orchard(tmp_path):
     cfg = sim_config(load_config(DEFAULT_CONFIG), sc, tmp_path / "devices.json")
     o = SimOrchard(
         sc,
-        cfg.drives,
+        on_bus(load_rig(DEFAULT_RIG), cfg),
         lidar_target=("127.0.0.1", 9),
-        lidar_mount=cfg.lidar.mount,
         device_file=tmp_path / "devices.json",
     )
     yield o
