@@ -1,6 +1,8 @@
 # Hardware-in-loop configuration: mower-ctl against mower-sim (sim_hw.cli) on this machine.
 #   mower-sim --can-channel vcan0 --device-file /tmp/mower-sim/devices.json --lidar-port 2368
 #   mower-ctl --config config/hil.yaml
+# mower-sim's robot is its rig (sim_hw/rig.py), by default the nominal robot with its drives
+# wired as the drives section below: keep the two alike (tests/unit/test_rig.py checks them).
 # Same as the vehicle (config/mower.yaml) but for the device endpoints: the drives on vcan0,
 # the LiDAR on loopback, GNSS and IMU on the ptys that mower-sim publishes in its device file.
 # Site and mission: the orchard lane of config/scenarios/paper_field_1.yaml.
