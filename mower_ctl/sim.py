@@ -169,10 +169,11 @@ class SimRun:
             "source_address": "127.0.0.1",
             "source_port": None,
         }
+        # the simulated robot; a bad rig file fails here, before any device opens
+        self.rig = on_bus(rig if rig is not None else load_rig(DEFAULT_RIG), self.cfg)
         self.devices = open_devices(
             self.cfg, self.clock.now, sleep=self._advance, lidar_overrides=lidar_over
         )
-        self.rig = on_bus(rig if rig is not None else load_rig(DEFAULT_RIG), self.cfg)
         self.orchard = SimOrchard(
             scenario,
             self.rig,
