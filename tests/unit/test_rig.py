@@ -9,12 +9,12 @@ import itertools
 
 import pytest
 
+from drivers import drive_config as drives_config
 from mower_base.params import ConfigError
 from mower_base.robot import NOMINAL, WHEEL_NAMES
 from mower_base.scenario import load_scenario
 from mower_ctl.cli import main as mower_ctl
 from mower_ctl.config import CONFIG_DIR, Config, load_config
-from mower_ctl.config import drives as drives_config
 from mower_ctl.sim import DEFAULT_RIG, DEFAULT_SCENARIO
 from sim_hw.cli import Standalone, build_parser
 from sim_hw.cli import main as mower_sim
