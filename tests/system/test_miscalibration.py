@@ -52,8 +52,9 @@ class SampledRun(SimRun):
         s, d, _ = self.orchard.true_row_pose()
         fs, fd = self.ctl.rows.to_row(pose.x_m, pose.y_m)
         self.poses.append((now, s, d, fs, fd))
-        sd, _ = self.ctl.memory.arrays()
-        self.seen += [(fs, float(os_), float(od)) for os_, od in sd]
+        seen = self.ctl.frame.seen  # the last tick's: what the controller remembers
+        if seen is not None:
+            self.seen += [(fs, float(os_), float(od)) for os_, od in seen.obstacles_sd]
 
     def believed_minus_true(self, after_s: float = 5.0) -> tuple[np.ndarray, np.ndarray]:
         """Fused minus true position (s, d) at each sample after ``after_s``."""
