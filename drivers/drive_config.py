@@ -16,7 +16,8 @@ from dataclasses import dataclass
 
 from drivers.drive_profiles import PROFILES
 from drivers.wheels import SIDES, WHEEL_NAMES, WheelChannel, WheelUnits, wheel_side, wheel_table
-from mower_base.params import param
+from mower_base.params import param, param_like
+from mower_base.robot import NOMINAL, Robot, Wheel
 
 PROFILE_NAMES = tuple(PROFILES)
 MAX_CHANNELS = max(max(p.channels) for p in PROFILES.values())  # channels of one node
@@ -91,13 +92,8 @@ class NodeConfig:
                 )
 
 
-@dataclass(frozen=True, slots=True)
-class WheelConfig:
-    """The wheel geometry, every wheel alike (the units: :class:`drivers.wheels.WheelUnits`)."""
-
-    radius_m: float = param(0.15, ge=0.02, le=1.0, doc="wheel radius")
-    gear_ratio: float = param(1.0, ge=0.01, le=1000, doc="motor revolutions per wheel revolution")
-    counts_per_rev: int = param(4096, ge=1, le=1 << 24, doc="encoder counts per motor rev")
+# The wheel geometry, every wheel alike, is the robot's (the units: drivers.wheels.WheelUnits).
+WheelConfig = Wheel
 
 
 @dataclass(frozen=True, slots=True)
@@ -139,8 +135,10 @@ class DrivesConfig:
     nodes: tuple[NodeConfig, ...] = param(
         default_factory=_default_nodes, max_items=len(WHEEL_NAMES), doc="one wheel or more each"
     )
-    wheel: WheelConfig = param(default_factory=WheelConfig, doc="wheel radius, gear, encoder")
-    track_width_m: float = param(0.60, ge=0.1, le=5.0, doc="effective, for skid steer")
+    wheel: Wheel = param(
+        default_factory=lambda: NOMINAL.wheel, doc="wheel radius, gear, encoder"
+    )
+    track_width_m: float = param_like(Robot, "track_width_m", NOMINAL.track_width_m)
     accel_mps2: float = param(0.5, ge=0.05, le=20, doc="the drives' speed-up ramp at the wheel")
     decel_mps2: float = param(1.0, ge=0.05, le=20, doc="the drives' slow-down ramp at the wheel")
     # Optional keys (defaults derived from the ones above).

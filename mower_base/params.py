@@ -106,6 +106,17 @@ def param(
     return dataclasses.field(default=default, metadata=meta)
 
 
+def param_like(owner: type, name: str, default: Any = dataclasses.MISSING, doc: str = "") -> Any:
+    """A field declared like ``owner``'s field ``name`` (its range, choices and doc), with
+    another default: a section whose value defaults to a description's (the nominal robot)
+    states the range once, where the description declares it."""
+    f = next(f for f in dataclasses.fields(owner) if f.name == name)
+    meta = {k: v for k, v in f.metadata.items() if v is not None}
+    if doc:
+        meta["doc"] = doc
+    return param(default, **meta)
+
+
 def range_text(meta: Mapping[str, Any]) -> str | None:
     parts = []
     if meta.get("gt") is not None:

@@ -26,7 +26,6 @@ Example (``mower-sim --rig FILE``, ``mower-ctl --sim --rig FILE``)::
 
 from __future__ import annotations
 
-import dataclasses
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -36,7 +35,7 @@ from typing import Any
 import can
 
 from drivers.drive_profiles import PROFILES
-from mower_base.params import build, load_yaml, param
+from mower_base.params import build, load_yaml, param, param_like
 from mower_base.robot import (
     NOMINAL,
     WHEEL_NAMES,
@@ -61,9 +60,7 @@ _IMU = ImuSimParams()
 def _nominal(name: str, doc: str) -> Any:
     """A field of :class:`mower_base.robot.Robot` as a rig parameter: the nominal value as the
     default, the same range, the rig's own doc."""
-    f = next(f for f in dataclasses.fields(Robot) if f.name == name)
-    meta = {k: v for k, v in f.metadata.items() if v is not None and k != "doc"}
-    return param(getattr(NOMINAL, name), doc=doc, **meta)
+    return param_like(Robot, name, getattr(NOMINAL, name), doc)
 
 
 @dataclass(frozen=True, slots=True)

@@ -11,6 +11,7 @@ import math
 from dataclasses import dataclass
 
 from mower_base.params import param
+from mower_base.robot import NOMINAL, MountPose
 
 # The lowest beam's elevation (degrees, sensor frame) of each model: a fact of the sensor,
 # stated in drivers/vlp16.py (``_ELEVATIONS_DEG``). The configuration may not import the
@@ -18,18 +19,6 @@ from mower_base.params import param
 # ``drivers.vlp16.beam_table(model)``. The load-time checks use them to refuse a mount and
 # range limits with which the lowest ring cannot see the ground (config/checks.py).
 LOWEST_BEAM_ELEVATION_DEG = {"VLP16": -15.0, "PuckHiRes": -10.0}
-
-
-@dataclass(frozen=True, slots=True)
-class MountPose:
-    """The LiDAR's pose in the vehicle frame (x forward, y left, z up from the ground contact)."""
-
-    x_m: float = param(0.4, ge=-5, le=5)
-    y_m: float = param(0.0, ge=-5, le=5)
-    z_m: float = param(0.9, ge=0, le=5)
-    roll_deg: float = param(0.0, ge=-30, le=30)
-    pitch_deg: float = param(0.0, ge=-30, le=30)
-    yaw_deg: float = param(0.0, ge=-180, le=180)
 
 
 @dataclass(frozen=True, slots=True)
@@ -72,7 +61,9 @@ class LidarConfig:
         0.3, ge=0, le=130, doc="closer returns are dropped (the robot itself)"
     )
     max_range_m: float = param(100.0, gt=0, le=131, doc="farther returns are dropped")
-    mount: MountPose = param(default_factory=MountPose)
+    mount: MountPose = param(
+        default_factory=lambda: NOMINAL.lidar_mount, doc="where the controller believes it is"
+    )
 
     def __post_init__(self) -> None:
         problems = [
