@@ -18,7 +18,7 @@ sim: $(STAMP)
 	$(VENV)/bin/mower-ctl plan --paper --plot-dir out/plots > out/plan.txt && echo "planner tables: out/plan.txt, figures: out/plots/"
 
 lint: $(STAMP)
-	$(VENV)/bin/ruff check mower_ctl drivers sim_hw tests bench
+	$(VENV)/bin/ruff check mower_base mower_ctl drivers sim_hw tests bench
 	$(VENV)/bin/lint-imports
 
 test: lint
