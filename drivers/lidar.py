@@ -41,14 +41,14 @@ flooded link are late or incomplete, and its word ``flooded`` leads ``detail``).
 network can make the receiver raise: bad input is dropped and counted by reason in
 :meth:`health`.
 
-The receiver reads its settings from plain keyword arguments or from any object with the same
-attribute names (the ``lidar`` config section); it never imports the configuration package.
+The receiver takes its section (:class:`drivers.lidar_config.LidarConfig`), with keyword
+overrides of its fields (tests bind to 127.0.0.1 and port 0).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import errno
-import ipaddress
 import logging
 import math
 import socket
@@ -60,6 +60,7 @@ from typing import Any
 import numpy as np
 
 from drivers import vlp16
+from drivers.lidar_config import LidarConfig
 from mower_base.messages import Health, Scan
 
 log = logging.getLogger(__name__)
@@ -79,26 +80,6 @@ _COST_DECAY = 0.9  # per chunk, of the chunk cost estimate
 _COST_MARGIN = 2.0  # a chunk starts only if twice the estimate is left: chunks vary (a chunk
 # after a cut decodes ahead the packets of two)
 _SO_RXQ_OVFL = getattr(socket, "SO_RXQ_OVFL", 40)  # Linux; the socket module lacks the name
-_BROADCAST = ipaddress.IPv4Address("255.255.255.255")
-_DEFAULTS: dict[str, Any] = {
-    "bind_address": "192.168.1.100",
-    "bind_port": 2368,
-    "position_port": None,
-    "source_address": "192.168.1.201",
-    "source_port": 2368,
-    "connect_to_source": True,
-    "cut_azimuth_deg": 0.0,
-    "return_mode": "auto",
-    "model": "VLP16",
-    "rcvbuf_bytes": 256 * 1024,
-    "max_packets_per_scan": 400,
-    "poll_budget_s": 0.002,
-    "max_datagrams_per_poll": 128,
-    "flood_rate_factor": 4.0,
-    "stale_after_s": 0.5,
-    "min_range_m": 0.3,
-    "max_range_m": 100.0,
-}
 COUNTERS = (
     "datagrams",
     "packets",
@@ -125,39 +106,26 @@ COUNTERS = (
 )
 
 
-def unicast_address(value: object, name: str) -> str:
-    """``value`` if it is one IPv4 unicast address, else ValueError naming ``name``."""
-    try:
-        addr = ipaddress.IPv4Address(str(value))
-    except ValueError:
-        raise ValueError(f"LiDAR {name}: not an IPv4 address ({value!r})") from None
-    if addr.is_unspecified or addr.is_multicast or addr == _BROADCAST:
-        raise ValueError(
-            f"LiDAR {name}: must be one unicast address, not {addr} (the data socket binds to "
-            "this computer's address on the LiDAR's network; the sensor sends to it)"
-        )
-    return str(addr)
-
-
 class LidarReceiver:
     """The VLP-16 data (and optional position) socket and the scan assembler."""
 
     def __init__(
         self,
-        config: Any = None,
+        config: LidarConfig | None = None,
         *,
         clock: Callable[[], float] = time.monotonic,
         timer: Callable[[], float] = time.perf_counter,
         **overrides: Any,
     ) -> None:
-        unknown = set(overrides) - set(_DEFAULTS)
-        if unknown:
-            raise TypeError(f"unknown LidarReceiver parameters: {', '.join(sorted(unknown))}")
-        p = {k: overrides.get(k, getattr(config, k, v)) for k, v in _DEFAULTS.items()}
+        """``overrides`` replace fields of ``config`` (the section's defaults without one);
+        an unknown name is a TypeError, a value the section refuses a ValueError."""
+        cfg = dataclasses.replace(config if config is not None else LidarConfig(), **overrides)
+        self.config = cfg
+        p = {f.name: getattr(cfg, f.name) for f in dataclasses.fields(cfg)}
         self.model: str = str(p["model"])
         vlp16.beam_table(self.model)  # unknown model -> ValueError now, not on the first packet
-        bind_address = unicast_address(p["bind_address"], "bind_address")
-        self.source_address: str = unicast_address(p["source_address"], "source_address")
+        bind_address = cfg.bind_address
+        self.source_address: str = cfg.source_address
         self.source_port: int | None = None if p["source_port"] is None else int(p["source_port"])
         if self.source_port is not None and not 0 < self.source_port < 65536:
             raise ValueError(f"LiDAR source_port: 1..65535 or None (got {self.source_port})")
