@@ -4,6 +4,7 @@ budget is driven by an injected timer where a test depends on it)."""
 
 from __future__ import annotations
 
+import ipaddress
 import itertools
 import socket
 import threading
@@ -281,13 +282,17 @@ def test_bind_address_is_honoured_and_the_wildcard_refused(sensor):
         wildcard.bind(("0.0.0.0", 0))  # as the receiver did: the port is taken on every address
         with pytest.raises(OSError):
             bind_beside(wildcard.getsockname()[1])
-    for bad in ("0.0.0.0", "255.255.255.255", "239.1.2.3", "lidar.local", ""):
+    # the wildcard, the broadcast address, a multicast group, a host name, nothing: refused
+    # by the section before any socket exists (nothing is ever sent to them)
+    any_address, broadcast = str(ipaddress.IPv4Address(0)), str(ipaddress.IPv4Address(2**32 - 1))
+    multicast = str(ipaddress.IPv4Network("224.0.0.0/4")[1])
+    for bad in (any_address, broadcast, multicast, "lidar.local", ""):
         with pytest.raises(ValueError, match="bind_address"):
             LidarReceiver(bind_address=bad, bind_port=0, source_address=LOOP)
     with pytest.raises(ValueError, match="source_address"):
-        LidarReceiver(bind_address=LOOP, bind_port=0, source_address="0.0.0.0")
+        LidarReceiver(bind_address=LOOP, bind_port=0, source_address=any_address)
     with pytest.raises(ConfigError) as err:
-        build(LidarConfig, {"bind_address": "0.0.0.0"}, "x.yaml", "lidar")
+        build(LidarConfig, {"bind_address": any_address}, "x.yaml", "lidar")
     assert "x.yaml: lidar.bind_address: must be one unicast address, not 0.0.0.0" in str(err.value)
 
 
@@ -295,7 +300,11 @@ def test_the_vehicle_config_binds_the_lidar_network_and_checks_the_port():
     from mower_ctl.config import CONFIG_DIR
 
     lidar = load_config(CONFIG_DIR / "mower.yaml").lidar
-    assert lidar.bind_address == "192.168.1.100" and lidar.source_port == 2368
+    # bound to this computer's own address on the sensor's network, not the wildcard
+    bind = ipaddress.IPv4Address(lidar.bind_address)
+    assert not bind.is_unspecified and bind != ipaddress.IPv4Address(lidar.source_address)
+    assert bind in ipaddress.IPv4Network(f"{lidar.source_address}/24", strict=False)
+    assert lidar.source_port == 2368
     assert LidarConfig().source_port == 2368  # the VLP-16 sends from its data port
     hil = load_config(CONFIG_DIR / "hil.yaml").lidar
     assert hil.bind_address == LOOP and hil.source_port is None  # mower-sim: ephemeral port

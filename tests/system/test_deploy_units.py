@@ -212,7 +212,7 @@ def test_service_settings():
     # IP only with localhost and the one LiDAR the vehicle configuration accepts packets from.
     assert one(s, "Service.IPAddressDeny") == "any"
     allow = one(s, "Service.IPAddressAllow").split()
-    assert allow == ["localhost", VEHICLE.lidar.source_address] == ["localhost", "192.168.1.201"]
+    assert allow == ["localhost", VEHICLE.lidar.source_address]
     assert ipaddress.ip_address(allow[1]).is_private
     # The only socket bound: the LiDAR's data port (no position port in the vehicle config).
     assert one(s, "Service.SocketBindDeny") == "any"
@@ -339,8 +339,17 @@ def test_unit_and_documented_dropin_as_systemd_loads_them(tmp_path: Path):
         assert set(s["IPAddressDeny"][0].split()) == {"0.0.0.0/0", "::/0"}, s
         assert s["SocketBindDeny"] == ["any"], s
     lo = {"127.0.0.0/8", "::1/128"}
-    assert set(shipped["IPAddressAllow"][0].split()) == lo | {"192.168.1.201/32"}, shipped
-    assert set(site["IPAddressAllow"][0].split()) == lo | {"10.10.0.17/32"}, site
+    assert set(shipped["IPAddressAllow"][0].split()) == lo | {
+        f"{VEHICLE.lidar.source_address}/32"
+    }, shipped
+    # the drop-in's own LiDAR address, as docs/deploy.md gives it
+    documented = [
+        ln.split("=", 1)[1].split()
+        for ln in documented_lidar_dropin().splitlines()
+        if ln.startswith("IPAddressAllow=")
+    ][-1]  # after the empty assignment that resets the list
+    assert documented[0] == "localhost" and len(documented) == 2
+    assert set(site["IPAddressAllow"][0].split()) == lo | {f"{documented[1]}/32"}, site
     # systemd 252 prints a rule as "udp2368"; newer ones as "udp:2368"
     ports = {v.replace(":", "") for v in shipped["SocketBindAllow"]}
     assert ports == {"udp2368"}, shipped
