@@ -224,11 +224,7 @@ def _convert(tp: Any, value: Any, path: str, ctx: _Ctx, meta: Mapping[str, Any])
         if any(c < " " or c == "\x7f" for c in value):
             ctx.fail(path, "must be a string without control characters", value)
             return _BAD
-        choices = meta.get("choices")
-        if choices is not None and value not in choices:
-            ctx.fail(path, "must be one of " + ", ".join(map(str, choices)), value)
-            return _BAD
-        return value
+        return _chosen(value, path, ctx, meta, value)
     if origin is tuple:
         if not isinstance(value, list | tuple):
             ctx.fail(path, "must be a list", value)
@@ -280,6 +276,11 @@ def _ranged(value: float, path: str, ctx: _Ctx, meta: Mapping[str, Any], shown: 
     if not _check_range(value, meta):
         ctx.fail(path, "must be " + (range_text(meta) or "in range"), shown)
         return _BAD
+    return _chosen(value, path, ctx, meta, shown)
+
+
+def _chosen(value: Any, path: str, ctx: _Ctx, meta: Mapping[str, Any], shown: Any) -> Any:
+    """``value`` if the field has no ``choices`` or it is one of them, else a problem."""
     choices = meta.get("choices")
     if choices is not None and value not in choices:
         ctx.fail(path, "must be one of " + ", ".join(map(str, choices)), shown)
