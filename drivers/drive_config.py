@@ -11,16 +11,14 @@ no python-can): the controller's pure core may read it.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 from drivers.drive_profiles import PROFILES
-from drivers.wheels import SIDES, WHEEL_NAMES, WheelChannel, WheelUnits, wheel_side, wheel_table
+from drivers.wheels import SIDES, WheelChannel, WheelUnits, wheel_side, wheel_table
 from mower_base.params import param, param_like
-from mower_base.robot import NOMINAL, Robot, Wheel
+from mower_base.robot import NOMINAL, WHEEL_NAMES, ChannelWiring, NodeWiring, Robot, Wheel
 
-PROFILE_NAMES = tuple(PROFILES)
-MAX_CHANNELS = max(max(p.channels) for p in PROFILES.values())  # channels of one node
 # python-can 4.x's interface names (can.interfaces.VALID_INTERFACES; this module stays free of
 # python-can): a typo is a configuration error here, not an exception when the bus opens.
 CAN_INTERFACES = (
@@ -62,34 +60,42 @@ class CanBusConfig:
     bitrate: int = param(500_000, choices=BITRATES, doc="bit/s (set by ip link for socketcan)")
 
 
-@dataclass(frozen=True, slots=True)
-class ChannelConfig:
-    """One drive channel: the wheel it turns and which way."""
-
-    wheel: str = param(choices=WHEEL_NAMES, doc="the wheel this channel turns")
-    invert: bool = param(False, doc="motor positive turns this wheel backwards")
+# The wiring of one drive node and of one of its channels is the robot's description's.
+ChannelConfig = ChannelWiring
+NodeConfig = NodeWiring
 
 
-@dataclass(frozen=True, slots=True)
-class NodeConfig:
-    """One CANopen drive node and the wheels its channels turn."""
-
-    node_id: int = param(ge=1, le=127, doc="CANopen node id of the drive")
-    profile: str = param(choices=PROFILE_NAMES, doc="the drive's profile (drivers/drive_profiles)")
-    channels: Mapping[int, ChannelConfig] = param(
-        keys={"ge": 1, "le": MAX_CHANNELS}, max_items=MAX_CHANNELS, doc="drive channel -> wheel"
-    )
-
-    def __post_init__(self) -> None:
-        allowed = PROFILES[self.profile].channels
-        if not self.channels:
-            raise ValueError(f"node {self.node_id}: at least one channel is required")
-        for ch in self.channels:
-            if ch not in allowed:
-                raise ValueError(
-                    f"node {self.node_id}: profile {self.profile} has channels "
-                    f"{list(allowed)} (got {ch})"
-                )
+def wiring_problems(nodes: Sequence[NodeWiring], other_ids: Mapping[str, int]) -> list[str]:
+    """What is wrong with a wiring of the wheel drives (the controller's ``drives`` section
+    and the simulator's rig alike): each node id once (``other_ids``: the other nodes on the
+    bus by role), a known profile with the channels it has, each wheel turned by one channel,
+    both sides with a wheel."""
+    problems = []
+    if not nodes:
+        problems.append("nodes: at least one drive node is required")
+    ids = [n.node_id for n in nodes] + list(other_ids.values())
+    for i in sorted({i for i in ids if ids.count(i) > 1}):
+        roles = ", ".join(f"{role} {v}" for role, v in other_ids.items())
+        problems.append(
+            f"nodes: node id {i} is used twice (the wheel drives {[n.node_id for n in nodes]}"
+            + (f", {roles})" if roles else ")")
+        )
+    for k, n in enumerate(nodes):
+        profile = PROFILES.get(n.profile)
+        if profile is None:
+            problems.append(f"nodes[{k}].profile: one of {', '.join(PROFILES)} (got {n.profile!r})")
+        elif not n.channels or set(n.channels) - set(profile.channels):
+            problems.append(
+                f"nodes[{k}].channels: profile {n.profile} has channels "
+                f"{list(profile.channels)} (got {list(n.channels)})"
+            )
+    wheels = [c.wheel for n in nodes for c in n.channels.values()]
+    if len(set(wheels)) != len(wheels):
+        problems.append(f"nodes: each wheel is turned by one channel (got {wheels})")
+    for side in SIDES:
+        if nodes and not any(wheel_side(w) == side for w in wheels):
+            problems.append(f"nodes: the {side} side needs at least one wheel")
+    return problems
 
 
 # The wheel geometry, every wheel alike, is the robot's (the units: drivers.wheels.WheelUnits).
@@ -105,21 +111,6 @@ class BladeConfig:
     rpm: float = param(3000.0, gt=0, le=10_000, doc="blade motor speed when on")
 
 
-def _default_nodes() -> tuple[NodeConfig, ...]:
-    return (
-        NodeConfig(
-            1,
-            "zlac8015d",
-            {1: ChannelConfig("front_left"), 2: ChannelConfig("front_right", invert=True)},
-        ),
-        NodeConfig(
-            2,
-            "zlac8015d",
-            {1: ChannelConfig("rear_left"), 2: ChannelConfig("rear_right", invert=True)},
-        ),
-    )
-
-
 @dataclass(frozen=True, slots=True)
 class DrivesConfig:
     """The ``drives`` section: what :class:`drivers.motors.DriveSet`, the odometry and the drive
@@ -132,12 +123,12 @@ class DrivesConfig:
     drive_heartbeat_timeout_ms: int = param(
         500, ge=20, le=60_000, doc="a drive silent this long (heartbeat, feedback) is lost"
     )
-    nodes: tuple[NodeConfig, ...] = param(
-        default_factory=_default_nodes, max_items=len(WHEEL_NAMES), doc="one wheel or more each"
+    nodes: tuple[NodeWiring, ...] = param(
+        default_factory=lambda: NOMINAL.drives,
+        max_items=len(WHEEL_NAMES),
+        doc="the wheel drives, one wheel or more each",
     )
-    wheel: Wheel = param(
-        default_factory=lambda: NOMINAL.wheel, doc="wheel radius, gear, encoder"
-    )
+    wheel: Wheel = param(default_factory=lambda: NOMINAL.wheel, doc="wheel radius, gear, encoder")
     track_width_m: float = param_like(Robot, "track_width_m", NOMINAL.track_width_m)
     accel_mps2: float = param(0.5, ge=0.05, le=20, doc="the drives' speed-up ramp at the wheel")
     decel_mps2: float = param(1.0, ge=0.05, le=20, doc="the drives' slow-down ramp at the wheel")
@@ -154,21 +145,12 @@ class DrivesConfig:
     blade: BladeConfig | None = param(None, doc="blade drive, for the safety interlock")
 
     def __post_init__(self) -> None:
-        ids = [n.node_id for n in self.nodes]
-        if len(set(ids)) != len(ids):
-            raise ValueError(f"node ids must be unique (got {ids})")
-        if not self.nodes:
-            raise ValueError("at least one drive node is required")
-        extra = [self.controller_node_id] + ([self.blade.node_id] if self.blade else [])
-        for i in extra:
-            if i in ids:
-                raise ValueError(f"node id {i} is used twice (controller/blade vs wheels)")
-        wheels = [c.wheel for n in self.nodes for c in n.channels.values()]
-        if len(set(wheels)) != len(wheels):
-            raise ValueError(f"each wheel is driven by one channel (got {wheels})")
-        for side in SIDES:
-            if not any(wheel_side(w) == side for w in wheels):
-                raise ValueError(f"the {side} side needs at least one wheel")
+        others = {"controller heartbeat": self.controller_node_id}
+        if self.blade is not None:
+            others["blade"] = self.blade.node_id
+        problems = wiring_problems(self.nodes, others)
+        if problems:
+            raise ValueError("\n".join(problems))
         for profile in sorted({n.profile for n in self.nodes}):
             fixed = PROFILES[profile].counts_per_rev
             if fixed is not None and self.wheel.counts_per_rev != fixed:

@@ -1,33 +1,36 @@
-"""RTK GNSS receiver driver: NMEA codec + serial reader (thin wrapper)."""
+"""RTK GNSS receiver driver: NMEA codec + serial reader (thin wrapper).
+
+Its section is :class:`drivers.serial_config.GnssPortConfig`; the controller's ``gnss:``
+section extends it with what the fusion needs of the antenna (mower_ctl/config/pose.py).
+"""
 
 from __future__ import annotations
 
+import dataclasses
+from typing import Any
+
 from drivers.nmea import NmeaStream
+from drivers.serial_config import GnssPortConfig
 from drivers.serial_port import SerialDevice
 
 
 class GnssDriver(SerialDevice):
-    """NMEA from the receiver; ``poll`` returns GnssFix, GnssHeading and GnssVelocity."""
+    """NMEA from the receiver; ``poll`` returns GnssFix, GnssHeading and GnssVelocity.
+
+    Takes its section (or the controller's ``gnss`` section, which extends it), with keyword
+    overrides of its fields (tests: ``GnssDriver(port=pty_path)``)."""
 
     def __init__(
-        self,
-        port: str = "/dev/gnss",
-        baud: int = 115200,
-        *,
-        require_checksum: bool = True,
-        must_exist: bool = True,
-        stale_after_s: float = 0.5,
-        gst_max_age_s: float = 1.5,
-        port_file: str = "",
-        name: str = "gnss",
+        self, cfg: GnssPortConfig | None = None, *, name: str = "gnss", **overrides: Any
     ) -> None:
-        codec = NmeaStream(require_checksum=require_checksum, gst_max_age_s=gst_max_age_s)
+        c = dataclasses.replace(cfg or GnssPortConfig(), **overrides)
+        codec = NmeaStream(require_checksum=c.require_checksum, gst_max_age_s=c.gst_max_age_s)
         super().__init__(
             name,
-            port,
+            c.port,
             codec,
-            baud,
-            must_exist=must_exist,
-            stale_after_s=stale_after_s,
-            port_file=port_file,
+            c.baud,
+            must_exist=c.must_exist,
+            stale_after_s=c.stale_after_s,
+            port_file=c.port_file,
         )

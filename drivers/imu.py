@@ -1,31 +1,39 @@
-"""WitMotion IMU driver: codec + serial reader (thin wrapper)."""
+"""WitMotion IMU driver: codec + serial reader (thin wrapper).
+
+Its section is :class:`drivers.serial_config.ImuPortConfig`; the controller's ``imu:``
+section extends it with the mounting and what the fusion uses (mower_ctl/config/pose.py).
+"""
 
 from __future__ import annotations
 
+import dataclasses
+from typing import Any
+
+from drivers.serial_config import ImuPortConfig
 from drivers.serial_port import SerialDevice
 from drivers.witmotion import WitMotionStream
 
 
 class ImuDriver(SerialDevice):
-    """WitMotion frames from the IMU; ``poll`` returns ImuSample."""
+    """WitMotion frames from the IMU; ``poll`` returns ImuSample (one per angle frame).
+
+    Takes its section (or the controller's ``imu`` section, which extends it), with keyword
+    overrides of its fields (tests: ``ImuDriver(port=pty_path)``)."""
 
     def __init__(
         self,
-        port: str = "/dev/imu",
-        baud: int = 115200,
+        cfg: ImuPortConfig | None = None,
         *,
-        must_exist: bool = True,
-        stale_after_s: float = 0.1,
-        emit_on: str = "angle",
-        port_file: str = "",
         name: str = "imu",
+        **overrides: Any,
     ) -> None:
+        c = dataclasses.replace(cfg or ImuPortConfig(), **overrides)
         super().__init__(
             name,
-            port,
-            WitMotionStream(emit_on=emit_on),
-            baud,
-            must_exist=must_exist,
-            stale_after_s=stale_after_s,
-            port_file=port_file,
+            c.port,
+            WitMotionStream(),
+            c.baud,
+            must_exist=c.must_exist,
+            stale_after_s=c.stale_after_s,
+            port_file=c.port_file,
         )

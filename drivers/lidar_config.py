@@ -83,5 +83,3 @@ def _unicast_problem(key: str, value: str) -> str | None:
     if addr.is_unspecified or addr.is_multicast or addr.packed == b"\xff" * 4:
         return f"{key}: must be one unicast address, not {addr} (got {value!r})"
     return None
-
-

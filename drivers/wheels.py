@@ -5,7 +5,7 @@ The one place of the wheel-side rule, which the drives' configuration checks, th
 applies to targets and feedback, the odometry sums by side and the drive emulators use for the
 true wheel speeds:
 
-- side: :data:`WHEEL_SIDES`, the table of the wheel names the configuration allows;
+- side: ``mower_base.robot.WHEEL_SIDES``, the wheel names the configuration allows;
 - sign: a channel with ``invert`` (a motor mounted mirrored, as the right side's are in the
   shipped configuration) turns its wheel backwards for a positive motor speed, so wheel =
   -1 x motor, for the target, the velocity feedback and the encoder counts alike
@@ -22,21 +22,12 @@ from collections.abc import Iterable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
+from mower_base.robot import LEFT, RIGHT, WHEEL_NAMES, WHEEL_SIDES
+
 if TYPE_CHECKING:  # the section's types, for annotations only (drive_config imports this)
     from drivers.drive_config import NodeConfig, WheelConfig
 
-LEFT, RIGHT = "left", "right"
 SIDES = (LEFT, RIGHT)
-
-WHEEL_SIDES: dict[str, str] = {
-    "front_left": LEFT,
-    "middle_left": LEFT,
-    "rear_left": LEFT,
-    "front_right": RIGHT,
-    "middle_right": RIGHT,
-    "rear_right": RIGHT,
-}
-WHEEL_NAMES = tuple(WHEEL_SIDES)
 
 
 def wheel_side(wheel: str) -> str:

@@ -22,15 +22,20 @@ from types import MappingProxyType
 
 from mower_base.params import param
 
-# Where a wheel can be; the sides' wheels share that side's command (skid steer).
-WHEEL_NAMES = (
-    "front_left",
-    "middle_left",
-    "rear_left",
-    "front_right",
-    "middle_right",
-    "rear_right",
+# Where a wheel can be and its side; the sides' wheels share that side's command (skid steer).
+# The rules that follow from the side are drivers/wheels.py's.
+LEFT, RIGHT = "left", "right"
+WHEEL_SIDES: Mapping[str, str] = MappingProxyType(
+    {
+        "front_left": LEFT,
+        "middle_left": LEFT,
+        "rear_left": LEFT,
+        "front_right": RIGHT,
+        "middle_right": RIGHT,
+        "rear_right": RIGHT,
+    }
 )
+WHEEL_NAMES = tuple(WHEEL_SIDES)
 
 
 @dataclass(frozen=True, slots=True)
@@ -73,27 +78,30 @@ class Outline:
 
 
 @dataclass(frozen=True, slots=True)
-class WheelChannel:
-    wheel: str = param(choices=WHEEL_NAMES)
+class ChannelWiring:
+    """One drive channel: the wheel it turns and which way."""
+
+    wheel: str = param(choices=WHEEL_NAMES, doc="the wheel this channel turns")
     invert: bool = param(False, doc="motor positive turns this wheel backwards")
 
 
 @dataclass(frozen=True, slots=True)
-class DriveNode:
-    """One CANopen motor drive: its node id, its profile (``drivers.drive_profiles``) and
-    which wheel each of its channels turns."""
+class NodeWiring:
+    """One CANopen motor drive: its node id, its profile (``drivers.drive_profiles``; the
+    rules of a wiring are ``drivers.drive_config.wiring_problems``) and which wheel each of
+    its channels turns."""
 
-    node_id: int = param(ge=1, le=127)
-    profile: str = param(doc="drive profile: zlac8015d (two channels), cia402 (one)")
-    channels: Mapping[int, WheelChannel] = param(
+    node_id: int = param(ge=1, le=127, doc="CANopen node id of the drive")
+    profile: str = param(doc="the drive's profile: zlac8015d (two channels), cia402 (one)")
+    channels: Mapping[int, ChannelWiring] = param(
         keys={"ge": 1, "le": 2}, max_items=2, doc="drive channel -> wheel"
     )
 
 
-def _nominal_drives() -> tuple[DriveNode, ...]:
-    def node(node_id: int, left: str, right: str) -> DriveNode:
-        chans = {1: WheelChannel(left), 2: WheelChannel(right, invert=True)}
-        return DriveNode(node_id, "zlac8015d", MappingProxyType(chans))
+def _nominal_drives() -> tuple[NodeWiring, ...]:
+    def node(node_id: int, left: str, right: str) -> NodeWiring:
+        chans = {1: ChannelWiring(left), 2: ChannelWiring(right, invert=True)}
+        return NodeWiring(node_id, "zlac8015d", MappingProxyType(chans))
 
     return (node(1, "front_left", "front_right"), node(2, "rear_left", "rear_right"))
 
@@ -108,7 +116,7 @@ class Robot:
         0.0, ge=-180, le=180, doc="IMU yaw minus vehicle yaw (ccw): its mounting"
     )
     outline: Outline = param(default_factory=Outline)
-    drives: tuple[DriveNode, ...] = param(
+    drives: tuple[NodeWiring, ...] = param(
         default_factory=_nominal_drives, max_items=len(WHEEL_NAMES), doc="the wheel drives"
     )
 

@@ -69,26 +69,11 @@ def open_devices(
     lidar_overrides: dict | None = None,
 ) -> Devices:
     """Open every device of the configuration (real OS interfaces, also in simulation)."""
-    g, i = cfg.gnss, cfg.imu
     # the poll's budget in the loop's own time: dilated with it under MOWER_TIME_SCALE (HIL
     # under emulation), and in lockstep simulation no wall clock at all (the cap bounds it)
     lidar = LidarReceiver(cfg.lidar, clock=clock, timer=clock, **(lidar_overrides or {}))
-    gnss = GnssDriver(
-        g.port,
-        g.baud,
-        require_checksum=g.require_checksum,
-        must_exist=g.must_exist,
-        stale_after_s=g.stale_after_s,
-        gst_max_age_s=g.gst_max_age_s,
-        port_file=g.port_file,
-    )
-    imu = ImuDriver(
-        i.port,
-        i.baud,
-        must_exist=i.must_exist,
-        stale_after_s=i.stale_after_s,
-        port_file=i.port_file,
-    )
+    gnss = GnssDriver(cfg.gnss)
+    imu = ImuDriver(cfg.imu)
     bus = open_bus(cfg.drives.can)
     drives = DriveSet.from_config(cfg.drives, bus, clock=clock, sleep=sleep)
     return Devices(lidar, gnss, imu, drives, SkidSteerOdometry.from_config(cfg.drives))
@@ -216,8 +201,10 @@ class Controller:
             after_tick=self._tick_done,
         )
         # called with each complete frame at the end of its tick, in the loop's thread: a
-        # sink must not block (a recorder or a broker client puts it in a bounded queue)
-        self.frame_sinks: list[Callable[[Frame], None]] = []
+        # sink must not block (a recorder or a broker client puts it in a bounded queue); one
+        # that raises is counted by name and logged, and the tick goes on (add_frame_sink)
+        self._sinks: dict[str, Callable[[Frame], None]] = {}
+        self.sink_errors: dict[str, int] = {}
 
     # ------------------------------------------------------------ what others read
 
@@ -294,9 +281,7 @@ class Controller:
             if running
             else None
         )
-        f.seen = self.sight.update(
-            f.drained.scan, f.drained.lidar_flooded, f.localized, path, now
-        )
+        f.seen = self.sight.update(f.drained.scan, f.drained.lidar_flooded, f.localized, path, now)
 
     def _control(self, now: float) -> None:
         f = self.frame
@@ -326,9 +311,25 @@ class Controller:
         f = self.frame
         f.replanned = self.navigator.replan(f.localized.pose, f.seen, now)
 
+    def add_frame_sink(self, name: str, sink: Callable[[Frame], None]) -> None:
+        """Give each complete frame to ``sink`` at the end of its tick. A sink that raises
+        never stops the robot: its errors are counted in ``sink_errors[name]`` and logged (the
+        first with its traceback, then every 1000th), and it is called again next tick."""
+        if name in self._sinks:
+            raise ValueError(f"a frame sink named {name!r} is already attached")
+        self._sinks[name] = sink
+        self.sink_errors[name] = 0
+
     def _tick_done(self) -> None:
-        for sink in self.frame_sinks:
-            sink(self.frame)
+        for name, sink in self._sinks.items():
+            try:
+                sink(self.frame)
+            except Exception:
+                n = self.sink_errors[name] = self.sink_errors[name] + 1
+                if n == 1:
+                    log.exception("frame sink %s failed (the loop goes on)", name)
+                elif n % 1000 == 0:
+                    log.error("frame sink %s has failed %d times", name, n)
 
     def _account(self, f: Frame) -> None:
         """The run's summary from this tick's frame."""

@@ -34,14 +34,15 @@ from typing import Any
 
 import can
 
+from drivers.drive_config import wiring_problems
 from drivers.drive_profiles import PROFILES
 from mower_base.params import build, load_yaml, param, param_like
 from mower_base.robot import (
     NOMINAL,
     WHEEL_NAMES,
     Antenna,
-    DriveNode,
     MountPose,
+    NodeWiring,
     Outline,
     Robot,
     Wheel,
@@ -83,7 +84,7 @@ class RigDrives:
     """The drives on the bus and the wheels they turn: the object :class:`SimDrives` reads."""
 
     can: RigCan = param(default_factory=RigCan, doc="the bus the emulated drives are on")
-    nodes: tuple[DriveNode, ...] = param(
+    nodes: tuple[NodeWiring, ...] = param(
         default_factory=lambda: NOMINAL.drives,
         max_items=len(WHEEL_NAMES),
         doc="the wheel drives that answer on the bus",
@@ -93,26 +94,7 @@ class RigDrives:
     track_width_m: float = _nominal("track_width_m", "the true effective track width")
 
     def __post_init__(self) -> None:
-        problems = []
-        ids = [n.node_id for n in self.nodes] + ([self.blade.node_id] if self.blade else [])
-        if len(set(ids)) != len(ids):
-            problems.append(f"nodes: each node id once, the blade's too (got {ids})")
-        for k, n in enumerate(self.nodes):
-            profile = PROFILES.get(n.profile)
-            if profile is None:
-                known = ", ".join(PROFILES)
-                problems.append(f"nodes[{k}].profile: one of {known} (got {n.profile!r})")
-            elif not n.channels or set(n.channels) - set(profile.channels):
-                problems.append(
-                    f"nodes[{k}].channels: profile {n.profile} has channels "
-                    f"{list(profile.channels)} (got {list(n.channels)})"
-                )
-        wheels = [c.wheel for n in self.nodes for c in n.channels.values()]
-        if len(set(wheels)) != len(wheels):
-            problems.append(f"nodes: each wheel is turned by one channel (got {wheels})")
-        for side in ("_left", "_right"):
-            if not any(w.endswith(side) for w in wheels):
-                problems.append(f"nodes: the {side[1:]} side needs at least one wheel")
+        problems = wiring_problems(self.nodes, {"blade": self.blade.node_id} if self.blade else {})
         if problems:
             raise ValueError("\n".join(problems))
 

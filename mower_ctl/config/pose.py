@@ -25,7 +25,9 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from types import MappingProxyType
 
-from mower_base.params import param
+from drivers.serial_config import GnssPortConfig, ImuPortConfig
+from mower_base.params import param, param_like
+from mower_base.robot import NOMINAL, Antenna, Robot
 
 # GGA quality -> 1-sigma horizontal position noise (m) when no GST is available.
 # Qualities not listed (0 none, 3 PPS, 6 dead reckoning, 7 manual, 8 simulation) are not used.
@@ -35,38 +37,27 @@ DEFAULT_SIGMA_BY_QUALITY_M: Mapping[int, float] = MappingProxyType(
 # The GGA qualities of a measured position: 1 GPS, 2 DGPS, 3 PPS, 4 RTK fixed, 5 RTK float.
 # 0 (no fix), 6 (dead reckoning), 7 (manual input) and 8 (simulation) are not measurements.
 GGA_QUALITIES = (1, 2, 3, 4, 5)
-# Serial line rates (termios; GNSS receivers and the WitMotion IMU use these).
-BAUD_RATES = (1200, 2400, 4800, 9600, 19200, 38400, 57600, 115200, 230400, 460800, 921600)
 
 
 @dataclass(frozen=True, slots=True)
-class GnssConfig:
-    port: str = param("/dev/gnss", doc="device path (udev name), pty or socket:// URL")
-    port_file: str = param("", doc="JSON of device paths written by sim_hw; read key 'gnss'")
-    baud: int = param(115200, choices=BAUD_RATES)
-    must_exist: bool = param(True, doc="fail at start when the device path does not exist")
-    require_checksum: bool = param(True)
-    stale_after_s: float = param(0.5, gt=0, le=10, doc="no message for this long: stale")
-    gst_max_age_s: float = param(
-        1.5, gt=0, le=60, doc="GST older than this is not merged into a fix"
-    )
-    lever_arm_x_m: float = param(0.0, ge=-5, le=5, doc="antenna position, forward of reference")
-    lever_arm_y_m: float = param(0.0, ge=-5, le=5, doc="antenna position, left of reference")
-    heading_offset_deg: float = param(
-        0.0, ge=-180, le=180, doc="reported dual-antenna heading minus vehicle heading (cw)"
+class GnssConfig(GnssPortConfig):
+    """The receiver's port (the driver's section) and where its antenna is (the robot's
+    description declares the range; the default is the nominal robot's)."""
+
+    lever_arm_x_m: float = param_like(Antenna, "lever_arm_x_m", NOMINAL.antenna.lever_arm_x_m)
+    lever_arm_y_m: float = param_like(Antenna, "lever_arm_y_m", NOMINAL.antenna.lever_arm_y_m)
+    heading_offset_deg: float = param_like(
+        Antenna, "heading_offset_deg", NOMINAL.antenna.heading_offset_deg
     )
     use_heading: bool = param(True, doc="use the dual-antenna heading (HDT/THS/KSXT)")
     heading_sigma_deg: float = param(0.3, ge=0.001, le=45)
 
 
 @dataclass(frozen=True, slots=True)
-class ImuConfig:
-    port: str = param("/dev/imu", doc="device path (udev name), pty or socket:// URL")
-    port_file: str = param("", doc="JSON of device paths written by sim_hw; read key 'imu'")
-    baud: int = param(115200, choices=BAUD_RATES)
-    must_exist: bool = param(True)
-    stale_after_s: float = param(0.1, gt=0, le=10)
-    yaw_offset_deg: float = param(0.0, ge=-180, le=180, doc="IMU yaw minus vehicle yaw (ccw)")
+class ImuConfig(ImuPortConfig):
+    """The IMU's port (the driver's section), its mounting and what the fusion uses."""
+
+    yaw_offset_deg: float = param_like(Robot, "imu_yaw_offset_deg", NOMINAL.imu_yaw_offset_deg)
     use_gyro: bool = param(True)
     gyro_sigma_radps: float = param(0.01, ge=1e-5, le=10, doc="z rate noise used by the EKF")
     use_yaw: bool = param(True, doc="use the IMU's absolute yaw (magnetometer-aided)")

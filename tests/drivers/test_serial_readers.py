@@ -44,8 +44,8 @@ def test_gnss_and_imu_over_ptys() -> None:
     gdev, idev = PtyDevice(), PtyDevice()
     gnss = GnssEmitter(GnssSimParams(), gdev)
     imu = ImuEmitter(device=idev)
-    gd = GnssDriver(gnss.device_path)
-    idrv = ImuDriver(imu.device_path)
+    gd = GnssDriver(port=gnss.device_path)
+    idrv = ImuDriver(port=imu.device_path)
     gd.start(0.0)
     idrv.start(0.0)
     try:
@@ -77,7 +77,7 @@ def test_unplug_and_replug_recovers(tmp_path: Path) -> None:
     link = tmp_path / "gnss"
     dev = PtyDevice(link_path=link)
     gnss = GnssEmitter(GnssSimParams(), dev)
-    gd = GnssDriver(str(link))
+    gd = GnssDriver(port=str(link))
     gd.start(0.0)
     try:
         before = [m for m in _run(0.0, 1.0, [gnss], [gd]) if isinstance(m, GnssFix)]
@@ -103,7 +103,7 @@ def test_imu_unplug_replug(tmp_path: Path) -> None:
     link = tmp_path / "imu"
     dev = PtyDevice(link_path=link)
     imu = ImuEmitter(device=dev)
-    drv = ImuDriver(str(link))
+    drv = ImuDriver(port=str(link))
     drv.start(0.0)
     try:
         assert len(_run(0.0, 0.5, [imu], [drv])) == 50
@@ -123,13 +123,13 @@ def test_unknown_device_is_a_clear_error_at_start(tmp_path: Path) -> None:
     cfg_file.write_text("gnss:\n  port: /dev/does-not-exist-gnss\n", encoding="utf-8")
     cfg = load_config(cfg_file)
     g = cfg.gnss
-    drv = GnssDriver(g.port, g.baud, must_exist=g.must_exist)
+    drv = GnssDriver(g)
     with pytest.raises(DeviceNotFoundError, match="/dev/does-not-exist-gnss.*gnss port"):
         drv.start(0.0)
     with pytest.raises(DeviceNotFoundError, match="imu"):
-        ImuDriver("/dev/does-not-exist-imu").start(0.0)
+        ImuDriver(port="/dev/does-not-exist-imu").start(0.0)
     # Without must_exist it waits for the device instead (retrying, never raising).
-    lazy = GnssDriver("/dev/does-not-exist-gnss", must_exist=False)
+    lazy = GnssDriver(port="/dev/does-not-exist-gnss", must_exist=False)
     lazy.start(0.0)
     assert lazy.poll(5.0) == [] and not lazy.health(5.0).ok
     # Bad values in the section are configuration errors naming the key.
@@ -148,8 +148,8 @@ def test_device_paths_published_for_the_sim_config(tmp_path: Path) -> None:
         cfg_file = tmp_path / "sim.yaml"
         cfg_file.write_text(f"gnss:\n  port_file: {f}\nimu:\n  port_file: {f}\n", encoding="utf-8")
         cfg = load_config(cfg_file)
-        gd = GnssDriver(cfg.gnss.port, port_file=cfg.gnss.port_file)
-        idrv = ImuDriver(cfg.imu.port, port_file=cfg.imu.port_file)
+        gd = GnssDriver(cfg.gnss)
+        idrv = ImuDriver(cfg.imu)
         gd.start(0.0)
         idrv.start(0.0)
         assert gd.reader.url == gdev.slave_path and idrv.reader.url == idev.slave_path

@@ -63,9 +63,15 @@ def taped():
     sc = load_scenario(paper_scenario_path("paper_field_1"))
     r = SimRun(sc, CFG, faults=(Fault.parse("gnss-jump@8+6"),))
     tape = Tape()
-    r.ctl.frame_sinks.append(tape)
+
+    def broken(frame) -> None:  # a recorder whose disk is gone
+        if frame.t_s > 2.0:
+            raise OSError(28, "No space left on device")
+
+    r.ctl.add_frame_sink("broken", broken)  # attached first: the tape comes after it
+    r.ctl.add_frame_sink("tape", tape)
     s = public(r.run())
-    assert s["success"], s
+    assert s["success"], s  # the broken sink stopped nothing
     return r, tape
 
 
@@ -74,6 +80,9 @@ def test_every_frame_is_complete_and_the_command_flows_one_way(taped):
     rows = tape.rows
     assert tape.incomplete == []
     assert len(rows) == r.ctl.loop.ticks  # one frame a tick, each seen once
+    # the sink after a failing one still ran every tick; the failures are counted by name
+    assert r.ctl.sink_errors["tape"] == 0
+    assert r.ctl.sink_errors["broken"] == sum(x["t"] > 2.0 for x in rows) > 1000
     assert [x["t"] for x in rows] == sorted({x["t"] for x in rows})
     # the scan the sight stage looked at is the tick's newest, never an older one
     for x in rows:

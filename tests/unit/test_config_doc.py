@@ -96,9 +96,7 @@ def test_the_command_line_dumps_what_check_config_accepts():
         capture_output=True,
         check=True,
     )
-    checked = subprocess.run(
-        [*run, "check-config", "-"], input=dumped.stdout, capture_output=True
-    )
+    checked = subprocess.run([*run, "check-config", "-"], input=dumped.stdout, capture_output=True)
     assert checked.returncode == 0 and checked.stdout.strip() == b"OK", checked
     broken = dumped.stdout.replace(b"rcvbuf_bytes: 262144", b"rcvbuf_bytes: 12")
     refused = subprocess.run([*run, "check-config", "-"], input=broken, capture_output=True)

@@ -129,7 +129,7 @@ def test_every_numeric_parameter_has_both_bounds():
         and issubclass(typing.get_origin(tp), Mapping)
         and typing.get_args(tp)[0] is int
     ]
-    assert [n for n, _ in keyed] == ["FusionConfig.sigma_by_quality_m", "NodeConfig.channels"]
+    assert [n for n, _ in keyed] == ["FusionConfig.sigma_by_quality_m", "NodeWiring.channels"]
     assert all(_bounded(f.metadata["keys"]) for _, f in keyed)
 
 

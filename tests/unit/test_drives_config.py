@@ -79,7 +79,7 @@ def test_rejections_name_the_problem():
                 node(1, channels={1: {"wheel": "front_right"}}),
             ]
         },
-        "node ids must be unique",
+        r"nodes: node id 1 is used twice \(the wheel drives \[1, 1\]",
     )
     bad(
         {"nodes": [node(1, "cia402", channels={2: {"wheel": "front_left"}})]},
@@ -87,16 +87,16 @@ def test_rejections_name_the_problem():
     )
     bad(
         {"nodes": [node(1, channels={1: {"wheel": "front_left"}, 2: {"wheel": "front_left"}})]},
-        "each wheel is driven by one channel",
+        "each wheel is turned by one channel",
     )
     bad({"wheel": {"counts_per_rev": 1000}}, "zlac8015d reports 4096")
     bad(
         {"nodes": [node(127, channels={1: {"wheel": "front_left"}, 2: {"wheel": "front_right"}})]},
-        "node id 127 is used twice",
+        r"node id 127 is used twice \(the wheel drives \[127\], controller heartbeat 127\)",
     )
     bad({"consumer_heartbeat_ms": 50}, "consumer_heartbeat_ms must be longer")
     bad({"unknown_key": 1}, "unknown key")
-    bad({"blade": {"node_id": 1}}, "node id 1 is used twice")
+    bad({"blade": {"node_id": 1}}, r"node id 1 is used twice .*blade 1\)")
 
 
 def test_blade_and_cia402_vehicle():

@@ -128,7 +128,7 @@ def test_a_rig_file_gives_the_simulated_robot_its_own_truth(tmp_path):
         ),
         (
             "drives:\n  blade: {node_id: 2}\n",
-            "drives.nodes: each node id once, the blade's too (got [1, 2, 2])",
+            "drives.nodes: node id 2 is used twice (the wheel drives [1, 2], blade 2)",
         ),
         ("drives: {}\ndrives: {}\n", "a key may appear once"),
     ],
