@@ -45,5 +45,9 @@ mission:
     - {start: [0.0, 0.0], end: [20.0, 0.0]}
   row_width_m: 4.0
   blade: true
+  # HIL has no operator: it starts by itself (never after an unclean end) and exits 0 once
+  # the row is mowed; the harness points state_dir at each run's own directory
+  autostart: true
+  on_complete: end
 control:
   planner_set: paper_field

@@ -11,6 +11,7 @@ object runs on the vehicle (``run_realtime``) and in lockstep simulation (the si
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 import time
@@ -27,23 +28,27 @@ from drivers.lidar import LidarReceiver
 from drivers.motors import DriveSet
 from drivers.odometry import SkidSteerOdometry
 from mower_base.scenario import World
-from mower_ctl.config import Config
+from mower_ctl.commands import Command, CommandInbox, CommandRequest, CommandResult
+from mower_ctl.config import Config, ConfigError
 from mower_ctl.frame import Action, Drained, Frame, Guarded, ScanOutcome, Sent
 from mower_ctl.fusion import PoseEkf
-from mower_ctl.geo import RowFrame
+from mower_ctl.geo import LocalFrame, RowFrame
 from mower_ctl.guard import Guard
 from mower_ctl.localize import Localizer
 from mower_ctl.loop import Loop, Task
+from mower_ctl.mqtt_link import MqttLink
 from mower_ctl.navigate import Navigator, drivable_passes, reference_vehicle, row_pose
+from mower_ctl.operator_api import Reporter
 from mower_ctl.perception import RowGeometry
-from mower_ctl.safety import SENSOR_LOSS, Decision, Reason, State
+from mower_ctl.safety import SENSOR_LOSS, STOPPED_SPEED_MPS, Decision, Reason, State
 from mower_ctl.sdnotify import ServiceLink
 from mower_ctl.sight import Sight
 
 log = logging.getLogger(__name__)
+# a command decided this tick: the request, accepted, and what it does or why not
+Decided = tuple[CommandRequest, bool, str]
 
 LOOP_PERIOD_S = 0.02
-STOPPED_SPEED_MPS = 0.02
 FUSED_TRACK_MAX = 180_000  # one hour of fused poses at 50 Hz
 
 
@@ -77,6 +82,33 @@ def open_devices(
     bus = open_bus(cfg.drives.can)
     drives = DriveSet.from_config(cfg.drives, bus, clock=clock, sleep=sleep)
     return Devices(lidar, gnss, imu, drives, SkidSteerOdometry.from_config(cfg.drives))
+
+
+def with_operator(cfg: Config, broker: str | None, robot_id: str | None) -> Config:
+    """The configuration with the command line's ``--broker`` and ``--robot-id``;
+    ConfigError names a bad one."""
+    change = {k: v for k, v in (("broker_url", broker), ("robot_id", robot_id)) if v is not None}
+    if not change:
+        return cfg
+    try:
+        return dataclasses.replace(cfg, operator=dataclasses.replace(cfg.operator, **change))
+    except ValueError as exc:
+        raise ConfigError([f"--broker/--robot-id: {exc}"]) from None
+
+
+def attach_operator(ctl: Controller, site: World, clock: Callable[[], float]) -> MqttLink | None:
+    """The operator link of ``cfg.operator`` (None without a broker), started: its sink
+    publishes each frame, its policy may pause the supervisor. ValueError: its password file
+    cannot be read."""
+    cfg = ctl.cfg.operator
+    if not cfg.broker_url:
+        return None
+    reporter = Reporter(cfg.robot_id, LocalFrame.from_world(site), ctl.supervisor, clock())
+    link = MqttLink(cfg, ctl.inbox, reporter, clock, lambda: ctl.telemetry.nearest_obstacle_m)
+    ctl.add_frame_sink("operator", link.sink)
+    ctl.link_lost = link.lost
+    link.start()
+    return link
 
 
 def drain(dev: Devices, now: float) -> Drained:
@@ -165,8 +197,16 @@ class Controller:
         row_width_m: float,
         devices: Devices,
         service: ServiceLink | None = None,
+        *,
+        autostart: bool = False,
+        end_on_complete: bool | None = None,
     ):
+        """``autostart``: the simulation's way, the mission starts without a command (and
+        after a fault reset); otherwise IDLE waits for a start (the vehicle). The last pass
+        ends the run with ``end_on_complete`` (default: as ``autostart``), else the robot
+        returns to IDLE."""
         self.cfg = cfg
+        self.end_on_complete = autostart if end_on_complete is None else end_on_complete
         self.service = service if service is not None else ServiceLink.from_env()
         self.dev = devices
         self.rows = RowFrame.from_world(site)
@@ -178,7 +218,13 @@ class Controller:
         self.sight = Sight(cfg, self.rows, geometry)
         passes = drivable_passes(cfg.mission.passes, site, self.rows)
         self.navigator = Navigator(cfg, self.rows, row_width_m, passes)
-        self.guard = Guard(cfg, self.rows)
+        self.guard = Guard(cfg, self.rows, autostart=autostart)
+        # operators' commands (network threads offer, the tick's start takes: commands.py)
+        self.inbox = CommandInbox(cfg.operator.command_queue)
+        # the operator link's policy, asked each tick: True pauses (no broker for too long)
+        self.link_lost: Callable[[float], bool] | None = None
+        self._pending_reset: CommandRequest | None = None
+        self._mission_ended = False  # aborted: a start begins the mission again
         self.actuator = Actuator(cfg, devices.drives)
         self.telemetry = Telemetry()
         self.frame = Frame(t_s=-math.inf, started_perf_s=time.perf_counter())
@@ -243,9 +289,6 @@ class Controller:
         self.dev.drives.start(drive_timeout_s)
         self.dev.lidar.flush()  # what queued meanwhile is stale: the loop starts fresh
 
-    def begin_mission(self) -> None:
-        self.supervisor.start()
-
     def reset_fault(self) -> bool:
         """The operator's explicit reset: clear the drives' faults, re-enable them, and leave
         FAULT if nothing faulty remains (the supervisor re-checks every input next tick)."""
@@ -269,6 +312,7 @@ class Controller:
 
     def _sense(self, now: float) -> None:
         f = self.frame = Frame(t_s=now, started_perf_s=time.perf_counter())
+        f.commands = self.inbox.take()  # at the tick boundary: none lands mid-tick
         f.drained = drain(self.dev, now)
         f.localized = self.localizer.update(f.drained, now)
 
@@ -287,9 +331,13 @@ class Controller:
         f = self.frame
         dt = LOOP_PERIOD_S if self._prev_tick_s is None else max(now - self._prev_tick_s, 1e-3)
         self._prev_tick_s = now
+        decided = self._operate(f.commands)
         f.tracking = self.navigator.track(f.localized.pose, f.seen, self._decision, dt, now)
         if f.tracking.mission_complete_now:
-            self.request_stop(Reason.MISSION_COMPLETE)
+            if self.end_on_complete:
+                self.request_stop(Reason.MISSION_COMPLETE)
+            else:
+                self.supervisor.stop_to_idle(Reason.MISSION_COMPLETE)
         f.drives_health = self.dev.drives.health(now)
         f.guarded = self.guard.update(
             now,
@@ -299,13 +347,65 @@ class Controller:
             f.drives_health,
             self.dev.drives.started,
             f.drained.lidar_flooded,
+            self.link_lost is not None and self.link_lost(now),
         )
         self._decision = f.guarded.decision
+        f.results = self._results(decided, f.guarded.reset_outcome, now)
         f.sent = self.actuator.apply(f.guarded, f.localized.pose.speed_mps, now)
         if f.sent.shutdown:
             self.supervisor.finished_stopping()
         self._notify(now, f)
         self._account(f)
+
+    def _operate(self, requests: tuple[CommandRequest, ...]) -> list[Decided]:
+        """The tick's commands against the supervisor and the mission, before navigation:
+        (request, accepted, why) each; a reset's answer waits for the drives (_results)."""
+        out = []
+        for r in requests:
+            if r.command is Command.RESET:
+                if self._pending_reset is not None:
+                    out.append((r, False, "a reset already waits for the drives"))
+                elif self.reset_fault():
+                    self._pending_reset = r
+                else:
+                    out.append((r, False, f"no fault latched ({self.supervisor.state.value})"))
+                continue
+            ok, why = self.supervisor.command(r.command.value)
+            if ok and r.command is Command.ABORT:
+                self._mission_ended = True
+            if (
+                ok
+                and r.command is Command.START
+                and (self._mission_ended or self.navigator.mission_done)
+            ):
+                self.navigator.restart()
+                self._mission_ended = False
+            out.append((r, ok, why))
+        return out
+
+    def _results(
+        self,
+        decided: list[Decided],
+        reset_outcome: tuple[bool, str] | None,
+        now: float,
+    ) -> tuple[CommandResult, ...]:
+        if reset_outcome is not None and self._pending_reset is not None:
+            decided.append((self._pending_reset, *reset_outcome))
+            self._pending_reset = None
+        state = self._decision.state.value
+        results = []
+        for r, ok, why in decided:
+            log.log(
+                logging.INFO if ok else logging.WARNING,
+                "command %s (id %s, from %s) %s: %s",
+                r.command.value,
+                r.id,
+                r.source or "-",
+                "accepted" if ok else "refused",
+                why,
+            )
+            results.append(CommandResult(r.id, r.command.value, ok, why, now, state, r.received_s))
+        return tuple(results)
 
     def _replan(self, now: float) -> None:
         f = self.frame

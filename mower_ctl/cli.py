@@ -20,6 +20,7 @@ import argparse
 import json
 import logging
 import math
+import os
 import sys
 import time
 from collections.abc import Sequence
@@ -33,6 +34,7 @@ from mower_base.params import STDIN
 from mower_base.params_doc import dump, json_schema
 from mower_base.rtproc import keep_freed_memory
 from mower_base.scenario import PAPER_SCENARIOS, paper_scenario_path
+from mower_ctl.commands import COMMAND_WORDS
 from mower_ctl.config import (
     Config,
     ConfigError,
@@ -41,6 +43,7 @@ from mower_ctl.config import (
     load_planner_sets,
     load_scenario,
 )
+from mower_ctl.config.operator import BrokerUrl, parse_broker_url
 from mower_ctl.planning.apf import METHODS, plan
 
 log = logging.getLogger(__name__)
@@ -79,6 +82,19 @@ exit codes:
   0    the file is valid (prints OK)
   2    it is not (prints every error: file, key, allowed range)
 """
+CTL_EPILOG = """\
+examples:
+  export MOWER_MQTT_BROKER=mqtt://operator@192.168.1.10:1883
+  export MOWER_MQTT_PASSWORD_FILE=~/.config/mower-ctl/operator-password
+  mower-ctl ctl --robot mower1 start
+  mower-ctl ctl --robot mower1 watch
+
+exit codes:
+  0    the command was accepted; status: the state was printed; watch: ended by Ctrl-C
+  1    refused (the robot's reason is printed), no answer within --timeout, or the broker
+       refused the account or could not be reached
+  2    bad usage (no --broker, an unreadable password file)
+"""
 CONFIG_EPILOG = """\
 examples:
   mower-ctl config --dump /etc/mower-ctl/mower.yaml | less
@@ -102,10 +118,32 @@ SIM_ONLY = (
     "summary_json",
     "fault",
     "reset_at",
+    "wait_start",
+    "command_at",
 )
 PLAN_PARAMS_DEFAULT = "paper_sim"
 POSITIVE = number_in(0.0, low_open=True)
 NON_NEGATIVE = number_in(0.0)
+
+
+def broker_url(text: str) -> BrokerUrl | str:
+    """An argparse ``type``: a broker URL (config/operator.py's rules)."""
+    if not text:
+        return ""
+    try:
+        return parse_broker_url(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+def command_at(text: str) -> tuple[float, str]:
+    """An argparse ``type``: ``WORD@T``, an operator's command at sim time T >= 0."""
+    word, at, t = text.partition("@")
+    if not at or word not in COMMAND_WORDS:
+        raise argparse.ArgumentTypeError(
+            f"must be WORD@T with WORD one of {', '.join(COMMAND_WORDS)} (got {text!r})"
+        )
+    return NON_NEGATIVE(t), word
 
 
 def plan_scenario(sc: Scenario, methods: Sequence[str]) -> list[PlanResult]:
@@ -282,6 +320,15 @@ def _cmd_check_config(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_ctl(args: argparse.Namespace) -> int:
+    if not args.broker:
+        print("mower-ctl ctl: name the broker: --broker URL or $MOWER_MQTT_BROKER", file=sys.stderr)
+        return EXIT_BAD_USAGE
+    from mower_ctl.ctl_client import run_ctl
+
+    return run_ctl(args)
+
+
 def _cmd_config(args: argparse.Namespace) -> int:
     if args.schema:
         text = json.dumps(json_schema(Config, "mower-ctl configuration"), indent=2) + "\n"
@@ -343,9 +390,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--json", action="store_true", help="JSON on stdout instead of the table")
     p.add_argument("--plot", metavar="PNG", help="figure of the one scenario given")
-    p.add_argument(
-        "--plot-dir", metavar="DIR", help="one figure per scenario, DIR/<scenario>.png"
-    )
+    p.add_argument("--plot-dir", metavar="DIR", help="one figure per scenario, DIR/<scenario>.png")
     p.add_argument(
         "--random",
         type=number_in(1, kind=int),
@@ -391,6 +436,43 @@ def build_parser() -> argparse.ArgumentParser:
     what.add_argument("--schema", action="store_true", help="the JSON Schema")
     k.add_argument("-o", "--output", metavar="FILE", help="write there instead of stdout")
     k.set_defaults(func=_cmd_config)
+
+    o = sub.add_parser(
+        "ctl",
+        help="command a robot or watch it over the broker",
+        description="A client of the robot's operator interface (MQTT topics mower/ID/...):\n"
+        "send a command and print its result, print the state once, or watch events.",
+        epilog=CTL_EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    o.add_argument("action", choices=(*COMMAND_WORDS, "status", "watch"))
+    o.add_argument(
+        "--broker",
+        type=broker_url,
+        default=os.environ.get("MOWER_MQTT_BROKER", ""),
+        metavar="URL",
+        help="mqtt://USER@HOST:PORT or mqtts://... (default: $MOWER_MQTT_BROKER)",
+    )
+    o.add_argument(
+        "--robot",
+        default=os.environ.get("MOWER_ROBOT_ID", "mower1"),
+        metavar="ID",
+        help="the robot's id (default: $MOWER_ROBOT_ID, else mower1)",
+    )
+    o.add_argument(
+        "--password-file",
+        metavar="FILE",
+        help="the account's password (default: $MOWER_MQTT_PASSWORD_FILE)",
+    )
+    o.add_argument("--ca-file", metavar="FILE", help="mqtts: the CA that signed the broker")
+    o.add_argument(
+        "--timeout",
+        type=POSITIVE,
+        default=5.0,
+        metavar="S",
+        help="wait this long for the answer or the state (default 5 s)",
+    )
+    o.set_defaults(func=_cmd_ctl)
     return ap
 
 
@@ -407,10 +489,16 @@ def build_run_parser() -> argparse.ArgumentParser:
         help="default: /etc/mower-ctl/mower.yaml (vehicle) or config/sim.yaml (--sim)",
     )
     ap.add_argument("--sim", action="store_true", help="drive a simulated orchard")
-    sim = ap.add_argument_group("simulation (only with --sim)")
-    sim.add_argument(
-        "--scenario", metavar="FILE", help="the orchard lane (default: paper_field_1)"
+    op = ap.add_argument_group("operator link (both; override the configuration's operator)")
+    op.add_argument(
+        "--broker",
+        metavar="URL",
+        help="mqtt://USER@HOST:PORT or mqtts://...: report to and take commands from it (the "
+        "password from operator.password_file or $MOWER_MQTT_PASSWORD_FILE, never here)",
     )
+    op.add_argument("--robot-id", metavar="ID", help="topics mower/ID/...")
+    sim = ap.add_argument_group("simulation (only with --sim)")
+    sim.add_argument("--scenario", metavar="FILE", help="the orchard lane (default: paper_field_1)")
     sim.add_argument(
         "--rig",
         metavar="FILE",
@@ -456,10 +544,23 @@ def build_run_parser() -> argparse.ArgumentParser:
         help="the operator resets a latched fault at sim time T >= 0 (repeatable; on the "
         "vehicle: SIGUSR1)",
     )
+    sim.add_argument(
+        "--wait-start",
+        action="store_true",
+        help="as the vehicle: IDLE until a start command, a completed mission back to IDLE",
+    )
+    sim.add_argument(
+        "--command-at",
+        action="append",
+        type=command_at,
+        metavar="WORD@T",
+        help="an operator's command at sim time T (repeatable): start, pause, resume, stop, "
+        "abort, reset; with --wait-start the run ends once all were given and it stands IDLE",
+    )
     return ap
 
 
-SUBCOMMANDS = ("plan", "check-config", "config")
+SUBCOMMANDS = ("plan", "check-config", "config", "ctl")
 
 
 def sim_only_flags_given(ap: argparse.ArgumentParser, args: argparse.Namespace) -> list[str]:

@@ -66,6 +66,10 @@ class ReferencePlanner:
         self.builds = 0
         self._built: tuple[np.ndarray, np.ndarray, float, float] | None = None
 
+    def forget(self) -> None:
+        """No field until the next update builds one (a mission begun again)."""
+        self.field, self.goal, self._built = None, None, None
+
     def _stale(
         self, goal, obstacles: np.ndarray, radii: np.ndarray, s_now: float, now_s: float
     ) -> bool:

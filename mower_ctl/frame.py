@@ -2,12 +2,14 @@
 
 Data flows one way through a tick, each stage taking earlier products and adding its own:
 
+    commands  what operators asked for since the last tick, taken at its start (commands.py)
     drained   what each driver gave (app.drain: scans, GNSS, IMU, wheel feedback, odometry)
     localized the fused pose and what the pose stage knows of its sources (localize.py)
     seen      the scan's proof that it sees, perception, the obstacle memory (sight.py)
     tracking  the reference path and the wanted wheel speeds (navigate.py)
     guarded   the supervisor's inputs, its decision with reasons, the gated command (guard.py)
     sent      what went to the drives (app.Actuator)
+    results   one result per command decided this tick (accepted, or refused and why)
 
 The stages keep their own memory from tick to tick (the filter, the obstacle memory, the
 planner's field, the supervisor's state); the frame holds only this tick's products, so it is
@@ -34,6 +36,7 @@ from mower_base.messages import (
     Scan,
     WheelState,
 )
+from mower_ctl.commands import CommandRequest, CommandResult
 from mower_ctl.people import PeopleCheck
 from mower_ctl.safety import Decision, Gated, Inputs
 
@@ -95,6 +98,16 @@ class Seen:
 
 
 @dataclass(frozen=True, slots=True)
+class Progress:
+    """How far the mission is: the pass (0-based) of how many, metres along the passes."""
+
+    pass_index: int
+    passes: int
+    done_m: float
+    left_m: float
+
+
+@dataclass(frozen=True, slots=True)
 class Tracking:
     """The navigation stage's product: where the robot should go and how fast."""
 
@@ -103,6 +116,7 @@ class Tracking:
     pass_index: int
     mission_done: bool
     mission_complete_now: bool = False  # the last pass ended this tick
+    progress: Progress | None = None  # None until there is a pose
 
 
 @dataclass(frozen=True, slots=True)
@@ -113,6 +127,7 @@ class Guarded:
     people: PeopleCheck
     decision: Decision
     gated: Gated
+    reset_outcome: tuple[bool, str] | None = None  # an operator's reset decided this tick
 
 
 class Action(str, Enum):
@@ -146,3 +161,5 @@ class Frame:
     replanned: bool = False  # the planner's field was rebuilt in this tick
     guarded: Guarded | None = None
     sent: Sent | None = None
+    commands: tuple[CommandRequest, ...] = ()
+    results: tuple[CommandResult, ...] = ()

@@ -3,7 +3,8 @@
 Everything the supervisor (safety.py) looks at comes from the frame: the sensors' freshness
 (localize, sight), the drives' health, the obstacle memory's people against the path the
 robot would take (people.py), the intrusion monitor. An operator's fault reset waits here
-until the drives agree (their faults cleared, heartbeats back) or its time runs out.
+until the drives agree (their faults cleared, heartbeats back) or its time runs out; its
+outcome comes out on the product (``Guarded.reset_outcome``) in the tick it is known.
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ from mower_ctl.frame import Guarded, Localized, Seen, Tracking
 from mower_ctl.geo import RowFrame, enu_to_vehicle_xy
 from mower_ctl.navigate import reference_vehicle
 from mower_ctl.people import NOBODY, PeopleCheck, check_people
-from mower_ctl.safety import Inputs, State, Supervisor, gate
+from mower_ctl.safety import STOPPED_SPEED_MPS, Inputs, State, Supervisor, gate
 
 log = logging.getLogger(__name__)
 
@@ -41,10 +42,12 @@ def drive_words(health: DrivesHealth | None) -> tuple[tuple[str, ...], float]:
 
 
 class Guard:
-    def __init__(self, cfg: Config, rows: RowFrame):
+    def __init__(self, cfg: Config, rows: RowFrame, autostart: bool = False):
         self.cfg = cfg
         self.rows = rows
-        self.supervisor = Supervisor(cfg.safety, blade_enabled=cfg.mission.blade)
+        self.supervisor = Supervisor(
+            cfg.safety, blade_enabled=cfg.mission.blade, autostart=autostart
+        )
         self._reset_until_s: float | None = None
 
     def ask_reset(self, now: float) -> bool:
@@ -63,6 +66,7 @@ class Guard:
         drives: DrivesHealth | None,
         drives_enabled: bool,
         lidar_flooded: bool,
+        operator_link_lost: bool = False,
     ) -> Guarded:
         c, sup = self.cfg, self.supervisor
         if seen.zone_points is not None:  # per scan: points in the stop and slow zones
@@ -88,17 +92,24 @@ class Guard:
             lidar_flooded=lidar_flooded,
             person_ahead=people.ahead,
             person_near_blade=people.near_blade,
+            standing=abs(pose.speed_mps) < STOPPED_SPEED_MPS,
+            operator_link_lost=operator_link_lost,
         )
+        outcome: tuple[bool, str] | None = None
         if self._reset_until_s is not None:  # an operator's reset, once the drives agree
             if not faults and hb_age < math.inf:
                 sup.reset()
+                outcome = (True, "fault cleared")
                 self._reset_until_s = None
             elif now > self._reset_until_s:
-                log.error("fault reset refused: %s", ", ".join(faults) or "heartbeat")
+                remains = ", ".join(faults) or "drive heartbeat lost"
+                log.error("fault reset refused: %s", remains)
+                outcome = (False, f"fault remains: {remains}")
                 self._reset_until_s = None
         d = sup.update(inputs)
         left, right = tracking.wanted_mps
-        return Guarded(inputs, people, d, gate(left, right, d, c.control.max_wheel_mps))
+        gated = gate(left, right, d, c.control.max_wheel_mps)
+        return Guarded(inputs, people, d, gated, reset_outcome=outcome)
 
     def _people(self, loc: Localized, seen: Seen, tracking: Tracking) -> PeopleCheck:
         """People of the obstacle memory against the path the robot would take now."""

@@ -26,7 +26,7 @@ from mower_ctl.control import (
     approach_speed_mps,
     pure_pursuit_curvature,
 )
-from mower_ctl.frame import Seen, Tracking
+from mower_ctl.frame import Progress, Seen, Tracking
 from mower_ctl.geo import LocalFrame, RowFrame, enu_to_vehicle_xy
 from mower_ctl.safety import Decision, State
 
@@ -93,6 +93,27 @@ class Navigator:
         self.pass_index = 0
         self.mission_done = False
         self.reference_sd: np.ndarray | None = None  # the last rollout, row frame
+        self._lengths_m = [max(0.0, p.end[0] - p.start[0]) for p in passes]
+
+    def restart(self) -> None:
+        """The mission from its first pass (a start after an abort or a completed mission)."""
+        self.pass_index = 0
+        self.mission_done = False
+        self.reference_sd = None
+        self.planner.forget()  # rebuilt for the first pass at the next replan
+
+    def progress(self, pose: Pose2D | None) -> Progress | None:
+        """Metres done and left along the passes (a pass counts from its start's s)."""
+        if pose is None:
+            return None
+        total = sum(self._lengths_m)
+        if self.mission_done:
+            return Progress(len(self.passes) - 1, len(self.passes), total, 0.0)
+        i = self.pass_index
+        s, _ = self.rows.to_row(pose.x_m, pose.y_m)
+        here = min(max(s - self.passes[i].start[0], 0.0), self._lengths_m[i])
+        done = sum(self._lengths_m[:i]) + here
+        return Progress(i, len(self.passes), done, total - done)
 
     def replan(self, pose: Pose2D | None, seen: Seen | None, now: float) -> bool:
         """Rebuild the field around the remembered obstacles; False when there is none to
@@ -104,9 +125,7 @@ class Navigator:
         if s >= goal[0]:  # past the pass's end (control ends it when running): no window
             return False
         sd = seen.obstacles_sd
-        lane = (
-            np.abs(sd[:, 1]) < self.row_width_m / 2.0 if len(sd) else np.zeros(0, dtype=bool)
-        )
+        lane = np.abs(sd[:, 1]) < self.row_width_m / 2.0 if len(sd) else np.zeros(0, dtype=bool)
         # people are planned around with the clearance the robot must keep from them
         radii = seen.radii_m + np.where(seen.persons, self.cfg.safety.person_clearance_m, 0.0)
         self.planner.update(goal, sd[lane], radii[lane], s, now)
@@ -146,6 +165,7 @@ class Navigator:
             pass_index=self.pass_index,
             mission_done=self.mission_done,
             mission_complete_now=complete_now,
+            progress=self.progress(pose),
         )
 
     def _next_pass(self, pose: Pose2D, seen: Seen | None, now: float) -> bool:

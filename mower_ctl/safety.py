@@ -1,7 +1,12 @@
 """The safety supervisor: states, staleness timeouts, zones, the blade interlock, the gate.
 
-States (docs/architecture.md): INIT -> READY -> RUNNING <-> PAUSED -> STOPPING -> STOPPED, and
-FAULT, which latches until an explicit :meth:`Supervisor.reset`. A stale or invalid source
+States (docs/architecture.md): INIT -> IDLE -> RUNNING <-> PAUSED -> STOPPING -> STOPPED or back
+to IDLE, and FAULT, which latches until an explicit :meth:`Supervisor.reset`. IDLE waits for an
+operator's start (:meth:`Supervisor.command`; the simulation starts by itself), drives enabled
+at zero speed, blade off. An operator's pause holds the robot PAUSED until resumed; an
+operator's stop or abort, and a mission that completes on the vehicle, end in a controlled
+stop back to IDLE; a stop that ends the run (SIGTERM, a simulation's mission complete) ends
+in STOPPED. A stale or invalid source
 means stop, never "all clear"; so does a LiDAR whose scans come but cannot see
 (``lidar_blind``, mower_ctl/visibility.py), a flooded LiDAR link (``lidar_flooded``: its
 scans come from a backlog) and a person near the path ahead
@@ -22,7 +27,7 @@ from mower_ctl.config.control import SafetyConfig
 
 class State(str, Enum):
     INIT = "INIT"
-    READY = "READY"
+    IDLE = "IDLE"  # up, drives enabled at zero speed, blade off: waiting for a start
     RUNNING = "RUNNING"
     PAUSED = "PAUSED"
     STOPPING = "STOPPING"
@@ -49,6 +54,10 @@ class Reason(str, Enum):
     DRIVE_FAULT = "drive_fault"  # which drive and why: Decision.detail
     DRIVE_HEARTBEAT_LOST = "drive_heartbeat_lost"
     MISSION_COMPLETE = "mission_complete"
+    OPERATOR_PAUSE = "operator_pause"  # held by an operator until resumed
+    OPERATOR_STOP = "operator_stop"
+    OPERATOR_ABORT = "operator_abort"
+    OPERATOR_LINK_LOST = "operator_link_lost"  # the link policy 'pause': no broker for too long
     SIGTERM = "sigterm"
     SIGINT = "sigint"
 
@@ -101,6 +110,8 @@ class Inputs:
     lidar_flooded: bool = False  # the receiver's link is flooded: its scans are late data
     person_ahead: bool = False  # a person near the planned path ahead (mower_ctl/people.py)
     person_near_blade: bool = False  # a person within the blade's danger radius
+    standing: bool = False  # the vehicle stands (|speed| < STOPPED_SPEED_MPS)
+    operator_link_lost: bool = False  # the link policy asks for a pause (no broker)
 
 
 @dataclass(frozen=True, slots=True)
@@ -120,6 +131,10 @@ class Decision:
 class Stop:
     t_s: float
     reason: str
+
+
+# The vehicle stands below this speed: a controlled stop has come to rest.
+STOPPED_SPEED_MPS = 0.02
 
 
 def _age(now: float, t: float | None) -> float:
@@ -147,9 +162,14 @@ class _Zone:
 
 
 class Supervisor:
-    def __init__(self, cfg: SafetyConfig, blade_enabled: bool = True):
+    """The state machine (module docstring). ``autostart``: a start needs no command (the
+    simulation), and a reset fault resumes by itself; otherwise IDLE waits for an operator's
+    start, and after a reset too."""
+
+    def __init__(self, cfg: SafetyConfig, blade_enabled: bool = True, autostart: bool = False):
         self.cfg = cfg
         self.blade_enabled = blade_enabled
+        self.autostart = autostart
         self.state = State.INIT
         self.fault_reasons: tuple[Reason, ...] = ()
         self.fault_detail: tuple[str, ...] = ()
@@ -158,7 +178,9 @@ class Supervisor:
         self._stop_zone = _Zone(cfg.zone_debounce_scans, cfg.zone_clear_scans)
         self._slow_zone = _Zone(cfg.zone_debounce_scans, cfg.zone_clear_scans)
         self._clear_since_s: float | None = None
-        self._started = False
+        self._started = autostart
+        self._hold = False  # an operator's pause
+        self._idle_stop: Reason | None = None  # a controlled stop that ends in IDLE
         self._stop_requested = False
         self._finished = False
         self._stopping_reason = Reason.INIT
@@ -172,26 +194,92 @@ class Supervisor:
         self._slow_zone.update(slow_points >= self.cfg.slow_zone.min_points)
 
     def start(self) -> None:
-        """The mission may run (from READY)."""
+        """The mission may run (from IDLE, once nothing pauses it)."""
         self._started = True
 
     def request_stop(self, reason: Reason | str) -> None:
-        """Controlled stop (SIGTERM, mission complete): decelerate, then STOPPED."""
+        """Controlled stop that ends the run (SIGTERM, a simulation's mission complete):
+        decelerate, then STOPPED."""
         if not self._stop_requested:
             self._stop_requested = True
             self._stopping_reason = Reason(reason)
+
+    def stop_to_idle(self, reason: Reason) -> None:
+        """Controlled stop, then IDLE (an operator's stop or abort, a vehicle's mission
+        complete): the drives stay enabled, a start begins again."""
+        self._idle_stop = reason
+        self._started = False
+        self._hold = False
 
     def finished_stopping(self) -> None:
         self._finished = True
 
     def reset(self) -> bool:
-        """Explicit reset: leave FAULT (to READY) when nothing faulty remains."""
+        """Explicit reset: leave FAULT (to IDLE) when nothing faulty remains."""
         if self.state is State.FAULT:
-            self.state = State.READY
+            self.state = State.IDLE
             self.fault_reasons = ()
             self.fault_detail = ()
+            self._started = self.autostart
+            self._hold = False
             return True
         return False
+
+    def command(self, cmd: str) -> tuple[bool, str]:
+        """An operator's start, pause, resume, stop or abort against the state now:
+        (accepted, what it does or why it is refused). Reset is the guard's (it waits for the
+        drives); an abort's end of the mission is the navigator's."""
+        st, last = self.state, self.last
+        if self._stop_requested:
+            return False, f"the run is ending ({self._stopping_reason})"
+        if st is State.FAULT:
+            return False, f"fault latched: {last.text or 'fault'} (reset first)"
+        if st is State.INIT:
+            why = last.text if last.reasons and last.reasons != (Reason.INIT,) else ""
+            return False, "not ready: " + (why or "the drives are not enabled yet")
+        stopping = st is State.STOPPING or self._idle_stop is not None
+        if cmd == "start":
+            if stopping:
+                return False, "stopping: start again once IDLE"
+            if st is State.IDLE:
+                if last.reasons:
+                    return False, f"not ready: {last.text}"
+                self._started = True
+                return True, "starting the mission"
+            if st is State.PAUSED and self._hold:
+                self._hold = False
+                return True, "resuming (held by an operator)"
+            if st is State.PAUSED:
+                return False, f"paused by {last.text}: it resumes by itself once clear"
+            return False, "already running"
+        if cmd == "pause":
+            if st in (State.RUNNING, State.PAUSED) and not self._hold:
+                self._hold = True
+                return True, "pausing: controlled stop, blade off, held until resume"
+            if self._hold:
+                return False, "already paused by an operator"
+            return False, f"nothing to pause ({st.value})"
+        if cmd == "resume":
+            if self._hold:
+                self._hold = False
+                return True, "resuming once nothing else pauses it"
+            return False, f"not paused by an operator ({st.value})"
+        if cmd in ("stop", "abort"):
+            reason = Reason.OPERATOR_STOP if cmd == "stop" else Reason.OPERATOR_ABORT
+            if stopping:
+                if cmd == "abort" and self._idle_stop is Reason.OPERATOR_STOP:
+                    self._idle_stop = reason
+                    return True, "the mission ended; already stopping"
+                return False, "already stopping"
+            if st in (State.RUNNING, State.PAUSED) or (st is State.IDLE and self._started):
+                self.stop_to_idle(reason)
+                return True, "controlled stop, then IDLE" + (
+                    "; the mission's progress kept" if cmd == "stop" else "; the mission ended"
+                )
+            if cmd == "abort" and st is State.IDLE:
+                return True, "the mission ended (IDLE)"
+            return False, f"not moving ({st.value})"
+        return False, f"not a supervisor command: {cmd!r}"
 
     # ------------------------------------------------------------ the decision
 
@@ -223,6 +311,8 @@ class Supervisor:
             pause.append(Reason.INTRUSION)
         if i.person_ahead:
             pause.append(Reason.PERSON_AHEAD)
+        if i.operator_link_lost:
+            pause.append(Reason.OPERATOR_LINK_LOST)
         scale = 1.0
         if i.gnss_quality != FixQuality.RTK_FIXED:
             scale = min(scale, c.degraded_speed_scale)
@@ -232,6 +322,7 @@ class Supervisor:
 
     def update(self, i: Inputs) -> Decision:
         faults, pause, scale = self._hazards(i)
+        held = [*pause, Reason.OPERATOR_PAUSE] if self._hold else pause
         st = self.state
         if faults and st not in (State.FAULT, State.STOPPED):
             self.fault_reasons = tuple(faults)
@@ -241,25 +332,36 @@ class Supervisor:
             if st in (State.RUNNING, State.PAUSED, State.STOPPING):
                 self.stops.append(Stop(i.now_s, words))
             st = State.FAULT
+            self._idle_stop = None
         elif st is State.FAULT:
             pass  # latched
         elif self._stop_requested and st not in (State.STOPPED,):
             if st is not State.STOPPING and st in (State.RUNNING, State.PAUSED):
                 self.stops.append(Stop(i.now_s, self._stopping_reason.value))
             st = State.STOPPED if self._finished else State.STOPPING
+        elif self._idle_stop is not None:
+            if st in (State.RUNNING, State.PAUSED):
+                self.stops.append(Stop(i.now_s, self._idle_stop.value))
+                st = State.STOPPING
+            if st is State.STOPPING:
+                self._stopping_reason = self._idle_stop
+                if i.standing:
+                    st = State.IDLE
+            if st is not State.STOPPING:
+                self._idle_stop = None
         elif st is State.INIT:
             if i.drives_enabled and not pause:
-                st = State.READY
-        elif st is State.READY:
+                st = State.IDLE
+        elif st is State.IDLE:
             if self._started and not pause:
                 st = State.RUNNING
         elif st is State.RUNNING:
-            if pause:
+            if held:
                 st = State.PAUSED
-                self.stops.append(Stop(i.now_s, reasons_text(tuple(pause))))
+                self.stops.append(Stop(i.now_s, reasons_text(tuple(held))))
                 self._clear_since_s = None
         elif st is State.PAUSED:
-            if pause:
+            if held:
                 self._clear_since_s = None
             else:
                 if self._clear_since_s is None:
@@ -274,7 +376,7 @@ class Supervisor:
         elif st is State.STOPPING or st is State.STOPPED:
             reasons = (self._stopping_reason,)
         else:
-            reasons = tuple(pause)
+            reasons = tuple(held)
         good_fix = i.gnss_quality == FixQuality.RTK_FIXED and (
             i.pose_sigma_xy_m <= self.cfg.blade_max_sigma_xy_m
         )

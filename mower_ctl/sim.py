@@ -6,6 +6,11 @@ lockstep the simulator writes the bytes of each 20 ms step, then the loop ticks 
 simulated time: deterministic and faster than real time. ``--realtime`` paces the same
 steps on the wall clock (SIGTERM/SIGINT then end in a controlled stop).
 
+A simulation starts its mission by itself and ends when it completes. With ``wait_start`` it
+behaves as the vehicle: IDLE until a start, a completed mission back to IDLE; commands come
+from ``commands`` (``--command-at WORD@T``, sim times) or an operator link, and a run with
+scheduled commands only ends once all were given and the robot has stood IDLE for a second.
+
 The controller runs on its configuration (what it believes: config/sim.yaml by default), the
 simulated robot is the rig's (what it is: sim_hw/rig.py, config/sim-rig.yaml by default, the
 nominal robot with the blade drive config/sim.yaml expects). Both ends of the drives' bus are
@@ -31,9 +36,11 @@ import numpy as np
 
 from mower_base import cmdline
 from mower_base.clock import MonotonicClock, SimClock
-from mower_ctl.app import LOOP_PERIOD_S, Controller, open_devices
+from mower_ctl.app import LOOP_PERIOD_S, Controller, attach_operator, open_devices, with_operator
+from mower_ctl.commands import Command, CommandRequest
 from mower_ctl.config import CONFIG_DIR, Config, Scenario, load_config, load_scenario
 from mower_ctl.config.control import RowPass
+from mower_ctl.config.operator import read_password
 from mower_ctl.control import inflate, planner_lane_width_m
 from mower_ctl.navigate import drivable_passes
 from mower_ctl.planning.apf import plan
@@ -146,8 +153,20 @@ class SimRun:
         seed: int = 0,
         resets_s: tuple[float, ...] = (),
         rig: Rig | None = None,
+        wait_start: bool = False,
+        commands: tuple[tuple[float, str], ...] = (),
     ):
-        self.resets_s = sorted(resets_s)  # sim times of an operator's fault reset
+        # operators' commands at sim times (a fault reset is one: --reset-at)
+        schedule = [(float(t), Command(w)) for t, w in commands]
+        schedule += [(float(t), Command.RESET) for t in resets_s]
+        self.schedule = sorted(schedule, key=lambda c: c[0])
+        # with wait_start and only scheduled commands (no operator link) the run ends once
+        # they were all given and the robot stands IDLE
+        self.scheduled_only = bool(self.schedule)
+        self._ids = itertools.count(1)
+        self.link = None  # the operator link, when the configuration names a broker
+        self.wait_start = wait_start
+        self.results: list = []  # every command's result, in order
         self.sc = scenario
         self.faults = faults
         self.realtime = realtime
@@ -183,7 +202,14 @@ class SimRun:
             faults=faults,
             seed=seed,
         )
-        self.ctl = Controller(self.cfg, scenario.world, scenario.row.width_m, self.devices)
+        self.ctl = Controller(
+            self.cfg,
+            scenario.world,
+            scenario.row.width_m,
+            self.devices,
+            autostart=not wait_start,
+        )
+        self.ctl.add_frame_sink("results", lambda f: self.results.extend(f.results))
         self._stop_signal: str | None = None
         self.stop_signal: str | None = None  # the signal that asked for a stop, if one did
         self._wall_t0 = 0.0
@@ -218,13 +244,16 @@ class SimRun:
     def _run(self) -> dict:
         ctl, dt = self.ctl, LOOP_PERIOD_S
         ctl.start(self.clock.now())
+        self.link = attach_operator(ctl, self.sc.world, self.clock.now)
+        if self.link is not None:
+            self.scheduled_only = False  # commands may come at any time: run to the end
         ready_by = self.clock.now() + READY_TIMEOUT_S
         while ctl.decision.state is State.INIT and self.clock.now() < ready_by:
             self._advance(dt)
             ctl.loop.tick(self.clock.now())
-        ctl.begin_mission()
         last_status = -math.inf
         end = self.duration_s
+        idle_since: float | None = None
         while self.clock.now() < end:
             if self._stop_signal:
                 ctl.request_stop(self._stop_signal)
@@ -232,9 +261,9 @@ class SimRun:
                 end = min(end, self.clock.now() + 10.0)
             self._advance(dt)
             now = self.clock.now()
-            if self.resets_s and now >= self.resets_s[0]:
-                self.resets_s.pop(0)
-                ctl.reset_fault()
+            while self.schedule and now >= self.schedule[0][0]:
+                _, cmd = self.schedule.pop(0)
+                ctl.inbox.offer(CommandRequest(cmd, f"sim-{next(self._ids)}", "schedule", now))
             ctl.loop.tick(now)
             self.trace.append(
                 now,
@@ -247,10 +276,18 @@ class SimRun:
             if self.status and wall - last_status >= 0.5:
                 last_status = wall
                 self.status(ctl.status_line(now))
-            if ctl.decision.state in (State.STOPPED, State.FAULT) and (
-                ctl.decision.state is State.STOPPED
-                or (not self.resets_s and self._fault_settled(now))
+            state = ctl.decision.state
+            pending = bool(self.schedule)
+            if state is State.STOPPED or (
+                state is State.FAULT and not pending and self._fault_settled(now)
             ):
+                break
+            if state is State.IDLE and not pending:
+                idle_since = now if idle_since is None else idle_since
+            else:
+                idle_since = None
+            done = idle_since is not None and now - idle_since >= 1.0
+            if self.wait_start and self.scheduled_only and done:
                 break
         if ctl.decision.state not in (State.STOPPED,):
             ctl.shutdown()
@@ -328,6 +365,8 @@ class SimRun:
         }
 
     def close(self) -> None:
+        if self.link is not None:
+            self.link.close()
         self.orchard.close()
         self.devices.close()
 
@@ -358,7 +397,9 @@ def run_cli(args) -> int:
 
     try:
         sc = load_scenario(args.scenario or DEFAULT_SCENARIO)
-        cfg = load_config(args.config or DEFAULT_CONFIG)
+        cfg = with_operator(load_config(args.config or DEFAULT_CONFIG), args.broker, args.robot_id)
+        if cfg.operator.broker_url:
+            read_password(cfg.operator.password_file)  # a file it cannot read: exit 2 now
         rig = load_rig(args.rig or DEFAULT_RIG)
         faults = tuple(Fault.parse(f) for f in (args.fault or ()))
         passes = sim_config(cfg, sc, Path(os.devnull)).mission.passes
@@ -366,10 +407,15 @@ def run_cli(args) -> int:
     except (ConfigError, ValueError) as exc:
         print(f"mower-ctl: {exc}", file=sys.stderr, flush=True)
         return cmdline.EXIT_BAD_USAGE
+    except OSError as exc:
+        print(f"mower-ctl: operator.password_file: {exc}", file=sys.stderr, flush=True)
+        return cmdline.EXIT_BAD_USAGE
     run = SimRun(
         sc,
         cfg,
         faults=faults,
+        wait_start=args.wait_start,
+        commands=tuple(args.command_at or ()),
         realtime=args.realtime,
         speedup=args.speedup,
         duration_s=args.duration,

@@ -1,11 +1,20 @@
-"""``mower-ctl [--config FILE]``: the controller on the vehicle's real devices."""
+"""``mower-ctl [--config FILE]``: the controller on the vehicle's real devices.
+
+It comes up to IDLE (drives enabled at zero speed, blade off, sensors and pose live) and
+nothing moves until an operator's start. ``mission.autostart`` starts by itself, but never
+after an unclean end: a marker in ``mission.state_dir`` is written when a run begins and
+removed only when it ends with exit code 0, so after a crash, a SIGKILL, a watchdog abort,
+a power cut or a run that ended in FAULT the next start waits IDLE (and says why).
+"""
 
 from __future__ import annotations
 
 import faulthandler
 import logging
+import os
 import signal
 import sys
+import time
 from pathlib import Path
 
 from drivers.canopen_codec import SdoError
@@ -13,7 +22,8 @@ from drivers.motors import DriveError
 from drivers.serial_port import DeviceNotFoundError
 from mower_base import cmdline
 from mower_base.clock import realtime_clock
-from mower_ctl.app import Controller, open_devices
+from mower_ctl.app import Controller, attach_operator, open_devices, with_operator
+from mower_ctl.commands import Command, CommandRequest
 from mower_ctl.config import ConfigError, load_config
 from mower_ctl.navigate import drivable_passes
 from mower_ctl.safety import State
@@ -21,6 +31,32 @@ from mower_ctl.safety import State
 log = logging.getLogger(__name__)
 STATUS_PERIOD_S = 1.0
 DEFAULT_VEHICLE_CONFIG = Path("/etc/mower-ctl/mower.yaml")
+RUN_MARKER = "run-under-way"
+
+
+def begin_run(state_dir: Path) -> str | None:
+    """Note that a run is under way; the reason an autostart must not happen, or None.
+
+    The marker left by the last run means it did not end cleanly. A state directory that
+    cannot be written also forbids an autostart: nobody could tell the next time."""
+    marker = state_dir / RUN_MARKER
+    try:
+        state_dir.mkdir(parents=True, exist_ok=True)
+        previous = marker.read_text(encoding="utf-8").strip() if marker.exists() else None
+        marker.write_text(f"pid {os.getpid()} started {time.time():.0f}\n", encoding="utf-8")
+    except OSError as exc:
+        return f"cannot note the run in {state_dir}: {exc.strerror}"
+    if previous is not None:
+        return f"the last run did not end cleanly (crash, kill, watchdog or fault: {previous})"
+    return None
+
+
+def end_run(state_dir: Path) -> None:
+    """The run ended cleanly (exit code 0): the next one may start by itself."""
+    try:
+        (state_dir / RUN_MARKER).unlink(missing_ok=True)
+    except OSError as exc:
+        log.warning("cannot remove the run marker in %s: %s", state_dir, exc.strerror)
 
 
 def run_is_over(state: State, stop_asked: bool) -> bool:
@@ -36,7 +72,7 @@ def run_vehicle(args) -> int:
     faulthandler.enable()  # a watchdog SIGABRT leaves the hung loop's traceback in the journal
     path = Path(args.config) if args.config else DEFAULT_VEHICLE_CONFIG
     try:
-        cfg = load_config(path)
+        cfg = with_operator(load_config(path), args.broker, args.robot_id)
         drivable_passes(cfg.mission.passes, cfg.site)  # a mission it could drive
     except ConfigError as exc:
         print(exc, file=sys.stderr, flush=True)
@@ -47,16 +83,20 @@ def run_vehicle(args) -> int:
     except (OSError, ValueError) as exc:  # a socket that cannot bind, a bus that will not open
         print(f"mower-ctl: cannot open the devices of {path}: {exc}", file=sys.stderr, flush=True)
         return cmdline.EXIT_RUN_FAILED
-    ctl = Controller(cfg, cfg.site, cfg.mission.row_width_m, devices)
+    ctl = Controller(
+        cfg,
+        cfg.site,
+        cfg.mission.row_width_m,
+        devices,
+        end_on_complete=cfg.mission.on_complete == "end",
+    )
     stop = {"reason": None}
 
     def on_signal(signum: int, _frame: object) -> None:
         stop["reason"] = signal.Signals(signum).name.lower()
 
-    reset = {"asked": False}
-
     def on_reset(_signum: int, _frame: object) -> None:  # systemctl kill -s USR1 mower-ctl
-        reset["asked"] = True
+        ctl.inbox.offer(CommandRequest(Command.RESET, "SIGUSR1", "signal", clock.now()))
 
     signal.signal(signal.SIGTERM, on_signal)
     signal.signal(signal.SIGINT, on_signal)
@@ -68,7 +108,21 @@ def run_vehicle(args) -> int:
         ctl.shutdown()
         devices.close()
         return cmdline.EXIT_RUN_FAILED
-    ctl.begin_mission()
+    try:
+        link = attach_operator(ctl, cfg.site, clock.now)
+    except ValueError as exc:  # its password file cannot be read
+        print(f"mower-ctl: {path}: {exc}", file=sys.stderr, flush=True)
+        ctl.shutdown()
+        devices.close()
+        return cmdline.EXIT_BAD_USAGE
+    state_dir = Path(cfg.mission.state_dir)
+    unclean = begin_run(state_dir)  # the devices are up: from here on a run is under way
+    # up to IDLE: nothing moves until an operator's start, or the configured autostart
+    if cfg.mission.autostart and unclean is None:
+        log.info("autostart: the mission starts once every sensor is live")
+        ctl.supervisor.start()
+    elif cfg.mission.autostart:
+        log.warning("autostart skipped: %s; waiting IDLE for a start", unclean)
 
     status = {"next_s": clock.now()}
 
@@ -77,9 +131,6 @@ def run_vehicle(args) -> int:
         if now >= status["next_s"]:  # once a second into the journal (what --sim prints)
             status["next_s"] = now + STATUS_PERIOD_S
             log.info("%s", ctl.status_line(now))
-        if reset["asked"]:
-            reset["asked"] = False
-            ctl.reset_fault()
         if stop["reason"]:
             ctl.request_stop(stop["reason"])
             stop["asked"] = stop["reason"]
@@ -90,6 +141,8 @@ def run_vehicle(args) -> int:
         ctl.loop.run(clock, should_stop)
     finally:
         ctl.shutdown()
+        if link is not None:
+            link.close()
         devices.close()
         log.info(
             "end: %s; fusion %s; odometry %s",
@@ -97,4 +150,7 @@ def run_vehicle(args) -> int:
             ctl.ekf.counters,
             ctl.odometry.counters,
         )
-    return cmdline.EXIT_RUN_FAILED if ctl.decision.state is State.FAULT else cmdline.EXIT_OK
+    if ctl.decision.state is State.FAULT:
+        return cmdline.EXIT_RUN_FAILED
+    end_run(state_dir)
+    return cmdline.EXIT_OK

@@ -17,6 +17,7 @@ from mower_base.scenario import CONFIG_DIR, SCENARIO_DIR, Scenario, World
 from mower_ctl.config.checks import config_problems, prefixed
 from mower_ctl.config.control import ControlConfig, MissionConfig, SafetyConfig
 from mower_ctl.config.lidar import LidarConfig, PerceptionConfig
+from mower_ctl.config.operator import OperatorConfig
 from mower_ctl.config.planner import MAX_PLANNER_SETS, PAPER_SETS, ApfParams
 from mower_ctl.config.pose import FusionConfig, GnssConfig, ImuConfig
 from mower_ctl.config.scenario import load_planner_sets, load_scenario
@@ -53,6 +54,7 @@ class Config:
     fusion: FusionConfig = param(default_factory=FusionConfig, doc="pose EKF")
     lidar: LidarConfig = param(default_factory=LidarConfig)
     perception: PerceptionConfig = param(default_factory=PerceptionConfig)
+    operator: OperatorConfig = param(default_factory=OperatorConfig, doc="the MQTT link")
 
 
 def load_config(path: str | Path) -> Config:

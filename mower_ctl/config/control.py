@@ -127,3 +127,17 @@ class MissionConfig:
     )
     row_width_m: float = param(4.0, gt=0.5, le=20)
     blade: bool = param(True, doc="mow while driving (the blade interlock still applies)")
+    autostart: bool = param(
+        False,
+        doc="the vehicle starts the mission by itself when it comes up, never after an "
+        "unclean end (crash, kill, watchdog, fault); else it waits IDLE for a start",
+    )
+    on_complete: str = param(
+        "idle",
+        choices=("idle", "end"),
+        doc="after the last pass: idle (wait for the next start) or end (the service exits 0)",
+    )
+    state_dir: str = param(
+        "/var/lib/mower-ctl",
+        doc="where the vehicle notes that a run is under way (the unit's StateDirectory)",
+    )

@@ -112,6 +112,7 @@ class HilRun:
         cfg["lidar"]["bind_port"] = self.lidar_port
         cfg["gnss"]["port_file"] = str(self.device_file)
         cfg["imu"]["port_file"] = str(self.device_file)
+        cfg["mission"]["state_dir"] = str(self.workdir / "state")  # a fresh run: autostart
         self.ctl_config = self.workdir / "hil.yaml"
         self.ctl_config.write_text(yaml.safe_dump(cfg, sort_keys=False))
 

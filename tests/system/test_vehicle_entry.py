@@ -1,6 +1,7 @@
 """`mower-ctl --config FILE` on the vehicle: clear errors, never a traceback."""
 
 import argparse
+import logging
 import os
 import signal
 import socket
@@ -14,7 +15,7 @@ import yaml
 
 from mower_ctl.config import CONFIG_DIR, load_config, load_scenario
 from mower_ctl.sim import on_bus
-from mower_ctl.vehicle import run_vehicle
+from mower_ctl.vehicle import RUN_MARKER, begin_run, end_run, run_vehicle
 from sim_hw.orchard import Fault, SimOrchard
 from sim_hw.rig import Rig
 
@@ -57,7 +58,7 @@ def test_when_a_vehicle_run_ends():
     assert run_is_over(State.FAULT, stop_asked=True)
     assert not run_is_over(State.FAULT, stop_asked=False)  # waits for the operator's reset
     assert run_is_over(State.STOPPED, stop_asked=True)
-    for st in (State.RUNNING, State.PAUSED, State.STOPPING, State.READY, State.INIT):
+    for st in (State.RUNNING, State.PAUSED, State.STOPPING, State.IDLE, State.INIT):
         assert not run_is_over(st, stop_asked=True) and not run_is_over(st, stop_asked=False)
 
 
@@ -70,7 +71,7 @@ def _free_udp_port() -> int:
         return s.getsockname()[1]
 
 
-def _vehicle_run(tmp_path, faults, sigterm_at_s):
+def _vehicle_run(tmp_path, faults, sigterm_at_s, autostart=True):
     """``run_vehicle`` (the service's main, unchanged) on its real-time clock against the
     simulated orchard stepped on the wall clock in a thread of this process: the drives on a
     python-can virtual bus, GNSS and IMU on ptys, the LiDAR to 127.0.0.1 (config/hil.yaml
@@ -82,6 +83,9 @@ def _vehicle_run(tmp_path, faults, sigterm_at_s):
     raw["drives"]["can"] = {"interface": "virtual", "channel": f"vehicle-exit-{tmp_path.name}"}
     raw["lidar"]["bind_port"] = port
     raw["gnss"]["port_file"] = raw["imu"]["port_file"] = str(devices)
+    raw["mission"]["state_dir"] = str(tmp_path / "state")
+    if not autostart:
+        del raw["mission"]["autostart"]  # the vehicle's default: wait IDLE for a start
     path = tmp_path / "vehicle.yaml"
     path.write_text(yaml.safe_dump(raw))
     cfg = load_config(path)
@@ -134,6 +138,53 @@ def test_a_vehicle_run_that_ends_in_fault_exits_1(tmp_path):
     assert orchard.drives.emulator(1).first_event("fault") is not None
     assert abs(orchard.vehicle.speed_mps) < 0.01
     assert rc == 1
+
+
+@pytest.mark.timeout(120)
+def test_the_vehicle_comes_up_idle_and_never_moves_without_a_start(tmp_path, caplog):
+    caplog.set_level(logging.INFO)
+    rc, orchard = _vehicle_run(tmp_path, faults=(), sigterm_at_s=8.0, autostart=False)
+    assert rc == 0
+    assert orchard.truth.path_length_m < 0.01 and abs(orchard.vehicle.speed_mps) < 1e-3
+    assert orchard.drives.blade_rpm() == 0.0
+    states = [r.getMessage().split()[2] for r in caplog.records if r.getMessage().startswith("t ")]
+    assert states and set(states) <= {"INIT", "IDLE"}, states
+    assert "IDLE" in states  # it came up (drives enabled, every sensor live), and waited
+    assert not (tmp_path / "state" / RUN_MARKER).exists()  # a clean end
+
+
+@pytest.mark.timeout(120)
+def test_after_an_unclean_end_the_autostart_waits_idle(tmp_path, caplog):
+    # what a SIGKILL, a crash or a watchdog abort leaves behind: the marker of a run under way
+    (tmp_path / "state").mkdir()
+    (tmp_path / "state" / RUN_MARKER).write_text("pid 4242 started 1800000000\n")
+    caplog.set_level(logging.INFO)
+    rc, orchard = _vehicle_run(tmp_path, faults=(), sigterm_at_s=8.0)
+    assert orchard.truth.path_length_m < 0.01  # configured to autostart, and it did not
+    assert any(
+        "autostart skipped: the last run did not end cleanly" in r.getMessage()
+        and "pid 4242" in r.getMessage()
+        for r in caplog.records
+    )
+    assert rc == 0 and not (tmp_path / "state" / RUN_MARKER).exists()
+
+
+def test_the_run_marker_says_whether_the_last_run_ended_cleanly(tmp_path):
+    state = tmp_path / "state"
+    assert begin_run(state) is None  # first run: nothing left over
+    assert (state / RUN_MARKER).exists()  # under way (a SIGKILL now would leave it)
+    why = begin_run(state)
+    assert why is not None and why.startswith("the last run did not end cleanly")
+    end_run(state)
+    assert begin_run(state) is None
+    ro = tmp_path / "ro"
+    ro.mkdir()
+    ro.chmod(0o500)
+    try:
+        if os.geteuid() != 0:  # root writes anyway
+            assert begin_run(ro).startswith(f"cannot note the run in {ro}")
+    finally:
+        ro.chmod(0o700)
 
 
 def test_a_socketcan_channel_that_cannot_open_says_what_is_missing(tmp_path):

@@ -189,7 +189,7 @@ def inputs(now, **kw):
 
 def running_supervisor():
     sup = Supervisor(SafetyConfig())
-    assert sup.update(inputs(0.0)).state is State.READY
+    assert sup.update(inputs(0.0)).state is State.IDLE
     sup.start()
     d = sup.update(inputs(0.02))
     assert d.state is State.RUNNING and d.blade_on and d.speed_scale == 1.0
@@ -258,9 +258,18 @@ def test_faults_latch_until_reset():
     assert d.state is State.FAULT and d.reasons == ("drive_heartbeat_lost",) and not d.blade_on
     assert sup.update(inputs(2.0)).state is State.FAULT  # healthy again: still latched
     assert sup.reset()
-    assert sup.update(inputs(2.1)).state is State.RUNNING  # started before, all fresh
+    # the vehicle's way: a reset leaves it IDLE, an operator starts it again
+    assert sup.update(inputs(2.1)).state is State.IDLE
+    assert sup.command("start") == (True, "starting the mission")
+    assert sup.update(inputs(2.2)).state is State.RUNNING
     d = sup.update(inputs(3.0, drive_faults=("node 1: fault (EMCY 0x2310)",)))
     assert d.state is State.FAULT
+    # a simulation's: started by itself, it resumes by itself once reset
+    auto = Supervisor(SafetyConfig(), autostart=True)
+    assert auto.update(inputs(0.0)).state is State.IDLE
+    assert auto.update(inputs(0.02)).state is State.RUNNING
+    assert auto.update(inputs(1.0, drive_heartbeat_age_s=0.6)).state is State.FAULT
+    assert auto.reset() and auto.update(inputs(1.1)).state is State.RUNNING
 
 
 def test_controlled_stop():
@@ -282,7 +291,7 @@ def test_gate_only_reduces_and_never_passes_nan():
     for bad in (math.nan, math.inf, -math.inf):
         g = gate(bad, 0.3, run, 1.2)
         assert (g.left_mps, g.right_mps, g.blade_on) == (0.0, 0.0, False)
-    for st in (State.PAUSED, State.FAULT, State.STOPPING, State.READY):
+    for st in (State.PAUSED, State.FAULT, State.STOPPING, State.IDLE):
         g = gate(0.4, 0.4, Decision(st, 1.0, (), True), 1.2)
         assert (g.left_mps, g.right_mps, g.blade_on) == (0.0, 0.0, False)
     rng = np.random.default_rng(0)

@@ -66,3 +66,31 @@ def test_a_pass_against_the_row_direction_is_a_config_error_not_a_crash(tmp_path
     f = tmp_path / "reverse.yaml"
     f.write_text("name: reverse\nplanner: paper_field\nstart: [20, 0]\ngoal: [2, 0]\n")
     assert main(["--sim", "--scenario", str(f)]) == 2
+
+
+def test_progress_along_the_passes_and_a_mission_begun_again():
+    from mower_base.messages import Pose2D
+    from mower_ctl.config import Config
+    from mower_ctl.navigate import Navigator, Pass
+
+    rows = RowFrame((0.0, 0.0), 90.0)  # s along +x east
+    passes = (Pass((0.0, 0.0), (10.0, 0.0)), Pass((2.0, 0.0), (8.0, 0.0)))
+    nav = Navigator(Config(), rows, 3.0, passes)
+
+    def pose(s_m: float) -> Pose2D:
+        x, y = rows.to_enu(s_m, 0.0)
+        return Pose2D(1.0, float(x), float(y), 0.0)
+
+    assert nav.progress(None) is None
+    p = nav.progress(pose(4.0))
+    assert (p.pass_index, p.passes) == (0, 2)
+    assert (p.done_m, p.left_m) == (pytest.approx(4.0), pytest.approx(12.0))
+    assert nav.progress(pose(-3.0)).done_m == 0.0  # before the start: nothing done
+    nav.pass_index = 1  # the second pass counts from its own start
+    p = nav.progress(pose(5.0))
+    assert (p.pass_index, p.done_m, p.left_m) == (1, pytest.approx(13.0), pytest.approx(3.0))
+    nav.mission_done = True
+    assert nav.progress(pose(8.0)).left_m == 0.0
+    nav.restart()
+    assert (nav.pass_index, nav.mission_done, nav.planner.field) == (0, False, None)
+    assert nav.progress(pose(4.0)).done_m == pytest.approx(4.0)
