@@ -4,7 +4,10 @@
 #
 # Layout (paths below DESTDIR):
 #   $PREFIX/venv/                        virtual environment, the project installed non-editable
-#   $PREFIX/share/doc/mower-ctl/         deploy.md
+#   $PREFIX/share/doc/mower-ctl/         deploy.md, operator.md
+#   $PREFIX/share/mower-ctl/mosquitto/   examples for the vehicle's MQTT broker (docs/operator.md):
+#                                        mower-ctl.conf (a drop-in for /etc/mosquitto/conf.d/),
+#                                        mower-ctl.acl (an ACL template, @ROBOT_ID@ to fill in)
 #   $PREFIX/share/mower-ctl/manifest     what was installed (read by uninstall)
 #   /etc/mower-ctl/*.yaml, scenarios/    configuration; an edited file is never overwritten:
 #                                        the shipped one goes next to it as X.dist
@@ -122,7 +125,13 @@ do_install() {
         put "$tmp/$u" "$UNITDIR/$u" 0644
     done
     put systemd/mower-ctl.sysusers "$SYSUSERSDIR/mower-ctl.conf" 0644
-    put docs/deploy.md "$PREFIX/share/doc/mower-ctl/deploy.md" 0644
+    for doc in deploy.md operator.md; do
+        put "docs/$doc" "$PREFIX/share/doc/mower-ctl/$doc" 0644
+    done
+    # examples, not configuration: Mosquitto's own files are the operator's (docs/operator.md)
+    for f in mower-ctl.conf mower-ctl.acl; do
+        put "systemd/mosquitto/$f" "$PREFIX/share/mower-ctl/mosquitto/$f" 0644
+    done
     put_config systemd/99-mower-ctl.rules "$UDEVDIR/99-mower-ctl.rules"
     put_config systemd/can0.env "$SYSCONFDIR/can0.env"
     for f in config/*.yaml; do

@@ -87,12 +87,16 @@ def test_layout(dest: Path):
         "etc/systemd/system/mower-ctl-can0.service",
         "usr/lib/sysusers.d/mower-ctl.conf",
         "opt/mower-ctl/share/doc/mower-ctl/deploy.md",
+        "opt/mower-ctl/share/doc/mower-ctl/operator.md",
         "opt/mower-ctl/share/mower-ctl/manifest",
         *shipped_configs(),
     ):
         assert (dest / rel).is_file(), rel
     for rel, src in shipped_configs().items():
         assert (dest / rel).read_bytes() == src.read_bytes(), rel
+    for name in ("mower-ctl.conf", "mower-ctl.acl"):  # the broker's examples (docs/operator.md)
+        installed = dest / "opt/mower-ctl/share/mower-ctl/mosquitto" / name
+        assert installed.read_bytes() == (ROOT / "systemd/mosquitto" / name).read_bytes(), name
     assert (venv / "pyvenv.cfg").is_file() and (venv / "bin/mower-ctl").is_file()
     # the project is installed, not linked to the source tree
     site = list(venv.glob("lib/python3*/site-packages"))
