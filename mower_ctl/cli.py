@@ -445,7 +445,11 @@ def build_parser() -> argparse.ArgumentParser:
         epilog=CTL_EPILOG,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    o.add_argument("action", choices=(*COMMAND_WORDS, "status", "watch"))
+    o.add_argument(
+        "action",
+        choices=(*COMMAND_WORDS, "status", "watch"),
+        help="a command for the robot, or status (its state once) or watch (events, state)",
+    )
     o.add_argument(
         "--broker",
         type=broker_url,

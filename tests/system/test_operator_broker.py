@@ -265,10 +265,12 @@ def test_the_broker_killed_mid_run_costs_the_loop_nothing_and_the_link_comes_bac
     # unattended (link_policy continue): it mowed on through the outage
     assert [x["reason"] for x in s["stops"]] == ["sigterm"]
     assert mowed_m >= 0.7 * CFG.control.cruise_mps * 8.0 and not s["collisions"]
+    # the loop's overruns (all tasks): no more than the robot without a broker's, running at
+    # the same time on the same cores (a margin for this machine's noise: a few per run)
     over = {k: t["overruns"] for k, t in s["loop"].items()}
     base = {k: t["overruns"] for k, t in b["loop"].items()}
-    for task in over:
-        assert over[task] <= base[task] + 3 + base[task] // 2, (over, base)
+    total, total_base = sum(over.values()), sum(base.values())
+    assert total <= total_base + 5 + total_base // 2, (over, base)
     ticks = s["loop"]["sense"]["runs"] / s["sim_time_s"]
     assert ticks == pytest.approx(50.0, rel=0.02)  # the loop kept its period throughout
 

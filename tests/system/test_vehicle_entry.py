@@ -113,7 +113,7 @@ def _vehicle_run(tmp_path, faults, sigterm_at_s, autostart=True):
     thread = threading.Thread(target=world, daemon=True)
     thread.start()
     try:
-        rc = run_vehicle(argparse.Namespace(config=str(path)))
+        rc = run_vehicle(argparse.Namespace(config=str(path), broker=None, robot_id=None))
     finally:
         done.set()
         thread.join(10)
