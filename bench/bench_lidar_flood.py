@@ -31,6 +31,10 @@ the sensor's address and port (``connect_to_source``), so the kernel never queue
 flood; the last goal checks that it did not reach the receiver at all. On a loaded machine
 the anchor itself has polls over the budget (the first chunk of a poll always runs): read the
 budget lines against the anchor's count.
+
+A poll decodes nothing (drivers/lidar.py); the loop decodes ahead once its command is sent
+and perception decodes the rest of a scan it looks at. The tick's whole LiDAR work, those
+three, is printed per phase as well (CPU time), beside the poll's.
 """
 
 from __future__ import annotations
@@ -147,6 +151,11 @@ class Phase:
     flooded_share: float
     rss_start_mb: float
     rss_peak_mb: float
+    # the tick's whole LiDAR work (CPU): the poll, the loop's decode_ahead after its command,
+    # and the decoding of a scan perception looks at (not a flooded link's)
+    work_mean_s: float
+    work_p99_s: float
+    work_worst_s: float
 
     @property
     def rss_growth_mb(self) -> float:
@@ -175,6 +184,7 @@ def run_phase(
     )
     durations: list[float] = []
     cpu: list[float] = []
+    work: list[float] = []
     flooded = scans = 0
     rss0 = peak = rss_mb()
     c0 = dict(rx.counters)
@@ -184,9 +194,14 @@ def run_phase(
     try:
         while time.perf_counter() < end:
             t, tc = time.perf_counter(), time.thread_time()
-            scans += len(rx.poll(time.monotonic()))
+            got = rx.poll(time.monotonic())
             durations.append(time.perf_counter() - t)
             cpu.append(time.thread_time() - tc)
+            scans += len(got)
+            if got and not rx.flooded:  # perception reads the points (the sight stage)
+                len(got[-1].points)
+            rx.decode_ahead()  # the loop's, once its command is on the bus
+            work.append(time.thread_time() - tc)
             flooded += rx.flooded
             peak = max(peak, rss_mb())
             next_tick += TICK_S
@@ -200,6 +215,7 @@ def run_phase(
         budget = rx.poll_budget_s
         rx.close()
     durations.sort()
+    work.sort()
     return Phase(
         name=name,
         polls=len(durations),
@@ -216,6 +232,9 @@ def run_phase(
         flooded_share=flooded / len(durations),
         rss_start_mb=rss0,
         rss_peak_mb=peak,
+        work_mean_s=statistics.fmean(work),
+        work_p99_s=work[min(len(work) - 1, math.ceil(0.99 * len(work)) - 1)],
+        work_worst_s=work[-1],
     )
 
 
@@ -260,6 +279,13 @@ def main() -> int:
             f" {p.rss_start_mb:6.1f}->{p.rss_peak_mb:5.1f}"
         )
     print("(>budget: polls over the budget by wall clock / by CPU time)")
+    print("the tick's whole LiDAR work, CPU (poll + decode ahead + the looked-at scan's decode):")
+    for p in phases:
+        print(
+            f"  {p.name:26s} mean {p.work_mean_s * 1e3:6.3f} p99 {p.work_p99_s * 1e3:6.3f}"
+            f" worst {p.work_worst_s * 1e3:6.3f} ms"
+            f"  (mean x{p.work_mean_s / anchor.work_mean_s:5.2f} the anchor's)"
+        )
     print("ratios to the anchor (mean poll, worst poll, RSS growth in MB):")
     for p in phases[1:]:
         print(

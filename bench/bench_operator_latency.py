@@ -36,6 +36,7 @@ sys.path.insert(0, str(REPO))
 
 import paho.mqtt.client as mqtt  # noqa: E402
 from paho.mqtt.enums import CallbackAPIVersion  # noqa: E402
+
 from tests.mqtt_broker import Broker  # noqa: E402
 
 TICK_S = 0.02

@@ -11,21 +11,25 @@ cannot fill the socket buffer: it is then not counted), copies them into a preal
 packet array,
 validates each chunk in one vectorized pass (block flags, azimuths, mode byte), estimates
 packet loss from timestamp gaps, and cuts a scan when the azimuth passes ``cut_azimuth_deg``.
-Packets are decoded (:func:`drivers.vlp16.decode_packets`, vectorized per batch) as they
-arrive, so the chunk that completes a scan decodes only its last packets (and leaves the next
-scan's first packets to the next chunk or poll: the scan goes to perception sooner); the packet
-that straddles the cut contributes its points before the cut to the old scan and the rest to
-the new one. The partial revolution before the first cut is discarded (counted).
+A poll decodes nothing: the scan it returns decodes its points (:func:`drivers.vlp16.
+decode_packets`, vectorized per batch) when they are first read, in perception, and
+:meth:`decode_ahead` (the loop calls it once its command is sent) decodes the scan in the
+making as its packets arrive, so that little is left for then. A flooded link's scans, which
+nobody looks at, are never decoded. The packet that straddles the cut contributes its points
+before the cut to the old scan and the rest to the new one. The partial revolution before the
+first cut is discarded (counted).
 
 A poll is bounded, so that no sender can stall the loop. It reads at most
 ``max_datagrams_per_poll`` datagrams, and it starts no chunk after the first once
-``poll_budget_s`` of wall time (``timer``) is spent or could be by that chunk (twice the cost
-of the dearest recent chunk, decaying). What it leaves in the socket waits for the next poll
-(not lost); what overflows the socket buffer the kernel drops, counted from SO_RXQ_OVFL as
-``dropped_socket_full``. A poll returns at most one scan, the newest it completed: perception
-takes only the newest, so older completed scans of the same poll are dropped and counted
-(``scans_superseded``; within one chunk they are not even assembled). The packet buffer holds
-at most one scan in the making (``max_packets_per_scan``): memory does not grow with the
+``poll_budget_s`` of wall time (``timer``) is spent or could be by that chunk (twice its size
+times the dearest recent cost per datagram, decaying). What it leaves in the socket waits for
+the next poll (not lost); what overflows the socket buffer the kernel drops, counted from
+SO_RXQ_OVFL as ``dropped_socket_full``. A poll returns at most one scan, the newest it
+completed: perception takes only the newest, so older completed scans of the same poll are
+dropped and counted (``scans_superseded``; within one chunk they are not even assembled). While
+the link is flooded no scan is assembled at all (``scans_flooded``): the loop does not look at
+a flooded link's scans, so a flood costs only the reading and the checks. The packet buffer
+holds at most one scan in the making (``max_packets_per_scan``): memory does not grow with the
 traffic. The first chunk always runs, so a lockstep tick (15 or 16 packets) never depends on
 the wall clock; while the link is flooded chunks are of 16, so that this first one costs half.
 
@@ -76,15 +80,17 @@ _FLOOD_CHUNK = 16  # while flooded: the first chunk, which always runs, costs ha
 _POSITION_PER_POLL = 16  # position packets read a poll (the sensor sends about 3 a tick)
 _FLOOD_POLLS = 3  # polls in a row at the cap before the link counts as flooded
 _RATE_WINDOW_S = 0.5
-_COST_DECAY = 0.9  # per chunk, of the chunk cost estimate
-_COST_MARGIN = 2.0  # a chunk starts only if twice the estimate is left: chunks vary (a chunk
-# after a cut decodes ahead the packets of two)
+_COST_DECAY = 0.9  # per chunk, of the per-datagram cost estimate
+_COST_MARGIN = 2.0  # a chunk starts only if twice its estimate is left: chunks vary (a
+# chunk with a cut keeps the scan's undecoded packets)
+DECODE_AHEAD_PACKETS = 32  # decoded ahead a call at most (the sensor sends 15 a tick, 30 dual)
 _SO_RXQ_OVFL = getattr(socket, "SO_RXQ_OVFL", 40)  # Linux; the socket module lacks the name
 COUNTERS = (
     "datagrams",
     "packets",
     "scans",
     "scans_superseded",
+    "scans_flooded",
     "dropped_foreign_source",
     "dropped_foreign_port",
     "dropped_bad_size",
@@ -197,7 +203,7 @@ class LidarReceiver:
         self._window_count = 0
         self._rate_high = False
         self.arrival_rate_hz: float | None = None  # datagrams/s over the last whole window
-        self._chunk_cost_s = 0.0
+        self._datagram_cost_s = 0.0  # per datagram read: the dearest of late, decaying
 
     # ------------------------------------------------------------------ sockets
 
@@ -298,17 +304,19 @@ class LidarReceiver:
                 stop = "cap"
                 break
             t = self._timer()
-            if read and t + _COST_MARGIN * self._chunk_cost_s > deadline:
+            if read and t + _COST_MARGIN * limit * self._datagram_cost_s > deadline:
                 stop = "budget"
                 break
             start = self._n
             got, empty = self._receive(limit)
             read += got
-            if self._n > start and not self._accept(start, now, out):
-                self._decode_ahead()  # a scan completed now is due now, the next one is not
-            # the estimate of a chunk's cost: the dearest of late, decaying (a cut's assembly
-            # costs more than a chunk without one)
-            self._chunk_cost_s = max(self._timer() - t, _COST_DECAY * self._chunk_cost_s)
+            if self._n > start:
+                self._accept(start, now, out)
+            # the estimate per datagram, so that a full chunk after a short one (a flood's
+            # onset) is not taken for as cheap: the dearest of late, decaying
+            if got:
+                spent = self._timer() - t
+                self._datagram_cost_s = max(spent / got, _COST_DECAY * self._datagram_cost_s)
             if empty:
                 break
         arrived = read + self.counters["dropped_socket_full"] - kernel_before
@@ -504,7 +512,9 @@ class LidarReceiver:
         # the straddling packet belongs to both scans; a clean start belongs to the new one
         end = row + 1 if inside else row
         completed = self._started and end > 0
-        if completed:
+        if completed and self._flooded:
+            self.counters["scans_flooded"] += 1  # nobody looks at them: not even assembled
+        elif completed:
             if out or not emit:
                 self.counters["scans_superseded"] += 1
             if emit:
@@ -520,10 +530,9 @@ class LidarReceiver:
 
     # ------------------------------------------------------------------ decoding
 
-    def _decode(self, packets: np.ndarray) -> np.ndarray:
-        """Points of buffer packets within the range limits, ``time_s`` from the buffer's
-        first packet (the scan's)."""
-        ref_us = int(vlp16.packet_view(self._pkts[:1])["stamp_us"][0])
+    def _decode(self, packets: np.ndarray, ref_us: int) -> np.ndarray:
+        """Points of packets within the range limits, ``time_s`` from ``ref_us`` (the scan's
+        first packet)."""
         pts = vlp16.decode_packets(
             packets, self._forced_mode, model=self.model, strict=False, reference_stamp_us=ref_us
         )
@@ -531,17 +540,26 @@ class LidarReceiver:
         keep = (d >= self.min_range_m) & (d <= self.max_range_m)
         return pts if keep.all() else vlp16.select_points(pts, keep)
 
-    def _decode_ahead(self) -> None:
-        """Decode the packets that arrived, all but the newest (see ``_decoded``)."""
-        if not self._started:
-            return  # before the first cut nothing becomes a scan
+    def _ref_us(self) -> int:
+        return int(vlp16.packet_view(self._pkts[:1])["stamp_us"][0])
+
+    def decode_ahead(self, max_packets: int = DECODE_AHEAD_PACKETS) -> int:
+        """Decode packets of the scan in the making, all but the newest (it may straddle the
+        cut), at most ``max_packets``: for the loop once its command is sent, so that the
+        scan a later poll completes has little left to decode. Nothing while the link is
+        flooded (its scans are not looked at). Returns how many packets it decoded."""
+        if not self._started or self._flooded:
+            return 0  # before the first cut nothing becomes a scan
+        before = self._decoded
         upto = self._n - 1
         if self._decoded == 0 and upto >= 1:
-            self._lead_pts = self._decode(self._pkts[:1])
+            self._lead_pts = self._decode(self._pkts[:1], self._ref_us())
             self._decoded = 1
+        upto = min(upto, self._decoded + max_packets)
         if upto > self._decoded:
-            self._body_pts.append(self._decode(self._pkts[self._decoded : upto]))
+            self._body_pts.append(self._decode(self._pkts[self._decoded : upto], self._ref_us()))
             self._decoded = upto
+        return self._decoded - before
 
     def _forget_decoded(self) -> None:
         self._lead_pts, self._body_pts, self._decoded = None, [], 0
@@ -549,26 +567,10 @@ class LidarReceiver:
     def _phase_deg(self, pts: np.ndarray) -> np.ndarray:
         return np.mod(pts["azimuth_deg"] - np.float32(self.cut_azimuth_deg), np.float32(360.0))
 
-    def _scan_points(self, end: int) -> np.ndarray:
-        """Points of buffer packets [0, end): the lead packet only after the cut, the trail
-        packet (``end - 1``, never decoded ahead) only before it."""
-        empty = np.empty(0, dtype=vlp16.POINT_DTYPE)
-        if end < 2:
-            return empty  # one packet is both lead and trail: nothing lies inside the scan
-        if self._decoded >= end:  # never (the trail is not decoded ahead); a driver must not raise
-            self._forget_decoded()
-        lead = self._lead_pts if self._lead_pts is not None else self._decode(self._pkts[:1])
-        body = list(self._body_pts)
-        first_undecoded = max(self._decoded, 1)
-        if end - 1 > first_undecoded:
-            body.append(self._decode(self._pkts[first_undecoded : end - 1]))
-        trail = self._decode(self._pkts[end - 1 : end])
-        lead = vlp16.select_points(lead, self._phase_deg(lead) < 180.0)
-        trail = vlp16.select_points(trail, self._phase_deg(trail) >= 180.0)
-        return vlp16.concat_points([lead, *body, trail])
-
     def _assemble(self, packets: np.ndarray, now: float) -> Scan:
-        pts = self._scan_points(len(packets))
+        """The scan of buffer packets [0, len(packets)), its points decoded when first read:
+        what was decoded ahead is kept, the rest of its packets copied (the buffer moves on)."""
+        end = len(packets)
         rec = vlp16.packet_view(packets)
         first_us = int(rec["stamp_us"][0])
         dual = int(rec["return_mode"][-1]) == vlp16.ReturnMode.DUAL
@@ -576,22 +578,47 @@ class LidarReceiver:
         elapsed_us = (self._latest_stamp_us - first_us) % vlp16.HOUR_US
         if elapsed_us > vlp16.HOUR_US // 2:
             elapsed_us = 0
-        stamp = now - elapsed_us * 1e-6 - ptime
-        # per ring, the firings that returned: in dual mode every firing's last return
-        # (even blocks) stands for it; the lead and trail packets together make about one
-        ring = pts["ring"]
-        if dual:
-            ring = ring[(pts["return_type"] & vlp16.RETURN_LAST) != 0]
-        rings = len(self._ring_elevation_deg)
         return Scan(
-            stamp_s=stamp,
-            points=pts,
-            packets=len(packets),
+            stamp_s=now - elapsed_us * 1e-6 - ptime,
+            packets=end,
             device_time_s=first_us * 1e-6,
-            firings_per_ring=(len(packets) - 1) * (_FIRINGS_DUAL if dual else _FIRINGS_SINGLE),
-            ring_returns=np.bincount(ring, minlength=rings)[:rings],
+            firings_per_ring=(end - 1) * (_FIRINGS_DUAL if dual else _FIRINGS_SINGLE),
             ring_elevation_deg=self._ring_elevation_deg,
+            decode=self._scan_decoder(end, dual),
         )
+
+    def _scan_decoder(self, end: int, dual: bool):
+        """The points of buffer packets [0, end) as a function: the lead packet only after
+        the cut, the trail packet (``end - 1``, never decoded ahead) only before it; and per
+        ring the firings that returned (in dual mode every firing's last return stands for
+        it; the lead and trail packets together make about one)."""
+        rings = len(self._ring_elevation_deg)
+        empty = np.empty(0, dtype=vlp16.POINT_DTYPE)
+        if end < 2:  # one packet is both lead and trail: nothing lies inside the scan
+            return lambda: (empty, np.zeros(rings, dtype=np.int64))
+        if self._decoded >= end:  # never (the trail is not decoded ahead); a driver must not raise
+            self._forget_decoded()
+        ref_us = self._ref_us()
+        lead = self._lead_pts
+        lead_raw = self._pkts[:1].copy() if lead is None else None
+        body = list(self._body_pts)
+        first = max(self._decoded, 1)
+        rest_raw = self._pkts[first : end - 1].copy() if end - 1 > first else None
+        trail_raw = self._pkts[end - 1 : end].copy()
+
+        def decode() -> tuple[np.ndarray, np.ndarray]:
+            head = lead if lead is not None else self._decode(lead_raw, ref_us)
+            parts = body + ([self._decode(rest_raw, ref_us)] if rest_raw is not None else [])
+            trail = self._decode(trail_raw, ref_us)
+            head = vlp16.select_points(head, self._phase_deg(head) < 180.0)
+            trail = vlp16.select_points(trail, self._phase_deg(trail) >= 180.0)
+            pts = vlp16.concat_points([head, *parts, trail])
+            ring = pts["ring"]
+            if dual:
+                ring = ring[(pts["return_type"] & vlp16.RETURN_LAST) != 0]
+            return pts, np.bincount(ring, minlength=rings)[:rings]
+
+        return decode
 
     def _count_loss(self, stamps: np.ndarray, modes: np.ndarray) -> None:
         c = self.counters

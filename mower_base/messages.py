@@ -7,6 +7,7 @@ simulator's clock in lockstep), device clocks only as extra fields.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from enum import IntEnum
 
@@ -74,18 +75,73 @@ class PlanResult:
 # ---------------------------------------------------------------- sensors
 
 
-@dataclass(frozen=True, slots=True)
 class Scan:
-    """One LiDAR revolution. ``points`` is the decoder's structured array (x, y, z, ...)."""
+    """One LiDAR revolution. ``points`` is the decoder's structured array (x, y, z, ...).
 
-    stamp_s: float
-    points: np.ndarray
-    packets: int = 0
-    device_time_s: float = float("nan")
-    # what the scan could have seen, for the proof that the sensor sees (mower_ctl/visibility)
-    firings_per_ring: int = 0  # how often each laser fired during the scan; 0 = unknown
-    ring_returns: np.ndarray | None = None  # (rings,) firings with a kept return, by ring
-    ring_elevation_deg: tuple[float, ...] = ()  # the rings' elevations, ring 0 = lowest
+    A receiver may give ``decode`` instead of ``points`` and ``ring_returns``: a function of
+    no arguments that returns both, called once, when either is first read. Its poll then does
+    the I/O only (read, check, cut the revolution) and the CPU work of decoding lands where
+    the points are used (perception), or nowhere for a scan nobody looks at (a flooded link's).
+    Treat a scan as immutable."""
+
+    __slots__ = (
+        "stamp_s",
+        "packets",
+        "device_time_s",
+        "firings_per_ring",
+        "ring_elevation_deg",
+        "_points",
+        "_ring_returns",
+        "_decode",
+    )
+
+    def __init__(
+        self,
+        stamp_s: float,
+        points: np.ndarray | None = None,
+        packets: int = 0,
+        device_time_s: float = float("nan"),
+        # what the scan could have seen, for the proof that it sees (mower_ctl/visibility)
+        firings_per_ring: int = 0,  # how often each laser fired during the scan; 0 = unknown
+        ring_returns: np.ndarray | None = None,  # (rings,) firings with a kept return, by ring
+        ring_elevation_deg: tuple[float, ...] = (),  # the rings' elevations, ring 0 = lowest
+        *,
+        decode: Callable[[], tuple[np.ndarray, np.ndarray]] | None = None,
+    ) -> None:
+        if (points is None) == (decode is None):
+            raise ValueError("a Scan takes its points or a decode function, one of the two")
+        self.stamp_s = stamp_s
+        self.packets = packets
+        self.device_time_s = device_time_s
+        self.firings_per_ring = firings_per_ring
+        self.ring_elevation_deg = ring_elevation_deg
+        self._points = points
+        self._ring_returns = ring_returns
+        self._decode = decode
+
+    def _decoded(self) -> None:
+        if self._decode is not None:
+            self._points, self._ring_returns = self._decode()
+            self._decode = None
+
+    @property
+    def points(self) -> np.ndarray:
+        self._decoded()
+        return self._points  # type: ignore[return-value]
+
+    @property
+    def ring_returns(self) -> np.ndarray | None:
+        self._decoded()
+        return self._ring_returns
+
+    @property
+    def decoded(self) -> bool:
+        """Whether the points exist yet (a decode function not called is work not done)."""
+        return self._decode is None
+
+    def __repr__(self) -> str:
+        n = len(self._points) if self._points is not None else "not decoded"
+        return f"Scan(stamp_s={self.stamp_s!r}, packets={self.packets}, points={n})"
 
 
 class FixQuality(IntEnum):

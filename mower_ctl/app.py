@@ -236,6 +236,9 @@ class Controller:
                 Task("sense", LOOP_PERIOD_S, 0.004, self._sense),
                 Task("perceive", LOOP_PERIOD_S, 0.012, self._perceive),
                 Task("control", LOOP_PERIOD_S, 0.003, self._control),
+                # the LiDAR's packets decoded once the command is on the bus: the poll that
+                # completes a scan then leaves little for perception to decode
+                Task("decode", LOOP_PERIOD_S, 0.003, lambda _now: devices.lidar.decode_ahead()),
                 # after the command is on the bus: a new scan's obstacles reach the field
                 # one tick later, and a grid rebuild never delays a command
                 Task("replan", cfg.control.replan_period_s, 0.03, self._replan),

@@ -313,9 +313,10 @@ def test_scans_do_not_depend_on_how_packets_arrive_in_polls(world, batch):
             np.testing.assert_array_equal(s.points[name], want[name], err_msg=name)
 
 
-def test_the_poll_that_completes_a_scan_leaves_the_next_scans_decoding_to_the_next(world):
-    """The scan is due now; the packets after the cut are decoded one poll later (the scan's
-    points are the same either way: the test above)."""
+def test_polls_decode_nothing_and_decoding_ahead_leaves_only_the_newest_packet(world):
+    """A poll only reads, checks and cuts; the loop's decode_ahead after its command decodes
+    the scan in the making but for its newest packet (the scan's points are the same either
+    way: the test above)."""
     pose = _pose(world)
     data = LidarEmitter(world, send=False, seed=3, range_noise_m=0.0).render(0.0, 0.25, pose)
     size = vlp16.PACKET_SIZE
@@ -335,14 +336,18 @@ def test_the_poll_that_completes_a_scan_leaves_the_next_scans_decoding_to_the_ne
             for i in range(0, len(stream), 15):  # 15 packets a poll, as a 20 ms tick gets
                 for p in stream[i : i + 15]:
                     tx.sendto(p, rx.address)
-                n = len(rx.poll(i * 1.327e-3))
-                states.append((n, rx._n, rx._decoded))
+                scans = rx.poll(i * 1.327e-3)
+                n, ahead_before = len(scans), rx._decoded
+                assert all(not s.decoded for s in scans)  # a poll decodes nothing
+                rx.decode_ahead()  # the loop's, after its command
+                states.append((n, rx._n, rx._decoded, ahead_before))
         finally:
             tx.close()
-    done = [k for k, (n, _, _) in enumerate(states) if n]
+    done = [k for k, (n, *_) in enumerate(states) if n]
     assert len(done) == 2  # cuts at 34 and 134 ms (the partial first revolution dropped)
     for k in done:
-        _, buffered, ahead = states[k]
-        assert buffered > 1 and ahead == 0  # the next scan's packets wait
-        _, buffered, ahead = states[k + 1]
-        assert ahead == buffered - 1  # decoded one poll later, all but the newest
+        _, buffered, ahead, before = states[k]
+        assert before == 0  # the cut began the next scan: nothing of it decoded yet
+        assert buffered > 1 and ahead == buffered - 1  # decoded ahead, all but the newest
+    for _, buffered, ahead, _ in states[done[0] :]:
+        assert ahead == buffered - 1  # after every tick, all but the newest
