@@ -1,7 +1,7 @@
 """Lockstep system test: a long row stays on the lane (issue 14, safety item 5).
 
-Paper field 1's four obstacles in the first 16 m, then a free lane to a goal at 98 m, far
-beyond the navigation grid's 30 m window. Through the real drivers (UDP, ptys, CAN), as
+Paper field 1's four obstacles in the first 16 m, then a free lane to a goal at 70 m, beyond
+the navigation grid's 30 m window and its margin (the hour-long run: bench/bench_soak.py). Through the real drivers (UDP, ptys, CAN), as
 tests/system/test_sim_controller.py.
 
 The bound after the obstacles, 0.05 m from the lane centre: one navigation grid cell
@@ -26,8 +26,8 @@ from mower_ctl.sim import DEFAULT_CONFIG, SimRun, public
 
 pytestmark = pytest.mark.timeout(400)
 CFG = load_config(DEFAULT_CONFIG)
-ROW_M = 100.0
-GOAL_S_M = 98.0
+ROW_M = 72.0
+GOAL_S_M = 70.0
 AFTER_OBSTACLES_S_M = 20.0  # where paper field 1 ends: its last obstacle is at 16 m
 CENTRE_BOUND_M = 0.05
 
