@@ -1,8 +1,8 @@
 """Lockstep system test: a long row stays on the lane (issue 14, safety item 5).
 
 Paper field 1's four obstacles in the first 16 m, then a free lane to a goal at 70 m, beyond
-the navigation grid's 30 m window and its margin (the hour-long run: bench/bench_soak.py). Through the real drivers (UDP, ptys, CAN), as
-tests/system/test_sim_controller.py.
+the navigation grid's 30 m window and its margin (the hour-long run: bench/bench_soak.py).
+Through the real drivers (UDP, ptys, CAN), as tests/system/test_sim_controller.py.
 
 The bound after the obstacles, 0.05 m from the lane centre: one navigation grid cell
 (``plus_grid_m``), a third of the 0.15 m the field tests allow from the reference (the paper's
