@@ -238,6 +238,35 @@ def run_phase(
     )
 
 
+def idle_cost(packets: list[bytes], polls: int = 300) -> tuple[float, float]:
+    """The same poll (15 of the sensor's packets, sent from this process just before) mean
+    CPU seconds back to back and after a 20 ms sleep: what this machine charges the first
+    work after idle, whatever the poll does."""
+    tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    tx.bind((LOOP, 0))
+    rx = LidarReceiver(bind_address=LOOP, bind_port=0, source_address=LOOP,
+                       source_port=tx.getsockname()[1], min_range_m=0.0)  # fmt: skip
+    k = 0
+    out = []
+    try:
+        for sleep_s in (0.0, TICK_S):
+            cpu = []
+            for _ in range(polls):
+                for _ in range(15):
+                    tx.sendto(packets[k % len(packets)], rx.address)
+                    k += 1
+                time.sleep(sleep_s)
+                t = time.thread_time()
+                rx.poll(time.monotonic())
+                cpu.append(time.thread_time() - t)
+                rx.decode_ahead()
+            out.append(statistics.fmean(cpu))
+    finally:
+        rx.close()
+        tx.close()
+    return out[0], out[1]
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--seconds", type=float, default=5.0, help="length of each phase (s)")
@@ -331,6 +360,11 @@ def main() -> int:
     ]
     for text, ok in goals:
         print(f"  {'PASS' if ok else 'FAIL'}  {text}")
+    hot, cold = idle_cost(packets)
+    print(
+        f"the same poll back to back {hot * 1e3:.3f} ms, after a 20 ms sleep {cold * 1e3:.3f} ms"
+        f" (x{cold / hot:.1f}): this machine's cost of the first work after idle"
+    )
     return 0
 
 
