@@ -10,13 +10,22 @@ returned no data", the path vanishing) closes the port, reports it in ``health()
 with exponential backoff, re-opening the same path (udev recreates the symlink on replug).
 Only ``start()`` may raise, and only :class:`DeviceNotFoundError` when ``must_exist`` is set
 and a plain device path does not exist: a configuration naming the wrong device fails at once.
+
+Writes share the one open port with the reads and never block: ``send(data)`` queues whole
+chunks in a bounded buffer (``tx_max_bytes``; a chunk that does not fit is dropped whole and
+counted in ``tx_dropped_bytes``), and each ``poll`` writes what the port takes now
+(``os.write`` on the port's non-blocking descriptor; EAGAIN leaves the rest for the next poll).
+A lost port drops what was queued (it was for the device before it went away).
 """
 
 from __future__ import annotations
 
+import errno
 import json
 import logging
 import os
+from collections import deque
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any, Protocol
 
@@ -71,6 +80,7 @@ class SerialReader:
         backoff_max_s: float = 2.0,
         read_size: int = 4096,
         max_reads_per_poll: int = 16,
+        tx_max_bytes: int = 16384,
     ) -> None:
         self.name = name
         self.url = url
@@ -89,12 +99,26 @@ class SerialReader:
         self._last_data_s = float("-inf")
         self._last_msg_s = float("-inf")
         self._now_s = float("-inf")
+        self.tx_max_bytes = tx_max_bytes
+        self._tx = bytearray()
+        # the ends (in bytes sent since the start) of the chunks queued, and their marks
+        self._tx_ends: deque[tuple[int, object]] = deque()
+        self._tx_total = 0  # bytes queued since the start
+        self._tx_done = 0  # of those, written (or dropped with a lost port)
+        # called with a chunk's mark and the time once its last byte is written
+        self.on_sent: Callable[[object, float], None] | None = None
         self.counters: dict[str, int] = {
             "opens": 0,
             "open_failures": 0,
             "disconnects": 0,
             "bytes": 0,
             "messages": 0,
+        }
+        self.tx_counters: dict[str, int] = {
+            "tx_bytes": 0,
+            "tx_chunks": 0,
+            "tx_dropped_bytes": 0,
+            "tx_dropped_chunks": 0,
         }
 
     # ------------------------------------------------------------ lifecycle
@@ -143,6 +167,12 @@ class SerialReader:
     def _lost(self, now_s: float, why: str) -> None:
         self.counters["disconnects"] += 1
         self.close()
+        if self._tx:
+            self.tx_counters["tx_dropped_bytes"] += len(self._tx)
+            self.tx_counters["tx_dropped_chunks"] += len(self._tx_ends)
+            self._tx_done = self._tx_total
+            self._tx.clear()
+            self._tx_ends.clear()
         self._backoff_s = self.backoff_min_s
         self._schedule_retry(now_s, why)
 
@@ -175,7 +205,61 @@ class SerialReader:
                 out += msgs
             if len(data) < self.read_size:
                 break
+        if self._tx and self._port is not None:
+            self._flush_tx(now_s)
         return out
+
+    # ------------------------------------------------------------ writes
+
+    def send(self, data: bytes, mark: object = None) -> bool:
+        """Queue ``data`` whole for the device (written by the next polls); False, and
+        counted as dropped, when it does not fit the buffer or the port is closed. ``mark``
+        goes to ``on_sent`` once the last byte of ``data`` is written."""
+        if not data:
+            return True
+        if self._port is None or len(self._tx) + len(data) > self.tx_max_bytes:
+            self.tx_counters["tx_dropped_bytes"] += len(data)
+            self.tx_counters["tx_dropped_chunks"] += 1
+            return False
+        self._tx += data
+        self._tx_total += len(data)
+        self._tx_ends.append((self._tx_total, mark))
+        return True
+
+    @property
+    def tx_pending_bytes(self) -> int:
+        return len(self._tx)
+
+    def _flush_tx(self, now_s: float) -> None:
+        """Write what the port takes now, without blocking."""
+        port = self._port
+        try:
+            fd = port.fileno()
+        except (AttributeError, NotImplementedError, serial.SerialException, OSError):
+            fd = None
+        try:
+            if fd is not None:
+                try:
+                    n = os.write(fd, self._tx)
+                except (BlockingIOError, InterruptedError):
+                    n = 0
+            else:  # a URL without a descriptor (socket://, loop://): pyserial's write
+                n = port.write(bytes(self._tx)) or 0
+        except (serial.SerialException, OSError) as exc:
+            if isinstance(exc, OSError) and exc.errno in (errno.EAGAIN, errno.EWOULDBLOCK):
+                return
+            self._lost(now_s, f"write failed: {exc}")
+            return
+        if n <= 0:
+            return
+        del self._tx[:n]
+        self._tx_done += n
+        self.tx_counters["tx_bytes"] += n
+        while self._tx_ends and self._tx_ends[0][0] <= self._tx_done:
+            _, mark = self._tx_ends.popleft()
+            self.tx_counters["tx_chunks"] += 1
+            if self.on_sent is not None:
+                self.on_sent(mark, now_s)
 
     def write(self, data: bytes) -> bool:
         """Send configuration bytes to the device (False when not connected)."""
@@ -194,6 +278,8 @@ class SerialReader:
         now = self._now_s if now_s is None else now_s
         age = now - self._last_msg_s
         counters = dict(self.counters)
+        if self.tx_counters["tx_chunks"] or self.tx_counters["tx_dropped_chunks"]:
+            counters.update(self.tx_counters)
         stats = getattr(self.codec, "stats", None)
         if stats is not None and hasattr(stats, "as_counters"):
             counters.update(stats.as_counters())

@@ -1,6 +1,7 @@
 """A virtual serial device: a raw pty pair whose slave path the controller's driver opens.
 
-The simulator writes to the master; ``device_path`` is what the driver opens: the slave path,
+The simulator writes to the master (and reads there what the driver writes: corrections);
+``device_path`` is what the driver opens: the slave path,
 or a stable symlink to it (``link_path``), re-pointed on every ``replug()`` as udev would. A
 new pty gets a new slave path, so tests of unplug/replug open the symlink.
 """
@@ -66,6 +67,19 @@ class PtyDevice:
         self.written_bytes += sent
         self.dropped_bytes += len(data) - sent
         return sent
+
+    def read(self, max_bytes: int = 65536) -> bytes:
+        """What the driver wrote to its end (RTCM corrections), without blocking."""
+        if self._master is None:
+            return b""
+        try:
+            return os.read(self._master, max_bytes)
+        except BlockingIOError:
+            return b""
+        except OSError as exc:
+            if exc.errno == errno.EIO:  # the driver's end is closed
+                return b""
+            raise
 
     def unplug(self) -> None:
         """Close both ends (the reader sees EIO) and remove the symlink."""
