@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 import reprlib
 import sys
 import types
@@ -104,6 +105,16 @@ def param(
     if default_factory is not dataclasses.MISSING:
         return dataclasses.field(default_factory=default_factory, metadata=meta)
     return dataclasses.field(default=default, metadata=meta)
+
+
+def read_secret(secret_file: str, env: str) -> str:
+    """A password kept out of every configuration file: the text of ``secret_file``, or of
+    the file the environment variable ``env`` names when that is empty ("" when neither is
+    given), its line end stripped; OSError when the named file cannot be read."""
+    path = secret_file or os.environ.get(env, "")
+    if not path:
+        return ""
+    return Path(path).read_text(encoding="utf-8").strip("\r\n")
 
 
 def param_like(owner: type, name: str, default: Any = dataclasses.MISSING, doc: str = "") -> Any:

@@ -11,6 +11,15 @@ empty position), ``silent`` (nothing on the wire), ``implausible`` (RTK fixed wi
 receiver can mean: altitude 1e12 m, -5 satellites, HDOP -3, age -1 s, NaN speed, a VTG course
 of 947291.5 deg), and position jumps (an offset, as after a wrong ambiguity fix) that the
 receiver still reports as RTK fixed.
+
+Corrections (``GnssSimParams.corrections``, a :class:`CorrectionsModel`; None: the receiver is
+in ``mode`` whatever it is sent): the receiver reads RTCM 3 from its port (what the driver
+writes on the pty), checks each frame's CRC (drivers/rtcm3.py) and degrades as a real one
+does when the good frames stop: RTK fixed while they are fresh, float once they are older than
+``rtk_float_after_s``, DGPS after ``dgps_after_s``, single after ``single_after_s``; when they
+come back it is float for ``refix_s`` (the ambiguities solved again), then fixed. It starts as
+a receiver that has converged before the run: corrections of age 0 at t = 0. A scheduled
+degradation's mode wins over the corrections' mode.
 """
 
 from __future__ import annotations
@@ -30,6 +39,7 @@ from drivers.nmea import (
     render_rmc,
     render_ths,
 )
+from drivers.rtcm3 import Rtcm3Stream
 from sim_hw.pty_device import PtyDevice
 from sim_hw.state import TrueState, emit_due
 
@@ -65,6 +75,23 @@ class Degradation:
 
 
 @dataclass(frozen=True, slots=True)
+class CorrectionsModel:
+    """How the simulated receiver's fix follows the age of its RTCM corrections."""
+
+    rtk_float_after_s: float = 10.0
+    dgps_after_s: float = 30.0
+    single_after_s: float = 60.0
+    refix_s: float = 2.0
+
+    def mode(self, age_s: float, fresh_for_s: float) -> str:
+        if age_s <= self.rtk_float_after_s:
+            return "rtk_fixed" if fresh_for_s >= self.refix_s else "rtk_float"
+        if age_s <= self.dgps_after_s:
+            return "rtk_float"
+        return "dgps" if age_s <= self.single_after_s else "single"
+
+
+@dataclass(frozen=True, slots=True)
 class GnssSimParams:
     datum: tuple[float, float, float] = (36.2, 117.1, 150.0)  # lat, lon (deg), h (m)
     rate_hz: float = 10.0
@@ -84,6 +111,7 @@ class GnssSimParams:
     num_sats: int = 18
     schedule: tuple[Degradation, ...] = ()
     seed: int = 1
+    corrections: CorrectionsModel | None = None  # None: no corrections needed (mode holds)
 
 
 class GnssEmitter:
@@ -96,13 +124,33 @@ class GnssEmitter:
         self._gm = np.zeros(3)
         self._gm_t = 0.0
         self.epochs = 0
+        self.rtcm = Rtcm3Stream()  # what the receiver was sent, checked
+        self.last_rtcm_s = 0.0  # converged before the run: fresh at t = 0
+        self._fresh_since_s = -math.inf
+        self.time_by_mode_s: dict[str, float] = {}
 
     @property
     def device_path(self) -> str:
         return self.device.device_path if self.device is not None else ""
 
+    def corrections_mode(self, t_s: float) -> str:
+        """The fix the corrections allow at ``t_s`` (``mode`` without a corrections model)."""
+        c = self.p.corrections
+        if c is None:
+            return self.p.mode
+        return c.mode(t_s - self.last_rtcm_s, t_s - self._fresh_since_s)
+
+    def _read_corrections(self, t_s: float) -> None:
+        if self.device is None or self.p.corrections is None:
+            return
+        while data := self.device.read():
+            if self.rtcm.feed(data, t_s):
+                if t_s - self.last_rtcm_s > self.p.corrections.rtk_float_after_s:
+                    self._fresh_since_s = t_s  # back after a loss: solve again
+                self.last_rtcm_s = t_s
+
     def mode_at(self, t_s: float) -> tuple[str, tuple[float, float]]:
-        mode, off = self.p.mode, (0.0, 0.0)
+        mode, off = self.corrections_mode(t_s), (0.0, 0.0)
         for d in self.p.schedule:
             if d.t_start_s <= t_s < d.t_end_s:
                 mode = d.mode if d.mode is not None else mode
@@ -110,7 +158,11 @@ class GnssEmitter:
         return mode, off
 
     def step(self, t_from_s: float, t_to_s: float, state: TrueState) -> bytes:
-        """All sentences due in the interval (also written to the device when there is one)."""
+        """All sentences due in the interval (also written to the device when there is one),
+        after reading the corrections the driver wrote meanwhile."""
+        self._read_corrections(t_to_s)
+        mode = self.mode_at(t_to_s)[0]
+        self.time_by_mode_s[mode] = self.time_by_mode_s.get(mode, 0.0) + (t_to_s - t_from_s)
         return emit_due(t_from_s, t_to_s, self.p.rate_hz, state, self.epoch, self.device)
 
     def _gauss_markov(self, t_s: float, sigma: float) -> np.ndarray:

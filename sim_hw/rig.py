@@ -47,7 +47,7 @@ from mower_base.robot import (
     Robot,
     Wheel,
 )
-from sim_hw.gnss_emitter import SIGMA_BY_MODE, GnssSimParams
+from sim_hw.gnss_emitter import SIGMA_BY_MODE, CorrectionsModel, GnssSimParams
 from sim_hw.imu_emitter import ImuSimParams
 from sim_hw.lidar_emitter import RANGE_NOISE_M
 
@@ -55,6 +55,7 @@ CAN_INTERFACES = tuple(sorted(can.interfaces.VALID_INTERFACES))
 # a blade drive turns one motor: the profiles with one channel
 BLADE_PROFILES = tuple(name for name, p in PROFILES.items() if len(p.channels) == 1)
 _GNSS = GnssSimParams()
+_CORR = CorrectionsModel()
 _IMU = ImuSimParams()
 
 
@@ -122,6 +123,25 @@ class RigGnss:
     heading_sigma_deg: float = param(
         _GNSS.heading_sigma_deg, ge=0, le=45, doc="dual-antenna heading noise (1 sigma)"
     )
+    # with corrections (mower-ctl --sim's caster): the fix follows their age
+    rtk_float_after_s: float = param(
+        _CORR.rtk_float_after_s, gt=0, le=600, doc="corrections older: RTK float"
+    )
+    dgps_after_s: float = param(_CORR.dgps_after_s, gt=0, le=3600, doc="older still: DGPS")
+    single_after_s: float = param(_CORR.single_after_s, gt=0, le=3600, doc="older: single")
+    refix_s: float = param(
+        _CORR.refix_s, ge=0, le=600, doc="fresh again after a loss: float this long, then fixed"
+    )
+
+    def __post_init__(self) -> None:
+        if not self.rtk_float_after_s <= self.dgps_after_s <= self.single_after_s:
+            raise ValueError("rtk_float_after_s <= dgps_after_s <= single_after_s")
+
+    @property
+    def corrections(self) -> CorrectionsModel:
+        return CorrectionsModel(
+            self.rtk_float_after_s, self.dgps_after_s, self.single_after_s, self.refix_s
+        )
 
 
 @dataclass(frozen=True, slots=True)

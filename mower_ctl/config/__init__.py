@@ -12,6 +12,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from drivers.drive_config import DrivesConfig
+from drivers.ntrip_config import NtripConfig
 from mower_base.params import STDIN, ConfigError, build, load_yaml, param
 from mower_base.scenario import CONFIG_DIR, SCENARIO_DIR, Scenario, World
 from mower_ctl.config.checks import config_problems, prefixed
@@ -55,6 +56,7 @@ class Config:
     lidar: LidarConfig = param(default_factory=LidarConfig)
     perception: PerceptionConfig = param(default_factory=PerceptionConfig)
     operator: OperatorConfig = param(default_factory=OperatorConfig, doc="the MQTT link")
+    ntrip: NtripConfig = param(default_factory=NtripConfig, doc="RTK corrections from a caster")
 
 
 def load_config(path: str | Path) -> Config:

@@ -17,13 +17,11 @@ appears in a configuration file or on a command line.
 
 from __future__ import annotations
 
-import os
 import re
 from dataclasses import dataclass
-from pathlib import Path
 from urllib.parse import urlsplit
 
-from mower_base.params import param
+from mower_base.params import param, read_secret
 
 PASSWORD_FILE_ENV = "MOWER_MQTT_PASSWORD_FILE"
 ROBOT_ID = re.compile(r"[A-Za-z0-9][A-Za-z0-9_-]{0,31}")
@@ -66,10 +64,7 @@ def parse_broker_url(url: str) -> BrokerUrl:
 def read_password(password_file: str) -> str:
     """The password from ``password_file`` or the file ``MOWER_MQTT_PASSWORD_FILE`` names
     ("" when neither is given); OSError when the named file cannot be read."""
-    path = password_file or os.environ.get(PASSWORD_FILE_ENV, "")
-    if not path:
-        return ""
-    return Path(path).read_text(encoding="utf-8").strip("\r\n")
+    return read_secret(password_file, PASSWORD_FILE_ENV)
 
 
 @dataclass(frozen=True, slots=True)
