@@ -26,7 +26,10 @@ from drivers.gnss import GnssDriver
 from drivers.imu import ImuDriver
 from drivers.lidar import LidarReceiver
 from drivers.motors import DriveSet
+from drivers.ntrip import NtripClient
+from drivers.ntrip_config import read_password as read_ntrip_password
 from drivers.odometry import SkidSteerOdometry
+from mower_base.messages import GnssFix
 from mower_base.scenario import World
 from mower_ctl.commands import Command, CommandInbox, CommandRequest, CommandResult
 from mower_ctl.config import Config, ConfigError
@@ -59,8 +62,11 @@ class Devices:
     imu: ImuDriver
     drives: DriveSet
     odometry: SkidSteerOdometry
+    ntrip: NtripClient | None = None  # RTK corrections (cfg.ntrip.url), to the GNSS driver
 
     def close(self) -> None:
+        if self.ntrip is not None:
+            self.ntrip.close()
         self.lidar.close()
         self.gnss.close()
         self.imu.close()
@@ -81,7 +87,14 @@ def open_devices(
     imu = ImuDriver(cfg.imu)
     bus = open_bus(cfg.drives.can)
     drives = DriveSet.from_config(cfg.drives, bus, clock=clock, sleep=sleep)
-    return Devices(lidar, gnss, imu, drives, SkidSteerOdometry.from_config(cfg.drives))
+    # started with the devices (Controller.start); OSError: its password file
+    ntrip = (
+        NtripClient(cfg.ntrip, read_ntrip_password(cfg.ntrip.password_file))
+        if (cfg.ntrip.url)
+        else None
+    )
+    odometry = SkidSteerOdometry.from_config(cfg.drives)
+    return Devices(lidar, gnss, imu, drives, odometry, ntrip)
 
 
 def with_operator(cfg: Config, broker: str | None, robot_id: str | None) -> Config:
@@ -114,7 +127,15 @@ def attach_operator(ctl: Controller, site: World, clock: Callable[[], float]) ->
 def drain(dev: Devices, now: float) -> Drained:
     """Everything the drivers have, without blocking (each poll is bounded)."""
     scans = tuple(dev.lidar.poll(now))
+    age = None
+    if dev.ntrip is not None:  # the corrections first: this poll writes them
+        dev.gnss.send_rtcm(dev.ntrip.take(), now)
     gnss = tuple(dev.gnss.poll(now))
+    if dev.ntrip is not None:
+        age = dev.gnss.correction_age_s(now)
+        fixes = [m for m in gnss if isinstance(m, GnssFix)]
+        if fixes:
+            dev.ntrip.offer_fix(fixes[-1])
     imu = tuple(dev.imu.poll(now))
     wheels = tuple(dev.drives.poll(now))
     return Drained(
@@ -124,6 +145,7 @@ def drain(dev: Devices, now: float) -> Drained:
         wheels=wheels,
         odometry=dev.odometry.update(wheels),
         lidar_flooded=dev.lidar.flooded,
+        correction_age_s=age,
     )
 
 
@@ -184,6 +206,7 @@ class Telemetry:
     blade_on: bool = False
     pass_index: int = 0
     mission_done: bool = False
+    correction_age_max_s: float | None = None  # the oldest the corrections were (NTRIP)
 
 
 class Controller:
@@ -288,6 +311,8 @@ class Controller:
     def start(self, now_s: float, drive_timeout_s: float = 5.0) -> None:
         """Open the serial devices and bring up the drives (blocking, with timeouts)."""
         self.dev.gnss.start(now_s)
+        if self.dev.ntrip is not None:
+            self.dev.ntrip.start()
         self.dev.imu.start(now_s)
         self.dev.drives.start(drive_timeout_s)
         self.dev.lidar.flush()  # what queued meanwhile is stale: the loop starts fresh
@@ -351,6 +376,7 @@ class Controller:
             self.dev.drives.started,
             f.drained.lidar_flooded,
             self.link_lost is not None and self.link_lost(now),
+            f.drained.correction_age_s,
         )
         self._decision = f.guarded.decision
         f.results = self._results(decided, f.guarded.reset_outcome, now)
@@ -445,6 +471,9 @@ class Controller:
             t.obstacles = seen.obstacles_now
         t.last_command = (g.gated.left_mps, g.gated.right_mps)
         t.blade_on = g.gated.blade_on
+        age = f.drained.correction_age_s
+        if age is not None and math.isfinite(age):
+            t.correction_age_max_s = max(t.correction_age_max_s or 0.0, age)
         t.pass_index = f.tracking.pass_index
         t.mission_done = f.tracking.mission_done
         if len(seen.obstacles_sd):
@@ -486,7 +515,11 @@ class Controller:
             )
         near = "-" if not math.isfinite(t.nearest_obstacle_m) else f"{t.nearest_obstacle_m:.2f} m"
         why = f" ({d.text})" if d.reasons and d.state is not State.RUNNING else ""
+        if d.degraded:
+            why += f" degraded ({','.join(r.value for r in d.degraded)})"
+        age = self.frame.drained.correction_age_s if self.frame.drained is not None else None
+        corr = "" if age is None else f" corr {age:.1f} s" if math.isfinite(age) else " corr -"
         return (
-            f"t {now:7.2f} {d.state.value}{why} {pos} gga {q} nearest {near} "
+            f"t {now:7.2f} {d.state.value}{why} {pos} gga {q}{corr} nearest {near} "
             f"blade {'on' if t.blade_on else 'off'}"
         )

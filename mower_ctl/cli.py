@@ -110,6 +110,7 @@ exit codes:
 SIM_ONLY = (
     "scenario",
     "rig",
+    "ntrip",
     "lockstep",
     "realtime",
     "speedup",
@@ -508,6 +509,12 @@ def build_run_parser() -> argparse.ArgumentParser:
         metavar="FILE",
         help="the simulated robot, its truth apart from the configuration's belief "
         "(sim_hw/rig.py; default: config/sim-rig.yaml, the nominal robot)",
+    )
+    sim.add_argument(
+        "--ntrip",
+        metavar="URL",
+        help="ntrip://USER@HOST:PORT/MOUNT: RTK corrections from this caster (the password "
+        "from ntrip.password_file or $MOWER_NTRIP_PASSWORD_FILE) instead of the simulated one",
     )
     mode = sim.add_mutually_exclusive_group()
     mode.add_argument(

@@ -52,6 +52,8 @@ class Drained:
     wheels: tuple[WheelState, ...] = ()
     odometry: Odometry | None = None  # the wheels' increment (drivers.odometry)
     lidar_flooded: bool = False  # the receiver's link state after this poll
+    # seconds since the last good RTCM frame reached the receiver; None: no NTRIP client
+    correction_age_s: float | None = None
 
     @property
     def scan(self) -> Scan | None:

@@ -12,6 +12,7 @@ from __future__ import annotations
 import logging
 import math
 
+from drivers.ntrip_config import NtripConfig
 from mower_base.messages import DrivesHealth
 from mower_ctl.config import Config
 from mower_ctl.frame import Guarded, Localized, Seen, Tracking
@@ -23,6 +24,11 @@ from mower_ctl.safety import STOPPED_SPEED_MPS, Inputs, State, Supervisor, gate
 log = logging.getLogger(__name__)
 
 RESET_WAIT_S = 2.0  # an operator's reset waits this long for the drives to clear their fault
+
+
+def corrections_stale(age_s: float | None, ntrip: NtripConfig) -> bool:
+    """RTK corrections older than ``ntrip.max_correction_age_s`` (never without a client)."""
+    return age_s is not None and not age_s <= ntrip.max_correction_age_s
 
 
 def drive_words(health: DrivesHealth | None) -> tuple[tuple[str, ...], float]:
@@ -67,6 +73,7 @@ class Guard:
         drives_enabled: bool,
         lidar_flooded: bool,
         operator_link_lost: bool = False,
+        correction_age_s: float | None = None,
     ) -> Guarded:
         c, sup = self.cfg, self.supervisor
         if seen.zone_points is not None:  # per scan: points in the stop and slow zones
@@ -94,6 +101,7 @@ class Guard:
             person_near_blade=people.near_blade,
             standing=abs(pose.speed_mps) < STOPPED_SPEED_MPS,
             operator_link_lost=operator_link_lost,
+            corrections_stale=corrections_stale(correction_age_s, c.ntrip),
         )
         outcome: tuple[bool, str] | None = None
         if self._reset_until_s is not None:  # an operator's reset, once the drives agree

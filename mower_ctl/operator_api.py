@@ -124,6 +124,9 @@ class Reporter:
                 "fix": FIX_WORDS.get(FixQuality(fix.quality), "none") if fix else "none",
                 "quality": fix.quality if fix else 0,
                 "satellites": fix.num_sats if fix else 0,
+                "correction_age_s": None
+                if f.drained is None or f.drained.correction_age_s is None
+                else _num(f.drained.correction_age_s, 1),
             },
             "blade_on": d.blade_on,
             "speed_mps": _num(pose.speed_mps, 3),

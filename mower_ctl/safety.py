@@ -10,7 +10,9 @@ in STOPPED. A stale or invalid source
 means stop, never "all clear"; so does a LiDAR whose scans come but cannot see
 (``lidar_blind``, mower_ctl/visibility.py), a flooded LiDAR link (``lidar_flooded``: its
 scans come from a backlog) and a person near the path ahead
-(``person_ahead``); a person within the blade's danger radius stops the blade.
+(``person_ahead``); a person within the blade's danger radius stops the blade. RTK
+corrections older than their limit (``corrections_stale``) degrade the run without pausing
+it: slow, blade off, before the receiver itself drops to float (``Decision.degraded``).
 :func:`gate` is the last stage before CAN: it may only reduce or zero a command, and NaN or
 infinite values never pass. Pure: the loop feeds it.
 """
@@ -58,6 +60,7 @@ class Reason(str, Enum):
     OPERATOR_STOP = "operator_stop"
     OPERATOR_ABORT = "operator_abort"
     OPERATOR_LINK_LOST = "operator_link_lost"  # the link policy 'pause': no broker for too long
+    CORRECTIONS_STALE = "corrections_stale"  # RTK corrections too old: slow, blade off
     SIGTERM = "sigterm"
     SIGINT = "sigint"
 
@@ -112,6 +115,7 @@ class Inputs:
     person_near_blade: bool = False  # a person within the blade's danger radius
     standing: bool = False  # the vehicle stands (|speed| < STOPPED_SPEED_MPS)
     operator_link_lost: bool = False  # the link policy asks for a pause (no broker)
+    corrections_stale: bool = False  # the RTK corrections are older than their limit
 
 
 @dataclass(frozen=True, slots=True)
@@ -121,6 +125,7 @@ class Decision:
     reasons: tuple[Reason, ...]
     blade_on: bool
     detail: tuple[str, ...] = ()  # the drives' fault words behind Reason.DRIVE_FAULT
+    degraded: tuple[Reason, ...] = ()  # slowed and blade off, not paused (corrections_stale)
 
     @property
     def text(self) -> str:
@@ -175,6 +180,8 @@ class Supervisor:
         self.fault_detail: tuple[str, ...] = ()
         self.stops: list[Stop] = []
         self.faults: list[Stop] = []
+        # each spell of degradation: its start and the reasons (``end_s`` once it ends)
+        self.degradations: list[dict] = []
         self._stop_zone = _Zone(cfg.zone_debounce_scans, cfg.zone_clear_scans)
         self._slow_zone = _Zone(cfg.zone_debounce_scans, cfg.zone_clear_scans)
         self._clear_since_s: float | None = None
@@ -318,10 +325,22 @@ class Supervisor:
             scale = min(scale, c.degraded_speed_scale)
         if self._slow_zone.occupied:
             scale = min(scale, c.slow_speed_scale)
+        if i.corrections_stale:
+            scale = min(scale, c.degraded_speed_scale)
         return faults, pause, scale
+
+    def _degraded(self, i: Inputs) -> tuple[Reason, ...]:
+        degraded = (Reason.CORRECTIONS_STALE,) if i.corrections_stale else ()
+        spells = self.degradations
+        if degraded and (not spells or spells[-1]["end_s"] is not None):
+            spells.append({"t_s": i.now_s, "end_s": None, "reason": reasons_text(degraded)})
+        elif not degraded and spells and spells[-1]["end_s"] is None:
+            spells[-1]["end_s"] = i.now_s
+        return degraded
 
     def update(self, i: Inputs) -> Decision:
         faults, pause, scale = self._hazards(i)
+        degraded = self._degraded(i)
         held = [*pause, Reason.OPERATOR_PAUSE] if self._hold else pause
         st = self.state
         if faults and st not in (State.FAULT, State.STOPPED):
@@ -385,9 +404,12 @@ class Supervisor:
             and st is State.RUNNING
             and good_fix
             and not pause
+            and not degraded
             and not i.person_near_blade
         )
-        self.last = Decision(st, scale if st is State.RUNNING else 0.0, reasons, blade, detail)
+        self.last = Decision(
+            st, scale if st is State.RUNNING else 0.0, reasons, blade, detail, degraded
+        )
         return self.last
 
 

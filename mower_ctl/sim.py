@@ -11,6 +11,15 @@ behaves as the vehicle: IDLE until a start, a completed mission back to IDLE; co
 from ``commands`` (``--command-at WORD@T``, sim times) or an operator link, and a run with
 scheduled commands only ends once all were given and the robot has stood IDLE for a second.
 
+RTK corrections come over real TCP: by default from a simulated NTRIP caster on 127.0.0.1
+(sim_hw/ntrip_caster.py), one epoch of RTCM 3 frames each simulated second; with ``ntrip_url``
+(``--ntrip``) from that caster instead, and the simulated receiver takes whatever it sends.
+The controller's NTRIP client runs in its thread as on the vehicle; in lockstep the runner
+waits (at most ``CORRECTIONS_WAIT_S`` of wall time) until the client has received an epoch
+the simulated caster sent before the tick that should see it, so a run stays deterministic.
+``caster_events`` (tests): at sim times, ``stop``, ``restart``, ``silent``, ``resume``,
+``garbage`` or ``clean`` the simulated caster.
+
 The controller runs on its configuration (what it believes: config/sim.yaml by default), the
 simulated robot is the rig's (what it is: sim_hw/rig.py, config/sim-rig.yaml by default, the
 nominal robot with the blade drive config/sim.yaml expects). Both ends of the drives' bus are
@@ -34,6 +43,8 @@ from pathlib import Path
 
 import numpy as np
 
+from drivers.ntrip_config import parse_caster_url
+from drivers.ntrip_config import read_password as read_ntrip_password
 from mower_base import cmdline
 from mower_base.clock import MonotonicClock, SimClock
 from mower_ctl.app import LOOP_PERIOD_S, Controller, attach_operator, open_devices, with_operator
@@ -47,6 +58,7 @@ from mower_ctl.planning.apf import plan
 from mower_ctl.planning.evaluation import polyline_distances_m
 from mower_ctl.safety import State
 from sim_hw.columns import Columns
+from sim_hw.ntrip_caster import SimCaster
 from sim_hw.orchard import Fault, SimOrchard
 from sim_hw.rig import Rig, RigCan, load_rig
 
@@ -55,6 +67,9 @@ DEFAULT_SCENARIO = CONFIG_DIR / "scenarios" / "paper_field_1.yaml"
 DEFAULT_CONFIG = CONFIG_DIR / "sim.yaml"
 DEFAULT_RIG = CONFIG_DIR / "sim-rig.yaml"
 READY_TIMEOUT_S = 10.0
+CORRECTIONS_WAIT_S = 0.5  # wall seconds the lockstep runner waits for an epoch to arrive
+SIM_NTRIP_USER = "mower"
+CASTER_EVENTS = ("stop", "restart", "silent", "resume", "garbage", "clean")
 _channel_ids = itertools.count()
 
 
@@ -155,6 +170,8 @@ class SimRun:
         rig: Rig | None = None,
         wait_start: bool = False,
         commands: tuple[tuple[float, str], ...] = (),
+        ntrip_url: str | None = None,
+        caster_events: tuple[tuple[float, str], ...] = (),
     ):
         # operators' commands at sim times (a fault reset is one: --reset-at)
         schedule = [(float(t), Command(w)) for t, w in commands]
@@ -174,6 +191,30 @@ class SimRun:
         self.status = status
         self.tmp = workdir or Path(tempfile.mkdtemp(prefix="mower-sim-"))
         device_file = self.tmp / "devices.json"
+        # the corrections: the simulated caster (its password in a file, as on the vehicle)
+        # or an outside one (its password from the configuration's file or the environment)
+        self.caster: SimCaster | None = None
+        if ntrip_url is None:
+            w = scenario.world.datum
+            secret = f"sim-{os.getpid()}"
+            self.caster = SimCaster(
+                users={SIM_NTRIP_USER: secret}, datum=(w.lat_deg, w.lon_deg, w.alt_m), seed=seed
+            )
+            pw = self.tmp / "ntrip-password"
+            pw.write_text(secret + "\n", encoding="utf-8")
+            pw.chmod(0o600)
+            cfg = dataclasses.replace(
+                cfg,
+                ntrip=dataclasses.replace(
+                    cfg.ntrip, url=self.caster.url(SIM_NTRIP_USER), password_file=str(pw)
+                ),
+            )
+        else:
+            cfg = dataclasses.replace(cfg, ntrip=dataclasses.replace(cfg.ntrip, url=ntrip_url))
+        for _t, what in caster_events:
+            if what not in CASTER_EVENTS:
+                raise ValueError(f"caster event {what!r}: one of {', '.join(CASTER_EVENTS)}")
+        self.caster_events = sorted(caster_events)
         self.cfg = sim_config(cfg, scenario, device_file)
         # a pass the controller can drive, before any device opens (ConfigError)
         where = f"{scenario.name}: start, goal"
@@ -201,6 +242,7 @@ class SimRun:
             device_file=device_file,
             faults=faults,
             seed=seed,
+            corrections=True,
         )
         self.ctl = Controller(
             self.cfg,
@@ -221,10 +263,41 @@ class SimRun:
         """Move the world by dt (writing its bytes), then the clock; paced when asked."""
         t0 = self.clock.now()
         self.orchard.step(t0, t0 + dt_s)
+        if self.caster is not None:
+            while self.caster_events and self.caster_events[0][0] <= t0 + dt_s:
+                self._caster_event(self.caster_events.pop(0)[1])
+            epochs = self.caster.epochs
+            self.caster.step(t0, t0 + dt_s)
+            if self.caster.epochs > epochs:
+                self._wait_corrections()
         self.clock.advance(dt_s)
         rate = 1.0 if self.realtime else self.speedup
         if rate:
             self.wall.sleep_until(self._wall_t0 + self.clock.now() / rate)
+
+    def _caster_event(self, what: str) -> None:
+        c = self.caster
+        log.info("simulated caster: %s at t = %.2f s", what, self.clock.now())
+        if what == "stop":
+            c.stop()
+        elif what == "restart":
+            c.restart()
+        else:
+            c.silent = what == "silent"
+            c.garbage = what == "garbage"
+
+    def _wait_corrections(self) -> None:
+        """Lockstep: until the client has what the simulated caster sent (bounded)."""
+        client, c = self.devices.ntrip, self.caster
+        if self.realtime or client is None or c.silent or c.garbage or not c.streaming_clients:
+            return
+        want = sum(c.frames_sent.values())
+        end = time.monotonic() + CORRECTIONS_WAIT_S
+        while client.counters["frames"] + self._frames_lost < want and time.monotonic() < end:
+            time.sleep(0.0005)
+        self._frames_lost = want - client.counters["frames"]  # sent while it was away
+
+    _frames_lost = 0
 
     def _on_signal(self, signum: int, _frame: object) -> None:
         self._stop_signal = self.stop_signal = signal.Signals(signum).name.lower()
@@ -244,6 +317,12 @@ class SimRun:
     def _run(self) -> dict:
         ctl, dt = self.ctl, LOOP_PERIOD_S
         ctl.start(self.clock.now())
+        if self.caster is not None:  # the first epoch (t = 0) once the client streams
+            end = time.monotonic() + READY_TIMEOUT_S
+            while not self.caster.streaming_clients and time.monotonic() < end:
+                time.sleep(0.001)
+            self.caster.send_epoch(0.0)
+            self._wait_corrections()
         self.link = attach_operator(ctl, self.sc.world, self.clock.now)
         if self.link is not None:
             self.scheduled_only = False  # commands may come at any time: run to the end
@@ -357,6 +436,19 @@ class SimRun:
                 for e in self.orchard.drives.nodes()
             },
             "planner_builds": ctl.planner.builds,
+            "rtcm_frames": {str(k): n for k, n in sorted(ctl.dev.gnss.rtcm.stats.frames.items())},
+            "correction_age_max_s": _rounded(ctl.telemetry.correction_age_max_s, 3),
+            "fix_time_s": {
+                m: round(s, 2) for m, s in sorted(self.orchard.gnss.time_by_mode_s.items())
+            },
+            "fix_changes": [
+                {"t_s": round(t, 3), "mode": m} for t, m in self.orchard.gnss.mode_changes
+            ],
+            "degraded": [
+                {"t_s": round(d["t_s"], 3), "end_s": _rounded(d["end_s"], 3), "reason": d["reason"]}
+                for d in ctl.supervisor.degradations
+            ],
+            "ntrip": None if ctl.dev.ntrip is None else ctl.dev.ntrip.health().counters,
             "odo_scale": ctl.ekf.odo_scale,
             "_reference": ref,
             "_true_sd": path,
@@ -369,6 +461,12 @@ class SimRun:
             self.link.close()
         self.orchard.close()
         self.devices.close()
+        if self.caster is not None:
+            self.caster.close()
+
+
+def _rounded(x: float | None, digits: int) -> float | None:
+    return None if x is None else round(x, digits)
 
 
 def public(summary: dict) -> dict:
@@ -402,6 +500,14 @@ def run_cli(args) -> int:
             read_password(cfg.operator.password_file)  # a file it cannot read: exit 2 now
         rig = load_rig(args.rig or DEFAULT_RIG)
         faults = tuple(Fault.parse(f) for f in (args.fault or ()))
+        if args.ntrip is not None:
+            try:
+                parse_caster_url(args.ntrip)
+                read_ntrip_password(cfg.ntrip.password_file)
+            except ValueError as exc:
+                raise ValueError(f"--ntrip: {exc}") from None
+            except OSError as exc:
+                raise ValueError(f"--ntrip: ntrip.password_file: {exc}") from None
         passes = sim_config(cfg, sc, Path(os.devnull)).mission.passes
         drivable_passes(passes, sc.world, where=f"{args.scenario or DEFAULT_SCENARIO}: start, goal")
     except (ConfigError, ValueError) as exc:
@@ -422,6 +528,7 @@ def run_cli(args) -> int:
         status=lambda line: print(line, flush=True),
         resets_s=tuple(args.reset_at or ()),
         rig=rig,
+        ntrip_url=args.ntrip,
     )
     t0 = time.monotonic()
     summary = run.run()

@@ -128,6 +128,7 @@ class GnssEmitter:
         self.last_rtcm_s = 0.0  # converged before the run: fresh at t = 0
         self._fresh_since_s = -math.inf
         self.time_by_mode_s: dict[str, float] = {}
+        self.mode_changes: list[tuple[float, str]] = []  # (t, the mode from then on)
 
     @property
     def device_path(self) -> str:
@@ -162,6 +163,8 @@ class GnssEmitter:
         after reading the corrections the driver wrote meanwhile."""
         self._read_corrections(t_to_s)
         mode = self.mode_at(t_to_s)[0]
+        if not self.mode_changes or self.mode_changes[-1][1] != mode:
+            self.mode_changes.append((t_to_s, mode))
         self.time_by_mode_s[mode] = self.time_by_mode_s.get(mode, 0.0) + (t_to_s - t_from_s)
         return emit_due(t_from_s, t_to_s, self.p.rate_hz, state, self.epoch, self.device)
 

@@ -164,9 +164,12 @@ class SimOrchard:
         faults: tuple[Fault, ...] = (),
         seed: int = 0,
         drive_boot_delay_s: dict[int, float] | None = None,
+        corrections: bool = False,
     ):
         """The world of ``scenario`` with the robot of ``rig`` in it (sim_hw/rig.py: its true
-        wheels, track, LiDAR mount, antenna, noise, outline, and the drives on its bus)."""
+        wheels, track, LiDAR mount, antenna, noise, outline, and the drives on its bus).
+        ``corrections``: the receiver's fix follows the RTCM corrections it is sent (the rig's
+        ages, sim_hw/gnss_emitter.py); otherwise it is RTK fixed without any."""
         self.scenario = scenario
         self.rig = rig
         self.faults = tuple(faults)
@@ -220,6 +223,7 @@ class SimOrchard:
                 sigma_by_mode_m=dict(g.sigma_by_mode_m),
                 heading_sigma_deg=g.heading_sigma_deg,
                 seed=seed + 1,
+                corrections=g.corrections if corrections else None,
             ),
             self.gnss_dev,
         )

@@ -81,8 +81,12 @@ def test_the_state_carries_what_an_operator_needs(taped):
         "fix": "rtk_fixed",
         "quality": 4,
         "satellites": running["gnss"]["satellites"],
+        "correction_age_s": running["gnss"]["correction_age_s"],
     }
     assert running["gnss"]["satellites"] > 4
+    # the simulated caster sends an epoch each second: never older than that
+    ages = [s["gnss"]["correction_age_s"] for s in states if s["t_s"] > 1.0]
+    assert max(ages) <= 1.0 and min(ages) == 0.0
     assert abs(running["pose"]["lat_deg"] - 36.2) < 1e-3 and running["pose"]["sigma_m"] < 0.05
     m = running["mission"]
     assert (m["pass"], m["passes"], m["complete"]) == (1, 1, False)
