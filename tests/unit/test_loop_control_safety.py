@@ -6,6 +6,7 @@ import math
 import numpy as np
 import pytest
 
+from drivers.ntrip_config import NtripConfig
 from mower_base.clock import SimClock
 from mower_ctl.config.control import ControlConfig, SafetyConfig
 from mower_ctl.config.planner import PAPER_FIELD
@@ -18,9 +19,18 @@ from mower_ctl.control import (
     corridor_polygon,
     pure_pursuit_curvature,
 )
+from mower_ctl.guard import corrections_stale
 from mower_ctl.loop import Loop, Task
 from mower_ctl.obstacles import ObstacleMemory
-from mower_ctl.safety import Decision, Inputs, IntrusionMonitor, State, Supervisor, gate
+from mower_ctl.safety import (
+    Decision,
+    Inputs,
+    IntrusionMonitor,
+    Reason,
+    State,
+    Supervisor,
+    gate,
+)
 
 # ------------------------------------------------------------------ loop
 
@@ -217,6 +227,29 @@ def test_gnss_degraded_slows_then_lost_stops():
     assert d.state is State.RUNNING
     d = sup.update(inputs(5.2, gnss_quality=0, gnss_last_used_s=2.1))
     assert d.state is State.PAUSED and "gnss_lost" in d.reasons
+
+
+def test_stale_corrections_degrade_without_pausing_and_a_start_is_not_refused():
+    sup = running_supervisor()
+    d = sup.update(inputs(1.0, corrections_stale=True))  # still RTK fixed by the receiver
+    assert d.state is State.RUNNING and d.speed_scale == 0.5 and not d.blade_on
+    assert d.degraded == (Reason.CORRECTIONS_STALE,) and d.reasons == ()
+    d = sup.update(inputs(1.5, corrections_stale=True, gnss_quality=5))  # then float
+    assert d.state is State.RUNNING and d.speed_scale == 0.5 and not d.blade_on
+    d = sup.update(inputs(3.0))
+    assert d.blade_on and d.speed_scale == 1.0 and d.degraded == ()
+    assert sup.degradations == [{"t_s": 1.0, "end_s": 3.0, "reason": "corrections_stale"}]
+    # IDLE with stale corrections: a start is accepted (the run is degraded, not refused)
+    idle = Supervisor(SafetyConfig())
+    assert idle.update(inputs(0.0, corrections_stale=True)).state is State.IDLE
+    assert idle.command("start") == (True, "starting the mission")
+
+
+def test_corrections_stale_only_past_the_limit_and_never_without_a_client():
+    cfg = NtripConfig(max_correction_age_s=5.0)
+    assert not corrections_stale(None, cfg)  # no NTRIP client: nothing to judge
+    assert not corrections_stale(5.0, cfg) and corrections_stale(5.01, cfg)
+    assert corrections_stale(math.inf, cfg) and corrections_stale(math.nan, cfg)
 
 
 def test_a_pose_reset_pauses_the_robot_over_the_jump():
