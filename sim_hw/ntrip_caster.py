@@ -29,7 +29,7 @@ from dataclasses import dataclass
 import numpy as np
 import pymap3d
 
-from drivers.rtcm3 import MsmSatellite, frame, msg_1005, msg_msm7
+from drivers.rtcm3 import MsmSatellite, frame, message_type, msg_1005, msg_msm7
 
 log = logging.getLogger(__name__)
 
@@ -84,7 +84,7 @@ class SimCaster:
         self._stop = threading.Event()
         self._listening = threading.Event()
         self._pacer: threading.Thread | None = None
-        self.frames_sent: dict[int, int] = {}
+        self.frames_sent: dict[int, int] = {}  # to streaming clients, by message number
         self.epochs = 0
         self.answers: dict[str, int] = {}
         self.gga_received = 0
@@ -272,14 +272,14 @@ class SimCaster:
         if self.silent:
             return
         data = b"".join(frames)
-        if self.garbage:
-            data = self._rng.integers(0, 256, len(data), dtype=np.uint8).tobytes()
-        else:
-            for f in frames:
-                t = (f[3] << 4) | (f[4] >> 4)
-                self.frames_sent[t] = self.frames_sent.get(t, 0) + 1
         with self._lock:
             clients = list(self._clients)
+        if self.garbage:
+            data = self._rng.integers(0, 256, len(data), dtype=np.uint8).tobytes()
+        elif clients:  # counted when someone streams: what a client could receive
+            for f in frames:
+                t = message_type(f)
+                self.frames_sent[t] = self.frames_sent.get(t, 0) + 1
         for c in clients:
             out = f"{len(data):X}\r\n".encode() + data + b"\r\n" if c.chunked else data
             try:
