@@ -76,9 +76,9 @@ def test_caster_down_at_10s_degrades_floats_and_recovers():
     assert s["ntrip"]["fail_closed"] == 1 and s["ntrip"]["fail_unreachable"] >= 1
 
 
-@pytest.mark.parametrize(("bad", "good"), [("garbage", "clean"), ("silent", "resume")])
-def test_garbage_or_a_silent_stream_degrades_the_same_way(bad, good):
-    r, s = _run([(10.0, bad), (22.0, good)], duration_s=27.0)
+def test_garbage_on_the_stream_degrades_the_same_way():
+    # (a silent stream is the same to the receiver; its reconnect: tests/drivers/test_ntrip_client)
+    r, s = _run([(10.0, "garbage"), (22.0, "clean")], duration_s=27.0)
     (spell,) = s["degraded"]
     assert spell["t_s"] == pytest.approx(9.0 + AGE, abs=0.03)
     assert 22.0 < spell["end_s"] <= 24.0
