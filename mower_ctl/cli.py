@@ -5,7 +5,7 @@ mower-ctl --sim [simulation flags]                 the controller against sim_hw
 mower-ctl plan --scenario FILE [--method NAME|all] [--json] [--plot PNG]
 mower-ctl plan --paper [--plot-dir DIR]            all six paper scenarios
 mower-ctl plan --random N --seed S [--params NAME] the randomized benchmark
-mower-ctl check-config FILE|-                      OK, or every error (exit 0 or 2)
+mower-ctl check-config [--vehicle] FILE|-          OK, or every error (exit 0 or 2)
 mower-ctl config --dump [FILE]                     every key: value, unit, range, default, doc
 mower-ctl config --schema                          JSON Schema of the configuration files
 
@@ -78,6 +78,12 @@ exit codes:
   141  stdout was closed early (| head): ends quietly, as a tool killed by SIGPIPE
 """
 CHECK_EPILOG = """\
+Any file: no value may still be the placeholder CHANGEME (each key left is named).
+--vehicle: the rules of the vehicle entry (mower-ctl --config FILE, which always applies
+them): the site (site.datum, site.row_origin_enu_m, site.row_bearing_deg,
+site.row_length_m) and the mission (mission.passes, mission.row_width_m) must be given in
+the file; the embedded defaults are the simulation's orchard.
+
 exit codes:
   0    the file is valid (prints OK)
   2    it is not (prints every error: file, key, allowed range)
@@ -312,7 +318,7 @@ def _cmd_random(args: argparse.Namespace, methods: Sequence[str]) -> int:
 
 def _cmd_check_config(args: argparse.Namespace) -> int:
     try:
-        load_config(args.file)
+        load_config(args.file, vehicle=args.vehicle)
     except ConfigError as exc:
         print(exc)
         return EXIT_BAD_USAGE
@@ -414,6 +420,11 @@ def build_parser() -> argparse.ArgumentParser:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     c.add_argument("file", help="the YAML file, e.g. /etc/mower-ctl/mower.yaml; - reads stdin")
+    c.add_argument(
+        "--vehicle",
+        action="store_true",
+        help="a vehicle's file: site and mission must be given (as the vehicle entry checks)",
+    )
     c.set_defaults(func=_cmd_check_config)
     k = sub.add_parser(
         "config",

@@ -72,7 +72,7 @@ def run_vehicle(args) -> int:
     faulthandler.enable()  # a watchdog SIGABRT leaves the hung loop's traceback in the journal
     path = Path(args.config) if args.config else DEFAULT_VEHICLE_CONFIG
     try:
-        cfg = with_operator(load_config(path), args.broker, args.robot_id)
+        cfg = with_operator(load_config(path, vehicle=True), args.broker, args.robot_id)
         drivable_passes(cfg.mission.passes, cfg.site)  # a mission it could drive
     except ConfigError as exc:
         print(exc, file=sys.stderr, flush=True)

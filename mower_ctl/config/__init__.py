@@ -2,7 +2,9 @@
 
 Each section is a frozen dataclass in its own module of this package; this module composes
 them. A file may give any subset of sections; the rest keep their embedded defaults, so
-``Config()`` alone is a runnable simulation configuration.
+``Config()`` alone is a runnable simulation configuration. A vehicle's file may not lean on
+the defaults for its site and mission, and no file may keep a ``CHANGEME`` placeholder
+(config/vehicle.py).
 """
 
 from __future__ import annotations
@@ -21,6 +23,7 @@ from mower_ctl.config.operator import OperatorConfig
 from mower_ctl.config.planner import MAX_PLANNER_SETS, PAPER_SETS, ApfParams
 from mower_ctl.config.pose import FusionConfig, GnssConfig, ImuConfig
 from mower_ctl.config.scenario import load_planner_sets, load_scenario
+from mower_ctl.config.vehicle import placeholder_keys, vehicle_problems
 
 __all__ = [
     "CONFIG_DIR",
@@ -57,16 +60,25 @@ class Config:
     operator: OperatorConfig = param(default_factory=OperatorConfig, doc="the MQTT link")
 
 
-def load_config(path: str | Path) -> Config:
-    """Read and validate a configuration file; ConfigError lists every problem found, the
-    rules that span sections (config/checks.py) once every section is valid."""
+def load_config(path: str | Path, vehicle: bool = False) -> Config:
+    """Read and validate a configuration file; ConfigError lists every problem found: the
+    file's own text first (config/vehicle.py: any placeholder left and, for a ``vehicle``'s
+    file, the site and mission keys it does not give), then each section's, then the rules
+    that span sections (config/checks.py) once every section is valid. A key still holding
+    its placeholder is named once, as that, not again for its type."""
     data = load_yaml(path)
     source = "<stdin>" if str(path) == STDIN else str(path)
+    placeholders = placeholder_keys(data)
+    problems = prefixed(source, vehicle_problems(data, vehicle))
     if isinstance(data, Mapping) and isinstance(data.get("planner"), Mapping):
         # Named sets given in the file extend (and may replace) the paper's defaults.
         data = {**data, "planner": {**PAPER_SETS, **data["planner"]}}
-    cfg = build(Config, data, source)
-    problems = config_problems(cfg)
+    try:
+        cfg = build(Config, data, source)
+    except ConfigError as exc:
+        under = tuple(f"{source}: {k}{end}" for k in placeholders for end in (":", ".", "["))
+        raise ConfigError(problems + [p for p in exc.problems if not p.startswith(under)]) from None
+    problems += prefixed(source, config_problems(cfg))
     if problems:
-        raise ConfigError(prefixed(source, problems))
+        raise ConfigError(problems)
     return cfg

@@ -296,10 +296,11 @@ def test_bind_address_is_honoured_and_the_wildcard_refused(sensor):
     assert "x.yaml: lidar.bind_address: must be one unicast address, not 0.0.0.0" in str(err.value)
 
 
-def test_the_vehicle_config_binds_the_lidar_network_and_checks_the_port():
+def test_the_vehicle_config_binds_the_lidar_network_and_checks_the_port(tmp_path):
     from mower_ctl.config import CONFIG_DIR
+    from tests.vehicle_file import filled_vehicle_file
 
-    lidar = load_config(CONFIG_DIR / "mower.yaml").lidar
+    lidar = load_config(filled_vehicle_file(tmp_path)).lidar  # config/mower.yaml, filled in
     # bound to this computer's own address on the sensor's network, not the wildcard
     bind = ipaddress.IPv4Address(lidar.bind_address)
     assert not bind.is_unspecified and bind != ipaddress.IPv4Address(lidar.source_address)

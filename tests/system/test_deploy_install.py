@@ -19,6 +19,7 @@ from pathlib import Path
 import pytest
 
 from tests.system.container import nspawn
+from tests.vehicle_file import TEST_SITE, filled_vehicle_file
 
 ROOT = Path(__file__).resolve().parents[2]
 PREFIX = "/opt/mower-ctl"
@@ -122,12 +123,30 @@ def test_venv_points_at_its_final_prefix(dest: Path):
 
 
 def _a_config(dest: Path, tmp_path: Path) -> Path:
+    """The installed vehicle file filled in as a site would (as installed it still holds
+    its CHANGEME placeholders: test_installed_vehicle_file_waits_for_its_site)."""
     vehicle = dest / "etc/mower-ctl/mower.yaml"
     if vehicle.exists():
-        return vehicle
+        return filled_vehicle_file(tmp_path, source=vehicle)
     cfg = tmp_path / "mower.yaml"
     cfg.write_text("planner: {}\n")
     return cfg
+
+
+def test_installed_vehicle_file_waits_for_its_site(dest: Path, tmp_path: Path):
+    venv = dest / PREFIX.lstrip("/") / "venv"
+    vehicle = dest / "etc/mower-ctl/mower.yaml"
+    env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "VIRTUAL_ENV")}
+    r = subprocess.run(
+        [str(venv / "bin/python"), str(venv / "bin/mower-ctl"), "check-config", str(vehicle)],
+        capture_output=True,
+        text=True,
+        cwd=tmp_path,
+        env=env,
+        timeout=120,
+    )
+    named = [line.split(": ")[1] for line in r.stdout.splitlines()]
+    assert r.returncode == 2 and named == list(TEST_SITE), r.stdout + r.stderr
 
 
 def test_installed_controller_runs_from_destdir(dest: Path, tmp_path: Path):

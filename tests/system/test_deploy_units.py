@@ -14,6 +14,7 @@ import pytest
 
 from mower_ctl.config import load_config
 from tests.system.container import nspawn
+from tests.vehicle_file import filled_vehicle_file
 
 ROOT = Path(__file__).resolve().parents[2]
 SYSTEMD = ROOT / "systemd"
@@ -21,7 +22,7 @@ UNIT = SYSTEMD / "mower-ctl.service"
 CAN_UNIT = SYSTEMD / "mower-ctl-can0.service"
 RULES = SYSTEMD / "99-mower-ctl.rules"
 DEPLOY_MD = ROOT / "docs" / "deploy.md"
-VEHICLE = load_config(ROOT / "config" / "mower.yaml")
+VEHICLE = load_config(filled_vehicle_file(), vehicle=True)  # config/mower.yaml, filled in
 MAX_EXPOSURE = 1.7
 
 needs_analyze = pytest.mark.skipif(

@@ -26,12 +26,26 @@ def run(*args):
     )
 
 
+# what a vehicle's file must give (mower_ctl/config/vehicle.py): config/hil.yaml's site and pass
+SITE_AND_MISSION = """\
+site:
+  datum: {lat_deg: 36.2, lon_deg: 117.1, alt_m: 150.0}
+  row_origin_enu_m: [0.0, 0.0]
+  row_bearing_deg: 0.0
+  row_length_m: 25.0
+mission:
+  passes: [{start: [0.0, 0.0], end: [20.0, 0.0]}]
+  row_width_m: 4.0
+"""
+
+
 def test_unknown_device_path_is_a_clear_error_at_start(tmp_path):
     cfg = tmp_path / "mower.yaml"
     cfg.write_text(
         "gnss: {port: /dev/does-not-exist-gnss}\n"
         "lidar: {bind_address: 127.0.0.1, bind_port: 0, source_address: 127.0.0.1}\n"
         "drives:\n  can: {interface: virtual, channel: vehicle-entry-test}\n"
+        + SITE_AND_MISSION
     )
     p = run("--config", str(cfg))
     assert p.returncode == 1

@@ -4,11 +4,11 @@ Shared by the property test (``test_config_property.py``, hypothesis draws the c
 the long run (``bench/bench_config_fuzz.py``, ``random.Random(seed)``): :func:`mutate`
 takes any ``random.Random``, so a failure of either is replayed from its draws.
 
-A mutation starts from one shipped file (``config/sim.yaml``, ``mower.yaml``, ``hil.yaml``,
-``planner.yaml`` or a paper scenario) and applies one to three operators: a value replaced
-by an extreme or boundary number, a wrong type or a YAML tag; a key deleted, duplicated or
-added (any parameter of the schema, at any depth, also one the file does not give); a
-value nested deep; aliases (a billion laughs); a list grown long; bytes flipped, cut or
+A mutation starts from one shipped file (``config/sim.yaml``, ``mower.yaml`` filled in,
+``hil.yaml``, ``planner.yaml`` or a paper scenario) and applies one to three operators: a
+value replaced by an extreme or boundary number, a wrong type or a YAML tag; a key deleted,
+duplicated or added (any parameter of the schema, at any depth, also one the file does not
+give); a value nested deep; aliases (a billion laughs); a list grown long; bytes flipped, cut or
 made non-UTF-8. :func:`outcome` loads the result as the command line does and, when it
 validates, plans it and optionally runs a 5 s lockstep simulation, each stage under a
 SIGALRM time bound. The result is ``error`` (a clean ConfigError that names the file, of
@@ -38,10 +38,11 @@ from mower_base.scenario import CONFIG_DIR, PAPER_SCENARIOS, Scenario
 from mower_ctl.config import Config, ConfigError, load_config, load_planner_sets, load_scenario
 from mower_ctl.config.planner import ApfParams
 from mower_ctl.config.scenario import scenario_from_mapping
+from tests.vehicle_file import filled_vehicle_file
 
 SOURCES = (
     ("config", CONFIG_DIR / "sim.yaml"),
-    ("config", CONFIG_DIR / "mower.yaml"),
+    ("config", filled_vehicle_file()),  # config/mower.yaml as a site fills it in
     ("config", CONFIG_DIR / "hil.yaml"),
     ("planner", CONFIG_DIR / "planner.yaml"),
     *(("scenario", CONFIG_DIR / "scenarios" / f"{n}.yaml") for n in PAPER_SCENARIOS),

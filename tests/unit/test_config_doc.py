@@ -19,13 +19,19 @@ from mower_base.params_doc import dump, json_schema, unit_of
 from mower_base.scenario import CONFIG_DIR
 from mower_ctl.config import Config, load_config
 from tests.unit import config_mutations as cm
+from tests.vehicle_file import filled_vehicle_file
 
-SHIPPED = ("sim.yaml", "mower.yaml", "hil.yaml")
+# the shipped files; the vehicle's as a site fills in its placeholders (tests/vehicle_file.py)
+SHIPPED = {
+    "sim.yaml": CONFIG_DIR / "sim.yaml",
+    "mower.yaml": filled_vehicle_file(),
+    "hil.yaml": CONFIG_DIR / "hil.yaml",
+}
 
 
 @pytest.mark.parametrize("name", SHIPPED)
 def test_the_dump_loads_back_to_the_same_configuration(name, tmp_path):
-    cfg = load_config(CONFIG_DIR / name)
+    cfg = load_config(SHIPPED[name])
     p = tmp_path / "dump.yaml"
     p.write_text(dump(cfg, f"from {name}"), encoding="utf-8")
     assert load_config(p) == cfg
@@ -122,8 +128,8 @@ def as_json(tree):
 def test_the_schema_is_valid_and_accepts_the_shipped_files():
     jsonschema.Draft202012Validator.check_schema(SCHEMA)
     json.dumps(SCHEMA)  # plain JSON
-    for name in SHIPPED:
-        errors = list(VALIDATOR.iter_errors(as_json(load_yaml(CONFIG_DIR / name) or {})))
+    for name, path in SHIPPED.items():
+        errors = list(VALIDATOR.iter_errors(as_json(load_yaml(path) or {})))
         assert errors == [], (name, [e.message for e in errors])
     assert VALIDATOR.is_valid(as_json(yaml.safe_load(dump(Config()))))
 

@@ -47,8 +47,10 @@ from mower_ctl.perception import sensor_to_vehicle
 from mower_ctl.planning.apf import max_steps_for
 from mower_ctl.planning.navgrid import Grid
 from mower_ctl.visibility import MIN_PROOF_RINGS, proof_rings
+from tests.vehicle_file import filled_vehicle_file
 
-SHIPPED_CONFIGS = ("sim.yaml", "mower.yaml", "hil.yaml")
+# the vehicle file as a site fills it in (tests/vehicle_file.py)
+SHIPPED_CONFIGS = (CONFIG_DIR / "sim.yaml", filled_vehicle_file(), CONFIG_DIR / "hil.yaml")
 
 
 def write(tmp_path, name, text):
@@ -217,8 +219,8 @@ def test_gga_quality_keys(tmp_path):
 
 def test_shipped_files_and_defaults_pass_every_rule():
     assert config_problems(Config()) == []
-    for name in SHIPPED_CONFIGS:
-        load_config(CONFIG_DIR / name)
+    for path in SHIPPED_CONFIGS:
+        load_config(path)
     for name in PAPER_SCENARIOS:
         sc = load_scenario(paper_scenario_path(name))
         assert run_problems(load_config(CONFIG_DIR / "sim.yaml"), sc) == []
