@@ -8,6 +8,7 @@ mower-ctl plan --random N --seed S [--params NAME] the randomized benchmark
 mower-ctl check-config [--vehicle] FILE|-          OK, or every error (exit 0 or 2)
 mower-ctl config --dump [FILE]                     every key: value, unit, range, default, doc
 mower-ctl config --schema                          JSON Schema of the configuration files
+mower-ctl site record-row-end [--config FILE]      a point from the averaged RTK fix
 
 Exit codes (mower_base.cmdline): 0 success, 1 the run failed, 2 bad usage or
 configuration, 141 stdout closed early (``| head``). The epilogs of the parsers say what
@@ -28,7 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
-from mower_base.cmdline import EXIT_BAD_USAGE, number_in, run_command
+from mower_base.cmdline import EXIT_BAD_USAGE, EXIT_RUN_FAILED, number_in, run_command
 from mower_base.messages import PlanResult
 from mower_base.params import STDIN
 from mower_base.params_doc import dump, json_schema
@@ -111,6 +112,22 @@ examples:
 exit codes:
   0    printed
   2    bad usage, or FILE is not a valid configuration (the errors on stderr)
+"""
+SITE_EPILOG = """\
+Stand the antenna over the point (a row end, or the datum), then run it. It opens the GNSS
+device of the configuration (gnss.port), waits for RTK fixed (GGA quality 4), averages the
+RTK fixed positions and prints the point in WGS84, ready to paste as site.datum or as a
+pass's start_wgs84/end_wgs84, and in the row frame of the file's site once that is set.
+The point is the antenna's. Stop the service first: one program owns the port.
+
+examples:
+  sudo systemctl stop mower-ctl
+  sudo -u mower /opt/mower-ctl/venv/bin/mower-ctl site record-row-end --seconds 60
+
+exit codes:
+  0    the point was printed
+  1    no RTK fixed within --wait, or the device could not open
+  2    bad usage or configuration
 """
 # Flags that only a simulated run reads (argparse dest); refused without --sim.
 SIM_ONLY = (
@@ -358,6 +375,33 @@ def _cmd_config(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_site(args: argparse.Namespace) -> int:
+    from drivers.serial_port import DeviceNotFoundError
+    from mower_ctl.site_survey import (
+        SurveyError,
+        format_report,
+        record_point,
+        report,
+        survey_inputs,
+    )
+
+    try:
+        inputs = survey_inputs(args.config)
+    except ConfigError as exc:
+        print(exc, file=sys.stderr)
+        return EXIT_BAD_USAGE
+    try:
+        point = record_point(
+            inputs.port, args.seconds, args.wait, say=lambda m: print(m, file=sys.stderr)
+        )
+    except (SurveyError, DeviceNotFoundError, OSError) as exc:
+        print(f"mower-ctl site record-row-end: {exc}", file=sys.stderr)
+        return EXIT_RUN_FAILED
+    r = report(point, inputs)
+    print(json.dumps(r) if args.json else format_report(r, inputs.why_no_site))
+    return 0
+
+
 def _parser(prog: str, description: str, epilog: str, **kw) -> argparse.ArgumentParser:
     return argparse.ArgumentParser(
         prog=prog,
@@ -488,6 +532,45 @@ def build_parser() -> argparse.ArgumentParser:
         help="wait this long for the answer or the state (default 5 s)",
     )
     o.set_defaults(func=_cmd_ctl)
+
+    s = sub.add_parser(
+        "site",
+        help="commissioning: record a point of the site from the RTK fix",
+        description="Commissioning tools for the site (docs/deploy.md, step 5).",
+        epilog=SITE_EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    what_site = s.add_subparsers(dest="site_command", required=True)
+    r = what_site.add_parser(
+        "record-row-end",
+        help="average the RTK fix and print the point (WGS84 and row frame)",
+        description="Record a point of the site (a row end, the datum) from the receiver's "
+        "averaged RTK fixed position.",
+        epilog=SITE_EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    r.add_argument(
+        "--config",
+        metavar="FILE",
+        default="/etc/mower-ctl/mower.yaml",
+        help="its gnss section and its site (default: /etc/mower-ctl/mower.yaml)",
+    )
+    r.add_argument(
+        "--seconds",
+        type=POSITIVE,
+        default=30.0,
+        metavar="N",
+        help="average the RTK fixed positions over N s once fixed (default 30)",
+    )
+    r.add_argument(
+        "--wait",
+        type=POSITIVE,
+        default=300.0,
+        metavar="S",
+        help="give up when RTK fixed has not come within S s (default 300)",
+    )
+    r.add_argument("--json", action="store_true", help="JSON on stdout instead of the text")
+    r.set_defaults(func=_cmd_site)
     return ap
 
 
@@ -575,7 +658,7 @@ def build_run_parser() -> argparse.ArgumentParser:
     return ap
 
 
-SUBCOMMANDS = ("plan", "check-config", "config", "ctl")
+SUBCOMMANDS = ("plan", "check-config", "config", "ctl", "site")
 
 
 def sim_only_flags_given(ap: argparse.ArgumentParser, args: argparse.Namespace) -> list[str]:

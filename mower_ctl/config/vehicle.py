@@ -62,8 +62,7 @@ def vehicle_problems(data: Any, vehicle: bool) -> list[str]:
     ]
     if vehicle:
         problems += [
-            f"{k}: is required in a vehicle's configuration (no default site or mission; "
-            f"{SET_IT})"
+            f"{k}: is required in a vehicle's configuration (no default site or mission; {SET_IT})"
             for k in missing_vehicle_keys(data)
         ]
     return problems

@@ -44,8 +44,7 @@ def test_unknown_device_path_is_a_clear_error_at_start(tmp_path):
     cfg.write_text(
         "gnss: {port: /dev/does-not-exist-gnss}\n"
         "lidar: {bind_address: 127.0.0.1, bind_port: 0, source_address: 127.0.0.1}\n"
-        "drives:\n  can: {interface: virtual, channel: vehicle-entry-test}\n"
-        + SITE_AND_MISSION
+        "drives:\n  can: {interface: virtual, channel: vehicle-entry-test}\n" + SITE_AND_MISSION
     )
     p = run("--config", str(cfg))
     assert p.returncode == 1

@@ -161,10 +161,18 @@ def test_exit_code_of_a_sim_run(summary, code):
     assert exit_code(summary) == code
 
 
+def _subparsers(ap: argparse.ArgumentParser) -> list[argparse.ArgumentParser]:
+    """The subcommands of ``ap`` and theirs (mower-ctl site record-row-end), depth first."""
+    out = []
+    for a in ap._actions:
+        if isinstance(a, argparse._SubParsersAction):
+            for p in a.choices.values():
+                out += [p, *_subparsers(p)]
+    return out
+
+
 def _parsers() -> list[argparse.ArgumentParser]:
-    top = build_parser()
-    subs = next(a for a in top._actions if isinstance(a, argparse._SubParsersAction))
-    return [build_run_parser(), *subs.choices.values(), build_sim_parser()]
+    return [build_run_parser(), *_subparsers(build_parser()), build_sim_parser()]
 
 
 @pytest.mark.parametrize("ap", _parsers(), ids=lambda ap: ap.prog)
