@@ -12,9 +12,12 @@ from __future__ import annotations
 import argparse
 import math
 import os
+import re
 import signal
 import sys
+import time
 from collections.abc import Callable
+from typing import TextIO
 
 EXIT_OK = 0
 EXIT_RUN_FAILED = 1
@@ -62,3 +65,47 @@ def number_in(
         return value
 
     return parse
+
+
+class ProgressLine:
+    """A long run's progress on a stream that is not its result (stderr): ``label: k/n``,
+    at most once per ``period_s`` and once at the end. On a terminal one line rewritten in
+    place; elsewhere (a log, a pipe) a line per report."""
+
+    def __init__(
+        self,
+        label: str,
+        stream: TextIO,
+        period_s: float = 1.0,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
+        self.label, self.stream, self.period_s, self.clock = label, stream, period_s, clock
+        self.t0 = clock()
+        self._next_s = self.t0 + period_s
+        self._last = ""
+        self._tty = hasattr(stream, "isatty") and stream.isatty()
+
+    def update(self, done: int, total: int) -> None:
+        now = self.clock()
+        if now < self._next_s and done < total:
+            return
+        self._next_s = now + self.period_s
+        pct = 100.0 * done / total if total else 100.0
+        self._last = f"{self.label}: {done}/{total} ({pct:.0f} %), {now - self.t0:.0f} s"
+        self.stream.write(("\r" + self._last) if self._tty else self._last + "\n")
+        self.stream.flush()
+
+    def done(self) -> None:
+        """End the rewritten line of a terminal."""
+        if self._tty and self._last:
+            self.stream.write("\n")
+            self.stream.flush()
+
+
+_RST_ROLE = re.compile(r":[a-z]+:`~?([^`]+)`")
+_RST_LITERAL = re.compile(r"``([^`]+)``")
+
+
+def plain_text(rst: str) -> str:
+    """A docstring's reStructuredText as plain help text: ``x`` and :role:`x` become x."""
+    return _RST_LITERAL.sub(r"\1", _RST_ROLE.sub(r"\1", rst))

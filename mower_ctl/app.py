@@ -30,6 +30,7 @@ from drivers.odometry import SkidSteerOdometry
 from mower_base.scenario import World
 from mower_ctl.commands import Command, CommandInbox, CommandRequest, CommandResult
 from mower_ctl.config import Config, ConfigError
+from mower_ctl.events import EventLog, fix_type
 from mower_ctl.frame import Action, Drained, Frame, Guarded, ScanOutcome, Sent
 from mower_ctl.fusion import PoseEkf
 from mower_ctl.geo import LocalFrame, RowFrame
@@ -227,6 +228,7 @@ class Controller:
         self._mission_ended = False  # aborted: a start begins the mission again
         self.actuator = Actuator(cfg, devices.drives)
         self.telemetry = Telemetry()
+        self.events = EventLog()
         self.frame = Frame(t_s=-math.inf, started_perf_s=time.perf_counter())
         self._decision: Decision = self.guard.supervisor.last
         self._prev_tick_s: float | None = None
@@ -353,6 +355,10 @@ class Controller:
             self.link_lost is not None and self.link_lost(now),
         )
         self._decision = f.guarded.decision
+        # the fix as the supervisor took it: 0 once the last used one is stale (guard.py)
+        event = self.events.update(now, self._decision, f.guarded.inputs.gnss_quality)
+        if event is not None:  # once, at the tick it happens (events.py)
+            log.log(event[0], "%s", event[1])
         f.results = self._results(decided, f.guarded.reset_outcome, now)
         f.sent = self.actuator.apply(f.guarded, f.localized.pose.speed_mps, now)
         if f.sent.shutdown:
@@ -471,11 +477,29 @@ class Controller:
 
     # ------------------------------------------------------------ status
 
+    def correction_age_s(self) -> float | None:
+        """Seconds since the last good RTK correction; None while no correction source is
+        wired (the corrections work of issue 17 fills this in)."""
+        return None
+
     def status_line(self, now: float) -> str:
         p, d, t = self.pose, self.decision, self.telemetry
-        loc = self.frame.localized
+        loc, guarded = self.frame.localized, self.frame.guarded
         fix = loc.last_fix if loc is not None else None
-        q = fix.quality if fix is not None else 0
+        # the fix as the supervisor took it (no fix once stale), else the newest one seen
+        quality = guarded.inputs.gnss_quality if guarded is not None else None
+        if quality is None and fix is not None:
+            quality = fix.quality
+        age = self.correction_age_s()
+        corr = "-" if age is None else f"{age:.1f} s"
+        tracking = self.frame.tracking
+        prog = tracking.progress if tracking is not None else None
+        mission = (
+            "pass -"
+            if prog is None
+            else f"pass {prog.pass_index + 1}/{prog.passes} {prog.done_m:5.1f} m done "
+            f"{prog.left_m:5.1f} m left"
+        )
         if p is None:
             pos = "pose -"
         else:
@@ -487,6 +511,7 @@ class Controller:
         near = "-" if not math.isfinite(t.nearest_obstacle_m) else f"{t.nearest_obstacle_m:.2f} m"
         why = f" ({d.text})" if d.reasons and d.state is not State.RUNNING else ""
         return (
-            f"t {now:7.2f} {d.state.value}{why} {pos} gga {q} nearest {near} "
-            f"blade {'on' if t.blade_on else 'off'}"
+            f"t {now:7.2f} {d.state.value}{why} {mission} {pos} "
+            f"fix {fix_type(quality)} corrections {corr} "
+            f"nearest {near} blade {'on' if t.blade_on else 'off'}"
         )

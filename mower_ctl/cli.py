@@ -29,7 +29,14 @@ from pathlib import Path
 
 import numpy as np
 
-from mower_base.cmdline import EXIT_BAD_USAGE, EXIT_RUN_FAILED, number_in, run_command
+from mower_base.cmdline import (
+    EXIT_BAD_USAGE,
+    EXIT_RUN_FAILED,
+    ProgressLine,
+    number_in,
+    run_command,
+)
+from mower_base.journal import configure_logging
 from mower_base.messages import PlanResult
 from mower_base.params import STDIN
 from mower_base.params_doc import dump, json_schema
@@ -73,6 +80,21 @@ exit codes:
   141  stdout was closed early (| head): ends quietly, as a tool killed by SIGPIPE.
 """
 PLAN_EPILOG = """\
+the table's columns (docs/planner.md, eq. 9-13; "paper ..." are the paper's Tables 1-6):
+  method       the planner: improved, traditional, traditional-m1, ..., improved-plus
+  f            f_success: 1 if the rollout reached the goal (eq. 9), else 0
+  S_total(m)   the path's length (eq. 10)
+  omega_max    the largest heading change between two planning steps, degrees per step
+               (eq. 11-12)
+  VF           the value function f * (0.9 / S_total + 0.1 / omega_max): higher is better
+               (eq. 13)
+  reason       how the rollout ended: success, collision, boundary_collision,
+               local_minimum, max_steps
+  clear(m)     the smallest distance from the path to an obstacle's centre
+  steps        planning steps of the rollout
+--random prints, per method, the share of lanes that succeeded, the count of each failure
+reason, and the mean S_total and omega_max; its progress goes to stderr.
+
 exit codes:
   0    planned and printed (a method that misses the goal is a result, not an error)
   2    bad usage or a bad scenario / planner file
@@ -304,7 +326,11 @@ def _cmd_random(args: argparse.Namespace, methods: Sequence[str]) -> int:
         print(f"--params: must be one of {', '.join(sorted(sets))}", file=sys.stderr)
         return EXIT_BAD_USAGE
     t0 = time.perf_counter()
-    stats, drawn = run_benchmark(args.random, args.seed, tuple(methods), sets[args.params])
+    progress = ProgressLine(f"random lanes ({args.random} x {len(methods)} methods)", sys.stderr)
+    stats, drawn = run_benchmark(
+        args.random, args.seed, tuple(methods), sets[args.params], progress.update
+    )
+    progress.done()
     rows = [s.as_dict() for s in stats.values()]
     if args.json:
         json.dump(
@@ -400,6 +426,19 @@ def _cmd_site(args: argparse.Namespace) -> int:
     r = report(point, inputs)
     print(json.dumps(r) if args.json else format_report(r, inputs.why_no_site))
     return 0
+
+
+class VersionAction(argparse.Action):
+    """``--version``: asks git only when given (mower_ctl/version.py)."""
+
+    def __init__(self, option_strings, dest, **kw):
+        super().__init__(option_strings, dest, nargs=0, default=argparse.SUPPRESS, **kw)
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        from mower_ctl.version import version_text
+
+        print(version_text())
+        parser.exit()
 
 
 def _parser(prog: str, description: str, epilog: str, **kw) -> argparse.ArgumentParser:
@@ -587,6 +626,11 @@ def build_run_parser() -> argparse.ArgumentParser:
         help="default: /etc/mower-ctl/mower.yaml (vehicle) or config/sim.yaml (--sim)",
     )
     ap.add_argument("--sim", action="store_true", help="drive a simulated orchard")
+    ap.add_argument(
+        "--version",
+        action=VersionAction,
+        help="print the version and the git commit it was built from, and exit",
+    )
     op = ap.add_argument_group("operator link (both; override the configuration's operator)")
     op.add_argument(
         "--broker",
@@ -692,7 +736,7 @@ def _main(argv: list[str]) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     """The console script; returns the exit code (mower_base.cmdline)."""
-    logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
+    configure_logging()  # under systemd: each line with its journal priority (journal.py)
     logging.getLogger("matplotlib").setLevel(logging.WARNING)
     return run_command(lambda: _main(sys.argv[1:] if argv is None else list(argv)))
 

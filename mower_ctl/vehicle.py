@@ -13,7 +13,6 @@ import faulthandler
 import logging
 import os
 import signal
-import sys
 import time
 from pathlib import Path
 
@@ -22,6 +21,7 @@ from drivers.motors import DriveError
 from drivers.serial_port import DeviceNotFoundError
 from mower_base import cmdline
 from mower_base.clock import realtime_clock
+from mower_base.journal import print_error
 from mower_ctl.app import Controller, attach_operator, open_devices, with_operator
 from mower_ctl.commands import Command, CommandRequest
 from mower_ctl.config import ConfigError, load_config
@@ -75,13 +75,13 @@ def run_vehicle(args) -> int:
         cfg = with_operator(load_config(path, vehicle=True), args.broker, args.robot_id)
         drivable_passes(cfg.mission.passes, cfg.site)  # a mission it could drive
     except ConfigError as exc:
-        print(exc, file=sys.stderr, flush=True)
+        print_error(str(exc))
         return cmdline.EXIT_BAD_USAGE
     clock = realtime_clock()  # MOWER_TIME_SCALE=K dilates time (HIL under emulation)
     try:
         devices = open_devices(cfg, clock.now)
     except (OSError, ValueError) as exc:  # a socket that cannot bind, a bus that will not open
-        print(f"mower-ctl: cannot open the devices of {path}: {exc}", file=sys.stderr, flush=True)
+        print_error(f"mower-ctl: cannot open the devices of {path}: {exc}")
         return cmdline.EXIT_RUN_FAILED
     ctl = Controller(
         cfg,
@@ -104,14 +104,14 @@ def run_vehicle(args) -> int:
     try:
         ctl.start(clock.now())
     except (DeviceNotFoundError, DriveError, SdoError, OSError) as exc:
-        print(f"mower-ctl: start failed ({path}): {exc}", file=sys.stderr, flush=True)
+        print_error(f"mower-ctl: start failed ({path}): {exc}")
         ctl.shutdown()
         devices.close()
         return cmdline.EXIT_RUN_FAILED
     try:
         link = attach_operator(ctl, cfg.site, clock.now)
     except ValueError as exc:  # its password file cannot be read
-        print(f"mower-ctl: {path}: {exc}", file=sys.stderr, flush=True)
+        print_error(f"mower-ctl: {path}: {exc}")
         ctl.shutdown()
         devices.close()
         return cmdline.EXIT_BAD_USAGE

@@ -40,8 +40,10 @@ from mower_base.cmdline import (
     EXIT_OK,
     EXIT_RUN_FAILED,
     number_in,
+    plain_text,
     run_command,
 )
+from mower_base.journal import configure_logging
 from mower_base.params import ConfigError
 from mower_base.rtproc import keep_freed_memory
 from mower_base.scenario import CONFIG_DIR, load_scenario
@@ -73,7 +75,7 @@ exit codes:
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(
         prog="mower-sim",
-        description=__doc__.split("\n\n")[0],
+        description=plain_text(__doc__.split("\n\n")[0]),
         epilog=EPILOG,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
@@ -326,7 +328,7 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _main(argv: list[str] | None) -> int:
-    logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
+    configure_logging()  # under systemd: each line with its journal priority
     args = build_parser().parse_args(argv)
     keep_freed_memory()  # a paced simulator must not stall on page faults either
     try:

@@ -109,6 +109,18 @@ do_install() {
     "$PYTHON" -m venv "$D$venv"
     rm -rf build  # setuptools would pack stale files from an old build/ into the wheel
     "$D$venv/bin/python" -m pip install --quiet --disable-pip-version-check --no-warn-script-location .
+    # the commit this copy is built from, for mower-ctl --version (mower_ctl/version.py)
+    commit=$(git rev-parse HEAD 2>/dev/null || true)
+    if [ -n "$commit" ] && [ -n "$(git status --porcelain --untracked-files=no 2>/dev/null)" ]; then
+        commit="$commit+changes"
+    fi
+    if [ -n "$commit" ]; then
+        pkg=$("$D$venv/bin/python" -I -c 'import mower_ctl, os; print(os.path.dirname(mower_ctl.__file__))')
+        printf '%s\n' "$commit" > "$pkg/BUILD_COMMIT"
+        say "built from commit $commit"
+    else
+        say "not a git checkout: mower-ctl --version will say the commit is unknown"
+    fi
     if [ -n "$D" ]; then
         # point the venv at its final place
         for f in "$D$venv"/bin/* "$D$venv/pyvenv.cfg"; do

@@ -9,6 +9,7 @@ from every obstacle centre and 0.2 m inside the tree rows.
 from __future__ import annotations
 
 from collections import Counter
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -93,12 +94,19 @@ class MethodStats:
 
 
 def run_benchmark(
-    n: int, seed: int, methods: tuple[str, ...], params: ApfParams
+    n: int,
+    seed: int,
+    methods: tuple[str, ...],
+    params: ApfParams,
+    progress: Callable[[int, int], None] | None = None,
 ) -> tuple[dict[str, MethodStats], int]:
+    """Each method on ``n`` solvable lanes; ``progress(lanes done, n)`` after each lane."""
     layouts, drawn = solvable_layouts(n, seed)
     stats = {m: MethodStats(m) for m in methods}
-    for lay in layouts:
+    for k, lay in enumerate(layouts, 1):
         radii = np.full(len(lay.obstacles), OBSTACLE_RADIUS_M)
         for m in methods:
             stats[m].add(plan(m, params, WIDTH_M, lay.start, lay.goal, lay.obstacles, radii))
+        if progress is not None:
+            progress(k, len(layouts))
     return stats, drawn

@@ -149,6 +149,29 @@ def test_installed_vehicle_file_waits_for_its_site(dest: Path, tmp_path: Path):
     assert r.returncode == 2 and named == list(TEST_SITE), r.stdout + r.stderr
 
 
+def test_installed_version_names_the_commit_recorded_at_install(dest: Path, tmp_path: Path):
+    def git(*args: str) -> str:
+        return subprocess.run(
+            ["git", "-C", str(ROOT), *args], capture_output=True, text=True
+        ).stdout.strip()
+
+    head = git("rev-parse", "HEAD")
+    if git("status", "--porcelain", "--untracked-files=no"):
+        head += "+changes"
+    venv = dest / PREFIX.lstrip("/") / "venv"
+    env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "VIRTUAL_ENV")}
+    r = subprocess.run(
+        [str(venv / "bin/python"), str(venv / "bin/mower-ctl"), "--version"],
+        capture_output=True,
+        text=True,
+        cwd=tmp_path,
+        env=env,
+        timeout=120,
+    )
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.strip().endswith(f"commit {head} (recorded at make install)"), r.stdout
+
+
 def test_installed_controller_runs_from_destdir(dest: Path, tmp_path: Path):
     venv = dest / PREFIX.lstrip("/") / "venv"
     py, exe = str(venv / "bin/python"), str(venv / "bin/mower-ctl")

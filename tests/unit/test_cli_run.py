@@ -107,8 +107,9 @@ def test_simulation_flags_without_sim_are_refused_naming_sim(argv, capsys):
 def test_every_flag_but_config_and_sim_is_a_simulation_flag():
     # a flag added to the run parser later must be refused without --sim, or say why not
     dests = {a.dest for a in build_run_parser()._actions if a.option_strings}
-    # the vehicle's too: the configuration file and the operator link's overrides
-    assert dests - {"help", "config", "sim", "broker", "robot_id"} == set(SIM_ONLY)
+    # the vehicle's too: the configuration file and the operator link's overrides; --version
+    # prints and exits before anything runs
+    assert dests - {"help", "version", "config", "sim", "broker", "robot_id"} == set(SIM_ONLY)
 
 
 @pytest.mark.parametrize(

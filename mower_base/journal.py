@@ -1,0 +1,76 @@
+"""Log lines for the systemd journal: each line carries its syslog priority as ``<N>``.
+
+Under systemd, a service's stderr is a stream to journald (``StandardError=journal``) and the
+environment names it: ``JOURNAL_STREAM=<device>:<inode>`` (systemd.exec(5)). journald reads
+a ``<N>`` at the start of a line as that line's priority (sd-daemon(3)), so
+``journalctl -p warning -u mower-ctl`` shows warnings and errors and nothing else. The prefix
+is written only when stderr *is* that stream (device and inode match: a child whose stderr
+was redirected inherits the variable but not the stream); otherwise the format is unchanged.
+A record of several lines (a traceback) has the prefix on each. Standard library only.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import sys
+from collections.abc import Mapping
+
+LOG_FORMAT = "%(levelname)s %(name)s: %(message)s"
+# syslog priorities (sd-daemon(3)): crit 2, err 3, warning 4, notice 5, info 6, debug 7
+PRIORITY_BY_LEVEL = (
+    (logging.CRITICAL, 2),
+    (logging.ERROR, 3),
+    (logging.WARNING, 4),
+    (logging.INFO, 6),
+)
+PRIORITY_DEBUG = 7
+PRIORITY_ERR = 3
+
+
+def syslog_priority(levelno: int) -> int:
+    """The syslog priority of a logging level (a level between two takes the lower one's)."""
+    for level, priority in PRIORITY_BY_LEVEL:
+        if levelno >= level:
+            return priority
+    return PRIORITY_DEBUG
+
+
+def stderr_is_journal(env: Mapping[str, str] = os.environ, fd: int = 2) -> bool:
+    """True when ``fd`` is the journal stream that ``JOURNAL_STREAM`` names."""
+    dev, sep, ino = env.get("JOURNAL_STREAM", "").partition(":")
+    if not sep:
+        return False
+    try:
+        st = os.fstat(fd)
+        return (st.st_dev, st.st_ino) == (int(dev), int(ino))
+    except (OSError, ValueError):
+        return False
+
+
+def prefixed(text: str, priority: int) -> str:
+    """``text`` with ``<priority>`` at the start of each of its lines."""
+    return "\n".join(f"<{priority}>{line}" for line in text.split("\n"))
+
+
+class JournalFormatter(logging.Formatter):
+    """The usual format, each line prefixed with the record's syslog priority."""
+
+    def format(self, record: logging.LogRecord) -> str:
+        return prefixed(super().format(record), syslog_priority(record.levelno))
+
+
+def configure_logging(level: int = logging.INFO) -> bool:
+    """The command lines' logging on stderr; True if it writes journal priorities."""
+    journal = stderr_is_journal()
+    handler = logging.StreamHandler(sys.stderr)
+    handler.setFormatter(JournalFormatter(LOG_FORMAT) if journal else logging.Formatter(LOG_FORMAT))
+    logging.basicConfig(level=level, handlers=[handler])
+    return journal
+
+
+def print_error(text: str) -> None:
+    """An error a command prints itself (not a log record) on stderr: plain in a terminal,
+    at priority err in the journal."""
+    out = prefixed(text, PRIORITY_ERR) if stderr_is_journal() else text
+    print(out, file=sys.stderr, flush=True)
