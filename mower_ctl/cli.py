@@ -617,7 +617,7 @@ def build_run_parser() -> argparse.ArgumentParser:
     ap = _parser(
         "mower-ctl",
         "Run the controller: on the vehicle's devices, or with --sim against the simulated\n"
-        "orchard. Subcommands: mower-ctl plan --help, mower-ctl check-config --help.",
+        "orchard. Subcommands (each with --help): plan, check-config, config, ctl, site.",
         RUN_EPILOG,
     )
     ap.add_argument(
