@@ -5,9 +5,10 @@ mower-ctl --sim [simulation flags]                 the controller against sim_hw
 mower-ctl plan --scenario FILE [--method NAME|all] [--json] [--plot PNG]
 mower-ctl plan --paper [--plot-dir DIR]            all six paper scenarios
 mower-ctl plan --random N --seed S [--params NAME] the randomized benchmark
-mower-ctl check-config FILE|-                      OK, or every error (exit 0 or 2)
+mower-ctl check-config [--vehicle] FILE|-          OK, or every error (exit 0 or 2)
 mower-ctl config --dump [FILE]                     every key: value, unit, range, default, doc
 mower-ctl config --schema                          JSON Schema of the configuration files
+mower-ctl site record-row-end [--config FILE]      a point from the averaged RTK fix
 
 Exit codes (mower_base.cmdline): 0 success, 1 the run failed, 2 bad usage or
 configuration, 141 stdout closed early (``| head``). The epilogs of the parsers say what
@@ -28,7 +29,14 @@ from pathlib import Path
 
 import numpy as np
 
-from mower_base.cmdline import EXIT_BAD_USAGE, number_in, run_command
+from mower_base.cmdline import (
+    EXIT_BAD_USAGE,
+    EXIT_RUN_FAILED,
+    ProgressLine,
+    number_in,
+    run_command,
+)
+from mower_base.journal import configure_logging
 from mower_base.messages import PlanResult
 from mower_base.params import STDIN
 from mower_base.params_doc import dump, json_schema
@@ -72,12 +80,33 @@ exit codes:
   141  stdout was closed early (| head): ends quietly, as a tool killed by SIGPIPE.
 """
 PLAN_EPILOG = """\
+the table's columns (docs/planner.md, eq. 9-13; "paper ..." are the paper's Tables 1-6):
+  method       the planner: improved, traditional, traditional-m1, ..., improved-plus
+  f            f_success: 1 if the rollout reached the goal (eq. 9), else 0
+  S_total(m)   the path's length (eq. 10)
+  omega_max    the largest heading change between two planning steps, degrees per step
+               (eq. 11-12)
+  VF           the value function f * (0.9 / S_total + 0.1 / omega_max): higher is better
+               (eq. 13)
+  reason       how the rollout ended: success, collision, boundary_collision,
+               local_minimum, max_steps
+  clear(m)     the smallest distance from the path to an obstacle's centre
+  steps        planning steps of the rollout
+--random prints, per method, the share of lanes that succeeded, the count of each failure
+reason, and the mean S_total and omega_max; its progress goes to stderr.
+
 exit codes:
   0    planned and printed (a method that misses the goal is a result, not an error)
   2    bad usage or a bad scenario / planner file
   141  stdout was closed early (| head): ends quietly, as a tool killed by SIGPIPE
 """
 CHECK_EPILOG = """\
+Any file: no value may still be the placeholder CHANGEME (each key left is named).
+--vehicle: the rules of the vehicle entry (mower-ctl --config FILE, which always applies
+them): the site (site.datum, site.row_origin_enu_m, site.row_bearing_deg,
+site.row_length_m) and the mission (mission.passes, mission.row_width_m) must be given in
+the file; the embedded defaults are the simulation's orchard.
+
 exit codes:
   0    the file is valid (prints OK)
   2    it is not (prints every error: file, key, allowed range)
@@ -105,6 +134,22 @@ examples:
 exit codes:
   0    printed
   2    bad usage, or FILE is not a valid configuration (the errors on stderr)
+"""
+SITE_EPILOG = """\
+Stand the antenna over the point (a row end, or the datum), then run it. It opens the GNSS
+device of the configuration (gnss.port), waits for RTK fixed (GGA quality 4), averages the
+RTK fixed positions and prints the point in WGS84, ready to paste as site.datum or as a
+pass's start_wgs84/end_wgs84, and in the row frame of the file's site once that is set.
+The point is the antenna's. Stop the service first: one program owns the port.
+
+examples:
+  sudo systemctl stop mower-ctl
+  sudo -u mower /opt/mower-ctl/venv/bin/mower-ctl site record-row-end --seconds 60
+
+exit codes:
+  0    the point was printed
+  1    no RTK fixed within --wait, or the device could not open
+  2    bad usage or configuration
 """
 # Flags that only a simulated run reads (argparse dest); refused without --sim.
 SIM_ONLY = (
@@ -282,7 +327,11 @@ def _cmd_random(args: argparse.Namespace, methods: Sequence[str]) -> int:
         print(f"--params: must be one of {', '.join(sorted(sets))}", file=sys.stderr)
         return EXIT_BAD_USAGE
     t0 = time.perf_counter()
-    stats, drawn = run_benchmark(args.random, args.seed, tuple(methods), sets[args.params])
+    progress = ProgressLine(f"random lanes ({args.random} x {len(methods)} methods)", sys.stderr)
+    stats, drawn = run_benchmark(
+        args.random, args.seed, tuple(methods), sets[args.params], progress.update
+    )
+    progress.done()
     rows = [s.as_dict() for s in stats.values()]
     if args.json:
         json.dump(
@@ -313,7 +362,7 @@ def _cmd_random(args: argparse.Namespace, methods: Sequence[str]) -> int:
 
 def _cmd_check_config(args: argparse.Namespace) -> int:
     try:
-        load_config(args.file)
+        load_config(args.file, vehicle=args.vehicle)
     except ConfigError as exc:
         print(exc)
         return EXIT_BAD_USAGE
@@ -351,6 +400,46 @@ def _cmd_config(args: argparse.Namespace) -> int:
     else:
         sys.stdout.write(text)
     return 0
+
+
+def _cmd_site(args: argparse.Namespace) -> int:
+    from drivers.serial_port import DeviceNotFoundError
+    from mower_ctl.site_survey import (
+        SurveyError,
+        format_report,
+        record_point,
+        report,
+        survey_inputs,
+    )
+
+    try:
+        inputs = survey_inputs(args.config)
+    except ConfigError as exc:
+        print(exc, file=sys.stderr)
+        return EXIT_BAD_USAGE
+    try:
+        point = record_point(
+            inputs.port, args.seconds, args.wait, say=lambda m: print(m, file=sys.stderr)
+        )
+    except (SurveyError, DeviceNotFoundError, OSError) as exc:
+        print(f"mower-ctl site record-row-end: {exc}", file=sys.stderr)
+        return EXIT_RUN_FAILED
+    r = report(point, inputs)
+    print(json.dumps(r) if args.json else format_report(r, inputs.why_no_site))
+    return 0
+
+
+class VersionAction(argparse.Action):
+    """``--version``: asks git only when given (mower_ctl/version.py)."""
+
+    def __init__(self, option_strings, dest, **kw):
+        super().__init__(option_strings, dest, nargs=0, default=argparse.SUPPRESS, **kw)
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        from mower_ctl.version import version_text
+
+        print(version_text())
+        parser.exit()
 
 
 def _parser(prog: str, description: str, epilog: str, **kw) -> argparse.ArgumentParser:
@@ -415,6 +504,11 @@ def build_parser() -> argparse.ArgumentParser:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     c.add_argument("file", help="the YAML file, e.g. /etc/mower-ctl/mower.yaml; - reads stdin")
+    c.add_argument(
+        "--vehicle",
+        action="store_true",
+        help="a vehicle's file: site and mission must be given (as the vehicle entry checks)",
+    )
     c.set_defaults(func=_cmd_check_config)
     k = sub.add_parser(
         "config",
@@ -478,6 +572,45 @@ def build_parser() -> argparse.ArgumentParser:
         help="wait this long for the answer or the state (default 5 s)",
     )
     o.set_defaults(func=_cmd_ctl)
+
+    s = sub.add_parser(
+        "site",
+        help="commissioning: record a point of the site from the RTK fix",
+        description="Commissioning tools for the site (docs/deploy.md, step 5).",
+        epilog=SITE_EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    what_site = s.add_subparsers(dest="site_command", required=True)
+    r = what_site.add_parser(
+        "record-row-end",
+        help="average the RTK fix and print the point (WGS84 and row frame)",
+        description="Record a point of the site (a row end, the datum) from the receiver's "
+        "averaged RTK fixed position.",
+        epilog=SITE_EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    r.add_argument(
+        "--config",
+        metavar="FILE",
+        default="/etc/mower-ctl/mower.yaml",
+        help="its gnss section and its site (default: /etc/mower-ctl/mower.yaml)",
+    )
+    r.add_argument(
+        "--seconds",
+        type=POSITIVE,
+        default=30.0,
+        metavar="N",
+        help="average the RTK fixed positions over N s once fixed (default 30)",
+    )
+    r.add_argument(
+        "--wait",
+        type=POSITIVE,
+        default=300.0,
+        metavar="S",
+        help="give up when RTK fixed has not come within S s (default 300)",
+    )
+    r.add_argument("--json", action="store_true", help="JSON on stdout instead of the text")
+    r.set_defaults(func=_cmd_site)
     return ap
 
 
@@ -485,7 +618,7 @@ def build_run_parser() -> argparse.ArgumentParser:
     ap = _parser(
         "mower-ctl",
         "Run the controller: on the vehicle's devices, or with --sim against the simulated\n"
-        "orchard. Subcommands: mower-ctl plan --help, mower-ctl check-config --help.",
+        "orchard. Subcommands (each with --help): plan, check-config, config, ctl, site.",
         RUN_EPILOG,
     )
     ap.add_argument(
@@ -494,6 +627,11 @@ def build_run_parser() -> argparse.ArgumentParser:
         help="default: /etc/mower-ctl/mower.yaml (vehicle) or config/sim.yaml (--sim)",
     )
     ap.add_argument("--sim", action="store_true", help="drive a simulated orchard")
+    ap.add_argument(
+        "--version",
+        action=VersionAction,
+        help="print the version and the git commit it was built from, and exit",
+    )
     op = ap.add_argument_group("operator link (both; override the configuration's operator)")
     op.add_argument(
         "--broker",
@@ -571,7 +709,7 @@ def build_run_parser() -> argparse.ArgumentParser:
     return ap
 
 
-SUBCOMMANDS = ("plan", "check-config", "config", "ctl")
+SUBCOMMANDS = ("plan", "check-config", "config", "ctl", "site")
 
 
 def sim_only_flags_given(ap: argparse.ArgumentParser, args: argparse.Namespace) -> list[str]:
@@ -605,7 +743,7 @@ def _main(argv: list[str]) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     """The console script; returns the exit code (mower_base.cmdline)."""
-    logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
+    configure_logging()  # under systemd: each line with its journal priority (journal.py)
     logging.getLogger("matplotlib").setLevel(logging.WARNING)
     return run_command(lambda: _main(sys.argv[1:] if argv is None else list(argv)))
 

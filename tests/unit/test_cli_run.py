@@ -107,8 +107,9 @@ def test_simulation_flags_without_sim_are_refused_naming_sim(argv, capsys):
 def test_every_flag_but_config_and_sim_is_a_simulation_flag():
     # a flag added to the run parser later must be refused without --sim, or say why not
     dests = {a.dest for a in build_run_parser()._actions if a.option_strings}
-    # the vehicle's too: the configuration file and the operator link's overrides
-    assert dests - {"help", "config", "sim", "broker", "robot_id"} == set(SIM_ONLY)
+    # the vehicle's too: the configuration file and the operator link's overrides; --version
+    # prints and exits before anything runs
+    assert dests - {"help", "version", "config", "sim", "broker", "robot_id"} == set(SIM_ONLY)
 
 
 @pytest.mark.parametrize(
@@ -161,10 +162,18 @@ def test_exit_code_of_a_sim_run(summary, code):
     assert exit_code(summary) == code
 
 
+def _subparsers(ap: argparse.ArgumentParser) -> list[argparse.ArgumentParser]:
+    """The subcommands of ``ap`` and theirs (mower-ctl site record-row-end), depth first."""
+    out = []
+    for a in ap._actions:
+        if isinstance(a, argparse._SubParsersAction):
+            for p in a.choices.values():
+                out += [p, *_subparsers(p)]
+    return out
+
+
 def _parsers() -> list[argparse.ArgumentParser]:
-    top = build_parser()
-    subs = next(a for a in top._actions if isinstance(a, argparse._SubParsersAction))
-    return [build_run_parser(), *subs.choices.values(), build_sim_parser()]
+    return [build_run_parser(), *_subparsers(build_parser()), build_sim_parser()]
 
 
 @pytest.mark.parametrize("ap", _parsers(), ids=lambda ap: ap.prog)
