@@ -1,7 +1,7 @@
 """Each state change and fault is logged once, at the tick it happens, in a lockstep run
 (mower_ctl/events.py): a 3 s GNSS stop between two status lines is in the output. And the
 status line of that run: the mission's progress, the fix type in words, the correction age
-(``-`` while no correction source is wired)."""
+(``-`` while no correction source is wired; --sim has its simulated caster)."""
 
 from __future__ import annotations
 
@@ -122,7 +122,8 @@ def test_a_drive_fault_is_an_error_line_at_its_tick():
 
 LINE = re.compile(
     r"t +(?P<t>\d+\.\d+) (?P<state>[A-Z]+).* pass (?P<i>\d+)/(?P<n>\d+) +(?P<done>\d+\.\d) m done"
-    r" +(?P<left>\d+\.\d) m left .* fix (?P<fix>[A-Za-z ]+?) corrections (?P<corr>\S+) nearest"
+    r" +(?P<left>\d+\.\d) m left .* fix (?P<fix>[A-Za-z ]+?) corrections (?P<corr>-|\d+\.\d s)"
+    r" nearest"
 )
 
 
@@ -134,7 +135,9 @@ def test_the_status_line_shows_progress_fix_type_and_correction_age(gnss_stop):
     for p in parsed:
         assert (p["i"], p["n"]) == ("1", "1")
         assert abs(float(p["done"]) + float(p["left"]) - total) <= 0.11
-        assert p["corr"] == "-"
+    # the simulated caster sends corrections once a second from the start: their age
+    ages = [float(p["corr"].split()[0]) for p in parsed if p["corr"] != "-"]
+    assert len(ages) >= len(parsed) - 2 and max(ages) < 2.0
     done = [float(p["done"]) for p in parsed]
     assert done == sorted(done) and done[0] < 1.0 and done[-1] > 18.0
     fixes = {p["fix"] for p in parsed}
