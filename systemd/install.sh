@@ -162,7 +162,8 @@ do_install() {
         command -v systemctl >/dev/null && systemctl daemon-reload || true
         command -v udevadm >/dev/null && udevadm control --reload \
             && udevadm trigger --subsystem-match=tty || true
-        say "next: edit $SYSCONFDIR/mower.yaml and $UDEVDIR/99-mower-ctl.rules," \
+        say "next: edit $SYSCONFDIR/mower.yaml (every CHANGEME: docs/deploy.md step 5;" \
+            "mower-ctl check-config --vehicle) and $UDEVDIR/99-mower-ctl.rules," \
             "then: systemctl enable --now mower-ctl.service"
     fi
 }

@@ -9,6 +9,7 @@ import pytest
 from drivers.drive_config import DrivesConfig
 from mower_base.params import build
 from mower_ctl.config import CONFIG_DIR, Config, ConfigError, load_config
+from tests.vehicle_file import filled_vehicle_file
 
 ISSUE_EXAMPLE = {
     "can": {"interface": "socketcan", "channel": "can0", "bitrate": 500000},
@@ -42,7 +43,7 @@ def test_default_is_the_issue_example_on_the_vehicle_bus():
 
 
 def test_files():
-    mower = load_config(CONFIG_DIR / "mower.yaml").drives
+    mower = load_config(filled_vehicle_file()).drives  # config/mower.yaml, filled in
     sim = load_config(CONFIG_DIR / "sim.yaml").drives
     assert mower == DrivesConfig()
     assert sim.can.interface == "virtual"
