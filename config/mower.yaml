@@ -53,7 +53,12 @@ imu:                                  # the WitMotion IMU over serial
   yaw_offset_deg: 0.0                 # IMU yaw minus vehicle yaw (its mounting)
   use_yaw: false                      # a 6-axis IMU: its yaw is relative, do not fuse it
 
-# ntrip: RTK corrections from a caster; this section comes with the corrections work (issue 17)
+# RTK corrections from a caster (docs/deploy.md, "RTK corrections (NTRIP)"); without them the
+# receiver never reaches RTK fixed and the blade never runs. Uncomment and set the caster, or
+# feed the receiver from a base station radio of your own instead.
+# ntrip:
+#   url: ntrip://USER@caster.example.net:2101/MOUNTPOINT
+#   password_file: /etc/mower-ctl/ntrip-password
 
 # ---- the site -----------------------------------------------------------------------------
 site:                                 # the orchard: a local frame at the datum, the row in it

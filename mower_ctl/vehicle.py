@@ -18,6 +18,7 @@ from pathlib import Path
 
 from drivers.canopen_codec import SdoError
 from drivers.motors import DriveError
+from drivers.ntrip_config import read_password as read_ntrip_password
 from drivers.serial_port import DeviceNotFoundError
 from mower_base import cmdline
 from mower_base.clock import realtime_clock
@@ -25,6 +26,7 @@ from mower_base.journal import print_error
 from mower_ctl.app import Controller, attach_operator, open_devices, with_operator
 from mower_ctl.commands import Command, CommandRequest
 from mower_ctl.config import ConfigError, load_config
+from mower_ctl.config.operator import read_password
 from mower_ctl.navigate import drivable_passes
 from mower_ctl.safety import State
 
@@ -76,6 +78,14 @@ def run_vehicle(args) -> int:
         drivable_passes(cfg.mission.passes, cfg.site)  # a mission it could drive
     except ConfigError as exc:
         print_error(str(exc))
+        return cmdline.EXIT_BAD_USAGE
+    try:  # the secrets the configuration names: a file it cannot read is configuration
+        if cfg.ntrip.url:
+            read_ntrip_password(cfg.ntrip.password_file)
+        if cfg.operator.broker_url:
+            read_password(cfg.operator.password_file)
+    except OSError as exc:
+        print_error(f"mower-ctl: {path}: a password file cannot be read: {exc}")
         return cmdline.EXIT_BAD_USAGE
     clock = realtime_clock()  # MOWER_TIME_SCALE=K dilates time (HIL under emulation)
     try:

@@ -39,6 +39,23 @@ mission:
 """
 
 
+@pytest.mark.parametrize(
+    "section",
+    [
+        "ntrip: {url: 'ntrip://me@127.0.0.1:2101/MOUNT', password_file: %s}\n",
+        "operator: {broker_url: 'mqtt://mower1@127.0.0.1:1883', password_file: %s}\n",
+    ],
+)
+def test_a_password_file_it_cannot_read_is_a_configuration_error(tmp_path, section):
+    missing = tmp_path / "no-such-password"
+    cfg = tmp_path / "mower.yaml"
+    cfg.write_text(SITE_AND_MISSION + section % missing)
+    p = run("--config", str(cfg))
+    assert p.returncode == 2, p.stderr
+    assert "a password file cannot be read" in p.stderr and str(missing) in p.stderr
+    assert "Traceback" not in p.stderr
+
+
 def test_unknown_device_path_is_a_clear_error_at_start(tmp_path):
     cfg = tmp_path / "mower.yaml"
     cfg.write_text(
