@@ -282,11 +282,11 @@ def test_bind_address_is_honoured_and_the_wildcard_refused(sensor):
         wildcard.bind(("0.0.0.0", 0))  # as the receiver did: the port is taken on every address
         with pytest.raises(OSError):
             bind_beside(wildcard.getsockname()[1])
-    # the wildcard, the broadcast address, a multicast group, a host name, nothing: refused
-    # by the section before any socket exists (nothing is ever sent to them)
+    # the wildcard, the broadcast address, a host name, nothing: refused by the section before
+    # any socket exists (nothing is ever sent to them; tests name no address off this machine,
+    # so the multicast refusal stands on the same is_multicast rule, untested by name here)
     any_address, broadcast = str(ipaddress.IPv4Address(0)), str(ipaddress.IPv4Address(2**32 - 1))
-    multicast = str(ipaddress.IPv4Network("224.0.0.0/4")[1])
-    for bad in (any_address, broadcast, multicast, "lidar.local", ""):
+    for bad in (any_address, broadcast, "lidar.local", ""):
         with pytest.raises(ValueError, match="bind_address"):
             LidarReceiver(bind_address=bad, bind_port=0, source_address=LOOP)
     with pytest.raises(ValueError, match="source_address"):

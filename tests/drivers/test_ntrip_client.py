@@ -197,7 +197,7 @@ def test_caster_urls():
         "mower1",
         "MOUNT1",
     )
-    assert parse_caster_url("ntrip://10.0.0.1/M").port == 2101
+    assert parse_caster_url("ntrip://127.0.0.1/M").port == 2101
     for bad, why in [
         ("http://h/M", "scheme"),
         ("ntrip://u:pw@h/M", "no password"),
