@@ -17,12 +17,12 @@ command line. Pure: the controller's supervisor reads ``max_correction_age_s``.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from urllib.parse import unquote, urlsplit
 
-from mower_base.params import param, read_secret
+from mower_base.params import account_url, param, read_secret
 
 PASSWORD_FILE_ENV = "MOWER_NTRIP_PASSWORD_FILE"
 DEFAULT_PORT = 2101  # the port IANA registered for NTRIP
+FORM = "ntrip://USER@HOST:PORT/MOUNT"
 
 
 @dataclass(frozen=True, slots=True)
@@ -41,23 +41,13 @@ def parse_caster_url(url: str) -> CasterUrl:
     """``ntrip://USER@HOST:PORT/MOUNT`` (the port defaults to 2101, the user may be empty);
     ValueError naming what is wrong. A password in the URL is refused: it would sit in a
     file, a command line, a process list."""
-    try:
-        u = urlsplit(url)
-        port = u.port
-    except ValueError as exc:
-        raise ValueError(f"not a caster URL {url!r}: {exc}") from None
-    if u.scheme != "ntrip":
-        raise ValueError(f"the scheme must be ntrip:// (got {url!r})")
-    if u.password is not None:
-        raise ValueError("no password in the URL: name a password file (ntrip.password_file)")
-    if not u.hostname:
-        raise ValueError(f"no host in {url!r} (ntrip://USER@HOST:PORT/MOUNT)")
+    u = account_url(url, {"ntrip": DEFAULT_PORT}, FORM, "ntrip.password_file")
     mount = u.path[1:] if u.path.startswith("/") else u.path
-    if not mount or "/" in mount or u.query or u.fragment:
-        raise ValueError(f"one mountpoint after the host: ntrip://USER@HOST:PORT/MOUNT ({url!r})")
+    if not mount or "/" in mount or u.extra:
+        raise ValueError(f"one mountpoint after the host: {FORM} ({url!r})")
     if any(c <= " " or c > "~" for c in mount):
         raise ValueError(f"the mountpoint must be printable ASCII without spaces ({mount!r})")
-    return CasterUrl(u.hostname, port or DEFAULT_PORT, unquote(u.username or ""), mount)
+    return CasterUrl(u.host, u.port, u.username, mount)
 
 
 def read_password(password_file: str) -> str:

@@ -117,6 +117,46 @@ def read_secret(secret_file: str, env: str) -> str:
     return Path(path).read_text(encoding="utf-8").strip("\r\n")
 
 
+@dataclasses.dataclass(frozen=True, slots=True)
+class AccountUrl:
+    """A service URL with an account and no password: ``SCHEME://USER@HOST:PORT/PATH``."""
+
+    scheme: str
+    host: str
+    port: int
+    username: str
+    path: str
+    extra: bool  # a query or a fragment was given
+
+
+def account_url(url: str, schemes: Mapping[str, int], form: str, password_key: str) -> AccountUrl:
+    """Split ``url`` of one of ``schemes`` (scheme -> default port); ValueError naming what is
+    wrong (``form`` shows the expected shape). A password in the URL is refused: it would sit in
+    a file, a command line, a process list; ``password_key`` names where it belongs."""
+    from urllib.parse import unquote, urlsplit
+
+    try:
+        u = urlsplit(url)
+        port = u.port
+    except ValueError as exc:
+        raise ValueError(f"not a {form} URL {url!r}: {exc}") from None
+    if u.scheme not in schemes:
+        names = " or ".join(f"{s}://" for s in schemes)
+        raise ValueError(f"the scheme must be {names} (got {url!r})")
+    if u.password is not None:
+        raise ValueError(f"no password in the URL: name a password file ({password_key})")
+    if not u.hostname:
+        raise ValueError(f"no host in {url!r} ({form})")
+    return AccountUrl(
+        u.scheme,
+        u.hostname,
+        port or schemes[u.scheme],
+        unquote(u.username or ""),
+        u.path,
+        bool(u.query or u.fragment),
+    )
+
+
 def param_like(owner: type, name: str, default: Any = dataclasses.MISSING, doc: str = "") -> Any:
     """A field declared like ``owner``'s field ``name`` (its range, choices and doc), with
     another default: a section whose value defaults to a description's (the nominal robot)

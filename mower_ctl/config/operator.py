@@ -19,9 +19,8 @@ from __future__ import annotations
 
 import re
 from dataclasses import dataclass
-from urllib.parse import urlsplit
 
-from mower_base.params import param, read_secret
+from mower_base.params import account_url, param, read_secret
 
 PASSWORD_FILE_ENV = "MOWER_MQTT_PASSWORD_FILE"
 ROBOT_ID = re.compile(r"[A-Za-z0-9][A-Za-z0-9_-]{0,31}")
@@ -45,20 +44,10 @@ def parse_broker_url(url: str) -> BrokerUrl:
     """``mqtt://USER@HOST:PORT`` or ``mqtts://USER@HOST:PORT`` (the port defaults to 1883 and
     8883); ValueError naming what is wrong. A password in the URL is refused: it would sit in
     a file, a command line, a process list."""
-    try:
-        u = urlsplit(url)
-        port = u.port
-    except ValueError as exc:
-        raise ValueError(f"not a broker URL {url!r}: {exc}") from None
-    if u.scheme not in SCHEMES:
-        raise ValueError(f"the scheme must be mqtt:// or mqtts:// (got {url!r})")
-    if u.password is not None:
-        raise ValueError("no password in the URL: name a password file (operator.password_file)")
-    if not u.hostname:
-        raise ValueError(f"no host in {url!r} (mqtt://USER@HOST:PORT)")
-    if u.path not in ("", "/") or u.query or u.fragment:
+    u = account_url(url, SCHEMES, "mqtt://USER@HOST:PORT", "operator.password_file")
+    if u.path not in ("", "/") or u.extra:
         raise ValueError(f"only mqtt[s]://USER@HOST:PORT (got {url!r})")
-    return BrokerUrl(u.hostname, port or SCHEMES[u.scheme], u.username or "", u.scheme == "mqtts")
+    return BrokerUrl(u.host, u.port, u.username, u.scheme == "mqtts")
 
 
 def read_password(password_file: str) -> str:
