@@ -21,8 +21,10 @@ lint: $(STAMP)
 	$(VENV)/bin/ruff check mower_base mower_ctl drivers sim_hw tests bench
 	$(VENV)/bin/lint-imports
 
+# the lockstep and pure tests on both cores, then the wall-clock ones alone (tests/conftest.py)
 test: lint
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q -n 2 -m 'not hil and not realtime'
+	$(PY) -m pytest -q -m 'realtime and not hil'
 
 bench: $(STAMP)
 	for f in bench/bench_*.py; do echo "== $$f"; $(PY) $$f || exit 1; done
