@@ -54,6 +54,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from drivers import vlp16  # noqa: E402
 from drivers.lidar import LidarReceiver  # noqa: E402
+from mower_base.journal import configure_logging  # noqa: E402
 from mower_base.rtproc import keep_freed_memory  # noqa: E402
 from mower_ctl.config.scenario import scenario_from_mapping  # noqa: E402
 from sim_hw.lidar_emitter import LidarEmitter, SensorPose  # noqa: E402
@@ -275,6 +276,7 @@ def main() -> int:
     if not (math.isfinite(args.seconds) and 0.5 <= args.seconds <= 120):
         print("--seconds: must be in [0.5, 120]", file=sys.stderr)
         return 2
+    configure_logging()  # as the controller: log lines written by a thread, never in a poll
     print(f"allocator: freed memory kept in the process: {keep_freed_memory()}")
     print(f"poller: {'default policy' if args.no_fifo else real_time_policy()}")
     packets = sensor_packets(2.0)

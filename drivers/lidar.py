@@ -82,7 +82,8 @@ _FLOOD_POLLS = 3  # polls in a row at the cap before the link counts as flooded
 _RATE_WINDOW_S = 0.5
 _COST_DECAY = 0.9  # per chunk, of the per-datagram cost estimate
 _COST_MARGIN = 2.0  # a chunk starts only if twice its estimate is left: chunks vary (a
-# chunk with a cut keeps the scan's undecoded packets)
+# batch with a cut keeps the scan's undecoded packets)
+_ACCEPT_BATCH = 128  # packets read before they are checked and cut, at most (the buffer's slack)
 DECODE_AHEAD_PACKETS = 32  # decoded ahead a call at most (the sensor sends 15 a tick, 30 dual)
 _SO_RXQ_OVFL = getattr(socket, "SO_RXQ_OVFL", 40)  # Linux; the socket module lacks the name
 COUNTERS = (
@@ -181,7 +182,8 @@ class LidarReceiver:
         self._stage = bytearray(_STAGE_BYTES)
         self._stage_view = memoryview(self._stage)
         self._stage_np = np.frombuffer(self._stage, dtype=np.uint8)
-        self._pkts = np.zeros((self.max_packets_per_scan + _CHUNK, vlp16.PACKET_SIZE), np.uint8)
+        slack = _ACCEPT_BATCH + _CHUNK  # read while the batch waits for its checks
+        self._pkts = np.zeros((self.max_packets_per_scan + slack, vlp16.PACKET_SIZE), np.uint8)
         self._n = 0  # packets in the buffer
         # points of buffer packets decoded ahead of the cut: the lead packet alone (its points
         # before the cut are dropped at assembly), then whole batches; the newest packet of
@@ -204,6 +206,10 @@ class LidarReceiver:
         self._rate_high = False
         self.arrival_rate_hz: float | None = None  # datagrams/s over the last whole window
         self._datagram_cost_s = 0.0  # per datagram read: the dearest of late, decaying
+        self._news: list[str] = []  # what the polls noticed, logged after the command
+        # of a batch's checks and cuts: the dearest of late, decaying; dear until measured (the
+        # first batches of a receiver's life run cold)
+        self._accept_cost_s = self.poll_budget_s / 4
 
     # ------------------------------------------------------------------ sockets
 
@@ -249,6 +255,7 @@ class LidarReceiver:
         return self._sock.fileno()
 
     def close(self) -> None:
+        self._tell()
         self._sock.close()
         if self._pos_sock is not None:
             self._pos_sock.close()
@@ -288,7 +295,13 @@ class LidarReceiver:
 
     def poll(self, now: float | None = None) -> list[Scan]:
         """Read what the cap and the budget allow, without blocking; return the newest scan
-        completed (a list of at most one)."""
+        completed (a list of at most one).
+
+        The datagrams are read in chunks, with a look at the clock between two, and checked
+        and cut into scans in one batch at the end (or every ``_ACCEPT_BATCH``): the checks
+        are a few dozen array operations whose cost hardly depends on how many packets they
+        see, so one batch a poll costs what one chunk's did. A chunk starts only if the
+        estimates of its reads and of the batch's checks fit twice in what is left."""
         now = self._clock() if now is None else float(now)
         deadline = self._timer() + self.poll_budget_s
         out: list[Scan] = []
@@ -297,6 +310,7 @@ class LidarReceiver:
         kernel_before = self.counters["dropped_socket_full"]
         read = 0
         stop = "empty"
+        pending = self._n  # packets read but not yet checked start here
         while True:
             chunk = _FLOOD_CHUNK if self._flooded else _CHUNK
             limit = min(chunk, self.max_datagrams_per_poll - read)
@@ -304,24 +318,34 @@ class LidarReceiver:
                 stop = "cap"
                 break
             t = self._timer()
-            if read and t + _COST_MARGIN * limit * self._datagram_cost_s > deadline:
+            reserve = limit * self._datagram_cost_s + self._accept_cost_s
+            if read and t + _COST_MARGIN * reserve > deadline:
                 stop = "budget"
                 break
-            start = self._n
             got, empty = self._receive(limit)
             read += got
-            if self._n > start:
-                self._accept(start, now, out)
             # the estimate per datagram, so that a full chunk after a short one (a flood's
             # onset) is not taken for as cheap: the dearest of late, decaying
             if got:
                 spent = self._timer() - t
                 self._datagram_cost_s = max(spent / got, _COST_DECAY * self._datagram_cost_s)
+            if self._n - pending >= _ACCEPT_BATCH:
+                pending = self._accept_timed(pending, now, out)
             if empty:
                 break
+        if self._n > pending:
+            self._accept_timed(pending, now, out)
         arrived = read + self.counters["dropped_socket_full"] - kernel_before
         self._end_poll(now, arrived, stop, out)
         return out
+
+    def _accept_timed(self, start: int, now: float, out: list[Scan]) -> int:
+        """:meth:`_accept` of packets [start, n), its cost kept as the dearest of late; returns
+        where the next unchecked packet will be."""
+        t = self._timer()
+        self._accept(start, now, out)
+        self._accept_cost_s = max(self._timer() - t, _COST_DECAY * self._accept_cost_s)
+        return self._n
 
     def _receive(self, limit: int) -> tuple[int, bool]:
         """Read up to ``limit`` datagrams; keep the sensor's packets. Returns (read, empty)."""
@@ -422,9 +446,9 @@ class LidarReceiver:
             self._flooded = self._limited_run >= _FLOOD_POLLS or self._rate_high
         if self._flooded and not was:
             c["flood_onsets"] += 1
-            log.warning("LiDAR flooded: %s", self._flood_text())
+            self._news.append(f"LiDAR flooded: {self._flood_text()}")
         elif was and not self._flooded:
-            log.warning("LiDAR no longer flooded")
+            self._news.append("LiDAR no longer flooded")
 
     def _rate_text(self) -> str:
         r = self.arrival_rate_hz
@@ -547,7 +571,11 @@ class LidarReceiver:
         """Decode packets of the scan in the making, all but the newest (it may straddle the
         cut), at most ``max_packets``: for the loop once its command is sent, so that the
         scan a later poll completes has little left to decode. Nothing while the link is
-        flooded (its scans are not looked at). Returns how many packets it decoded."""
+        flooded (its scans are not looked at). Returns how many packets it decoded.
+
+        It also logs what the polls noticed (a flood's onset and end): a log call costs more
+        than a poll may (a first record can take a millisecond), so a poll only notes it."""
+        self._tell()
         if not self._started or self._flooded:
             return 0  # before the first cut nothing becomes a scan
         before = self._decoded
@@ -560,6 +588,11 @@ class LidarReceiver:
             self._body_pts.append(self._decode(self._pkts[self._decoded : upto], self._ref_us()))
             self._decoded = upto
         return self._decoded - before
+
+    def _tell(self) -> None:
+        for text in self._news:
+            log.warning("%s", text)
+        self._news.clear()
 
     def _forget_decoded(self) -> None:
         self._lead_pts, self._body_pts, self._decoded = None, [], 0

@@ -7,12 +7,20 @@ a ``<N>`` at the start of a line as that line's priority (sd-daemon(3)), so
 is written only when stderr *is* that stream (device and inode match: a child whose stderr
 was redirected inherits the variable but not the stream); otherwise the format is unchanged.
 A record of several lines (a traceback) has the prefix on each. Standard library only.
+
+The loop never waits on stderr: a log call puts the record in a bounded queue and a writer
+thread writes it (a journald that stalls, a terminal paused with Ctrl-S or a pipe nobody reads
+would otherwise stop the loop in the middle of a tick). When the queue is full the record is
+dropped and counted, and the count is logged once there is room again.
 """
 
 from __future__ import annotations
 
+import atexit
 import logging
+import logging.handlers
 import os
+import queue
 import sys
 from collections.abc import Mapping
 
@@ -26,6 +34,7 @@ PRIORITY_BY_LEVEL = (
 )
 PRIORITY_DEBUG = 7
 PRIORITY_ERR = 3
+LOG_QUEUE_RECORDS = 1000  # records waiting for the writer thread before they are dropped
 
 
 def syslog_priority(levelno: int) -> int:
@@ -60,12 +69,50 @@ class JournalFormatter(logging.Formatter):
         return prefixed(super().format(record), syslog_priority(record.levelno))
 
 
+class DroppingQueueHandler(logging.handlers.QueueHandler):
+    """Hands a record to the writer thread without waiting: a full queue drops it and counts."""
+
+    def __init__(self, q: queue.Queue) -> None:
+        super().__init__(q)
+        self.dropped = 0
+        self._told = 0
+
+    def enqueue(self, record: logging.LogRecord) -> None:
+        try:
+            if self.dropped > self._told:
+                lost = self.dropped - self._told
+                note = logging.makeLogRecord(
+                    {
+                        "name": __name__,
+                        "levelno": logging.WARNING,
+                        "levelname": "WARNING",
+                        "msg": f"{lost} log lines dropped: stderr did not keep up",
+                    }
+                )
+                self.queue.put_nowait(note)
+                self._told = self.dropped
+            self.queue.put_nowait(record)
+        except queue.Full:
+            self.dropped += 1
+
+
 def configure_logging(level: int = logging.INFO) -> bool:
-    """The command lines' logging on stderr; True if it writes journal priorities."""
+    """The command lines' logging on stderr, written by a thread behind a bounded queue; True if
+    it writes journal priorities. Does nothing where logging is configured already (as
+    ``logging.basicConfig``)."""
     journal = stderr_is_journal()
-    handler = logging.StreamHandler(sys.stderr)
-    handler.setFormatter(JournalFormatter(LOG_FORMAT) if journal else logging.Formatter(LOG_FORMAT))
-    logging.basicConfig(level=level, handlers=[handler])
+    root = logging.getLogger()
+    if root.handlers:
+        return journal
+    writer = logging.StreamHandler(sys.stderr)
+    writer.setFormatter(JournalFormatter(LOG_FORMAT) if journal else logging.Formatter(LOG_FORMAT))
+    q: queue.Queue = queue.Queue(LOG_QUEUE_RECORDS)
+    listener = logging.handlers.QueueListener(q, writer)
+    listener.start()
+    atexit.register(listener.stop)  # what is queued is written before the process ends
+    handoff = DroppingQueueHandler(q)
+    handoff.setFormatter(logging.Formatter("%(message)s"))  # the message and its traceback
+    logging.basicConfig(level=level, handlers=[handoff])
     return journal
 
 

@@ -112,8 +112,12 @@ def test_a_flood_from_the_sensors_address_is_bounded_per_poll(world, sensor):
     with _rx(sensor, max_datagrams_per_poll=cap) as rx:
         target = rx.address
 
+        stream = itertools.islice(itertools.cycle(packets), total)
+        for p in itertools.islice(stream, 4 * cap):  # a backlog before the first poll
+            sensor.sendto(p, target)
+
         def flood() -> None:
-            for p in itertools.islice(itertools.cycle(packets), total):
+            for p in stream:
                 sensor.sendto(p, target)
 
         th = threading.Thread(target=flood)
