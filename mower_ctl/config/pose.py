@@ -102,3 +102,23 @@ class FusionConfig:
     max_predict_step_s: float = param(
         0.05, ge=0.001, le=1.0, doc="predict in sub-steps of this size"
     )
+
+
+@dataclass(frozen=True, slots=True)
+class RowFitConfig:
+    """The fit of the two trunk rows bounding the lane (mower_ctl/rowfit.py, issue 20)."""
+
+    min_trunks: int = param(4, ge=2, le=1000, doc="fewer trunks on the two rows: no fit")
+    min_spread_m: float = param(
+        3.0, gt=0, le=100, doc="the trunks used must span this much along the row for a heading"
+    )
+    max_trunk_radius_m: float = param(
+        0.35, gt=0, le=2, doc="a wider cluster is no trunk (a person, a bush, a crown's bottom)"
+    )
+    gate_m: float = param(
+        0.30, gt=0, le=5, doc="clusters farther than this from both row lines are not used"
+    )
+    trunk_sigma_m: float = param(
+        0.03, gt=0, le=1, doc="floor of a trunk centre's lateral error (else the residuals' RMS)"
+    )
+    max_range_m: float = param(12.0, gt=0, le=100, doc="trunks farther along the row are not used")

@@ -1,0 +1,134 @@
+"""Row-relative localization: the lane's two trunk rows fitted in one scan (issue 20).
+
+In the vehicle frame a trunk at (x, y) lies on the lane's left row (lateral +L/2) or its right
+row (-L/2). With the vehicle's lateral offset d in the lane (left positive) and its heading psi
+relative to the lane's +s direction, a trunk's lateral in the lane is
+
+    d + x sin(psi) + y cos(psi) = side * L / 2,       side = +1 left, -1 right,
+
+two unknowns (d, psi) for any number of trunks on either row, the lane's width L known from the
+map. Which row a trunk is on follows from its lateral relative to the vehicle (x sin + y cos
+under the prior heading): the vehicle is inside the lane, so the left row is to its left
+whatever the error of the position. The fit is Gauss-Newton, robust in two passes: a median
+start, then only the clusters within ``gate_m`` of a row line, then within three of the
+residuals' sigmas. Its covariance is sigma^2 (J^T J)^-1, sigma the residuals' RMS with
+``trunk_sigma_m`` as its floor: few trunks, large residuals or a short spread along the row
+(a lane's end) show as a large covariance, not as a confident wrong answer.
+
+What is not a trunk never enters: clusters wider than ``max_trunk_radius_m``, clusters that
+could be a person (the perception's bounds), clusters beyond ``max_range_m`` along the row, and
+clusters off both row lines (obstacles in the lane). An obstacle standing in a trunk line is on
+the line: it pulls nothing.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from mower_ctl.config.pose import RowFitConfig
+
+_ITERATIONS = 6
+
+
+@dataclass(frozen=True, slots=True)
+class RowFit:
+    """The vehicle in the lane from one scan: lateral offset (m, left positive) and heading
+    relative to the lane (rad), their 2x2 covariance, and what the fit rests on."""
+
+    lateral_m: float
+    heading_rad: float
+    cov: np.ndarray  # [[var d, cov], [cov, var psi]]
+    trunks_left: int
+    trunks_right: int
+    rms_m: float
+    spread_m: float
+
+    @property
+    def lateral_sigma_m(self) -> float:
+        return math.sqrt(float(self.cov[0, 0]))
+
+    @property
+    def heading_sigma_rad(self) -> float:
+        return math.sqrt(float(self.cov[1, 1]))
+
+
+def trunk_candidates(
+    xy_m: np.ndarray, radius_m: np.ndarray, person: np.ndarray, cfg: RowFitConfig
+) -> np.ndarray:
+    """The clusters (vehicle frame) that may be trunks: narrow enough, not a person, near."""
+    xy = np.asarray(xy_m, dtype=float).reshape(-1, 2)
+    keep = (np.asarray(radius_m) <= cfg.max_trunk_radius_m) & ~np.asarray(person, dtype=bool)
+    keep &= np.abs(xy[:, 0]) <= cfg.max_range_m
+    return xy[keep]
+
+
+def _solve(x, y, side, half_w, d, psi):
+    """Gauss-Newton steps for (d, psi) over the trunks given; returns d, psi, J^T J (2x2,
+    solved in closed form: a few sums per step)."""
+    jtj = np.eye(2)
+    for _ in range(_ITERATIONS):
+        s, c = math.sin(psi), math.cos(psi)
+        r = d + x * s + y * c - side * half_w
+        j = x * c - y * s  # d r / d psi (d r / d d = 1)
+        n, sj, sjj = float(len(x)), float(j.sum()), float(j @ j)
+        g0, g1 = float(r.sum()), float(j @ r)
+        jtj = np.array([[n, sj], [sj, sjj]])
+        det = n * sjj - sj * sj
+        if det <= 1e-12 * max(n * sjj, 1e-300):
+            break  # no spread along the row: the heading is not observable
+        d -= (sjj * g0 - sj * g1) / det
+        step = (n * g1 - sj * g0) / det
+        psi -= step
+        if abs(step) < 1e-9:
+            break
+    return d, psi, jtj
+
+
+def fit_rows(
+    trunks_xy_m: np.ndarray, lane_width_m: float, prior_heading_rad: float, cfg: RowFitConfig
+) -> RowFit | None:
+    """The lane's rows fitted to trunk candidates in the vehicle frame (see the module text);
+    None when fewer than ``min_trunks`` lie on the rows or they span less than
+    ``min_spread_m`` along them."""
+    xy = np.asarray(trunks_xy_m, dtype=float).reshape(-1, 2)
+    if len(xy) < cfg.min_trunks:
+        return None
+    half_w = 0.5 * lane_width_m
+    x, y = xy[:, 0], xy[:, 1]
+    s0, c0 = math.sin(prior_heading_rad), math.cos(prior_heading_rad)
+    v = x * s0 + y * c0  # lateral relative to the vehicle, under the prior heading
+    side = np.where(v >= 0.0, 1.0, -1.0)
+    d = float(np.median(side * half_w - v))
+    psi = prior_heading_rad
+    use = np.abs(d + v - side * half_w) <= cfg.gate_m
+    for _ in range(2):  # fit, then keep what lies within three sigmas of the fitted lines
+        if np.count_nonzero(use) < cfg.min_trunks:
+            return None
+        d, psi, _ = _solve(x[use], y[use], side[use], half_w, d, psi)
+        r = d + x * math.sin(psi) + y * math.cos(psi) - side * half_w
+        rms = math.sqrt(float(np.mean(r[use] ** 2)))
+        use = np.abs(r) <= min(cfg.gate_m, 3.0 * max(rms, cfg.trunk_sigma_m))
+    n = int(np.count_nonzero(use))
+    if n < cfg.min_trunks:
+        return None
+    along = x * math.cos(psi) - y * math.sin(psi)
+    spread = float(np.ptp(along[use]))
+    if spread < cfg.min_spread_m:
+        return None
+    d, psi, jtj = _solve(x[use], y[use], side[use], half_w, d, psi)
+    r = (d + x * math.sin(psi) + y * math.cos(psi) - side * half_w)[use]
+    rms = math.sqrt(float(np.sum(r**2)) / max(1, n - 2))
+    sigma = max(cfg.trunk_sigma_m, rms)
+    cov = sigma**2 * np.linalg.inv(jtj)
+    return RowFit(
+        lateral_m=d,
+        heading_rad=psi,
+        cov=cov,
+        trunks_left=int(np.count_nonzero(use & (side > 0))),
+        trunks_right=int(np.count_nonzero(use & (side < 0))),
+        rms_m=rms,
+        spread_m=spread,
+    )
