@@ -109,10 +109,18 @@ def configure_logging(level: int = logging.INFO) -> bool:
     q: queue.Queue = queue.Queue(LOG_QUEUE_RECORDS)
     listener = logging.handlers.QueueListener(q, writer)
     listener.start()
-    atexit.register(listener.stop)  # what is queued is written before the process ends
     handoff = DroppingQueueHandler(q)
     handoff.setFormatter(logging.Formatter("%(message)s"))  # the message and its traceback
     logging.basicConfig(level=level, handlers=[handoff])
+
+    def write_directly() -> None:
+        """At exit: what is queued is written, and what comes later (objects' finalizers
+        while the interpreter shuts down) goes straight to stderr."""
+        listener.stop()
+        root.removeHandler(handoff)
+        root.addHandler(writer)
+
+    atexit.register(write_directly)
     return journal
 
 

@@ -104,6 +104,9 @@ class Scenario:
     obstacles: tuple[ObstacleSpec, ...] = param(default_factory=tuple, max_items=MAX_OBSTACLES)
     paper: Mapping[str, PaperResult] = param(default_factory=dict, max_items=16)
     world: World = param(default_factory=World)
+    canopy: Any = param(
+        None, doc="crowns over the trunks for the simulated receiver (sim_hw/canopy.py)"
+    )
     source: str = field(default="<scenario>", compare=False)
 
     def __post_init__(self) -> None:

@@ -57,6 +57,7 @@ from mower_ctl.navigate import drivable_passes
 from mower_ctl.planning.apf import plan
 from mower_ctl.planning.evaluation import polyline_distances_m
 from mower_ctl.safety import State
+from sim_hw.canopy import canopy_of
 from sim_hw.columns import Columns
 from sim_hw.ntrip_caster import SimCaster
 from sim_hw.orchard import Fault, SimOrchard
@@ -495,6 +496,7 @@ def run_cli(args) -> int:
 
     try:
         sc = load_scenario(args.scenario or DEFAULT_SCENARIO)
+        canopy_of(sc)  # the simulated canopy's section: a bad one is exit 2 now
         cfg = with_operator(load_config(args.config or DEFAULT_CONFIG), args.broker, args.robot_id)
         if cfg.operator.broker_url:
             read_password(cfg.operator.password_file)  # a file it cannot read: exit 2 now

@@ -31,7 +31,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from mower_base.params import param
+from mower_base.params import build, param
 
 SKY_AZIMUTHS = 36  # the direction grid: every 10 degrees of azimuth
 SKY_ELEVATIONS = 15  # rings between the mask and the zenith
@@ -46,6 +46,7 @@ class CanopyParams:
     crown_base_m: float = param(1.0, ge=0, le=20, doc="height of a crown's lowest leaves")
     crown_top_m: float = param(3.5, gt=0, le=40, doc="height of a crown's top")
     elevation_mask_deg: float = param(15.0, ge=0, le=60, doc="the receiver tracks nothing lower")
+    antenna_height_m: float = param(1.0, gt=0, le=10, doc="the simulated robot's antenna")
     fixed_below: float = param(
         0.10, ge=0, le=1, doc="RTK fixed while the crowns hide less than this share of the sky"
     )
@@ -74,15 +75,23 @@ class CanopyParams:
     def __post_init__(self) -> None:
         problems = []
         if not self.crown_base_m < self.crown_top_m:
-            problems.append("canopy: crown_base_m must be below crown_top_m")
+            problems.append("crown_base_m: must be below crown_top_m")
         if not self.fixed_below <= self.outage_above:
-            problems.append("canopy: fixed_below must not exceed outage_above")
+            problems.append("fixed_below: must not exceed outage_above")
         for key in ("jump_m", "jump_s", "outage_s"):
             lo, hi = getattr(self, key)
             if lo > hi:
-                problems.append(f"canopy.{key}: [min, max] with min <= max (got {[lo, hi]})")
+                problems.append(f"{key}: [min, max] with min <= max (got {[lo, hi]})")
         if problems:
-            raise ValueError("; ".join(problems))
+            raise ValueError("\n".join(problems))
+
+
+def canopy_of(scenario: object) -> CanopyParams | None:
+    """The scenario's ``canopy`` section, typed (ConfigError naming the key), or None."""
+    raw = getattr(scenario, "canopy", None)
+    if raw is None:
+        return None
+    return build(CanopyParams, raw, getattr(scenario, "source", "<scenario>"), "canopy")
 
 
 @dataclass(frozen=True, slots=True)

@@ -40,6 +40,7 @@ from drivers.nmea import (
     render_ths,
 )
 from drivers.rtcm3 import Rtcm3Stream
+from sim_hw.canopy import CanopyFix, CanopyParams, CanopyReceiver, Crowns, obstructed_share
 from sim_hw.pty_device import PtyDevice
 from sim_hw.state import TrueState, emit_due
 
@@ -57,6 +58,8 @@ IMPLAUSIBLE_ALT_MSL_M = 1e12
 IMPLAUSIBLE_COURSE_DEG = 947291.5
 SIGMA_BY_MODE = {"rtk_fixed": 0.015, "rtk_float": 0.25, "dgps": 0.6, "single": 1.5, "no_fix": 0.0}
 KSXT_POS_QUALITY = {4: 3, 5: 2, 2: 1, 1: 1, 0: 0}
+# how bad a mode is: under a canopy the worse of the canopy's and the schedule's wins
+BADNESS = {"rtk_fixed": 0, "rtk_float": 1, "dgps": 2, "single": 3, "no_fix": 4, "silent": 5}
 
 
 @dataclass(frozen=True, slots=True)
@@ -112,6 +115,8 @@ class GnssSimParams:
     schedule: tuple[Degradation, ...] = ()
     seed: int = 1
     corrections: CorrectionsModel | None = None  # None: no corrections needed (mode holds)
+    canopy: CanopyParams | None = None  # None: open sky everywhere
+    crowns: Crowns | None = None  # the crowns the canopy's receiver looks through
 
 
 class GnssEmitter:
@@ -129,6 +134,18 @@ class GnssEmitter:
         self._fresh_since_s = -math.inf
         self.time_by_mode_s: dict[str, float] = {}
         self.mode_changes: list[tuple[float, str]] = []  # (t, the mode from then on)
+        self.canopy: CanopyReceiver | None = None
+        if self.p.canopy is not None:
+            if self.p.crowns is None:
+                raise ValueError("GnssSimParams.canopy needs the crowns")
+            self.canopy = CanopyReceiver(self.p.canopy, fixed_sigma_m=self.sigma("rtk_fixed"),
+                                         single_sigma_m=self.sigma("single"))  # fmt: skip
+        self.last_mode = self.p.mode
+        self.last_share = 0.0  # of the sky the crowns hid at the last epoch
+        self.canopy_fixes: list[tuple[float, CanopyFix]] = []  # (t, what it reported)
+
+    def sigma(self, mode: str) -> float:
+        return self.p.sigma_by_mode_m.get(mode, 0.0)
 
     @property
     def device_path(self) -> str:
@@ -162,11 +179,27 @@ class GnssEmitter:
         """All sentences due in the interval (also written to the device when there is one),
         after reading the corrections the driver wrote meanwhile."""
         self._read_corrections(t_to_s)
-        mode = self.mode_at(t_to_s)[0]
+        out = emit_due(t_from_s, t_to_s, self.p.rate_hz, state, self.epoch, self.device)
+        # under a canopy the mode is the last epoch's (it depends on where the antenna was)
+        mode = self.last_mode if self.canopy is not None else self.mode_at(t_to_s)[0]
         if not self.mode_changes or self.mode_changes[-1][1] != mode:
             self.mode_changes.append((t_to_s, mode))
         self.time_by_mode_s[mode] = self.time_by_mode_s.get(mode, 0.0) + (t_to_s - t_from_s)
-        return emit_due(t_from_s, t_to_s, self.p.rate_hz, state, self.epoch, self.device)
+        return out
+
+    def _under_canopy(self, t_s: float, mode: str, e_m: float, n_m: float) -> CanopyFix | None:
+        """The canopy receiver's fix at the antenna when it is no better than ``mode`` (the
+        schedule's, the corrections'), else None (``mode`` and its own error stand)."""
+        if self.canopy is None or self.p.crowns is None or mode == "implausible":
+            return None
+        cp = self.p.canopy
+        assert cp is not None
+        self.last_share = obstructed_share(
+            self.p.crowns, (e_m, n_m), cp.antenna_height_m, cp.elevation_mask_deg
+        )
+        fix = self.canopy.epoch(t_s, self.last_share)
+        self.canopy_fixes.append((t_s, fix))
+        return fix if BADNESS[fix.mode] >= BADNESS.get(mode, 0) else None
 
     def _gauss_markov(self, t_s: float, sigma: float) -> np.ndarray:
         """Slow error: a unit Gauss-Markov process scaled by the current mode's sigma, so a
@@ -180,16 +213,20 @@ class GnssEmitter:
     def epoch(self, t_s: float, st: TrueState) -> bytes:
         p = self.p
         mode, off = self.mode_at(t_s)
+        c, s = math.cos(st.yaw_rad), math.sin(st.yaw_rad)
+        lx, ly = p.lever_arm_m
+        e_true = st.x_m + c * lx - s * ly
+        n_true = st.y_m + s * lx + c * ly
+        under = self._under_canopy(t_s, mode, e_true, n_true)
+        if under is not None:
+            mode = under.mode
+        self.last_mode = mode
         if mode == "silent":
             return b""
         self.epochs += 1
         tod = p.utc_start_s + t_s
         q = QUALITY_BY_MODE[mode]
-        c, s = math.cos(st.yaw_rad), math.sin(st.yaw_rad)
-        lx, ly = p.lever_arm_m
-        e_true = st.x_m + c * lx - s * ly
-        n_true = st.y_m + s * lx + c * ly
-        sigma = p.sigma_by_mode_m.get(mode, 0.0)
+        sigma = self.sigma(mode)
         out = bytearray()
         if q == 0:
             out += render_gst(tod, None, None, None, talker=p.talker)
@@ -199,6 +236,9 @@ class GnssEmitter:
             gm = self._gauss_markov(t_s, sigma)
             white = self.rng.standard_normal(3) * sigma * math.sqrt(1 - p.gm_fraction**2)
             err = gm + white
+            if under is not None:  # the canopy's error, and the sigma the receiver states
+                err = np.array([*under.error_enu_m, err[2] * under.true_sigma_m / max(sigma, 1e-9)])
+                sigma = under.reported_sigma_m
             e = e_true + off[0] + err[0]
             n = n_true + off[1] + err[1]
             u = err[2] * p.sigma_alt_factor

@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 
 from mower_base.robot import Outline
+from sim_hw.canopy import Crowns, canopy_of
 from sim_hw.columns import Columns
 from sim_hw.drives import SimDrives
 from sim_hw.gnss_emitter import Degradation, GnssEmitter, GnssSimParams
@@ -214,6 +215,7 @@ class SimOrchard:
         self.gnss_dev = PtyDevice(Path(device_file).parent / "gnss")
         self.imu_dev = PtyDevice(Path(device_file).parent / "imu")
         g, a = rig.gnss, rig.gnss.antenna
+        canopy = canopy_of(scenario)  # the crowns over the trunks, or open sky
         self.gnss = GnssEmitter(
             GnssSimParams(
                 datum=datum,
@@ -224,6 +226,8 @@ class SimOrchard:
                 heading_sigma_deg=g.heading_sigma_deg,
                 seed=seed + 1,
                 corrections=g.corrections if corrections else None,
+                canopy=canopy,
+                crowns=None if canopy is None else Crowns.over(self._trunks_xy_m(), canopy),
             ),
             self.gnss_dev,
         )
@@ -315,6 +319,10 @@ class SimOrchard:
             elif f.kind == "drive-heartbeat" and t >= f.t_end_s and k not in self._ended_faults:
                 self._ended_faults.add(k)
                 node.reconnect()
+
+    def _trunks_xy_m(self) -> np.ndarray:
+        """(N, 2) ENU centres of the trees (the canopy's crowns stand over them)."""
+        return np.array([(t.x_m, t.y_m) for t in self.base_world.trunks]).reshape(-1, 2)
 
     def _set_world(self, solids: list[Solid]) -> None:
         self.world = OrchardWorld(self.frame, solids, self.base_world.ground_slope_deg)

@@ -108,8 +108,8 @@ def test_seeded():
 @pytest.mark.parametrize(
     "section, said",
     [
-        ({"crown_base_m": 4.0, "crown_top_m": 3.0}, "crown_base_m must be below crown_top_m"),
-        ({"fixed_below": 0.8, "outage_above": 0.5}, "fixed_below must not exceed outage_above"),
+        ({"crown_base_m": 4.0, "crown_top_m": 3.0}, "crown_base_m: must be below crown_top_m"),
+        ({"fixed_below": 0.8, "outage_above": 0.5}, "fixed_below: must not exceed outage_above"),
         ({"jump_m": [1.0, 0.2]}, "canopy.jump_m"),
         ({"crown_radius_m": -1}, "crown_radius_m"),
     ],
@@ -117,3 +117,52 @@ def test_seeded():
 def test_a_bad_canopy_section_is_refused_naming_the_key(section, said):
     with pytest.raises(ConfigError, match=said):
         build(CanopyParams, section, "scenario.yaml", "canopy")
+
+
+def test_the_simulated_receiver_reports_what_the_canopy_lets_it_see():
+    """The emitter under a lane's crowns: float (quality 5) with the understated GST sigma
+    between the rows, fixed (4) again ``refix_s`` after the antenna leaves them; the positions
+    it reports carry the canopy's error."""
+    from drivers.nmea import NmeaStream
+    from mower_base.messages import GnssFix
+    from sim_hw.gnss_emitter import GnssEmitter, GnssSimParams
+    from sim_hw.state import TrueState
+
+    p = CanopyParams(seed=2)
+    crowns = lane_crowns(p)  # rows along x from -20 to 20 m
+    em = GnssEmitter(GnssSimParams(canopy=p, crowns=crowns))
+    rx = NmeaStream()
+    speed = 1.0
+    fixes: list[tuple[float, GnssFix]] = []
+    t, dt = 0.0, 0.02
+    while t < 40.0:  # from x = 0 (mid-lane) to x = 40 (20 m past the row end)
+        st = TrueState(x_m=speed * t, y_m=0.0, yaw_rad=0.0, speed_mps=speed)
+        for m in rx.feed(em.step(t, t + dt, st), t + dt):
+            if isinstance(m, GnssFix):
+                fixes.append((speed * (t + dt), m))
+        t += dt
+    lane = [m for x, m in fixes if x < 15.0]
+    assert lane and {m.quality for m in lane} == {5}
+    inside = [f for t, f in em.canopy_fixes if speed * t < 15.0]
+    stated = [f.reported_sigma_m for f in inside]
+    true = [f.true_sigma_m for f in inside]
+    for m in lane:  # the GST states the canopy's understated sigma, not the true one
+        assert min(stated) - 0.005 <= m.sigma_lat_m <= max(stated) + 0.005 < min(true)
+    open_sky = [(x, m) for x, m in fixes if x > 27.0 + p.refix_s * speed + 0.5]
+    assert open_sky and {m.quality for _, m in open_sky} == {4}
+    first_fixed = min(x for x, m in fixes if m.quality == 4)
+    assert 20.0 < first_fixed < 30.0 + p.refix_s * speed
+    assert em.time_by_mode_s["rtk_float"] > 15.0 and em.time_by_mode_s["rtk_fixed"] > 5.0
+
+
+def test_a_bad_canopy_in_a_scenario_is_exit_2_before_anything_runs(tmp_path, capsys):
+    from mower_base.scenario import paper_scenario_path
+    from mower_ctl.cli import main
+
+    bad = tmp_path / "canopy.yaml"
+    bad.write_text(
+        paper_scenario_path("paper_field_1").read_text()
+        + "canopy: {crown_base_m: 5.0, crown_top_m: 3.0}\n"
+    )
+    assert main(["--sim", "--scenario", str(bad)]) == 2
+    assert "canopy.crown_base_m: must be below crown_top_m" in capsys.readouterr().err
