@@ -20,6 +20,10 @@ process noise (honestly: nothing is frozen when an input stops). Absolute update
   not used). Fixes without a position never reach here (the NMEA codec drops quality 0).
 * Dual-antenna heading: ``yaw = pi/2 - radians(heading - heading_offset)``.
 * IMU yaw (absolute, magnetometer-aided): ``yaw + imu_yaw_offset``, rate-limited.
+* The lane's trunk rows fitted in a scan (rowfit.py): the reference point's lateral offset in
+  the lane's row frame and the yaw relative to the lane, ``[d(x, y), yaw - lane yaw]``, with
+  the fit's covariance; a fit a tick or two old is carried forward by the filter's own motion.
+  It says nothing along the row: the position along it stays with GNSS and odometry.
 
 Every update passes a Mahalanobis gate (chi-square, 1 or 2 dof) first: an RTK jump or a
 multipath outlier is rejected and counted in ``counters`` (``<source>_rejected``).
@@ -52,6 +56,7 @@ from mower_base.scenario import Datum
 from mower_ctl.config import Config
 from mower_ctl.config.pose import FusionConfig, GnssConfig, ImuConfig
 from mower_ctl.geo import LocalFrame, heading_deg_to_yaw_rad, wrap_pi
+from mower_ctl.rowfit import RowMeasurement
 
 IX, IY, IYAW, IV, IW, IB, IK = range(7)
 N = 7
@@ -230,6 +235,8 @@ class PoseEkf:
             return self.on_fix(msg)
         elif isinstance(msg, GnssHeading):
             self.on_heading(msg)
+        elif isinstance(msg, RowMeasurement):
+            self.on_rows(msg)
         elif isinstance(msg, GnssVelocity):
             pass  # RMC/VTG speed and course are useless at mowing speed
         return False
@@ -326,6 +333,29 @@ class PoseEkf:
             self.cfg.gate_chi2_1dof,
             angle=True,
         )
+
+    def on_rows(self, m: RowMeasurement) -> bool:
+        """Use one row fit (see the module text); True when it passed the gate."""
+        if not (self.have_position and self.have_yaw):
+            self._count("rows_unusable")  # it says where in the lane, not where on Earth
+            return False
+        self.predict_to(m.stamp_s)
+        x = self.x
+        lag = max(0.0, (self.t_s or m.stamp_s) - m.stamp_s)
+        v, w = float(x[IV]), float(x[IW])
+        psi = m.fit.heading_rad + w * lag
+        lateral = m.fit.lateral_m + v * math.sin(m.fit.heading_rad + 0.5 * w * lag) * lag
+        b = math.radians(m.rows.bearing_deg)
+        lx, ly = -math.cos(b), math.sin(b)  # +d in ENU (rows' left)
+        ox, oy = m.rows.origin_enu_m
+        H = np.zeros((2, N))
+        H[0, IX], H[0, IY] = lx, ly
+        H[1, IYAW] = 1.0
+        rel_yaw = wrap_pi(float(x[IYAW]) - m.rows.yaw_rad)
+        hx = np.array([[(float(x[IX]) - ox) * lx + (float(x[IY]) - oy) * ly], [rel_yaw]])
+        z = np.array([[lateral], [rel_yaw + wrap_pi(psi - rel_yaw)]])  # no wrap across pi
+        return self._update("rows", z, H, hx, np.array(m.fit.cov, dtype=float),
+                            self.cfg.gate_chi2_2dof)  # fmt: skip
 
     def fix_sigmas(self, m: GnssFix) -> tuple[float, float] | None:
         """(sigma east, sigma north) for a fix, or None when its quality is not used.

@@ -29,6 +29,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from mower_ctl.config.pose import RowFitConfig
+from mower_ctl.geo import RowFrame
 
 _ITERATIONS = 6
 
@@ -53,6 +54,16 @@ class RowFit:
     @property
     def heading_sigma_rad(self) -> float:
         return math.sqrt(float(self.cov[1, 1]))
+
+
+@dataclass(frozen=True, slots=True)
+class RowMeasurement:
+    """A fit as the pose filter takes it: of the lane ``rows`` (its row frame; the lateral is
+    that frame's d), for the vehicle as it was at ``stamp_s`` (the pose perception used)."""
+
+    fit: RowFit
+    rows: RowFrame
+    stamp_s: float
 
 
 def trunk_candidates(

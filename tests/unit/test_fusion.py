@@ -34,6 +34,8 @@ class Run:
     t: list[float] = field(default_factory=list)
     err_xy: list[float] = field(default_factory=list)
     err_yaw: list[float] = field(default_factory=list)
+    err_lateral: list[float] = field(default_factory=list)  # in ROW's frame
+    err_along: list[float] = field(default_factory=list)
     sigma_xy: list[float] = field(default_factory=list)
     gnss_age: list[float] = field(default_factory=list)
     ekf: PoseEkf | None = None
@@ -53,7 +55,9 @@ def simulate(
     fusion: FusionConfig | None = None,
     heading_offset_deg: float = 0.0,
     imu_yaw_offset_deg: float = 0.0,
+    extra=None,
 ) -> Run:
+    """``extra(t, state)``: more messages for the filter at each step (e.g. row fits)."""
     rng = np.random.default_rng(seed)
     gnss = GnssEmitter(
         GnssSimParams(
@@ -107,6 +111,8 @@ def simulate(
             d = (v * (odo_scale + slip) + 0.01 * rng.standard_normal()) * ODO_PERIOD
             dyaw = (w * 1.05 + 0.05 * rng.standard_normal()) * ODO_PERIOD
             msgs.append(Odometry(t, ODO_PERIOD, d, dyaw, d / ODO_PERIOD, dyaw / ODO_PERIOD))
+        if extra is not None:
+            msgs += extra(t, st)
         for m in msgs:
             ekf.handle(m)
         if i % 2 == 1:
@@ -114,6 +120,9 @@ def simulate(
             run.t.append(t)
             run.err_xy.append(math.hypot(p.x_m - x, p.y_m - y))
             run.err_yaw.append(abs(wrap_pi(p.yaw_rad - yaw)))
+            (s_est, d_est), (s_true, d_true) = ROW.to_row(p.x_m, p.y_m), ROW.to_row(x, y)
+            run.err_lateral.append(d_est - d_true)
+            run.err_along.append(s_est - s_true)
             run.sigma_xy.append(p.sigma_xy_m)
             run.gnss_age.append(p.gnss_age_s)
     return run
