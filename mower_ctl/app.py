@@ -34,7 +34,7 @@ from mower_base.scenario import World
 from mower_ctl.commands import Command, CommandInbox, CommandRequest, CommandResult
 from mower_ctl.config import Config, ConfigError
 from mower_ctl.events import EventLog, fix_type
-from mower_ctl.frame import Action, Drained, Frame, Guarded, ScanOutcome, Sent
+from mower_ctl.frame import Action, Drained, Frame, Guarded, ScanOutcome, Seen, Sent
 from mower_ctl.fusion import PoseEkf
 from mower_ctl.geo import LocalFrame, RowFrame
 from mower_ctl.guard import Guard
@@ -255,6 +255,7 @@ class Controller:
         self.frame = Frame(t_s=-math.inf, started_perf_s=time.perf_counter())
         self._decision: Decision = self.guard.supervisor.last
         self._prev_tick_s: float | None = None
+        self._last_seen: Seen | None = None  # the last tick's sight product
         self.loop = Loop(
             LOOP_PERIOD_S,
             [
@@ -344,7 +345,9 @@ class Controller:
         f = self.frame = Frame(t_s=now, started_perf_s=time.perf_counter())
         f.commands = self.inbox.take()  # at the tick boundary: none lands mid-tick
         f.drained = drain(self.dev, now)
-        f.localized = self.localizer.update(f.drained, now)
+        last_seen = self._last_seen
+        rows = last_seen.row_fit if last_seen is not None else None  # the last tick's scan
+        f.localized = self.localizer.update(f.drained, now, rows)
 
     def _perceive(self, now: float) -> None:
         f = self.frame
@@ -356,6 +359,7 @@ class Controller:
             else None
         )
         f.seen = self.sight.update(f.drained.scan, f.drained.lidar_flooded, f.localized, path, now)
+        self._last_seen = f.seen  # its row fit is the next tick's pose stage's
 
     def _control(self, now: float) -> None:
         f = self.frame

@@ -38,6 +38,7 @@ from mower_base.messages import (
 )
 from mower_ctl.commands import CommandRequest, CommandResult
 from mower_ctl.people import PeopleCheck
+from mower_ctl.rowfit import RowMeasurement
 from mower_ctl.safety import Decision, Gated, Inputs
 
 
@@ -72,6 +73,8 @@ class Localized:
     pose_update_s: float | None  # the newest measurement the filter took
     roll_pitch_rad: tuple[float, float]  # the IMU's, for perception's levelling
     reset_shift_row_m: tuple[float, float] | None = None  # a position jump this tick (s, d)
+    rows_used_s: float | None = None  # the scan time of the newest row fit the filter took
+    rows_lateral_sigma_m: float = float("inf")  # that fit's lateral sigma
 
 
 class ScanOutcome(str, Enum):
@@ -97,6 +100,7 @@ class Seen:
     radii_m: np.ndarray  # (N,)
     persons: np.ndarray  # (N,) bool: could be a person, seen within the memory time
     intrusion: bool
+    row_fit: RowMeasurement | None = None  # the lane's trunk rows in this tick's scan
 
 
 @dataclass(frozen=True, slots=True)

@@ -17,7 +17,9 @@ process noise (honestly: nothing is frozen when an input stops). Absolute update
 
 * GNSS position of the antenna: ``p + R(yaw) lever`` with noise from GST (floored), else by
   fix quality (``fusion.sigma_by_quality_m``; unlisted qualities, e.g. 6 dead reckoning, are
-  not used). Fixes without a position never reach here (the NMEA codec drops quality 0).
+  not used). Only RTK fixed (``gst_trusted_qualities``) may claim a GST sigma below its
+  quality's table value: a float solution's GST understates its error under trees.
+  Fixes without a position never reach here (the NMEA codec drops quality 0).
 * Dual-antenna heading: ``yaw = pi/2 - radians(heading - heading_offset)``.
 * IMU yaw (absolute, magnetometer-aided): ``yaw + imu_yaw_offset``, rate-limited.
 * The lane's trunk rows fitted in a scan (rowfit.py): the reference point's lateral offset in
@@ -367,6 +369,8 @@ class PoseEkf:
         if s is None:
             return None
         floor = self.cfg.gst_sigma_floor_m
+        if int(m.quality) not in self.cfg.gst_trusted_qualities:
+            floor = max(floor, s)  # GST may say worse than the table, never better
         if math.isfinite(m.sigma_lat_m) and math.isfinite(m.sigma_lon_m):
             if not all(0.0 < v <= GST_SIGMA_MAX_M for v in (m.sigma_lat_m, m.sigma_lon_m)):
                 return None

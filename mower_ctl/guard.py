@@ -15,6 +15,7 @@ import math
 from drivers.ntrip_config import NtripConfig
 from mower_base.messages import DrivesHealth
 from mower_ctl.config import Config
+from mower_ctl.config.control import SafetyConfig
 from mower_ctl.frame import Guarded, Localized, Seen, Tracking
 from mower_ctl.geo import RowFrame, enu_to_vehicle_xy
 from mower_ctl.navigate import reference_vehicle
@@ -29,6 +30,16 @@ RESET_WAIT_S = 2.0  # an operator's reset waits this long for the drives to clea
 def corrections_stale(age_s: float | None, ntrip: NtripConfig) -> bool:
     """RTK corrections older than ``ntrip.max_correction_age_s`` (never without a client)."""
     return age_s is not None and not age_s <= ntrip.max_correction_age_s
+
+
+def lane_held(now: float, loc: Localized, safety: SafetyConfig) -> bool:
+    """The pose filter took a good row fit recently (SafetyConfig.lane_hold_*)."""
+    t = loc.rows_used_s
+    return (
+        t is not None
+        and now - t <= safety.lane_hold_fit_age_s
+        and loc.rows_lateral_sigma_m <= safety.lane_hold_lateral_sigma_m
+    )
 
 
 def drive_words(health: DrivesHealth | None) -> tuple[tuple[str, ...], float]:
@@ -102,6 +113,7 @@ class Guard:
             standing=abs(pose.speed_mps) < STOPPED_SPEED_MPS,
             operator_link_lost=operator_link_lost,
             corrections_stale=corrections_stale(correction_age_s, c.ntrip),
+            lane_held=lane_held(now, loc, c.safety),
         )
         outcome: tuple[bool, str] | None = None
         if self._reset_until_s is not None:  # an operator's reset, once the drives agree

@@ -1,7 +1,8 @@
 """The pose stage: what the drivers gave this tick -> the fused pose (:class:`Localized`).
 
 It owns the filter (fusion.py) and remembers what the supervisor judges freshness by: the
-newest fix the filter used, the newest IMU sample, the newest measurement of any kind. A
+newest fix the filter used, the newest IMU sample, the newest measurement of any kind (a row
+fit of the last tick's scan among them). A
 position jump of the filter (a GNSS re-initialization) arrives on the pose itself
 (``Pose2D.reset_count``); this stage turns it into the row frame's shift for the stages that
 keep things in that frame.
@@ -16,6 +17,7 @@ from mower_base.messages import GnssFix, ImuSample
 from mower_ctl.frame import Drained, Localized
 from mower_ctl.fusion import PoseEkf
 from mower_ctl.geo import RowFrame
+from mower_ctl.rowfit import RowMeasurement
 
 log = logging.getLogger(__name__)
 
@@ -30,10 +32,16 @@ class Localizer:
         self._pose_update_s: float | None = None
         self._roll_pitch = (0.0, 0.0)
         self._resets_seen = 0
+        self._rows_used: tuple[float, float] | None = None  # (scan time, lateral sigma)
 
-    def update(self, d: Drained, now: float) -> Localized:
+    def update(self, d: Drained, now: float, rows: RowMeasurement | None = None) -> Localized:
+        """``rows``: the lane's trunk rows fitted in the last tick's scan (sight stage)."""
         ekf = self.ekf
         fused = False
+        if rows is not None:
+            if ekf.on_rows(rows):
+                self._rows_used = (rows.stamp_s, rows.fit.lateral_sigma_m)
+            fused = True
         for msg in d.gnss:
             used = ekf.handle(msg)
             if isinstance(msg, GnssFix):
@@ -73,4 +81,6 @@ class Localizer:
             pose_update_s=self._pose_update_s,
             roll_pitch_rad=self._roll_pitch,
             reset_shift_row_m=shift,
+            rows_used_s=self._rows_used[0] if self._rows_used else None,
+            rows_lateral_sigma_m=self._rows_used[1] if self._rows_used else math.inf,
         )

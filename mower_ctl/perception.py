@@ -38,7 +38,8 @@ from scipy import ndimage
 
 from mower_base.messages import Obstacle, Pose2D
 from mower_ctl.config.lidar import MountPose, PerceptionConfig
-from mower_ctl.geo import RowFrame
+from mower_ctl.geo import RowFrame, heading_deg_to_yaw_rad, wrap_pi
+from mower_ctl.rowfit import RowFit, fit_rows, trunk_candidates
 
 log = logging.getLogger(__name__)
 
@@ -97,6 +98,7 @@ class PerceptionResult:
     nonground_vehicle: np.ndarray  # (M, 3) float32, vehicle frame, inside the ROI
     points_in: int  # points in the ROI
     points_ground: int
+    row_fit: RowFit | None = None  # the lane's trunk rows in this scan (with a lane given)
 
 
 # ---------------------------------------------------------------- transforms
@@ -412,11 +414,17 @@ def perceive(
     clusters = describe_clusters(ng, hn, labels, (mount.x_m, mount.y_m), cfg.cluster_min_points)
     obstacles: list[Obstacle] = []
     members: list[Obstacle] = []
+    fit: RowFit | None = None
     if clusters:
         cxy = np.array([(c.x_m, c.y_m) for c in clusters])
         wxy = vehicle_to_world_xy(cxy, pose)
         if rows is not None:
-            _, d = rows.to_row(wxy[:, 0], wxy[:, 1])
+            fit = _fit_lane(clusters, cxy, pose, rows, cfg)
+            if fit is not None:  # the lane where its trunks are, whatever the pose's error
+                sn, cs = math.sin(fit.heading_rad), math.cos(fit.heading_rad)
+                d = fit.lateral_m + cxy[:, 0] * sn + cxy[:, 1] * cs
+            else:
+                _, d = rows.to_row(wxy[:, 0], wxy[:, 1])
             on_row = np.abs(np.abs(d) - rows.width_m / 2.0) <= cfg.row_band_m
         else:
             on_row = np.zeros(len(clusters), dtype=bool)
@@ -432,7 +440,20 @@ def perceive(
         nonground_vehicle=ng,
         points_in=len(xyz),
         points_ground=int(len(xyz) - np.count_nonzero(h > cfg.ground_threshold_m)),
+        row_fit=fit,
     )
+
+
+def _fit_lane(
+    clusters: list[Cluster], cxy: np.ndarray, pose: Pose2D, rows: RowGeometry,
+    cfg: PerceptionConfig,
+) -> RowFit | None:  # fmt: skip
+    """The lane's two trunk rows fitted to this scan's narrow clusters (rowfit.py)."""
+    radius = np.array([c.radius_m for c in clusters])
+    person = np.array([could_be_person(c.height_m, 2.0 * c.radius_m, cfg) for c in clusters])
+    prior = wrap_pi(pose.yaw_rad - heading_deg_to_yaw_rad(rows.bearing_deg))
+    trunks = trunk_candidates(cxy, radius, person, cfg.row_fit)
+    return fit_rows(trunks, rows.width_m, prior, cfg.row_fit)
 
 
 # ---------------------------------------------------------------- zones

@@ -28,7 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from mower_ctl.config.pose import RowFitConfig
+from mower_ctl.config.lidar import RowFitConfig
 from mower_ctl.geo import RowFrame
 
 _ITERATIONS = 6

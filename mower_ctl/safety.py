@@ -13,6 +13,10 @@ scans come from a backlog) and a person near the path ahead
 (``person_ahead``); a person within the blade's danger radius stops the blade. RTK
 corrections older than their limit (``corrections_stale``) degrade the run without pausing
 it: slow, blade off, before the receiver itself drops to float (``Decision.degraded``).
+Below RTK fixed the robot slows and the blade stops, unless a good row fit holds it in its
+lane (``lane_held``: the lane's trunk rows fitted in the scans, mower_ctl/rowfit.py): then it
+mows on at full speed. No fix at all still stops it (``gnss_no_fix_stop_s``): along the row
+the position is GNSS's.
 :func:`gate` is the last stage before CAN: it may only reduce or zero a command, and NaN or
 infinite values never pass. Pure: the loop feeds it.
 """
@@ -116,6 +120,7 @@ class Inputs:
     standing: bool = False  # the vehicle stands (|speed| < STOPPED_SPEED_MPS)
     operator_link_lost: bool = False  # the link policy asks for a pause (no broker)
     corrections_stale: bool = False  # the RTK corrections are older than their limit
+    lane_held: bool = False  # a good row fit holds the robot in its lane (issue 20)
 
 
 @dataclass(frozen=True, slots=True)
@@ -321,7 +326,7 @@ class Supervisor:
         if i.operator_link_lost:
             pause.append(Reason.OPERATOR_LINK_LOST)
         scale = 1.0
-        if i.gnss_quality != FixQuality.RTK_FIXED:
+        if i.gnss_quality != FixQuality.RTK_FIXED and not i.lane_held:
             scale = min(scale, c.degraded_speed_scale)
         if self._slow_zone.occupied:
             scale = min(scale, c.slow_speed_scale)
@@ -396,9 +401,10 @@ class Supervisor:
             reasons = (self._stopping_reason,)
         else:
             reasons = tuple(held)
-        good_fix = i.gnss_quality == FixQuality.RTK_FIXED and (
-            i.pose_sigma_xy_m <= self.cfg.blade_max_sigma_xy_m
-        )
+        good_fix = (
+            i.gnss_quality == FixQuality.RTK_FIXED
+            and i.pose_sigma_xy_m <= self.cfg.blade_max_sigma_xy_m
+        ) or i.lane_held  # in a held lane the blade mows where the rows say, fix or not
         blade = (
             self.blade_enabled
             and st is State.RUNNING

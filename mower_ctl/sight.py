@@ -6,6 +6,8 @@ ground fit) refreshes the LiDAR for the supervisor; one that does not counts as 
 (perception.py) finds the obstacles; the memory (obstacles.py) keeps them across scans in the
 row frame; the intrusion monitor (safety.py) watches what moves in. A position jump of the
 filter moves what was mapped with the old position (``Localized.reset_shift_row_m``).
+Perception also fits the lane's two trunk rows (rowfit.py): the fit goes out on
+``Seen.row_fit`` for the next tick's pose stage.
 """
 
 from __future__ import annotations
@@ -22,6 +24,7 @@ from mower_ctl.frame import Localized, ScanOutcome, Seen
 from mower_ctl.geo import RowFrame, enu_to_vehicle_xy
 from mower_ctl.obstacles import ObstacleMemory
 from mower_ctl.perception import RowGeometry, perceive, zone_count
+from mower_ctl.rowfit import RowMeasurement
 from mower_ctl.safety import IntrusionMonitor
 from mower_ctl.visibility import scan_visibility
 
@@ -48,6 +51,7 @@ class Sight:
         self._lidar_last_s: float | None = None
         self._blind_last_s: float | None = None
         self._sd, self._radii = self.memory.arrays()
+        self._row_fit: RowMeasurement | None = None  # this tick's
 
     def memory_changed(self) -> None:
         """Take the memory's arrays anew (after it changed: a scan, a shift)."""
@@ -65,6 +69,7 @@ class Sight:
         running, else None: straight ahead)."""
         if loc.reset_shift_row_m is not None:
             self._follow_reset(loc)
+        self._row_fit = None
         outcome, zones, count = self._look(scan, flooded, loc, path_vehicle, now)
         return Seen(
             scan_stamp_s=scan.stamp_s if scan is not None else None,
@@ -78,6 +83,7 @@ class Sight:
             radii_m=self._radii,
             persons=self.memory.persons(now, self.cfg.safety.person_memory_s),
             intrusion=self.intrusion.active,
+            row_fit=self._row_fit,
         )
 
     def _follow_reset(self, loc: Localized) -> None:
@@ -120,6 +126,10 @@ class Sight:
             self._blind(scan, f"no ground plane ({res.ground.seeds} ground seeds)")
             return ScanOutcome.BLIND, None, 0
         self._sees(scan)
+        if res.row_fit is not None:
+            g = self.row_geometry
+            lane = RowFrame((g.origin_x_m, g.origin_y_m), g.bearing_deg)
+            self._row_fit = RowMeasurement(res.row_fit, lane, pose.stamp_s)
         safety = self.cfg.safety
         zones = (
             zone_count(res, zone_polygon(safety.stop_zone, path_vehicle)),

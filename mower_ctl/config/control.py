@@ -64,6 +64,13 @@ class SafetyConfig:
         1.0, ge=0, le=60, doc="stop this long when the pose filter re-initializes its position"
     )
     degraded_speed_scale: float = param(0.5, gt=0, le=1, doc="below RTK fixed: slow down")
+    # under the canopy (issue 20): the lane's trunk rows hold the robot where GNSS cannot
+    lane_hold_lateral_sigma_m: float = param(
+        0.05, gt=0, le=1, doc="a row fit this good holds the lane: below RTK fixed, mow on"
+    )
+    lane_hold_fit_age_s: float = param(
+        0.5, gt=0, le=10, doc="the lane is held while the pose filter took such a fit this recently"
+    )
     slow_speed_scale: float = param(0.4, gt=0, le=1, doc="something in the slow zone")
     max_sigma_xy_m: float = param(0.25, gt=0, le=10, doc="worse pose uncertainty: stop")
     blade_max_sigma_xy_m: float = param(0.1, gt=0, le=10)

@@ -61,6 +61,26 @@ def lowest_beam_ground_hit_m(model: str, mount: MountPose) -> tuple[float, float
 
 
 @dataclass(frozen=True, slots=True)
+class RowFitConfig:
+    """The fit of the two trunk rows bounding the lane (mower_ctl/rowfit.py, issue 20)."""
+
+    min_trunks: int = param(4, ge=2, le=1000, doc="fewer trunks on the two rows: no fit")
+    min_spread_m: float = param(
+        3.0, gt=0, le=100, doc="the trunks used must span this much along the row for a heading"
+    )
+    max_trunk_radius_m: float = param(
+        0.35, gt=0, le=2, doc="a wider cluster is no trunk (a person, a bush, a crown's bottom)"
+    )
+    gate_m: float = param(
+        0.30, gt=0, le=5, doc="clusters farther than this from both row lines are not used"
+    )
+    trunk_sigma_m: float = param(
+        0.03, gt=0, le=1, doc="floor of a trunk centre's lateral error (else the residuals' RMS)"
+    )
+    max_range_m: float = param(12.0, gt=0, le=100, doc="trunks farther along the row are not used")
+
+
+@dataclass(frozen=True, slots=True)
 class PerceptionConfig:
     """Ground removal, clustering and the row/obstacle split (docs/architecture.md, "The tick")."""
 
@@ -95,6 +115,9 @@ class PerceptionConfig:
     person_max_height_m: float = param(2.2, gt=0, le=3)
     person_min_width_m: float = param(0.25, gt=0, le=2, doc="a person seen from the side")
     person_max_width_m: float = param(1.2, gt=0, le=3, doc="two people side by side, arms out")
+    row_fit: RowFitConfig = param(
+        default_factory=RowFitConfig, doc="the lane's trunk rows fitted in each scan (rowfit.py)"
+    )
 
     def __post_init__(self) -> None:
         problems = []

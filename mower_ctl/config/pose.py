@@ -91,6 +91,13 @@ class FusionConfig:
         max_items=len(GGA_QUALITIES),
         doc="GGA quality -> horizontal sigma (m) without GST; unlisted qualities are ignored",
     )
+    gst_trusted_qualities: tuple[int, ...] = param(
+        (4,),
+        choices=GGA_QUALITIES,
+        max_items=len(GGA_QUALITIES),
+        doc="GGA qualities whose GST sigma may go below sigma_by_quality_m; for the others the "
+        "table is a floor (a float solution's GST understates its error under canopy)",
+    )
     gate_chi2_1dof: float = param(10.83, ge=0.1, le=1000, doc="Mahalanobis gate, 1 dof (99.9 %)")
     gate_chi2_2dof: float = param(13.82, ge=0.1, le=1000, doc="Mahalanobis gate, 2 dof (99.9 %)")
     gnss_reset_after_s: float = param(
@@ -102,23 +109,3 @@ class FusionConfig:
     max_predict_step_s: float = param(
         0.05, ge=0.001, le=1.0, doc="predict in sub-steps of this size"
     )
-
-
-@dataclass(frozen=True, slots=True)
-class RowFitConfig:
-    """The fit of the two trunk rows bounding the lane (mower_ctl/rowfit.py, issue 20)."""
-
-    min_trunks: int = param(4, ge=2, le=1000, doc="fewer trunks on the two rows: no fit")
-    min_spread_m: float = param(
-        3.0, gt=0, le=100, doc="the trunks used must span this much along the row for a heading"
-    )
-    max_trunk_radius_m: float = param(
-        0.35, gt=0, le=2, doc="a wider cluster is no trunk (a person, a bush, a crown's bottom)"
-    )
-    gate_m: float = param(
-        0.30, gt=0, le=5, doc="clusters farther than this from both row lines are not used"
-    )
-    trunk_sigma_m: float = param(
-        0.03, gt=0, le=1, doc="floor of a trunk centre's lateral error (else the residuals' RMS)"
-    )
-    max_range_m: float = param(12.0, gt=0, le=100, doc="trunks farther along the row are not used")

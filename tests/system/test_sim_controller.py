@@ -28,9 +28,15 @@ CFG = load_config(DEFAULT_CONFIG)
 CRUISE = CFG.control.cruise_mps
 
 
-def run(name="paper_field_1", faults=(), duration_s=None, scenario=None):
+# the supervisor without the lane hold of issue 20 (no row fit is ever good enough)
+NO_LANE_HOLD = dataclasses.replace(
+    CFG, safety=dataclasses.replace(CFG.safety, lane_hold_lateral_sigma_m=1e-6)
+)
+
+
+def run(name="paper_field_1", faults=(), duration_s=None, scenario=None, cfg=CFG):
     sc = scenario or load_scenario(paper_scenario_path(name))
-    r = SimRun(sc, CFG, faults=tuple(Fault.parse(f) for f in faults), duration_s=duration_s)
+    r = SimRun(sc, cfg, faults=tuple(Fault.parse(f) for f in faults), duration_s=duration_s)
     summary = r.run()
     return r, summary
 
@@ -101,11 +107,17 @@ def test_lidar_silence_stops_within_timeout():
     assert_blade_off_when_stopped(r)
 
 
-def test_gnss_loss_slows_then_stops():
-    r, s = run(faults=["gnss-loss@10"], duration_s=16)
+@pytest.mark.parametrize("lane_hold", [False, True])
+def test_gnss_loss_slows_then_stops(lane_hold):
+    """Without a fix the robot stops after gnss_no_fix_stop_s; before that it slows, unless
+    the lane's trunk rows hold it (then it goes on at its speed until the stop)."""
+    r, s = run(faults=["gnss-loss@10"], duration_s=16, cfg=CFG if lane_hold else NO_LANE_HOLD)
     assert speed_at(r, 9.5) == pytest.approx(CRUISE, abs=0.05)
-    assert speed_at(r, 12.0) <= CFG.safety.degraded_speed_scale * CRUISE + 0.03  # slowed
-    assert speed_at(r, 12.0) > 0.1
+    if lane_hold:
+        assert speed_at(r, 12.0) == pytest.approx(CRUISE, abs=0.05)
+    else:
+        assert speed_at(r, 12.0) <= CFG.safety.degraded_speed_scale * CRUISE + 0.03  # slowed
+        assert speed_at(r, 12.0) > 0.1
     stop = s["stops"][0]
     assert "gnss_lost" in stop["reason"]
     assert 10.0 + CFG.safety.gnss_no_fix_stop_s - 0.2 < stop["t_s"] < 10.0 + 3.5
@@ -113,15 +125,19 @@ def test_gnss_loss_slows_then_stops():
     assert_blade_off_when_stopped(r)
 
 
-def test_rtk_float_slows_and_the_blade_stops():
-    r, s = run(faults=["rtk-float@8+6"])
-    assert s["success"], public(s)
-
-    def blade_at(t):
+def test_rtk_float_slows_and_the_blade_stops_unless_the_rows_hold_the_lane():
+    def blade_at(r, t):
         return min(r.trace, key=lambda row: abs(row[0] - t))[2]
 
-    assert blade_at(7.0) and not blade_at(11.0) and blade_at(16.0)
+    r, s = run(faults=["rtk-float@8+6"], cfg=NO_LANE_HOLD)
+    assert s["success"], public(s)
+    assert blade_at(r, 7.0) and not blade_at(r, 11.0) and blade_at(r, 16.0)
     assert speed_at(r, 11.0) <= CFG.safety.degraded_speed_scale * CRUISE + 0.03
+    # the trunk rows hold the lane (issue 20): float changes nothing in it
+    r, s = run(faults=["rtk-float@8+6"])
+    assert s["success"], public(s)
+    assert all(blade_at(r, t) for t in (7.0, 9.0, 11.0, 13.0, 16.0))
+    assert speed_at(r, 11.0) == pytest.approx(CRUISE, abs=0.05)
 
 
 def test_a_gnss_jump_pauses_over_the_pose_reset_and_the_row_is_completed():

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from mower_ctl.config.pose import RowFitConfig
+from mower_ctl.config.lidar import RowFitConfig
 from mower_ctl.rowfit import fit_rows, trunk_candidates
 
 CFG = RowFitConfig()

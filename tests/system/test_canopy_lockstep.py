@@ -1,0 +1,58 @@
+"""Paper field 1 under a canopy (issue 20), lockstep through the real drivers: the simulated
+receiver is RTK float between the crowns the whole lane (sim_hw/canopy.py), and the lane's
+trunk rows fitted in each scan (mower_ctl/rowfit.py) hold the fused pose in the lane, so the
+robot mows it at full speed with the blade on; without the rows' fit it believes the float."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from mower_base.scenario import paper_scenario_path
+from mower_ctl.config import load_scenario
+from tests.system.test_sim_controller import CFG, NO_LANE_HOLD, SimRun
+
+pytestmark = pytest.mark.timeout(300)
+CANOPY = {"seed": 11}
+
+
+def canopy_run(cfg):
+    base = load_scenario(paper_scenario_path("paper_field_1"))
+    sc = dataclasses.replace(base, canopy=CANOPY)
+    r = SimRun(sc, cfg)
+    poses = []
+    r.ctl.add_frame_sink("poses", lambda f: poses.append(f.localized.pose))
+    s = r.run()
+    tr, frame = r.orchard.truth, r.orchard.frame
+    lateral = []
+    for p in poses:
+        if math.isfinite(p.sigma_xy_m):
+            i = int(np.argmin(np.abs(tr.t_s - p.stamp_s)))
+            lateral.append(frame.from_enu(p.x_m, p.y_m)[1] - tr.sd[i, 1])
+    return r, s, np.array(lateral)
+
+
+def test_under_the_canopy_the_rows_hold_the_lane_and_the_robot_mows_it():
+    r, s, lateral = canopy_run(CFG)
+    fix = s["fix_time_s"]
+    assert fix.get("rtk_float", 0.0) > 0.9 * sum(fix.values())  # float between the crowns
+    assert s["success"], s["reason"]
+    assert s["collisions"] == [] and s["row_crossings"] == 0
+    # along the row the position is the float's (row fits say nothing there): the stop at the
+    # goal is off by its error, within the issue's 0.3 m at a lane's end
+    assert abs(s["final_sd_m"][0] - 20.0) <= 0.3
+    assert float(np.abs(lateral).max()) < 0.05 and math.sqrt(float(np.mean(lateral**2))) < 0.02
+    running = [row for row in r.trace if row[1] == "RUNNING"]
+    assert sum(1 for row in running if row[2]) > 0.95 * len(running)  # the blade mowed
+    ekf = r.ctl.localizer.ekf.counters
+    assert ekf["rows_accepted"] > 300 and ekf.get("gnss_reset", 0) == 0
+
+
+def test_without_the_lane_hold_float_slows_the_robot_and_stops_the_blade():
+    r, s, _ = canopy_run(NO_LANE_HOLD)
+    running = [row for row in r.trace if row[1] == "RUNNING"]
+    assert sum(1 for row in running if row[2]) < 0.1 * len(running)
+    assert s["sim_time_s"] > 1.6 * 41.0  # at half speed (41 s under RTK fixed)
