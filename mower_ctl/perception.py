@@ -419,7 +419,7 @@ def perceive(
         cxy = np.array([(c.x_m, c.y_m) for c in clusters])
         wxy = vehicle_to_world_xy(cxy, pose)
         if rows is not None:
-            fit = _fit_lane(clusters, cxy, pose, rows, cfg)
+            fit = _fit_lane(clusters, cxy, pose, rows, cfg) if cfg.row_fit.enabled else None
             if fit is not None:  # the lane where its trunks are, whatever the pose's error
                 sn, cs = math.sin(fit.heading_rad), math.cos(fit.heading_rad)
                 d = fit.lateral_m + cxy[:, 0] * sn + cxy[:, 1] * cs

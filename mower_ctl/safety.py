@@ -15,8 +15,8 @@ corrections older than their limit (``corrections_stale``) degrade the run witho
 it: slow, blade off, before the receiver itself drops to float (``Decision.degraded``).
 Below RTK fixed the robot slows and the blade stops, unless a good row fit holds it in its
 lane (``lane_held``: the lane's trunk rows fitted in the scans, mower_ctl/rowfit.py): then it
-mows on at full speed. No fix at all still stops it (``gnss_no_fix_stop_s``): along the row
-the position is GNSS's.
+mows on at full speed while a fix below fixed is in use. Without any fix it slows and stops
+after ``gnss_no_fix_stop_s`` as before: along the row the position is GNSS's.
 :func:`gate` is the last stage before CAN: it may only reduce or zero a command, and NaN or
 infinite values never pass. Pure: the loop feeds it.
 """
@@ -326,13 +326,19 @@ class Supervisor:
         if i.operator_link_lost:
             pause.append(Reason.OPERATOR_LINK_LOST)
         scale = 1.0
-        if i.gnss_quality != FixQuality.RTK_FIXED and not i.lane_held:
+        if i.gnss_quality != FixQuality.RTK_FIXED and not self._lane_holds(i):
             scale = min(scale, c.degraded_speed_scale)
         if self._slow_zone.occupied:
             scale = min(scale, c.slow_speed_scale)
         if i.corrections_stale:
             scale = min(scale, c.degraded_speed_scale)
         return faults, pause, scale
+
+    @staticmethod
+    def _lane_holds(i: Inputs) -> bool:
+        """A held lane stands in for RTK fixed while a fix below it is in use (float, DGPS,
+        single: the position along the row); without any fix the robot slows as before."""
+        return i.lane_held and i.gnss_quality > 0
 
     def _degraded(self, i: Inputs) -> tuple[Reason, ...]:
         degraded = (Reason.CORRECTIONS_STALE,) if i.corrections_stale else ()
@@ -404,7 +410,7 @@ class Supervisor:
         good_fix = (
             i.gnss_quality == FixQuality.RTK_FIXED
             and i.pose_sigma_xy_m <= self.cfg.blade_max_sigma_xy_m
-        ) or i.lane_held  # in a held lane the blade mows where the rows say, fix or not
+        ) or self._lane_holds(i)  # in a held lane the blade mows where the rows say
         blade = (
             self.blade_enabled
             and st is State.RUNNING

@@ -64,6 +64,7 @@ def lowest_beam_ground_hit_m(model: str, mount: MountPose) -> tuple[float, float
 class RowFitConfig:
     """The fit of the two trunk rows bounding the lane (mower_ctl/rowfit.py, issue 20)."""
 
+    enabled: bool = param(True, doc="fit the rows (off: row members by the pose, no fusion)")
     min_trunks: int = param(4, ge=2, le=1000, doc="fewer trunks on the two rows: no fit")
     min_spread_m: float = param(
         3.0, gt=0, le=100, doc="the trunks used must span this much along the row for a heading"

@@ -37,8 +37,8 @@ class SampledRun(SimRun):
     """A lockstep run that samples, every 0.1 s of simulated time, the true and the believed
     pose and the obstacles the controller remembers (all in the row frame)."""
 
-    def __init__(self, rig: Rig):
-        super().__init__(SC, CFG, rig=rig)
+    def __init__(self, rig: Rig, cfg=None):
+        super().__init__(SC, CFG if cfg is None else cfg, rig=rig)
         self.poses: list[tuple[float, float, float, float, float]] = []  # t, s, d, fs, fd
         self.seen: list[tuple[float, float, float]] = []  # fused s, obstacle s, obstacle d
         self._next_s = 0.0
@@ -108,9 +108,13 @@ def test_lidar_yawed_1_degree_turns_what_it_sees_and_the_row_is_still_completed(
     assert s["min_clearance_m"] > 0.3  # the controller planned around what it saw up close
 
 
+NO_ROW_FIT = r(CFG, perception=r(CFG.perception, row_fit=r(CFG.perception.row_fit, enabled=False)))
+
+
 def test_antenna_5_cm_off_the_robot_mows_a_line_5_cm_beside_the_one_it_believes():
+    """Without the lane's rows fitted (perception.row_fit.enabled: false), as GNSS alone."""
     true_antenna = r(RIG.gnss.antenna, lever_arm_y_m=CFG.gnss.lever_arm_y_m + 0.05)
-    run = SampledRun(r(RIG, gnss=r(RIG.gnss, antenna=true_antenna)))
+    run = SampledRun(r(RIG, gnss=r(RIG.gnss, antenna=true_antenna)), NO_ROW_FIT)
     s = completed(run)
     ds, dd = run.believed_minus_true()
     # the antenna is 5 cm left of where the controller thinks: it believes itself 5 cm left
@@ -122,3 +126,14 @@ def test_antenna_5_cm_off_the_robot_mows_a_line_5_cm_beside_the_one_it_believes(
     close = (ahead > -1.0) & (ahead < 3.0)
     assert err_d[close].mean() == pytest.approx(0.05, abs=0.01)
     assert s["min_clearance_m"] > 0.3
+
+
+def test_antenna_5_cm_off_the_rows_fitted_in_the_scans_pull_the_lane_back():
+    """With the row fit (the default) the trunks say where the lane is: the belief meets the
+    truth in between, nearer the rows (1 cm against the fixes' 1.5 cm sigma). What remains
+    is an antenna offset the filter cannot tell from a lane offset of its own."""
+    true_antenna = r(RIG.gnss.antenna, lever_arm_y_m=CFG.gnss.lever_arm_y_m + 0.05)
+    run = SampledRun(r(RIG, gnss=r(RIG.gnss, antenna=true_antenna)))
+    completed(run)
+    _, dd = run.believed_minus_true()
+    assert 0.0 < dd.mean() < 0.025  # of the 5 cm, less than half is left

@@ -20,11 +20,14 @@ pytestmark = pytest.mark.timeout(300)
 SC = load_scenario(paper_scenario_path("paper_field_1"))
 BASE = load_config(DEFAULT_CONFIG)
 # quick reconnects (wall-clock waits of the client's thread): lockstep outruns real time
+# without the lane hold (issue 20: a good row fit would let the blade mow under float): these
+# tests follow the corrections' way to the receiver's mode and to the supervisor
 CFG = dataclasses.replace(
     BASE,
     ntrip=dataclasses.replace(
         BASE.ntrip, backoff_min_s=0.05, backoff_max_s=0.1, read_timeout_s=1.0
     ),
+    safety=dataclasses.replace(BASE.safety, lane_hold_lateral_sigma_m=1e-6),
 )
 AGE = CFG.ntrip.max_correction_age_s
 RIG = Rig().gnss

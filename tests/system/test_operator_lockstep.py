@@ -76,9 +76,7 @@ def test_start_pause_resume_completes_the_row():
 
 
 def test_stop_keeps_the_progress_and_abort_ends_the_mission():
-    r, s = sim(
-        [(2.0, "start"), (8.0, "stop"), (11.0, "start"), (16.0, "abort"), (19.0, "start")]
-    )
+    r, s = sim([(2.0, "start"), (8.0, "stop"), (11.0, "start"), (16.0, "abort"), (19.0, "start")])
     assert [x.accepted for x in r.results] == [True] * 5, [x.reason for x in r.results]
     for t_cmd in (8.0, 16.0):
         t_stop = stopped_by(r, t_cmd)

@@ -107,17 +107,13 @@ def test_lidar_silence_stops_within_timeout():
     assert_blade_off_when_stopped(r)
 
 
-@pytest.mark.parametrize("lane_hold", [False, True])
-def test_gnss_loss_slows_then_stops(lane_hold):
-    """Without a fix the robot stops after gnss_no_fix_stop_s; before that it slows, unless
-    the lane's trunk rows hold it (then it goes on at its speed until the stop)."""
-    r, s = run(faults=["gnss-loss@10"], duration_s=16, cfg=CFG if lane_hold else NO_LANE_HOLD)
+def test_gnss_loss_slows_then_stops():
+    """Without any fix the robot slows, a held lane or not (the row fit says nothing along the
+    row), and stops after gnss_no_fix_stop_s."""
+    r, s = run(faults=["gnss-loss@10"], duration_s=16)
     assert speed_at(r, 9.5) == pytest.approx(CRUISE, abs=0.05)
-    if lane_hold:
-        assert speed_at(r, 12.0) == pytest.approx(CRUISE, abs=0.05)
-    else:
-        assert speed_at(r, 12.0) <= CFG.safety.degraded_speed_scale * CRUISE + 0.03  # slowed
-        assert speed_at(r, 12.0) > 0.1
+    assert speed_at(r, 12.0) <= CFG.safety.degraded_speed_scale * CRUISE + 0.03  # slowed
+    assert speed_at(r, 12.0) > 0.1
     stop = s["stops"][0]
     assert "gnss_lost" in stop["reason"]
     assert 10.0 + CFG.safety.gnss_no_fix_stop_s - 0.2 < stop["t_s"] < 10.0 + 3.5
