@@ -1,0 +1,155 @@
+"""A 100 m lane under a canopy at 1.0 m/s: row-relative fusion against GNSS-only, seed by seed.
+
+    python bench/bench_canopy.py --seeds FIRST:LAST [--json]
+
+Each seed is one canopy (sim_hw/canopy.py, ``seed``) over a free 100 m lane (trees every 2 m,
+a 4 m lane, paper field 1's planner), driven twice in lockstep through the real drivers: with
+the lane's trunk rows fitted and fused (the default) and with ``perception.row_fit.enabled``
+off (GNSS only; the supervisor's lane hold then never applies). Printed per run and as the
+worst over the seeds, against the simulator's truth:
+
+- ``lateral_max_m``, ``lateral_rms_m``: the fused pose's lateral error in the lane;
+- ``heading_max_deg``: its heading error;
+- ``along_end_m``: its error along the row where the run ended;
+- ``within_2sigma_fraction``: the share of ticks whose lateral error lies within twice the
+  pose's own sigma (its largest, ``sigma_xy_m``);
+- ``recovery_step_m``: the largest step of the fused pose between two ticks (the lane ends
+  inside the canopy in a single-lane scenario: the headland's return to RTK fixed is the
+  missions' block, not measured here);
+- ``completed``: the mission completed without collision or row crossing (the run's own
+  ``success`` also wants the stop within the goal's tolerance); ``sim_s``: how long it took
+  (GNSS-only slows to the degraded speed under float).
+
+About 35 s of wall time per run on this machine kind: 20 seeds are some 25 minutes.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from mower_base.scenario import paper_scenario_path  # noqa: E402
+from mower_ctl.config import load_config, load_scenario  # noqa: E402
+from mower_ctl.sim import DEFAULT_CONFIG, SimRun  # noqa: E402
+
+LANE_M = 100.0
+SPEED_MPS = 1.0
+
+
+def lane(seed: int):
+    base = load_scenario(paper_scenario_path("paper_field_1"))
+    world = dataclasses.replace(base.world, row_length_m=LANE_M + 2.0)
+    return dataclasses.replace(
+        base, name=f"canopy lane {seed}", obstacles=(), goal=(LANE_M, 0.0), world=world,
+        canopy={"seed": seed},
+    )  # fmt: skip
+
+
+def config(rows: bool):
+    cfg = load_config(DEFAULT_CONFIG)
+    r = dataclasses.replace
+    fit = r(cfg.perception.row_fit, enabled=rows)
+    return r(
+        cfg,
+        control=r(cfg.control, cruise_mps=SPEED_MPS),
+        perception=r(cfg.perception, row_fit=fit),
+    )
+
+
+def one(seed: int, rows: bool) -> dict:
+    sc = lane(seed)
+    run = SimRun(sc, config(rows))
+    poses = []
+    run.ctl.add_frame_sink("poses", lambda f: poses.append(f.localized.pose))
+    s = run.run()
+    tr, frame = run.orchard.truth, run.orchard.frame
+    lat, head, along, sig, steps = [], [], [], [], []
+    prev = None
+    for p in poses:
+        if not math.isfinite(p.sigma_xy_m):
+            continue
+        i = int(np.argmin(np.abs(tr.t_s - p.stamp_s)))
+        s_est, d_est = frame.from_enu(p.x_m, p.y_m)
+        lat.append(float(d_est) - float(tr.sd[i, 1]))
+        along.append(float(s_est) - float(tr.sd[i, 0]))
+        head.append(math.degrees(math.remainder(p.yaw_rad - float(tr.yaw_rad[i]), 2 * math.pi)))
+        sig.append(p.sigma_xy_m)
+        if prev is not None:
+            moved = math.hypot(p.x_m - prev.x_m, p.y_m - prev.y_m)
+            steps.append(abs(moved - abs(prev.speed_mps) * (p.stamp_s - prev.stamp_s)))
+        prev = p
+    lat_a = np.abs(np.array(lat))
+    return {
+        "seed": seed,
+        "fusion": "rows" if rows else "gnss_only",
+        "lateral_max_m": float(lat_a.max()),
+        "lateral_rms_m": float(math.sqrt(np.mean(lat_a**2))),
+        "heading_max_deg": float(np.abs(head).max()),
+        "along_end_m": float(abs(along[-1])),
+        "within_2sigma_fraction": float(np.mean(lat_a <= 2.0 * np.array(sig))),
+        "recovery_step_m": float(max(steps) if steps else 0.0),
+        # the mission completed (the sim's "success" also wants the stop within its goal
+        # tolerance, which the float's along-row error may exceed: along_end_m says by how much)
+        "completed": bool(
+            s["stops"]
+            and s["stops"][-1]["reason"] == "mission_complete"
+            and not s["collisions"]
+            and s["row_crossings"] == 0
+        ),
+        "reason": s["reason"],
+        "collisions": len(s["collisions"]),
+        "row_crossings": s["row_crossings"],
+        "sim_s": float(s["sim_time_s"]),
+        "float_share": s["fix_time_s"].get("rtk_float", 0.0) / max(1e-9, s["sim_time_s"]),
+    }
+
+
+def seeds(text: str) -> range:
+    a, _, b = text.partition(":")
+    first, last = int(a), int(b or a)
+    if not 0 <= first <= last:
+        raise argparse.ArgumentTypeError(f"FIRST:LAST with 0 <= FIRST <= LAST (got {text!r})")
+    return range(first, last + 1)
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--seeds", type=seeds, default=range(1, 4), help="FIRST:LAST (default 1:3)")
+    ap.add_argument("--json", action="store_true", help="one JSON object on stdout")
+    args = ap.parse_args()
+    runs = [one(seed, rows) for seed in args.seeds for rows in (True, False)]
+    keys = ("lateral_max_m", "lateral_rms_m", "heading_max_deg", "along_end_m",
+            "recovery_step_m", "sim_s")  # fmt: skip
+    worst = {}
+    for mode in ("rows", "gnss_only"):
+        mine = [r for r in runs if r["fusion"] == mode]
+        worst[mode] = {k: max(r[k] for r in mine) for k in keys}
+        worst[mode]["within_2sigma_fraction"] = min(r["within_2sigma_fraction"] for r in mine)
+        worst[mode]["completed"] = sum(r["completed"] for r in mine)
+        worst[mode]["runs"] = len(mine)
+    if args.json:
+        print(json.dumps({"runs": runs, "worst": worst}, indent=1))
+        return 0
+    head = f"{'seed':>4} {'fusion':9s} " + " ".join(f"{k:>15s}" for k in keys)
+    print(head + f" {'in 2 sigma':>10s} {'done':>5s} {'float':>5s} reason")
+    for r in runs:
+        vals = " ".join(f"{r[k]:15.3f}" for k in keys)
+        print(f"{r['seed']:4d} {r['fusion']:9s} {vals} {r['within_2sigma_fraction']:10.3f}"
+              f" {r['completed']!s:>5s} {r['float_share']:5.2f} {r['reason']}")  # fmt: skip
+    for mode, w in worst.items():
+        vals = " ".join(f"{w[k]:15.3f}" for k in keys)
+        print(f"worst {mode:9s}{vals} {w['within_2sigma_fraction']:10.3f}"
+              f" {w['completed']}/{w['runs']}")  # fmt: skip
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
