@@ -65,6 +65,7 @@ import numpy as np
 
 from drivers import vlp16
 from drivers.lidar_config import LidarConfig
+from drivers.tap import Tap
 from mower_base.messages import Health, Scan
 
 log = logging.getLogger(__name__)
@@ -204,6 +205,8 @@ class LidarReceiver:
         self._rate_high = False
         self.arrival_rate_hz: float | None = None  # datagrams/s over the last whole window
         self._datagram_cost_s = 0.0  # per datagram read: the dearest of late, decaying
+        # a recorder's raw tap (drivers/tap.py): every datagram a poll read, with its time
+        self.tap: Tap | None = None
 
     # ------------------------------------------------------------------ sockets
 
@@ -308,7 +311,7 @@ class LidarReceiver:
                 stop = "budget"
                 break
             start = self._n
-            got, empty = self._receive(limit)
+            got, empty = self._receive(limit, now)
             read += got
             if self._n > start:
                 self._accept(start, now, out)
@@ -323,9 +326,9 @@ class LidarReceiver:
         self._end_poll(now, arrived, stop, out)
         return out
 
-    def _receive(self, limit: int) -> tuple[int, bool]:
+    def _receive(self, limit: int, now: float) -> tuple[int, bool]:
         """Read up to ``limit`` datagrams; keep the sensor's packets. Returns (read, empty)."""
-        c = self.counters
+        c, tap = self.counters, self.tap
         sock, bufs, anc_bytes = self._sock, [self._stage], self._anc_bytes
         src, port = self.source_address, self.source_port
         pkts, stage = self._pkts, self._stage_np
@@ -345,6 +348,8 @@ class LidarReceiver:
                 empty = True
                 break
             got += 1
+            if tap is not None:
+                tap.append((now, bytes(self._stage_view[:nbytes]), addr[0], addr[1]))
             if anc:
                 last_anc = anc
             if addr[0] != src:

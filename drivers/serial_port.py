@@ -31,6 +31,7 @@ from typing import Any, Protocol
 
 import serial
 
+from drivers.tap import Tap
 from mower_base.messages import Health
 
 log = logging.getLogger(__name__)
@@ -114,6 +115,11 @@ class SerialReader:
             "bytes": 0,
             "messages": 0,
         }
+        # a recorder's raw taps (drivers/tap.py): the bytes as read, as written, with times
+        self.tap: Tap | None = None
+        self.tx_tap: Tap | None = None
+        # how a port opens (a replay gives its own): pyserial's URL opener
+        self.open_port: Callable[..., serial.SerialBase] = serial.serial_for_url
         self.tx_counters: dict[str, int] = {
             "tx_bytes": 0,
             "tx_chunks": 0,
@@ -147,7 +153,7 @@ class SerialReader:
 
     def _try_open(self, now_s: float) -> None:
         try:
-            port = serial.serial_for_url(self.url, baudrate=self.baud, timeout=0)
+            port = self.open_port(self.url, baudrate=self.baud, timeout=0)
         except (serial.SerialException, OSError, ValueError) as exc:
             self.counters["open_failures"] += 1
             self._schedule_retry(now_s, f"open failed: {exc}")
@@ -197,6 +203,8 @@ class SerialReader:
             if not data:
                 break
             self._last_data_s = now_s
+            if self.tap is not None:
+                self.tap.append((now_s, data))
             self.counters["bytes"] += len(data)
             msgs = self.codec.feed(data, now_s)
             if msgs:
@@ -252,6 +260,8 @@ class SerialReader:
             return
         if n <= 0:
             return
+        if self.tx_tap is not None:
+            self.tx_tap.append((now_s, bytes(self._tx[:n])))
         del self._tx[:n]
         self._tx_done += n
         self.tx_counters["tx_bytes"] += n

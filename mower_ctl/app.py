@@ -29,6 +29,7 @@ from drivers.motors import DriveSet
 from drivers.ntrip import NtripClient
 from drivers.ntrip_config import read_password as read_ntrip_password
 from drivers.odometry import SkidSteerOdometry
+from drivers.tap import Tap
 from mower_base.messages import GnssFix
 from mower_base.scenario import World
 from mower_ctl.commands import Command, CommandInbox, CommandRequest, CommandResult
@@ -64,6 +65,8 @@ class Devices:
     drives: DriveSet
     odometry: SkidSteerOdometry
     ntrip: NtripClient | None = None  # RTK corrections (cfg.ntrip.url), to the GNSS driver
+    # a recorder's raw taps by stream name (attach_taps); None: nothing is tapped
+    taps: dict[str, Tap] | None = None
 
     def close(self) -> None:
         if self.ntrip is not None:
@@ -98,6 +101,28 @@ def open_devices(
     return Devices(lidar, gnss, imu, drives, odometry, ntrip)
 
 
+RAW_STREAMS = ("lidar", "gnss_rx", "gnss_tx", "imu_rx", "can_rx", "can_tx", "ntrip")
+
+
+def attach_taps(dev: Devices) -> dict[str, Tap]:
+    """Tap every transport (drivers/tap.py): each tick's ``Drained.raw`` then holds what
+    they read and wrote, by stream (RAW_STREAMS), with the loop's times."""
+    taps = {name: Tap() for name in RAW_STREAMS}
+    dev.lidar.tap = taps["lidar"]
+    dev.gnss.reader.tap, dev.gnss.reader.tx_tap = taps["gnss_rx"], taps["gnss_tx"]
+    dev.imu.reader.tap = taps["imu_rx"]
+    dev.drives.link.rx_tap, dev.drives.link.tx_tap = taps["can_rx"], taps["can_tx"]
+    dev.taps = taps
+    return taps
+
+
+def take_taps(dev: Devices) -> tuple[tuple[str, tuple], ...]:
+    """What the taps hold, by stream (streams with nothing left out)."""
+    if dev.taps is None:
+        return ()
+    return tuple((name, items) for name, tap in dev.taps.items() if (items := tap.take()))
+
+
 def with_operator(cfg: Config, broker: str | None, robot_id: str | None) -> Config:
     """The configuration with the command line's ``--broker`` and ``--robot-id``;
     ConfigError names a bad one."""
@@ -130,7 +155,10 @@ def drain(dev: Devices, now: float) -> Drained:
     scans = tuple(dev.lidar.poll(now))
     age = None
     if dev.ntrip is not None:  # the corrections first: this poll writes them
-        dev.gnss.send_rtcm(dev.ntrip.take(), now)
+        rtcm = dev.ntrip.take()
+        if rtcm and dev.taps is not None:
+            dev.taps["ntrip"].append((now, rtcm))
+        dev.gnss.send_rtcm(rtcm, now)
     gnss = tuple(dev.gnss.poll(now))
     if dev.ntrip is not None:
         age = dev.gnss.correction_age_s(now)
@@ -147,6 +175,7 @@ def drain(dev: Devices, now: float) -> Drained:
         odometry=dev.odometry.update(wheels),
         lidar_flooded=dev.lidar.flooded,
         correction_age_s=age,
+        raw=take_taps(dev),
     )
 
 

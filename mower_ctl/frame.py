@@ -54,6 +54,9 @@ class Drained:
     lidar_flooded: bool = False  # the receiver's link state after this poll
     # seconds since the last good RTCM frame reached the receiver; None: no NTRIP client
     correction_age_s: float | None = None
+    # a recorder's raw taps (app.attach_taps): (stream, ((stamp_s, payload...), ...)) as the
+    # transports read and wrote them; empty while nothing is tapped
+    raw: tuple[tuple[str, tuple], ...] = ()
 
     @property
     def scan(self) -> Scan | None:

@@ -23,6 +23,7 @@ import can
 from drivers import canopen_codec as co
 from drivers.canbus import to_message
 from drivers.cia402.sdo import SdoTransfer
+from drivers.tap import Tap
 
 log = logging.getLogger(__name__)
 
@@ -53,22 +54,35 @@ class BusLink:
         self._dispatch = dispatch
         self._idle = idle
         self._answered = answered
+        # a recorder's raw taps (drivers/tap.py): (time, python-can message) as received
+        # (the time the drive set handles it with) and as sent (the link's clock)
+        self.rx_tap: Tap | None = None
+        self.tx_tap: Tap | None = None
+
+    def _recv(self, timeout: float, now: float) -> can.Message | None:
+        msg = self.bus.recv(timeout=timeout)
+        if msg is not None and self.rx_tap is not None:
+            self.rx_tap.append((now, msg))
+        return msg
 
     def send(self, frame: co.CanFrame) -> bool:
+        msg = to_message(frame)
         try:
-            self.bus.send(to_message(frame))
+            self.bus.send(msg)
         except can.CanError as exc:
             self.counters["tx_errors"] += 1
             log.warning("CAN send of 0x%03X failed: %s", frame.can_id, exc)
             return False
         self.counters["tx_frames"] += 1
+        if self.tx_tap is not None:
+            self.tx_tap.append((self.clock(), msg))
         return True
 
     def drain(self, now: float) -> None:
         """Dispatch every frame waiting on the bus (never blocks)."""
         while True:
             try:
-                msg = self.bus.recv(timeout=0.0)
+                msg = self._recv(0.0, now)
             except can.CanError as exc:  # e.g. the interface went down: counted, not raised
                 self.counters["rx_errors"] += 1
                 log.warning("CAN receive failed: %s", exc)
@@ -90,9 +104,13 @@ class BusLink:
             if self._sleep is not None:
                 self._sleep(WAIT_STEP_S)
             else:
-                msg = self.bus.recv(timeout=min(RECV_SLICE_S, max(0.0, deadline - now)))
+                t = min(RECV_SLICE_S, max(0.0, deadline - now))
+                msg = self.bus.recv(timeout=t)
                 if msg is not None:
-                    self._dispatch(msg, self.clock())
+                    now = self.clock()
+                    if self.rx_tap is not None:
+                        self.rx_tap.append((now, msg))
+                    self._dispatch(msg, now)
 
     def pause(self, dt_s: float) -> None:
         """Wait ``dt_s`` processing frames."""
@@ -137,7 +155,7 @@ class BusLink:
         self.send(t.request)
         while resp is None:
             now = self.clock()
-            msg = self.bus.recv(timeout=0.0)
+            msg = self._recv(0.0, now)
             if msg is None:
                 self._idle(now)
                 if now >= deadline:
@@ -145,7 +163,7 @@ class BusLink:
                 if self._sleep is not None:
                     self._sleep(WAIT_STEP_S)
                     continue
-                msg = self.bus.recv(timeout=min(RECV_SLICE_S, max(0.0, deadline - now)))
+                msg = self._recv(min(RECV_SLICE_S, max(0.0, deadline - now)), now)
                 if msg is None:
                     continue
             if msg.arbitration_id != t.response_id or msg.is_extended_id or msg.is_remote_frame:
