@@ -9,6 +9,9 @@ mower-ctl check-config [--vehicle] FILE|-          OK, or every error (exit 0 or
 mower-ctl config --dump [FILE]                     every key: value, unit, range, default, doc
 mower-ctl config --schema                          JSON Schema of the configuration files
 mower-ctl site record-row-end [--config FILE]      a point from the averaged RTK fix
+mower-ctl record info|export FILE ...              a recording: what it holds, its raw streams
+mower-ctl replay FILE [--from T] [--until T] [--set KEY=VALUE] [--json]
+                                                   a recording through the loop again
 
 Exit codes (mower_base.cmdline): 0 success, 1 the run failed, 2 bad usage or
 configuration, 141 stdout closed early (``| head``). The epilogs of the parsers say what
@@ -154,6 +157,7 @@ exit codes:
 # Flags that only a simulated run reads (argparse dest); refused without --sim.
 SIM_ONLY = (
     "scenario",
+    "record",
     "rig",
     "ntrip",
     "lockstep",
@@ -611,6 +615,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     r.add_argument("--json", action="store_true", help="JSON on stdout instead of the text")
     r.set_defaults(func=_cmd_site)
+    from mower_ctl.recording.commands import add_parsers as add_recording_parsers
+
+    add_recording_parsers(sub)
     return ap
 
 
@@ -618,7 +625,8 @@ def build_run_parser() -> argparse.ArgumentParser:
     ap = _parser(
         "mower-ctl",
         "Run the controller: on the vehicle's devices, or with --sim against the simulated\n"
-        "orchard. Subcommands (each with --help): plan, check-config, config, ctl, site.",
+        "orchard. Subcommands (each with --help): plan, check-config, config, ctl, site,\n"
+        "record, replay.",
         RUN_EPILOG,
     )
     ap.add_argument(
@@ -680,6 +688,11 @@ def build_run_parser() -> argparse.ArgumentParser:
     sim.add_argument("--plot", metavar="PNG", help="figure of the run (true and fused paths)")
     sim.add_argument("--summary-json", metavar="FILE", help="the run's summary as JSON")
     sim.add_argument(
+        "--record",
+        metavar="FILE",
+        help="record the run's raw inputs and decisions as MCAP (docs/recording.md)",
+    )
+    sim.add_argument(
         "--fault",
         action="append",
         metavar="KIND@T[+D]",
@@ -709,7 +722,7 @@ def build_run_parser() -> argparse.ArgumentParser:
     return ap
 
 
-SUBCOMMANDS = ("plan", "check-config", "config", "ctl", "site")
+SUBCOMMANDS = ("plan", "check-config", "config", "ctl", "site", "record", "replay")
 
 
 def sim_only_flags_given(ap: argparse.ArgumentParser, args: argparse.Namespace) -> list[str]:

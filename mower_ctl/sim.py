@@ -172,6 +172,7 @@ class SimRun:
         commands: tuple[tuple[float, str], ...] = (),
         ntrip_url: str | None = None,
         caster_events: tuple[tuple[float, str], ...] = (),
+        record: Path | None = None,
     ):
         # operators' commands at sim times (a fault reset is one: --reset-at)
         schedule = [(float(t), Command(w)) for t, w in commands]
@@ -252,6 +253,9 @@ class SimRun:
             autostart=not wait_start,
         )
         self.ctl.add_frame_sink("results", lambda f: self.results.extend(f.results))
+        self.record_path = record  # --record FILE: the black box (from the drives' start)
+        self.recorder = None
+        self.record_stats = None
         self._stop_signal: str | None = None
         self.stop_signal: str | None = None  # the signal that asked for a stop, if one did
         self._wall_t0 = 0.0
@@ -316,6 +320,12 @@ class SimRun:
 
     def _run(self) -> dict:
         ctl, dt = self.ctl, LOOP_PERIOD_S
+        if self.record_path is not None:
+            from mower_ctl.recording.session import start_recording
+
+            self.recorder = start_recording(
+                ctl, self.record_path, self.sc.world, self.clock.now, mode="sim"
+            )
         ctl.start(self.clock.now())
         if self.caster is not None:  # the first epoch (t = 0) once the client streams
             end = time.monotonic() + READY_TIMEOUT_S
@@ -457,6 +467,11 @@ class SimRun:
         }
 
     def close(self) -> None:
+        if self.recorder is not None:
+            from mower_ctl.recording.session import stop_recording
+
+            self.record_stats = stop_recording(self.recorder, self.ctl)
+            self.recorder = None
         if self.link is not None:
             self.link.close()
         self.orchard.close()
@@ -529,6 +544,7 @@ def run_cli(args) -> int:
         resets_s=tuple(args.reset_at or ()),
         rig=rig,
         ntrip_url=args.ntrip,
+        record=Path(args.record) if args.record else None,
     )
     t0 = time.monotonic()
     summary = run.run()

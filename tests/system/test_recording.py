@@ -1,0 +1,188 @@
+"""The black box (issue 19): a lockstep run recorded as MCAP, read back, decoded with each
+channel's declared schema, replayed through the loop tick for tick, and exported."""
+
+from __future__ import annotations
+
+import json
+import logging
+import subprocess
+import sys
+from collections import Counter
+
+import jsonschema
+import pytest
+from mcap.reader import make_reader
+from mcap_protobuf.decoder import DecoderFactory
+
+from mower_base.scenario import paper_scenario_path
+from mower_ctl.config import load_config, load_scenario
+from mower_ctl.recording import reading
+from mower_ctl.recording.replay import replay
+from mower_ctl.recording.schemas import RAW_TOPICS, RawBytes
+from mower_ctl.sim import DEFAULT_CONFIG, SimRun
+from sim_hw.orchard import Fault
+
+pytestmark = pytest.mark.timeout(600)
+CFG = load_config(DEFAULT_CONFIG)
+FOXGLOVE = {
+    "/lidar/points": "foxglove.PointCloud",
+    "/gnss/fix": "foxglove.LocationFix",
+    "/tf": "foxglove.FrameTransforms",
+    "/pose": "foxglove.PoseInFrame",
+    "/scene": "foxglove.SceneUpdate",
+    "/log": "foxglove.Log",
+}
+
+
+def record(path, faults=(), **kw):
+    sc = load_scenario(paper_scenario_path("paper_field_1"))
+    r = SimRun(sc, CFG, faults=tuple(Fault.parse(f) for f in faults), record=path, **kw)
+    summary = r.run()
+    return r, summary
+
+
+@pytest.fixture(scope="module")
+def field1(tmp_path_factory):
+    path = tmp_path_factory.mktemp("rec") / "field1.mcap"
+    root = logging.getLogger()
+    level = root.level
+    root.setLevel(logging.INFO)  # as the command line has it: the log lines are recorded
+    try:
+        r, summary = record(path)
+    finally:
+        root.setLevel(level)
+    assert summary["success"]
+    return path, r
+
+
+def raw_sizes(path):
+    count, size = Counter(), Counter()
+    for item in reading.scan(path):
+        if item.topic.startswith("/raw/can"):
+            count[item.topic] += 1
+        elif item.topic.startswith("/raw/"):
+            count[item.topic] += 1
+            size[item.topic] += len(RawBytes.FromString(item.data).data)
+    return count, size
+
+
+def test_taps_hold_what_the_drivers_counted(field1):
+    path, r = field1
+    count, size = raw_sizes(path)
+    dev = r.devices
+    assert count[RAW_TOPICS["lidar"]] == dev.lidar.counters["datagrams"] > 700 * 30
+    assert size[RAW_TOPICS["gnss_rx"]] == dev.gnss.reader.counters["bytes"] > 0
+    assert size[RAW_TOPICS["gnss_tx"]] == dev.gnss.reader.tx_counters["tx_bytes"] > 0
+    assert size[RAW_TOPICS["imu_rx"]] == dev.imu.reader.counters["bytes"] > 0
+    assert count[RAW_TOPICS["can_tx"]] == dev.drives.counters["tx_frames"] > 0
+    assert count[RAW_TOPICS["can_rx"]] == dev.drives.counters["frames_rx"] > 0
+    assert r.record_stats.frames_dropped == 0 and r.record_stats.frames == r.ctl.loop.ticks
+
+
+def test_every_channel_decodes_with_its_declared_schema(field1):
+    path, _ = field1
+    with open(path, "rb") as f:
+        rd = make_reader(f, decoder_factories=[DecoderFactory()])
+        summary = rd.get_summary()
+        names = {ch.topic: summary.schemas[ch.schema_id].name for ch in summary.channels.values()}
+        for topic, name in FOXGLOVE.items():
+            assert names[topic] == name
+        for ch in summary.channels.values():
+            schema = summary.schemas[ch.schema_id]
+            assert (ch.message_encoding, schema.encoding) in (
+                ("protobuf", "protobuf"),
+                ("json", "jsonschema"),
+            ), ch.topic
+        seen = Counter()
+        validators = {}
+        for schema, channel, message in rd.iter_messages():
+            if channel.message_encoding == "json":
+                v = validators.setdefault(
+                    channel.topic, jsonschema.Draft202012Validator(json.loads(schema.data))
+                )
+                v.validate(json.loads(message.data))
+            seen[channel.topic] += 1
+        f.seek(0)
+        decoded = Counter()
+        for _s, channel, _m, proto in make_reader(
+            f, decoder_factories=[DecoderFactory()]
+        ).iter_decoded_messages(
+            topics=[c.topic for c in summary.channels.values() if c.message_encoding == "protobuf"]
+        ):
+            assert type(proto).DESCRIPTOR.full_name == names[channel.topic]
+            decoded[channel.topic] += 1
+    assert sum(seen.values()) == summary.statistics.message_count
+    assert all(decoded[t] == seen[t] for t in decoded) and len(decoded) >= 12
+    assert seen["/mower/tick"] > 2000 and seen["/lidar/points"] > 300
+
+
+def test_metadata_names_the_run(field1):
+    path, r = field1
+    rec = reading.info(path)
+    meta = reading.run_metadata(rec)
+    assert rec.finished and rec.replayable and rec.ticks == r.ctl.loop.ticks
+    assert len(meta["commit"]) >= 7 and meta["version"] and meta["robot_id"] == "mower1"
+    assert len(meta["config_sha256"]) == 64 and "config_yaml" in meta and "site_yaml" in meta
+    assert meta["start_time"].startswith("20")
+
+
+def test_replay_matches_every_tick(field1):
+    path, r = field1
+    rep = replay(path)
+    assert rep.ticks == r.ctl.loop.ticks and rep.ticks_matched == rep.ticks
+    assert rep.first_difference is None
+
+
+def test_replay_cli_json_and_window(field1):
+    path, _ = field1
+    out = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "mower_ctl.cli",
+            "replay",
+            str(path),
+            "--from",
+            "10",
+            "--until",
+            "20",
+            "--json",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert out.returncode == 0, out.stderr
+    rep = json.loads(out.stdout)
+    assert rep["ticks"] == rep["ticks_matched"] and 490 <= rep["ticks"] <= 510
+    assert rep["first_difference"] is None
+
+
+def test_a_changed_safety_zone_changes_the_stops(tmp_path):
+    """A person steps in 2 m ahead at 8 s: recorded, the intrusion zone (to 3 m ahead)
+    pauses the robot. Replayed with that zone ending 1 m ahead, the intrusion pause is gone;
+    the person check pauses it later, and the report shows both."""
+    path = tmp_path / "person.mcap"
+    _r, summary = record(path, faults=("person@8+6",))
+    assert summary["success"]
+    same = replay(path)
+    assert same.matched, same.first_difference
+    rep = replay(path, sets={"safety.intrusion_zone.x_max_m": 1.0})
+    assert not rep.matched and rep.ticks == same.ticks
+    assert rep.recorded.holds == same.recorded.holds == same.replayed.holds
+    recorded = [h for h in rep.recorded.holds if h["state"] == "PAUSED"]
+    replayed = [h for h in rep.replayed.holds if h["state"] == "PAUSED"]
+    assert recorded and recorded[0]["reasons"] == ["intrusion"] and 8.0 <= recorded[0]["t_s"]
+    assert not any("intrusion" in h["reasons"] for h in replayed)
+    assert replayed and replayed[0]["t_s"] > recorded[0]["t_s"]
+    d = rep.first_difference
+    assert round(d["t_s"], 3) == recorded[0]["t_s"] and d["recorded"]["state"] == "PAUSED"
+    assert d["replayed"]["state"] == "RUNNING" and rep.max_wheel_diff_mps > 0.1
+
+
+def test_replay_with_a_gnss_loss_matches(tmp_path):
+    path = tmp_path / "gnss.mcap"
+    _r, summary = record(path, faults=("gnss-loss@6+4",))
+    rep = replay(path)
+    assert rep.matched, rep.first_difference
+    assert any(h["state"] == "PAUSED" for h in rep.recorded.holds)
