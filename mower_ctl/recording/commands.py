@@ -13,6 +13,9 @@ from mower_base.params import ConfigError
 RECORD_EPILOG = """\
 record info FILE     what a recording holds; an unfinished one (SIGKILL, a power cut) is read
                      up to its last complete chunk, and info says how much it recovered
+record export FILE   the raw streams for other tools: --pcap (Wireshark, VeloView),
+                     --candump (can-utils candump -l log: canplayer, log2asc), --nmea (the
+                     receiver's sentences with their times, for gpsfake)
 
 exit codes:
   0    done
@@ -35,8 +38,8 @@ exit codes:
 def add_parsers(sub) -> None:
     rec = sub.add_parser(
         "record",
-        help="a recording: what it holds",
-        description="Inspect an MCAP recording (docs/recording.md).",
+        help="a recording: what it holds, its raw streams for other tools",
+        description="Inspect or export an MCAP recording (docs/recording.md).",
         epilog=RECORD_EPILOG,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
@@ -46,6 +49,13 @@ def add_parsers(sub) -> None:
     i.add_argument("file", help="the recording (.mcap)")
     i.add_argument("--json", action="store_true", help="JSON on stdout")
     i.set_defaults(func=cmd_info)
+    e = what.add_parser("export", help="the raw streams in other tools' formats", **sub_kw)
+    e.add_argument("file", help="the recording (.mcap)")
+    e.add_argument("--pcap", metavar="OUT", help="the LiDAR's UDP datagrams (pcap)")
+    e.add_argument("--candump", metavar="OUT", help="every CAN frame, both ways (candump -l)")
+    e.add_argument("--nmea", metavar="OUT", help="the GNSS receiver's sentences, timestamped")
+    e.add_argument("--can-channel", default="can0", help="the channel named in --candump")
+    e.set_defaults(func=cmd_export)
     r = sub.add_parser(
         "replay",
         help="replay a recording through the loop and compare each tick",
@@ -80,6 +90,24 @@ def cmd_info(args: argparse.Namespace) -> int:
     except RecordingError as exc:
         return _fail(str(exc), EXIT_RUN_FAILED)
     print(json.dumps(rec.as_dict(), indent=2) if args.json else format_info(rec))
+    return EXIT_OK
+
+
+def cmd_export(args: argparse.Namespace) -> int:
+    from mower_ctl.recording.export import export
+    from mower_ctl.recording.reading import RecordingError
+
+    outs = {k: getattr(args, k) for k in ("pcap", "candump", "nmea") if getattr(args, k)}
+    if not outs:
+        return _fail("record export: give --pcap OUT, --candump OUT or --nmea OUT", EXIT_BAD_USAGE)
+    try:
+        counts = export(args.file, outs, can_channel=args.can_channel)
+    except RecordingError as exc:
+        return _fail(str(exc), EXIT_RUN_FAILED)
+    except OSError as exc:
+        return _fail(f"record export: {exc}", EXIT_RUN_FAILED)
+    for kind, n in counts.items():
+        print(f"{kind}: {n} records -> {outs[kind]}")
     return EXIT_OK
 
 

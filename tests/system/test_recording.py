@@ -18,7 +18,7 @@ from mower_base.scenario import paper_scenario_path
 from mower_ctl.config import load_config, load_scenario
 from mower_ctl.recording import reading
 from mower_ctl.recording.replay import replay
-from mower_ctl.recording.schemas import RAW_TOPICS, RawBytes
+from mower_ctl.recording.schemas import RAW_TOPICS, CanFrame, RawBytes
 from mower_ctl.sim import DEFAULT_CONFIG, SimRun
 from sim_hw.orchard import Fault
 
@@ -186,3 +186,76 @@ def test_replay_with_a_gnss_loss_matches(tmp_path):
     rep = replay(path)
     assert rep.matched, rep.first_difference
     assert any(h["state"] == "PAUSED" for h in rep.recorded.holds)
+
+
+def test_exports_read_back_with_other_tools(field1, tmp_path):
+    import shutil
+
+    import dpkt
+    import pynmea2
+
+    from drivers.pcap import read_udp
+
+    path, r = field1
+    out = {k: tmp_path / f"run.{k}" for k in ("pcap", "candump", "nmea")}
+    res = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "mower_ctl.cli",
+            "record",
+            "export",
+            str(path),
+            *(x for k, p in out.items() for x in (f"--{k}", str(p))),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert res.returncode == 0, res.stderr
+    recorded = [
+        RawBytes.FromString(i.data) for i in reading.scan(path) if i.topic == RAW_TOPICS["lidar"]
+    ]
+    # pcap: dpkt and the project's reader see the same datagrams, checksums and all
+    with open(out["pcap"], "rb") as f:
+        frames = [dpkt.ethernet.Ethernet(buf) for _ts, buf in dpkt.pcap.Reader(f)]
+    assert len(frames) == len(recorded) == r.devices.lidar.counters["datagrams"]
+    for e, m in zip(frames[:200], recorded[:200], strict=True):
+        ip = e.data
+        assert bytes(ip.data.data) == m.data and ip.data.sport == m.port
+        header = bytearray(bytes(ip)[: ip.hl * 4])
+        header[10:12] = b"\0\0"
+        assert ip.sum == dpkt.in_cksum(bytes(header))
+    ours = read_udp(out["pcap"])
+    assert [u.payload for u in ours[:500]] == [m.data for m in recorded[:500]]
+    # candump: every frame both ways, log2asc (can-utils) converts each
+    cans = [
+        CanFrame.FromString(i.data)
+        for i in reading.scan(path)
+        if i.topic in (RAW_TOPICS["can_rx"], RAW_TOPICS["can_tx"])
+    ]
+    lines = out["candump"].read_text().splitlines()
+    assert len(lines) == len(cans)
+    stamps = [float(ln.split()[0].strip("()")) for ln in lines]
+    assert stamps == sorted(stamps)
+    assert Counter(ln.split()[2].split("#")[0] for ln in lines) == Counter(
+        f"{c.id:03X}" for c in cans
+    )
+    if shutil.which("log2asc"):
+        asc = subprocess.run(
+            ["log2asc", "-I", str(out["candump"]), "can0"],
+            capture_output=True,
+            text=True,
+            timeout=60,
+        )
+        assert asc.returncode == 0, asc.stderr
+        rows = [ln for ln in asc.stdout.splitlines() if " Rx " in ln]
+        assert len(rows) == len(cans)
+    # nmea: each sentence parses with pynmea2 (checksums checked), the times rise
+    text = out["nmea"].read_text().splitlines()
+    sentences = [ln for ln in text if not ln.startswith("#")]
+    assert len(sentences) > 1000
+    for s in sentences:
+        pynmea2.parse(s, check=True)
+    times = [float(ln.split()[2]) for ln in text if ln.startswith("# t_s")]
+    assert times == sorted(times) and len(times) > 100
