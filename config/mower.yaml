@@ -91,3 +91,11 @@ operator:                             # MQTT (docs/operator.md); empty broker_ur
   ca_file: ""                         # mqtts: the CA that signed the broker
   link_policy: continue               # or pause: no broker for link_timeout_s -> pause
   discovery: true                     # Home Assistant MQTT discovery
+
+# ---- the black box (docs/recording.md) ----------------------------------------------------
+recording:
+  enabled: true                       # raw inputs and decisions as MCAP, always on
+  directory: /var/lib/mower-ctl/recordings
+  segment_s: 60.0                     # a file a minute
+  ring_s: 1200.0                      # the last 20 minutes (a fault's segments are kept)
+  disk_budget_mb: 4096.0

@@ -345,7 +345,11 @@ class SimRun:
         idle_since: float | None = None
         while self.clock.now() < end:
             if self._stop_signal:
-                ctl.request_stop(self._stop_signal)
+                from mower_ctl.recording.session import supervisor_input
+
+                supervisor_input(
+                    self.recorder, ctl, self.clock.now(), "request_stop", self._stop_signal
+                )
                 self._stop_signal = None
                 end = min(end, self.clock.now() + 10.0)
             self._advance(dt)

@@ -28,6 +28,11 @@ from mower_ctl.commands import Command, CommandRequest
 from mower_ctl.config import ConfigError, load_config
 from mower_ctl.config.operator import read_password
 from mower_ctl.navigate import drivable_passes
+from mower_ctl.recording.session import (
+    start_vehicle_recording,
+    stop_recording,
+    supervisor_input,
+)
 from mower_ctl.safety import State
 
 log = logging.getLogger(__name__)
@@ -111,11 +116,14 @@ def run_vehicle(args) -> int:
     signal.signal(signal.SIGTERM, on_signal)
     signal.signal(signal.SIGINT, on_signal)
     signal.signal(signal.SIGUSR1, on_reset)
+    recorder = start_vehicle_recording(ctl, cfg.site, clock.now)  # before the drives start
     try:
         ctl.start(clock.now())
     except (DeviceNotFoundError, DriveError, SdoError, OSError) as exc:
         print_error(f"mower-ctl: start failed ({path}): {exc}")
         ctl.shutdown()
+        if recorder is not None:
+            stop_recording(recorder, ctl)
         devices.close()
         return cmdline.EXIT_RUN_FAILED
     try:
@@ -130,7 +138,7 @@ def run_vehicle(args) -> int:
     # up to IDLE: nothing moves until an operator's start, or the configured autostart
     if cfg.mission.autostart and unclean is None:
         log.info("autostart: the mission starts once every sensor is live")
-        ctl.supervisor.start()
+        supervisor_input(recorder, ctl, clock.now(), "start")
     elif cfg.mission.autostart:
         log.warning("autostart skipped: %s; waiting IDLE for a start", unclean)
 
@@ -142,7 +150,7 @@ def run_vehicle(args) -> int:
             status["next_s"] = now + STATUS_PERIOD_S
             log.info("%s", ctl.status_line(now))
         if stop["reason"]:
-            ctl.request_stop(stop["reason"])
+            supervisor_input(recorder, ctl, now, "request_stop", stop["reason"])
             stop["asked"] = stop["reason"]
             stop["reason"] = None
         return run_is_over(ctl.decision.state, bool(stop.get("asked")))
@@ -153,6 +161,8 @@ def run_vehicle(args) -> int:
         ctl.shutdown()
         if link is not None:
             link.close()
+        if recorder is not None:
+            stop_recording(recorder, ctl)
         devices.close()
         log.info(
             "end: %s; fusion %s; odometry %s",

@@ -36,6 +36,7 @@ from mcap_protobuf.schema import register_schema
 from mower_ctl.frame import Frame
 from mower_ctl.geo import RowFrame
 from mower_ctl.recording import derived
+from mower_ctl.recording.ring import SegmentRing
 from mower_ctl.recording.schemas import (
     CAN_STREAMS,
     COMMANDS_TOPIC,
@@ -115,8 +116,10 @@ def _json(obj: Any) -> bytes:
 
 
 class Recorder:
-    """One MCAP file of a run. ``metadata`` goes into the file's metadata record;
-    ``clock_base_ns`` + loop seconds make the log times (Unix nanoseconds)."""
+    """One MCAP file of a run, or with ``ring`` (the vehicle) a file per segment of
+    ``ring.cfg.segment_s``, each complete in itself (its metadata, schemas, channels).
+    ``metadata`` goes into each file's metadata record; ``clock_base_ns`` + loop seconds make
+    the log times (Unix nanoseconds)."""
 
     def __init__(
         self,
@@ -131,6 +134,7 @@ class Recorder:
         clock: Callable[[], float],
         options: RecorderOptions | None = None,
         stream: BinaryIO | None = None,
+        ring: SegmentRing | None = None,
     ) -> None:
         self.path = Path(path)
         self.opt = options or RecorderOptions()
@@ -141,13 +145,12 @@ class Recorder:
         self._mount = lidar_mount
         self._base_ns = clock_base_ns
         self._clock = clock  # the loop's: a log line's time
-        self._out = stream if stream is not None else open(self.path, "wb")  # noqa: SIM115
-        self._w = Writer(
-            self._out, chunk_size=self.opt.chunk_bytes, compression=CompressionType.ZSTD
-        )
-        self._w.start(profile="", library="mower-ctl recorder")
-        self._channels: dict[str, int] = {}
-        self._w.add_metadata(METADATA_NAME, metadata)
+        self._metadata = metadata
+        self.ring = ring
+        self._seg_start_s = clock()
+        if ring is not None:
+            self.path = ring.next_path(self._seg_start_s)
+        self._open(stream)
         self._last_flush_s = -math.inf
         self._last_scene_s = -math.inf
         self._announced_drop = False
@@ -156,10 +159,40 @@ class Recorder:
         self._thread.start()
         self.log_handler = _QueueLogHandler(self)
 
+    def _open(self, stream: BinaryIO | None = None) -> None:
+        self._out = stream if stream is not None else open(self.path, "wb")  # noqa: SIM115
+        self._w = Writer(
+            self._out, chunk_size=self.opt.chunk_bytes, compression=CompressionType.ZSTD
+        )
+        self._w.start(profile="", library="mower-ctl recorder")
+        self._channels: dict[str, int] = {}
+        meta = dict(self._metadata)
+        if self.ring is not None:
+            meta["segment"] = str(self.ring.current.index)
+        self._w.add_metadata(METADATA_NAME, meta)
+
+    def _rotate(self, t_s: float) -> None:
+        """The segment is finished (a file of its own), the ring rotated, the next begun."""
+        self._state(t_s)
+        self._w.finish()
+        self._out.close()
+        self.ring.closed(t_s)
+        self._seg_start_s = t_s
+        self.path = self.ring.next_path(t_s)
+        self._last_flush_s = -math.inf
+        self._last_scene_s = -math.inf
+        self._open()
+
     # ------------------------------------------------------------ the loop's side
 
+    _last_frame: Frame | None = None
+
     def sink(self, frame: Frame) -> None:
-        """The frame sink: queue the frame, never wait."""
+        """The frame sink: queue the frame, never wait. A tick in which no task was due (the
+        vehicle's clock gave the same time twice) hands over the same frame again: skipped."""
+        if frame is self._last_frame:
+            return
+        self._last_frame = frame
         try:
             self._queue.put_nowait(("frame", frame))
         except queue.Full:
@@ -171,6 +204,19 @@ class Recorder:
                     "(the file is not replayable from there)",
                     frame.t_s,
                 )
+
+    def note(self, t_s: float, command: str, detail: str = "") -> None:
+        """An input to the supervisor from outside the inbox (the vehicle's autostart, a
+        stop asked by a signal), recorded with the commands (``supervisor.start``,
+        ``supervisor.request_stop``): a replay gives it before the next tick, as it came."""
+        try:
+            self._queue.put_nowait(
+                ("note", {"t_s": t_s, "command": command, "id": "", "source": detail})
+            )
+        except queue.Full:
+            self.stats.frames_dropped += 1  # an input lost: not replayable from here
+            if self.stats.replayable_until_s is None:
+                self.stats.replayable_until_s = t_s
 
     def offer_log(self, record: logging.LogRecord) -> None:
         try:
@@ -188,6 +234,8 @@ class Recorder:
             self._state(self._last_t_s)
             self._w.finish()
         self._out.close()
+        if self.ring is not None:
+            self.ring.closed(self._last_t_s)
         return self.stats
 
     # ------------------------------------------------------------ the writer thread
@@ -205,6 +253,8 @@ class Recorder:
                     self._frame(item, derived_too=q.qsize() < self._half)
                 elif kind == "raw":
                     self._raw(item)
+                elif kind == "note":
+                    self._put(COMMANDS_TOPIC, item["t_s"], _json(item))
                 else:
                     self._log(item)
             except Exception as exc:  # a full disk: counted, logged once, the loop goes on
@@ -274,6 +324,8 @@ class Recorder:
 
     def _frame(self, f: Frame, derived_too: bool) -> None:
         st = self.stats
+        if self.ring is not None and f.t_s - self._seg_start_s >= self.ring.cfg.segment_s:
+            self._rotate(f.t_s)
         st.frames += 1
         self._last_t_s = f.t_s
         self._raw(f.drained.raw)
@@ -282,7 +334,10 @@ class Recorder:
             if math.isfinite(c.received_s):
                 rec["received_s"] = c.received_s
             self._put(COMMANDS_TOPIC, f.t_s, _json(rec))
-        self._put(TICK_TOPIC, f.t_s, _json(tick_record(f)))
+        tick = tick_record(f)
+        self._put(TICK_TOPIC, f.t_s, _json(tick))
+        if self.ring is not None:
+            self._events(tick)
         if st.replayable_until_s is not None and not self._announced_drop:
             self._announced_drop = True
             self._state(f.t_s)
@@ -293,6 +348,19 @@ class Recorder:
         if f.t_s - self._last_flush_s >= self.opt.flush_period_s:
             self._last_flush_s = f.t_s
             self._w.flush()
+
+    _prev_state = ""
+    _prev_reasons: frozenset = frozenset()
+
+    def _events(self, tick: dict) -> None:
+        """A fault latched or an intrusion stop: the ring keeps this segment and its
+        neighbours."""
+        reasons = frozenset(tick["reasons"])
+        fault = tick["state"] == "FAULT" and self._prev_state != "FAULT"
+        intrusion = "intrusion" in reasons and "intrusion" not in self._prev_reasons
+        if fault or intrusion:
+            self.ring.event()
+        self._prev_state, self._prev_reasons = tick["state"], reasons
 
     def _state(self, t_s: float) -> None:
         st = self.stats

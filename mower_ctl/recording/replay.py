@@ -229,6 +229,12 @@ class Replay:
         t = rec["t_s"]
         self.clock.t_s = t
         for c in commands:
+            if c["command"] == "supervisor.start":
+                self.ctl.supervisor.start()
+                continue
+            if c["command"] == "supervisor.request_stop":
+                self.ctl.request_stop(c.get("source", ""))
+                continue
             self.ctl.inbox.offer(
                 CommandRequest(
                     Command(c["command"]),

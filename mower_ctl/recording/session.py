@@ -16,9 +16,11 @@ from mower_base.scenario import World
 from mower_ctl import __version__
 from mower_ctl.app import Controller, attach_taps, take_taps
 from mower_ctl.recording.recorder import Recorder, RecorderOptions, config_hash
+from mower_ctl.recording.ring import SegmentRing
 from mower_ctl.version import build_commit
 
 SINK_NAME = "recorder"
+log = logging.getLogger(__name__)
 
 
 def run_metadata(
@@ -59,6 +61,7 @@ def start_recording(
     *,
     mode: str,
     options: RecorderOptions | None = None,
+    ring: SegmentRing | None = None,
 ) -> Recorder:
     """Record ``ctl`` from now on: call right before ``ctl.start(clock())`` (the drives'
     start-up is part of what a replay feeds back, from the same clock)."""
@@ -75,11 +78,51 @@ def start_recording(
         clock_base_ns=base_ns,
         clock=clock,
         options=options,
+        ring=ring,
     )
     attach_taps(ctl.dev)
     ctl.add_frame_sink(SINK_NAME, rec.sink)
     logging.getLogger().addHandler(rec.log_handler)
     return rec
+
+
+def start_vehicle_recording(
+    ctl: Controller, site: World, clock: Callable[[], float]
+) -> Recorder | None:
+    """The vehicle's black box as ``cfg.recording`` says (None when off). A directory it
+    cannot write is logged and the robot runs unrecorded: the recorder never stops it."""
+    rc = ctl.cfg.recording
+    if not rc.enabled:
+        return None
+    ring = SegmentRing(rc, Path(rc.directory))
+    options = RecorderOptions(queue_frames=rc.queue_frames, cloud_decimate=rc.cloud_decimate)
+    try:
+        rec = start_recording(ctl, "", site, clock, mode="vehicle", options=options, ring=ring)
+    except OSError as exc:
+        log.error("recording: cannot write in %s (%s): this run is not recorded", rc.directory, exc)
+        return None
+    log.info(
+        "recording: %s, segments of %.0f s, the last %.0f s kept",
+        rec.path.parent,
+        rc.segment_s,
+        rc.ring_s,
+    )
+    return rec
+
+
+def supervisor_input(
+    rec: Recorder | None, ctl: Controller, now: float, what: str, reason: str = ""
+) -> None:
+    """An input to the supervisor from outside the inbox, given and (when recording) noted
+    for a replay: ``start`` (the vehicle's autostart) or ``request_stop`` (a signal)."""
+    if what == "start":
+        ctl.supervisor.start()
+    elif what == "request_stop":
+        ctl.request_stop(reason)
+    else:
+        raise ValueError(f"supervisor input {what!r}")
+    if rec is not None:
+        rec.note(now, f"supervisor.{what}", reason)
 
 
 def stop_recording(rec: Recorder, ctl: Controller):

@@ -14,12 +14,11 @@ import time
 
 import pytest
 
-from mower_base.scenario import World
 from mower_ctl.frame import Frame
-from mower_ctl.geo import RowFrame
 from mower_ctl.recording import reading
-from mower_ctl.recording.recorder import Recorder, RecorderOptions
+from mower_ctl.recording.recorder import RecorderOptions
 from mower_ctl.recording.schemas import RECORDER_TOPIC, TICK_TOPIC
+from tests.bare_recorder import bare_recorder
 
 pytestmark = pytest.mark.timeout(300)
 CLI = [sys.executable, "-m", "mower_ctl.cli"]
@@ -116,42 +115,29 @@ class StallingFile:
 def test_a_stalled_disk_drops_frames_and_marks_the_file(tmp_path):
     path = tmp_path / "stall.mcap"
     disk = StallingFile(path)
-    world = World()
-    rec = Recorder(
-        path,
-        {"version": "test"},
-        rows=RowFrame.from_world(world),
-        row_width_m=3.0,
-        row_length_m=world.row_length_m,
-        lidar_mount=(0.4, 0.0, 0.9, 0.0),
-        clock_base_ns=0,
-        clock=lambda: 0.0,
-        options=RecorderOptions(queue_frames=8, flush_period_s=0.0),
-        stream=disk,
+    rec = bare_recorder(
+        path, lambda: 0.0, RecorderOptions(queue_frames=8, flush_period_s=0.0), stream=disk
     )
-    rec.sink(Frame(t_s=0.0, started_perf_s=0.0))
-    deadline = time.monotonic() + 10
-    while rec.stats.frames < 1 and time.monotonic() < deadline:
-        time.sleep(0.001)
     disk.stall.set()
-    rec.sink(Frame(t_s=0.02, started_perf_s=0.0))  # the writer takes it, then stalls on it
+    rec.sink(Frame(t_s=0.0, started_perf_s=0.0))  # the writer takes it, then stalls on it
+    deadline = time.monotonic() + 10
     while not rec._queue.empty() and time.monotonic() < deadline:
         time.sleep(0.001)
     t0 = time.perf_counter()
-    for i in range(2, 40):
+    for i in range(1, 40):
         rec.sink(Frame(t_s=0.02 * i, started_perf_s=0.0))
     assert time.perf_counter() - t0 < 5.0  # never waited for the disk (generous: no timing)
-    assert rec.stats.frames_dropped == 38 - 8
-    assert rec.stats.replayable_until_s == pytest.approx(0.02 * 10)
+    assert rec.stats.frames_dropped == 39 - 8
+    assert rec.stats.replayable_until_s == pytest.approx(0.02 * 9)
     disk.stall.clear()
     disk.go.set()
     stats = rec.close()
-    assert stats.frames == 10 and stats.derived_dropped >= 4  # the queue was past half
+    assert stats.frames == 9 and stats.derived_dropped >= 4  # the queue was past half
     info = reading.info(path)
     assert info.finished and not info.replayable
-    assert info.replayable_until_s == pytest.approx(0.2)
+    assert info.replayable_until_s == pytest.approx(0.18)
     states = [json.loads(i.data) for i in reading.scan(path) if i.topic == RECORDER_TOPIC]
-    assert states[0]["replayable"] is False and states[-1]["frames_dropped"] == 30
+    assert states[0]["replayable"] is False and states[-1]["frames_dropped"] == 31
 
 
 def test_record_info_refuses_what_is_not_a_recording(tmp_path):

@@ -101,12 +101,12 @@ def _free_udp_port() -> int:
         return s.getsockname()[1]
 
 
-def _vehicle_run(tmp_path, faults, sigterm_at_s, autostart=True):
+def _vehicle_run(tmp_path, faults, sigterm_at_s, autostart=True, recording=None):
     """``run_vehicle`` (the service's main, unchanged) on its real-time clock against the
     simulated orchard stepped on the wall clock in a thread of this process: the drives on a
     python-can virtual bus, GNSS and IMU on ptys, the LiDAR to 127.0.0.1 (config/hil.yaml
-    with those endpoints). SIGTERM to this process at ``sigterm_at_s``. Returns (exit code,
-    orchard)."""
+    with those endpoints). SIGTERM to this process at ``sigterm_at_s``; ``recording``: the
+    file's recording section. Returns (exit code, orchard)."""
     raw = yaml.safe_load((CONFIG_DIR / "hil.yaml").read_text())
     devices = tmp_path / "devices.json"
     port = _free_udp_port()
@@ -114,6 +114,8 @@ def _vehicle_run(tmp_path, faults, sigterm_at_s, autostart=True):
     raw["lidar"]["bind_port"] = port
     raw["gnss"]["port_file"] = raw["imu"]["port_file"] = str(devices)
     raw["mission"]["state_dir"] = str(tmp_path / "state")
+    if recording is not None:
+        raw["recording"] = recording
     if not autostart:
         del raw["mission"]["autostart"]  # the vehicle's default: wait IDLE for a start
     path = tmp_path / "vehicle.yaml"
