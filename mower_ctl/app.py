@@ -426,6 +426,9 @@ class Controller:
         (request, accepted, why) each; a reset's answer waits for the drives (_results)."""
         out = []
         for r in requests:
+            if r.command is Command.MARK:  # for the recording; the robot carries on
+                out.append((r, True, "marked: a recording keeps the time around it"))
+                continue
             if r.command is Command.RESET:
                 if self._pending_reset is not None:
                     out.append((r, False, "a reset already waits for the drives"))

@@ -717,7 +717,7 @@ def build_run_parser() -> argparse.ArgumentParser:
         type=command_at,
         metavar="WORD@T",
         help="an operator's command at sim time T (repeatable): start, pause, resume, stop, "
-        "abort, reset; with --wait-start the run ends once all were given and it stands IDLE",
+        "abort, reset, mark; with --wait-start the run ends once all were given and it stands IDLE",
     )
     return ap
 

@@ -35,6 +35,7 @@ class Command(str, Enum):
     ABORT = "abort"  # end the mission: controlled stop, blade off, then IDLE
     RESET = "reset"  # clear a latched fault once its cause has cleared
     STOP = "stop"  # controlled stop now, then IDLE; the mission's progress kept
+    MARK = "mark"  # note this moment: the black box keeps its segments (docs/recording.md)
 
     def __str__(self) -> str:
         return self.value

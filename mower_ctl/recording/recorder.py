@@ -330,6 +330,8 @@ class Recorder:
         self._last_t_s = f.t_s
         self._raw(f.drained.raw)
         for c in f.commands:
+            if c.command.value == "mark" and self.ring is not None:
+                self.ring.event()  # an operator's mark: its segments are kept
             rec = {"t_s": f.t_s, "command": c.command.value, "id": c.id or "", "source": c.source}
             if math.isfinite(c.received_s):
                 rec["received_s"] = c.received_s
@@ -353,8 +355,8 @@ class Recorder:
     _prev_reasons: frozenset = frozenset()
 
     def _events(self, tick: dict) -> None:
-        """A fault latched or an intrusion stop: the ring keeps this segment and its
-        neighbours."""
+        """A fault latched or an intrusion stop (an operator's mark: _frame): the ring keeps
+        this segment and its neighbours."""
         reasons = frozenset(tick["reasons"])
         fault = tick["state"] == "FAULT" and self._prev_state != "FAULT"
         intrusion = "intrusion" in reasons and "intrusion" not in self._prev_reasons

@@ -259,3 +259,38 @@ def test_exports_read_back_with_other_tools(field1, tmp_path):
         pynmea2.parse(s, check=True)
     times = [float(ln.split()[2]) for ln in text if ln.startswith("# t_s")]
     assert times == sorted(times) and len(times) > 100
+
+
+def test_the_foxglove_layout_names_recorded_topics(field1):
+    from pathlib import Path
+
+    path, _ = field1
+    layout = json.loads((Path(__file__).parents[2] / "docs" / "foxglove-layout.json").read_text())
+    named = set()
+
+    def walk(x):
+        if isinstance(x, dict):
+            for k, v in x.items():
+                walk(k)
+                walk(v)
+        elif isinstance(x, list):
+            for v in x:
+                walk(v)
+        elif isinstance(x, str) and x.startswith("/"):
+            named.add(x.split(".")[0])
+
+    walk(layout["configById"])
+    topics = set(reading.info(path).by_topic)
+    assert named and named <= topics, named - topics
+    panels = set(layout["configById"])
+    assert {p for p in json.dumps(layout["layout"]).split('"') if "!" in p} == panels
+
+
+def test_an_operators_mark_is_accepted_and_recorded(tmp_path):
+    path = tmp_path / "mark.mcap"
+    r, _ = record(path, duration_s=4.0, commands=((2.0, "mark"),))
+    marks = [x for x in r.results if x.command == "mark"]
+    assert len(marks) == 1 and marks[0].accepted and "marked" in marks[0].reason
+    recorded = [json.loads(i.data) for i in reading.scan(path) if i.topic == "/mower/commands"]
+    assert [c["command"] for c in recorded] == ["mark"] and 2.0 <= recorded[0]["t_s"] < 2.1
+    assert replay(path).matched

@@ -19,6 +19,8 @@ from mower_ctl.config.control import SafetyConfig
 from mower_ctl.safety import Reason, State, Supervisor
 from tests.unit.test_loop_control_safety import inputs
 
+WORDS = "start, pause, resume, abort, reset, stop, mark"  # as the refusal names them, in order
+
 
 def test_a_well_formed_command_is_parsed_with_its_id_and_source():
     r = parse_command(b'{"id": "a1", "command": "pause"}', source="alice", now_s=3.5)
@@ -34,9 +36,9 @@ def test_a_well_formed_command_is_parsed_with_its_id_and_source():
         (b"pause", "not JSON: Expecting value at character 0"),
         (b"\xff\xfe", "not UTF-8: invalid start byte at byte 0"),
         (b'["pause"]', "a JSON object is expected (got list)"),
-        (b'{"id": "x"}', "command: one of start, pause, resume, abort, reset, stop (got nothing)"),
-        (b'{"command": 3}', "command: one of start, pause, resume, abort, reset, stop (got int)"),
-        (b'{"command": "dance"}', "command: one of start, pause, resume, abort, reset, stop"),
+        (b'{"id": "x"}', f"command: one of {WORDS} (got nothing)"),
+        (b'{"command": 3}', f"command: one of {WORDS} (got int)"),
+        (b'{"command": "dance"}', f"command: one of {WORDS}"),
         (b'{"comand": "stop", "command": "stop"}', "unknown key 'comand' (keys: id, command)"),
         (b'{"id": true, "command": "stop"}', "id: a string or an integer (got bool)"),
         (b'{"id": [1], "command": "stop"}', "id: a string or an integer (got list)"),

@@ -76,3 +76,21 @@ def test_the_recorder_rotates_into_finished_files(tmp_path):
         assert info.first_s >= s.start_s - 1e-9 and info.last_s <= s.start_s + 5.0 + 1e-9
         ticks += info.ticks
     assert ticks == 999 - 249  # the first segment's ticks (0.02 .. 4.98 s) are gone
+
+
+def test_an_operators_mark_keeps_its_segments(tmp_path):
+    from mower_ctl.commands import Command, CommandRequest
+
+    ring = ring_of(tmp_path / "rec", segment_s=5, ring_s=10, event_neighbours=0)
+    t = {"now": 0.0}
+    rec = bare_recorder("", lambda: t["now"], RecorderOptions(queue_frames=5000), ring=ring)
+    for i in range(1, 1250):  # 25 s of ticks, a mark at 2 s
+        t["now"] = 0.02 * i
+        f = Frame(t_s=t["now"], started_perf_s=0.0)
+        if i == 100:
+            f.commands = (CommandRequest(Command.MARK, "m1", "test", t["now"]),)
+        rec.sink(f)
+    rec.close()
+    assert [s.index for s in ring.live()] == [0, 2, 3, 4]  # the mark's, and the ring's newest
+    marks = [i for i in reading.scan(ring.live()[0].path) if i.topic == "/mower/commands"]
+    assert len(marks) == 1 and b'"mark"' in marks[0].data
