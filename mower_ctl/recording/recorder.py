@@ -110,9 +110,23 @@ def tick_record(f: Frame) -> dict[str, Any]:
     }
 
 
+def _finite(obj: Any) -> Any:
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: _finite(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_finite(v) for v in obj]
+    return obj
+
+
 def _json(obj: Any) -> bytes:
-    # NaN/inf are not JSON: as null (a tick record's floats are finite by the gate)
-    return json.dumps(obj, allow_nan=False, default=str).encode()
+    """JSON of a record; NaN and infinities (not JSON) as null: a wanted speed before the
+    gate may be one, and the file must still say so rather than stop recording."""
+    try:
+        return json.dumps(obj, allow_nan=False, default=str).encode()
+    except ValueError:
+        return json.dumps(_finite(obj), allow_nan=False, default=str).encode()
 
 
 class Recorder:
@@ -155,6 +169,7 @@ class Recorder:
         self._last_scene_s = -math.inf
         self._announced_drop = False
         self.error: BaseException | None = None
+        self.switch_interval_before_s = 0.005  # the GIL's, before a session lowered it
         self._thread = threading.Thread(target=self._run, name="recorder", daemon=True)
         self._thread.start()
         self.log_handler = _QueueLogHandler(self)

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import logging
 import math
+import sys
 import time
 from collections.abc import Callable
 from datetime import datetime, timezone
@@ -20,6 +21,9 @@ from mower_ctl.recording.ring import SegmentRing
 from mower_ctl.version import build_commit
 
 SINK_NAME = "recorder"
+# while the writer thread works, the loop's thread waits at most this long for the GIL
+# (Python's default is 5 ms: the scan-to-command latency's tail)
+SWITCH_INTERVAL_S = 0.0005
 log = logging.getLogger(__name__)
 
 
@@ -81,6 +85,8 @@ def start_recording(
         ring=ring,
     )
     attach_taps(ctl.dev)
+    rec.switch_interval_before_s = sys.getswitchinterval()
+    sys.setswitchinterval(min(rec.switch_interval_before_s, SWITCH_INTERVAL_S))
     ctl.add_frame_sink(SINK_NAME, rec.sink)
     logging.getLogger().addHandler(rec.log_handler)
     return rec
@@ -128,4 +134,6 @@ def supervisor_input(
 def stop_recording(rec: Recorder, ctl: Controller):
     """The traffic after the last tick (the drives' shutdown) too; the file finished."""
     logging.getLogger().removeHandler(rec.log_handler)
-    return rec.close(take_taps(ctl.dev))
+    stats = rec.close(take_taps(ctl.dev))
+    sys.setswitchinterval(rec.switch_interval_before_s)
+    return stats
