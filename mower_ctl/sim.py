@@ -527,6 +527,11 @@ def run_cli(args) -> int:
                 raise ValueError(f"--ntrip: {exc}") from None
             except OSError as exc:
                 raise ValueError(f"--ntrip: ntrip.password_file: {exc}") from None
+        if args.record:
+            try:  # a file it cannot write: usage, before any device opens
+                Path(args.record).open("wb").close()
+            except OSError as exc:
+                raise ValueError(f"--record {args.record}: {exc.strerror}") from None
         passes = sim_config(cfg, sc, Path(os.devnull)).mission.passes
         drivable_passes(passes, sc.world, where=f"{args.scenario or DEFAULT_SCENARIO}: start, goal")
     except (ConfigError, ValueError) as exc:

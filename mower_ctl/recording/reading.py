@@ -113,7 +113,7 @@ def scan(path: str | Path, out: Recovered | None = None) -> Iterator[Item]:
                 rec.read_bytes = f.tell()
         except McapError as exc:
             if rec.size_bytes < 8:
-                raise RecordingError(f"{p}: not an MCAP file ({exc})") from None
+                raise RecordingError(f"{p}: not an MCAP file ({str(exc) or 'too short'})") from None
             if not rec.chunks and not rec.messages and not rec.metadata:
                 raise RecordingError(f"{p}: not an MCAP recording ({exc or 'empty'})") from None
             rec.stopped_by = rec.stopped_by or (

@@ -164,6 +164,10 @@ def recorded_config(meta: dict[str, str], sets: dict[str, Any]):
         yaml.safe_dump(data, f)
     try:
         cfg = load_config(f.name)
+    except ConfigError as exc:  # name the command line, not the temporary file
+        raise ConfigError(
+            [p.replace(f.name, "--set on the recorded configuration") for p in exc.problems]
+        ) from None
     finally:
         Path(f.name).unlink()
     lidar = build(LidarConfig, _with_sets(yaml.safe_load(meta["lidar_yaml"]), sets, "lidar."))

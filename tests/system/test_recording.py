@@ -294,3 +294,33 @@ def test_an_operators_mark_is_accepted_and_recorded(tmp_path):
     recorded = [json.loads(i.data) for i in reading.scan(path) if i.topic == "/mower/commands"]
     assert [c["command"] for c in recorded] == ["mark"] and 2.0 <= recorded[0]["t_s"] < 2.1
     assert replay(path).matched
+
+
+def test_a_record_file_it_cannot_write_is_bad_usage(tmp_path):
+    target = tmp_path / "no-such-dir" / "run.mcap"
+    out = subprocess.run(
+        [sys.executable, "-m", "mower_ctl.cli", "--sim", "--record", str(target)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert out.returncode == 2 and "--record" in out.stderr and "no-such-dir" in out.stderr
+    assert "Traceback" not in out.stderr
+
+
+def test_replay_refuses_bad_input_by_name(field1, tmp_path):
+    path, _ = field1
+    cli = [sys.executable, "-m", "mower_ctl.cli", "replay"]
+    empty = tmp_path / "empty.mcap"
+    empty.write_bytes(b"")
+    out = subprocess.run([*cli, str(empty)], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 1 and "empty.mcap: not an MCAP file (too short)" in out.stderr
+    for arg, words in (
+        ("safety.intrusion_zone.x_max_m=abc", "--set on the recorded configuration: safety."),
+        ("safety.no_such_key=1", "--set safety.no_such_key: no such key"),
+        ("nonsense", "KEY=VALUE"),
+    ):
+        out = subprocess.run(
+            [*cli, str(path), "--set", arg], capture_output=True, text=True, timeout=120
+        )
+        assert out.returncode == 2 and words in out.stderr, (arg, out.stderr)
