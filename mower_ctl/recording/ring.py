@@ -1,8 +1,10 @@
 """The vehicle's ring of recording segments: the newest ``ring_s`` of the run, in files of
 ``segment_s``, within ``disk_budget_mb``; a segment holding an event (a fault, an intrusion
 stop) and its ``event_neighbours`` on each side are kept from rotation, so what led to it
-and what followed survive. Over the disk budget even kept segments go, oldest first (the
-disk is finite; logged). The writer thread calls :meth:`closed` after each finished segment.
+and what followed survive. The disk budget holds for the whole directory: over it, what
+earlier runs left goes first (oldest first), then this run's unkept segments, then even an
+event's (the disk is finite; logged). The writer thread calls :meth:`closed` after each
+finished segment.
 """
 
 from __future__ import annotations
@@ -36,7 +38,19 @@ class SegmentRing:
     segments: list[Segment] = field(default_factory=list)
     events: set[int] = field(default_factory=set)  # segment indices holding an event
     deleted: list[Path] = field(default_factory=list)
+    # what earlier runs left in the directory, oldest first: inside the disk budget too
+    earlier: list[Segment] = field(default_factory=list)
     _next: int = 0
+
+    def __post_init__(self) -> None:
+        if not self.directory.is_dir():
+            return
+        for path in sorted(self.directory.glob("run-*.mcap")):  # names sort by start time
+            try:
+                size = path.stat().st_size
+            except OSError:
+                continue
+            self.earlier.append(Segment(-1, path, 0.0, 0.0, size))
 
     def next_path(self, start_s: float) -> Path:
         self.directory.mkdir(parents=True, exist_ok=True)
@@ -57,6 +71,9 @@ class SegmentRing:
             self.events.add(self.current.index)
 
     def kept(self, seg: Segment) -> bool:
+        """This run's segment near one of its events (an earlier run's never is)."""
+        if seg.index < 0:
+            return False
         n = self.cfg.event_neighbours
         return any(abs(seg.index - e) <= n for e in self.events)
 
@@ -80,14 +97,21 @@ class SegmentRing:
                 far = s.index < self.current.index - cfg.event_neighbours
                 if newest - s.end_s >= cfg.ring_s and far and not self.kept(s):
                     self._delete(s, "older than the ring")
+        # over the budget: earlier runs' files first (oldest first), then this run's unkept
+        # segments, then even an event's (the disk is finite)
         budget = cfg.disk_budget_mb * 1e6
-        for prefer_unkept in (True, False):
-            for s in [s for s in self.segments[:-1] if s.path not in self.deleted]:
-                if sum(x.size_bytes for x in self.live()) <= budget:
-                    return
-                if prefer_unkept and self.kept(s):
-                    continue
-                self._delete(s, "over the disk budget" + (" (an event's)" if self.kept(s) else ""))
+        order = [*self.earlier, *(s for s in self.segments[:-1] if not self.kept(s))]
+        order += [s for s in self.segments[:-1] if self.kept(s)]
+        for s in order:
+            if self.used_bytes() <= budget:
+                return
+            why = "an earlier run's" if s.index < 0 else "an event's" if self.kept(s) else ""
+            self._delete(s, "over the disk budget" + (f" ({why})" if why else ""))
+
+    def used_bytes(self) -> int:
+        return sum(
+            x.size_bytes for x in (*self.earlier, *self.segments) if x.path not in self.deleted
+        )
 
     def live(self) -> list[Segment]:
         return [s for s in self.segments if s.path not in self.deleted]

@@ -94,3 +94,15 @@ def test_an_operators_mark_keeps_its_segments(tmp_path):
     assert [s.index for s in ring.live()] == [0, 2, 3, 4]  # the mark's, and the ring's newest
     marks = [i for i in reading.scan(ring.live()[0].path) if i.topic == "/mower/commands"]
     assert len(marks) == 1 and b'"mark"' in marks[0].data
+
+
+def test_earlier_runs_count_against_the_budget_and_go_first(tmp_path):
+    old = [tmp_path / f"run-20270101T0{h}0000Z-0000.mcap" for h in range(3)]
+    for p in old:
+        p.write_bytes(b"x" * 2000)
+    ring = ring_of(tmp_path, segment_s=10, ring_s=1000, disk_budget_mb=0.007)
+    assert [s.path for s in ring.earlier] == old
+    fill(ring, [10.0 * i for i in range(4)], size=1000, event_at=(0,))
+    # 6000 + 4000 bytes: the two oldest earlier files go, the newest earlier one stays
+    assert [p.exists() for p in old] == [False, False, True]
+    assert len(ring.live()) == 4 and ring.used_bytes() <= 7000
