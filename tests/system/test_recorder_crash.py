@@ -22,7 +22,11 @@ from tests.bare_recorder import bare_recorder
 
 pytestmark = pytest.mark.timeout(300)
 CLI = [sys.executable, "-m", "mower_ctl.cli"]
-KILL_AT_S = 20.0
+KILL_AT_S = 30.0
+# the kill is sent as soon as the status line is read (a pipe's delay is milliseconds; the
+# send itself is checked): paced at 1x, the simulation cannot run ahead of the wall clock,
+# so at the kill it was at most this far past the line's time
+READ_AND_KILL_S = 0.2
 
 
 def produced_until(path, t_s: float) -> int:
@@ -53,7 +57,9 @@ def test_sigkill_mid_run_loses_at_most_the_last_chunk(tmp_path):
             if line.startswith("t "):
                 t_last = float(line.split()[1])
                 if t_last >= KILL_AT_S:
+                    read_s = time.monotonic()
                     p.send_signal(signal.SIGKILL)
+                    assert time.monotonic() - read_s < READ_AND_KILL_S
                     break
     finally:
         p.kill()
@@ -61,8 +67,7 @@ def test_sigkill_mid_run_loses_at_most_the_last_chunk(tmp_path):
     assert p.returncode == -signal.SIGKILL and t_last is not None and t_last >= KILL_AT_S
     rec = reading.info(killed)
     assert not rec.finished and rec.chunks > 10 and rec.read_bytes <= rec.size_bytes
-    # what the same run produced until the kill: the status line came at most 0.5 s of sim
-    # time (its period at 1x) before the kill
+    # what the same run produced until the kill (at most READ_AND_KILL_S after the line)
     whole = tmp_path / "whole.mcap"
     subprocess.run(
         [*CLI, "--sim", "--duration", str(KILL_AT_S + 3), "--record", str(whole)],
@@ -70,8 +75,8 @@ def test_sigkill_mid_run_loses_at_most_the_last_chunk(tmp_path):
         capture_output=True,
         timeout=200,
     )
-    produced = produced_until(whole, t_last + 0.5)
-    assert rec.messages >= 0.97 * produced, (rec.messages, produced)
+    produced = produced_until(whole, t_last + READ_AND_KILL_S)
+    assert rec.messages >= 0.97 * produced, (rec.messages, produced, rec.messages / produced)
     assert rec.last_s >= t_last - 1.0
     out = subprocess.run(
         [*CLI, "record", "info", str(killed), "--json"],
