@@ -65,6 +65,7 @@ import numpy as np
 
 from drivers import vlp16
 from drivers.lidar_config import LidarConfig
+from drivers.tap import Tap
 from mower_base.messages import Health, Scan
 
 log = logging.getLogger(__name__)
@@ -210,6 +211,8 @@ class LidarReceiver:
         # of a batch's checks and cuts: the dearest of late, decaying; dear until measured (the
         # first batches of a receiver's life run cold)
         self._accept_cost_s = self.poll_budget_s / 4
+        # a recorder's raw tap (drivers/tap.py): every datagram a poll read, with its time
+        self.tap: Tap | None = None
 
     # ------------------------------------------------------------------ sockets
 
@@ -322,7 +325,7 @@ class LidarReceiver:
             if read and t + _COST_MARGIN * reserve > deadline:
                 stop = "budget"
                 break
-            got, empty = self._receive(limit)
+            got, empty = self._receive(limit, now)
             read += got
             # the estimate per datagram, so that a full chunk after a short one (a flood's
             # onset) is not taken for as cheap: the dearest of late, decaying
@@ -347,9 +350,9 @@ class LidarReceiver:
         self._accept_cost_s = max(self._timer() - t, _COST_DECAY * self._accept_cost_s)
         return self._n
 
-    def _receive(self, limit: int) -> tuple[int, bool]:
+    def _receive(self, limit: int, now: float) -> tuple[int, bool]:
         """Read up to ``limit`` datagrams; keep the sensor's packets. Returns (read, empty)."""
-        c = self.counters
+        c, tap = self.counters, self.tap
         sock, bufs, anc_bytes = self._sock, [self._stage], self._anc_bytes
         src, port = self.source_address, self.source_port
         pkts, stage = self._pkts, self._stage_np
@@ -369,6 +372,8 @@ class LidarReceiver:
                 empty = True
                 break
             got += 1
+            if tap is not None:
+                tap.append((now, bytes(self._stage_view[:nbytes]), addr[0], addr[1]))
             if anc:
                 last_anc = anc
             if addr[0] != src:

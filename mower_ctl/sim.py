@@ -173,6 +173,7 @@ class SimRun:
         commands: tuple[tuple[float, str], ...] = (),
         ntrip_url: str | None = None,
         caster_events: tuple[tuple[float, str], ...] = (),
+        record: Path | None = None,
     ):
         # operators' commands at sim times (a fault reset is one: --reset-at)
         schedule = [(float(t), Command(w)) for t, w in commands]
@@ -253,6 +254,9 @@ class SimRun:
             autostart=not wait_start,
         )
         self.ctl.add_frame_sink("results", lambda f: self.results.extend(f.results))
+        self.record_path = record  # --record FILE: the black box (from the drives' start)
+        self.recorder = None
+        self.record_stats = None
         self._stop_signal: str | None = None
         self.stop_signal: str | None = None  # the signal that asked for a stop, if one did
         self._wall_t0 = 0.0
@@ -317,6 +321,12 @@ class SimRun:
 
     def _run(self) -> dict:
         ctl, dt = self.ctl, LOOP_PERIOD_S
+        if self.record_path is not None:
+            from mower_ctl.recording.session import start_recording
+
+            self.recorder = start_recording(
+                ctl, self.record_path, self.sc.world, self.clock.now, mode="sim"
+            )
         ctl.start(self.clock.now())
         if self.caster is not None:  # the first epoch (t = 0) once the client streams
             end = time.monotonic() + READY_TIMEOUT_S
@@ -336,7 +346,11 @@ class SimRun:
         idle_since: float | None = None
         while self.clock.now() < end:
             if self._stop_signal:
-                ctl.request_stop(self._stop_signal)
+                from mower_ctl.recording.session import supervisor_input
+
+                supervisor_input(
+                    self.recorder, ctl, self.clock.now(), "request_stop", self._stop_signal
+                )
                 self._stop_signal = None
                 end = min(end, self.clock.now() + 10.0)
             self._advance(dt)
@@ -458,6 +472,11 @@ class SimRun:
         }
 
     def close(self) -> None:
+        if self.recorder is not None:
+            from mower_ctl.recording.session import stop_recording
+
+            self.record_stats = stop_recording(self.recorder, self.ctl)
+            self.recorder = None
         if self.link is not None:
             self.link.close()
         self.orchard.close()
@@ -510,6 +529,11 @@ def run_cli(args) -> int:
                 raise ValueError(f"--ntrip: {exc}") from None
             except OSError as exc:
                 raise ValueError(f"--ntrip: ntrip.password_file: {exc}") from None
+        if args.record:
+            try:  # a file it cannot write: usage, before any device opens
+                Path(args.record).open("wb").close()
+            except OSError as exc:
+                raise ValueError(f"--record {args.record}: {exc.strerror}") from None
         passes = sim_config(cfg, sc, Path(os.devnull)).mission.passes
         drivable_passes(passes, sc.world, where=f"{args.scenario or DEFAULT_SCENARIO}: start, goal")
     except (ConfigError, ValueError) as exc:
@@ -531,6 +555,7 @@ def run_cli(args) -> int:
         resets_s=tuple(args.reset_at or ()),
         rig=rig,
         ntrip_url=args.ntrip,
+        record=Path(args.record) if args.record else None,
     )
     t0 = time.monotonic()
     summary = run.run()

@@ -21,9 +21,11 @@ REALTIME = {
     "system/test_deploy_units.py",
     "system/test_journal_priorities.py",
     "system/test_operator_broker.py",
+    "system/test_recorder_crash.py",
     "system/test_sdnotify_run.py",
     "system/test_site_survey.py",
     "system/test_vehicle_entry.py",
+    "system/test_vehicle_recording.py",
     "unit/test_sdnotify.py",
     "unit/test_time_scale.py",
 }
