@@ -533,21 +533,29 @@ def _decode_utf8(raw: bytes, p: Path) -> str:
 STDIN = "-"  # a path that means standard input (``mower-ctl check-config -``)
 
 
-def load_yaml(path: str | Path) -> Any:
-    """Read a YAML configuration file within the limits above; every refusal names the file.
-    The path ``-`` reads standard input (named ``<stdin>`` in errors)."""
+def read_bounded(path: str | Path, max_bytes: int, what: str) -> bytes:
+    """The bytes of a file (``-``: standard input) of at most ``max_bytes``; ConfigError
+    naming the file when it cannot be read or is longer (``what`` it is, in the message)."""
     p = Path(path)
     try:
         if str(path) == STDIN:
             p = Path("<stdin>")
-            raw = sys.stdin.buffer.read(MAX_FILE_BYTES + 1)
+            raw = sys.stdin.buffer.read(max_bytes + 1)
         else:
             with p.open("rb") as f:
-                raw = f.read(MAX_FILE_BYTES + 1)
+                raw = f.read(max_bytes + 1)
     except OSError as exc:
         raise ConfigError([f"{p}: cannot read: {exc.strerror or exc}"]) from exc
-    if len(raw) > MAX_FILE_BYTES:
-        raise ConfigError([f"{p}: a configuration file may have at most {MAX_FILE_BYTES} bytes"])
+    if len(raw) > max_bytes:
+        raise ConfigError([f"{p}: {what} may have at most {max_bytes} bytes"])
+    return raw
+
+
+def load_yaml(path: str | Path) -> Any:
+    """Read a YAML configuration file within the limits above; every refusal names the file.
+    The path ``-`` reads standard input (named ``<stdin>`` in errors)."""
+    p = Path("<stdin>") if str(path) == STDIN else Path(path)
+    raw = read_bounded(path, MAX_FILE_BYTES, "a configuration file")
     text = _decode_utf8(raw, p)
     loader = None
     try:

@@ -128,6 +128,17 @@ def mission_problems(cfg: Any) -> list[str]:
                     f"site.row_length_m = {length:g} and |d| < mission.row_width_m / 2 = "
                     f"{half:g} (got {list(sd)})"
                 )
+    m = cfg.mission
+    if m.inner_wheel_min_mps >= m.turn_speed_mps:
+        out.append(
+            "mission.inner_wheel_min_mps: must be below mission.turn_speed_mps = "
+            f"{m.turn_speed_mps:g} (got {m.inner_wheel_min_mps:g})"
+        )
+    if m.overlap_m >= m.cut_width_m:
+        out.append(
+            f"mission.overlap_m: must be below mission.cut_width_m = {m.cut_width_m:g} "
+            f"(got {m.overlap_m:g})"
+        )
     return out
 
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from mower_base.params import param
+from mower_base.robot import Outline
 from mower_base.scenario import MAX_ROW_LENGTH_M
 
 
@@ -141,3 +142,23 @@ class MissionConfig:
         "/var/lib/mower-ctl",
         doc="where the vehicle notes that a run is under way (the unit's StateDirectory)",
     )
+    # a block from a map (mower_ctl/mission, docs/missions.md)
+    cut_width_m: float = param(0.6, gt=0.1, le=3, doc="the width the blade cuts")
+    overlap_m: float = param(0.1, ge=0, le=1, doc="adjacent passes overlap by this")
+    trunk_clearance_m: float = param(
+        0.5, ge=0.1, le=3, doc="the mowable part of a lane ends this far from a trunk line"
+    )
+    turn_radius_m: float = param(0.8, gt=0.05, le=10, doc="the smallest turning radius")
+    turn_speed_mps: float = param(0.4, ge=0.05, le=3, doc="speed of the centre in a turn")
+    inner_wheel_min_mps: float = param(
+        0.05, ge=0, le=3, doc="a planned turn keeps the inner wheel at least this fast forward"
+    )
+    allow_pivot: bool = param(False, doc="turn in place where the next pass is close (tears turf)")
+    turn_clearance_m: float = param(
+        0.15, ge=0, le=3, doc="a turn keeps the outline this far from trunks, fence, keep-outs"
+    )
+    align_lateral_m: float = param(
+        0.2, gt=0, le=2, doc="a turn hands over to the lane within this of the pass line"
+    )
+    align_heading_deg: float = param(10.0, gt=0, le=45, doc="and within this of its heading")
+    outline: Outline = param(default_factory=Outline, doc="the body the turns keep clear")
