@@ -611,6 +611,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     r.add_argument("--json", action="store_true", help="JSON on stdout instead of the text")
     r.set_defaults(func=_cmd_site)
+    from mower_ctl.mission_cli import add_parser as add_mission_parser
+
+    add_mission_parser(sub)
     return ap
 
 
@@ -618,7 +621,7 @@ def build_run_parser() -> argparse.ArgumentParser:
     ap = _parser(
         "mower-ctl",
         "Run the controller: on the vehicle's devices, or with --sim against the simulated\n"
-        "orchard. Subcommands (each with --help): plan, check-config, config, ctl, site.",
+        "orchard. Subcommands (each with --help): plan, check-config, config, ctl, site, mission.",
         RUN_EPILOG,
     )
     ap.add_argument(
@@ -709,7 +712,7 @@ def build_run_parser() -> argparse.ArgumentParser:
     return ap
 
 
-SUBCOMMANDS = ("plan", "check-config", "config", "ctl", "site")
+SUBCOMMANDS = ("plan", "check-config", "config", "ctl", "site", "mission")
 
 
 def sim_only_flags_given(ap: argparse.ArgumentParser, args: argparse.Namespace) -> list[str]:

@@ -1,0 +1,379 @@
+"""The mission plan: passes per lane, their order across the block, the headland turns.
+
+Passes per lane (``mission.cut_width_m``, ``overlap_m``, ``trunk_clearance_m``): the mowable
+band of a lane runs from ``trunk_clearance_m`` inside one trunk line to as much inside the
+other; n passes cover it where it is widest, n = 1 + ceil((W - cut) / (cut - overlap)), and
+pass k runs at the fraction k / (n - 1) across the band at each end of the lane, so rows a
+few degrees off parallel get passes that follow them (the spacing never exceeds
+cut - overlap, the outer passes' cut reaches the band's edges).
+
+The order: every pass of the block is a track, driven alternately away from the near
+headland (s = 0 of its lane) and back towards it. Boustrophedon drives them in order across
+the block; the plan searches an order that shortens the non-working distance (Bochtis and
+Vougioukas 2008: skipping passes so that consecutive ones are two turning radii apart turns
+an omega into a U-turn): a greedy order, then swaps and reversals of the order while they
+shorten the estimated sum of turns (Dubins lengths). The chosen order's turns are then
+planned and checked against the map (:mod:`mower_ctl.mission.turns`).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from mower_base.params import ConfigError
+from mower_ctl.config.control import MissionConfig
+from mower_ctl.geo import RowFrame
+from mower_ctl.mission.dubins import dubins_paths
+from mower_ctl.mission.geomap import OrchardMap
+from mower_ctl.mission.lanes import Lane, derive_lanes
+from mower_ctl.mission.turns import (
+    NoTurn,
+    Turn,
+    TurnSpace,
+    candidate_turns,
+    effective_radius_m,
+    plan_turn,
+)
+
+EXIT_ESTIMATE_M = 0.6  # the exit the order's estimate assumes (the plan finds the real one)
+
+
+@dataclass(frozen=True, slots=True)
+class PlannedPass:
+    lane: Lane
+    index: int  # across its lane, 0 = at the right trunk line
+    track: int  # across the block, 0 = the rightmost pass of the block
+    forward: bool  # along the lane's +s
+    frame: RowFrame  # this pass's row frame: +s the driving direction
+    start_sd: tuple[float, float]  # in ``frame``
+    end_sd: tuple[float, float]
+
+    @property
+    def length_m(self) -> float:
+        return math.dist(self.start_sd, self.end_sd)
+
+    def start_pose(self) -> tuple[float, float, float]:
+        return self._pose(self.start_sd)
+
+    def end_pose(self) -> tuple[float, float, float]:
+        return self._pose(self.end_sd)
+
+    def _pose(self, sd: tuple[float, float]) -> tuple[float, float, float]:
+        x, y = self.frame.to_enu(*sd)
+        (x0, y0), (x1, y1) = self.frame.to_enu(*self.start_sd), self.frame.to_enu(*self.end_sd)
+        return x, y, math.atan2(y1 - y0, x1 - x0)
+
+
+@dataclass(frozen=True, slots=True)
+class Track:
+    """One pass line of a lane, both ways."""
+
+    lane: Lane
+    index: int
+    near_d_m: float  # lane frame, at s = 0
+    far_d_m: float  # at s = length
+
+    def driven(self, track: int, forward: bool) -> PlannedPass:
+        L, f = self.lane.length_m, self.lane.frame
+        if forward:
+            return PlannedPass(
+                self.lane, self.index, track, True, f, (0.0, self.near_d_m), (L, self.far_d_m)
+            )
+        ox, oy = f.to_enu(L, 0.0)
+        back = RowFrame((ox, oy), (f.bearing_deg + 180.0) % 360.0)
+        return PlannedPass(
+            self.lane, self.index, track, False, back, (0.0, -self.far_d_m), (L, -self.near_d_m)
+        )
+
+
+def lane_tracks(lane: Lane, m: MissionConfig) -> list[Track]:
+    c, cut, step = m.trunk_clearance_m, m.cut_width_m, m.cut_width_m - m.overlap_m
+    lo = [lane.d_right_m[k] + c + cut / 2.0 for k in (0, 1)]
+    hi = [lane.d_left_m[k] - c - cut / 2.0 for k in (0, 1)]
+    span = max(hi[0] - lo[0], hi[1] - lo[1])
+    if min(hi[0] - lo[0], hi[1] - lo[1]) < 0:
+        raise ConfigError(
+            [
+                f"lane {lane.id}: {lane.width_m:.2f} m wide, too narrow for one pass of "
+                f"mission.cut_width_m = {cut:g} with mission.trunk_clearance_m = {c:g} each side"
+            ]
+        )
+    n = 1 + max(0, math.ceil(span / step - 1e-9))
+    out = []
+    for k in range(n):
+        f = k / (n - 1) if n > 1 else 0.5
+        out.append(Track(lane, k, lo[0] + f * (hi[0] - lo[0]), lo[1] + f * (hi[1] - lo[1])))
+    return out
+
+
+@dataclass(frozen=True, slots=True)
+class Sequence:
+    passes: tuple[PlannedPass, ...]
+    turns: tuple[Turn, ...]
+    unfit_turns: int = 0  # turns that do not fit the map (the baseline only)
+
+    @property
+    def working_m(self) -> float:
+        return sum(p.length_m for p in self.passes)
+
+    @property
+    def non_working_m(self) -> float:
+        return sum(t.length_m for t in self.turns)
+
+
+@dataclass(frozen=True, slots=True)
+class MissionPlan:
+    map: OrchardMap
+    lanes: tuple[Lane, ...]
+    plan: Sequence
+    boustrophedon: Sequence
+    radius_m: float
+    digest: str  # of the map and the plan's parameters
+
+    @property
+    def passes(self) -> tuple[PlannedPass, ...]:
+        return self.plan.passes
+
+    @property
+    def turns(self) -> tuple[Turn, ...]:
+        return self.plan.turns
+
+
+def _estimate(
+    a: tuple[float, float, float], b: tuple[float, float, float], r: float, pivot: bool
+) -> float:
+    e = EXIT_ESTIMATE_M
+    pa = (a[0] + e * math.cos(a[2]), a[1] + e * math.sin(a[2]), a[2])
+    pb = (b[0] - e * math.cos(b[2]), b[1] - e * math.sin(b[2]), b[2])
+    best = dubins_paths(pa, pb, r)[0].length_m
+    gap = math.hypot(pb[0] - pa[0], pb[1] - pa[1])
+    if pivot and gap < 2 * r:
+        best = min(best, gap)
+    return best + 2 * e
+
+
+def _cost_tables(tracks: list[Track], r: float, pivot: bool) -> tuple[np.ndarray, np.ndarray]:
+    """far[i, j]: from track i driven forward to track j driven back (turning at s = length);
+    near[i, j]: from i driven back to j driven forward (turning at s = 0)."""
+    n = len(tracks)
+    fwd = [t.driven(0, True) for t in tracks]
+    back = [t.driven(0, False) for t in tracks]
+    far = np.full((n, n), np.inf)
+    near = np.full((n, n), np.inf)
+    for i in range(n):
+        for j in range(n):
+            if i != j:
+                far[i, j] = _estimate(fwd[i].end_pose(), back[j].start_pose(), r, pivot)
+                near[i, j] = _estimate(back[i].end_pose(), fwd[j].start_pose(), r, pivot)
+    return far, near
+
+
+def _order_cost(order: list[int], far: np.ndarray, near: np.ndarray) -> float:
+    return float(
+        sum((far if p % 2 == 0 else near)[order[p], order[p + 1]] for p in range(len(order) - 1))
+    )
+
+
+def _greedy(first: int, far: np.ndarray, near: np.ndarray) -> list[int]:
+    n = len(far)
+    order, left = [first], set(range(n)) - {first}
+    while left:
+        table = far if len(order) % 2 == 1 else near
+        i = order[-1]
+        j = min(left, key=lambda k: (table[i, k], k))
+        order.append(j)
+        left.remove(j)
+    return order
+
+
+def _improve(order: list[int], far: np.ndarray, near: np.ndarray) -> list[int]:
+    """Swaps of two positions and reversals of a stretch, while either shortens the sum."""
+    best = _order_cost(order, far, near)
+    n = len(order)
+    improved = True
+    rounds = 0
+    while improved and rounds < 50:
+        improved, rounds = False, rounds + 1
+        for p in range(n):
+            for q in range(p + 1, n):
+                for move in ("swap", "reverse"):
+                    cand = order[:]
+                    if move == "swap":
+                        cand[p], cand[q] = cand[q], cand[p]
+                    else:
+                        cand[p : q + 1] = cand[p : q + 1][::-1]
+                    c = _order_cost(cand, far, near)
+                    if c < best - 1e-9:
+                        order, best, improved = cand, c, True
+    return order
+
+
+class _Unfit(Exception):
+    def __init__(self, position: int, message: str):
+        super().__init__(message)
+        self.position = position
+
+
+def _sequence(
+    order: list[int],
+    tracks: list[Track],
+    space: TurnSpace,
+    r: float,
+    pivot: bool,
+    what: str,
+    strict: bool = True,
+) -> Sequence:
+    """The passes in ``order`` and the turns between them. A turn that does not fit raises
+    _Unfit (``strict``), or (the boustrophedon baseline) is its shortest word unchecked,
+    counted in ``unfit_turns``."""
+    passes = tuple(tracks[k].driven(p, p % 2 == 0) for p, k in enumerate(order))
+    turns = []
+    unfit = 0
+    for p, (a, b) in enumerate(zip(passes, passes[1:], strict=False)):
+        # the headland's depth: beyond the farther of the two pass ends, outwards
+        ea, sb = a.end_pose(), b.start_pose()
+        ux, uy = math.cos(ea[2]), math.sin(ea[2])
+        reach = max(0.0, (sb[0] - ea[0]) * ux + (sb[1] - ea[1]) * uy)
+        axis = ((ea[0] + reach * ux, ea[1] + reach * uy), (ux, uy))
+        try:
+            turns.append(plan_turn(ea, sb, space, r, pivot, axis))
+        except NoTurn as exc:
+            if not strict:
+                turns.append(candidate_turns(ea, sb, EXIT_ESTIMATE_M, r, pivot)[0])
+                unfit += 1
+                continue
+            raise _Unfit(
+                p,
+                f"{what}: from lane {a.lane.id} pass {a.index} to lane {b.lane.id} pass "
+                f"{b.index}: {exc}; widen the headland or the boundary",
+            ) from None
+    return Sequence(passes, tuple(turns), unfit)
+
+
+MAX_REPLANS = 12  # orders tried after a turn of the chosen one did not fit
+
+
+def _best_order(far: np.ndarray, near: np.ndarray) -> list[int]:
+    n = len(far)
+    ident = list(range(n))
+    candidates = [_improve(_greedy(first, far, near), far, near) for first in {0, n - 1}]
+    candidates.append(_improve(ident, far, near))
+    return min(candidates, key=lambda o: (_order_cost(o, far, near), o))
+
+
+def plan_digest(m: OrchardMap, cfg: MissionConfig, track_width_m: float) -> str:
+    keys = (
+        "cut_width_m",
+        "overlap_m",
+        "trunk_clearance_m",
+        "turn_radius_m",
+        "turn_speed_mps",
+        "inner_wheel_min_mps",
+        "allow_pivot",
+        "turn_clearance_m",
+    )
+    text = json.dumps(
+        {k: getattr(cfg, k) for k in keys}
+        | {
+            "map": m.digest,
+            "track_width_m": track_width_m,
+            "outline": [cfg.outline.front_m, cfg.outline.rear_m, cfg.outline.half_width_m],
+        },
+        sort_keys=True,
+    )
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+def plan_mission(m: OrchardMap, cfg: MissionConfig, track_width_m: float) -> MissionPlan:
+    """The block's plan and, beside it, plain boustrophedon on the same passes and turns."""
+    lanes = derive_lanes(m)
+    tracks = [t for lane in lanes for t in lane_tracks(lane, cfg)]
+    r = effective_radius_m(cfg, track_width_m)
+    space = TurnSpace(m, cfg, [lane.polygon() for lane in lanes])
+    far, near = _cost_tables(tracks, r, cfg.allow_pivot)
+    ident = list(range(len(tracks)))
+    bous = _sequence(ident, tracks, space, r, cfg.allow_pivot, m.source, strict=False)
+    for _ in range(MAX_REPLANS):
+        order = _best_order(far, near)
+        try:
+            plan = _sequence(order, tracks, space, r, cfg.allow_pivot, m.source)
+            break
+        except _Unfit as exc:  # that turn is out: order again without it
+            failure = exc
+            table = far if exc.position % 2 == 0 else near
+            table[order[exc.position], order[exc.position + 1]] = math.inf
+    else:
+        raise ConfigError([str(failure)])
+    if not bous.unfit_turns and bous.non_working_m < plan.non_working_m:  # misjudged
+        plan = bous
+    return MissionPlan(m, lanes, plan, bous, r, plan_digest(m, cfg, track_width_m))
+
+
+def lane_order(plan: MissionPlan) -> list[Lane]:
+    """The lanes in the order the plan first enters them."""
+    out: list[Lane] = []
+    for p in plan.passes:
+        if p.lane not in out:
+            out.append(p.lane)
+    return out
+
+
+def plan_summary(plan: MissionPlan) -> dict:
+    """The plan as JSON (``mower-ctl mission plan --json``)."""
+    per_lane: dict[str, int] = {}
+    for p in plan.passes:
+        per_lane[p.lane.id] = per_lane.get(p.lane.id, 0) + 1
+    bn = plan.boustrophedon.non_working_m
+    return {
+        "map": plan.map.source,
+        "datum": {
+            "lat_deg": plan.map.datum[0],
+            "lon_deg": plan.map.datum[1],
+            "h_m": plan.map.datum[2],
+            "from": plan.map.datum_from,
+        },
+        "digest": plan.digest,
+        "turn_radius_m": round(plan.radius_m, 3),
+        "lanes": [
+            {
+                "id": lane.id,
+                "passes": per_lane[lane.id],
+                "length_m": round(lane.length_m, 3),
+                "width_m": round(lane.width_m, 3),
+                "bearing_deg": round(lane.frame.bearing_deg, 3),
+            }
+            for lane in lane_order(plan)
+        ],
+        "passes": [
+            {
+                "lane": p.lane.id,
+                "index": p.index,
+                "direction": "forward" if p.forward else "back",
+                "length_m": round(p.length_m, 3),
+                "start_enu_m": [round(v, 3) for v in p.start_pose()[:2]],
+                "end_enu_m": [round(v, 3) for v in p.end_pose()[:2]],
+            }
+            for p in plan.passes
+        ],
+        "turns": [
+            {
+                "type": t.type,
+                "length_m": round(t.length_m, 3),
+                "word": t.word,
+                "exit_m": round(t.exit_m, 3),
+                "headland_depth_m": round(t.headland_depth_m, 3),
+            }
+            for t in plan.turns
+        ],
+        "working_m": round(plan.plan.working_m, 3),
+        "non_working_m": round(plan.plan.non_working_m, 3),
+        "boustrophedon_non_working_m": round(bn, 3),
+        "boustrophedon_unfit_turns": plan.boustrophedon.unfit_turns,
+        "non_working_saving_fraction": round(1.0 - plan.plan.non_working_m / bn, 4) if bn else 0.0,
+        "headland_depth_m": round(max((t.headland_depth_m for t in plan.turns), default=0.0), 3),
+    }
