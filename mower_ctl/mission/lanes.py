@@ -50,13 +50,13 @@ class Lane:
 
     def polygon(self) -> Polygon:
         """The lane between its trunk lines over s in [0, length] (ENU)."""
-        L = self.length_m
-        sd = [
-            (0.0, self.d_right_m[0]),
-            (L, self.d_right_m[1]),
-            (L, self.d_left_m[1]),
-            (0.0, self.d_left_m[0]),
-        ]
+        return self.band_polygon(0.0)
+
+    def band_polygon(self, clearance_m: float) -> Polygon:
+        """The lane less ``clearance_m`` from each trunk line, over s in [0, length] (ENU)."""
+        L, c = self.length_m, clearance_m
+        (r0, r1), (l0, l1) = self.d_right_m, self.d_left_m
+        sd = [(0.0, r0 + c), (L, r1 + c), (L, l1 - c), (0.0, l0 - c)]
         return Polygon(self.frame.to_enu_array(np.array(sd)))
 
 
