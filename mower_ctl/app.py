@@ -224,11 +224,13 @@ class Controller:
         *,
         autostart: bool = False,
         end_on_complete: bool | None = None,
+        navigator=None,
     ):
         """``autostart``: the simulation's way, the mission starts without a command (and
         after a fault reset); otherwise IDLE waits for a start (the vehicle). The last pass
         ends the run with ``end_on_complete`` (default: as ``autostart``), else the robot
-        returns to IDLE."""
+        returns to IDLE. ``navigator``: one of the mission's own (a block's,
+        mower_ctl/mission/drive.py) instead of the row passes of ``cfg.mission``."""
         self.cfg = cfg
         self.end_on_complete = autostart if end_on_complete is None else end_on_complete
         self.service = service if service is not None else ServiceLink.from_env()
@@ -240,8 +242,10 @@ class Controller:
         )
         self.localizer = Localizer(PoseEkf.from_config(cfg, site.datum), self.rows)
         self.sight = Sight(cfg, self.rows, geometry)
-        passes = drivable_passes(cfg.mission.passes, site, self.rows)
-        self.navigator = Navigator(cfg, self.rows, row_width_m, passes)
+        if navigator is None:
+            passes = drivable_passes(cfg.mission.passes, site, self.rows)
+            navigator = Navigator(cfg, self.rows, row_width_m, passes)
+        self.navigator = navigator
         self.guard = Guard(cfg, self.rows, autostart=autostart)
         # operators' commands (network threads offer, the tick's start takes: commands.py)
         self.inbox = CommandInbox(cfg.operator.command_queue)
@@ -363,6 +367,9 @@ class Controller:
         self._prev_tick_s = now
         decided = self._operate(f.commands)
         f.tracking = self.navigator.track(f.localized.pose, f.seen, self._decision, dt, now)
+        if self.navigator.rows is not self.rows:  # a block's next pass: its lane's frame
+            self._use_rows(self.navigator.rows, self.navigator.row_width_m,
+                           self.navigator.lane_geometry)
         if f.tracking.mission_complete_now:
             if self.end_on_complete:
                 self.request_stop(Reason.MISSION_COMPLETE)
@@ -391,6 +398,14 @@ class Controller:
             self.supervisor.finished_stopping()
         self._notify(now, f)
         self._account(f)
+
+    def _use_rows(self, rows: RowFrame, width_m: float, lane) -> None:
+        """The navigator's new frame for every stage; ``lane`` (origin, bearing, width) is
+        where perception finds the rows' trunks."""
+        self.rows, self.row_width_m = rows, width_m
+        self.localizer.rows = self.guard.rows = rows
+        (x0, y0), bearing, lane_width_m = lane
+        self.sight.use_rows(rows, RowGeometry(x0, y0, bearing, lane_width_m))
 
     def _operate(self, requests: tuple[CommandRequest, ...]) -> list[Decided]:
         """The tick's commands against the supervisor and the mission, before navigation:

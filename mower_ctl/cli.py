@@ -154,6 +154,7 @@ exit codes:
 # Flags that only a simulated run reads (argparse dest); refused without --sim.
 SIM_ONLY = (
     "scenario",
+    "map",
     "rig",
     "ntrip",
     "lockstep",
@@ -646,6 +647,12 @@ def build_run_parser() -> argparse.ArgumentParser:
     sim = ap.add_argument_group("simulation (only with --sim)")
     sim.add_argument("--scenario", metavar="FILE", help="the orchard lane (default: paper_field_1)")
     sim.add_argument(
+        "--map",
+        metavar="FILE",
+        help="a whole block from its GeoJSON map (docs/missions.md); --scenario then adds "
+        "its obstacles, in the frame of the block's first lane",
+    )
+    sim.add_argument(
         "--rig",
         metavar="FILE",
         help="the simulated robot, its truth apart from the configuration's belief "
@@ -735,6 +742,10 @@ def _main(argv: list[str]) -> int:
     if args.realtime and args.speedup is not None:
         ap.error("--speedup paces a lockstep run; --realtime runs at 1x: give one")
     keep_freed_memory()  # no page faults in the loop's steady state (rtproc.py)
+    if args.sim and args.map:
+        from mower_ctl.mission_sim import run_block_cli
+
+        return run_block_cli(args)
     if args.sim:
         from mower_ctl.sim import run_cli
 

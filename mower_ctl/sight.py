@@ -49,6 +49,14 @@ class Sight:
         self._blind_last_s: float | None = None
         self._sd, self._radii = self.memory.arrays()
 
+    def use_rows(self, rows: RowFrame, row_geometry: RowGeometry) -> None:
+        """Another lane's frame (a block's next pass): the memory re-expressed in it."""
+        for it in self.memory.items:
+            x, y = self.rows.to_enu(it.s_m, it.d_m)
+            it.s_m, it.d_m = rows.to_row(x, y)
+        self.rows, self.row_geometry = rows, row_geometry
+        self.memory_changed()
+
     def memory_changed(self) -> None:
         """Take the memory's arrays anew (after it changed: a scan, a shift)."""
         self._sd, self._radii = self.memory.arrays()

@@ -172,7 +172,11 @@ class SimRun:
         commands: tuple[tuple[float, str], ...] = (),
         ntrip_url: str | None = None,
         caster_events: tuple[tuple[float, str], ...] = (),
+        world=None,
+        navigator: Callable[[Config], object] | None = None,
     ):
+        """``world`` (sim_hw.orchard.OrchardWorld) and ``navigator`` (the controller's
+        configuration -> a navigator): a whole block's (mower_ctl/mission_sim.py)."""
         # operators' commands at sim times (a fault reset is one: --reset-at)
         schedule = [(float(t), Command(w)) for t, w in commands]
         schedule += [(float(t), Command.RESET) for t in resets_s]
@@ -243,6 +247,7 @@ class SimRun:
             faults=faults,
             seed=seed,
             corrections=True,
+            world=world,
         )
         self.ctl = Controller(
             self.cfg,
@@ -250,6 +255,7 @@ class SimRun:
             scenario.row.width_m,
             self.devices,
             autostart=not wait_start,
+            navigator=navigator(self.cfg) if navigator is not None else None,
         )
         self.ctl.add_frame_sink("results", lambda f: self.results.extend(f.results))
         self._stop_signal: str | None = None

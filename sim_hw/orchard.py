@@ -165,16 +165,19 @@ class SimOrchard:
         seed: int = 0,
         drive_boot_delay_s: dict[int, float] | None = None,
         corrections: bool = False,
+        world: OrchardWorld | None = None,
     ):
         """The world of ``scenario`` with the robot of ``rig`` in it (sim_hw/rig.py: its true
         wheels, track, LiDAR mount, antenna, noise, outline, and the drives on its bus).
         ``corrections``: the receiver's fix follows the RTCM corrections it is sent (the rig's
-        ages, sim_hw/gnss_emitter.py); otherwise it is RTK fixed without any."""
+        ages, sim_hw/gnss_emitter.py); otherwise it is RTK fixed without any. ``world``: the
+        orchard itself (a whole block's trunks and obstacles) instead of the scenario's lane;
+        its frame places the scenario's start."""
         self.scenario = scenario
         self.rig = rig
         self.faults = tuple(faults)
         self.footprint = Footprint.of(rig.outline)
-        self.base_world = OrchardWorld.from_scenario(scenario)
+        self.base_world = world if world is not None else OrchardWorld.from_scenario(scenario)
         self.world = self.base_world
         self.frame = self.base_world.frame
         w = scenario.world

@@ -134,6 +134,16 @@ def mission_problems(cfg: Any) -> list[str]:
             "mission.inner_wheel_min_mps: must be below mission.turn_speed_mps = "
             f"{m.turn_speed_mps:g} (got {m.inner_wheel_min_mps:g})"
         )
+    if m.pass_overrun_m < cfg.control.goal_tolerance_m:
+        out.append(
+            "mission.pass_overrun_m: must be at least control.goal_tolerance_m = "
+            f"{cfg.control.goal_tolerance_m:g} (a pass ends that early; got {m.pass_overrun_m:g})"
+        )
+    if m.edge_overlap_m >= m.trunk_clearance_m:
+        out.append(
+            "mission.edge_overlap_m: must be below mission.trunk_clearance_m = "
+            f"{m.trunk_clearance_m:g} (got {m.edge_overlap_m:g})"
+        )
     if m.overlap_m >= m.cut_width_m:
         out.append(
             f"mission.overlap_m: must be below mission.cut_width_m = {m.cut_width_m:g} "

@@ -148,6 +148,13 @@ class MissionConfig:
     trunk_clearance_m: float = param(
         0.5, ge=0.1, le=3, doc="the mowable part of a lane ends this far from a trunk line"
     )
+    edge_overlap_m: float = param(
+        0.1,
+        ge=0,
+        le=1,
+        doc="the outer passes cut this far past the mowable edge (towards the trunks): "
+        "margin for the lateral tracking error",
+    )
     turn_radius_m: float = param(0.8, gt=0.05, le=10, doc="the smallest turning radius")
     turn_speed_mps: float = param(0.4, ge=0.05, le=3, doc="speed of the centre in a turn")
     inner_wheel_min_mps: float = param(
@@ -162,3 +169,11 @@ class MissionConfig:
     )
     align_heading_deg: float = param(10.0, gt=0, le=45, doc="and within this of its heading")
     outline: Outline = param(default_factory=Outline, doc="the body the turns keep clear")
+    pass_overrun_m: float = param(
+        0.3,
+        ge=0,
+        le=3,
+        doc="a block's pass runs this far past both lane ends (it ends within "
+        "control.goal_tolerance_m): the blade covers the lane to its ends",
+    )
+    gap_report_m: float = param(0.2, gt=0, le=5, doc="unmowed gaps this wide or wider are listed")

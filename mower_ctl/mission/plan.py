@@ -1,19 +1,21 @@
 """The mission plan: passes per lane, their order across the block, the headland turns.
 
-Passes per lane (``mission.cut_width_m``, ``overlap_m``, ``trunk_clearance_m``): the mowable
-band of a lane runs from ``trunk_clearance_m`` inside one trunk line to as much inside the
-other; n passes cover it where it is widest, n = 1 + ceil((W - cut) / (cut - overlap)), and
-pass k runs at the fraction k / (n - 1) across the band at each end of the lane, so rows a
-few degrees off parallel get passes that follow them (the spacing never exceeds
-cut - overlap, the outer passes' cut reaches the band's edges).
+Passes per lane (``mission.cut_width_m``, ``overlap_m``, ``trunk_clearance_m``,
+``edge_overlap_m``): the mowable band of a lane runs from ``trunk_clearance_m`` inside one trunk
+line to as much inside the other, and the outer passes cut ``edge_overlap_m`` past it (the
+robot's lateral error must not leave a sliver along the edge); n passes cover it where it is
+widest, n = 1 + ceil((W - cut) / (cut - overlap)), and pass k runs at the fraction k / (n - 1)
+across the band at each end of the lane, so rows a few degrees off parallel get passes that
+follow them (the spacing never exceeds cut - overlap, the outer passes' cut reaches the band's
+edges).
 
-The order: every pass of the block is a track, driven alternately away from the near
-headland (s = 0 of its lane) and back towards it. Boustrophedon drives them in order across
-the block; the plan searches an order that shortens the non-working distance (Bochtis and
-Vougioukas 2008: skipping passes so that consecutive ones are two turning radii apart turns
-an omega into a U-turn): a greedy order, then swaps and reversals of the order while they
-shorten the estimated sum of turns (Dubins lengths). The chosen order's turns are then
-planned and checked against the map (:mod:`mower_ctl.mission.turns`).
+The order: every pass of the block is a track, driven alternately away from the near headland (s
+= 0 of its lane) and back towards it. Boustrophedon drives them in order across the block; the
+plan searches an order that shortens the non-working distance (Bochtis and Vougioukas 2008:
+skipping passes so that consecutive ones are two turning radii apart turns an omega into a
+U-turn): a greedy order, then swaps and reversals of the order while they shorten the estimated
+sum of turns (Dubins lengths). The chosen order's turns are then planned and checked against the
+map (:mod:`mower_ctl.mission.turns`).
 """
 
 from __future__ import annotations
@@ -57,6 +59,22 @@ class PlannedPass:
     def length_m(self) -> float:
         return math.dist(self.start_sd, self.end_sd)
 
+    @property
+    def drive_frame(self) -> RowFrame:
+        """The frame the lane's planner drives this pass in: centred on the pass line (the
+        paper's row field pulls the robot to the centre line of its lane), +s along it."""
+        x0, y0, yaw = self.start_pose()
+        return RowFrame((x0, y0), math.degrees(math.pi / 2.0 - yaw) % 360.0)
+
+    @property
+    def drive_width_m(self) -> float:
+        """The planner's lane for this pass: twice the distance from the pass line to the
+        nearer trunk line (its near row is the real one, its far row the mirror image)."""
+        lane = self.lane
+        ends = lane.frame.to_row_array(np.array([self.start_pose()[:2], self.end_pose()[:2]]))
+        near = min(min(d - lane.d_at("right", s), lane.d_at("left", s) - d) for s, d in ends)
+        return 2.0 * near
+
     def start_pose(self) -> tuple[float, float, float]:
         return self._pose(self.start_sd)
 
@@ -78,21 +96,24 @@ class Track:
     near_d_m: float  # lane frame, at s = 0
     far_d_m: float  # at s = length
 
-    def driven(self, track: int, forward: bool) -> PlannedPass:
-        L, f = self.lane.length_m, self.lane.frame
+    def driven(self, track: int, forward: bool, overrun_m: float = 0.0) -> PlannedPass:
+        """This line as a pass, ``overrun_m`` beyond both ends of its lane."""
+        L, f, o = self.lane.length_m, self.lane.frame, overrun_m
+        slope = (self.far_d_m - self.near_d_m) / L
+        d0, d1 = self.near_d_m - slope * o, self.far_d_m + slope * o
         if forward:
-            return PlannedPass(
-                self.lane, self.index, track, True, f, (0.0, self.near_d_m), (L, self.far_d_m)
-            )
+            return PlannedPass(self.lane, self.index, track, True, f, (-o, d0), (L + o, d1))
         ox, oy = f.to_enu(L, 0.0)
         back = RowFrame((ox, oy), (f.bearing_deg + 180.0) % 360.0)
-        return PlannedPass(
-            self.lane, self.index, track, False, back, (0.0, -self.far_d_m), (L, -self.near_d_m)
-        )
+        return PlannedPass(self.lane, self.index, track, False, back, (-o, -d1), (L + o, -d0))
 
 
 def lane_tracks(lane: Lane, m: MissionConfig) -> list[Track]:
-    c, cut, step = m.trunk_clearance_m, m.cut_width_m, m.cut_width_m - m.overlap_m
+    c, cut, step = (
+        m.trunk_clearance_m - m.edge_overlap_m,
+        m.cut_width_m,
+        m.cut_width_m - m.overlap_m,
+    )
     lo = [lane.d_right_m[k] + c + cut / 2.0 for k in (0, 1)]
     hi = [lane.d_left_m[k] - c - cut / 2.0 for k in (0, 1)]
     span = max(hi[0] - lo[0], hi[1] - lo[1])
@@ -100,7 +121,8 @@ def lane_tracks(lane: Lane, m: MissionConfig) -> list[Track]:
         raise ConfigError(
             [
                 f"lane {lane.id}: {lane.width_m:.2f} m wide, too narrow for one pass of "
-                f"mission.cut_width_m = {cut:g} with mission.trunk_clearance_m = {c:g} each side"
+                f"mission.cut_width_m = {cut:g} with mission.trunk_clearance_m = "
+                f"{m.trunk_clearance_m:g} each side"
             ]
         )
     n = 1 + max(0, math.ceil(span / step - 1e-9))
@@ -157,12 +179,14 @@ def _estimate(
     return best + 2 * e
 
 
-def _cost_tables(tracks: list[Track], r: float, pivot: bool) -> tuple[np.ndarray, np.ndarray]:
+def _cost_tables(
+    tracks: list[Track], r: float, pivot: bool, overrun_m: float
+) -> tuple[np.ndarray, np.ndarray]:
     """far[i, j]: from track i driven forward to track j driven back (turning at s = length);
     near[i, j]: from i driven back to j driven forward (turning at s = 0)."""
     n = len(tracks)
-    fwd = [t.driven(0, True) for t in tracks]
-    back = [t.driven(0, False) for t in tracks]
+    fwd = [t.driven(0, True, overrun_m) for t in tracks]
+    back = [t.driven(0, False, overrun_m) for t in tracks]
     far = np.full((n, n), np.inf)
     near = np.full((n, n), np.inf)
     for i in range(n):
@@ -226,12 +250,13 @@ def _sequence(
     r: float,
     pivot: bool,
     what: str,
+    overrun_m: float,
     strict: bool = True,
 ) -> Sequence:
     """The passes in ``order`` and the turns between them. A turn that does not fit raises
     _Unfit (``strict``), or (the boustrophedon baseline) is its shortest word unchecked,
     counted in ``unfit_turns``."""
-    passes = tuple(tracks[k].driven(p, p % 2 == 0) for p, k in enumerate(order))
+    passes = tuple(tracks[k].driven(p, p % 2 == 0, overrun_m) for p, k in enumerate(order))
     turns = []
     unfit = 0
     for p, (a, b) in enumerate(zip(passes, passes[1:], strict=False)):
@@ -276,6 +301,7 @@ def plan_digest(m: OrchardMap, cfg: MissionConfig, track_width_m: float) -> str:
         "inner_wheel_min_mps",
         "allow_pivot",
         "turn_clearance_m",
+        "pass_overrun_m",
     )
     text = json.dumps(
         {k: getattr(cfg, k) for k in keys}
@@ -295,13 +321,15 @@ def plan_mission(m: OrchardMap, cfg: MissionConfig, track_width_m: float) -> Mis
     tracks = [t for lane in lanes for t in lane_tracks(lane, cfg)]
     r = effective_radius_m(cfg, track_width_m)
     space = TurnSpace(m, cfg, [lane.polygon() for lane in lanes])
-    far, near = _cost_tables(tracks, r, cfg.allow_pivot)
+    far, near = _cost_tables(tracks, r, cfg.allow_pivot, cfg.pass_overrun_m)
     ident = list(range(len(tracks)))
-    bous = _sequence(ident, tracks, space, r, cfg.allow_pivot, m.source, strict=False)
+    bous = _sequence(
+        ident, tracks, space, r, cfg.allow_pivot, m.source, cfg.pass_overrun_m, strict=False
+    )
     for _ in range(MAX_REPLANS):
         order = _best_order(far, near)
         try:
-            plan = _sequence(order, tracks, space, r, cfg.allow_pivot, m.source)
+            plan = _sequence(order, tracks, space, r, cfg.allow_pivot, m.source, cfg.pass_overrun_m)
             break
         except _Unfit as exc:  # that turn is out: order again without it
             failure = exc

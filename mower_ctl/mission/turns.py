@@ -1,10 +1,10 @@
 """Headland turns for a skid-steer between the end of one pass and the start of the next.
 
-A turn is a straight exit of ``e`` metres beyond the pass's end, a Dubins path of the
-effective turning radius (forward only), and a straight entry of ``e`` metres into the next
-pass: the entry leaves the robot aligned with the pass before the lane's planner takes
-over. Its type: ``u-turn`` (arcs turning through about half a circle, the next pass at least
-two radii away), ``omega`` (a bulb: more turning, the next pass closer than two radii) or
+A turn is a straight exit of ``e`` metres beyond the pass's end, a Dubins path of the effective
+turning radius (forward only), and a straight entry of ``e`` metres (at least ``ENTRY_MIN_M``)
+into the next pass: the entry leaves the robot aligned with the pass before the lane's planner
+takes over. Its type: ``u-turn`` (arcs turning through about half a circle, the next pass at
+least two radii away), ``omega`` (a bulb: more turning, the next pass closer than two radii) or
 ``pivot`` (turns in place; only with ``mission.allow_pivot``, and only where the next pass is
 closer than two radii).
 
@@ -13,9 +13,9 @@ The effective radius keeps the inner wheel at ``inner_wheel_min_mps`` or more fo
 No planned turn but a pivot makes a wheel reverse.
 
 A turn is accepted only when the robot's outline, at every sampled pose, stays inside the
-boundary and the turning space (the rows' hull and the headland), and keeps
-``turn_clearance_m`` from every trunk and keep-out; the exit grows by ``EXIT_STEP_M`` until
-one word fits, up to the headland's depth.
+boundary and the turning space (the rows' hull and the headland), and keeps ``turn_clearance_m``
+from every trunk and keep-out; the exit grows by ``EXIT_STEP_M`` until one word fits, up to the
+headland's depth.
 """
 
 from __future__ import annotations
@@ -35,6 +35,7 @@ from mower_ctl.mission.geomap import OrchardMap
 SAMPLE_M = 0.1  # poses along a turn are checked this often
 PIVOT_STEP_RAD = math.radians(10.0)
 EXIT_STEP_M = 0.2
+ENTRY_MIN_M = 0.6  # the straight entry at least: the follower aligns on it
 MAX_EXIT_M = 20.0
 UTURN_MAX_TURNING_RAD = math.pi + math.radians(30.0)
 OUTLINE_POINT_STEP_M = 0.15  # the outline is checked at points this far apart
@@ -161,10 +162,11 @@ def candidate_turns(
     allow_pivot: bool,
 ) -> list[Turn]:
     """The turns with an exit and entry of ``exit_m``, shortest first (not yet checked)."""
+    entry_m = max(exit_m, ENTRY_MIN_M)
     a = (end[0] + exit_m * math.cos(end[2]), end[1] + exit_m * math.sin(end[2]), end[2])
-    b = (start[0] - exit_m * math.cos(start[2]), start[1] - exit_m * math.sin(start[2]), start[2])
+    b = (start[0] - entry_m * math.cos(start[2]), start[1] - entry_m * math.sin(start[2]), start[2])
     out_leg = _straight(end[0], end[1], end[2], exit_m)
-    in_leg = _straight(b[0], b[1], b[2], exit_m)
+    in_leg = _straight(b[0], b[1], b[2], entry_m)
     gap = math.hypot(b[0] - a[0], b[1] - a[1])
     turns = []
     if allow_pivot and gap < 2.0 * radius_m:
@@ -174,11 +176,11 @@ def candidate_turns(
             [_pivot(*a[:2], a[2], heading), across[1:], _pivot(*b[:2], heading, b[2])[1:]]
         )
         poses = np.vstack([out_leg, body[1:], in_leg[1:]])
-        turns.append(Turn("pivot", poses, gap + 2 * exit_m, exit_m, "pivot"))
+        turns.append(Turn("pivot", poses, gap + exit_m + entry_m, exit_m, "pivot"))
     for p in dubins_paths(a, b, radius_m):
         kind = "u-turn" if p.is_csc and p.turning_rad <= UTURN_MAX_TURNING_RAD else "omega"
         poses = np.vstack([out_leg, p.sample(SAMPLE_M)[1:], in_leg[1:]])
-        turns.append(Turn(kind, poses, p.length_m + 2 * exit_m, exit_m, p.word))
+        turns.append(Turn(kind, poses, p.length_m + exit_m + entry_m, exit_m, p.word))
     return sorted(turns, key=lambda t: t.length_m)
 
 

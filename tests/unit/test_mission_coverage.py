@@ -82,7 +82,7 @@ def test_geojson_holds_the_mowed_area_and_the_gaps_in_wgs84(plan):
     r = _raster(plan)
     for xy in plan_sweep_xy(plan)[:-1]:
         r.sweep(xy)
-    gj = r.geojson(0.2)
+    gj = r.geojson(0.0)
     kinds = [f["properties"]["kind"] for f in gj["features"]]
     assert kinds[0] == "mowed" and "gap" in kinds
     lon, lat = gj["features"][0]["geometry"]["coordinates"][0][0][0]

@@ -69,14 +69,15 @@ def test_passes_cover_the_mowable_band_of_every_lane_with_the_overlap():
                 lane.d_right_m[k] + cfg.trunk_clearance_m,
                 lane.d_left_m[k] - cfg.trunk_clearance_m,
             )
-            assert d[0] - cfg.cut_width_m / 2 == pytest.approx(band[0])
-            assert d[-1] + cfg.cut_width_m / 2 == pytest.approx(band[1])
+            e = cfg.edge_overlap_m
+            assert d[0] - cfg.cut_width_m / 2 == pytest.approx(band[0] - e)
+            assert d[-1] + cfg.cut_width_m / 2 == pytest.approx(band[1] + e)
             assert max(np.diff(d)) <= step + 1e-9
         # fewer passes would leave a gap where the lane is widest
         widest = (
             max(lane.d_left_m[k] - lane.d_right_m[k] for k in (0, 1)) - 2 * cfg.trunk_clearance_m
         )
-        assert (len(tracks) - 2) * step + cfg.cut_width_m < widest
+        assert (len(tracks) - 2) * step + cfg.cut_width_m < widest + 2 * cfg.edge_overlap_m
 
 
 def test_each_pass_has_its_lanes_row_frame_driven_both_ways():
@@ -89,7 +90,8 @@ def test_each_pass_has_its_lanes_row_frame_driven_both_ways():
         assert (
             abs(math.remainder(yaw - lane_yaw - (0 if p.forward else math.pi), 2 * math.pi)) < 1e-9
         )
-        assert p.start_sd[0] == 0.0 and p.end_sd[0] == pytest.approx(p.lane.length_m)
+        o = MissionConfig().pass_overrun_m
+        assert p.start_sd[0] == -o and p.end_sd[0] == pytest.approx(p.lane.length_m + o)
     forward = [p.forward for p in plan.passes]
     assert forward == [k % 2 == 0 for k in range(len(forward))]
     assert sorted(p.track for p in plan.passes) == list(range(len(plan.passes)))
@@ -184,8 +186,9 @@ def test_a_headland_too_shallow_for_any_turn_is_a_clear_error():
 
 def test_a_lane_too_narrow_for_one_pass_is_a_clear_error():
     m = map_from_geojson(block_geojson(BlockSpec(lane_width_m=1.6)), "narrow")
+    wide_blade = dataclasses.replace(MissionConfig(), cut_width_m=1.0)
     with pytest.raises(ConfigError, match="lane R1-R2: 1.60 m wide, too narrow"):
-        plan_mission(m, MissionConfig(), TRACK_M)
+        plan_mission(m, wide_blade, TRACK_M)
 
 
 def test_the_summary_has_the_keys_the_cli_promises():

@@ -26,6 +26,15 @@ GOOD = BlockSpec(
     missing={2: [2]},
     reverse_rows=(3,),
 )
+# the lockstep test block (tests/system/test_block_lockstep.py): small enough to drive in
+# make test; its obstacle is test_block_obstacle.yaml
+LOCKSTEP = BlockSpec(
+    lanes=3,
+    lane_width_m=2.8,
+    row_length_m=6.0,
+    bearing_deg=30.0,
+    missing={1: [1]},
+)
 EXAMPLE_SPEC = BlockSpec(
     lanes=3,
     lane_width_m=4.0,
@@ -98,6 +107,7 @@ def main() -> None:
         path.write_text(json.dumps(gj, indent=1) + "\n", encoding="utf-8")
 
     write(HERE / "good_block.geojson", block_geojson(GOOD))
+    write(HERE / "test_block.geojson", block_geojson(LOCKSTEP))
     for name, gj in bad_maps().items():
         write(HERE / f"{name}.geojson", gj)
     write(EXAMPLE, block_geojson(EXAMPLE_SPEC))

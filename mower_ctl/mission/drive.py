@@ -1,0 +1,230 @@
+"""Driving a block's plan: each pass by the paper's planner in its own row frame, each headland
+turn by pure pursuit along the planned turn, and the hand-over between them.
+
+:class:`BlockNavigator` stands where :class:`mower_ctl.navigate.Navigator` stands in the tick
+(the same ``replan``/``track``/``restart``/``progress``), and drives one Navigator per pass, in
+the pass's drive frame (``PlannedPass.drive_frame``: centred on the pass line, as the paper's
+row field pulls to the centre line) with the width of twice the distance to the nearer trunk
+line; perception keeps the real lane's rows (``lane_geometry``). ``rows`` is the frame in force;
+the controller moves its other stages onto it when it changes (at a turn's start: the next
+pass's frame, so the obstacle memory and the safety zones are in the frame the robot enters).
+
+A turn is followed at ``mission.turn_speed_mps`` (slowed by the supervisor's scale as a pass is)
+with the rollout ahead of the robot as the reference, so the stop and slow zones follow the
+turn. It ends within ``HANDOVER_M`` of its end (the next pass's start), or on crossing the
+pass's start line within twice that; the hand-over counts as aligned when the lateral offset
+from the pass line and the heading error are within ``mission.align_lateral_m`` and
+``align_heading_deg`` (a misaligned hand-over is counted and logged; the lane's planner then
+steers back onto the pass).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from mower_base.messages import Pose2D
+from mower_ctl.config import Config
+from mower_ctl.control import MotionLimiter, pure_pursuit_curvature
+from mower_ctl.frame import Progress, Seen, Tracking
+from mower_ctl.mission.plan import MissionPlan, PlannedPass
+from mower_ctl.navigate import Navigator, Pass, row_pose
+from mower_ctl.safety import Decision, State
+
+log = logging.getLogger(__name__)
+SEARCH_AHEAD = 40  # turn points searched ahead of the last nearest one
+HANDOVER_M = 0.2  # the turn ends this far before its end (or at the pass's start line)
+
+
+@dataclass
+class Leg:
+    """What the robot is doing: a pass, or the turn before pass ``index``."""
+
+    kind: str  # "pass" or "turn"
+    index: int  # the pass (driven, or turned towards)
+    started_s: float | None = None
+
+
+class BlockNavigator:
+    def __init__(self, cfg: Config, plan: MissionPlan, first_pass: int = 0):
+        self.cfg = cfg
+        self.plan = plan
+        self.limiter = MotionLimiter(cfg.control, cfg.drives.track_width_m)
+        self._lengths_m = [p.length_m for p in plan.passes]
+        self.turn_times_s: list[float] = []
+        self.handovers_misaligned = 0
+        self.passes_done: list[int] = []  # each pass as it ended, in order
+        self._start(first_pass)
+
+    # ------------------------------------------------------------ state
+
+    def _start(self, index: int) -> None:
+        self.leg = Leg("pass", index)
+        self.mission_done = False
+        self.reference_sd: np.ndarray | None = None
+        self._nav = self._pass_navigator(index)
+        self._turn_sd: np.ndarray | None = None
+        self._turn_i = 0
+
+    def _pass_navigator(self, index: int) -> Navigator:
+        p = self.plan.passes[index]
+        self._frame = p.drive_frame
+        end = (p.length_m, 0.0)
+        nav = Navigator(self.cfg, self._frame, p.drive_width_m, (Pass((0.0, 0.0), end),))
+        nav.limiter = self.limiter  # one speed across passes and turns
+        return nav
+
+    @property
+    def pass_index(self) -> int:
+        return self.leg.index
+
+    @property
+    def current(self) -> PlannedPass:
+        return self.plan.passes[self.leg.index]
+
+    @property
+    def rows(self):
+        """The frame in force: the pass's drive frame (centred on its line)."""
+        return self._frame
+
+    @property
+    def row_width_m(self) -> float:
+        return self.current.drive_width_m
+
+    @property
+    def lane_geometry(self) -> tuple[tuple[float, float], float, float]:
+        """The lane of the pass in force: origin, bearing (the driving direction) and the
+        width between its trunk lines, for perception's row members."""
+        f = self.current.frame
+        return f.origin_enu_m, f.bearing_deg, self.current.lane.width_m
+
+    @property
+    def planner(self):
+        return self._nav.planner
+
+    @property
+    def turning(self) -> bool:
+        return self.leg.kind == "turn"
+
+    def restart(self) -> None:
+        """The mission from its first pass (a start after an abort or a completed mission)."""
+        self.passes_done.clear()
+        self._start(0)
+
+    def progress(self, pose: Pose2D | None) -> Progress | None:
+        if pose is None:
+            return None
+        total, n = sum(self._lengths_m), len(self._lengths_m)
+        if self.mission_done:
+            return Progress(n - 1, n, total, 0.0)
+        i = self.leg.index
+        done = sum(self._lengths_m[:i])
+        if not self.turning:
+            s, _ = self.rows.to_row(pose.x_m, pose.y_m)
+            done += min(max(s, 0.0), self._lengths_m[i])
+        return Progress(i, n, done, total - done)
+
+    # ------------------------------------------------------------ the tick
+
+    def replan(self, pose: Pose2D | None, seen: Seen | None, now: float) -> bool:
+        if self.mission_done or self.turning:
+            return False
+        return self._nav.replan(pose, seen, now)
+
+    def track(
+        self, pose: Pose2D | None, seen: Seen | None, previous: Decision, dt: float, now: float
+    ) -> Tracking:
+        complete = False
+        wanted = (0.0, 0.0)
+        running = previous.state is State.RUNNING
+        if self.mission_done:
+            self.reference_sd = None
+        elif self.turning:
+            wanted = self._turn(pose, seen, previous, dt, now, running)
+        else:
+            t = self._nav.track(pose, seen, previous, dt, now)
+            wanted, self.reference_sd = t.wanted_mps, t.reference_sd
+            if t.mission_complete_now:
+                complete = self._pass_ended(pose, now)
+        if not running:
+            self.limiter.reset()
+        return Tracking(
+            wanted_mps=wanted,
+            reference_sd=self.reference_sd,
+            pass_index=self.leg.index,
+            mission_done=self.mission_done,
+            mission_complete_now=complete,
+            progress=self.progress(pose),
+        )
+
+    def _pass_ended(self, pose: Pose2D, now: float) -> bool:
+        i = self.leg.index
+        self.passes_done.append(i)
+        if i + 1 >= len(self.plan.passes):
+            self.mission_done = True
+            log.info("block done: %d passes", len(self.passes_done))
+            return True
+        self.leg = Leg("turn", i + 1, now)
+        self._frame = self.current.drive_frame
+        turn = self.plan.turns[i]
+        self._turn_sd = self.rows.to_row_array(turn.poses[:, :2])  # the next pass's frame
+        step = np.hypot(*np.diff(self._turn_sd, axis=0).T)
+        self._turn_left_m = np.concatenate([np.cumsum(step[::-1])[::-1], [0.0]])
+        self._turn_i = 0
+        log.info("pass %d done; %s (%.1f m) to pass %d", i + 1, turn.type, turn.length_m, i + 2)
+        return False
+
+    def _turn(
+        self,
+        pose: Pose2D | None,
+        seen: Seen | None,
+        previous: Decision,
+        dt: float,
+        now: float,
+        running: bool,
+    ) -> tuple[float, float]:
+        if pose is None:
+            return 0.0, 0.0
+        path = self._turn_sd
+        rp = row_pose(self.rows, pose)
+        hi = min(len(path), self._turn_i + SEARCH_AHEAD)
+        near = path[self._turn_i : hi]
+        self._turn_i += int(np.argmin(np.hypot(near[:, 0] - rp.s_m, near[:, 1] - rp.d_m)))
+        start = (0.0, 0.0)  # the next pass's start in its drive frame
+        left_m = float(self._turn_left_m[self._turn_i])
+        if left_m <= HANDOVER_M or (left_m <= 2 * HANDOVER_M and rp.s_m >= start[0]):
+            self._hand_over(rp, now)
+            self._nav.replan(pose, seen, now)  # the lane's field at once: no tick without one
+            t = self._nav.track(pose, seen, previous, dt, now)
+            self.reference_sd = t.reference_sd
+            return t.wanted_mps
+        ahead = path[self._turn_i :]
+        step = np.hypot(*np.diff(ahead, axis=0).T)
+        keep = int(np.searchsorted(np.cumsum(step), self.cfg.control.lookahead_m)) + 2
+        self.reference_sd = np.vstack([[rp.s_m, rp.d_m], ahead[:keep]])
+        if not running:
+            return 0.0, 0.0
+        k = pure_pursuit_curvature(ahead[:keep], rp, self.cfg.control.pursuit_m)
+        v = self.cfg.mission.turn_speed_mps * previous.speed_scale
+        return self.limiter.wheels(self.limiter.step(v, k, dt))
+
+    def _hand_over(self, rp, now: float) -> None:
+        m = self.cfg.mission
+        lateral, heading = abs(rp.d_m), abs(rp.heading_rad)
+        aligned = lateral <= m.align_lateral_m and heading <= math.radians(m.align_heading_deg)
+        if not aligned:
+            self.handovers_misaligned += 1
+            log.warning(
+                "turn to pass %d ends %.2f m off the pass line, %.1f deg off its heading",
+                self.leg.index + 1,
+                lateral,
+                math.degrees(heading),
+            )
+        if self.leg.started_s is not None:
+            self.turn_times_s.append(now - self.leg.started_s)
+        self.leg = Leg("pass", self.leg.index)
+        self._nav = self._pass_navigator(self.leg.index)
+        self._turn_sd = None
