@@ -155,6 +155,7 @@ exit codes:
 SIM_ONLY = (
     "scenario",
     "map",
+    "state_dir",
     "rig",
     "ntrip",
     "lockstep",
@@ -651,6 +652,12 @@ def build_run_parser() -> argparse.ArgumentParser:
         metavar="FILE",
         help="a whole block from its GeoJSON map (docs/missions.md); --scenario then adds "
         "its obstacles, in the frame of the block's first lane",
+    )
+    sim.add_argument(
+        "--state-dir",
+        metavar="DIR",
+        help="with --map: keep the block's progress there and resume an interrupted block "
+        "from it (default: the run's own temporary folder, no resume)",
     )
     sim.add_argument(
         "--rig",

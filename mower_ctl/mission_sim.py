@@ -32,23 +32,32 @@ from mower_ctl.mission.coverage import MowedRaster, mowable_area
 from mower_ctl.mission.drive import BlockNavigator
 from mower_ctl.mission.geomap import load_map
 from mower_ctl.mission.plan import MissionPlan, plan_mission
+from mower_ctl.mission_progress import ProgressWriter, load_progress, progress_path
 from mower_ctl.sim import DEFAULT_CONFIG, DEFAULT_RIG, SimRun, exit_code, public
 from sim_hw.rig import load_rig
 from sim_hw.world import KIND_OBSTACLE, KIND_PERSON, KIND_TRUNK, OrchardWorld, Solid
 from sim_hw.world import RowFrame as WorldFrame
 
 TRUNK_HEIGHT_M = 2.5
+PERSIST_EVERY_M = 0.2  # the progress is written when the robot moved this far
+PERSIST_EVERY_S = 0.5  # or this long after the last record
 BLADE_ON_RPM = 100.0  # the true blade turns: it cuts
 
 
-def block_scenario(plan: MissionPlan, obstacles=()) -> Scenario:
-    """The scenario the runner starts from: the first pass's frame, start and end."""
+def block_scenario(plan: MissionPlan, at: tuple[float, float, float] | None = None) -> Scenario:
+    """The scenario the runner starts from: the first pass's frame, start and end; or, ``at``
+    a pose (x, y, yaw: a resumed block's), a frame with the robot there."""
     p = plan.passes[0]
     lat, lon, h = plan.map.datum
+    origin, bearing = p.frame.origin_enu_m, p.frame.bearing_deg
+    start, goal = p.start_sd, p.end_sd
+    if at is not None:
+        origin, bearing = (at[0], at[1]), math.degrees(math.pi / 2 - at[2])
+        start, goal = (0.0, 0.0), (1.0, 0.0)
     world = World(
         datum=Datum(lat, lon, h),
-        row_origin_enu_m=p.frame.origin_enu_m,
-        row_bearing_deg=p.frame.bearing_deg % 360.0,
+        row_origin_enu_m=origin,
+        row_bearing_deg=bearing % 360.0,
         tree_spacing_m=p.lane.right.tree_spacing_m,
         trunk_radius_m=p.lane.right.trunk_radius_m,
         row_length_m=max(p.lane.length_m, 1.0),
@@ -56,9 +65,8 @@ def block_scenario(plan: MissionPlan, obstacles=()) -> Scenario:
     return Scenario(
         name=Path(plan.map.source).stem,
         row=Row(width_m=max(1.5, p.lane.width_m)),
-        start=p.start_sd,
-        goal=p.end_sd,
-        obstacles=tuple(obstacles),
+        start=start,
+        goal=goal,
         world=world,
     )
 
@@ -97,13 +105,25 @@ class BlockRun(SimRun):
     """A SimRun over a whole block: the plan's navigator, the map's orchard, the block's
     measures each step."""
 
-    def __init__(self, plan: MissionPlan, cfg: Config, obstacles=(), **kw):
+    def __init__(
+        self,
+        plan: MissionPlan,
+        cfg: Config,
+        obstacles=(),
+        state_dir: Path | None = None,
+        resume: dict | None = None,
+        **kw,
+    ):
+        """``state_dir``: where the progress is kept (mower_ctl/mission_progress.py);
+        ``resume``: its record of an interrupted run (the robot stands at its pose)."""
         self.plan = plan
-        sc = block_scenario(plan)
+        self.resumed = resume
+        at = tuple(resume["pose"]) if resume is not None and "pose" in resume else None
+        sc = block_scenario(plan, at)
         self.navigator: BlockNavigator | None = None
 
         def navigator(c: Config) -> BlockNavigator:
-            self.navigator = BlockNavigator(c, plan)
+            self.navigator = BlockNavigator(c, plan, resume)
             return self.navigator
 
         m = cfg.mission
@@ -129,15 +149,59 @@ class BlockRun(SimRun):
                 (-fp.rear_m, fp.half_width_m),
             ]
         )
+        self.writer = ProgressWriter(progress_path(state_dir or self.tmp))
+        self._persisted: dict | None = None
+        self._aborted = False
+        self.ctl.add_frame_sink("mission-progress", self._progress)
+        self.first_motion_xy: tuple[float, float] | None = None
         self.fence_violations = 0
         self._outside = False
         self._last_xy: np.ndarray | None = None
         self.true_xy: list[tuple[float, float]] = []
 
+    def _progress(self, frame) -> None:
+        """The frame sink: the navigator's progress to the writer when it changed (another
+        leg, 0.2 m along, 0.5 s); cleared on a completed block or an accepted abort."""
+        nav, pose = self.navigator, frame.localized.pose if frame.localized else None
+        for r in frame.results:
+            if r.accepted and r.command in ("abort", "start"):
+                self._aborted = r.command == "abort"  # a start begins the block anew
+                if self._aborted:
+                    self.writer.clear()
+                    self._persisted = None
+        if self._aborted or nav is None or pose is None or frame.guarded is None:
+            return
+        if nav.mission_done:
+            if self._persisted is not None:
+                self.writer.clear()
+                self._persisted = None
+            return
+        rec = nav.snapshot(pose) | {
+            "digest": self.plan.digest,
+            "map": self.plan.map.source,
+            "t_s": round(frame.t_s, 3),
+        }
+        last = self._persisted
+        moved = last is None or math.dist(rec["pose"][:2], last["pose"][:2]) >= PERSIST_EVERY_M
+        if (
+            last is None
+            or moved
+            or (rec["leg"], rec["pass"]) != (last["leg"], last["pass"])
+            or rec["t_s"] - last["t_s"] >= PERSIST_EVERY_S
+        ):
+            self.writer.offer(rec)
+            self._persisted = rec
+
+    def close(self) -> None:
+        super().close()
+        self.writer.close()
+
     def _advance(self, dt_s: float) -> None:
         super()._advance(dt_s)
         v = self.orchard.vehicle
         xy = np.array([v.x_m, v.y_m])
+        if self.first_motion_xy is None and abs(v.speed_mps) > 0.05:
+            self.first_motion_xy = (float(xy[0]), float(xy[1]))
         c, s = math.cos(v.yaw_rad), math.sin(v.yaw_rad)
         pts = xy + self._corners @ np.array([[c, s], [-s, c]])
         outside = not shapely.contains_xy(self.fence, pts[:, 0], pts[:, 1]).all()
@@ -199,6 +263,12 @@ class BlockRun(SimRun):
             turns=len(times),
             turn_time_median_s=round(statistics.median(times), 3) if times else None,
             handovers_misaligned=nav.handovers_misaligned if nav is not None else 0,
+            resumed=self.resumed is not None,
+            resumed_from=None
+            if self.resumed is None
+            else {k: self.resumed.get(k) for k in ("leg", "pass", "s_m", "turn_fraction", "pose")},
+            first_motion_from_persisted_m=self._first_motion_offset(),
+            progress_file=str(self.writer.path),
             non_working_planned_m=round(self.plan.plan.non_working_m, 3),
             headland_depth_m=round(
                 max((t.headland_depth_m for t in self.plan.turns), default=0.0), 3
@@ -207,6 +277,11 @@ class BlockRun(SimRun):
         s["_raster"] = self.raster
         s["_true_xy"] = np.array(self.true_xy).reshape(-1, 2)
         return s
+
+    def _first_motion_offset(self) -> float | None:
+        if self.resumed is None or self.first_motion_xy is None or "pose" not in self.resumed:
+            return None
+        return round(math.dist(self.first_motion_xy, self.resumed["pose"][:2]), 3)
 
 
 def write_outputs(plan: MissionPlan, summary: dict, png: str | Path) -> tuple[Path, Path]:
@@ -227,8 +302,6 @@ def run_block_cli(args) -> int:
         f
         for f, v in (
             ("--fault", args.fault),
-            ("--wait-start", args.wait_start),
-            ("--command-at", args.command_at),
             ("--ntrip", args.ntrip),
             ("--reset-at", args.reset_at),
         )
@@ -244,6 +317,8 @@ def run_block_cli(args) -> int:
         plan = plan_mission(load_map(args.map), cfg.mission, cfg.drives.track_width_m)
         obstacles = load_scenario(args.scenario).obstacles if args.scenario else ()
         rig = load_rig(args.rig or DEFAULT_RIG)
+        state_dir = Path(args.state_dir) if args.state_dir else None
+        resume = load_progress(progress_path(state_dir), plan.digest) if state_dir else None
     except (ConfigError, ValueError) as exc:
         print(f"mower-ctl: {exc}", file=sys.stderr, flush=True)
         return cmdline.EXIT_BAD_USAGE
@@ -251,6 +326,10 @@ def run_block_cli(args) -> int:
         plan,
         cfg,
         obstacles,
+        state_dir=state_dir,
+        resume=resume,
+        wait_start=args.wait_start,
+        commands=tuple(args.command_at or ()),
         rig=rig,
         realtime=args.realtime,
         speedup=args.speedup,

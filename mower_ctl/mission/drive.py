@@ -49,7 +49,9 @@ class Leg:
 
 
 class BlockNavigator:
-    def __init__(self, cfg: Config, plan: MissionPlan, first_pass: int = 0):
+    def __init__(self, cfg: Config, plan: MissionPlan, resume: dict | None = None):
+        """``resume``: an interrupted block's record (mower_ctl/mission_progress.py): its
+        passes done, and the pass (from the metres along it) or the turn it was in."""
         self.cfg = cfg
         self.plan = plan
         self.limiter = MotionLimiter(cfg.control, cfg.drives.track_width_m)
@@ -57,7 +59,9 @@ class BlockNavigator:
         self.turn_times_s: list[float] = []
         self.handovers_misaligned = 0
         self.passes_done: list[int] = []  # each pass as it ended, in order
-        self._start(first_pass)
+        self._start(0)
+        if resume is not None:
+            self._resume(resume)
 
     # ------------------------------------------------------------ state
 
@@ -69,11 +73,44 @@ class BlockNavigator:
         self._turn_sd: np.ndarray | None = None
         self._turn_i = 0
 
-    def _pass_navigator(self, index: int) -> Navigator:
+    def _resume(self, rec: dict) -> None:
+        self.passes_done = [int(k) for k in rec["passes_done"]]
+        index = int(rec["pass"])
+        if rec["leg"] == "turn":
+            self._enter_turn(index, None)
+            self._turn_i = -1  # found from the pose at the first tick
+        else:
+            self.leg = Leg("pass", index)
+            self._nav = self._pass_navigator(index, float(rec.get("s_m", 0.0)))
+        log.info(
+            "resuming the block at %s %d (%d passes done)",
+            rec["leg"],
+            index + 1,
+            len(self.passes_done),
+        )
+
+    def snapshot(self, pose: Pose2D | None) -> dict:
+        """What the progress record holds of the navigator (mower_ctl/mission_progress.py)."""
+        rec = {
+            "leg": self.leg.kind,
+            "pass": self.leg.index,
+            "passes_done": list(self.passes_done),
+            "done": self.mission_done,
+        }
+        if pose is not None:
+            rec["pose"] = [round(pose.x_m, 3), round(pose.y_m, 3), round(pose.yaw_rad, 4)]
+            if not self.turning:
+                rec["s_m"] = round(self.rows.to_row(pose.x_m, pose.y_m)[0], 3)
+        if self.turning and self._turn_sd is not None:
+            rec["turn_fraction"] = round(max(self._turn_i, 0) / max(len(self._turn_sd) - 1, 1), 3)
+        return rec
+
+    def _pass_navigator(self, index: int, from_s_m: float = 0.0) -> Navigator:
         p = self.plan.passes[index]
         self._frame = p.drive_frame
         end = (p.length_m, 0.0)
-        nav = Navigator(self.cfg, self._frame, p.drive_width_m, (Pass((0.0, 0.0), end),))
+        start = (min(max(from_s_m, 0.0), p.length_m - 2 * self.cfg.control.goal_tolerance_m), 0.0)
+        nav = Navigator(self.cfg, self._frame, p.drive_width_m, (Pass(start, end),))
         nav.limiter = self.limiter  # one speed across passes and turns
         return nav
 
@@ -167,15 +204,19 @@ class BlockNavigator:
             self.mission_done = True
             log.info("block done: %d passes", len(self.passes_done))
             return True
-        self.leg = Leg("turn", i + 1, now)
-        self._frame = self.current.drive_frame
+        self._enter_turn(i + 1, now)
         turn = self.plan.turns[i]
-        self._turn_sd = self.rows.to_row_array(turn.poses[:, :2])  # the next pass's frame
+        log.info("pass %d done; %s (%.1f m) to pass %d", i + 1, turn.type, turn.length_m, i + 2)
+        return False
+
+    def _enter_turn(self, index: int, now: float | None) -> None:
+        """The turn before pass ``index``, followed in that pass's drive frame."""
+        self.leg = Leg("turn", index, now)
+        self._frame = self.current.drive_frame
+        self._turn_sd = self.rows.to_row_array(self.plan.turns[index - 1].poses[:, :2])
         step = np.hypot(*np.diff(self._turn_sd, axis=0).T)
         self._turn_left_m = np.concatenate([np.cumsum(step[::-1])[::-1], [0.0]])
         self._turn_i = 0
-        log.info("pass %d done; %s (%.1f m) to pass %d", i + 1, turn.type, turn.length_m, i + 2)
-        return False
 
     def _turn(
         self,
@@ -190,6 +231,8 @@ class BlockNavigator:
             return 0.0, 0.0
         path = self._turn_sd
         rp = row_pose(self.rows, pose)
+        if self._turn_i < 0:  # resumed mid-turn: the nearest point of the whole turn
+            self._turn_i = int(np.argmin(np.hypot(path[:, 0] - rp.s_m, path[:, 1] - rp.d_m)))
         hi = min(len(path), self._turn_i + SEARCH_AHEAD)
         near = path[self._turn_i : hi]
         self._turn_i += int(np.argmin(np.hypot(near[:, 0] - rp.s_m, near[:, 1] - rp.d_m)))
@@ -223,7 +266,7 @@ class BlockNavigator:
                 lateral,
                 math.degrees(heading),
             )
-        if self.leg.started_s is not None:
+        if self.leg.started_s is not None:  # a resumed turn's time is not known whole
             self.turn_times_s.append(now - self.leg.started_s)
         self.leg = Leg("pass", self.leg.index)
         self._nav = self._pass_navigator(self.leg.index)

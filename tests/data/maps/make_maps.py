@@ -35,6 +35,8 @@ LOCKSTEP = BlockSpec(
     bearing_deg=30.0,
     missing={1: [1]},
 )
+# the resume test's block (tests/system/test_block_resume.py): 2 lanes
+RESUME = BlockSpec(lanes=2, lane_width_m=2.8, row_length_m=6.0, bearing_deg=120.0)
 EXAMPLE_SPEC = BlockSpec(
     lanes=3,
     lane_width_m=4.0,
@@ -108,6 +110,7 @@ def main() -> None:
 
     write(HERE / "good_block.geojson", block_geojson(GOOD))
     write(HERE / "test_block.geojson", block_geojson(LOCKSTEP))
+    write(HERE / "resume_block.geojson", block_geojson(RESUME))
     for name, gj in bad_maps().items():
         write(HERE / f"{name}.geojson", gj)
     write(EXAMPLE, block_geojson(EXAMPLE_SPEC))

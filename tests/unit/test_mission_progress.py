@@ -1,0 +1,61 @@
+"""The block's progress record: atomic writes off the loop's thread, the digest check."""
+
+from __future__ import annotations
+
+import json
+import os
+
+import pytest
+
+from mower_base.params import ConfigError
+from mower_ctl.mission_progress import (
+    ProgressWriter,
+    load_progress,
+    progress_path,
+    write_atomic,
+)
+
+REC = {"digest": "a" * 64, "leg": "pass", "pass": 2, "passes_done": [0, 1], "s_m": 3.5}
+
+
+def test_write_atomic_leaves_the_record_and_no_temporary(tmp_path):
+    p = progress_path(tmp_path)
+    write_atomic(p, REC)
+    write_atomic(p, REC | {"pass": 3})
+    assert json.loads(p.read_text())["pass"] == 3
+    assert os.listdir(tmp_path) == [p.name]
+
+
+def test_the_writer_writes_the_newest_and_clears(tmp_path):
+    w = ProgressWriter(progress_path(tmp_path / "state"))
+    for k in range(200):  # never blocks: a newer record replaces a waiting one
+        w.offer(REC | {"pass": k})
+    w.close()
+    assert load_progress(w.path, REC["digest"])["pass"] == 199
+    assert 1 <= w.writes <= 200 and w.errors == 0
+    w2 = ProgressWriter(w.path)
+    w2.clear()
+    w2.close()
+    assert load_progress(w.path, REC["digest"]) is None
+
+
+def test_a_record_of_another_plan_or_not_a_record_is_refused(tmp_path):
+    p = progress_path(tmp_path)
+    assert load_progress(p, "x") is None
+    write_atomic(p, REC)
+    with pytest.raises(ConfigError, match="another map or other parameters.*refusing"):
+        load_progress(p, "b" * 64)
+    p.write_text("{not json")
+    with pytest.raises(ConfigError, match="not a block's progress record"):
+        load_progress(p, REC["digest"])
+
+
+def test_a_writer_that_cannot_write_counts_it_and_goes_on(tmp_path):
+    blocker = tmp_path / "file"
+    blocker.write_text("")
+    w = ProgressWriter(tmp_path / "ok" / "mission-progress.json")
+    w.path = blocker / "mission-progress.json"  # its folder is a file: every write fails
+    w.offer(REC)
+    w.offer(REC)
+    w.close()
+    assert w.errors >= 1 and w.writes == 0
