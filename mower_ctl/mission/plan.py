@@ -43,6 +43,7 @@ from mower_ctl.mission.turns import (
 )
 
 EXIT_ESTIMATE_M = 0.6  # the exit the order's estimate assumes (the plan finds the real one)
+EXACT_WITHIN = 8  # tracks this close in the order across the block: their turns planned
 
 
 @dataclass(frozen=True, slots=True)
@@ -180,20 +181,33 @@ def _estimate(
 
 
 def _cost_tables(
-    tracks: list[Track], r: float, pivot: bool, overrun_m: float
+    tracks: list[Track], r: float, pivot: bool, overrun_m: float, space: TurnSpace
 ) -> tuple[np.ndarray, np.ndarray]:
     """far[i, j]: from track i driven forward to track j driven back (turning at s = length);
-    near[i, j]: from i driven back to j driven forward (turning at s = 0)."""
+    near[i, j]: from i driven back to j driven forward (turning at s = 0). Between tracks
+    within ``EXACT_WITHIN`` of one another across the block the turn is planned and checked
+    (its real length, inf where none fits); farther apart, the Dubins estimate."""
     n = len(tracks)
     fwd = [t.driven(0, True, overrun_m) for t in tracks]
     back = [t.driven(0, False, overrun_m) for t in tracks]
     far = np.full((n, n), np.inf)
     near = np.full((n, n), np.inf)
+
+    def cost(a: PlannedPass, b: PlannedPass, exact: bool) -> float:
+        ea, sb = a.end_pose(), b.start_pose()
+        if not exact:
+            return _estimate(ea, sb, r, pivot)
+        try:
+            return plan_turn(ea, sb, space, r, pivot).length_m
+        except NoTurn:
+            return math.inf
+
     for i in range(n):
         for j in range(n):
             if i != j:
-                far[i, j] = _estimate(fwd[i].end_pose(), back[j].start_pose(), r, pivot)
-                near[i, j] = _estimate(back[i].end_pose(), fwd[j].start_pose(), r, pivot)
+                exact = abs(i - j) <= EXACT_WITHIN
+                far[i, j] = cost(fwd[i], back[j], exact)
+                near[i, j] = cost(back[i], fwd[j], exact)
     return far, near
 
 
@@ -321,7 +335,7 @@ def plan_mission(m: OrchardMap, cfg: MissionConfig, track_width_m: float) -> Mis
     tracks = [t for lane in lanes for t in lane_tracks(lane, cfg)]
     r = effective_radius_m(cfg, track_width_m)
     space = TurnSpace(m, cfg, [lane.polygon() for lane in lanes])
-    far, near = _cost_tables(tracks, r, cfg.allow_pivot, cfg.pass_overrun_m)
+    far, near = _cost_tables(tracks, r, cfg.allow_pivot, cfg.pass_overrun_m, space)
     ident = list(range(len(tracks)))
     bous = _sequence(
         ident, tracks, space, r, cfg.allow_pivot, m.source, cfg.pass_overrun_m, strict=False
