@@ -47,3 +47,33 @@ def test_progress_counts_the_passes_done_and_the_metres_along_this_one():
     assert pr.pass_index == 0 and pr.passes == len(plan.passes)
     assert pr.done_m == pytest.approx(2.0) and pr.left_m == pytest.approx(total - 2.0)
     assert np.isfinite(pr.left_m)
+
+
+def test_a_turn_is_followed_forward_with_its_rollout_ahead_for_the_safety_zones():
+    from mower_ctl.safety import Decision, State
+
+    cfg = Config()
+    m = map_from_geojson(block_geojson(BlockSpec()), "b")
+    plan = plan_mission(m, cfg.mission, cfg.drives.track_width_m)
+    nav = BlockNavigator(cfg, plan)
+    nav._pass_ended(Pose2D(0.0, *plan.passes[0].end_pose()), 10.0)  # pass 1 just ended
+    assert nav.turning and nav.rows == plan.passes[1].drive_frame
+    turn = plan.turns[0]
+    running = Decision(State.RUNNING, 1.0, (), True)
+    k = len(turn.poses) // 3
+    x, y, yaw = turn.poses[k, :3]
+    for step in range(25):  # the limiter brings the speed up
+        t = nav.track(Pose2D(10.0 + step * 0.02, x, y, yaw), None, running, 0.02, 10.0)
+    left, right = t.wanted_mps
+    assert min(left, right) > 0  # forward, the inner wheel too
+    assert max(left, right) <= cfg.control.max_wheel_mps
+    ref = nav.rows.to_enu_array(t.reference_sd)
+    # the reference starts at the robot and runs along the turn ahead of it
+    assert np.hypot(*(ref[0] - (x, y))) < 1e-6
+    d = np.hypot(
+        ref[1:, None, 0] - turn.poses[None, k:, 0], ref[1:, None, 1] - turn.poses[None, k:, 1]
+    )
+    assert d.min(axis=1).max() < 0.02
+    length = np.hypot(*np.diff(ref, axis=0).T).sum()
+    left_m = np.hypot(*np.diff(turn.poses[k:, :2], axis=0).T).sum()
+    assert length == pytest.approx(min(cfg.control.lookahead_m, left_m), abs=0.3)
