@@ -370,6 +370,8 @@ class Controller:
         if self.navigator.rows is not self.rows:  # a block's next pass: its lane's frame
             self._use_rows(self.navigator.rows, self.navigator.row_width_m,
                            self.navigator.lane_geometry)
+        if getattr(self.navigator, "row_end_mismatch", None):  # a block's map is wrong here
+            self.request_stop(Reason.ROW_END_MISMATCH)
         if f.tracking.mission_complete_now:
             if self.end_on_complete:
                 self.request_stop(Reason.MISSION_COMPLETE)

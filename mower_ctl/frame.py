@@ -97,6 +97,8 @@ class Seen:
     radii_m: np.ndarray  # (N,)
     persons: np.ndarray  # (N,) bool: could be a person, seen within the memory time
     intrusion: bool
+    # this scan's row members (trunks on the lane's rows), ENU: a block's row-end check
+    row_members_enu_m: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
 
 
 @dataclass(frozen=True, slots=True)

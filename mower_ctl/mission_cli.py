@@ -22,8 +22,11 @@ examples:
   mower-ctl mission plan --map block.geojson --config /etc/mower-ctl/mower.yaml --json
   mower-ctl mission plan --map block.geojson --plot out/block.png
 
-The map format, the plan and how to draw a map: docs/missions.md. Exit codes: 0 planned,
-2 a bad map or configuration (the message names the feature or the key).
+The map format, the plan and how to draw a map: docs/missions.md.
+
+exit codes:
+  0  planned
+  2  a bad map or configuration (the message names the feature or the key)
 """
 
 

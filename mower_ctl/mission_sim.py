@@ -71,13 +71,14 @@ def block_scenario(plan: MissionPlan, at: tuple[float, float, float] | None = No
     )
 
 
-def block_world(plan: MissionPlan, sc: Scenario, obstacles=()) -> OrchardWorld:
-    """Every trunk of the map and the obstacles (the first lane's frame) as the world."""
+def block_world(plan: MissionPlan, sc: Scenario, obstacles=(), truth=None) -> OrchardWorld:
+    """Every trunk of the map (or of ``truth``, a map of what truly stands there, for a test
+    of a wrong map) and the obstacles (the first lane's frame) as the world."""
     f = RowFrame(sc.world.row_origin_enu_m, sc.world.row_bearing_deg)
     frame = WorldFrame(*f.origin_enu_m, f.bearing_deg, sc.row.width_m)
     lane0 = plan.lanes[0].frame
     solids = []
-    for r in plan.map.rows:
+    for r in (truth or plan.map).rows:
         for x, y in r.trees_enu_m:
             s, d = f.to_row(x, y)
             solids.append(
@@ -112,6 +113,7 @@ class BlockRun(SimRun):
         obstacles=(),
         state_dir: Path | None = None,
         resume: dict | None = None,
+        truth=None,
         **kw,
     ):
         """``state_dir``: where the progress is kept (mower_ctl/mission_progress.py);
@@ -131,7 +133,9 @@ class BlockRun(SimRun):
             "duration_s",
             60.0 + 3.0 * (plan.plan.working_m + plan.plan.non_working_m) / m.turn_speed_mps,
         )
-        super().__init__(sc, cfg, world=block_world(plan, sc, obstacles), navigator=navigator, **kw)
+        super().__init__(
+            sc, cfg, world=block_world(plan, sc, obstacles, truth), navigator=navigator, **kw
+        )
         lane0 = plan.lanes[0].frame
         margin = cfg.control.half_width_m  # what the planner keeps from an obstacle at least
         discs = [(*lane0.to_enu(*o.at), o.radius_m + margin) for o in obstacles]
@@ -234,6 +238,8 @@ class BlockRun(SimRun):
             reason = "collision"
         elif self.fence_violations:
             reason = "fence_violation"
+        elif nav is not None and nav.row_end_mismatch:
+            reason = "stopped: row_end_mismatch"
         elif s["reason"].startswith(("fault", "stopped")):
             reason = s["reason"]
         else:
@@ -263,6 +269,7 @@ class BlockRun(SimRun):
             turns=len(times),
             turn_time_median_s=round(statistics.median(times), 3) if times else None,
             handovers_misaligned=nav.handovers_misaligned if nav is not None else 0,
+            row_end_mismatch=nav.row_end_mismatch if nav is not None else None,
             resumed=self.resumed is not None,
             resumed_from=None
             if self.resumed is None

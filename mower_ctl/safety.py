@@ -56,6 +56,7 @@ class Reason(str, Enum):
     DRIVE_FAULT = "drive_fault"  # which drive and why: Decision.detail
     DRIVE_HEARTBEAT_LOST = "drive_heartbeat_lost"
     MISSION_COMPLETE = "mission_complete"
+    ROW_END_MISMATCH = "row_end_mismatch"  # a block's row ends elsewhere than its map says
     OPERATOR_PAUSE = "operator_pause"  # held by an operator until resumed
     OPERATOR_STOP = "operator_stop"
     OPERATOR_ABORT = "operator_abort"

@@ -36,6 +36,9 @@ def zone_polygon(z, path_vehicle: np.ndarray | None) -> np.ndarray:
     return corridor_polygon(path_vehicle, z.x_min_m, z.x_max_m, z.half_width_m)
 
 
+_NO_MEMBERS = np.zeros((0, 2))
+
+
 class Sight:
     def __init__(self, cfg: Config, rows: RowFrame, row_geometry: RowGeometry):
         self.cfg = cfg
@@ -48,6 +51,7 @@ class Sight:
         self._lidar_last_s: float | None = None
         self._blind_last_s: float | None = None
         self._sd, self._radii = self.memory.arrays()
+        self._members = _NO_MEMBERS  # this scan's row members, ENU
 
     def use_rows(self, rows: RowFrame, row_geometry: RowGeometry) -> None:
         """Another lane's frame (a block's next pass): the memory re-expressed in it."""
@@ -73,6 +77,7 @@ class Sight:
         running, else None: straight ahead)."""
         if loc.reset_shift_row_m is not None:
             self._follow_reset(loc)
+        self._members = _NO_MEMBERS
         outcome, zones, count = self._look(scan, flooded, loc, path_vehicle, now)
         return Seen(
             scan_stamp_s=scan.stamp_s if scan is not None else None,
@@ -86,6 +91,7 @@ class Sight:
             radii_m=self._radii,
             persons=self.memory.persons(now, self.cfg.safety.person_memory_s),
             intrusion=self.intrusion.active,
+            row_members_enu_m=self._members,
         )
 
     def _follow_reset(self, loc: Localized) -> None:
@@ -141,6 +147,8 @@ class Sight:
         else:
             sd, radii = np.zeros((0, 2)), np.zeros(0)
         persons = np.array([o.could_be_person for o in res.obstacles], dtype=bool)
+        if res.row_members:
+            self._members = np.array([(o.x_m, o.y_m) for o in res.row_members])
         self.memory.update(sd, radii, now, persons)
         self.memory_changed()
         return ScanOutcome.PERCEIVED, zones, len(res.obstacles)

@@ -176,4 +176,11 @@ class MissionConfig:
         doc="a block's pass runs this far past both lane ends (it ends within "
         "control.goal_tolerance_m): the blade covers the lane to its ends",
     )
+    row_end_tolerance_m: float = param(
+        0.5,
+        gt=0,
+        le=5,
+        doc="a block's pass ends where the map says; the LiDAR's last trunks must agree "
+        "within this, else the robot stops (row_end_mismatch)",
+    )
     gap_report_m: float = param(0.2, gt=0, le=5, doc="unmowed gaps this wide or wider are listed")

@@ -31,11 +31,13 @@ from mower_ctl.config import Config
 from mower_ctl.control import MotionLimiter, pure_pursuit_curvature
 from mower_ctl.frame import Progress, Seen, Tracking
 from mower_ctl.mission.plan import MissionPlan, PlannedPass
+from mower_ctl.mission.rowend import row_end_disagreement
 from mower_ctl.navigate import Navigator, Pass, row_pose
 from mower_ctl.safety import Decision, State
 
 log = logging.getLogger(__name__)
 SEARCH_AHEAD = 40  # turn points searched ahead of the last nearest one
+MAX_MEMBER_SCANS = 600  # the row members of this many scans are kept along a pass
 HANDOVER_M = 0.2  # the turn ends this far before its end (or at the pass's start line)
 
 
@@ -59,6 +61,8 @@ class BlockNavigator:
         self.turn_times_s: list[float] = []
         self.handovers_misaligned = 0
         self.passes_done: list[int] = []  # each pass as it ended, in order
+        self._members: list[np.ndarray] = []  # the row members seen along this pass
+        self.row_end_mismatch: str | None = None  # why the last pass's end disagreed
         self._start(0)
         if resume is not None:
             self._resume(resume)
@@ -182,9 +186,12 @@ class BlockNavigator:
         elif self.turning:
             wanted = self._turn(pose, seen, previous, dt, now, running)
         else:
+            if seen is not None and len(seen.row_members_enu_m):
+                self._members.append(seen.row_members_enu_m)
             t = self._nav.track(pose, seen, previous, dt, now)
             wanted, self.reference_sd = t.wanted_mps, t.reference_sd
             if t.mission_complete_now:
+                self._check_row_end(pose)
                 complete = self._pass_ended(pose, now)
         if not running:
             self.limiter.reset()
@@ -196,6 +203,19 @@ class BlockNavigator:
             mission_complete_now=complete,
             progress=self.progress(pose),
         )
+
+    def _check_row_end(self, pose: Pose2D) -> None:
+        p = self.current
+        members = (
+            np.vstack(self._members[-MAX_MEMBER_SCANS:]) if self._members else np.zeros((0, 2))
+        )
+        self._members = []
+        why = row_end_disagreement(
+            members, p.lane, p.forward, (pose.x_m, pose.y_m), self.cfg.mission.row_end_tolerance_m
+        )
+        if why is not None:
+            log.warning("pass %d: %s", self.leg.index + 1, why)
+            self.row_end_mismatch = why
 
     def _pass_ended(self, pose: Pose2D, now: float) -> bool:
         i = self.leg.index

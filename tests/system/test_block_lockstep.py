@@ -86,3 +86,25 @@ def test_turns_and_summary_keys_beside_todays(block):
     assert png.stat().st_size > 10_000
     gj = json.loads(png.with_suffix(".coverage.geojson").read_text())
     assert gj["features"][0]["properties"]["kind"] == "mowed"
+
+
+def test_a_map_whose_rows_end_short_of_the_real_ones_stops_at_the_first_pass_end():
+    """The orchard's rows run 2 m further than the map says: the LiDAR sees trunks beyond
+    the map's last trees where the first pass ends, and the robot stops with the reason."""
+    from mower_ctl.config import load_config
+    from mower_ctl.mission.blockgen import BlockSpec, block_geojson
+    from mower_ctl.mission.geomap import map_from_geojson
+    from mower_ctl.mission.plan import plan_mission
+    from mower_ctl.mission_sim import BlockRun
+    from mower_ctl.sim import public
+
+    spec = BlockSpec(lanes=2, lane_width_m=2.8, row_length_m=6.0, bearing_deg=120.0)
+    truth = BlockSpec(lanes=2, lane_width_m=2.8, row_length_m=8.0, bearing_deg=120.0)
+    cfg = load_config(DEFAULT_CONFIG)
+    m = map_from_geojson(block_geojson(spec), "short map")
+    plan = plan_mission(m, cfg.mission, cfg.drives.track_width_m)
+    s = public(BlockRun(plan, cfg, truth=map_from_geojson(block_geojson(truth), "t")).run())
+    assert not s["success"] and s["final_state"] == "STOPPED"
+    assert s["reason"] == "stopped: row_end_mismatch"
+    assert "beyond the map's last tree" in s["row_end_mismatch"]
+    assert s["passes_driven"] == 1 and s["collisions"] == []
