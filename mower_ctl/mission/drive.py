@@ -11,11 +11,12 @@ pass's frame, so the obstacle memory and the safety zones are in the frame the r
 
 A turn is followed at ``mission.turn_speed_mps`` (slowed by the supervisor's scale as a pass is)
 with the rollout ahead of the robot as the reference, so the stop and slow zones follow the
-turn. It ends within ``HANDOVER_M`` of its end (the next pass's start), or on crossing the
-pass's start line within twice that; the hand-over counts as aligned when the lateral offset
-from the pass line and the heading error are within ``mission.align_lateral_m`` and
-``align_heading_deg`` (a misaligned hand-over is counted and logged; the lane's planner then
-steers back onto the pass).
+turn. It hands over to the pass within ``HANDOVER_M`` of its end (the next pass's start), or
+on crossing the pass's start line within twice that, once aligned: the lateral offset from
+the pass line and the heading error within ``mission.align_lateral_m`` and
+``align_heading_deg``. A robot not yet aligned there follows the pass line on, at most
+``ALIGN_EXTRA_M``, until it is; one still not aligned then is handed over all the same,
+counted and logged (the lane's planner steers it onto the pass).
 """
 
 from __future__ import annotations
@@ -39,6 +40,7 @@ log = logging.getLogger(__name__)
 SEARCH_AHEAD = 40  # turn points searched ahead of the last nearest one
 MAX_MEMBER_SCANS = 600  # the row members of this many scans are kept along a pass
 HANDOVER_M = 0.2  # the turn ends this far before its end (or at the pass's start line)
+ALIGN_EXTRA_M = 1.0  # and, not yet aligned there, follows the pass line this much further
 
 
 @dataclass
@@ -233,9 +235,14 @@ class BlockNavigator:
         """The turn before pass ``index``, followed in that pass's drive frame."""
         self.leg = Leg("turn", index, now)
         self._frame = self.current.drive_frame
-        self._turn_sd = self.rows.to_row_array(self.plan.turns[index - 1].poses[:, :2])
-        step = np.hypot(*np.diff(self._turn_sd, axis=0).T)
-        self._turn_left_m = np.concatenate([np.cumsum(step[::-1])[::-1], [0.0]])
+        turn = self.rows.to_row_array(self.plan.turns[index - 1].poses[:, :2])
+        step = np.hypot(*np.diff(turn, axis=0).T)
+        # the pass line continues the turn: a robot not yet aligned at the turn's end
+        # follows it (at most ALIGN_EXTRA_M) until it is
+        s_extra = np.arange(1, int(ALIGN_EXTRA_M / 0.1) + 1) * 0.1
+        extra = np.column_stack([s_extra, np.zeros(len(s_extra))])
+        self._turn_sd = np.vstack([turn, extra])
+        self._turn_left_m = np.concatenate([np.cumsum(step[::-1])[::-1], [0.0], -s_extra])
         self._turn_i = 0
 
     def _turn(
@@ -256,9 +263,9 @@ class BlockNavigator:
         hi = min(len(path), self._turn_i + SEARCH_AHEAD)
         near = path[self._turn_i : hi]
         self._turn_i += int(np.argmin(np.hypot(near[:, 0] - rp.s_m, near[:, 1] - rp.d_m)))
-        start = (0.0, 0.0)  # the next pass's start in its drive frame
-        left_m = float(self._turn_left_m[self._turn_i])
-        if left_m <= HANDOVER_M or (left_m <= 2 * HANDOVER_M and rp.s_m >= start[0]):
+        left_m = float(self._turn_left_m[self._turn_i])  # to the pass's start (s = 0)
+        end = left_m <= HANDOVER_M or (left_m <= 2 * HANDOVER_M and rp.s_m >= 0.0)
+        if end and (self._aligned(rp) or left_m <= HANDOVER_M - ALIGN_EXTRA_M):
             self._hand_over(rp, now)
             self._nav.replan(pose, seen, now)  # the lane's field at once: no tick without one
             t = self._nav.track(pose, seen, previous, dt, now)
@@ -274,11 +281,15 @@ class BlockNavigator:
         v = self.cfg.mission.turn_speed_mps * previous.speed_scale
         return self.limiter.wheels(self.limiter.step(v, k, dt))
 
-    def _hand_over(self, rp, now: float) -> None:
+    def _aligned(self, rp) -> bool:
         m = self.cfg.mission
+        return abs(rp.d_m) <= m.align_lateral_m and abs(rp.heading_rad) <= math.radians(
+            m.align_heading_deg
+        )
+
+    def _hand_over(self, rp, now: float) -> None:
         lateral, heading = abs(rp.d_m), abs(rp.heading_rad)
-        aligned = lateral <= m.align_lateral_m and heading <= math.radians(m.align_heading_deg)
-        if not aligned:
+        if not self._aligned(rp):
             self.handovers_misaligned += 1
             log.warning(
                 "turn to pass %d ends %.2f m off the pass line, %.1f deg off its heading",

@@ -70,10 +70,12 @@ def test_a_turn_is_followed_forward_with_its_rollout_ahead_for_the_safety_zones(
     ref = nav.rows.to_enu_array(t.reference_sd)
     # the reference starts at the robot and runs along the turn ahead of it
     assert np.hypot(*(ref[0] - (x, y))) < 1e-6
-    d = np.hypot(
-        ref[1:, None, 0] - turn.poses[None, k:, 0], ref[1:, None, 1] - turn.poses[None, k:, 1]
-    )
+    # ... then on along the pass line, where a robot not yet aligned keeps following it
+    line = nav.rows.to_enu_array(np.column_stack([np.linspace(0, 1, 11), np.zeros(11)]))
+    want = np.vstack([turn.poses[k:, :2], line])
+    d = np.hypot(ref[1:, None, 0] - want[None, :, 0], ref[1:, None, 1] - want[None, :, 1])
+
     assert d.min(axis=1).max() < 0.02
     length = np.hypot(*np.diff(ref, axis=0).T).sum()
-    left_m = np.hypot(*np.diff(turn.poses[k:, :2], axis=0).T).sum()
+    left_m = np.hypot(*np.diff(want, axis=0).T).sum()
     assert length == pytest.approx(min(cfg.control.lookahead_m, left_m), abs=0.3)
