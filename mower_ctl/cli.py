@@ -158,6 +158,8 @@ exit codes:
 SIM_ONLY = (
     "scenario",
     "record",
+    "map",
+    "state_dir",
     "rig",
     "ntrip",
     "lockstep",
@@ -618,6 +620,9 @@ def build_parser() -> argparse.ArgumentParser:
     from mower_ctl.recording.commands import add_parsers as add_recording_parsers
 
     add_recording_parsers(sub)
+    from mower_ctl.mission_cli import add_parser as add_mission_parser
+
+    add_mission_parser(sub)
     return ap
 
 
@@ -626,7 +631,7 @@ def build_run_parser() -> argparse.ArgumentParser:
         "mower-ctl",
         "Run the controller: on the vehicle's devices, or with --sim against the simulated\n"
         "orchard. Subcommands (each with --help): plan, check-config, config, ctl, site,\n"
-        "record, replay.",
+        "mission, record, replay.",
         RUN_EPILOG,
     )
     ap.add_argument(
@@ -650,6 +655,18 @@ def build_run_parser() -> argparse.ArgumentParser:
     op.add_argument("--robot-id", metavar="ID", help="topics mower/ID/...")
     sim = ap.add_argument_group("simulation (only with --sim)")
     sim.add_argument("--scenario", metavar="FILE", help="the orchard lane (default: paper_field_1)")
+    sim.add_argument(
+        "--map",
+        metavar="FILE",
+        help="a whole block from its GeoJSON map (docs/missions.md); --scenario then adds "
+        "its obstacles, in the frame of the block's first lane",
+    )
+    sim.add_argument(
+        "--state-dir",
+        metavar="DIR",
+        help="with --map: keep the block's progress there and resume an interrupted block "
+        "from it (default: the run's own temporary folder, no resume)",
+    )
     sim.add_argument(
         "--rig",
         metavar="FILE",
@@ -722,7 +739,7 @@ def build_run_parser() -> argparse.ArgumentParser:
     return ap
 
 
-SUBCOMMANDS = ("plan", "check-config", "config", "ctl", "site", "record", "replay")
+SUBCOMMANDS = ("plan", "check-config", "config", "ctl", "site", "mission", "record", "replay")
 
 
 def sim_only_flags_given(ap: argparse.ArgumentParser, args: argparse.Namespace) -> list[str]:
@@ -745,6 +762,10 @@ def _main(argv: list[str]) -> int:
     if args.realtime and args.speedup is not None:
         ap.error("--speedup paces a lockstep run; --realtime runs at 1x: give one")
     keep_freed_memory()  # no page faults in the loop's steady state (rtproc.py)
+    if args.sim and args.map:
+        from mower_ctl.mission_sim import run_block_cli
+
+        return run_block_cli(args)
     if args.sim:
         from mower_ctl.sim import run_cli
 

@@ -104,6 +104,8 @@ class Seen:
     persons: np.ndarray  # (N,) bool: could be a person, seen within the memory time
     intrusion: bool
     row_fit: RowMeasurement | None = None  # the lane's trunk rows in this tick's scan
+    # this scan's row members (trunks on the lane's rows), ENU: a block's row-end check
+    row_members_enu_m: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
 
 
 @dataclass(frozen=True, slots=True)

@@ -1,0 +1,304 @@
+"""Driving a block's plan: each pass by the paper's planner in its own row frame, each headland
+turn by pure pursuit along the planned turn, and the hand-over between them.
+
+:class:`BlockNavigator` stands where :class:`mower_ctl.navigate.Navigator` stands in the tick
+(the same ``replan``/``track``/``restart``/``progress``), and drives one Navigator per pass, in
+the pass's drive frame (``PlannedPass.drive_frame``: centred on the pass line, as the paper's
+row field pulls to the centre line) with the width of twice the distance to the nearer trunk
+line; perception keeps the real lane's rows (``lane_geometry``). ``rows`` is the frame in force;
+the controller moves its other stages onto it when it changes (at a turn's start: the next
+pass's frame, so the obstacle memory and the safety zones are in the frame the robot enters).
+
+A turn is followed at ``mission.turn_speed_mps`` (slowed by the supervisor's scale as a pass is)
+with the rollout ahead of the robot as the reference, so the stop and slow zones follow the
+turn. It hands over to the pass within ``HANDOVER_M`` of its end (the next pass's start), or
+on crossing the pass's start line within twice that, once aligned: the lateral offset from
+the pass line and the heading error within ``mission.align_lateral_m`` and
+``align_heading_deg``. A robot not yet aligned there follows the pass line on, at most
+``ALIGN_EXTRA_M``, until it is; one still not aligned then is handed over all the same,
+counted and logged (the lane's planner steers it onto the pass).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from mower_base.messages import Pose2D
+from mower_ctl.config import Config
+from mower_ctl.control import MotionLimiter, pure_pursuit_curvature
+from mower_ctl.frame import Progress, Seen, Tracking
+from mower_ctl.mission.plan import MissionPlan, PlannedPass
+from mower_ctl.mission.rowend import row_end_disagreement
+from mower_ctl.navigate import Navigator, Pass, row_pose
+from mower_ctl.safety import Decision, State
+
+log = logging.getLogger(__name__)
+SEARCH_AHEAD = 40  # turn points searched ahead of the last nearest one
+MAX_MEMBER_SCANS = 600  # the row members of this many scans are kept along a pass
+HANDOVER_M = 0.2  # the turn ends this far before its end (or at the pass's start line)
+ALIGN_EXTRA_M = 1.0  # and, not yet aligned there, follows the pass line this much further
+
+
+@dataclass
+class Leg:
+    """What the robot is doing: a pass, or the turn before pass ``index``."""
+
+    kind: str  # "pass" or "turn"
+    index: int  # the pass (driven, or turned towards)
+    started_s: float | None = None
+
+
+class BlockNavigator:
+    def __init__(self, cfg: Config, plan: MissionPlan, resume: dict | None = None):
+        """``resume``: an interrupted block's record (mower_ctl/mission_progress.py): its
+        passes done, and the pass (from the metres along it) or the turn it was in."""
+        self.cfg = cfg
+        self.plan = plan
+        self.limiter = MotionLimiter(cfg.control, cfg.drives.track_width_m)
+        self._lengths_m = [p.length_m for p in plan.passes]
+        self.turn_times_s: list[float] = []
+        self.handovers_misaligned = 0
+        self.passes_done: list[int] = []  # each pass as it ended, in order
+        self._members: list[np.ndarray] = []  # the row members seen along this pass
+        self.row_end_mismatch: str | None = None  # why the last pass's end disagreed
+        self._start(0)
+        if resume is not None:
+            self._resume(resume)
+
+    # ------------------------------------------------------------ state
+
+    def _start(self, index: int) -> None:
+        self.leg = Leg("pass", index)
+        self.mission_done = False
+        self.reference_sd: np.ndarray | None = None
+        self._nav = self._pass_navigator(index)
+        self._turn_sd: np.ndarray | None = None
+        self._turn_i = 0
+
+    def _resume(self, rec: dict) -> None:
+        self.passes_done = [int(k) for k in rec["passes_done"]]
+        index = int(rec["pass"])
+        if rec["leg"] == "turn":
+            self._enter_turn(index, None)
+            self._turn_i = -1  # found from the pose at the first tick
+        else:
+            self.leg = Leg("pass", index)
+            self._nav = self._pass_navigator(index, float(rec.get("s_m", 0.0)))
+        log.info(
+            "resuming the block at %s %d (%d passes done)",
+            rec["leg"],
+            index + 1,
+            len(self.passes_done),
+        )
+
+    def snapshot(self, pose: Pose2D | None) -> dict:
+        """What the progress record holds of the navigator (mower_ctl/mission_progress.py)."""
+        rec = {
+            "leg": self.leg.kind,
+            "pass": self.leg.index,
+            "passes_done": list(self.passes_done),
+            "done": self.mission_done,
+        }
+        if pose is not None:
+            rec["pose"] = [round(pose.x_m, 3), round(pose.y_m, 3), round(pose.yaw_rad, 4)]
+            if not self.turning:
+                rec["s_m"] = round(self.rows.to_row(pose.x_m, pose.y_m)[0], 3)
+        if self.turning and self._turn_sd is not None:
+            rec["turn_fraction"] = round(max(self._turn_i, 0) / max(len(self._turn_sd) - 1, 1), 3)
+        return rec
+
+    def _pass_navigator(self, index: int, from_s_m: float = 0.0) -> Navigator:
+        p = self.plan.passes[index]
+        self._frame = p.drive_frame
+        end = (p.length_m, 0.0)
+        start = (min(max(from_s_m, 0.0), p.length_m - 2 * self.cfg.control.goal_tolerance_m), 0.0)
+        nav = Navigator(self.cfg, self._frame, p.drive_width_m, (Pass(start, end),))
+        nav.limiter = self.limiter  # one speed across passes and turns
+        return nav
+
+    @property
+    def pass_index(self) -> int:
+        return self.leg.index
+
+    @property
+    def current(self) -> PlannedPass:
+        return self.plan.passes[self.leg.index]
+
+    @property
+    def rows(self):
+        """The frame in force: the pass's drive frame (centred on its line)."""
+        return self._frame
+
+    @property
+    def row_width_m(self) -> float:
+        return self.current.drive_width_m
+
+    @property
+    def lane_geometry(self) -> tuple[tuple[float, float], float, float]:
+        """The lane of the pass in force: origin, bearing (the driving direction) and the
+        width between its trunk lines, for perception's row members."""
+        f = self.current.frame
+        return f.origin_enu_m, f.bearing_deg, self.current.lane.width_m
+
+    @property
+    def planner(self):
+        return self._nav.planner
+
+    @property
+    def turning(self) -> bool:
+        return self.leg.kind == "turn"
+
+    def restart(self) -> None:
+        """The mission from its first pass (a start after an abort or a completed mission)."""
+        self.passes_done.clear()
+        self._start(0)
+
+    def progress(self, pose: Pose2D | None) -> Progress | None:
+        if pose is None:
+            return None
+        total, n = sum(self._lengths_m), len(self._lengths_m)
+        if self.mission_done:
+            return Progress(n - 1, n, total, 0.0)
+        i = self.leg.index
+        done = sum(self._lengths_m[:i])
+        if not self.turning:
+            s, _ = self.rows.to_row(pose.x_m, pose.y_m)
+            done += min(max(s, 0.0), self._lengths_m[i])
+        return Progress(i, n, done, total - done)
+
+    # ------------------------------------------------------------ the tick
+
+    def replan(self, pose: Pose2D | None, seen: Seen | None, now: float) -> bool:
+        if self.mission_done or self.turning:
+            return False
+        return self._nav.replan(pose, seen, now)
+
+    def track(
+        self, pose: Pose2D | None, seen: Seen | None, previous: Decision, dt: float, now: float
+    ) -> Tracking:
+        complete = False
+        wanted = (0.0, 0.0)
+        running = previous.state is State.RUNNING
+        if self.mission_done:
+            self.reference_sd = None
+        elif self.turning:
+            wanted = self._turn(pose, seen, previous, dt, now, running)
+        else:
+            if seen is not None and len(seen.row_members_enu_m):
+                self._members.append(seen.row_members_enu_m)
+            t = self._nav.track(pose, seen, previous, dt, now)
+            wanted, self.reference_sd = t.wanted_mps, t.reference_sd
+            if t.mission_complete_now:
+                self._check_row_end(pose)
+                complete = self._pass_ended(pose, now)
+        if not running:
+            self.limiter.reset()
+        return Tracking(
+            wanted_mps=wanted,
+            reference_sd=self.reference_sd,
+            pass_index=self.leg.index,
+            mission_done=self.mission_done,
+            mission_complete_now=complete,
+            progress=self.progress(pose),
+        )
+
+    def _check_row_end(self, pose: Pose2D) -> None:
+        p = self.current
+        members = (
+            np.vstack(self._members[-MAX_MEMBER_SCANS:]) if self._members else np.zeros((0, 2))
+        )
+        self._members = []
+        why = row_end_disagreement(
+            members, p.lane, p.forward, (pose.x_m, pose.y_m), self.cfg.mission.row_end_tolerance_m
+        )
+        if why is not None:
+            log.warning("pass %d: %s", self.leg.index + 1, why)
+            self.row_end_mismatch = why
+
+    def _pass_ended(self, pose: Pose2D, now: float) -> bool:
+        i = self.leg.index
+        self.passes_done.append(i)
+        if i + 1 >= len(self.plan.passes):
+            self.mission_done = True
+            log.info("block done: %d passes", len(self.passes_done))
+            return True
+        self._enter_turn(i + 1, now)
+        turn = self.plan.turns[i]
+        log.info("pass %d done; %s (%.1f m) to pass %d", i + 1, turn.type, turn.length_m, i + 2)
+        return False
+
+    def _enter_turn(self, index: int, now: float | None) -> None:
+        """The turn before pass ``index``, followed in that pass's drive frame."""
+        self.leg = Leg("turn", index, now)
+        self._frame = self.current.drive_frame
+        turn = self.rows.to_row_array(self.plan.turns[index - 1].poses[:, :2])
+        step = np.hypot(*np.diff(turn, axis=0).T)
+        # the pass line continues the turn: a robot not yet aligned at the turn's end
+        # follows it (at most ALIGN_EXTRA_M) until it is
+        s_extra = np.arange(1, int(ALIGN_EXTRA_M / 0.1) + 1) * 0.1
+        extra = np.column_stack([s_extra, np.zeros(len(s_extra))])
+        self._turn_sd = np.vstack([turn, extra])
+        self._turn_left_m = np.concatenate([np.cumsum(step[::-1])[::-1], [0.0], -s_extra])
+        self._turn_i = 0
+
+    def _turn(
+        self,
+        pose: Pose2D | None,
+        seen: Seen | None,
+        previous: Decision,
+        dt: float,
+        now: float,
+        running: bool,
+    ) -> tuple[float, float]:
+        if pose is None:
+            return 0.0, 0.0
+        path = self._turn_sd
+        rp = row_pose(self.rows, pose)
+        if self._turn_i < 0:  # resumed mid-turn: the nearest point of the whole turn
+            self._turn_i = int(np.argmin(np.hypot(path[:, 0] - rp.s_m, path[:, 1] - rp.d_m)))
+        hi = min(len(path), self._turn_i + SEARCH_AHEAD)
+        near = path[self._turn_i : hi]
+        self._turn_i += int(np.argmin(np.hypot(near[:, 0] - rp.s_m, near[:, 1] - rp.d_m)))
+        left_m = float(self._turn_left_m[self._turn_i])  # to the pass's start (s = 0)
+        end = left_m <= HANDOVER_M or (left_m <= 2 * HANDOVER_M and rp.s_m >= 0.0)
+        if end and (self._aligned(rp) or left_m <= HANDOVER_M - ALIGN_EXTRA_M):
+            self._hand_over(rp, now)
+            self._nav.replan(pose, seen, now)  # the lane's field at once: no tick without one
+            t = self._nav.track(pose, seen, previous, dt, now)
+            self.reference_sd = t.reference_sd
+            return t.wanted_mps
+        ahead = path[self._turn_i :]
+        step = np.hypot(*np.diff(ahead, axis=0).T)
+        keep = int(np.searchsorted(np.cumsum(step), self.cfg.control.lookahead_m)) + 2
+        self.reference_sd = np.vstack([[rp.s_m, rp.d_m], ahead[:keep]])
+        if not running:
+            return 0.0, 0.0
+        k = pure_pursuit_curvature(ahead[:keep], rp, self.cfg.control.pursuit_m)
+        v = self.cfg.mission.turn_speed_mps * previous.speed_scale
+        return self.limiter.wheels(self.limiter.step(v, k, dt))
+
+    def _aligned(self, rp) -> bool:
+        m = self.cfg.mission
+        return abs(rp.d_m) <= m.align_lateral_m and abs(rp.heading_rad) <= math.radians(
+            m.align_heading_deg
+        )
+
+    def _hand_over(self, rp, now: float) -> None:
+        lateral, heading = abs(rp.d_m), abs(rp.heading_rad)
+        if not self._aligned(rp):
+            self.handovers_misaligned += 1
+            log.warning(
+                "turn to pass %d ends %.2f m off the pass line, %.1f deg off its heading",
+                self.leg.index + 1,
+                lateral,
+                math.degrees(heading),
+            )
+        if self.leg.started_s is not None:  # a resumed turn's time is not known whole
+            self.turn_times_s.append(now - self.leg.started_s)
+        self.leg = Leg("pass", self.leg.index)
+        self._nav = self._pass_navigator(self.leg.index)
+        self._turn_sd = None
