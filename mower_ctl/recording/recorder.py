@@ -13,7 +13,7 @@ read back: reading.py).
 When the disk cannot keep up, the derived topics go first: past half the queue the writer
 skips them (``derived_dropped``). A frame the full queue cannot take is dropped whole and
 counted (``frames_dropped``); from its tick on the file is not replayable, and a message on
-``/mower/recorder`` says so at once (a later crash cannot hide it). Log lines (``log_handler``)
+``mower/recorder`` says so at once (a later crash cannot hide it). Log lines (``log_handler``)
 are derived too: dropped, never waited for.
 """
 

@@ -14,25 +14,25 @@ from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
 
 # topics of the raw inputs (what replay feeds back through the drivers), by tap stream
 RAW_TOPICS = {
-    "lidar": "/raw/lidar",  # every UDP datagram a poll read, with its source
-    "gnss_rx": "/raw/gnss/rx",  # the receiver's serial bytes as read
-    "gnss_tx": "/raw/gnss/tx",  # the RTCM bytes written to the receiver
-    "imu_rx": "/raw/imu/rx",
-    "can_rx": "/raw/can/rx",
-    "can_tx": "/raw/can/tx",
-    "ntrip": "/raw/ntrip",  # the checked corrections the NTRIP client handed to the tick
+    "lidar": "raw/lidar",  # every UDP datagram a poll read, with its source
+    "gnss_rx": "raw/gnss/rx",  # the receiver's serial bytes as read
+    "gnss_tx": "raw/gnss/tx",  # the RTCM bytes written to the receiver
+    "imu_rx": "raw/imu/rx",
+    "can_rx": "raw/can/rx",
+    "can_tx": "raw/can/tx",
+    "ntrip": "raw/ntrip",  # the checked corrections the NTRIP client handed to the tick
 }
 CAN_STREAMS = frozenset({"can_rx", "can_tx"})
-TICK_TOPIC = "/mower/tick"  # the clock, the operator link's verdict, decision, wheel targets
-COMMANDS_TOPIC = "/mower/commands"  # operators' commands as the tick took them
-RECORDER_TOPIC = "/mower/recorder"  # the recorder's own state: drops, replayable until
+TICK_TOPIC = "mower/tick"  # the clock, the operator link's verdict, decision, wheel targets
+COMMANDS_TOPIC = "mower/commands"  # operators' commands as the tick took them
+RECORDER_TOPIC = "mower/recorder"  # the recorder's own state: drops, replayable until
 # derived, for people (Foxglove's schemas)
-POINTS_TOPIC = "/lidar/points"
-FIX_TOPIC = "/gnss/fix"
-TF_TOPIC = "/tf"
-POSE_TOPIC = "/pose"
-SCENE_TOPIC = "/scene"
-LOG_TOPIC = "/log"
+POINTS_TOPIC = "lidar/points"
+FIX_TOPIC = "gnss/fix"
+TF_TOPIC = "tf"
+POSE_TOPIC = "pose"
+SCENE_TOPIC = "scene"
+LOG_TOPIC = "log"
 WORLD_FRAME, BASE_FRAME, LIDAR_FRAME = "world", "base_link", "lidar"
 
 

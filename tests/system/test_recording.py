@@ -25,12 +25,12 @@ from sim_hw.orchard import Fault
 pytestmark = pytest.mark.timeout(600)
 CFG = load_config(DEFAULT_CONFIG)
 FOXGLOVE = {
-    "/lidar/points": "foxglove.PointCloud",
-    "/gnss/fix": "foxglove.LocationFix",
-    "/tf": "foxglove.FrameTransforms",
-    "/pose": "foxglove.PoseInFrame",
-    "/scene": "foxglove.SceneUpdate",
-    "/log": "foxglove.Log",
+    "lidar/points": "foxglove.PointCloud",
+    "gnss/fix": "foxglove.LocationFix",
+    "tf": "foxglove.FrameTransforms",
+    "pose": "foxglove.PoseInFrame",
+    "scene": "foxglove.SceneUpdate",
+    "log": "foxglove.Log",
 }
 
 
@@ -58,9 +58,9 @@ def field1(tmp_path_factory):
 def raw_sizes(path):
     count, size = Counter(), Counter()
     for item in reading.scan(path):
-        if item.topic.startswith("/raw/can"):
+        if item.topic.startswith("raw/can"):
             count[item.topic] += 1
-        elif item.topic.startswith("/raw/"):
+        elif item.topic.startswith("raw/"):
             count[item.topic] += 1
             size[item.topic] += len(RawBytes.FromString(item.data).data)
     return count, size
@@ -113,7 +113,7 @@ def test_every_channel_decodes_with_its_declared_schema(field1):
             decoded[channel.topic] += 1
     assert sum(seen.values()) == summary.statistics.message_count
     assert all(decoded[t] == seen[t] for t in decoded) and len(decoded) >= 12
-    assert seen["/mower/tick"] > 2000 and seen["/lidar/points"] > 300
+    assert seen["mower/tick"] > 2000 and seen["lidar/points"] > 300
 
 
 def test_metadata_names_the_run(field1):
@@ -268,16 +268,19 @@ def test_the_foxglove_layout_names_recorded_topics(field1):
     layout = json.loads((Path(__file__).parents[2] / "docs" / "foxglove-layout.json").read_text())
     named = set()
 
-    def walk(x):
+    def walk(x):  # a 3D panel's "topics" keys, "...Topic..." values, plots' message paths
         if isinstance(x, dict):
             for k, v in x.items():
-                walk(k)
+                if k == "topics" and isinstance(v, dict):
+                    named.update(v)
+                elif "topic" in k.lower() and isinstance(v, str):
+                    named.add(v)
+                elif k == "value" and isinstance(v, str):
+                    named.add(v.split(".")[0])
                 walk(v)
         elif isinstance(x, list):
             for v in x:
                 walk(v)
-        elif isinstance(x, str) and x.startswith("/"):
-            named.add(x.split(".")[0])
 
     walk(layout["configById"])
     topics = set(reading.info(path).by_topic)
@@ -291,7 +294,7 @@ def test_an_operators_mark_is_accepted_and_recorded(tmp_path):
     r, _ = record(path, duration_s=4.0, commands=((2.0, "mark"),))
     marks = [x for x in r.results if x.command == "mark"]
     assert len(marks) == 1 and marks[0].accepted and "marked" in marks[0].reason
-    recorded = [json.loads(i.data) for i in reading.scan(path) if i.topic == "/mower/commands"]
+    recorded = [json.loads(i.data) for i in reading.scan(path) if i.topic == "mower/commands"]
     assert [c["command"] for c in recorded] == ["mark"] and 2.0 <= recorded[0]["t_s"] < 2.1
     assert replay(path).matched
 

@@ -38,7 +38,7 @@ def test_a_vehicle_run_leaves_its_ring_and_the_fault_segments(tmp_path):
     assert all(i.finished and i.replayable and i.ticks > 0 for i in infos)
     assert all(i.ticks > 150 for i in infos[:-1])  # 5 s each at 50 Hz, less what the load ate
     first = infos[0]
-    states = [s for s in reading.scan(files[0]) if s.topic == "/mower/tick"]
+    states = [s for s in reading.scan(files[0]) if s.topic == "mower/tick"]
     assert states and first.metadata["mower-ctl"]["mode"] == "vehicle"
     rep = replay(files[0])
     assert rep.ticks == first.ticks

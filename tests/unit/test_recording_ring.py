@@ -92,7 +92,7 @@ def test_an_operators_mark_keeps_its_segments(tmp_path):
         rec.sink(f)
     rec.close()
     assert [s.index for s in ring.live()] == [0, 2, 3, 4]  # the mark's, and the ring's newest
-    marks = [i for i in reading.scan(ring.live()[0].path) if i.topic == "/mower/commands"]
+    marks = [i for i in reading.scan(ring.live()[0].path) if i.topic == "mower/commands"]
     assert len(marks) == 1 and b'"mark"' in marks[0].data
 
 
