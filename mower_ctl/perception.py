@@ -38,7 +38,7 @@ from scipy import ndimage
 
 from mower_base.messages import Obstacle, Pose2D
 from mower_ctl.config.lidar import MountPose, PerceptionConfig
-from mower_ctl.geo import RowFrame, heading_deg_to_yaw_rad, wrap_pi
+from mower_ctl.geo import RowFrame, wrap_pi
 from mower_ctl.rowfit import RowFit, fit_rows, trunk_candidates
 
 log = logging.getLogger(__name__)
@@ -65,10 +65,14 @@ class RowGeometry:
             float(scenario.row.width_m),  # type: ignore[attr-defined]
         )
 
+    @property
+    def frame(self) -> RowFrame:
+        """The lane's row frame (s along it, d to the left of its centre line)."""
+        return RowFrame((self.origin_x_m, self.origin_y_m), self.bearing_deg)
+
     def to_row(self, x: np.ndarray | float, y: np.ndarray | float) -> tuple[np.ndarray, np.ndarray]:
         """ENU -> (s, d), arrays in and out (the geometry of :class:`mower_ctl.geo.RowFrame`)."""
-        frame = RowFrame((self.origin_x_m, self.origin_y_m), self.bearing_deg)
-        return frame.to_row(np.asarray(x, dtype=float), np.asarray(y, dtype=float))
+        return self.frame.to_row(np.asarray(x, dtype=float), np.asarray(y, dtype=float))
 
 
 @dataclass(frozen=True, slots=True)
@@ -451,7 +455,7 @@ def _fit_lane(
     """The lane's two trunk rows fitted to this scan's narrow clusters (rowfit.py)."""
     radius = np.array([c.radius_m for c in clusters])
     person = np.array([could_be_person(c.height_m, 2.0 * c.radius_m, cfg) for c in clusters])
-    prior = wrap_pi(pose.yaw_rad - heading_deg_to_yaw_rad(rows.bearing_deg))
+    prior = wrap_pi(pose.yaw_rad - rows.frame.yaw_rad)
     trunks = trunk_candidates(cxy, radius, person, cfg.row_fit)
     return fit_rows(trunks, rows.width_m, prior, cfg.row_fit)
 

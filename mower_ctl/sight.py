@@ -141,9 +141,7 @@ class Sight:
             return ScanOutcome.BLIND, None, 0
         self._sees(scan)
         if res.row_fit is not None:
-            g = self.row_geometry
-            lane = RowFrame((g.origin_x_m, g.origin_y_m), g.bearing_deg)
-            self._row_fit = RowMeasurement(res.row_fit, lane, pose.stamp_s)
+            self._row_fit = RowMeasurement(res.row_fit, self.row_geometry.frame, pose.stamp_s)
         safety = self.cfg.safety
         zones = (
             zone_count(res, zone_polygon(safety.stop_zone, path_vehicle)),

@@ -142,7 +142,7 @@ class GnssEmitter:
                                          single_sigma_m=self.sigma("single"))  # fmt: skip
         self.last_mode = self.p.mode
         self.last_share = 0.0  # of the sky the crowns hid at the last epoch
-        self.canopy_fixes: list[tuple[float, CanopyFix]] = []  # (t, what it reported)
+        self.last_canopy_fix: tuple[float, CanopyFix] | None = None  # (t, what it reported)
 
     def sigma(self, mode: str) -> float:
         return self.p.sigma_by_mode_m.get(mode, 0.0)
@@ -198,7 +198,7 @@ class GnssEmitter:
             self.p.crowns, (e_m, n_m), cp.antenna_height_m, cp.elevation_mask_deg
         )
         fix = self.canopy.epoch(t_s, self.last_share)
-        self.canopy_fixes.append((t_s, fix))
+        self.last_canopy_fix = (t_s, fix)  # the newest only: nothing grows with the run
         return fix if BADNESS[fix.mode] >= BADNESS.get(mode, 0) else None
 
     def _gauss_markov(self, t_s: float, sigma: float) -> np.ndarray:

@@ -134,16 +134,19 @@ def test_the_simulated_receiver_reports_what_the_canopy_lets_it_see():
     rx = NmeaStream()
     speed = 1.0
     fixes: list[tuple[float, GnssFix]] = []
+    canopy: dict[float, object] = {}  # the canopy receiver's epochs, by time
     t, dt = 0.0, 0.02
     while t < 40.0:  # from x = 0 (mid-lane) to x = 40 (20 m past the row end)
         st = TrueState(x_m=speed * t, y_m=0.0, yaw_rad=0.0, speed_mps=speed)
         for m in rx.feed(em.step(t, t + dt, st), t + dt):
             if isinstance(m, GnssFix):
                 fixes.append((speed * (t + dt), m))
+        if em.last_canopy_fix is not None:
+            canopy[em.last_canopy_fix[0]] = em.last_canopy_fix[1]
         t += dt
     lane = [m for x, m in fixes if x < 15.0]
     assert lane and {m.quality for m in lane} == {5}
-    inside = [f for t, f in em.canopy_fixes if speed * t < 15.0]
+    inside = [f for t, f in canopy.items() if speed * t < 15.0]
     stated = [f.reported_sigma_m for f in inside]
     true = [f.true_sigma_m for f in inside]
     for m in lane:  # the GST states the canopy's understated sigma, not the true one
