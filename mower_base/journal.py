@@ -77,23 +77,36 @@ class DroppingQueueHandler(logging.handlers.QueueHandler):
         self.dropped = 0
         self._told = 0
 
+    def untold_note(self) -> logging.LogRecord | None:
+        """The record saying how many lines were dropped since the last one said so, if any."""
+        lost = self.dropped - self._told
+        if lost <= 0:
+            return None
+        return logging.makeLogRecord(
+            {
+                "name": __name__,
+                "levelno": logging.WARNING,
+                "levelname": "WARNING",
+                "msg": f"{lost} log lines dropped: stderr did not keep up",
+            }
+        )
+
     def enqueue(self, record: logging.LogRecord) -> None:
         try:
-            if self.dropped > self._told:
-                lost = self.dropped - self._told
-                note = logging.makeLogRecord(
-                    {
-                        "name": __name__,
-                        "levelno": logging.WARNING,
-                        "levelname": "WARNING",
-                        "msg": f"{lost} log lines dropped: stderr did not keep up",
-                    }
-                )
+            note = self.untold_note()
+            if note is not None:
                 self.queue.put_nowait(note)
                 self._told = self.dropped
             self.queue.put_nowait(record)
         except queue.Full:
             self.dropped += 1
+
+    def told(self) -> None:
+        """The untold count has been written by someone else (at exit)."""
+        self._told = self.dropped
+
+
+EXIT_DRAIN_S = 5.0  # at exit, how long the queued lines may take to reach a stalled stderr
 
 
 def configure_logging(level: int = logging.INFO) -> bool:
@@ -114,10 +127,25 @@ def configure_logging(level: int = logging.INFO) -> bool:
     logging.basicConfig(level=level, handlers=[handoff])
 
     def write_directly() -> None:
-        """At exit: what is queued is written, and what comes later (objects' finalizers
-        while the interpreter shuts down) goes straight to stderr."""
-        listener.stop()
+        """At exit: what is queued is written (for at most EXIT_DRAIN_S: a stderr that never
+        drains must not keep the process from ending), the count of lines dropped since the
+        last note is written after them, and what comes later (objects' finalizers while the
+        interpreter shuts down) goes straight to stderr."""
         root.removeHandler(handoff)
+        thread = listener._thread
+        try:
+            q.put(listener._sentinel, timeout=EXIT_DRAIN_S)
+            if thread is not None:
+                thread.join(EXIT_DRAIN_S)
+        except queue.Full:
+            pass
+        if thread is not None and thread.is_alive():
+            return  # stderr is stuck: the daemon writer dies with the process
+        listener._thread = None
+        note = handoff.untold_note()
+        if note is not None:
+            writer.handle(note)
+            handoff.told()
         root.addHandler(writer)
 
     atexit.register(write_directly)
