@@ -7,13 +7,18 @@
    same packets one by one in the same run (its normal use from Python); also our decoder
    per scan (76-packet batches, as the receiver calls it) and on the real 2014 capture.
 2. Perception per scan (median): one simulated revolution of paper field 1, and two merged
-   revolutions (~30k points, about a full VLP-16 revolution with every slot returning).
+   revolutions (~30k points, about a full VLP-16 revolution with every slot returning); each
+   scan also without the row fit (``perception.row_fit.enabled`` off), and the time spent in
+   the row fit and the along-row match themselves (their calls timed inside perception):
+   what they add to a scan (issue 20's goal: at most 1 ms median). The two medians' difference
+   says the same on a quiet machine; on a loaded one only the calls' own time is steady.
 3. Emitter: simulated revolutions per wall second, render only and render + UDP send to a
    loopback socket.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import socket
 import statistics
@@ -130,6 +135,7 @@ def bench_decode(world: OrchardWorld) -> None:
 
 def bench_perception(sc, world: OrchardWorld) -> None:
     mount, cfg = MountPose(), PerceptionConfig()
+    no_fit = dataclasses.replace(cfg, row_fit=dataclasses.replace(cfg.row_fit, enabled=False))
     rows = P.RowGeometry.from_scenario(sc)
     em = LidarEmitter(world, send=False)
     singles, merged = [], []
@@ -143,18 +149,50 @@ def bench_perception(sc, world: OrchardWorld) -> None:
         b = vlp16.decode_packets(em.render(0.0, 0.1, pose_b))
         singles.append((a, veh))
         merged.append((np.concatenate([a, b]), veh))
+    fit_s: list[float] = []
+    fit_lane, match = P._fit_lane, P.match_along
+
+    def timed(f):
+        def call(*args):
+            t = time.perf_counter()
+            out = f(*args)
+            fit_s.append(time.perf_counter() - t)
+            return out
+
+        return call
+
     for name, scans in (("one revolution", singles), ("two merged revolutions", merged)):
-        times = []
+        times, bare, fits = [], [], 0
         for pts, veh in scans:
-            P.perceive(pts, veh, mount, cfg, rows)
+            fits += P.perceive(pts, veh, mount, cfg, rows).row_fit is not None
             for _ in range(5):
                 t = time.perf_counter()
-                P.perceive(pts, veh, mount, cfg, rows)
-                times.append(time.perf_counter() - t)
+                P.perceive(pts, veh, mount, no_fit, rows)
+                bare.append(time.perf_counter() - t)
+            P._fit_lane, P.match_along = timed(fit_lane), timed(match)
+            try:
+                for _ in range(5):
+                    fit_s.append(0.0)  # one scan's row fit: the sum of its two calls
+                    t = time.perf_counter()
+                    P.perceive(pts, veh, mount, cfg, rows)
+                    times.append(time.perf_counter() - t)
+            finally:
+                P._fit_lane, P.match_along = fit_lane, match
+        per_scan, acc = [], 0.0
+        for v in fit_s:  # a 0.0 opens a scan
+            if v == 0.0 and acc:
+                per_scan.append(acc)
+                acc = 0.0
+            acc += v
+        per_scan.append(acc)
+        fit_s.clear()
         npts = int(np.median([len(p) for p, _ in scans]))
         print(
             f"perception, {name} (~{npts} points): median {statistics.median(times) * 1e3:.2f} ms"
-            f" per scan, p90 {np.percentile(times, 90) * 1e3:.2f} ms"
+            f" per scan, p90 {np.percentile(times, 90) * 1e3:.2f} ms; without the row fit"
+            f" {statistics.median(bare) * 1e3:.2f} ms; the row fit and the along-row match"
+            f" inside it: median {statistics.median(per_scan) * 1e3:.3f} ms, p90"
+            f" {np.percentile(per_scan, 90) * 1e3:.3f} ms ({fits}/{len(scans)} scans fitted)"
         )
 
 

@@ -17,7 +17,7 @@ import math
 import time
 from collections import deque
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -45,6 +45,7 @@ from mower_ctl.mqtt_link import MqttLink
 from mower_ctl.navigate import Navigator, drivable_passes, reference_vehicle, row_pose
 from mower_ctl.operator_api import Reporter
 from mower_ctl.perception import RowGeometry
+from mower_ctl.rowfit import LaneTrunks
 from mower_ctl.safety import SENSOR_LOSS, STOPPED_SPEED_MPS, Decision, Reason, State
 from mower_ctl.sdnotify import ServiceLink
 from mower_ctl.sight import Sight
@@ -267,7 +268,11 @@ class Controller:
         self.rows = RowFrame.from_world(site)
         self.row_width_m = row_width_m
         geometry = RowGeometry(
-            site.row_origin_enu_m[0], site.row_origin_enu_m[1], site.row_bearing_deg, row_width_m
+            site.row_origin_enu_m[0],
+            site.row_origin_enu_m[1],
+            site.row_bearing_deg,
+            row_width_m,
+            LaneTrunks.regular(site.tree_spacing_m, site.row_length_m),  # the site's rows
         )
         self.localizer = Localizer(PoseEkf.from_config(cfg, site.datum), self.rows)
         self.sight = Sight(cfg, self.rows, geometry)
@@ -401,8 +406,9 @@ class Controller:
         decided = self._operate(f.commands)
         f.tracking = self.navigator.track(f.localized.pose, f.seen, self._decision, dt, now)
         if self.navigator.rows is not self.rows:  # a block's next pass: its lane's frame
-            self._use_rows(self.navigator.rows, self.navigator.row_width_m,
-                           self.navigator.lane_geometry)
+            self._use_rows(
+                self.navigator.rows, self.navigator.row_width_m, self.navigator.lane_geometry
+            )
         if getattr(self.navigator, "row_end_mismatch", None):  # a block's map is wrong here
             self.request_stop(Reason.ROW_END_MISMATCH)
         if f.tracking.mission_complete_now:
@@ -435,12 +441,14 @@ class Controller:
         self._account(f)
 
     def _use_rows(self, rows: RowFrame, width_m: float, lane) -> None:
-        """The navigator's new frame for every stage; ``lane`` (origin, bearing, width) is
-        where perception finds the rows' trunks."""
+        """The navigator's new frame for every stage; ``lane`` (origin, bearing, width, mapped
+        trunks in ENU) is where perception finds the rows' trunks."""
         self.rows, self.row_width_m = rows, width_m
         self.localizer.rows = self.guard.rows = rows
-        (x0, y0), bearing, lane_width_m = lane
-        self.sight.use_rows(rows, RowGeometry(x0, y0, bearing, lane_width_m))
+        (x0, y0), bearing, lane_width_m, trunks_enu = lane
+        geometry = RowGeometry(x0, y0, bearing, lane_width_m)
+        geometry = replace(geometry, trunks=LaneTrunks.from_enu(geometry.frame, trunks_enu))
+        self.sight.use_rows(rows, geometry)
 
     def _operate(self, requests: tuple[CommandRequest, ...]) -> list[Decided]:
         """The tick's commands against the supervisor and the mission, before navigation:

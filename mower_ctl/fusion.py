@@ -25,7 +25,12 @@ process noise (honestly: nothing is frozen when an input stops). Absolute update
 * The lane's trunk rows fitted in a scan (rowfit.py): the reference point's lateral offset in
   the lane's row frame and the yaw relative to the lane, ``[d(x, y), yaw - lane yaw]``, with
   the fit's covariance; a fit a tick or two old is carried forward by the filter's own motion.
-  It says nothing along the row: the position along it stays with GNSS and odometry.
+  Where the map has the lane's trunks, the fit's trunks matched to them give the position
+  along the row, ``s(x, y)``, one more update (``rows_along``); it is used only while the
+  filter's own along-row sigma is below a third of the match's aliasing distance (half the
+  gap between trees), so that a match cannot have picked the neighbouring tree
+  (``rows_along_ambiguous`` counts the ones left out). Without it the position along the row
+  stays with GNSS and odometry.
 
 Every update passes a Mahalanobis gate (chi-square, 1 or 2 dof) first: an RTK jump or a
 multipath outlier is rejected and counted in ``counters`` (``<source>_rejected``).
@@ -356,8 +361,32 @@ class PoseEkf:
         rel_yaw = wrap_pi(float(x[IYAW]) - m.rows.yaw_rad)
         hx = np.array([[(float(x[IX]) - ox) * lx + (float(x[IY]) - oy) * ly], [rel_yaw]])
         z = np.array([[lateral], [rel_yaw + wrap_pi(psi - rel_yaw)]])  # no wrap across pi
-        return self._update("rows", z, H, hx, np.array(m.fit.cov, dtype=float),
+        used = self._update("rows", z, H, hx, np.array(m.fit.cov, dtype=float),
                             self.cfg.gate_chi2_2dof)  # fmt: skip
+        if m.along is not None:
+            self._on_along(m, lag)
+        return used
+
+    def _on_along(self, m: RowMeasurement, lag_s: float) -> bool:
+        """The position along the lane from the map's trunks (see the module text)."""
+        a = m.along
+        b = math.radians(m.rows.bearing_deg)
+        ux, uy = math.sin(b), math.cos(b)  # +s in ENU
+        P = self.ekf.P
+        var_s = ux * ux * P[IX, IX] + 2.0 * ux * uy * P[IX, IY] + uy * uy * P[IY, IY]
+        if not 3.0 * math.sqrt(max(0.0, float(var_s))) < a.alias_m:
+            self._count("rows_along_ambiguous")
+            return False
+        x = self.x
+        v = float(x[IV])
+        rel = m.fit.heading_rad + 0.5 * float(x[IW]) * lag_s
+        s_now = a.s_m + v * math.cos(rel) * lag_s
+        ox, oy = m.rows.origin_enu_m
+        H = np.zeros((1, N))
+        H[0, IX], H[0, IY] = ux, uy
+        hx = np.array([[(float(x[IX]) - ox) * ux + (float(x[IY]) - oy) * uy]])
+        R = np.array([[a.sigma_m**2]])
+        return self._update("rows_along", np.array([[s_now]]), H, hx, R, self.cfg.gate_chi2_1dof)
 
     def fix_sigmas(self, m: GnssFix) -> tuple[float, float] | None:
         """(sigma east, sigma north) for a fix, or None when its quality is not used.

@@ -39,7 +39,7 @@ from scipy import ndimage
 from mower_base.messages import Obstacle, Pose2D
 from mower_ctl.config.lidar import MountPose, PerceptionConfig
 from mower_ctl.geo import RowFrame, wrap_pi
-from mower_ctl.rowfit import RowFit, fit_rows, trunk_candidates
+from mower_ctl.rowfit import AlongFix, LaneTrunks, RowFit, fit_rows, match_along, trunk_candidates
 
 log = logging.getLogger(__name__)
 
@@ -54,6 +54,7 @@ class RowGeometry:
     origin_y_m: float = 0.0
     bearing_deg: float = 0.0
     width_m: float = 4.0
+    trunks: LaneTrunks | None = None  # the mapped trunks, for the position along the row
 
     @classmethod
     def from_scenario(cls, scenario: object) -> RowGeometry:
@@ -63,6 +64,7 @@ class RowGeometry:
             float(w.row_origin_enu_m[1]),
             float(w.row_bearing_deg),
             float(scenario.row.width_m),  # type: ignore[attr-defined]
+            LaneTrunks.regular(float(w.tree_spacing_m), float(w.row_length_m)),
         )
 
     @property
@@ -103,6 +105,7 @@ class PerceptionResult:
     points_in: int  # points in the ROI
     points_ground: int
     row_fit: RowFit | None = None  # the lane's trunk rows in this scan (with a lane given)
+    row_along: AlongFix | None = None  # the fit's trunks matched to the map's (rowfit.py)
 
 
 # ---------------------------------------------------------------- transforms
@@ -419,11 +422,15 @@ def perceive(
     obstacles: list[Obstacle] = []
     members: list[Obstacle] = []
     fit: RowFit | None = None
+    along: AlongFix | None = None
     if clusters:
         cxy = np.array([(c.x_m, c.y_m) for c in clusters])
         wxy = vehicle_to_world_xy(cxy, pose)
         if rows is not None:
             fit = _fit_lane(clusters, cxy, pose, rows, cfg) if cfg.row_fit.enabled else None
+            if fit is not None and rows.trunks is not None and cfg.row_fit.along_from_map:
+                s_prior, _ = rows.frame.to_row(pose.x_m, pose.y_m)
+                along = match_along(fit, float(s_prior), rows.trunks, cfg.row_fit)
             if fit is not None:  # the lane where its trunks are, whatever the pose's error
                 sn, cs = math.sin(fit.heading_rad), math.cos(fit.heading_rad)
                 d = fit.lateral_m + cxy[:, 0] * sn + cxy[:, 1] * cs
@@ -445,6 +452,7 @@ def perceive(
         points_in=len(xyz),
         points_ground=int(len(xyz) - np.count_nonzero(h > cfg.ground_threshold_m)),
         row_fit=fit,
+        row_along=along,
     )
 
 

@@ -19,12 +19,22 @@ What is not a trunk never enters: clusters wider than ``max_trunk_radius_m``, cl
 could be a person (the perception's bounds), clusters beyond ``max_range_m`` along the row, and
 clusters off both row lines (obstacles in the lane). An obstacle standing in a trunk line is on
 the line: it pulls nothing.
+
+Along the row the fit says nothing; the map does. Where the lane's trunks are known (a map's
+rows with their spacing and missing trees, or a site's regular rows), each fitted trunk's
+position along the row under the prior pose, s_prior + a, is matched to the nearest mapped
+trunk on its side; the median of the differences, refined by the mean of those within
+``along_gate_m`` of it, moves the prior to the vehicle's along-row position (``AlongFix``).
+A match is only unique while the prior's error is below half the gap between trees: the pose
+filter takes it only when its own along-row uncertainty is well inside that (``alias_m``).
+A trunk the map does not have (a post in the trunk line) or a tree the map has but the world
+does not (a missing tree) costs one difference that the median and the gate ignore.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -32,6 +42,10 @@ from mower_ctl.config.lidar import RowFitConfig
 from mower_ctl.geo import RowFrame
 
 _ITERATIONS = 6
+
+
+def _empty() -> np.ndarray:
+    return np.zeros(0)
 
 
 @dataclass(frozen=True, slots=True)
@@ -46,6 +60,8 @@ class RowFit:
     trunks_right: int
     rms_m: float
     spread_m: float
+    along_m: np.ndarray = field(default_factory=_empty)  # trunks used: along row from vehicle
+    side: np.ndarray = field(default_factory=_empty)  # +1 left row, -1 right row, per trunk used
 
     @property
     def lateral_sigma_m(self) -> float:
@@ -57,13 +73,53 @@ class RowFit:
 
 
 @dataclass(frozen=True, slots=True)
+class AlongFix:
+    """The vehicle's position along the lane (its frame's s, m) from trunks matched to the map,
+    its sigma, how many trunks agreed, and ``alias_m``: half the smallest gap between mapped
+    trunks, the prior error at which a match would pick the neighbouring tree."""
+
+    s_m: float
+    sigma_m: float
+    trunks: int
+    alias_m: float
+
+
+@dataclass(frozen=True, slots=True)
+class LaneTrunks:
+    """The mapped trunks of a lane's two rows: their positions along the lane frame (sorted)."""
+
+    left_s_m: np.ndarray
+    right_s_m: np.ndarray
+
+    @classmethod
+    def from_enu(cls, frame: RowFrame, trunks_enu_m: np.ndarray) -> LaneTrunks:
+        """Trunks in ENU (both rows) split by their side of the frame's centre line."""
+        sd = frame.to_row_array(np.asarray(trunks_enu_m, dtype=float).reshape(-1, 2))
+        s, d = sd[:, 0], sd[:, 1]
+        return cls(np.sort(s[d > 0.0]), np.sort(s[d <= 0.0]))
+
+    @classmethod
+    def regular(cls, spacing_m: float, length_m: float) -> LaneTrunks:
+        """A tree every ``spacing_m`` over s in [0, length_m] on both rows."""
+        s = np.arange(int(math.floor(length_m / spacing_m + 1e-9)) + 1) * spacing_m
+        return cls(s, s.copy())
+
+    @property
+    def alias_m(self) -> float:
+        gaps = [np.diff(r) for r in (self.left_s_m, self.right_s_m) if len(r) > 1]
+        return 0.5 * float(min(g.min() for g in gaps)) if gaps else 0.0
+
+
+@dataclass(frozen=True, slots=True)
 class RowMeasurement:
     """A fit as the pose filter takes it: of the lane ``rows`` (its row frame; the lateral is
-    that frame's d), for the vehicle as it was at ``stamp_s`` (the pose perception used)."""
+    that frame's d), for the vehicle as it was at ``stamp_s`` (the pose perception used);
+    ``along``: the position along the lane from the map's trunks, where there was a match."""
 
     fit: RowFit
     rows: RowFrame
     stamp_s: float
+    along: AlongFix | None = None
 
 
 def trunk_candidates(
@@ -142,4 +198,48 @@ def fit_rows(
         trunks_right=int(np.count_nonzero(use & (side < 0))),
         rms_m=rms,
         spread_m=spread,
+        along_m=along[use],
+        side=side[use],
     )
+
+
+def _nearest(sorted_s: np.ndarray, s: np.ndarray) -> np.ndarray:
+    """For each of ``s`` the nearest of ``sorted_s`` (not empty)."""
+    i = np.clip(np.searchsorted(sorted_s, s), 1, max(1, len(sorted_s) - 1))
+    lo = sorted_s[np.maximum(i - 1, 0)]
+    hi = sorted_s[np.minimum(i, len(sorted_s) - 1)]
+    return np.where(np.abs(s - lo) <= np.abs(hi - s), lo, hi)
+
+
+def match_along(
+    fit: RowFit, s_prior_m: float, trunks: LaneTrunks, cfg: RowFitConfig
+) -> AlongFix | None:
+    """The vehicle's along-row position from the fitted trunks matched to the mapped ones (see
+    the module text); None when fewer than ``along_min_trunks`` agree within ``along_gate_m``."""
+    alias = trunks.alias_m
+    if alias <= 0.0 or len(fit.along_m) < cfg.along_min_trunks:
+        return None
+    s_obs = s_prior_m + fit.along_m
+    diff = np.empty_like(s_obs)
+    for side, mapped in ((1.0, trunks.left_s_m), (-1.0, trunks.right_s_m)):
+        on = fit.side == side
+        if not np.any(on):
+            continue
+        if len(mapped) == 0:
+            diff[on] = np.inf  # a row the map has no tree on: nothing to match
+            continue
+        diff[on] = _nearest(mapped, s_obs[on]) - s_obs[on]
+    finite = np.isfinite(diff)
+    if np.count_nonzero(finite) < cfg.along_min_trunks:
+        return None
+    med = float(np.median(diff[finite]))
+    agree = finite & (np.abs(diff - med) <= min(cfg.along_gate_m, 0.5 * alias))
+    n = int(np.count_nonzero(agree))
+    if n < cfg.along_min_trunks:
+        return None
+    r = diff[agree]
+    shift = float(r.mean())
+    rms = math.sqrt(float(np.mean((r - shift) ** 2)))
+    sigma = max(cfg.along_sigma_m, rms) / math.sqrt(n)
+    return AlongFix(s_m=s_prior_m + shift, sigma_m=max(sigma, cfg.along_sigma_floor_m),
+                    trunks=n, alias_m=alias)  # fmt: skip

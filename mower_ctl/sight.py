@@ -141,7 +141,9 @@ class Sight:
             return ScanOutcome.BLIND, None, 0
         self._sees(scan)
         if res.row_fit is not None:
-            self._row_fit = RowMeasurement(res.row_fit, self.row_geometry.frame, pose.stamp_s)
+            self._row_fit = RowMeasurement(
+                res.row_fit, self.row_geometry.frame, pose.stamp_s, res.row_along
+            )
         safety = self.cfg.safety
         zones = (
             zone_count(res, zone_polygon(safety.stop_zone, path_vehicle)),

@@ -79,6 +79,19 @@ class RowFitConfig:
         0.03, gt=0, le=1, doc="floor of a trunk centre's lateral error (else the residuals' RMS)"
     )
     max_range_m: float = param(12.0, gt=0, le=100, doc="trunks farther along the row are not used")
+    along_from_map: bool = param(
+        True, doc="match the fitted trunks to the map's for the position along the row"
+    )
+    along_min_trunks: int = param(3, ge=1, le=1000, doc="fewer matched trunks: no along-row fix")
+    along_gate_m: float = param(
+        0.30, gt=0, le=5, doc="a trunk this far from the others' match is not the map's tree"
+    )
+    along_sigma_m: float = param(
+        0.06, gt=0, le=1, doc="floor of one trunk centre's along-row error (else the RMS)"
+    )
+    along_sigma_floor_m: float = param(
+        0.02, gt=0, le=1, doc="floor of the along-row fix's sigma, whatever the trunk count"
+    )
 
 
 @dataclass(frozen=True, slots=True)

@@ -138,11 +138,14 @@ class BlockNavigator:
         return self.current.drive_width_m
 
     @property
-    def lane_geometry(self) -> tuple[tuple[float, float], float, float]:
-        """The lane of the pass in force: origin, bearing (the driving direction) and the
-        width between its trunk lines, for perception's row members."""
+    def lane_geometry(self) -> tuple[tuple[float, float], float, float, np.ndarray]:
+        """The lane of the pass in force: origin, bearing (the driving direction), the width
+        between its trunk lines, and its mapped trunks (K, 2) in ENU, for perception's row
+        members and the position along the row."""
         f = self.current.frame
-        return f.origin_enu_m, f.bearing_deg, self.current.lane.width_m
+        lane = self.current.lane
+        trunks = np.vstack((lane.left.trees_enu_m, lane.right.trees_enu_m))
+        return f.origin_enu_m, f.bearing_deg, lane.width_m, trunks
 
     @property
     def planner(self):

@@ -27,32 +27,36 @@ def canopy_run(cfg):
     r.ctl.add_frame_sink("poses", lambda f: poses.append(f.localized.pose))
     s = r.run()
     tr, frame = r.orchard.truth, r.orchard.frame
-    lateral = []
+    err = []
     for p in poses:
         if math.isfinite(p.sigma_xy_m):
             i = int(np.argmin(np.abs(tr.t_s - p.stamp_s)))
-            lateral.append(frame.from_enu(p.x_m, p.y_m)[1] - tr.sd[i, 1])
-    return r, s, np.array(lateral)
+            s_m, d_m = frame.from_enu(p.x_m, p.y_m)
+            err.append((s_m - tr.sd[i, 0], d_m - tr.sd[i, 1]))
+    err = np.array(err)
+    return r, s, err[:, 1], err[:, 0]
 
 
 def test_under_the_canopy_the_rows_hold_the_lane_and_the_robot_mows_it():
-    r, s, lateral = canopy_run(CFG)
+    r, s, lateral, along = canopy_run(CFG)
     fix = s["fix_time_s"]
     assert fix.get("rtk_float", 0.0) > 0.9 * sum(fix.values())  # float between the crowns
     assert s["success"], s["reason"]
     assert s["collisions"] == [] and s["row_crossings"] == 0
-    # along the row the position is the float's (row fits say nothing there): the stop at the
-    # goal is off by its error, within the 0.3 m at a lane's end
+    # along the row the trunks matched to the site's regular rows hold the position
+    print(f"along max {np.abs(along).max():.3f} rms {math.sqrt(float(np.mean(along**2))):.3f}")
+    assert float(np.abs(along).max()) < 0.05
     assert abs(s["final_sd_m"][0] - 20.0) <= 0.3
     assert float(np.abs(lateral).max()) < 0.05 and math.sqrt(float(np.mean(lateral**2))) < 0.02
     running = [row for row in r.trace if row[1] == "RUNNING"]
     assert sum(1 for row in running if row[2]) > 0.95 * len(running)  # the blade mowed
     ekf = r.ctl.localizer.ekf.counters
     assert ekf["rows_accepted"] > 300 and ekf.get("gnss_reset", 0) == 0
+    assert ekf["rows_along_accepted"] > 300
 
 
 def test_without_the_lane_hold_float_slows_the_robot_and_stops_the_blade():
-    r, s, _ = canopy_run(NO_LANE_HOLD)
+    r, s, _, _ = canopy_run(NO_LANE_HOLD)
     running = [row for row in r.trace if row[1] == "RUNNING"]
     assert sum(1 for row in running if row[2]) < 0.1 * len(running)
     assert s["sim_time_s"] > 1.6 * 41.0  # at half speed (41 s under RTK fixed)

@@ -36,7 +36,10 @@ def test_a_vehicle_run_leaves_its_ring_and_the_fault_segments(tmp_path):
     assert max(index) >= 4
     infos = [reading.info(f) for f in files]
     assert all(i.finished and i.replayable and i.ticks > 0 for i in infos)
-    assert all(i.ticks > 150 for i in infos[:-1])  # 5 s each at 50 Hz, less what the load ate
+    # each closed segment spans its 5 s of loop time (how many ticks fit in them is the host's
+    # load: a starved process runs fewer, the segment still rotates on time)
+    assert all(4.0 <= i.last_s - i.first_s <= 5.0 for i in infos[:-1])
+    assert all(i.ticks > 25 for i in infos[:-1])
     first = infos[0]
     states = [s for s in reading.scan(files[0]) if s.topic == "mower/tick"]
     assert states and first.metadata["mower-ctl"]["mode"] == "vehicle"

@@ -1,15 +1,17 @@
 """The row fit fused beside GNSS (mower_ctl/fusion.py ``on_rows``, issue 20): under RTK float
-with a lateral bias the lane's trunk rows hold the lateral offset and the heading; the
-position along the row stays GNSS's and the odometry's."""
+with a lateral bias the lane's trunk rows hold the lateral offset and the heading; without a
+map's trunks the position along the row stays GNSS's and the odometry's, with them the trunks
+matched to the map hold it too."""
 
 from __future__ import annotations
 
 import math
 
 import numpy as np
+import pytest
 
 from mower_ctl.config.pose import FusionConfig
-from mower_ctl.rowfit import RowFit, RowMeasurement
+from mower_ctl.rowfit import AlongFix, RowFit, RowMeasurement
 from sim_hw.gnss_emitter import Degradation
 from tests.unit.test_fusion import ROW, simulate
 
@@ -20,7 +22,21 @@ LEFT = (-math.cos(math.radians(ROW.bearing_deg)), math.sin(math.radians(ROW.bear
 FLOAT = (Degradation(0.0, 1e9, "rtk_float", offset_enu_m=(BIAS_M * LEFT[0], BIAS_M * LEFT[1])),)
 
 
-def row_fits(seed: int = 3, every_s: float = 0.1):
+ALONG_BIAS_M = 0.5
+FLOAT_2D = (
+    Degradation(
+        0.0,
+        1e9,
+        "rtk_float",
+        offset_enu_m=(
+            BIAS_M * LEFT[0] + ALONG_BIAS_M * LEFT[1],
+            BIAS_M * LEFT[1] - ALONG_BIAS_M * LEFT[0],
+        ),
+    ),
+)
+
+
+def row_fits(seed: int = 3, every_s: float = 0.1, along_sigma_m=None, alias_m=1.0):
     rng = np.random.default_rng(seed)
     history: list[tuple[float, object]] = []
     due = [every_s]
@@ -35,7 +51,12 @@ def row_fits(seed: int = 3, every_s: float = 0.1):
         d = ROW.to_row(seen.x_m, seen.y_m)[1] + SIGMA_D_M * rng.standard_normal()
         psi = seen.yaw_rad - ROW.yaw_rad + SIGMA_PSI_RAD * rng.standard_normal()
         cov = np.diag([SIGMA_D_M**2, SIGMA_PSI_RAD**2])
-        return [RowMeasurement(RowFit(d, psi, cov, 10, 10, SIGMA_D_M, 20.0), ROW, t_scan)]
+        along = None
+        if along_sigma_m is not None:
+            s = ROW.to_row(seen.x_m, seen.y_m)[0] + along_sigma_m * rng.standard_normal()
+            along = AlongFix(s, along_sigma_m, 10, alias_m)
+        fit = RowFit(d, psi, cov, 10, 10, SIGMA_D_M, 20.0)
+        return [RowMeasurement(fit, ROW, t_scan, along)]
 
     return extra
 
@@ -76,3 +97,44 @@ def test_a_wrong_fit_is_gated_out():
     c = run.ekf.counters
     assert c["rows_rejected"] >= 0.08 * (c["rows_accepted"] + c["rows_rejected"])
     assert np.abs(run.arr("err_lateral", 10.0)).max() < 0.05
+
+
+def test_with_the_maps_trunks_the_position_along_the_row_is_held_too():
+    gnss_only = simulate(schedule=FLOAT_2D)
+    fused = simulate(schedule=FLOAT_2D, extra=row_fits(along_sigma_m=0.03))
+    late = 10.0
+    assert float(np.mean(gnss_only.arr("err_along", late))) > 0.35  # the float's along bias
+    along = fused.arr("err_along", late)
+    assert np.abs(along).max() < 0.08 and math.sqrt(float(np.mean(along**2))) < 0.04
+    assert np.abs(fused.arr("err_lateral", late)).max() < 0.05
+    c = fused.ekf.counters
+    assert c["rows_along_accepted"] > 300
+    assert c.get("rows_along_rejected", 0) < 0.02 * c["rows_along_accepted"]
+
+
+def test_an_along_fix_is_taken_only_while_the_filter_can_tell_one_tree_from_the_next():
+    """A float fix (sigma 0.3 m) initializes the position: an along fix whose trees are 0.8 m
+    apart (alias 0.4 m < 3 sigma) could have matched the neighbouring tree and is left out
+    and counted; with trees 2 m apart (alias 1 m) it is taken and moves the position."""
+    from mower_base.messages import GnssFix, GnssHeading
+    from mower_ctl.fusion import PoseEkf
+    from tests.unit.test_fusion import DATUM
+
+    def filter_at_the_datum():
+        ekf = PoseEkf(DATUM)
+        ekf.handle(GnssHeading(0.0, ROW.bearing_deg))
+        ekf.handle(GnssFix(0.0, DATUM[0], DATUM[1], DATUM[2], 5))  # float: the table's 0.3 m
+        return ekf
+
+    s0 = ROW.to_row(0.0, 0.0)[0]
+    fit = RowFit(ROW.to_row(0.0, 0.0)[1], 0.0, np.diag([SIGMA_D_M**2, SIGMA_PSI_RAD**2]),
+                 10, 10, SIGMA_D_M, 20.0)  # fmt: skip
+    ekf = filter_at_the_datum()
+    ekf.handle(RowMeasurement(fit, ROW, 0.0, AlongFix(s0 + 0.4, 0.03, 10, 0.4)))
+    assert ekf.counters["rows_along_ambiguous"] == 1
+    assert "rows_along_accepted" not in ekf.counters
+    assert ROW.to_row(ekf.pose(0.0).x_m, ekf.pose(0.0).y_m)[0] == pytest.approx(s0, abs=1e-6)
+    ekf = filter_at_the_datum()
+    ekf.handle(RowMeasurement(fit, ROW, 0.0, AlongFix(s0 + 0.4, 0.03, 10, 1.0)))
+    assert ekf.counters["rows_along_accepted"] == 1
+    assert ROW.to_row(ekf.pose(0.0).x_m, ekf.pose(0.0).y_m)[0] == pytest.approx(s0 + 0.4, abs=0.01)

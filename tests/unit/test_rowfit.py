@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from mower_ctl.config.lidar import RowFitConfig
-from mower_ctl.rowfit import fit_rows, trunk_candidates
+from mower_ctl.geo import RowFrame
+from mower_ctl.rowfit import LaneTrunks, fit_rows, match_along, trunk_candidates
 
 CFG = RowFitConfig()
 WIDTH_M = 4.0
@@ -107,3 +108,74 @@ def test_a_prior_heading_off_by_3_degrees_still_converges():
 def test_too_few_trunks_give_no_fit():
     assert fit_rows(np.zeros((0, 2)), WIDTH_M, 0.0, CFG) is None
     assert fit_rows(seen(lane_trunks(s_from=4.0, s_to=6.0))[:3], WIDTH_M, 0.0, CFG) is None
+
+
+# ---------------------------------------------------------------- along the row, from the map
+
+MAP = LaneTrunks.regular(SPACING_M, 40.0)  # trees at s = 0, 2, ..., 40 on both rows
+
+
+def along(sd, s_v, prior_err_m, trunks=MAP, noise_m=0.02, seed=0):
+    fit = fit_rows(seen(sd, s_v=s_v, noise_m=noise_m, seed=seed), WIDTH_M, 0.0, CFG)
+    return match_along(fit, s_v + prior_err_m, trunks, CFG)
+
+
+@pytest.mark.parametrize("err_m", [-0.6, -0.25, 0.0, 0.3, 0.8])
+def test_the_map_s_trunks_move_a_wrong_prior_to_the_true_position(err_m):
+    fix = along(lane_trunks(0.0, 40.0), 15.3, err_m)
+    assert fix is not None and fix.trunks >= 8
+    assert fix.s_m == pytest.approx(15.3, abs=0.03)
+    assert fix.alias_m == pytest.approx(SPACING_M / 2)
+    assert CFG.along_sigma_floor_m <= fix.sigma_m < 0.03
+
+
+def test_the_along_sigma_is_honest_over_many_scans():
+    n, inside = 300, 0
+    for seed in range(n):
+        fix = along(lane_trunks(0.0, 40.0), 15.3, 0.2, noise_m=0.05, seed=seed)
+        inside += abs(fix.s_m - 15.3) <= 2 * fix.sigma_m
+    assert inside / n >= 0.9
+
+
+def test_an_error_past_half_the_spacing_aliases_and_the_fix_says_how_far_that_is():
+    """The match cannot tell a tree from its neighbour: a prior 1.2 m off (spacing 2 m) lands
+    on the wrong tree. ``alias_m`` is what the pose filter checks its own sigma against."""
+    fix = along(lane_trunks(0.0, 40.0), 15.3, 1.2)
+    assert fix.s_m == pytest.approx(15.3 + SPACING_M, abs=0.05)
+    assert 1.2 > fix.alias_m
+
+
+def test_missing_trees_and_a_post_in_the_trunk_line_pull_nothing():
+    gaps = {(1, i) for i in range(6, 10)} | {(-1, 8)}
+    sd = lane_trunks(0.0, 40.0, missing=gaps)
+    post = np.array([[14.9, 2.0], [17.1, -2.0]])  # not trees: between two of them
+    fix = along(np.vstack([sd, post]), 15.3, 0.4)
+    assert fix.s_m == pytest.approx(15.3, abs=0.04)
+    assert fix.trunks <= len(sd)
+
+
+def test_a_map_with_missing_trees_is_matched_as_the_map_says():
+    """The map leaves out trees 4..6 of the left row; the world has no trunk there either."""
+    left = np.array([i * SPACING_M for i in range(21) if i not in (4, 5, 6)])
+    right = np.arange(21) * SPACING_M
+    trunks = LaneTrunks(left, right)
+    sd = lane_trunks(0.0, 40.0, missing={(1, 4), (1, 5), (1, 6)})
+    fix = along(sd, 9.0, -0.5, trunks=trunks)
+    assert fix.s_m == pytest.approx(9.0, abs=0.03)
+
+
+def test_no_map_trunk_in_sight_or_too_few_give_no_fix():
+    far = LaneTrunks(np.array([100.0, 102.0]), np.array([100.0, 102.0]))
+    assert along(lane_trunks(0.0, 40.0), 15.3, 0.0, trunks=far) is None
+    one = LaneTrunks(np.array([16.0]), np.array([]))  # no gap: no alias distance
+    assert along(lane_trunks(0.0, 40.0), 15.3, 0.0, trunks=one) is None
+
+
+def test_lane_trunks_from_enu_split_by_side_of_the_frame():
+    frame = RowFrame((10.0, 5.0), 30.0)
+    sd = np.array([[0.0, 2.0], [2.0, 2.0], [4.0, -2.0], [0.0, -2.0]])
+    xy = frame.to_enu_array(sd)
+    t = LaneTrunks.from_enu(frame, xy)
+    np.testing.assert_allclose(t.left_s_m, [0.0, 2.0], atol=1e-9)
+    np.testing.assert_allclose(t.right_s_m, [0.0, 4.0], atol=1e-9)
+    assert t.alias_m == pytest.approx(1.0)
