@@ -12,6 +12,7 @@ a block has many rows, ``fence_violations`` says whether it left the block) and 
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import statistics
@@ -114,14 +115,17 @@ class BlockRun(SimRun):
         state_dir: Path | None = None,
         resume: dict | None = None,
         truth=None,
+        canopy=None,
         **kw,
     ):
         """``state_dir``: where the progress is kept (mower_ctl/mission_progress.py);
-        ``resume``: its record of an interrupted run (the robot stands at its pose)."""
+        ``resume``: its record of an interrupted run (the robot stands at its pose);
+        ``canopy``: a scenario's ``canopy:`` mapping, crowns over the block's trees for the
+        simulated receiver (sim_hw/canopy.py)."""
         self.plan = plan
         self.resumed = resume
         at = tuple(resume["pose"]) if resume is not None and "pose" in resume else None
-        sc = block_scenario(plan, at)
+        sc = dataclasses.replace(block_scenario(plan, at), canopy=canopy)
         self.navigator: BlockNavigator | None = None
 
         def navigator(c: Config) -> BlockNavigator:
@@ -322,7 +326,8 @@ def run_block_cli(args) -> int:
         if cfg.mission.allow_pivot:
             raise ConfigError(["mission.allow_pivot: the simulated block drives no pivot turns"])
         plan = plan_mission(load_map(args.map), cfg.mission, cfg.drives.track_width_m)
-        obstacles = load_scenario(args.scenario).obstacles if args.scenario else ()
+        scenario = load_scenario(args.scenario) if args.scenario else None
+        obstacles = scenario.obstacles if scenario is not None else ()
         rig = load_rig(args.rig or DEFAULT_RIG)
         state_dir = Path(args.state_dir) if args.state_dir else None
         resume = load_progress(progress_path(state_dir), plan.digest) if state_dir else None
@@ -335,6 +340,7 @@ def run_block_cli(args) -> int:
         obstacles,
         state_dir=state_dir,
         resume=resume,
+        canopy=scenario.canopy if scenario is not None else None,
         wait_start=args.wait_start,
         commands=tuple(args.command_at or ()),
         rig=rig,

@@ -9,7 +9,9 @@ relative to the lane's +s direction, a trunk's lateral in the lane is
 two unknowns (d, psi) for any number of trunks on either row, the lane's width L known from the
 map. Which row a trunk is on follows from its lateral relative to the vehicle (x sin + y cos
 under the prior heading): the vehicle is inside the lane, so the left row is to its left
-whatever the error of the position. The fit is Gauss-Newton, robust in two passes: a median
+whatever the error of the position, and both its rows are nearer than the lane's width (the
+neighbouring lanes' rows are farther; on an outer pass they may outnumber the near row, and
+they are left out before the start is taken). The fit is Gauss-Newton, robust in two passes: a median
 start, then only the clusters within ``gate_m`` of a row line, then within three of the
 residuals' sigmas. Its covariance is sigma^2 (J^T J)^-1, sigma the residuals' RMS with
 ``trunk_sigma_m`` as its floor: few trunks, large residuals or a short spread along the row
@@ -168,16 +170,21 @@ def fit_rows(
     s0, c0 = math.sin(prior_heading_rad), math.cos(prior_heading_rad)
     v = x * s0 + y * c0  # lateral relative to the vehicle, under the prior heading
     side = np.where(v >= 0.0, 1.0, -1.0)
-    d = float(np.median(side * half_w - v))
+    # the vehicle is inside the lane: its own rows are nearer than a lane's width, the
+    # neighbouring lanes' rows farther (on an outer pass they outnumber the near row)
+    own = np.abs(v) < lane_width_m
+    if np.count_nonzero(own) < cfg.min_trunks:
+        return None
+    d = float(np.median((side * half_w - v)[own]))
     psi = prior_heading_rad
-    use = np.abs(d + v - side * half_w) <= cfg.gate_m
+    use = own & (np.abs(d + v - side * half_w) <= cfg.gate_m)
     for _ in range(2):  # fit, then keep what lies within three sigmas of the fitted lines
         if np.count_nonzero(use) < cfg.min_trunks:
             return None
         d, psi, _ = _solve(x[use], y[use], side[use], half_w, d, psi)
         r = d + x * math.sin(psi) + y * math.cos(psi) - side * half_w
         rms = math.sqrt(float(np.mean(r[use] ** 2)))
-        use = np.abs(r) <= min(cfg.gate_m, 3.0 * max(rms, cfg.trunk_sigma_m))
+        use = own & (np.abs(r) <= min(cfg.gate_m, 3.0 * max(rms, cfg.trunk_sigma_m)))
     n = int(np.count_nonzero(use))
     if n < cfg.min_trunks:
         return None

@@ -179,3 +179,17 @@ def test_lane_trunks_from_enu_split_by_side_of_the_frame():
     np.testing.assert_allclose(t.left_s_m, [0.0, 2.0], atol=1e-9)
     np.testing.assert_allclose(t.right_s_m, [0.0, 4.0], atol=1e-9)
     assert t.alias_m == pytest.approx(1.0)
+
+
+def test_on_an_outer_pass_the_neighbouring_rows_do_not_take_the_fit():
+    """The robot 0.6 m right of the centre of a 2.8 m lane, two more rows to its right (the
+    next lanes'): they outnumber the near row's trunks but are farther than a lane's width."""
+    width = 2.8
+    sd = []
+    for d in (width / 2, -width / 2, -1.5 * width, -2.5 * width):
+        sd += [(s, d) for s in np.arange(0.0, 7.0, SPACING_M)]
+    xy = to_vehicle(np.array(sd), 0.3, -0.6, 0.02)
+    fit = fit_rows(xy, width, 0.0, CFG)
+    assert fit is not None
+    assert fit.lateral_m == pytest.approx(-0.6, abs=0.01)
+    assert fit.trunks_left == 4 and fit.trunks_right == 4
