@@ -11,8 +11,8 @@ map. Which row a trunk is on follows from its lateral relative to the vehicle (x
 under the prior heading): the vehicle is inside the lane, so the left row is to its left
 whatever the error of the position, and both its rows are nearer than the lane's width (the
 neighbouring lanes' rows are farther; on an outer pass they may outnumber the near row, and
-they are left out before the start is taken). The fit is Gauss-Newton, robust in two passes: a median
-start, then only the clusters within ``gate_m`` of a row line, then within three of the
+they are left out before the start is taken). The fit is Gauss-Newton, robust in two passes:
+a median start, then only the clusters within ``gate_m`` of a row line, then within three of the
 residuals' sigmas. Its covariance is sigma^2 (J^T J)^-1, sigma the residuals' RMS with
 ``trunk_sigma_m`` as its floor: few trunks, large residuals or a short spread along the row
 (a lane's end) show as a large covariance, not as a confident wrong answer.

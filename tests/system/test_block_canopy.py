@@ -44,9 +44,11 @@ def block_under_canopy(tmp_path_factory):
     frame, truth = run.orchard.frame, run.orchard.truth
 
     def sink(f):
-        if f.localized is None or f.guarded is None or not math.isfinite(f.localized.pose.sigma_xy_m):
+        if f.localized is None or f.guarded is None:
             return
         p, d = f.localized.pose, f.guarded.decision
+        if not math.isfinite(p.sigma_xy_m):
+            return
         ticks.append((not run.navigator.turning, d.state.name == "RUNNING", d.blade_on,
                       p.stamp_s, p.x_m, p.y_m))  # fmt: skip
 
