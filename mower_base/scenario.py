@@ -88,6 +88,13 @@ class World:
     tree_spacing_m: float = param(2.0, gt=0.2, le=20)
     trunk_radius_m: float = param(0.1, gt=0, le=1)
     row_length_m: float = param(25.0, gt=0, le=MAX_ROW_LENGTH_M)
+    missing_left: tuple[int, ...] = param(
+        (), ge=0, le=100_000, max_items=10_000,
+        doc="trees absent from the left row (d = +L/2): indices from the one at s = 0",
+    )  # fmt: skip
+    missing_right: tuple[int, ...] = param(
+        (), ge=0, le=100_000, max_items=10_000, doc="the same for the right row (d = -L/2)"
+    )
     ground_slope_deg: float = param(0.0, ge=-20, le=20, doc="slope along +s")
 
 

@@ -272,7 +272,7 @@ class Controller:
             site.row_origin_enu_m[1],
             site.row_bearing_deg,
             row_width_m,
-            LaneTrunks.regular(site.tree_spacing_m, site.row_length_m),  # the site's rows
+            LaneTrunks.of_site(site),  # the site's rows
         )
         self.localizer = Localizer(PoseEkf.from_config(cfg, site.datum), self.rows)
         self.sight = Sight(cfg, self.rows, geometry)

@@ -64,7 +64,7 @@ class RowGeometry:
             float(w.row_origin_enu_m[1]),
             float(w.row_bearing_deg),
             float(scenario.row.width_m),  # type: ignore[attr-defined]
-            LaneTrunks.regular(float(w.tree_spacing_m), float(w.row_length_m)),
+            LaneTrunks.of_site(w),
         )
 
     @property

@@ -101,10 +101,27 @@ class LaneTrunks:
         return cls(np.sort(s[d > 0.0]), np.sort(s[d <= 0.0]))
 
     @classmethod
-    def regular(cls, spacing_m: float, length_m: float) -> LaneTrunks:
-        """A tree every ``spacing_m`` over s in [0, length_m] on both rows."""
+    def regular(
+        cls, spacing_m: float, length_m: float, missing_left=(), missing_right=()
+    ) -> LaneTrunks:
+        """A tree every ``spacing_m`` over s in [0, length_m] on both rows, less the missing
+        ones (indices from the tree at s = 0)."""
         s = np.arange(int(math.floor(length_m / spacing_m + 1e-9)) + 1) * spacing_m
-        return cls(s, s.copy())
+
+        def row(missing) -> np.ndarray:
+            return np.delete(s, [i for i in set(missing) if i < len(s)])
+
+        return cls(row(missing_left), row(missing_right))
+
+    @classmethod
+    def of_site(cls, world) -> LaneTrunks:
+        """The trees of a site's (or a scenario's) single lane (``mower_base.scenario.World``)."""
+        return cls.regular(
+            float(world.tree_spacing_m),
+            float(world.row_length_m),
+            world.missing_left,
+            world.missing_right,
+        )
 
     @property
     def alias_m(self) -> float:

@@ -4,8 +4,9 @@ Built from a scenario (``mower_ctl.config.scenario.Scenario``): the lane's row f
 the row, d lateral, positive to the left) is placed in the local ENU frame by
 ``world.row_origin_enu_m`` and ``world.row_bearing_deg`` (the +s direction, clockwise from
 north). Trunks are vertical cylinders every ``tree_spacing_m`` along s in [0, row_length_m] at
-d = +-L/2; obstacles are cylinders or boxes (a square of side 2 r, aligned with the row) of
-their height standing on the ground; the ground is a plane rising ``ground_slope_deg`` along +s.
+d = +-L/2 (less the lane's missing trees, ``missing_left``/``missing_right``); obstacles are
+cylinders or boxes (a square of side 2 r, aligned with the row) of their height standing on
+the ground; the ground is a plane rising ``ground_slope_deg`` along +s.
 
 Ray casting is vectorized: the ground for every ray at once, and each solid only for the groups
 of rays (a firing block's 32) whose horizontal bearings overlap the solid's angular extent seen
@@ -124,9 +125,11 @@ class OrchardWorld:
         s_trees = np.arange(n_trees) * float(w.tree_spacing_m)
         row_d = [L / 2.0 + k * L for k in range(neighbour_rows + 1)]
         row_d = row_d + [-d for d in row_d]
+        gone = {L / 2.0: set(w.missing_left), -L / 2.0: set(w.missing_right)}
         for d in row_d:
-            xs, ys = frame.to_enu(s_trees, np.full(n_trees, d))
-            for s, x, y in zip(s_trees, xs, ys, strict=True):
+            keep = [i for i in range(n_trees) if i not in gone.get(d, ())]
+            xs, ys = frame.to_enu(s_trees[keep], np.full(len(keep), d))
+            for s, x, y in zip(s_trees[keep], xs, ys, strict=True):
                 z0 = g * s
                 solids.append(
                     Solid(

@@ -11,7 +11,7 @@ import math
 import numpy as np
 import pytest
 
-from mower_base.scenario import paper_scenario_path
+from mower_base.scenario import ObstacleSpec, paper_scenario_path
 from mower_ctl.config import load_scenario
 from tests.system.test_sim_controller import CFG, NO_LANE_HOLD, SimRun
 
@@ -19,9 +19,9 @@ pytestmark = pytest.mark.timeout(300)
 CANOPY = {"seed": 11}
 
 
-def canopy_run(cfg):
+def canopy_run(cfg, change=lambda sc: sc):
     base = load_scenario(paper_scenario_path("paper_field_1"))
-    sc = dataclasses.replace(base, canopy=CANOPY)
+    sc = change(dataclasses.replace(base, canopy=CANOPY))
     r = SimRun(sc, cfg)
     poses = []
     r.ctl.add_frame_sink("poses", lambda f: poses.append(f.localized.pose))
@@ -60,3 +60,28 @@ def test_without_the_lane_hold_float_slows_the_robot_and_stops_the_blade():
     running = [row for row in r.trace if row[1] == "RUNNING"]
     assert sum(1 for row in running if row[2]) < 0.1 * len(running)
     assert s["sim_time_s"] > 1.6 * 41.0  # at half speed (41 s under RTK fixed)
+
+
+def hard_lane(sc):
+    """Paper field 1's lane with what the row fit must not be pulled by: four missing trees
+    in a row on the left (s = 8..14 m) and two on the right (s = 18, 20 m), a post standing
+    in the left trunk line inside that gap, a box in the right trunk line between two trees,
+    and a person standing in the left trunk line (the scenario keeps each object's surface
+    inside the rows: their centres are within 0.26 m of the trunk line, inside the fit's gate)."""
+    world = dataclasses.replace(sc.world, missing_left=(4, 5, 6, 7), missing_right=(9, 10))
+    extra = (
+        ObstacleSpec(at=(11.0, 1.91), radius_m=0.08, height_m=1.2),  # a post in the gap
+        ObstacleSpec(at=(15.0, -1.84), radius_m=0.15, height_m=0.8, shape="box"),
+        ObstacleSpec(at=(17.0, 1.74), radius_m=0.25, height_m=1.7, kind="person"),
+    )
+    return dataclasses.replace(sc, world=world, obstacles=sc.obstacles + extra)
+
+
+def test_missing_trees_and_things_in_the_trunk_lines_pull_nothing():
+    r, s, lateral, along = canopy_run(CFG, hard_lane)
+    print(f"lateral max {np.abs(lateral).max():.3f} m, along max {np.abs(along).max():.3f} m")
+    assert s["success"], s["reason"]
+    assert s["collisions"] == [] and s["row_crossings"] == 0
+    assert float(np.abs(lateral).max()) < 0.05 and float(np.abs(along).max()) < 0.05
+    ekf = r.ctl.localizer.ekf.counters
+    assert ekf["rows_accepted"] > 300 and ekf["rows_along_accepted"] > 300
