@@ -51,6 +51,7 @@ overrides of its fields (tests bind to 127.0.0.1 and port 0).
 
 from __future__ import annotations
 
+import collections
 import dataclasses
 import errno
 import logging
@@ -80,6 +81,7 @@ _CHUNK = 32  # datagrams read between two looks at the clock (a tick of dual-ret
 _FLOOD_CHUNK = 16  # while flooded: the first chunk, which always runs, costs half
 _POSITION_PER_POLL = 16  # position packets read a poll (the sensor sends about 3 a tick)
 _FLOOD_POLLS = 3  # polls in a row at the cap before the link counts as flooded
+_NEWS_KEPT = 16  # flood onsets and ends waiting to be logged
 _RATE_WINDOW_S = 0.5
 _COST_DECAY = 0.9  # per chunk, of the per-datagram cost estimate
 _COST_MARGIN = 2.0  # a chunk starts only if twice its estimate is left: chunks vary (a
@@ -207,7 +209,9 @@ class LidarReceiver:
         self._rate_high = False
         self.arrival_rate_hz: float | None = None  # datagrams/s over the last whole window
         self._datagram_cost_s = 0.0  # per datagram read: the dearest of late, decaying
-        self._news: list[str] = []  # what the polls noticed, logged after the command
+        # what the polls noticed, logged after the command (decode_ahead, close); bounded for
+        # a caller that never calls them: the oldest go first
+        self._news: collections.deque[str] = collections.deque(maxlen=_NEWS_KEPT)
         # of a batch's checks and cuts: the dearest of late, decaying; dear until measured (the
         # first batches of a receiver's life run cold)
         self._accept_cost_s = self.poll_budget_s / 4

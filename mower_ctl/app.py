@@ -409,7 +409,7 @@ class Controller:
             self._use_rows(
                 self.navigator.rows, self.navigator.row_width_m, self.navigator.lane_geometry
             )
-        if getattr(self.navigator, "row_end_mismatch", None):  # a block's map is wrong here
+        if self.navigator.row_end_mismatch:  # a block's map is wrong here
             self.request_stop(Reason.ROW_END_MISMATCH)
         if f.tracking.mission_complete_now:
             if self.end_on_complete:

@@ -92,6 +92,7 @@ class Navigator:
         self.limiter = MotionLimiter(cfg.control, cfg.drives.track_width_m)
         self.pass_index = 0
         self.mission_done = False
+        self.row_end_mismatch: str | None = None  # a block's map disagrees (mission/drive.py)
         self.reference_sd: np.ndarray | None = None  # the last rollout, row frame
         self._lengths_m = [max(0.0, p.end[0] - p.start[0]) for p in passes]
 
