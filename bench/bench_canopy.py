@@ -21,6 +21,15 @@ worst over the seeds, against the simulator's truth:
   (GNSS-only slows to the degraded speed under float).
 
 About 35 s of wall time per run on this machine kind: 20 seeds are some 25 minutes.
+
+    python bench/bench_canopy.py --headland [--seeds FIRST:LAST]
+
+The pose's step when RTK fixed returns at a headland: a generated block of two 4 m lanes of
+30 m (mower_ctl/mission/blockgen.py) under a lighter canopy (``fixed_below`` 0.25: the sky
+two metres past the row ends is open enough), driven whole (BlockRun). For every change of
+the receiver from float (or worse) to RTK fixed, the largest step of the fused pose in the
+second after it, less what the robot drove meanwhile (``recovery_step_m``; the issue's goal
+is 2 cm), beside GNSS-only fusion on the same seed. About 3 minutes a run.
 """
 
 from __future__ import annotations
@@ -112,6 +121,54 @@ def one(seed: int, rows: bool) -> dict:
     }
 
 
+def headland(seed: int, rows: bool) -> dict:
+    from mower_ctl.mission.blockgen import BlockSpec, block_geojson
+    from mower_ctl.mission.geomap import map_from_geojson
+    from mower_ctl.mission.plan import plan_mission
+    from mower_ctl.mission_sim import BlockRun
+
+    cfg = config(rows)
+    spec = BlockSpec(lanes=2, lane_width_m=4.0, row_length_m=30.0, headland_m=6.0)
+    plan = plan_mission(map_from_geojson(block_geojson(spec), "headland block"), cfg.mission,
+                        cfg.drives.track_width_m)  # fmt: skip
+    run = BlockRun(plan, cfg, canopy={"seed": seed, "fixed_below": 0.25})
+    poses = []
+    run.ctl.add_frame_sink("poses", lambda f: poses.append(f.localized.pose))
+    s = run.run()
+    returns = [c["t_s"] for c in s["fix_changes"] if c["mode"] == "rtk_fixed" and c["t_s"] > 1.0]
+    worst = 0.0
+    for prev, p in zip(poses, poses[1:], strict=False):
+        if not (math.isfinite(prev.sigma_xy_m) and math.isfinite(p.sigma_xy_m)):
+            continue
+        if any(0.0 <= p.stamp_s - t <= 1.0 for t in returns):
+            moved = math.hypot(p.x_m - prev.x_m, p.y_m - prev.y_m)
+            worst = max(worst, abs(moved - abs(prev.speed_mps) * (p.stamp_s - prev.stamp_s)))
+    return {
+        "seed": seed,
+        "fusion": "rows" if rows else "gnss_only",
+        "fixed_returns": len(returns),
+        "recovery_step_m": worst,
+        "float_share": s["fix_time_s"].get("rtk_float", 0.0) / max(1e-9, s["sim_time_s"]),
+        "coverage": s["coverage_fraction"],
+        "reason": s["reason"],
+        "sim_s": float(s["sim_time_s"]),
+    }
+
+
+def print_headland(args) -> int:
+    runs = [headland(seed, rows) for seed in args.seeds for rows in (True, False)]
+    if args.json:
+        print(json.dumps({"runs": runs}, indent=1))
+        return 0
+    print(f"{'seed':>4} {'fusion':9s} {'fixed returns':>13s} {'recovery_step_m':>15s}"
+          f" {'float':>5s} {'coverage':>8s} {'sim_s':>7s} reason")  # fmt: skip
+    for r in runs:
+        print(f"{r['seed']:4d} {r['fusion']:9s} {r['fixed_returns']:13d}"
+              f" {r['recovery_step_m']:15.3f} {r['float_share']:5.2f} {r['coverage']:8.3f}"
+              f" {r['sim_s']:7.1f} {r['reason']}")  # fmt: skip
+    return 0
+
+
 def seeds(text: str) -> range:
     a, _, b = text.partition(":")
     first, last = int(a), int(b or a)
@@ -124,7 +181,12 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--seeds", type=seeds, default=range(1, 4), help="FIRST:LAST (default 1:3)")
     ap.add_argument("--json", action="store_true", help="one JSON object on stdout")
+    ap.add_argument(
+        "--headland", action="store_true", help="the pose's step when RTK fixed returns"
+    )
     args = ap.parse_args()
+    if args.headland:
+        return print_headland(args)
     runs = [one(seed, rows) for seed in args.seeds for rows in (True, False)]
     keys = ("lateral_max_m", "lateral_rms_m", "heading_max_deg", "along_end_m",
             "recovery_step_m", "sim_s")  # fmt: skip

@@ -38,7 +38,9 @@ def test_a_vehicle_run_leaves_its_ring_and_the_fault_segments(tmp_path):
     assert all(i.finished and i.replayable and i.ticks > 0 for i in infos)
     # each closed segment spans its 5 s of loop time (how many ticks fit in them is the host's
     # load: a starved process runs fewer, the segment still rotates on time)
-    assert all(4.0 <= i.last_s - i.first_s <= 5.0 for i in infos[:-1])
+    spans = [round(i.last_s - i.first_s, 2) for i in infos[:-1]]
+    assert 1.0 < spans[0] <= 5.0, spans  # the first began before the loop's first tick
+    assert all(4.0 <= s <= 5.0 for s in spans[1:]), spans
     assert all(i.ticks > 25 for i in infos[:-1])
     first = infos[0]
     states = [s for s in reading.scan(files[0]) if s.topic == "mower/tick"]
