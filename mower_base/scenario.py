@@ -63,6 +63,9 @@ class ObstacleSpec:
     kind: str = param(
         "object", choices=("object", "person"), doc="person: the simulator's truth tracks it"
     )
+    walk_mps: float = param(
+        0.0, ge=-3, le=3, doc="a person walking along the row from `at` (s per second, + or -)"
+    )
 
 
 @dataclass(frozen=True, slots=True)
@@ -123,6 +126,8 @@ class Scenario:
             if abs(p[1]) >= half:
                 problems.append(f"{key}: must lie inside the rows |d| < {half} (got {list(p)})")
         for i, ob in enumerate(self.obstacles):
+            if ob.walk_mps and ob.kind != "person":
+                problems.append(f"obstacles[{i}].walk_mps: only a person walks (kind: person)")
             if abs(ob.at[1]) + ob.radius_m >= half:
                 problems.append(
                     f"obstacles[{i}].at: must lie inside the rows, |d| + radius_m < {half} "

@@ -256,6 +256,13 @@ class SimOrchard:
         self.truth = Truth()
         self.t_s = 0.0
         self._person: Solid | None = None
+        # people walking along the row (ObstacleSpec.walk_mps): their index in the base world
+        n0 = len(self.base_world.solids) - len(scenario.obstacles)
+        self._walkers = [
+            (n0 + i, ob.walk_mps)
+            for i, ob in enumerate(scenario.obstacles)
+            if ob.walk_mps and world is None
+        ]
         # the person faults' truth: [appeared at, left at (inf while there), x, y] (ENU)
         self.person_history: list[list[float]] = []
         self._done_faults: set[int] = set()
@@ -327,6 +334,18 @@ class SimOrchard:
         """(N, 2) ENU centres of the trees (the canopy's crowns stand over them)."""
         return np.array([(t.x_m, t.y_m) for t in self.base_world.trunks]).reshape(-1, 2)
 
+    def _walk(self, t: float) -> None:
+        """The walking people where they are at ``t``: along the row at their speed."""
+        solids = list(self.base_world.solids)
+        for k, v_mps in self._walkers:
+            o = solids[k]
+            s_m = o.s_m + v_mps * t
+            x, y = self.frame.to_enu(s_m, o.d_m)
+            z0 = float(self.base_world.ground_height(x, y))
+            solids[k] = Solid(float(x), float(y), o.radius_m, z0, z0 + (o.z1_m - o.z0_m),
+                              o.kind, o.box, s_m, o.d_m)  # fmt: skip
+        self._set_world(solids if self._person is None else [*solids, self._person])
+
     def _set_world(self, solids: list[Solid]) -> None:
         self.world = OrchardWorld(self.frame, solids, self.base_world.ground_slope_deg)
         self.lidar.world = self.world
@@ -344,6 +363,8 @@ class SimOrchard:
         if dt <= 0:
             return
         self._apply_faults(t_from)
+        if self._walkers:
+            self._walk(t_from)
         pose_from = self._sensor_pose()
         self.drives.step(dt)
         self.vehicle.step_drives(dt, self.drives)

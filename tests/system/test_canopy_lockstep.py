@@ -85,3 +85,19 @@ def test_missing_trees_and_things_in_the_trunk_lines_pull_nothing():
     assert float(np.abs(lateral).max()) < 0.05 and float(np.abs(along).max()) < 0.05
     ekf = r.ctl.localizer.ekf.counters
     assert ekf["rows_accepted"] > 300 and ekf["rows_along_accepted"] > 300
+
+
+def test_a_person_walking_along_the_trunks_pulls_nothing():
+    """A person walks the left trunk line towards the robot, from the row's end to its
+    start at 0.8 m/s: narrow enough to be a trunk, but a possible person, so never one."""
+    walker = ObstacleSpec(at=(24.0, 1.74), radius_m=0.25, height_m=1.7, kind="person",
+                          walk_mps=-0.8)  # fmt: skip
+    r, s, lateral, along = canopy_run(
+        CFG, lambda sc: dataclasses.replace(sc, obstacles=sc.obstacles + (walker,))
+    )
+    print(f"lateral max {np.abs(lateral).max():.3f} m, along max {np.abs(along).max():.3f} m,"
+          f" closest to the person {s['min_person_clearance_m']:.2f} m")  # fmt: skip
+    assert s["success"], s["reason"]
+    assert s["collisions"] == [] and s["row_crossings"] == 0
+    assert s["min_person_clearance_m"] < 2.0  # it did pass the robot
+    assert float(np.abs(lateral).max()) < 0.05 and float(np.abs(along).max()) < 0.05

@@ -97,6 +97,7 @@ obstacles:
             "obstacles[0].at[1]: must be a number >= -1000.0 and <= 1000.0 (got 'abc')",
         ),
         (4.0, "[20.0]", "[5.0, 0.0]", "goal: must be a list of 2 values"),
+        (4.0, "[20.0, 0.0]", "[5.0, 0.0], walk_mps: 0.5", "obstacles[0].walk_mps: only a person"),
     ],
 )
 def test_bad_scenarios_give_clear_errors(tmp_path, capsys, width, goal, obstacle, expected):
