@@ -66,38 +66,29 @@ def hard_lane(sc):
     """Paper field 1's lane with what the row fit must not be pulled by: four missing trees
     in a row on the left (s = 8..14 m) and two on the right (s = 18, 20 m), a post standing
     in the left trunk line inside that gap, a box in the right trunk line between two trees,
-    and a person standing in the left trunk line (the scenario keeps each object's surface
-    inside the rows: their centres are within 0.26 m of the trunk line, inside the fit's gate)."""
+    a person standing in the left trunk line and another walking it towards the robot from
+    the row's end at 0.8 m/s (the scenario keeps each object's surface inside the rows:
+    their centres are within 0.26 m of the trunk line, inside the fit's gate). The people are
+    narrow enough to be trunks, but possible people, so never trunks."""
     world = dataclasses.replace(sc.world, missing_left=(4, 5, 6, 7), missing_right=(9, 10))
     extra = (
         ObstacleSpec(at=(11.0, 1.91), radius_m=0.08, height_m=1.2),  # a post in the gap
         ObstacleSpec(at=(15.0, -1.84), radius_m=0.15, height_m=0.8, shape="box"),
         ObstacleSpec(at=(17.0, 1.74), radius_m=0.25, height_m=1.7, kind="person"),
+        ObstacleSpec(at=(24.0, -1.74), radius_m=0.25, height_m=1.7, kind="person",
+                     walk_mps=-0.8),  # fmt: skip
     )
     return dataclasses.replace(sc, world=world, obstacles=sc.obstacles + extra)
 
 
-def test_missing_trees_and_things_in_the_trunk_lines_pull_nothing():
+def test_missing_trees_things_in_the_trunk_lines_and_a_walking_person_pull_nothing():
     r, s, lateral, along = canopy_run(CFG, hard_lane)
-    print(f"lateral max {np.abs(lateral).max():.3f} m, along max {np.abs(along).max():.3f} m")
+    print(f"lateral max {np.abs(lateral).max():.3f} m, along max {np.abs(along).max():.3f} m,"
+          f" closest to a person {s['min_person_clearance_m']:.2f} m")  # fmt: skip
     assert s["success"], s["reason"]
     assert s["collisions"] == [] and s["row_crossings"] == 0
+    # the walker did pass the robot (standing at s = 24 it would stay 4 m away)
+    assert s["min_person_clearance_m"] < 2.0
     assert float(np.abs(lateral).max()) < 0.05 and float(np.abs(along).max()) < 0.05
     ekf = r.ctl.localizer.ekf.counters
     assert ekf["rows_accepted"] > 300 and ekf["rows_along_accepted"] > 300
-
-
-def test_a_person_walking_along_the_trunks_pulls_nothing():
-    """A person walks the left trunk line towards the robot, from the row's end to its
-    start at 0.8 m/s: narrow enough to be a trunk, but a possible person, so never one."""
-    walker = ObstacleSpec(at=(24.0, 1.74), radius_m=0.25, height_m=1.7, kind="person",
-                          walk_mps=-0.8)  # fmt: skip
-    r, s, lateral, along = canopy_run(
-        CFG, lambda sc: dataclasses.replace(sc, obstacles=sc.obstacles + (walker,))
-    )
-    print(f"lateral max {np.abs(lateral).max():.3f} m, along max {np.abs(along).max():.3f} m,"
-          f" closest to the person {s['min_person_clearance_m']:.2f} m")  # fmt: skip
-    assert s["success"], s["reason"]
-    assert s["collisions"] == [] and s["row_crossings"] == 0
-    assert s["min_person_clearance_m"] < 2.0  # it did pass the robot
-    assert float(np.abs(lateral).max()) < 0.05 and float(np.abs(along).max()) < 0.05
