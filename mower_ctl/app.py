@@ -44,6 +44,7 @@ from mower_ctl.loop import Loop, Task
 from mower_ctl.mqtt_link import MqttLink
 from mower_ctl.navigate import Navigator, drivable_passes, reference_vehicle, row_pose
 from mower_ctl.operator_api import Reporter
+from mower_ctl.operator_view import block_map, lane_map
 from mower_ctl.perception import RowGeometry
 from mower_ctl.safety import SENSOR_LOSS, STOPPED_SPEED_MPS, Decision, Reason, State
 from mower_ctl.sdnotify import ServiceLink
@@ -142,12 +143,49 @@ def attach_operator(ctl: Controller, site: World, clock: Callable[[], float]) ->
     cfg = ctl.cfg.operator
     if not cfg.broker_url:
         return None
-    reporter = Reporter(cfg.robot_id, LocalFrame.from_world(site), ctl.supervisor, clock())
-    link = MqttLink(cfg, ctl.inbox, reporter, clock, lambda: ctl.telemetry.nearest_obstacle_m)
+    reporter = Reporter(
+        cfg.robot_id,
+        LocalFrame.from_world(site),
+        ctl.supervisor,
+        clock(),
+        rows=lambda: ctl.rows,
+        cruise_mps=ctl.cfg.control.cruise_mps,
+    )
+    link = MqttLink(
+        cfg,
+        ctl.inbox,
+        reporter,
+        clock,
+        lambda: ctl.telemetry.nearest_obstacle_m,
+        site_map=site_map(ctl, site),
+        cut_width_m=ctl.cfg.mission.cut_width_m,
+    )
     ctl.add_frame_sink("operator", link.sink)
     ctl.link_lost = link.lost
     link.start()
     return link
+
+
+def site_map(ctl: Controller, site: World) -> dict:
+    """The operator page's ``map`` (operator_view.py): the block's plan when the navigator
+    drives one, else the site's lane and the mission's passes."""
+    c = ctl.cfg
+    plan = getattr(ctl.navigator, "plan", None)
+    if plan is not None:
+        return block_map(c.operator.robot_id, plan, c.mission.outline, c.mission.cut_width_m)
+    nav = ctl.navigator
+    d = site.datum
+    return lane_map(
+        c.operator.robot_id,
+        (d.lat_deg, d.lon_deg, d.alt_m),
+        nav.rows,
+        site.row_length_m,
+        nav.row_width_m,
+        site.tree_spacing_m,
+        [(tuple(p.start), tuple(p.end)) for p in nav.passes],
+        c.mission.outline,
+        c.mission.cut_width_m,
+    )
 
 
 def drain(dev: Devices, now: float) -> Drained:

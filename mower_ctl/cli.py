@@ -9,6 +9,7 @@ mower-ctl check-config [--vehicle] FILE|-          OK, or every error (exit 0 or
 mower-ctl config --dump [FILE]                     every key: value, unit, range, default, doc
 mower-ctl config --schema                          JSON Schema of the configuration files
 mower-ctl site record-row-end [--config FILE]      a point from the averaged RTK fix
+mower-ctl web [--config FILE] [--bind IP] [--port N]  the operator's page (docs/operator.md)
 mower-ctl record info|export FILE ...              a recording: what it holds, its raw streams
 mower-ctl replay FILE [--from T] [--until T] [--set KEY=VALUE] [--json]
                                                    a recording through the loop again
@@ -153,6 +154,20 @@ exit codes:
   0    the point was printed
   1    no RTK fixed within --wait, or the device could not open
   2    bad usage or configuration
+"""
+WEB_EPILOG = """\
+The page is static: it talks to the broker's WebSockets listener (web.broker_ws_url, or the
+page's own host on port 9001) and logs in there with a broker account; this server never
+sees a password. Mosquitto's listener: systemd/mosquitto/mower-ctl.conf.
+
+examples:
+  mower-ctl web --config /etc/mower-ctl/mower.yaml
+  mower-ctl web --config config/sim.yaml --port 8080     then open http://127.0.0.1:8080/
+
+exit codes:
+  0    ended by SIGTERM or SIGINT
+  2    bad usage or configuration, or the address cannot be bound (not this computer's,
+       or taken)
 """
 # Flags that only a simulated run reads (argparse dest); refused without --sim.
 SIM_ONLY = (
@@ -408,6 +423,28 @@ def _cmd_config(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_web(args: argparse.Namespace) -> int:
+    import dataclasses
+
+    from mower_ctl.web_server import serve
+
+    try:
+        cfg = load_config(args.config)
+        change = {k: v for k, v in (("bind_address", args.bind), ("port", args.port)) if v}
+        web = dataclasses.replace(cfg.web, **change)
+        return serve(web, cfg.operator)
+    except ConfigError as exc:
+        print(exc, file=sys.stderr)
+        return EXIT_BAD_USAGE
+    except ValueError as exc:
+        print(f"mower-ctl web: {exc}", file=sys.stderr)
+        return EXIT_BAD_USAGE
+    except OSError as exc:
+        where = f"{args.bind or cfg.web.bind_address}:{args.port or cfg.web.port}"
+        print(f"mower-ctl web: cannot listen on {where}: {exc.strerror or exc}", file=sys.stderr)
+        return EXIT_BAD_USAGE
+
+
 def _cmd_site(args: argparse.Namespace) -> int:
     from drivers.serial_port import DeviceNotFoundError
     from mower_ctl.site_survey import (
@@ -617,6 +654,30 @@ def build_parser() -> argparse.ArgumentParser:
     )
     r.add_argument("--json", action="store_true", help="JSON on stdout instead of the text")
     r.set_defaults(func=_cmd_site)
+    w = sub.add_parser(
+        "web",
+        help="serve the operator's page (a browser client of the broker)",
+        description="Serve the operator's page: a live map and the robot's controls for a\n"
+        "phone or a laptop, talking MQTT over the broker's WebSockets listener.",
+        epilog=WEB_EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    w.add_argument(
+        "--config",
+        metavar="FILE",
+        default="/etc/mower-ctl/mower.yaml",
+        help="its web and operator sections (default: /etc/mower-ctl/mower.yaml)",
+    )
+    w.add_argument(
+        "--bind", metavar="IP", help="listen on this address (default: web.bind_address)"
+    )
+    w.add_argument(
+        "--port",
+        type=number_in(1, 65535, kind=int),
+        metavar="N",
+        help="and this port (default: web.port)",
+    )
+    w.set_defaults(func=_cmd_web)
     from mower_ctl.recording.commands import add_parsers as add_recording_parsers
 
     add_recording_parsers(sub)
@@ -631,7 +692,7 @@ def build_run_parser() -> argparse.ArgumentParser:
         "mower-ctl",
         "Run the controller: on the vehicle's devices, or with --sim against the simulated\n"
         "orchard. Subcommands (each with --help): plan, check-config, config, ctl, site,\n"
-        "mission, record, replay.",
+        "web, mission, record, replay.",
         RUN_EPILOG,
     )
     ap.add_argument(
@@ -739,7 +800,9 @@ def build_run_parser() -> argparse.ArgumentParser:
     return ap
 
 
-SUBCOMMANDS = ("plan", "check-config", "config", "ctl", "site", "mission", "record", "replay")
+SUBCOMMANDS = (
+    "plan", "check-config", "config", "ctl", "site", "web", "mission", "record", "replay"
+)  # fmt: skip
 
 
 def sim_only_flags_given(ap: argparse.ArgumentParser, args: argparse.Namespace) -> list[str]:

@@ -13,9 +13,12 @@ from a file, TLS with ``ca_file`` (and a client certificate); the last will mark
 ``offline`` (retained) when its connection drops, and a clean exit publishes the same.
 Reconnects back off from 1 s to 4 s, so the link is back within 5 s of the broker's return;
 on every connect it subscribes its command topic and Home Assistant's birth topic and
-publishes ``online``, the discovery configs and the newest state (retained: fresh for every
-late subscriber). The link policy ``pause`` tells the supervisor to pause after
-``link_timeout_s`` without a broker (:meth:`lost`); ``continue`` never does.
+publishes ``online``, the discovery configs, the operator page's ``controls`` and ``map``, the
+mowed ``coverage`` and the newest state (retained: fresh for every late subscriber). The
+coverage track grows in the sink (a point per 0.25 m mowed) and goes out at most every
+``COVERAGE_PERIOD_S``, encoded by the publisher. The link policy ``pause`` tells the
+supervisor to pause after ``link_timeout_s`` without a broker (:meth:`lost`); ``continue``
+never does.
 """
 
 from __future__ import annotations
@@ -31,11 +34,19 @@ from collections.abc import Callable
 import paho.mqtt.client as mqtt
 from paho.mqtt.enums import CallbackAPIVersion
 
-from mower_ctl.commands import CommandInbox, CommandResult, parse_command
+from mower_ctl.commands import COMMAND_WORDS, CommandInbox, CommandResult, parse_command
 from mower_ctl.config.operator import OperatorConfig, read_password
 from mower_ctl.frame import Frame
 from mower_ctl.ha_discovery import discovery_messages
-from mower_ctl.operator_api import OFFLINE, ONLINE, Reporter, refusal_event, topics
+from mower_ctl.operator_api import (
+    OFFLINE,
+    ONLINE,
+    Reporter,
+    controls_message,
+    refusal_event,
+    topics,
+)
+from mower_ctl.operator_view import CoverageTrack
 
 log = logging.getLogger(__name__)
 
@@ -44,6 +55,7 @@ PAHO_QUEUE = 1000  # messages paho keeps while the broker is away
 PUBLISH_PERIOD_S = 0.01  # the publisher looks at the outbox this often
 RECONNECT_MIN_S, RECONNECT_MAX_S = 1, 4
 HA_STATUS = "status"  # Home Assistant's birth and will: <prefix>/status
+COVERAGE_PERIOD_S = 2.0  # the mowed track goes out at most this often
 
 
 class MqttLink:
@@ -54,7 +66,10 @@ class MqttLink:
         reporter: Reporter,
         clock: Callable[[], float],
         nearest_obstacle_m: Callable[[], float] = lambda: float("inf"),
+        site_map: dict | None = None,
+        cut_width_m: float = 0.6,
     ):
+        """``site_map``: the ``map`` payload (operator_view.py), None: none published."""
         broker = cfg.broker
         if broker is None:
             raise ValueError("operator.broker_url: no broker configured")
@@ -62,6 +77,8 @@ class MqttLink:
         self.topics = topics(cfg.robot_id)
         self.inbox, self.reporter, self.clock = inbox, reporter, clock
         self.nearest_obstacle_m = nearest_obstacle_m
+        self.site_map = site_map
+        self.coverage = CoverageTrack(cut_width_m)
         try:
             password = read_password(cfg.password_file)
         except OSError as exc:
@@ -104,6 +121,9 @@ class MqttLink:
         self._state: dict | None = None  # the newest state, for the publisher
         self._state_sent: dict | None = None
         self._next_state_s = -float("inf")
+        self._coverage: tuple[int, float] | None = None  # (points, t_s) due for the publisher
+        self._coverage_sent: tuple[int, float] | None = None
+        self._next_coverage_s = -float("inf")
         self._stop = threading.Event()
         self._closing = False
         self._publisher = threading.Thread(target=self._publish_loop, name="mqtt-out", daemon=True)
@@ -156,6 +176,21 @@ class MqttLink:
         if changed or f.t_s >= self._next_state_s:
             self._state = self.reporter.state(f, self.nearest_obstacle_m())
             self._next_state_s = f.t_s + 1.0 / self.cfg.state_rate_hz
+        self._track(f)
+
+    def _track(self, f: Frame) -> None:
+        """The mowed track: a new one on an accepted abort; out when due and grown."""
+        track = self.coverage
+        cleared = any(r.accepted and r.command == "abort" for r in f.results)
+        if cleared:
+            track.clear()
+        if f.localized is not None:
+            p = f.localized.pose
+            track.add(p.x_m, p.y_m, f.guarded.decision.blade_on)
+        due = self._coverage
+        if cleared or (f.t_s >= self._next_coverage_s and (due is None or due[0] != track.count)):
+            self._coverage = (track.count, f.t_s)
+            self._next_coverage_s = f.t_s + COVERAGE_PERIOD_S
 
     def _queue(self, topic: str, payload: dict, qos: int) -> None:
         if len(self._outbox) >= OUTBOX:
@@ -181,6 +216,11 @@ class MqttLink:
         if state is not None and state is not self._state_sent and self.connected:
             self._state_sent = state
             self._publish(self.topics.state, json.dumps(state), 0, True)
+        cov = self._coverage
+        if cov is not None and cov is not self._coverage_sent and self.connected:
+            self._coverage_sent = cov
+            payload = self.coverage.payload(*cov)
+            self._publish(self.topics.coverage, json.dumps(payload), 0, True)
 
     def _publish(self, topic: str, payload: str, qos: int, retain: bool) -> None:
         info = self.client.publish(topic, payload, qos=qos, retain=retain)
@@ -202,7 +242,12 @@ class MqttLink:
         client.subscribe([(self.topics.command, 1), (self.ha_status, 1)])
         client.publish(self.topics.availability, ONLINE, qos=1, retain=True)
         self._announce()
+        controls = controls_message(COMMAND_WORDS)
+        client.publish(self.topics.controls, json.dumps(controls), qos=1, retain=True)
+        if self.site_map is not None:
+            client.publish(self.topics.map, json.dumps(self.site_map), qos=1, retain=True)
         self._state_sent = None  # the newest state again, retained for late subscribers
+        self._coverage_sent = None  # and the track
 
     def _announce(self) -> None:
         if not self.cfg.discovery:

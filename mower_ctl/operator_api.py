@@ -8,6 +8,9 @@ Topics under ``mower/<robot_id>/`` (docs/operator.md has them with examples):
     command         operators publish ``{"id": ..., "command": "pause"}`` (commands.py)
     command/result  ``{"id": ..., "accepted": false, "reason": "..."}``, one per command
     availability    ``online``; ``offline`` as the last will and on a clean exit (retained)
+    map             retained JSON: the site the page draws (operator_view.py)
+    coverage        retained JSON: the mowed track so far (operator_view.CoverageTrack)
+    controls        retained JSON: the commands; only accounts that may command read it
 
 :class:`Reporter` turns the tick's frame into those payloads in the loop's thread: small
 dicts of numbers and words (no arrays), which the link encodes in its own thread.
@@ -16,16 +19,21 @@ dicts of numbers and words (no arrays), which the link encodes in its own thread
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 from mower_base.messages import FixQuality
 from mower_ctl import __version__
 from mower_ctl.commands import CommandResult
 from mower_ctl.frame import Frame
-from mower_ctl.geo import LocalFrame, yaw_rad_to_heading_deg
+from mower_ctl.geo import LocalFrame, RowFrame, yaw_rad_to_heading_deg
+from mower_ctl.operator_view import to_enu_points
 from mower_ctl.safety import State, Supervisor
 
 STOPS_REPORTED = 10  # the newest stops in the state
+PATH_POINTS = 24  # the planned path ahead in the state, at most
+OBSTACLES_REPORTED = 20  # the nearest remembered obstacles in the state
+CONFIRM = ("abort", "reset")  # the page asks before sending these
 ONLINE, OFFLINE = "online", "offline"
 # Home Assistant's lawn_mower activities (mowing, paused, docked, error) by our state
 ACTIVITY = {
@@ -60,13 +68,29 @@ class Topics:
     command: str
     result: str
     availability: str
+    map: str
+    coverage: str
+    controls: str
 
 
 def topics(robot_id: str) -> Topics:
     b = f"mower/{robot_id}"
     return Topics(
-        b, f"{b}/state", f"{b}/events", f"{b}/command", f"{b}/command/result", f"{b}/availability"
+        b,
+        f"{b}/state",
+        f"{b}/events",
+        f"{b}/command",
+        f"{b}/command/result",
+        f"{b}/availability",
+        f"{b}/map",
+        f"{b}/coverage",
+        f"{b}/controls",
     )
+
+
+def controls_message(commands: tuple[str, ...]) -> dict:
+    """The ``controls`` payload: what the robot takes, and which the page confirms first."""
+    return {"commands": list(commands), "confirm": [c for c in CONFIRM if c in commands]}
 
 
 def _num(x: float | None, digits: int) -> float | None:
@@ -79,15 +103,28 @@ def _num(x: float | None, digits: int) -> float | None:
 class Reporter:
     """The payloads of one robot from its frames. ``local``: the site's ENU frame (the pose
     in WGS84); ``supervisor``: its latched faults and stop history; ``started_s``: the loop
-    clock at start (uptime)."""
+    clock at start (uptime); ``rows``: the row frame in force (the frame of the tick's path
+    and obstacle memory; a block changes it with each pass), None: no path, no obstacles;
+    ``cruise_mps``: the mowing speed (the time left)."""
 
-    def __init__(self, robot_id: str, local: LocalFrame, supervisor: Supervisor, started_s: float):
+    def __init__(
+        self,
+        robot_id: str,
+        local: LocalFrame,
+        supervisor: Supervisor,
+        started_s: float,
+        rows: Callable[[], RowFrame] | None = None,
+        cruise_mps: float = 0.5,
+    ):
         self.robot_id = robot_id
         self.local = local
         self.supervisor = supervisor
         self.started_s = started_s
+        self.rows = rows
+        self.cruise_mps = cruise_mps
         self._state: State | None = None
         self._faults_seen = 0
+        self._stop_xy: list[tuple[float | None, float | None]] = []  # where each stop was
 
     def state(self, f: Frame, nearest_obstacle_m: float) -> dict:
         d = f.guarded.decision
@@ -97,6 +134,8 @@ class Reporter:
         lat, lon, _ = self.local.to_geodetic(pose.x_m, pose.y_m, 0.0)
         prog = f.tracking.progress
         sup = self.supervisor
+        rows = None if self.rows is None else self.rows()
+        ref = f.tracking.reference_sd
         return {
             "robot_id": self.robot_id,
             "t_s": _num(f.t_s, 3),
@@ -113,12 +152,15 @@ class Reporter:
                 "left_m": _num(prog.left_m, 2),
                 "percent": _num(100.0 * prog.done_m / max(prog.done_m + prog.left_m, 1e-9), 1),
                 "complete": f.tracking.mission_done,
+                "time_left_s": _num(prog.left_m / self.cruise_mps, 0),
             },
             "pose": {
                 "lat_deg": _num(lat, 8),
                 "lon_deg": _num(lon, 8),
                 "heading_deg": _num(yaw_rad_to_heading_deg(pose.yaw_rad), 2),
                 "sigma_m": _num(pose.sigma_xy_m, 3),
+                "x_m": _num(pose.x_m, 3),
+                "y_m": _num(pose.y_m, 3),
             },
             "gnss": {
                 "fix": FIX_WORDS.get(FixQuality(fix.quality), "none") if fix else "none",
@@ -132,12 +174,33 @@ class Reporter:
             "speed_mps": _num(pose.speed_mps, 3),
             "nearest_obstacle_m": _num(nearest_obstacle_m, 2),
             "faults": list(sup.fault_detail or [r.value for r in sup.fault_reasons]),
-            "stops": [{"t_s": round(s.t_s, 3), "reason": s.reason} for s in sup.stops][
-                -STOPS_REPORTED:
-            ],
+            "stops": [
+                {"t_s": round(s.t_s, 3), "reason": s.reason, "x_m": x, "y_m": y}
+                for s, (x, y) in zip(sup.stops, self._stop_xy, strict=False)
+            ][-STOPS_REPORTED:],
+            "path_enu_m": [] if rows is None else to_enu_points(rows, ref, PATH_POINTS),
+            "obstacles": self._obstacles(f, rows),
             "uptime_s": _num(f.t_s - self.started_s, 1),
             "version": __version__,
         }
+
+    def _obstacles(self, f: Frame, rows: RowFrame | None) -> list[dict]:
+        """The obstacle memory in ENU, the nearest first: x, y, radius, could be a person."""
+        seen = f.seen
+        if rows is None or seen is None or len(seen.obstacles_sd) == 0:
+            return []
+        xy = rows.to_enu_array(seen.obstacles_sd)
+        pose = f.localized.pose
+        order = sorted(range(len(xy)), key=lambda i: math.dist(xy[i], (pose.x_m, pose.y_m)))
+        return [
+            {
+                "x_m": _num(xy[i, 0], 2),
+                "y_m": _num(xy[i, 1], 2),
+                "r_m": _num(seen.radii_m[i], 2),
+                "person": bool(seen.persons[i]),
+            }
+            for i in order[:OBSTACLES_REPORTED]
+        ]
 
     def changed(self, f: Frame) -> bool:
         """The supervisor's state differs from the last frame's."""
@@ -158,6 +221,10 @@ class Reporter:
                 }
             )
             self._state = d.state
+        if len(self._stop_xy) < len(self.supervisor.stops):  # a stop this tick: here
+            p = f.localized.pose if f.localized is not None else None
+            xy = (None, None) if p is None else (_num(p.x_m, 2), _num(p.y_m, 2))
+            self._stop_xy.extend([xy] * (len(self.supervisor.stops) - len(self._stop_xy)))
         faults = self.supervisor.faults
         for s in faults[self._faults_seen :]:
             out.append({"type": "fault", "t_s": round(s.t_s, 3), "reason": s.reason})

@@ -26,6 +26,7 @@ REALTIME = {
     "system/test_site_survey.py",
     "system/test_vehicle_entry.py",
     "system/test_vehicle_recording.py",
+    "system/test_web_page.py",
     "unit/test_sdnotify.py",
     "unit/test_time_scale.py",
 }

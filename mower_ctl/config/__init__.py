@@ -25,6 +25,7 @@ from mower_ctl.config.planner import MAX_PLANNER_SETS, PAPER_SETS, ApfParams
 from mower_ctl.config.pose import FusionConfig, GnssConfig, ImuConfig
 from mower_ctl.config.scenario import load_planner_sets, load_scenario
 from mower_ctl.config.vehicle import placeholder_keys, vehicle_problems
+from mower_ctl.config.web import WebConfig
 from mower_ctl.recording.config import RecordingConfig
 
 __all__ = [
@@ -61,6 +62,7 @@ class Config:
     perception: PerceptionConfig = param(default_factory=PerceptionConfig)
     operator: OperatorConfig = param(default_factory=OperatorConfig, doc="the MQTT link")
     ntrip: NtripConfig = param(default_factory=NtripConfig, doc="RTK corrections from a caster")
+    web: WebConfig = param(default_factory=WebConfig, doc="the operator's page (mower-ctl web)")
     recording: RecordingConfig = param(
         default_factory=RecordingConfig, doc="the black box on the vehicle (docs/recording.md)"
     )

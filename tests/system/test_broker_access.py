@@ -61,6 +61,9 @@ def test_acl_template_renders_one_robot_block_per_id():
     assert "@ROBOT_ID@" not in text
     assert "topic read mower/mower2/command" in text.splitlines()
     assert "topic write mower/mower1/state" in text.splitlines()
+    # the page's controls: read by who may command (operator: mower/#), not by the viewer
+    viewer = text[text.index("\nuser viewer") :].split("\nuser ")[1].splitlines()
+    assert "topic read mower/+/map" in viewer and not [ln for ln in viewer if "controls" in ln]
     # nothing before the first user line: no rule for anonymous clients
     first_user = text.index("\nuser ")
     assert not [ln for ln in text[:first_user].splitlines() if ln and not ln.startswith("#")]
@@ -70,13 +73,17 @@ def test_acl_template_renders_one_robot_block_per_id():
 
 def test_shipped_dropin_binds_loopback_and_refuses_anonymous_clients(tmp_path: Path):
     shipped = SHIPPED_CONF.read_text()
-    lines = loopback_config(shipped, 1234, tmp_path / "pw", tmp_path / "acl")
+    lines = loopback_config(shipped, 1234, tmp_path / "pw", tmp_path / "acl", 1235)
     assert "listener 1234 127.0.0.1" in lines
     assert "allow_anonymous false" in lines and "per_listener_settings false" in lines
-    assert [ln for ln in lines if ln.startswith("listener")] == ["listener 1234 127.0.0.1"]
+    listeners = [ln for ln in lines if ln.startswith("listener")]
+    assert listeners == ["listener 1234 127.0.0.1", "listener 1235 127.0.0.1"]
+    # the operator page's listener speaks WebSockets, the controller's plain MQTT
+    ws = lines.index("listener 1235 127.0.0.1")
+    assert lines[ws + 1] == "protocol websockets" and "protocol websockets" not in lines[:ws]
     # a LAN listener left uncommented is not something a test may bind
     with pytest.raises(ValueError, match="expected listener"):
-        loopback_config(shipped + "listener 1883 0.0.0.0\n", 1234, tmp_path, tmp_path)
+        loopback_config(shipped + "listener 1883 0.0.0.0\n", 1234, tmp_path, tmp_path, 1235)
 
 
 @pytest.mark.parametrize("protocol", [V311, V5], ids=["mqtt311", "mqtt5"])

@@ -53,12 +53,15 @@ class Robot:
 
     def __init__(self, broker: Broker | None, robot_id: str, tmp: Path, lane: Path, *,
                  duration_s: float, cfg: Path | None = None, url: str | None = None,
-                 wait_start: bool = True) -> None:  # fmt: skip
+                 wait_start: bool = True, block_map: Path | None = None) -> None:  # fmt: skip
+        """``block_map``: a whole block from that map (``--map``), ``lane`` its obstacles."""
         self.summary_file = tmp / f"{robot_id}-summary.json"
         self.log_file = tmp / f"{robot_id}.log"
         argv = [sys.executable, "-m", "mower_ctl.cli", "--sim", "--realtime",
                 "--scenario", str(lane), "--duration", f"{duration_s:g}",
                 "--summary-json", str(self.summary_file)]  # fmt: skip
+        if block_map is not None:
+            argv += ["--map", str(block_map)]
         env = dict(os.environ)
         if wait_start:
             argv.append("--wait-start")

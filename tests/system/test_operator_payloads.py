@@ -6,6 +6,7 @@ sensor.mqtt, binary_sensor.mqtt, and the shared device / origin / availability k
 from __future__ import annotations
 
 import json
+import math
 import re
 
 import pytest
@@ -13,7 +14,7 @@ import pytest
 from mower_base.scenario import paper_scenario_path
 from mower_ctl.commands import Command, CommandRequest, parse_command
 from mower_ctl.config import load_config, load_scenario
-from mower_ctl.geo import LocalFrame
+from mower_ctl.geo import LocalFrame, RowFrame
 from mower_ctl.ha_discovery import discovery_messages
 from mower_ctl.operator_api import ACTIVITY, Reporter, topics
 from mower_ctl.sim import DEFAULT_CONFIG, SimRun
@@ -60,12 +61,16 @@ def taped():
     cfg = load_config(DEFAULT_CONFIG)
     sc = load_scenario(paper_scenario_path("paper_field_1"))
     r = SimRun(sc, cfg, wait_start=True, commands=((2.0, "start"), (6.0, "pause")), duration_s=9)
-    rep = Reporter("mower1", LocalFrame.from_world(sc.world), r.ctl.supervisor, 0.0)
-    tape = {"states": [], "events": []}
+    rep = Reporter(
+        "mower1", LocalFrame.from_world(sc.world), r.ctl.supervisor, 0.0, rows=lambda: r.ctl.rows
+    )
+    tape = {"states": [], "events": [], "true_xy": []}
 
     def sink(f) -> None:
         tape["events"].extend(rep.events(f))
         tape["states"].append(rep.state(f, r.ctl.telemetry.nearest_obstacle_m))
+        v = r.orchard.vehicle
+        tape["true_xy"].append((v.x_m, v.y_m))
 
     r.ctl.add_frame_sink("reporter", sink)
     r.run()
@@ -95,8 +100,36 @@ def test_the_state_carries_what_an_operator_needs(taped):
     last = states[-1]
     assert last["state"] == "PAUSED" and last["reasons"] == ["operator_pause"]
     assert last["activity"] == "paused" and not last["blade_on"]
-    assert last["stops"] == [{"t_s": pytest.approx(6.0, abs=0.03), "reason": "operator_pause"}]
+    (stop,) = last["stops"]
+    assert stop["t_s"] == pytest.approx(6.0, abs=0.03) and stop["reason"] == "operator_pause"
+    # where it stopped: the pose of that tick
+    at_stop = next(s for s in states if s["t_s"] >= stop["t_s"])["pose"]
+    assert math.dist((stop["x_m"], stop["y_m"]), (at_stop["x_m"], at_stop["y_m"])) < 0.05
     assert last["uptime_s"] == pytest.approx(last["t_s"], abs=0.5)
+
+
+def test_the_state_carries_what_the_page_draws(taped):
+    """The pose in the local frame (the true one within the filter's error), the planned path
+    ahead of the robot, the obstacles perceived where the scenario put them, the time left."""
+    states = taped["states"]
+    sc = load_scenario(paper_scenario_path("paper_field_1"))
+    rows = RowFrame.from_world(sc.world)
+    i, running = next((i, s) for i, s in enumerate(states) if s["state"] == "RUNNING"
+                      and s["t_s"] > 4.0)  # fmt: skip
+    p = running["pose"]
+    assert math.dist((p["x_m"], p["y_m"]), taped["true_xy"][i]) < 0.1
+    path = running["path_enu_m"]
+    assert 2 <= len(path) <= 24
+    s_path = [rows.to_row(x, y)[0] for x, y in path]
+    s_robot = rows.to_row(p["x_m"], p["y_m"])[0]
+    assert s_path == sorted(s_path) and s_path[-1] > s_robot + 1.0  # ahead, along the row
+    m = running["mission"]
+    assert m["time_left_s"] == pytest.approx(m["left_m"] / 0.5, abs=1.0)
+    seen = [o for s in states for o in s["obstacles"]]
+    assert seen, "no obstacle in any state"
+    for o in seen:  # each one perceived near one of the scenario's obstacles
+        sd = rows.to_row(o["x_m"], o["y_m"])
+        assert min(math.dist(sd, ob.at) for ob in sc.obstacles) < 0.5, (o, sd)
 
 
 def test_events_are_the_state_changes_in_order(taped):

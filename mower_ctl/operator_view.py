@@ -1,0 +1,187 @@
+"""What the operator's page draws, beyond the state (pure): the site and the mowed track.
+
+Two retained payloads (docs/operator.md, "The operator's page"), both in the site's local ENU
+frame (metres east and north of ``datum``, the frame of the state's ``pose.x_m``/``y_m``):
+
+    map       the block once: its boundary, headlands and keep-outs, the tree rows with their
+              trees, the lanes, the planned passes (and the lane each belongs to) and turns,
+              the robot's outline and the cut width. A one-lane mission has no map file: its
+              two tree rows and its passes come from the site and the mission sections.
+    coverage  the fused track while the blade was commanded on, as polylines a point every
+              ``COVERAGE_STEP_M``; the page strokes them at the cut width.
+
+:class:`CoverageTrack` grows in the loop's thread (an append per ``COVERAGE_STEP_M`` driven,
+nothing else) and is read by the link's publisher thread up to a count taken in the loop:
+append-only lists, so the reader never sees a half-made point.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Sequence
+
+import numpy as np
+
+from mower_base.robot import Outline
+from mower_ctl.geo import RowFrame
+
+COVERAGE_STEP_M = 0.25  # a track point every this many metres
+MAP_DIGITS = 2  # centimetres
+
+
+def _xy(points: Iterable[Sequence[float]]) -> list[list[float]]:
+    return [[round(float(x), MAP_DIGITS), round(float(y), MAP_DIGITS)] for x, y in points]
+
+
+def _ring(polygon) -> list[list[float]]:
+    """A shapely Polygon's outer ring, without the repeated closing vertex."""
+    return _xy(list(polygon.exterior.coords)[:-1])
+
+
+def _base(robot_id: str, datum: Sequence[float], outline: Outline, cut_width_m: float) -> dict:
+    lat, lon, h = datum
+    return {
+        "robot_id": robot_id,
+        "frame": "enu",
+        "datum": {"lat_deg": float(lat), "lon_deg": float(lon), "h_m": float(h)},
+        "outline": {
+            "front_m": outline.front_m,
+            "rear_m": outline.rear_m,
+            "half_width_m": outline.half_width_m,
+        },
+        "cut_width_m": cut_width_m,
+    }
+
+
+def block_map(robot_id: str, plan, outline: Outline, cut_width_m: float) -> dict:
+    """The ``map`` payload of a block (a mission.plan.MissionPlan)."""
+    m = plan.map
+    lane_no = {lane.id: i for i, lane in enumerate(plan.lanes)}
+    return _base(robot_id, m.datum, outline, cut_width_m) | {
+        "source": m.source.rsplit("/", 1)[-1],
+        "boundary": _ring(m.boundary.polygon),
+        "headlands": [_ring(a.polygon) for a in m.headlands],
+        "keepouts": [_ring(a.polygon) for a in m.keepouts],
+        "rows": [
+            {"id": r.id, "line": _xy(r.line_enu_m), "trees": _xy(r.trees_enu_m)} for r in m.rows
+        ],
+        "lanes": [{"id": lane.id, "polygon": _ring(lane.polygon())} for lane in plan.lanes],
+        "passes": [
+            {
+                "lane": p.lane.id,
+                "lane_index": lane_no[p.lane.id],
+                "start": _xy([p.frame.to_enu(*p.start_sd)])[0],
+                "end": _xy([p.frame.to_enu(*p.end_sd)])[0],
+            }
+            for p in plan.passes
+        ],
+        "turns": [_xy(t.poses[:, :2]) for t in plan.turns],
+    }
+
+
+def lane_map(
+    robot_id: str,
+    datum: Sequence[float],
+    rows: RowFrame,
+    row_length_m: float,
+    row_width_m: float,
+    tree_spacing_m: float,
+    passes: Sequence[tuple[tuple[float, float], tuple[float, float]]],
+    outline: Outline,
+    cut_width_m: float,
+) -> dict:
+    """The ``map`` payload of a one-lane mission: the lane's two tree rows at d = +-width/2
+    over s in [0, row_length_m], a tree every ``tree_spacing_m``, and its passes (start and
+    end in the row frame)."""
+    n = int(math.floor(row_length_m / tree_spacing_m + 1e-9)) + 1
+    s = np.arange(n) * tree_spacing_m
+    half = row_width_m / 2.0
+    sides = (("right", -half), ("left", half))
+    lane = [(0.0, -half), (row_length_m, -half), (row_length_m, half), (0.0, half)]
+    return _base(robot_id, datum, outline, cut_width_m) | {
+        "source": "site",
+        "boundary": None,
+        "headlands": [],
+        "keepouts": [],
+        "rows": [
+            {
+                "id": name,
+                "line": _xy([rows.to_enu(0.0, d), rows.to_enu(row_length_m, d)]),
+                "trees": _xy(rows.to_enu_array(np.column_stack((s, np.full(n, d))))),
+            }
+            for name, d in sides
+        ],
+        "lanes": [{"id": "lane", "polygon": _xy(rows.to_enu_array(np.array(lane)))}],
+        "passes": [
+            {
+                "lane": "lane",
+                "lane_index": 0,
+                "start": _xy([rows.to_enu(*a)])[0],
+                "end": _xy([rows.to_enu(*b)])[0],
+            }
+            for a, b in passes
+        ],
+        "turns": [],
+    }
+
+
+class CoverageTrack:
+    """The fused track while the blade is on: polylines of points ``step_m`` apart. ``add``
+    (loop thread) appends; ``payload(count)`` (any thread) the first ``count`` points."""
+
+    def __init__(self, cut_width_m: float, step_m: float = COVERAGE_STEP_M):
+        self.cut_width_m = cut_width_m
+        self.step_m = step_m
+        # the points, and the index where each polyline begins: one tuple, swapped whole
+        self.lists: tuple[list[tuple[float, float]], list[int]] = ([], [])
+        self._open = False  # the last point is the end of a polyline still growing
+
+    @property
+    def count(self) -> int:
+        return len(self.lists[0])
+
+    def add(self, x_m: float, y_m: float, blade_on: bool) -> bool:
+        """One pose; True when a point was added."""
+        if not blade_on or not (math.isfinite(x_m) and math.isfinite(y_m)):
+            self._open = False  # the blade stopped: the polyline ends
+            return False
+        points, starts = self.lists
+        p = (round(x_m, MAP_DIGITS), round(y_m, MAP_DIGITS))
+        if self._open:
+            last = points[-1]
+            if math.hypot(p[0] - last[0], p[1] - last[1]) < self.step_m:
+                return False
+        else:
+            starts.append(len(points))
+            self._open = True
+        points.append(p)
+        return True
+
+    def clear(self) -> None:
+        """A new mission: a new track (fresh lists; a reader keeps the old ones it holds)."""
+        self.lists, self._open = ([], []), False
+
+    def payload(self, count: int, t_s: float) -> dict:
+        points, starts = self.lists  # one consistent pair (clear swaps both)
+        count = min(count, len(points))
+        bounds = [i for i in starts if i < count] + [count]
+        return {
+            "t_s": round(t_s, 3),
+            "cut_width_m": self.cut_width_m,
+            "points": count,
+            "tracks": [
+                [list(p) for p in points[a:b]] for a, b in zip(bounds, bounds[1:], strict=False)
+            ],
+        }
+
+
+def to_enu_points(rows: RowFrame, sd: np.ndarray | None, most: int) -> list[list[float]]:
+    """Row-frame points to ENU, at most ``most`` of them evenly taken (the last kept)."""
+    if sd is None or len(sd) == 0:
+        return []
+    sd = np.asarray(sd, dtype=float)[:, :2]
+    if len(sd) > most:
+        keep = np.unique(np.linspace(0, len(sd) - 1, most).round().astype(int))
+        sd = sd[keep]
+    xy = rows.to_enu_array(sd)
+    return _xy(xy[np.isfinite(xy).all(axis=1)])

@@ -1,0 +1,329 @@
+"""The operator's page as a person uses it: a real headless Chromium (tests/system/browser.py)
+on the page served by ``mower-ctl web``, talking MQTT over the real Mosquitto's WebSockets
+listener (tests/mqtt_broker.py: the shipped drop-in and ACL) to a ``--sim --realtime`` robot
+driving the example block. A viewer account on plain MQTT (a paho Peer) records what the
+robot published, to check what the page draws against it.
+
+One robot, one broker, one browser for the module (fixtures); the tests run in file order,
+each leaving the robot where the next one starts (running, then paused and running again,
+then aborted). Wall-clock throughout: asserted are states, results, positions, counts; the
+first state's time after a page load is measured and printed, not asserted against a bound.
+Screenshots at 390x844 and 1366x768 go to $MOWER_WEB_SHOTS (default out/web/)."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import yaml
+
+from mower_ctl.config import CONFIG_DIR
+from tests.mqtt_broker import Broker, free_port
+from tests.system.browser import chromium
+from tests.system.test_operator_broker import (
+    CFG,
+    STOP_BOUND_S,
+    UP_S,
+    Robot,
+    payloads,
+    scenario,
+    wait_state,
+    watch,
+)
+
+pytestmark = pytest.mark.timeout(300)
+REPO = Path(__file__).resolve().parents[2]
+BLOCK = CONFIG_DIR / "maps" / "example_block.geojson"
+SHOTS = Path(os.environ.get("MOWER_WEB_SHOTS") or REPO / "out" / "web")
+PHONE, LAPTOP = (390, 844), (1366, 768)
+WAIT_S = 8.0  # for the page to show what the robot published (the robot is at 5 Hz)
+
+
+class Site:
+    """The broker, the robot, the page's server, a viewer recording, and the browser."""
+
+    def __init__(self, tmp: Path) -> None:
+        self.broker = Broker(tmp).start()
+        raw = yaml.safe_load((CONFIG_DIR / "sim.yaml").read_text())
+        self.port = free_port()
+        raw["web"] = {"bind_address": "127.0.0.1", "port": self.port,
+                      "broker_ws_url": self.broker.ws_url()}  # fmt: skip
+        self.cfg = tmp / "web.yaml"
+        self.cfg.write_text(yaml.safe_dump(raw))
+        self.robot = Robot(self.broker, "mower1", tmp, scenario(tmp, 8.0), duration_s=280,
+                           cfg=self.cfg, block_map=BLOCK)  # fmt: skip
+        self.server_log = open(tmp / "web.log", "w")  # noqa: SIM115 (closed in close)
+        self.server = subprocess.Popen(
+            [sys.executable, "-m", "mower_ctl.cli", "web", "--config", str(self.cfg)],
+            cwd=REPO, stdout=self.server_log, stderr=subprocess.STDOUT,
+        )  # fmt: skip
+        self.url = f"http://127.0.0.1:{self.port}/"
+        self.viewer = watch(self.broker, "mower1")
+        self.viewer.subscribe("mower/mower1/map")
+        self.driver = None
+
+    def close(self) -> None:
+        if self.driver is not None:
+            self.driver.quit()
+        self.server.send_signal(signal.SIGTERM)
+        self.server_rc = self.server.wait(10)
+        self.server_log.close()
+        self.summary = self.robot.finish()
+        self.viewer.close()
+        self.broker.stop()
+
+
+@pytest.fixture(scope="module")
+def site(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("web")
+    s = Site(tmp)
+    try:
+        s.driver = chromium(*LAPTOP)
+        wait_state(s.viewer, "mower1", "IDLE", UP_S)
+        yield s
+    finally:
+        s.close()
+    assert s.server_rc == 0  # SIGTERM ends the page's server cleanly
+
+
+def js(site: Site, expr: str):
+    return site.driver.execute_script(f"return {expr};")
+
+
+def until(site: Site, expr: str, what: str, timeout_s: float = WAIT_S):
+    """Poll a JavaScript expression in the page until it is truthy; its value."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        v = js(site, expr)
+        if v:
+            return v
+        if time.monotonic() > deadline:
+            shot(site, f"failed-{what.replace(' ', '-')[:40]}")
+            raise AssertionError(f"the page did not show {what} within {timeout_s} s; "
+                                 f"got {js(site, 'document.body.innerText')!r}")  # fmt: skip
+        time.sleep(0.1)
+
+
+def text(site: Site, element_id: str) -> str:
+    return js(site, f"document.getElementById('{element_id}').textContent")
+
+
+def shot(site: Site, name: str) -> Path:
+    SHOTS.mkdir(parents=True, exist_ok=True)
+    path = SHOTS / f"{name}.png"
+    site.driver.save_screenshot(str(path))
+    return path
+
+
+def log_in(site: Site, user: str, password: str | None = None) -> None:
+    d = site.driver
+    d.get(site.url)
+    js(site, "sessionStorage.clear()")
+    d.get(site.url)
+    until(site, "!document.getElementById('login').hidden", "the log-in form")
+    from selenium.webdriver.common.by import By
+
+    d.find_element(By.ID, "user").send_keys(user)
+    d.find_element(By.ID, "password").send_keys(password or site.broker.password(user))
+    d.find_element(By.ID, "login-button").click()
+
+
+def click(site: Site, command: str) -> None:
+    """Press a command's button, once it is enabled (the controls came: this account may)."""
+    from selenium.webdriver.common.by import By
+
+    until(site, f"!document.querySelector(\"button.cmd[data-cmd='{command}']\").disabled",
+          f"the {command} button enabled")  # fmt: skip
+    site.driver.find_element(By.CSS_SELECTOR, f"button.cmd[data-cmd='{command}']").click()
+
+
+def result_text(site: Site, prefix: str) -> str:
+    """The result line once it answers ``prefix`` (the command's word) beyond 'sent'."""
+    return until(
+        site,
+        f"(t => t.startsWith('{prefix}:') && !t.includes('waiting') ? t : '')"
+        "(document.getElementById('result').textContent)",
+        f"the result of {prefix}",
+    )
+
+
+def shown_state(site: Site) -> str:
+    return js(site, "document.getElementById('state').dataset.state || ''")
+
+
+def test_a_wrong_password_is_refused_at_log_in(site):
+    log_in(site, "operator", "not-the-password")
+    err = until(site, "document.getElementById('login-error').textContent", "the refusal")
+    assert "refused the account" in err and "operator" in err
+    assert js(site, "document.getElementById('app').hidden") is True
+
+
+def test_the_operator_starts_the_robot_and_its_drawn_position_follows_the_state(site):
+    log_in(site, "operator")
+    until(site, "document.getElementById('state').dataset.state === 'IDLE'", "IDLE")
+    # the map: every tree of the block's rows, the boundary, the passes of the plan
+    m = json.loads(site.viewer.expect("mower/mower1/map").payload)
+    trees = sum(len(r["trees"]) for r in m["rows"])
+    until(site, "window.mower.map", "the map")
+    assert js(site, "document.querySelectorAll('#l-rows .tree').length") == trees > 20
+    assert js(site, "document.querySelectorAll('#l-site .pass').length") == len(m["passes"])
+    assert js(site, "document.querySelectorAll('#l-site .boundary').length") == 1
+    click(site, "start")
+    assert result_text(site, "start") == "start: accepted (starting the mission)"
+    until(site, "document.getElementById('state').dataset.state === 'RUNNING'", "RUNNING")
+    # the drawn robot is at the pose of a state the robot published, and it moves
+    drawn = []
+    for _ in range(2):
+        time.sleep(2.0)
+        drawn.append(js(site, "Object.assign({}, document.getElementById('robot-mark').dataset)"))
+    published = {s["t_s"]: s["pose"] for s in payloads(site.viewer, "mower1", "state")}
+    for d in drawn:
+        pose = published[float(d["t"])]
+        assert (float(d["x"]), float(d["y"])) == (pose["x_m"], pose["y_m"])
+    moved = ((float(drawn[1]["x"]) - float(drawn[0]["x"])) ** 2
+             + (float(drawn[1]["y"]) - float(drawn[0]["y"])) ** 2) ** 0.5  # fmt: skip
+    assert moved > 0.5 * CFG.control.cruise_mps * 2.0
+    assert text(site, "blade") == "ON"
+    assert js(site, "document.querySelectorAll('#l-path polyline').length") == 1
+    # and it is seen: the footprint is drawn, of the outline's size on the map's scale
+    box = js(site, "(r => [r.width, r.height])(document.getElementById('footprint')"
+                   ".getBoundingClientRect())")  # fmt: skip
+    assert min(box) > 3, box
+
+
+def test_a_page_load_shows_the_first_state_quickly(site):
+    site.driver.refresh()  # logged in already: the page connects with this tab's account
+    ms = until(site, "window.mower && window.mower.firstStateMs", "a first state")
+    nav = js(site, "performance.getEntriesByType('navigation')[0].domContentLoadedEventEnd")
+    print(f"\npage load on loopback: first state shown {ms} ms after the navigation began "
+          f"(the page's DOM ready at {nav:.0f} ms)")  # fmt: skip
+    assert nav < ms  # the state came over the broker after the page itself, not from cache
+    assert shown_state(site) == "RUNNING"
+
+
+def test_pause_stops_the_robot_resume_moves_it_and_the_progress_grows(site):
+    click(site, "pause")
+    assert result_text(site, "pause").startswith("pause: accepted (pausing")
+    until(site, "document.getElementById('state').dataset.state === 'PAUSED'", "PAUSED")
+    assert "paused by an operator" in text(site, "reason")
+    paused = wait_state(site.viewer, "mower1", "PAUSED", 5)
+    time.sleep(STOP_BOUND_S + 0.5)
+    held = [s for s in payloads(site.viewer, "mower1", "state")
+            if s["t_s"] >= paused["t_s"] + STOP_BOUND_S]  # fmt: skip
+    assert held and max(abs(s["speed_mps"]) for s in held) < 0.02  # the robot stands
+    assert all(s["state"] == "PAUSED" and not s["blade_on"] for s in held)
+    assert text(site, "speed") == "0.00 m/s" and text(site, "blade") == "off"
+    # where it stopped is drawn: a stop marker at the stop's position
+    assert js(site, "document.querySelectorAll('#l-stops circle').length") >= 1
+    before = float(js(site, "document.getElementById('mission').dataset.percent"))
+    click(site, "resume")
+    assert result_text(site, "resume").startswith("resume: accepted")
+    until(site, "document.getElementById('state').dataset.state === 'RUNNING'", "RUNNING again",
+          timeout_s=CFG.safety.resume_delay_s + WAIT_S)  # fmt: skip
+    until(site, f"Number(document.getElementById('mission').dataset.percent) > {before + 0.5}",
+          "the mission's progress growing", timeout_s=15)  # fmt: skip
+    assert text(site, "mission").startswith("Pass 1 of ")
+
+
+def test_reset_asks_first_and_shows_the_robots_refusal(site):
+    from selenium.webdriver.common.by import By
+
+    d = site.driver
+    n_results = len(payloads(site.viewer, "mower1", "command/result"))
+    click(site, "reset")
+    assert js(site, "document.getElementById('confirm').open") is True
+    d.find_element(By.ID, "confirm-no").click()
+    assert result_text(site, "reset") == "reset: not sent"
+    click(site, "reset")
+    d.find_element(By.ID, "confirm-yes").click()
+    assert result_text(site, "reset") == "reset: refused: no fault latched (RUNNING)"
+    got = payloads(site.viewer, "mower1", "command/result")[n_results:]
+    assert [(r["command"], r["accepted"]) for r in got] == [("reset", False)]  # one sent
+
+
+def test_screenshots_at_a_phone_and_a_laptop_size(site):
+    until(site, "Number(document.getElementById('l-coverage').dataset.points) > 10",
+          "the mowed track", timeout_s=10)  # fmt: skip
+    for name, (w, h), mobile in (("phone-390x844", PHONE, True),
+                                 ("laptop-1366x768", LAPTOP, False)):  # fmt: skip
+        # the viewport of that device (a headless window is at least 500 px wide)
+        site.driver.execute_cdp_cmd("Emulation.setDeviceMetricsOverride",
+                                    {"width": w, "height": h, "deviceScaleFactor": 1,
+                                     "mobile": mobile})  # fmt: skip
+        time.sleep(0.5)
+        assert js(site, "[window.innerWidth, window.innerHeight]") == [w, h]
+        # nothing wider than the screen, and the buttons are large touch targets
+        assert js(site, "document.documentElement.scrollWidth") <= w
+        sizes = js(site, "[...document.querySelectorAll('button.cmd')].map(b => "
+                         "[b.getBoundingClientRect().width, b.getBoundingClientRect().height])")
+        assert len(sizes) == 6 and min(min(s) for s in sizes) >= 56, sizes
+        path = shot(site, name)
+        assert path.stat().st_size > 10_000
+        print(f"\nscreenshot: {path}")
+    site.driver.execute_cdp_cmd("Emulation.clearDeviceMetricsOverride", {})
+
+
+def test_abort_asks_first_and_ends_the_mission(site):
+    from selenium.webdriver.common.by import By
+
+    click(site, "abort")
+    site.driver.find_element(By.ID, "confirm-yes").click()
+    assert result_text(site, "abort").startswith("abort: accepted")
+    until(site, "document.getElementById('state').dataset.state === 'IDLE'", "IDLE after abort",
+          timeout_s=STOP_BOUND_S + WAIT_S)  # fmt: skip
+    # a new mission, a new track: the mowed area is cleared
+    until(site, "Number(document.getElementById('l-coverage').dataset.points) === 0",
+          "the track cleared", timeout_s=5)  # fmt: skip
+
+
+def test_a_viewer_sees_but_its_buttons_are_disabled_and_a_forged_command_is_refused(site):
+    log_in(site, "viewer")
+    until(site, "document.getElementById('state').dataset.state === 'IDLE'", "the state")
+    until(site, "document.querySelectorAll('#l-rows .tree').length > 20", "the map")
+    assert js(site, "[...document.querySelectorAll('button.cmd')].every(b => b.disabled)")
+    assert "may watch, not command" in text(site, "role-note")
+    # forged: the page's own send, past the disabled button; the broker drops it (MQTT 5
+    # PUBACK: not authorized) and the robot never sees it
+    cmd_id = js(site, "window.mower.send('start')")
+    assert "refused by the broker" in result_text(site, "start")
+    assert "Not authorized" in text(site, "result")
+    time.sleep(1.0)
+    assert not [r for r in payloads(site.viewer, "mower1", "command/result") if r["id"] == cmd_id]
+    assert payloads(site.viewer, "mower1", "state")[-1]["state"] == "IDLE"
+    assert "Denied PUBLISH from web-viewer-" in site.broker.log_tail(200_000)
+
+
+def test_the_page_marks_the_state_stale_after_2_s_without_one(site):
+    until(site, "document.getElementById('age').textContent.startsWith('state ')", "fresh")
+    site.robot.proc.send_signal(signal.SIGSTOP)  # the robot freezes; its connection stays
+    try:
+        t0 = time.monotonic()
+        until(site, "document.getElementById('age').textContent.startsWith('STALE')", "stale")
+        assert time.monotonic() - t0 >= 1.5  # not before 2 s without a state (less a poll)
+        assert js(site, "document.body.classList.contains('stale')") is True
+    finally:
+        site.robot.proc.send_signal(signal.SIGCONT)
+    until(site, "document.getElementById('age').textContent.startsWith('state ')",
+          "fresh again")  # fmt: skip
+    assert js(site, "document.body.classList.contains('stale')") is False
+
+
+def test_the_page_reconnects_after_the_broker_restarts(site):
+    connects = js(site, "window.mower.connects")
+    t_before = js(site, "window.mower.state.t_s")
+    site.broker.kill()
+    until(site, "document.getElementById('conn').textContent.includes('reconnecting')",
+          "the lost broker")  # fmt: skip
+    site.broker.start()
+    until(site, f"window.mower.connects > {connects}", "a new connection", timeout_s=10)
+    # the robot is back too (its backoff is at most 4 s) and the page shows its fresh state
+    until(site, f"window.mower.state.t_s > {t_before} + 2", "a state after the restart",
+          timeout_s=10)  # fmt: skip
+    until(site, "document.getElementById('conn').textContent === 'connected'", "connected")
+    until(site, "document.querySelectorAll('#l-rows .tree').length > 20", "the map again")
