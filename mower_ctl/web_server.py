@@ -14,6 +14,7 @@ import json
 import logging
 import signal
 import ssl
+import sys
 import threading
 from functools import partial
 from http import HTTPStatus
@@ -91,17 +92,27 @@ class _Bytes:
         self.data = b""
 
 
-def make_server(web: WebConfig, operator: OperatorConfig) -> ThreadingHTTPServer:
+class PageServer(ThreadingHTTPServer):
+    """A client that breaks off (a failed TLS handshake, a reset) is counted and logged in
+    one line; the server serves on."""
+
+    daemon_threads = True
+    client_errors = 0
+
+    def handle_error(self, request, client_address) -> None:
+        self.client_errors += 1
+        exc = sys.exc_info()[1]
+        log.warning("web: client %s: %s", client_address[0], exc)
+
+
+def make_server(web: WebConfig, operator: OperatorConfig) -> PageServer:
     """Bound (OSError when the address is not this computer's or is taken), not serving."""
     handler = type(
         "Handler",
         (PageHandler,),
         {"config_json": json.dumps(page_config(web, operator)).encode()},
     )
-    server = ThreadingHTTPServer(
-        (web.bind_address, web.port), partial(handler, directory=str(STATIC_DIR))
-    )
-    server.daemon_threads = True
+    server = PageServer((web.bind_address, web.port), partial(handler, directory=str(STATIC_DIR)))
     if web.cert_file:
         ctx = ssl.SSLContext(ssl.PROTOCOL_TLS_SERVER)
         ctx.minimum_version = ssl.TLSVersion.TLSv1_2
@@ -116,7 +127,7 @@ def make_server(web: WebConfig, operator: OperatorConfig) -> ThreadingHTTPServer
     return server
 
 
-def url_of(server: ThreadingHTTPServer, tls: bool) -> str:
+def url_of(server: PageServer, tls: bool) -> str:
     host, port = server.server_address[:2]
     return f"{'https' if tls else 'http'}://{host}:{port}/"
 

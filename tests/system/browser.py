@@ -21,8 +21,9 @@ def _missing(reason: str):
     pytest.skip(reason)
 
 
-def chromium(width: int, height: int):
-    """A headless Chromium of that window size (a selenium WebDriver)."""
+def chromium(width: int, height: int, extra: tuple[str, ...] = ()):
+    """A headless Chromium of that window size (a selenium WebDriver); ``extra``: more
+    command line switches."""
     if importlib.util.find_spec("selenium") is None:
         _missing("selenium is not installed (pip install -e '.[test]')")
     browser = next((p for p in map(shutil.which, CHROMIUM) if p), None)
@@ -48,6 +49,7 @@ def chromium(width: int, height: int):
         "--hide-scrollbars",
         "--force-device-scale-factor=1",
         f"--window-size={width},{height}",
+        *extra,
     ):
         opts.add_argument(arg)
     return webdriver.Chrome(service=Service(driver), options=opts)

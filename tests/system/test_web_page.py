@@ -12,6 +12,8 @@ Screenshots at 390x844 and 1366x768 go to $MOWER_WEB_SHOTS (default out/web/).""
 
 from __future__ import annotations
 
+import base64
+import hashlib
 import json
 import os
 import signal
@@ -49,31 +51,45 @@ class Site:
     """The broker, the robot, the page's server, a viewer recording, and the browser."""
 
     def __init__(self, tmp: Path) -> None:
-        self.broker = Broker(tmp).start()
-        raw = yaml.safe_load((CONFIG_DIR / "sim.yaml").read_text())
-        self.port = free_port()
-        raw["web"] = {"bind_address": "127.0.0.1", "port": self.port,
-                      "broker_ws_url": self.broker.ws_url()}  # fmt: skip
-        self.cfg = tmp / "web.yaml"
-        self.cfg.write_text(yaml.safe_dump(raw))
+        self.tmp = tmp
+        self.broker = Broker(tmp, tls=True).start()  # tls: the wss listener too
+        self.cfg, self.port = self.web_config("web", self.broker.ws_url())
         self.robot = Robot(self.broker, "mower1", tmp, scenario(tmp, 8.0), duration_s=280,
                            cfg=self.cfg, block_map=BLOCK)  # fmt: skip
-        self.server_log = open(tmp / "web.log", "w")  # noqa: SIM115 (closed in close)
-        self.server = subprocess.Popen(
-            [sys.executable, "-m", "mower_ctl.cli", "web", "--config", str(self.cfg)],
-            cwd=REPO, stdout=self.server_log, stderr=subprocess.STDOUT,
-        )  # fmt: skip
-        self.url = f"http://127.0.0.1:{self.port}/"
+        self.servers: list[tuple[subprocess.Popen, object]] = []
+        self.url = self.serve(self.cfg, f"http://127.0.0.1:{self.port}/")
         self.viewer = watch(self.broker, "mower1")
         self.viewer.subscribe("mower/mower1/map")
         self.driver = None
 
+    def web_config(self, name: str, ws_url: str, **web) -> tuple[Path, int]:
+        """The simulation's configuration with a web section: the page on a free port."""
+        raw = yaml.safe_load((CONFIG_DIR / "sim.yaml").read_text())
+        port = free_port()
+        raw["web"] = {"bind_address": "127.0.0.1", "port": port, "broker_ws_url": ws_url,
+                      **web}  # fmt: skip
+        path = self.tmp / f"{name}.yaml"
+        path.write_text(yaml.safe_dump(raw))
+        return path, port
+
+    def serve(self, cfg: Path, url: str) -> str:
+        """``mower-ctl web --config cfg`` as its own process, until close()."""
+        out = open(self.tmp / f"{cfg.stem}.log", "w")  # noqa: SIM115 (closed in close)
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "mower_ctl.cli", "web", "--config", str(cfg)],
+            cwd=REPO, stdout=out, stderr=subprocess.STDOUT,
+        )  # fmt: skip
+        self.servers.append((proc, out))
+        return url
+
     def close(self) -> None:
         if self.driver is not None:
             self.driver.quit()
-        self.server.send_signal(signal.SIGTERM)
-        self.server_rc = self.server.wait(10)
-        self.server_log.close()
+        self.server_rc = []
+        for proc, out in self.servers:
+            proc.send_signal(signal.SIGTERM)
+            self.server_rc.append(proc.wait(10))
+            out.close()
         self.summary = self.robot.finish()
         self.viewer.close()
         self.broker.stop()
@@ -89,7 +105,7 @@ def site(tmp_path_factory):
         yield s
     finally:
         s.close()
-    assert s.server_rc == 0  # SIGTERM ends the page's server cleanly
+    assert set(s.server_rc) == {0}  # SIGTERM ends the page's servers cleanly
 
 
 def js(site: Site, expr: str):
@@ -123,7 +139,7 @@ def shot(site: Site, name: str) -> Path:
 
 def log_in(site: Site, user: str, password: str | None = None) -> None:
     d = site.driver
-    d.get(site.url)
+    d.get(site.url + "config.json")  # the page's origin without its script: log out there
     js(site, "sessionStorage.clear()")
     d.get(site.url)
     until(site, "!document.getElementById('login').hidden", "the log-in form")
@@ -327,3 +343,45 @@ def test_the_page_reconnects_after_the_broker_restarts(site):
           timeout_s=10)  # fmt: skip
     until(site, "document.getElementById('conn').textContent === 'connected'", "connected")
     until(site, "document.querySelectorAll('#l-rows .tree').length > 20", "the map again")
+
+
+def spki_sha256(cert: Path) -> str:
+    """The base64 SHA-256 of a certificate's public key (what Chromium pins by)."""
+    pem = subprocess.run(["openssl", "x509", "-in", str(cert), "-pubkey", "-noout"],
+                         capture_output=True, check=True, timeout=30).stdout  # fmt: skip
+    der = subprocess.run(["openssl", "pkey", "-pubin", "-outform", "der"], input=pem,
+                         capture_output=True, check=True, timeout=30).stdout  # fmt: skip
+    return base64.b64encode(hashlib.sha256(der).digest()).decode()
+
+
+def test_over_tls_the_page_is_https_and_talks_wss(site):
+    """The page served over https with a certificate of the site's CA, the broker's wss
+    listener of the same CA; the browser trusts that certificate (by its key: a headless
+    Chromium has no CA store to add to) and nothing else."""
+    ca = site.broker.ca
+    cfg, port = site.web_config("web-tls", site.broker.ws_url(tls=True),
+                                cert_file=str(ca.server_cert), key_file=str(ca.server_key))
+    url = site.serve(cfg, f"https://127.0.0.1:{port}/")
+    pin = f"--ignore-certificate-errors-spki-list={spki_sha256(ca.server_cert)}"
+    plain = site.driver
+    site.driver = chromium(*LAPTOP, extra=(pin,))
+    try:
+        deadline = time.monotonic() + 10
+        while True:  # the server process starts
+            try:
+                site.driver.get(url)
+                break
+            except Exception:  # noqa: BLE001 (selenium's error for a refused connection)
+                if time.monotonic() > deadline:
+                    raise
+                time.sleep(0.2)
+        site.url = url
+        log_in(site, "operator")
+        until(site, "document.getElementById('conn').textContent === 'connected'", "connected")
+        until(site, "window.mower.state", "a state over wss")
+        assert js(site, "location.protocol") == "https:"
+        assert js(site, "window.mower.cfg.broker_ws_url").startswith("wss://127.0.0.1:")
+        assert js(site, "window.mower.client.options.protocol") == "wss"
+    finally:
+        site.driver.quit()
+        site.driver = plain
