@@ -17,6 +17,7 @@ import hashlib
 import json
 import os
 import signal
+import socket
 import subprocess
 import sys
 import time
@@ -80,6 +81,12 @@ class Site:
             cwd=REPO, stdout=out, stderr=subprocess.STDOUT,
         )  # fmt: skip
         self.servers.append((proc, out))
+        deadline = time.monotonic() + UP_S
+        while not _listening(int(url.rsplit(":", 1)[1].strip("/"))):
+            assert proc.poll() is None and time.monotonic() < deadline, (
+                f"mower-ctl web did not listen: {(self.tmp / f'{cfg.stem}.log').read_text()}"
+            )
+            time.sleep(0.1)
         return url
 
     def close(self) -> None:
@@ -93,6 +100,14 @@ class Site:
         self.summary = self.robot.finish()
         self.viewer.close()
         self.broker.stop()
+
+
+def _listening(port: int) -> bool:
+    try:
+        with socket.create_connection(("127.0.0.1", port), timeout=0.5):
+            return True
+    except OSError:
+        return False
 
 
 @pytest.fixture(scope="module")
@@ -363,18 +378,9 @@ def test_over_tls_the_page_is_https_and_talks_wss(site):
                                 cert_file=str(ca.server_cert), key_file=str(ca.server_key))
     url = site.serve(cfg, f"https://127.0.0.1:{port}/")
     pin = f"--ignore-certificate-errors-spki-list={spki_sha256(ca.server_cert)}"
-    plain = site.driver
+    plain, plain_url = site.driver, site.url
     site.driver = chromium(*LAPTOP, extra=(pin,))
     try:
-        deadline = time.monotonic() + 10
-        while True:  # the server process starts
-            try:
-                site.driver.get(url)
-                break
-            except Exception:  # noqa: BLE001 (selenium's error for a refused connection)
-                if time.monotonic() > deadline:
-                    raise
-                time.sleep(0.2)
         site.url = url
         log_in(site, "operator")
         until(site, "document.getElementById('conn').textContent === 'connected'", "connected")
@@ -384,4 +390,4 @@ def test_over_tls_the_page_is_https_and_talks_wss(site):
         assert js(site, "window.mower.client.options.protocol") == "wss"
     finally:
         site.driver.quit()
-        site.driver = plain
+        site.driver, site.url = plain, plain_url
