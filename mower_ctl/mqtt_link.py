@@ -219,8 +219,7 @@ class MqttLink:
         cov = self._coverage
         if cov is not None and cov is not self._coverage_sent and self.connected:
             self._coverage_sent = cov
-            payload = self.coverage.payload(*cov)
-            self._publish(self.topics.coverage, json.dumps(payload), 0, True)
+            self._publish(self.topics.coverage, self.coverage.payload_json(*cov), 0, True)
 
     def _publish(self, topic: str, payload: str, qos: int, retain: bool) -> None:
         info = self.client.publish(topic, payload, qos=qos, retain=retain)

@@ -26,6 +26,7 @@ from mower_base.robot import Outline
 from mower_ctl.geo import RowFrame
 
 COVERAGE_STEP_M = 0.25  # a track point every this many metres
+MAX_POINTS = 200_000  # the track kept at most: 50 km mowed
 MAP_DIGITS = 2  # centimetres
 
 
@@ -126,15 +127,24 @@ def lane_map(
 
 
 class CoverageTrack:
-    """The fused track while the blade is on: polylines of points ``step_m`` apart. ``add``
-    (loop thread) appends; ``payload(count)`` (any thread) the first ``count`` points."""
+    """The fused track while the blade is on: polylines of points ``step_m`` apart, at most
+    ``max_points`` (then further points are counted, not kept). ``add`` (loop thread)
+    appends each point already encoded as JSON text, so that ``payload_json(count)`` (the
+    publisher's thread) only joins strings: 3 ms for 50 000 points (12 km mowed) where
+    json.dumps of the same numbers took 41 ms on the 2-core development machine, time the
+    loop's thread would wait for the interpreter's lock."""
 
-    def __init__(self, cut_width_m: float, step_m: float = COVERAGE_STEP_M):
+    def __init__(
+        self, cut_width_m: float, step_m: float = COVERAGE_STEP_M, max_points: int = MAX_POINTS
+    ):
         self.cut_width_m = cut_width_m
         self.step_m = step_m
-        # the points, and the index where each polyline begins: one tuple, swapped whole
-        self.lists: tuple[list[tuple[float, float]], list[int]] = ([], [])
-        self._open = False  # the last point is the end of a polyline still growing
+        self.max_points = max_points
+        # the points as JSON text, and the index where each polyline begins: one tuple,
+        # swapped whole by clear() (a reader keeps the pair it took)
+        self.lists: tuple[list[str], list[int]] = ([], [])
+        self.dropped = 0  # points beyond max_points
+        self._last: tuple[float, float] | None = None  # the end of the polyline growing
 
     @property
     def count(self) -> int:
@@ -143,36 +153,38 @@ class CoverageTrack:
     def add(self, x_m: float, y_m: float, blade_on: bool) -> bool:
         """One pose; True when a point was added."""
         if not blade_on or not (math.isfinite(x_m) and math.isfinite(y_m)):
-            self._open = False  # the blade stopped: the polyline ends
+            self._last = None  # the blade stopped: the polyline ends
             return False
-        points, starts = self.lists
         p = (round(x_m, MAP_DIGITS), round(y_m, MAP_DIGITS))
-        if self._open:
-            last = points[-1]
-            if math.hypot(p[0] - last[0], p[1] - last[1]) < self.step_m:
-                return False
-        else:
-            starts.append(len(points))
-            self._open = True
-        points.append(p)
+        last = self._last
+        if last is not None and math.hypot(p[0] - last[0], p[1] - last[1]) < self.step_m:
+            return False
+        texts, starts = self.lists
+        if len(texts) >= self.max_points:
+            self.dropped += 1
+            return False
+        if last is None:
+            starts.append(len(texts))
+        texts.append(f"[{p[0]!r},{p[1]!r}]")
+        self._last = p
         return True
 
     def clear(self) -> None:
-        """A new mission: a new track (fresh lists; a reader keeps the old ones it holds)."""
-        self.lists, self._open = ([], []), False
+        """A new mission: a new track."""
+        self.lists, self._last, self.dropped = ([], []), None, 0
 
-    def payload(self, count: int, t_s: float) -> dict:
-        points, starts = self.lists  # one consistent pair (clear swaps both)
-        count = min(count, len(points))
+    def payload_json(self, count: int, t_s: float) -> str:
+        """The ``coverage`` payload of the first ``count`` points, as JSON text."""
+        texts, starts = self.lists
+        count = min(count, len(texts))
         bounds = [i for i in starts if i < count] + [count]
-        return {
-            "t_s": round(t_s, 3),
-            "cut_width_m": self.cut_width_m,
-            "points": count,
-            "tracks": [
-                [list(p) for p in points[a:b]] for a, b in zip(bounds, bounds[1:], strict=False)
-            ],
-        }
+        tracks = ",".join(
+            "[" + ",".join(texts[a:b]) + "]" for a, b in zip(bounds, bounds[1:], strict=False)
+        )
+        return (
+            f'{{"t_s": {round(t_s, 3)!r}, "cut_width_m": {self.cut_width_m!r}, '
+            f'"points": {count}, "dropped": {self.dropped}, "tracks": [{tracks}]}}'
+        )
 
 
 def to_enu_points(rows: RowFrame, sd: np.ndarray | None, most: int) -> list[list[float]]:

@@ -95,7 +95,6 @@
     const b = `mower/${robot}`;
     return {
       state: `${b}/state`,
-      events: `${b}/events`,
       command: `${b}/command`,
       result: `${b}/command/result`,
       availability: `${b}/availability`,
@@ -140,7 +139,7 @@
       showApp();
       const t = view.topics;
       c.subscribe(
-        [t.state, t.events, t.result, t.availability, t.map, t.coverage, t.controls],
+        [t.state, t.result, t.availability, t.map, t.coverage, t.controls],
         { qos: 1 },
       );
       renderConn();
@@ -246,6 +245,7 @@
       else show($("result"), "", `${word}: not sent`);
     };
     d.returnValue = "";
+    show($("result"), "", `${word}: waiting for your confirmation`);
     d.showModal();
   }
 
@@ -328,11 +328,12 @@
     const sig = s.pose && s.pose.sigma_m;
     $("sigma-text").textContent = sig === null || sig === undefined ? "unknown" : `${(sig * 100).toFixed(1)} cm`;
     const faults = $("faults");
-    faults.textContent = s.faults.length ? s.faults.join("; ") : "none";
-    faults.className = s.faults.length ? "has" : "";
+    const latched = s.faults || [];
+    faults.textContent = latched.length ? latched.join("; ") : "none";
+    faults.className = latched.length ? "has" : "";
     const stops = $("stops");
     stops.replaceChildren(
-      ...s.stops
+      ...(s.stops || [])
         .slice()
         .reverse()
         .map((st) => {
@@ -355,7 +356,7 @@
       x1 = Math.max(x1, x);
       y1 = Math.max(y1, y);
     }
-    const pad = Math.max(1.5, 0.05 * Math.max(x1 - x0, y1 - y0));
+    const pad = Math.max(1.0, 0.03 * Math.max(x1 - x0, y1 - y0));
     // the world group flips y (north up): the view box runs from -north to -south
     $("map").setAttribute(
       "viewBox",
@@ -449,7 +450,7 @@
     }
     const stops = $("l-stops");
     stops.replaceChildren();
-    for (const st of s.stops) {
+    for (const st of s.stops || []) {
       if (st.x_m === null || st.x_m === undefined) continue;
       const c = el("circle", { cx: st.x_m, cy: st.y_m, r: 0.22 }, stops);
       el("title", {}, c).textContent = `${st.t_s.toFixed(1)} s: ${st.reason}`;

@@ -391,3 +391,12 @@ def test_over_tls_the_page_is_https_and_talks_wss(site):
     finally:
         site.driver.quit()
         site.driver, site.url = plain, plain_url
+
+
+def test_the_page_says_offline_when_the_robot_ends(site):
+    """The robot's clean exit publishes ``offline`` (retained, as its last will would)."""
+    until(site, "document.getElementById('conn').textContent === 'connected'", "connected")
+    summary = site.robot.finish()
+    assert summary["stop_signal"] == "sigterm"
+    until(site, "document.getElementById('conn').textContent === 'robot offline'", "offline")
+    assert js(site, "document.body.classList.contains('offline')") is True

@@ -31,18 +31,26 @@ def test_the_track_keeps_a_point_every_step_while_the_blade_is_on():
     t.add(float("nan"), 1.0, True)  # no pose: nothing
     for x in np.arange(3.0, 4.0001, 0.05):  # on again: a second polyline
         t.add(float(x), 1.0, True)
-    p = t.payload(t.count, 12.0)
+    p = json.loads(t.payload_json(t.count, 12.0))
     assert p["cut_width_m"] == 0.6 and p["points"] == t.count == first + 5
+    assert p["t_s"] == 12.0 and p["dropped"] == 0
     assert [len(tr) for tr in p["tracks"]] == [9, 5]
     assert p["tracks"][1][0] == [3.0, 1.0]
     steps = [math.dist(a, b) for tr in p["tracks"] for a, b in zip(tr, tr[1:], strict=False)]
     assert min(steps) >= 0.25 - 1e-9 and max(steps) < 0.25 + 0.05 + 1e-9
     # what the loop counted when it queued: the publisher sends no more than that
-    early = t.payload(first, 5.0)
+    early = json.loads(t.payload_json(first, 5.0))
     assert [len(tr) for tr in early["tracks"]] == [9] and early["points"] == first
     t.clear()
-    assert t.count == 0 and t.payload(first, 13.0)["tracks"] == []
-    json.dumps(p, allow_nan=False)
+    assert t.count == 0 and json.loads(t.payload_json(first, 13.0))["tracks"] == []
+
+
+def test_the_track_is_bounded_and_says_what_it_dropped():
+    t = CoverageTrack(cut_width_m=0.6, step_m=0.25, max_points=10)
+    for i in range(40):
+        t.add(0.3 * i, 0.0, True)
+    p = json.loads(t.payload_json(t.count, 1.0))
+    assert p["points"] == 10 and p["dropped"] == 30 and len(p["tracks"][0]) == 10
 
 
 def test_a_lanes_map_has_its_two_rows_their_trees_and_the_passes():
