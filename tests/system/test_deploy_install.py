@@ -102,6 +102,11 @@ def test_layout(dest: Path):
     # the project is installed, not linked to the source tree
     site = list(venv.glob("lib/python3*/site-packages"))
     assert site and (site[0] / "mower_ctl/sdnotify.py").is_file()
+    # with the operator's page (mower-ctl web): its files and the vendored MQTT client
+    for rel in ("index.html", "app.js", "style.css", "vendor/mqtt/mqtt.min.js",
+                "vendor/mqtt/LICENSE.md", "vendor/mqtt/SOURCE"):  # fmt: skip
+        web = site[0] / "mower_ctl/web" / rel
+        assert web.read_bytes() == (ROOT / "mower_ctl/web" / rel).read_bytes(), rel
     assert not list(site[0].glob("__editable__*")) and not list(site[0].glob("*.egg-link"))
     unit = (dest / "etc/systemd/system/mower-ctl.service").read_text()
     assert f"ExecStart={PREFIX}/venv/bin/mower-ctl --config /etc/mower-ctl/mower.yaml" in unit

@@ -27,7 +27,7 @@ import pytest
 import yaml
 
 from mower_ctl.config import CONFIG_DIR
-from tests.mqtt_broker import Broker, free_port
+from tests.mqtt_broker import Broker, Peer, free_port
 from tests.system.browser import chromium
 from tests.system.test_operator_broker import (
     CFG,
@@ -400,3 +400,20 @@ def test_the_page_says_offline_when_the_robot_ends(site):
     assert summary["stop_signal"] == "sigterm"
     until(site, "document.getElementById('conn').textContent === 'robot offline'", "offline")
     assert js(site, "document.body.classList.contains('offline')") is True
+
+
+def test_a_latched_fault_is_shown_with_its_reason(site):
+    """The robot's own last state, turned into the FAULT a drive's over-current latches
+    (operator_api's shape: the supervisor's word and the drive's detail), published on the
+    robot's account (the robot has ended: nothing else writes there)."""
+    last = payloads(site.viewer, "mower1", "state")[-1]
+    detail = "drive node 1: fault (EMCY 0x2310 over-current)"
+    fault = last | {"t_s": last["t_s"] + 1.0, "state": "FAULT", "reasons": ["drive_fault"],
+                    "reason": detail, "activity": "error", "faults": [detail],
+                    "blade_on": False}  # fmt: skip
+    with Peer(site.broker, "mower1") as robot:
+        assert robot.publish("mower/mower1/state", json.dumps(fault), retain=True).value == 0
+    until(site, "document.getElementById('state').dataset.state === 'FAULT'", "the fault")
+    assert text(site, "state") == "Fault" and text(site, "reason") == "a drive fault"
+    assert text(site, "faults") == detail
+    assert js(site, "document.getElementById('statebox').className") == "state-FAULT"
