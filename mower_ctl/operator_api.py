@@ -136,6 +136,7 @@ class Reporter:
         sup = self.supervisor
         rows = None if self.rows is None else self.rows()
         ref = f.tracking.reference_sd
+        self._note_stops(f)
         return {
             "robot_id": self.robot_id,
             "t_s": _num(f.t_s, 3),
@@ -184,6 +185,15 @@ class Reporter:
             "version": __version__,
         }
 
+    def _note_stops(self, f: Frame) -> None:
+        """Where each new stop of the supervisor happened: this tick's pose (called every
+        tick, from events(); state() too, for a caller that asks for states only)."""
+        new = len(self.supervisor.stops) - len(self._stop_xy)
+        if new > 0:
+            p = f.localized.pose if f.localized is not None else None
+            xy = (None, None) if p is None else (_num(p.x_m, 2), _num(p.y_m, 2))
+            self._stop_xy.extend([xy] * new)
+
     def _obstacles(self, f: Frame, rows: RowFrame | None) -> list[dict]:
         """The obstacle memory in ENU, the nearest first: x, y, radius, could be a person."""
         seen = f.seen
@@ -221,10 +231,7 @@ class Reporter:
                 }
             )
             self._state = d.state
-        if len(self._stop_xy) < len(self.supervisor.stops):  # a stop this tick: here
-            p = f.localized.pose if f.localized is not None else None
-            xy = (None, None) if p is None else (_num(p.x_m, 2), _num(p.y_m, 2))
-            self._stop_xy.extend([xy] * (len(self.supervisor.stops) - len(self._stop_xy)))
+        self._note_stops(f)
         faults = self.supervisor.faults
         for s in faults[self._faults_seen :]:
             out.append({"type": "fault", "t_s": round(s.t_s, 3), "reason": s.reason})

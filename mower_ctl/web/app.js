@@ -118,8 +118,10 @@
     view.controls = null;
     view.availability = null;
     view.connected = false;
+    const url = brokerUrl(view.cfg);
+    let answered = false; // this log-in got a CONNACK (accepted or refused)
     $("login-error").textContent = "";
-    const c = mqtt.connect(brokerUrl(view.cfg), {
+    const c = mqtt.connect(url, {
       username: user,
       password,
       protocolVersion: 5,
@@ -132,6 +134,7 @@
     });
     view.client = c;
     c.on("connect", () => {
+      answered = true;
       view.connected = true;
       view.everConnected = true;
       view.connects += 1;
@@ -147,11 +150,15 @@
     c.on("reconnect", renderConn);
     c.on("close", () => {
       view.connected = false;
+      if (!answered && view.client === c && !$("login").hidden) {
+        $("login-error").textContent = `Cannot reach the broker at ${url}; trying again…`;
+      }
       renderConn();
     });
     c.on("error", (err) => {
       // a refused log-in (MQTT 5: 134 bad user name or password, 135 not authorized)
       if (err && (err.code === 134 || err.code === 135 || err.code === 4 || err.code === 5)) {
+        answered = true;
         c.end(true);
         view.client = null;
         sessionStorage.removeItem(KEY);

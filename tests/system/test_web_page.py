@@ -195,6 +195,20 @@ def test_a_wrong_password_is_refused_at_log_in(site):
     assert js(site, "document.getElementById('app').hidden") is True
 
 
+def test_a_broker_out_of_reach_is_said_at_log_in(site):
+    dead = f"ws://127.0.0.1:{free_port()}/"  # nothing listens there
+    cfg, port = site.web_config("web-dead", dead)
+    plain_url = site.url
+    site.url = site.serve(cfg, f"http://127.0.0.1:{port}/")
+    try:
+        log_in(site, "operator")
+        err = until(site, "document.getElementById('login-error').textContent", "the failure")
+        assert err == f"Cannot reach the broker at {dead}; trying again…"
+        assert js(site, "document.getElementById('app').hidden") is True
+    finally:
+        site.url = plain_url
+
+
 def test_the_operator_starts_the_robot_and_its_drawn_position_follows_the_state(site):
     log_in(site, "operator")
     until(site, "document.getElementById('state').dataset.state === 'IDLE'", "IDLE")
