@@ -158,7 +158,8 @@ exit codes:
 WEB_EPILOG = """\
 The page is static: it talks to the broker's WebSockets listener (web.broker_ws_url, or the
 page's own host on port 9001) and logs in there with a broker account; this server never
-sees a password. Mosquitto's listener: systemd/mosquitto/mower-ctl.conf.
+sees a password. Mosquitto's listener: the shipped drop-in (docs/operator.md, "The
+operator's page").
 
 examples:
   mower-ctl web --config /etc/mower-ctl/mower.yaml
