@@ -332,7 +332,12 @@
     $("speed").textContent = s.speed_mps === null ? "—" : `${s.speed_mps.toFixed(2)} m/s`;
     $("nearest").textContent =
       s.nearest_obstacle_m === null ? "none in view" : `${s.nearest_obstacle_m.toFixed(1)} m`;
-    const sig = s.pose && s.pose.sigma_m;
+    const pose = s.pose || {};
+    $("position").textContent =
+      pose.lat_deg === null || pose.lat_deg === undefined
+        ? "unknown"
+        : `${pose.lat_deg.toFixed(7)}, ${pose.lon_deg.toFixed(7)} (WGS84)`;
+    const sig = pose.sigma_m;
     $("sigma-text").textContent = sig === null || sig === undefined ? "unknown" : `${(sig * 100).toFixed(1)} cm`;
     const faults = $("faults");
     const latched = s.faults || [];

@@ -235,6 +235,9 @@ def test_the_operator_starts_the_robot_and_its_drawn_position_follows_the_state(
              + (float(drawn[1]["y"]) - float(drawn[0]["y"])) ** 2) ** 0.5  # fmt: skip
     assert moved > 0.5 * CFG.control.cruise_mps * 2.0
     assert text(site, "blade") == "ON"
+    lat, lon = (float(v) for v in text(site, "position").split(" (")[0].split(", "))
+    pose = published[float(drawn[-1]["t"])]
+    assert abs(lat - pose["lat_deg"]) < 1e-5 and abs(lon - pose["lon_deg"]) < 1e-5
     assert js(site, "document.querySelectorAll('#l-path polyline').length") == 1
     # and it is seen: the footprint is drawn, of the outline's size on the map's scale
     box = js(site, "(r => [r.width, r.height])(document.getElementById('footprint')"
