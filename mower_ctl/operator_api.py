@@ -22,6 +22,8 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
+import numpy as np
+
 from mower_base.messages import FixQuality
 from mower_ctl import __version__
 from mower_ctl.commands import CommandResult
@@ -201,16 +203,16 @@ class Reporter:
             return []
         xy = rows.to_enu_array(seen.obstacles_sd)
         pose = f.localized.pose
-        order = sorted(range(len(xy)), key=lambda i: math.dist(xy[i], (pose.x_m, pose.y_m)))
-        return [
-            {
-                "x_m": _num(xy[i, 0], 2),
-                "y_m": _num(xy[i, 1], 2),
-                "r_m": _num(seen.radii_m[i], 2),
-                "person": bool(seen.persons[i]),
-            }
-            for i in order[:OBSTACLES_REPORTED]
-        ]
+        d2 = (xy[:, 0] - pose.x_m) ** 2 + (xy[:, 1] - pose.y_m) ** 2
+        keep = np.argsort(d2, kind="stable")[:OBSTACLES_REPORTED]
+        keep = keep[np.isfinite(xy[keep]).all(axis=1)]
+        cols = zip(
+            np.round(xy[keep], 2).tolist(),
+            np.round(seen.radii_m[keep], 2).tolist(),
+            seen.persons[keep].tolist(),
+            strict=True,
+        )
+        return [{"x_m": x, "y_m": y, "r_m": r, "person": p} for (x, y), r, p in cols]
 
     def changed(self, f: Frame) -> bool:
         """The supervisor's state differs from the last frame's."""

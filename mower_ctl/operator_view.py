@@ -30,8 +30,11 @@ MAX_POINTS = 200_000  # the track kept at most: 50 km mowed
 MAP_DIGITS = 2  # centimetres
 
 
-def _xy(points: Iterable[Sequence[float]]) -> list[list[float]]:
-    return [[round(float(x), MAP_DIGITS), round(float(y), MAP_DIGITS)] for x, y in points]
+def _xy(points: Iterable[Sequence[float]] | np.ndarray) -> list[list[float]]:
+    """(N, 2) points as lists of floats to the centimetre (vectorized: the state's path and
+    obstacles pass here at 5 Hz in the loop's thread)."""
+    a = np.asarray(points, dtype=float).reshape(-1, 2)
+    return np.round(a, MAP_DIGITS).tolist()
 
 
 def _ring(polygon) -> list[list[float]]:
@@ -192,8 +195,8 @@ def to_enu_points(rows: RowFrame, sd: np.ndarray | None, most: int) -> list[list
     if sd is None or len(sd) == 0:
         return []
     sd = np.asarray(sd, dtype=float)[:, :2]
-    if len(sd) > most:
-        keep = np.unique(np.linspace(0, len(sd) - 1, most).round().astype(int))
-        sd = sd[keep]
+    n = len(sd)
+    if n > most:  # evenly, the first and the last kept
+        sd = sd[[(i * (n - 1) + (most - 1) // 2) // (most - 1) for i in range(most)]]
     xy = rows.to_enu_array(sd)
     return _xy(xy[np.isfinite(xy).all(axis=1)])
