@@ -12,7 +12,8 @@
 #   /etc/mower-ctl/*.yaml, scenarios/    configuration; an edited file is never overwritten:
 #                                        the shipped one goes next to it as X.dist
 #   /etc/mower-ctl/can0.env              CAN bitrate and bus-off recovery (same rule)
-#   /etc/systemd/system/                 mower-ctl.service, mower-ctl-can0.service
+#   /etc/systemd/system/                 mower-ctl.service, mower-ctl-can0.service,
+#                                        mower-ctl-web.service (the operator's page)
 #   /etc/udev/rules.d/99-mower-ctl.rules /dev/gnss, /dev/imu (same rule as the configuration)
 #   /usr/lib/sysusers.d/mower-ctl.conf   the user mower
 #
@@ -132,7 +133,7 @@ do_install() {
     record "tree - $venv"
 
     # the installed unit files name $PREFIX
-    for u in mower-ctl.service mower-ctl-can0.service; do
+    for u in mower-ctl.service mower-ctl-can0.service mower-ctl-web.service; do
         sed "s#/opt/mower-ctl#$PREFIX#g" "systemd/$u" > "$tmp/$u"
         put "$tmp/$u" "$UNITDIR/$u" 0644
     done
@@ -171,7 +172,8 @@ do_install() {
 do_uninstall() {
     [ -f "$D$MANIFEST" ] || { say "nothing installed at $D$PREFIX (no $D$MANIFEST)"; exit 0; }
     if [ -z "$D" ] && command -v systemctl >/dev/null; then
-        systemctl disable --now mower-ctl.service mower-ctl-can0.service 2>/dev/null || true
+        systemctl disable --now mower-ctl.service mower-ctl-can0.service mower-ctl-web.service \
+            2>/dev/null || true
     fi
     cp "$D$MANIFEST" "${TMPDIR:-/tmp}/mower-ctl-manifest.$$"
     m=${TMPDIR:-/tmp}/mower-ctl-manifest.$$

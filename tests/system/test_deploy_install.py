@@ -86,6 +86,7 @@ def test_layout(dest: Path):
     for rel in (
         "etc/systemd/system/mower-ctl.service",
         "etc/systemd/system/mower-ctl-can0.service",
+        "etc/systemd/system/mower-ctl-web.service",
         "usr/lib/sysusers.d/mower-ctl.conf",
         "opt/mower-ctl/share/doc/mower-ctl/deploy.md",
         "opt/mower-ctl/share/doc/mower-ctl/operator.md",

@@ -20,6 +20,7 @@ ROOT = Path(__file__).resolve().parents[2]
 SYSTEMD = ROOT / "systemd"
 UNIT = SYSTEMD / "mower-ctl.service"
 CAN_UNIT = SYSTEMD / "mower-ctl-can0.service"
+WEB_UNIT = SYSTEMD / "mower-ctl-web.service"
 RULES = SYSTEMD / "99-mower-ctl.rules"
 DEPLOY_MD = ROOT / "docs" / "deploy.md"
 VEHICLE = load_config(filled_vehicle_file(), vehicle=True)  # config/mower.yaml, filled in
@@ -54,11 +55,11 @@ def one(settings: dict[str, list[str]], key: str) -> str:
 @needs_analyze
 def test_systemd_analyze_verify_accepts_the_units(tmp_path: Path):
     # verify insists that ExecStart= exists: point it at an executable that does.
-    for u in (UNIT, CAN_UNIT):
+    for u in (UNIT, CAN_UNIT, WEB_UNIT):
         text = u.read_text().replace("/opt/mower-ctl/venv/bin/mower-ctl", sys.executable)
         (tmp_path / u.name).write_text(text)
     r = subprocess.run(
-        ["systemd-analyze", "verify", "--man=no", "mower-ctl.service", "mower-ctl-can0.service"],
+        ["systemd-analyze", "verify", "--man=no", UNIT.name, CAN_UNIT.name, WEB_UNIT.name],
         cwd=tmp_path,
         capture_output=True,
         text=True,
@@ -112,6 +113,19 @@ def assessed(out: str, setting: str) -> str:
 @needs_analyze
 def test_security_exposure_at_most_1_7():
     assert exposure(UNIT) <= MAX_EXPOSURE
+
+
+@needs_analyze
+def test_the_page_server_is_confined_to_its_port_and_the_private_ranges():
+    """mower-ctl-web.service: no device, no write, one TCP port, the LAN's private ranges."""
+    assert exposure(WEB_UNIT) <= MAX_EXPOSURE
+    settings = unit_settings(WEB_UNIT)
+    assert one(settings, "Service.SocketBindAllow") == "tcp:8080"
+    assert one(settings, "Service.IPAddressDeny") == "any"
+    allowed = one(settings, "Service.IPAddressAllow").split()
+    assert "localhost" in allowed and not any(a in ("any", "0.0.0.0/0") for a in allowed)
+    assert one(settings, "Service.User") == "mower"
+    assert one(settings, "Service.PrivateDevices") == "yes"
 
 
 @needs_analyze
