@@ -38,9 +38,11 @@ multipath outlier is rejected and counted in ``counters`` (``<source>_rejected``
 The gate cannot lock the filter out: when every fix has been rejected for
 ``fusion.gnss_reset_after_s``, the filter (not the receiver) is taken to be wrong and the
 position is re-initialized from the fix (``gnss_reset``; yaw is kept, so the jump is a pure
-translation). Every :class:`Pose2D` says so (``reset_count``, ``reset_stamp_s``,
-``reset_shift_enu_m``): the supervisor pauses the robot over the jump, and what was mapped with
-the old position moves with it.
+translation), unless the map's trunks held the position along and across the row within
+that time and the fix is not RTK fixed: under a canopy it is the float's multipath jump
+that disagrees, not the filter (``gnss_reset_refused_trunks``). Every :class:`Pose2D` says so
+(``reset_count``, ``reset_stamp_s``, ``reset_shift_enu_m``): the supervisor pauses the robot
+over the jump, and what was mapped with the old position moves with it.
 """
 
 from __future__ import annotations
@@ -116,6 +118,7 @@ class PoseEkf:
         self.last_reset_s: float | None = None
         self.last_reset_shift_m = (0.0, 0.0)  # the position's jump (ENU) at that reset
         self._rejected_since_s: float | None = None  # first fix of the current rejected run
+        self.last_along_s: float | None = None  # the last along-row fix from the map's trunks
         self._last_imu_yaw_s = -math.inf
         self.counters: dict[str, int] = {}
 
@@ -386,7 +389,10 @@ class PoseEkf:
         H[0, IX], H[0, IY] = ux, uy
         hx = np.array([[(float(x[IX]) - ox) * ux + (float(x[IY]) - oy) * uy]])
         R = np.array([[a.sigma_m**2]])
-        return self._update("rows_along", np.array([[s_now]]), H, hx, R, self.cfg.gate_chi2_1dof)
+        if self._update("rows_along", np.array([[s_now]]), H, hx, R, self.cfg.gate_chi2_1dof):
+            self.last_along_s = m.stamp_s
+            return True
+        return False
 
     def fix_sigmas(self, m: GnssFix) -> tuple[float, float] | None:
         """(sigma east, sigma north) for a fix, or None when its quality is not used.
@@ -441,6 +447,10 @@ class PoseEkf:
             self._rejected_since_s = m.stamp_s
         reset_after = self.cfg.gnss_reset_after_s
         if reset_after > 0.0 and m.stamp_s - self._rejected_since_s >= reset_after:
+            if self._anchored(m, reset_after):
+                self._count("gnss_reset_refused_trunks")
+                self._rejected_since_s = m.stamp_s
+                return False
             old_x, old_y = float(x[IX]), float(x[IY])
             self._set_position(m, e - ax, n - ay, sig, "gnss_reset")
             self.reset_count += 1
@@ -448,6 +458,16 @@ class PoseEkf:
             self.last_reset_shift_m = (e - ax - old_x, n - ay - old_y)
             return True
         return False
+
+    def _anchored(self, m: GnssFix, window_s: float) -> bool:
+        """The map's trunks held both axes within ``window_s`` and the fix is not one whose
+        sigma can be trusted (RTK fixed): then the fix is wrong, not the filter."""
+        t = self.last_along_s
+        return (
+            t is not None
+            and m.stamp_s - t <= window_s
+            and int(m.quality) not in self.cfg.gst_trusted_qualities
+        )
 
     def _set_position(
         self, m: GnssFix, x_m: float, y_m: float, sig: tuple[float, float], counter: str

@@ -138,3 +138,23 @@ def test_an_along_fix_is_taken_only_while_the_filter_can_tell_one_tree_from_the_
     ekf.handle(RowMeasurement(fit, ROW, 0.0, AlongFix(s0 + 0.4, 0.03, 10, 1.0)))
     assert ekf.counters["rows_along_accepted"] == 1
     assert ROW.to_row(ekf.pose(0.0).x_m, ekf.pose(0.0).y_m)[0] == pytest.approx(s0 + 0.4, abs=0.01)
+
+
+JUMP = (
+    Degradation(0.0, 15.0, "rtk_float"),
+    Degradation(15.0, 19.0, "rtk_float", offset_enu_m=(2.4, 1.8)),  # 3 m: a multipath jump
+    Degradation(19.0, 1e9, "rtk_float"),
+)
+
+
+def test_a_float_jump_does_not_reset_a_position_the_trunks_hold():
+    """A float fix 3 m off for 4 s: the gate refuses it; after gnss_reset_after_s the filter
+    would take itself to be wrong and move to the fix, unless the map's trunks held both axes
+    meanwhile. With them it stays; with the lateral rows alone it resets onto the jump."""
+    held = simulate(schedule=JUMP, extra=row_fits(along_sigma_m=0.03))
+    c = held.ekf.counters
+    assert c.get("gnss_reset", 0) == 0 and c["gnss_reset_refused_trunks"] >= 1
+    assert np.abs(held.arr("err_along", 10.0)).max() < 0.08
+    assert np.abs(held.arr("err_lateral", 10.0)).max() < 0.05
+    lateral_only = simulate(schedule=JUMP, extra=row_fits())
+    assert lateral_only.ekf.counters.get("gnss_reset", 0) >= 1
