@@ -30,7 +30,7 @@ from sim_hw.pty_device import PtyDevice, write_device_paths
 from sim_hw.rig import Rig
 from sim_hw.state import TrueState
 from sim_hw.vehicle import SkidSteerVehicle
-from sim_hw.world import KIND_OBSTACLE, KIND_PERSON, OrchardWorld, Solid
+from sim_hw.world import KIND_CROWN, KIND_OBSTACLE, KIND_PERSON, OrchardWorld, Solid
 
 FAULT_KINDS = (
     "lidar-silence",
@@ -178,7 +178,12 @@ class SimOrchard:
         self.rig = rig
         self.faults = tuple(faults)
         self.footprint = Footprint.of(rig.outline)
-        self.base_world = world if world is not None else OrchardWorld.from_scenario(scenario)
+        base = world if world is not None else OrchardWorld.from_scenario(scenario)
+        canopy = canopy_of(scenario)  # the crowns over the trunks, or open sky
+        if canopy is not None and canopy.lidar_sees_crowns:
+            base = OrchardWorld(base.frame, [*base.solids, *crown_solids(base, canopy)],
+                                base.ground_slope_deg)  # fmt: skip
+        self.base_world = base
         self.world = self.base_world
         self.frame = self.base_world.frame
         w = scenario.world
@@ -218,7 +223,6 @@ class SimOrchard:
         self.gnss_dev = PtyDevice(Path(device_file).parent / "gnss")
         self.imu_dev = PtyDevice(Path(device_file).parent / "imu")
         g, a = rig.gnss, rig.gnss.antenna
-        canopy = canopy_of(scenario)  # the crowns over the trunks, or open sky
         self.gnss = GnssEmitter(
             GnssSimParams(
                 datum=datum,
@@ -404,7 +408,7 @@ class SimOrchard:
             tr.min_clearance_m = min(tr.min_clearance_m, float(gaps[obstacle].min()))
         if person.any():
             tr.min_person_clearance_m = min(tr.min_person_clearance_m, float(gaps[person].min()))
-        touching = set(np.flatnonzero(gaps <= 0.0).tolist())
+        touching = set(np.flatnonzero((gaps <= 0.0) & self.world.solid_mask).tolist())
         if not touching and not tr._in_collision:
             return
         for i, o in enumerate(self.world.solids):
@@ -431,3 +435,14 @@ class SimOrchard:
 
     def path_sd(self) -> np.ndarray:
         return self.truth.sd
+
+
+def crown_solids(world: OrchardWorld, canopy) -> list[Solid]:
+    """A spheroid crown over each trunk of ``world`` (sim_hw/canopy.py's shape), on the ground
+    where the trunk stands."""
+    out = []
+    for t in world.trunks:
+        out.append(Solid(t.x_m, t.y_m, canopy.crown_radius_m, t.z0_m + canopy.crown_base_m,
+                         t.z0_m + canopy.crown_top_m, KIND_CROWN, False, t.s_m, t.d_m,
+                         spheroid=True))  # fmt: skip
+    return out

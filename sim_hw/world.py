@@ -30,11 +30,16 @@ KIND_GROUND = 1
 KIND_TRUNK = 2
 KIND_OBSTACLE = 3
 KIND_PERSON = 4  # an obstacle to the LiDAR; the truth keeps its clearance apart
+KIND_CROWN = 5  # a tree's crown over the lane: the LiDAR sees it, the robot passes under it
+
+SHAPE_CYLINDER, SHAPE_BOX, SHAPE_SPHEROID = 0, 1, 2  # the solid columns' shape code
 
 
 @dataclass(frozen=True, slots=True)
 class Solid:
-    """A vertical cylinder (``box`` False) or a row-aligned box of half side ``radius_m``."""
+    """A vertical cylinder, a row-aligned box of half side ``radius_m`` (``box``), or a
+    spheroid of horizontal radius ``radius_m`` between the heights ``z0_m`` and ``z1_m``
+    (``spheroid``: a crown)."""
 
     x_m: float  # centre, ENU
     y_m: float
@@ -45,6 +50,11 @@ class Solid:
     box: bool = False
     s_m: float = math.nan  # centre in the row frame (for tests and reports)
     d_m: float = math.nan
+    spheroid: bool = False
+
+    @property
+    def shape(self) -> int:
+        return SHAPE_SPHEROID if self.spheroid else SHAPE_BOX if self.box else SHAPE_CYLINDER
 
 
 @dataclass(frozen=True, slots=True)
@@ -101,11 +111,13 @@ class OrchardWorld:
         self._gc = -g * (frame.origin_x_m * sx + frame.origin_y_m * sy)
         self._grade = g
         arr = np.array(
-            [(o.x_m, o.y_m, o.radius_m, o.z0_m, o.z1_m, o.kind, o.box) for o in self.solids],
+            [(o.x_m, o.y_m, o.radius_m, o.z0_m, o.z1_m, o.kind, o.shape) for o in self.solids],
             dtype=float,
         ).reshape(-1, 7)
         self._solid_arr = arr
         self._solid_cols = np.ascontiguousarray(arr.T)  # (7, solids): one row per field
+        # what the robot can run into (a crown is over its head)
+        self.solid_mask = np.isin(self._solid_cols[5], (KIND_TRUNK, KIND_OBSTACLE, KIND_PERSON))
 
     # ------------------------------------------------------------------ construction
 
@@ -234,21 +246,25 @@ class OrchardWorld:
         j, g = np.nonzero(overlap)
         ray = (g[:, None] * group + np.arange(group)).ravel()
         solid = np.repeat(j, group)
-        cyl = self._solid_cols[6, solid] == 0
-        if cyl.all():
-            t = self._hit_pairs(rays, ray, solid, box=False)
+        shape = self._solid_cols[6, solid]
+        if not shape.any():
+            t = self._hit_pairs(rays, ray, solid, SHAPE_CYLINDER)
         else:
             t = np.empty(len(ray))
-            t[cyl] = self._hit_pairs(rays, ray[cyl], solid[cyl], box=False)
-            t[~cyl] = self._hit_pairs(rays, ray[~cyl], solid[~cyl], box=True)
+            for code in (SHAPE_CYLINDER, SHAPE_BOX, SHAPE_SPHEROID):
+                one = shape == code
+                if one.any():
+                    t[one] = self._hit_pairs(rays, ray[one], solid[one], code)
         _keep_nearest(best, kind, ray, t, self._solid_cols[5, solid].astype(np.uint8))
 
-    def _hit_pairs(self, rays: _Rays, ray: np.ndarray, solid: np.ndarray, box: bool) -> np.ndarray:
-        """Distance along ``rays[ray[i]]`` to ``solid[i]`` (all cylinders or all boxes)."""
+    def _hit_pairs(self, rays: _Rays, ray: np.ndarray, solid: np.ndarray, shape: int) -> np.ndarray:
+        """Distance along ``rays[ray[i]]`` to ``solid[i]`` (all of one shape)."""
         sub = _Rays(*(c[ray] for c in rays))
         cx, cy, size, z0, z1 = self._solid_cols[:5, solid]
-        if box:
+        if shape == SHAPE_BOX:
             return _hit_boxes(sub, self.frame, cx, cy, size, z0, z1)
+        if shape == SHAPE_SPHEROID:
+            return _hit_spheroids(sub, cx, cy, size, z0, z1)
         return _hit_cylinders(sub, cx, cy, size, z0, z1)
 
 
@@ -280,7 +296,7 @@ def _solid_group_overlap(
     spread_m = 0.5 * math.hypot(x_hi - x_lo, y_hi - y_lo)
     dx, dy = arr[:, 0] - cx0, arr[:, 1] - cy0
     dist_m = np.hypot(dx, dy)
-    bound_m = arr[:, 2] * np.where(arr[:, 6] > 0, math.sqrt(2.0), 1.0) + spread_m + 0.02
+    bound_m = arr[:, 2] * np.where(arr[:, 6] == SHAPE_BOX, math.sqrt(2.0), 1.0) + spread_m + 0.02
     theta = np.arctan2(dy, dx)
     with np.errstate(invalid="ignore", divide="ignore"):
         half = np.where(dist_m > bound_m, np.arcsin(np.clip(bound_m / dist_m, 0, 1)), np.pi)
@@ -312,6 +328,23 @@ def _hit_cylinders(
         px, py = ox + tc * r.ux, oy + tc * r.uy
         cap = (r.uz < 0) & (tc > 0) & (px * px + py * py <= rad * rad) & (tc < t)
     return np.where(cap, tc, t)
+
+
+def _hit_spheroids(
+    r: _Rays, cx: np.ndarray, cy: np.ndarray, rad: np.ndarray, z0: np.ndarray, z1: np.ndarray
+) -> np.ndarray:
+    """Distance along each ray to its spheroid (horizontal radius ``rad`` between ``z0`` and
+    ``z1``; inf = missed, or the ray starts inside it): heights scaled so it is a sphere."""
+    k = rad / (0.5 * (z1 - z0))
+    ox, oy, oz = r.ox - cx, r.oy - cy, (r.oz - 0.5 * (z0 + z1)) * k
+    uz = r.uz * k
+    a = r.ux * r.ux + r.uy * r.uy + uz * uz
+    b = ox * r.ux + oy * r.uy + oz * uz
+    c = ox * ox + oy * oy + oz * oz - rad * rad
+    disc = b * b - a * c
+    with np.errstate(invalid="ignore", divide="ignore"):
+        t = (-b - np.sqrt(disc)) / a
+    return np.where((disc >= 0) & (c > 0) & (t > 0), t, np.inf)
 
 
 def _hit_boxes(

@@ -244,6 +244,12 @@ def lidar_problems(cfg: Any) -> list[str]:
             f"person is seen: >= {per.ground_threshold_m + PERSON_BAND_M:g} "
             f"(got {per.max_height_m:g})"
         )
+    elif per.person_min_height_m >= per.max_height_m:
+        # a cluster is no taller than its highest point kept: no person could ever be one
+        out.append(
+            f"perception.person_min_height_m: must be < perception.max_height_m = "
+            f"{per.max_height_m:g}, points higher are dropped (got {per.person_min_height_m:g})"
+        )
     return out
 
 

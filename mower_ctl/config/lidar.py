@@ -104,8 +104,9 @@ class PerceptionConfig:
     roi_y_max_m: float = param(8.0, gt=0, le=50)
     min_range_m: float = param(0.6, ge=0, le=10, doc="points closer to the sensor are the robot")
     max_height_m: float = param(
-        2.5, gt=0, le=20, doc="ignore points higher above the ground (canopy)"
-    )
+        2.5, gt=0, le=20,
+        doc="ignore points higher above the ground: under crowns, below their lowest leaves",
+    )  # fmt: skip
     ground_cell_m: float = param(1.0, gt=0.1, le=5, doc="cell of the lowest-point ground seeds")
     ground_threshold_m: float = param(0.12, gt=0, le=1, doc="non-ground: above the ground by more")
     ground_outlier_m: float = param(0.2, gt=0, le=2, doc="seed residual rejected by the plane fit")

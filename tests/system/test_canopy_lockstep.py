@@ -75,8 +75,9 @@ def hard_lane(sc):
         ObstacleSpec(at=(11.0, 1.91), radius_m=0.08, height_m=1.2),  # a post in the gap
         ObstacleSpec(at=(15.0, -1.84), radius_m=0.15, height_m=0.8, shape="box"),
         ObstacleSpec(at=(17.0, 1.74), radius_m=0.25, height_m=1.7, kind="person"),
-        ObstacleSpec(at=(24.0, -1.74), radius_m=0.25, height_m=1.7, kind="person",
-                     walk_mps=-0.8),  # fmt: skip
+        ObstacleSpec(
+            at=(24.0, -1.74), radius_m=0.25, height_m=1.7, kind="person", walk_mps=-0.8
+        ),  # fmt: skip
     )
     return dataclasses.replace(sc, world=world, obstacles=sc.obstacles + extra)
 

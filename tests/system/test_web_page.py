@@ -308,8 +308,11 @@ def test_screenshots_at_a_phone_and_a_laptop_size(site):
         assert js(site, "[window.innerWidth, window.innerHeight]") == [w, h]
         # nothing wider than the screen, and the buttons are large touch targets
         assert js(site, "document.documentElement.scrollWidth") <= w
-        sizes = js(site, "[...document.querySelectorAll('button.cmd')].map(b => "
-                         "[b.getBoundingClientRect().width, b.getBoundingClientRect().height])")
+        sizes = js(
+            site,
+            "[...document.querySelectorAll('button.cmd')].map(b => "
+            "[b.getBoundingClientRect().width, b.getBoundingClientRect().height])",
+        )
         assert len(sizes) == 6 and min(min(s) for s in sizes) >= 56, sizes
         path = shot(site, name)
         assert path.stat().st_size > 10_000
@@ -391,8 +394,12 @@ def test_over_tls_the_page_is_https_and_talks_wss(site):
     listener of the same CA; the browser trusts that certificate (by its key: a headless
     Chromium has no CA store to add to) and nothing else."""
     ca = site.broker.ca
-    cfg, port = site.web_config("web-tls", site.broker.ws_url(tls=True),
-                                cert_file=str(ca.server_cert), key_file=str(ca.server_key))
+    cfg, port = site.web_config(
+        "web-tls",
+        site.broker.ws_url(tls=True),
+        cert_file=str(ca.server_cert),
+        key_file=str(ca.server_key),
+    )
     url = site.serve(cfg, f"https://127.0.0.1:{port}/")
     pin = f"--ignore-certificate-errors-spki-list={spki_sha256(ca.server_cert)}"
     plain, plain_url = site.driver, site.url

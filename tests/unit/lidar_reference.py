@@ -116,7 +116,7 @@ def reference_cast(
     kind[hit] = KIND_GROUND
     arr = world._solid_arr
     for j, cand in _candidates(arr, o, u, brute):
-        hit_fn = _hit_box if arr[j, 6] > 0 else _hit_cyl
+        hit_fn = (_hit_cyl, _hit_box, _hit_spheroid)[int(arr[j, 6])]
         t = hit_fn(world, arr[j], o[cand], u[cand])
         closer = t < best[cand]
         best[cand[closer]] = t[closer]
@@ -175,6 +175,24 @@ def _hit_cyl(world: OrchardWorld, s: np.ndarray, o: np.ndarray, u: np.ndarray) -
         px, py = ox + tc * u[:, 0], oy + tc * u[:, 1]
         cap = (u[:, 2] < 0) & (tc > 0) & (px * px + py * py <= r * r) & (tc < t)
     t[cap] = tc[cap]
+    return t
+
+
+def _hit_spheroid(world: OrchardWorld, s: np.ndarray, o: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """x^2/R^2 + y^2/R^2 + (z - zc)^2/H^2 = 1 solved as it stands (no rescaling)."""
+    cx, cy, r, z0, z1 = s[:5]
+    zc, hh = 0.5 * (z0 + z1), 0.5 * (z1 - z0)
+    q = np.array([1.0 / r**2, 1.0 / r**2, 1.0 / hh**2])
+    p = o - np.array([cx, cy, zc])
+    a = (u * u) @ q
+    b = 2.0 * ((p * u) @ q)
+    c = (p * p) @ q - 1.0
+    disc = b * b - 4.0 * a * c
+    t = np.full(len(u), np.inf)
+    with np.errstate(invalid="ignore"):
+        near = (-b - np.sqrt(disc)) / (2.0 * a)
+    ok = (disc >= 0) & (c > 0) & (near > 0)
+    t[ok] = near[ok]
     return t
 
 

@@ -287,6 +287,13 @@ def test_ground_hit_agrees_with_perceptions_mounting_transform(model, mount):
             ],
         ),
         (
+            "perception: {max_height_m: 1.5, person_min_height_m: 1.6, person_max_height_m: 2.0}",
+            [
+                "perception.person_min_height_m: must be < perception.max_height_m = 1.5, "
+                "points higher are dropped (got 1.6)",
+            ],
+        ),
+        (
             "lidar: {max_range_m: 3.0}",
             [
                 "lidar.min_range_m, lidar.max_range_m: the lowest beam of the VLP16 meets the "

@@ -12,6 +12,7 @@ from mower_ctl.config.planner import PAPER_SETS
 from mower_ctl.config.scenario import scenario_from_mapping
 from sim_hw.lidar_emitter import LidarEmitter, SensorPose
 from sim_hw.world import (
+    KIND_CROWN,
     KIND_GROUND,
     KIND_NONE,
     KIND_OBSTACLE,
@@ -242,3 +243,38 @@ def test_emitter_rays_match_the_per_slot_trigonometry():
     poses = em._packet_poses(idx * em.packet_time_s, 0.0, 0.1, pose, pose_to)
     o, u = em._rays(az_cd, poses)
     assert np.abs(o.T - o_ref).max() < 1e-12 and np.abs(u.T - u_ref).max() < 1e-12
+
+
+def test_crowns_cast_as_spheroids_match_brute_force_and_hide_what_is_behind():
+    """Crowns (sim_hw/orchard.py crown_solids) over the trunks: the cast meets them where an
+    independent solution of the spheroid's equation does, for any grouping."""
+    from sim_hw.canopy import CanopyParams
+    from sim_hw.orchard import crown_solids
+
+    base = make_world(bearing=30.0, slope=3.0)
+    crowns = crown_solids(base, CanopyParams())
+    w = OrchardWorld(base.frame, [*base.solids, *crowns], base.ground_slope_deg)
+    rng = np.random.default_rng(11)
+    n = 32 * 300
+    x, y = w.frame.to_enu(rng.uniform(0, 20, n), rng.uniform(-1.0, 1.0, n))
+    o = np.column_stack([x, y, rng.uniform(0.5, 1.0, n)])
+    u = rng.normal(size=(n, 3))
+    u[:, 2] = np.abs(u[:, 2])  # upwards: into the crowns
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    for group in (1, 32):
+        got_m, got_kind = w.cast(o, u, 100.0, ray_group=group)
+        ref_m, ref_kind = reference_cast(w, o, u, 100.0, brute=True)
+        assert np.array_equal(got_kind, ref_kind)
+        hit = np.isfinite(ref_m)
+        assert np.abs(got_m[hit] - ref_m[hit]).max() < 1e-9
+    assert np.count_nonzero(got_kind == KIND_CROWN) > n // 4
+    # a crown's point lies on the surface of one of them: (dx^2 + dy^2) / R^2 + (dz / H)^2 = 1
+    end = o + u * np.where(hit, got_m, 0.0)[:, None]
+    c = CanopyParams()
+    on = got_kind == KIND_CROWN
+    cx, cy, gz = (np.array([getattr(t, a) for t in crowns]) for a in ("x_m", "y_m", "z0_m"))
+    zc = gz - c.crown_base_m + 0.5 * (c.crown_base_m + c.crown_top_m)  # z0_m is the base
+    hh = 0.5 * (c.crown_top_m - c.crown_base_m)
+    f = ((end[on, 0:1] - cx) ** 2 + (end[on, 1:2] - cy) ** 2) / c.crown_radius_m**2
+    f += ((end[on, 2:3] - zc) / hh) ** 2
+    assert np.abs(f - 1.0).min(axis=1).max() < 1e-6

@@ -79,9 +79,7 @@ def test_the_vendored_client_is_the_one_its_source_note_names(serving):
     assert (STATIC_DIR / "vendor/mqtt/LICENSE.md").read_text().startswith("The MIT License")
 
 
-@pytest.mark.parametrize(
-    "serving", [{"broker_ws_url": "wss://mower1.local:9443/"}], indirect=True
-)
+@pytest.mark.parametrize("serving", [{"broker_ws_url": "wss://mower1.local:9443/"}], indirect=True)
 def test_config_json_tells_the_broker_and_the_robot(serving):
     status, headers, body = get(serving, "/config.json")
     assert status == 200 and headers["Content-Type"] == "application/json"
