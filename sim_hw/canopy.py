@@ -31,71 +31,22 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from mower_base.params import build, param
+from mower_base.params import build
+from mower_base.scenario import CanopyParams
+
+__all__ = ["CanopyParams", "CanopyReceiver", "Crowns", "canopy_of", "obstructed_share"]
 
 SKY_AZIMUTHS = 36  # the direction grid: every 10 degrees of azimuth
 SKY_ELEVATIONS = 15  # rings between the mask and the zenith
 NEAR_CROWNS_M = 30.0  # crowns farther than this hide no sky above the mask worth counting
 
 
-@dataclass(frozen=True, slots=True)
-class CanopyParams:
-    """The scenario's ``canopy`` section (absent: open sky everywhere)."""
-
-    crown_radius_m: float = param(1.2, gt=0, le=10, doc="horizontal radius of a tree's crown")
-    crown_base_m: float = param(1.0, ge=0, le=20, doc="height of a crown's lowest leaves")
-    crown_top_m: float = param(3.5, gt=0, le=40, doc="height of a crown's top")
-    lidar_sees_crowns: bool = param(
-        False,
-        doc="the crowns in the LiDAR's scene too (opaque spheroids); off: the sky's only "
-        "(the perception cannot yet tell a crown over the lane from an obstacle: docs/canopy.md)",
-    )
-    elevation_mask_deg: float = param(15.0, ge=0, le=60, doc="the receiver tracks nothing lower")
-    antenna_height_m: float = param(1.0, gt=0, le=10, doc="the simulated robot's antenna")
-    fixed_below: float = param(
-        0.10, ge=0, le=1, doc="RTK fixed while the crowns hide less than this share of the sky"
-    )
-    outage_above: float = param(
-        0.70, ge=0, le=1, doc="dense canopy: outages while the crowns hide more than this share"
-    )
-    refix_s: float = param(4.0, ge=0, le=600, doc="float after the sky opens, before fixed")
-    float_sigma_m: float = param(
-        0.30, ge=0, le=10, doc="sigma of the float error where the crowns hide outage_above"
-    )
-    float_tau_s: float = param(8.0, gt=0, le=600, doc="time constant of the float error")
-    reported_sigma_factor: float = param(
-        0.4, gt=0, le=2, doc="the GST sigma over the true sigma (receivers understate)"
-    )
-    jump_rate_hz: float = param(
-        0.03, ge=0, le=10, doc="multipath jumps per second where the crowns hide outage_above"
-    )
-    jump_m: tuple[float, float] = param((0.2, 1.0), ge=0, le=20, doc="size of a jump: [min, max]")
-    jump_s: tuple[float, float] = param((0.2, 0.8), gt=0, le=60, doc="length of a jump: [min, max]")
-    outage_rate_hz: float = param(0.02, ge=0, le=10, doc="outages per second in dense canopy")
-    outage_s: tuple[float, float] = param(
-        (10.0, 40.0), gt=0, le=3600, doc="length of an outage: [min, max]"
-    )
-    seed: int = param(0, ge=0, le=2**32 - 1, doc="the canopy receiver's random stream")
-
-    def __post_init__(self) -> None:
-        problems = []
-        if not self.crown_base_m < self.crown_top_m:
-            problems.append("crown_base_m: must be below crown_top_m")
-        if not self.fixed_below <= self.outage_above:
-            problems.append("fixed_below: must not exceed outage_above")
-        for key in ("jump_m", "jump_s", "outage_s"):
-            lo, hi = getattr(self, key)
-            if lo > hi:
-                problems.append(f"{key}: [min, max] with min <= max (got {[lo, hi]})")
-        if problems:
-            raise ValueError("\n".join(problems))
-
-
 def canopy_of(scenario: object) -> CanopyParams | None:
-    """The scenario's ``canopy`` section, typed (ConfigError naming the key), or None."""
+    """The scenario's ``canopy`` section (the loader typed it; a mapping put in by
+    ``dataclasses.replace`` is typed here, ConfigError naming the key), or None."""
     raw = getattr(scenario, "canopy", None)
-    if raw is None:
-        return None
+    if raw is None or isinstance(raw, CanopyParams):
+        return raw
     return build(CanopyParams, raw, getattr(scenario, "source", "<scenario>"), "canopy")
 
 
