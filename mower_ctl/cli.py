@@ -13,6 +13,8 @@ mower-ctl web [--config FILE] [--bind IP] [--port N]  the operator's page (docs/
 mower-ctl record info|export FILE ...              a recording: what it holds, its raw streams
 mower-ctl replay FILE [--from T] [--until T] [--set KEY=VALUE] [--json]
                                                    a recording through the loop again
+mower-ctl campaign --orchards N --seed S [--workers K] [--fault-mix MIX] [--scheduler ADDR]
+                   [--json] [--out DIR]            closed-loop runs over generated orchards
 
 Exit codes (mower_base.cmdline): 0 success, 1 the run failed, 2 bad usage or
 configuration, 141 stdout closed early (``| head``). The epilogs of the parsers say what
@@ -685,6 +687,9 @@ def build_parser() -> argparse.ArgumentParser:
     from mower_ctl.mission_cli import add_parser as add_mission_parser
 
     add_mission_parser(sub)
+    from mower_ctl.campaign.command import add_parser as add_campaign_parser
+
+    add_campaign_parser(sub)
     return ap
 
 
@@ -693,7 +698,7 @@ def build_run_parser() -> argparse.ArgumentParser:
         "mower-ctl",
         "Run the controller: on the vehicle's devices, or with --sim against the simulated\n"
         "orchard. Subcommands (each with --help): plan, check-config, config, ctl, site,\n"
-        "web, mission, record, replay.",
+        "web, mission, record, replay, campaign.",
         RUN_EPILOG,
     )
     ap.add_argument(
@@ -802,7 +807,8 @@ def build_run_parser() -> argparse.ArgumentParser:
 
 
 SUBCOMMANDS = (
-    "plan", "check-config", "config", "ctl", "site", "web", "mission", "record", "replay"
+    "plan", "check-config", "config", "ctl", "site", "web", "mission", "record", "replay",
+    "campaign",
 )  # fmt: skip
 
 
