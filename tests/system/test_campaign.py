@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import os
+import shlex
 import subprocess
 import sys
 import time
@@ -52,6 +53,19 @@ def test_one_and_two_workers_give_the_same_report(capsys, local_report):
         assert r["final_state"] in ("RUNNING", "PAUSED") and r["passes_planned"] >= 2
         assert 0 <= r["coverage_fraction"] < 0.5  # a long way to go (under crowns: float, no blade)
     assert two["success_rate"] == 0.0 and len(two["worst"]) == 4
+
+
+def test_a_worst_cases_command_runs_that_orchard_again(capsys, local_report):
+    if "report" not in local_report:
+        local_report["report"] = campaign(capsys, "--workers", "2")
+    worst = local_report["report"]["worst"][0]
+    argv = shlex.split(worst["command"])
+    assert argv[:2] == ["mower-ctl", "campaign"]
+    assert main([*argv[1:], "--json"]) == 0
+    again = json.loads(capsys.readouterr().out)
+    assert again["campaign"]["indices"] == [worst["index"]]
+    (one,) = again["results"]
+    assert one == local_report["report"]["results"][worst["index"]]
 
 
 def _listening(pid: int) -> list[tuple[str, int]]:
