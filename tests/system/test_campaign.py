@@ -20,6 +20,7 @@ from pathlib import Path
 import pytest
 
 from mower_ctl.cli import main
+from mower_ctl.mission.geomap import load_map
 
 pytestmark = pytest.mark.timeout(300)
 ARGS = ["campaign", "--orchards", "4", "--seed", "11", "--sim-cap-s", "10", "--json"]
@@ -55,17 +56,25 @@ def test_one_and_two_workers_give_the_same_report(capsys, local_report):
     assert two["success_rate"] == 0.0 and len(two["worst"]) == 4
 
 
-def test_a_worst_cases_command_runs_that_orchard_again(capsys, local_report):
+def test_a_worst_cases_command_runs_that_orchard_again(capsys, local_report, tmp_path):
     if "report" not in local_report:
         local_report["report"] = campaign(capsys, "--workers", "2")
     worst = local_report["report"]["worst"][0]
     argv = shlex.split(worst["command"])
     assert argv[:2] == ["mower-ctl", "campaign"]
-    assert main([*argv[1:], "--json"]) == 0
+    assert main([*argv[1:], "--json", "--out", str(tmp_path)]) == 0
     again = json.loads(capsys.readouterr().out)
     assert again["campaign"]["indices"] == [worst["index"]]
     (one,) = again["results"]
     assert one == local_report["report"]["results"][worst["index"]]
+    # --out: the report, and the orchard's map (a map the reader takes) and run summary
+    assert json.loads((tmp_path / "report.json").read_text()) == again
+    stem = tmp_path / "orchards" / f"{worst['index']:05d}"
+    m = load_map(stem.with_suffix(".geojson"))
+    assert len(m.rows) == one["orchard"]["lanes"] + 1
+    summary = json.loads(stem.with_suffix(".json").read_text())
+    assert summary["row_crossings"] == one["row_crossings"]
+    assert summary["coverage_fraction"] == one["coverage_fraction"]
 
 
 def _listening(pid: int) -> list[tuple[str, int]]:
