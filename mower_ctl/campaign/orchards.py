@@ -25,7 +25,7 @@ from mower_ctl.mission.blockgen import BlockSpec, block_geojson, row_lines_sd
 from sim_hw.orchard import FAULT_KINDS
 
 NO_FAULT = "none"
-DEFAULT_FAULT_MIX = "none=6,person=1,rtk-float=1,gnss-loss=1,lidar-blind=1"
+DEFAULT_FAULT_MIX = "none=6,lidar-blind=1,gnss-loss=1,rtk-float=1,person=1"  # canonical order
 LANES = (1, 2)
 LANE_WIDTH_M = (2.6, 3.6)
 ROW_LENGTH_M = (4.0, 8.0)

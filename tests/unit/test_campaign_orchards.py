@@ -133,6 +133,7 @@ def test_every_orchard_is_a_map_the_planner_accepts_and_its_obstacles_stand_wher
 def test_fault_mix_parsing_names_what_is_wrong():
     assert parse_fault_mix("person=1,none=3") == {"none": 3.0, "person": 1.0}
     assert fault_mix_text(parse_fault_mix("person=1,none=3")) == "none=3,person=1"
+    assert fault_mix_text(MIX) == DEFAULT_FAULT_MIX  # the default is written as it runs
     for bad, says in (
         ("person", "KIND=WEIGHT"),
         ("falling-tree=1", "KIND one of"),
