@@ -15,7 +15,6 @@ the same wherever they ran.
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import logging
 import math
@@ -35,7 +34,7 @@ from mower_ctl.geo import RowFrame
 from mower_ctl.mission.geomap import map_from_geojson
 from mower_ctl.mission.plan import MissionPlan, plan_mission
 from mower_ctl.mission_sim import BlockRun
-from mower_ctl.sim import SimRun, public
+from mower_ctl.sim import public
 from sim_hw.orchard import Fault
 
 RESET_AFTER_S = 2.0  # the operator resets a drive fault this long after its cause passed
@@ -145,28 +144,17 @@ def row_crossings(plan: MissionPlan, xy: np.ndarray) -> int:
     return n
 
 
-class _WithCanopy(SimRun):
-    """Between BlockRun and SimRun: the block's scenario with the orchard's canopy (BlockRun
-    builds the scenario itself; the simulated receiver reads the canopy from it)."""
-
-    canopy: dict | None = None
-
-    def __init__(self, scenario, cfg, **kw):
-        super().__init__(dataclasses.replace(scenario, canopy=self.canopy), cfg, **kw)
-
-
 class Stalled(Exception):
     """The robot has not moved STALL_M in STALL_S of simulated time."""
 
 
-class OrchardRun(BlockRun, _WithCanopy):
-    """A BlockRun with a canopy that ends once the robot stalls (it waits for a person that
+class OrchardRun(BlockRun):
+    """A BlockRun that ends once the robot stalls (it waits for a person that
     never leaves, a fault it does not recover from): STALL_S of simulated time without
     moving STALL_M. Run without signal handlers (a campaign runs in worker processes and
     threads; the campaign's own process answers Ctrl-C)."""
 
-    def __init__(self, plan: MissionPlan, cfg: Config, obstacles, canopy: dict | None, **kw):
-        self.canopy = canopy
+    def __init__(self, plan: MissionPlan, cfg: Config, obstacles, **kw):
         self._anchor: tuple[float, float, float] | None = None  # x, y, since t
         self.stalled_at_s: float | None = None
         super().__init__(plan, cfg, obstacles, **kw)
@@ -275,7 +263,7 @@ def _drive(settings: CampaignSettings, o: Orchard) -> dict:
             plan,
             cfg,
             block_obstacles(o, plan),
-            o.canopy,
+            canopy=o.canopy,
             faults=faults,
             resets_s=resets,
             seed=o.sim_seed,
