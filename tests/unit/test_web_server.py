@@ -41,6 +41,11 @@ def serving(request):
         server.server_close()
 
 
+def page(rel: str) -> str:
+    """The URL path of one of the page's files, named relative to its folder (STATIC_DIR)."""
+    return "/" + rel
+
+
 def get(port: int, path: str, method: str = "GET", context: ssl.SSLContext | None = None):
     c = (
         http.client.HTTPSConnection(HOST, port, timeout=5, context=context)
@@ -67,13 +72,13 @@ def test_the_page_and_its_files_are_served_with_a_strict_policy(serving):
     assert refs and all(not r.startswith((b"http:", b"https:", b"//")) for r in refs), refs
     for ref in refs:
         if not ref.startswith(b"data:"):
-            assert get(serving, "/" + ref.decode())[0] == 200, ref
+            assert get(serving, page(ref.decode()))[0] == 200, ref
 
 
 def test_the_vendored_client_is_the_one_its_source_note_names(serving):
     note = (STATIC_DIR / "vendor/mqtt/SOURCE").read_text()
     want = re.search(r"sha256 of mqtt.min.js\s+([0-9a-f]{64})", note).group(1)
-    status, headers, body = get(serving, "/vendor/mqtt/mqtt.min.js")
+    status, headers, body = get(serving, page("vendor/mqtt/mqtt.min.js"))
     assert status == 200 and "javascript" in headers["Content-Type"]
     assert hashlib.sha256(body).hexdigest() == want
     assert (STATIC_DIR / "vendor/mqtt/LICENSE.md").read_text().startswith("The MIT License")
@@ -87,8 +92,8 @@ def test_config_json_tells_the_broker_and_the_robot(serving):
 
 
 def test_nothing_else_is_served(serving):
-    assert get(serving, "/vendor/")[0] == 404  # no listing
-    assert get(serving, "/vendor/mqtt")[0] in (301, 404)  # a folder: at most a redirect
+    assert get(serving, page("vendor/"))[0] == 404  # no listing
+    assert get(serving, page("vendor/mqtt"))[0] in (301, 404)  # a folder: at most a redirect
     assert get(serving, "/../pyproject.toml")[0] == 404  # nothing outside the page's folder
     assert get(serving, "/%2e%2e/pyproject.toml")[0] == 404
     assert get(serving, "/", method="POST")[0] == 501
