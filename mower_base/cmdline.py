@@ -40,6 +40,12 @@ def run_command(command: Callable[[], int]) -> int:
     return code
 
 
+def add_command(parent, name: str, **kw) -> argparse.ArgumentParser:
+    """A subcommand of ``parent`` (an ``add_subparsers()`` result) whose epilog (examples,
+    exit codes) is printed as written; ``kw``: help, description, epilog, ..."""
+    return parent.add_parser(name, formatter_class=argparse.RawDescriptionHelpFormatter, **kw)
+
+
 def number_in(
     low: float,
     high: float = math.inf,

@@ -39,6 +39,7 @@ from mower_base.cmdline import (
     EXIT_BAD_USAGE,
     EXIT_RUN_FAILED,
     ProgressLine,
+    add_command,
     number_in,
     run_command,
 )
@@ -505,13 +506,13 @@ def build_parser() -> argparse.ArgumentParser:
         RUN_EPILOG,
     )
     sub = ap.add_subparsers(dest="command", required=True)
-    p = sub.add_parser(
+    p = add_command(
+        sub,
         "plan",
         help="plan paper or random scenarios and evaluate them",
         description="Plan scenarios offline with the planner methods and evaluate them\n"
         "(eq. 9-13 of the paper): a table with the paper's numbers beside ours, or JSON.",
         epilog=PLAN_EPILOG,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument(
         "--scenario",
@@ -542,12 +543,12 @@ def build_parser() -> argparse.ArgumentParser:
         f"{PLAN_PARAMS_DEFAULT})",
     )
     p.set_defaults(func=_cmd_plan)
-    c = sub.add_parser(
+    c = add_command(
+        sub,
         "check-config",
         help="validate a configuration file",
         description="Validate a controller configuration file without opening any device.",
         epilog=CHECK_EPILOG,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     c.add_argument("file", help="the YAML file, e.g. /etc/mower-ctl/mower.yaml; - reads stdin")
     c.add_argument(
@@ -556,7 +557,8 @@ def build_parser() -> argparse.ArgumentParser:
         help="a vehicle's file: site and mission must be given (as the vehicle entry checks)",
     )
     c.set_defaults(func=_cmd_check_config)
-    k = sub.add_parser(
+    k = add_command(
+        sub,
         "config",
         help="print the effective configuration, or its JSON Schema",
         description="Print every key of the effective configuration (a file's values, the\n"
@@ -564,7 +566,6 @@ def build_parser() -> argparse.ArgumentParser:
         "doc, as YAML that check-config accepts; or write a JSON Schema of the configuration\n"
         "files for an editor to validate YAML against.",
         epilog=CONFIG_EPILOG,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     what = k.add_mutually_exclusive_group(required=True)
     what.add_argument(
@@ -578,13 +579,13 @@ def build_parser() -> argparse.ArgumentParser:
     k.add_argument("-o", "--output", metavar="FILE", help="write there instead of stdout")
     k.set_defaults(func=_cmd_config)
 
-    o = sub.add_parser(
+    o = add_command(
+        sub,
         "ctl",
         help="command a robot or watch it over the broker",
         description="A client of the robot's operator interface (MQTT topics mower/ID/...):\n"
         "send a command and print its result, print the state once, or watch events.",
         epilog=CTL_EPILOG,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     o.add_argument(
         "action",
@@ -619,21 +620,21 @@ def build_parser() -> argparse.ArgumentParser:
     )
     o.set_defaults(func=_cmd_ctl)
 
-    s = sub.add_parser(
+    s = add_command(
+        sub,
         "site",
         help="commissioning: record a point of the site from the RTK fix",
         description="Commissioning tools for the site (docs/deploy.md, step 5).",
         epilog=SITE_EPILOG,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     what_site = s.add_subparsers(dest="site_command", required=True)
-    r = what_site.add_parser(
+    r = add_command(
+        what_site,
         "record-row-end",
         help="average the RTK fix and print the point (WGS84 and row frame)",
         description="Record a point of the site (a row end, the datum) from the receiver's "
         "averaged RTK fixed position.",
         epilog=SITE_EPILOG,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     r.add_argument(
         "--config",
@@ -657,13 +658,13 @@ def build_parser() -> argparse.ArgumentParser:
     )
     r.add_argument("--json", action="store_true", help="JSON on stdout instead of the text")
     r.set_defaults(func=_cmd_site)
-    w = sub.add_parser(
+    w = add_command(
+        sub,
         "web",
         help="serve the operator's page (a browser client of the broker)",
         description="Serve the operator's page: a live map and the robot's controls for a\n"
         "phone or a laptop, talking MQTT over the broker's WebSockets listener.",
         epilog=WEB_EPILOG,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     w.add_argument(
         "--config",

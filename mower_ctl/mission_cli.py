@@ -12,7 +12,7 @@ import json
 import sys
 from collections import Counter
 
-from mower_base.cmdline import EXIT_BAD_USAGE
+from mower_base.cmdline import EXIT_BAD_USAGE, add_command
 from mower_base.params import ConfigError
 from mower_ctl.config import Config, load_config
 
@@ -31,21 +31,21 @@ exit codes:
 
 
 def add_parser(sub) -> None:
-    m = sub.add_parser(
+    m = add_command(
+        sub,
         "mission",
         help="plan a whole block from its GeoJSON map",
         description="Missions over a whole orchard block (docs/missions.md).",
         epilog=EPILOG,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     what = m.add_subparsers(dest="mission_command", required=True)
-    p = what.add_parser(
+    p = add_command(
+        what,
         "plan",
         help="the order of lanes and passes, the headland turns, beside boustrophedon",
         description="Plan a block: passes per lane, their order, the headland turns; the "
         "same passes in plain boustrophedon order beside it.",
         epilog=EPILOG,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("--map", required=True, metavar="FILE", help="the block's GeoJSON map")
     p.add_argument(

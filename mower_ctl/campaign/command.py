@@ -10,7 +10,7 @@ import sys
 import time
 from pathlib import Path
 
-from mower_base.cmdline import EXIT_BAD_USAGE, ProgressLine, number_in
+from mower_base.cmdline import EXIT_BAD_USAGE, ProgressLine, add_command, number_in
 from mower_base.params import ConfigError
 
 # Without --config: the simulation's configuration with a 1.2 m blade, so that a lane of
@@ -42,14 +42,14 @@ exit codes:
 def add_parser(sub) -> None:
     from mower_ctl.campaign.orchards import DEFAULT_FAULT_MIX
 
-    c = sub.add_parser(
+    c = add_command(
+        sub,
         "campaign",
         help="closed-loop runs over many generated orchards, one report",
         description="Generate orchard blocks from a seed, drive each through the full lockstep "
         "simulation and report success, collisions, row crossings, fence violations, "
         "coverage, stops by reason and the worst cases (docs/campaigns.md).",
         epilog=EPILOG,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     which = c.add_mutually_exclusive_group(required=True)
     which.add_argument(

@@ -7,7 +7,7 @@ import argparse
 import json
 import sys
 
-from mower_base.cmdline import EXIT_BAD_USAGE, EXIT_OK, EXIT_RUN_FAILED
+from mower_base.cmdline import EXIT_BAD_USAGE, EXIT_OK, EXIT_RUN_FAILED, add_command
 from mower_base.params import ConfigError
 
 RECORD_EPILOG = """\
@@ -36,32 +36,33 @@ exit codes:
 
 
 def add_parsers(sub) -> None:
-    rec = sub.add_parser(
+    rec = add_command(
+        sub,
         "record",
         help="a recording: what it holds, its raw streams for other tools",
         description="Inspect or export an MCAP recording (docs/recording.md).",
         epilog=RECORD_EPILOG,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     what = rec.add_subparsers(dest="record_command", required=True)
-    sub_kw = {"epilog": RECORD_EPILOG, "formatter_class": argparse.RawDescriptionHelpFormatter}
-    i = what.add_parser("info", help="what a recording holds (finished or not)", **sub_kw)
+    i = add_command(what, "info", help="what a recording holds (finished or not)",
+                    epilog=RECORD_EPILOG)  # fmt: skip
     i.add_argument("file", help="the recording (.mcap)")
     i.add_argument("--json", action="store_true", help="JSON on stdout")
     i.set_defaults(func=cmd_info)
-    e = what.add_parser("export", help="the raw streams in other tools' formats", **sub_kw)
+    e = add_command(what, "export", help="the raw streams in other tools' formats",
+                    epilog=RECORD_EPILOG)  # fmt: skip
     e.add_argument("file", help="the recording (.mcap)")
     e.add_argument("--pcap", metavar="OUT", help="the LiDAR's UDP datagrams (pcap)")
     e.add_argument("--candump", metavar="OUT", help="every CAN frame, both ways (candump -l)")
     e.add_argument("--nmea", metavar="OUT", help="the GNSS receiver's sentences, timestamped")
     e.add_argument("--can-channel", default="can0", help="the channel named in --candump")
     e.set_defaults(func=cmd_export)
-    r = sub.add_parser(
+    r = add_command(
+        sub,
         "replay",
         help="replay a recording through the loop and compare each tick",
         description="Replay a recording through the controller (docs/recording.md).",
         epilog=REPLAY_EPILOG,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     r.add_argument("file", help="the recording (.mcap)")
     r.add_argument("--from", dest="from_s", type=float, metavar="T", help="compare from T s")
