@@ -149,20 +149,20 @@ def bench_perception(sc, world: OrchardWorld) -> None:
         b = vlp16.decode_packets(em.render(0.0, 0.1, pose_b))
         singles.append((a, veh))
         merged.append((np.concatenate([a, b]), veh))
-    fit_s: list[float] = []
     fit_lane, match = P._fit_lane, P.match_along
+    in_fit = [0.0]  # this scan's time in the two calls
 
     def timed(f):
         def call(*args):
             t = time.perf_counter()
             out = f(*args)
-            fit_s.append(time.perf_counter() - t)
+            in_fit[0] += time.perf_counter() - t
             return out
 
         return call
 
     for name, scans in (("one revolution", singles), ("two merged revolutions", merged)):
-        times, bare, fits = [], [], 0
+        times, bare, per_scan, fits = [], [], [], 0
         for pts, veh in scans:
             fits += P.perceive(pts, veh, mount, cfg, rows).row_fit is not None
             for _ in range(5):
@@ -172,20 +172,13 @@ def bench_perception(sc, world: OrchardWorld) -> None:
             P._fit_lane, P.match_along = timed(fit_lane), timed(match)
             try:
                 for _ in range(5):
-                    fit_s.append(0.0)  # one scan's row fit: the sum of its two calls
+                    in_fit[0] = 0.0
                     t = time.perf_counter()
                     P.perceive(pts, veh, mount, cfg, rows)
                     times.append(time.perf_counter() - t)
+                    per_scan.append(in_fit[0])
             finally:
                 P._fit_lane, P.match_along = fit_lane, match
-        per_scan, acc = [], 0.0
-        for v in fit_s:  # a 0.0 opens a scan
-            if v == 0.0 and acc:
-                per_scan.append(acc)
-                acc = 0.0
-            acc += v
-        per_scan.append(acc)
-        fit_s.clear()
         npts = int(np.median([len(p) for p, _ in scans]))
         print(
             f"perception, {name} (~{npts} points): median {statistics.median(times) * 1e3:.2f} ms"
