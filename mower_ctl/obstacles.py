@@ -2,8 +2,17 @@
 
 A thin obstacle far away is hit by only a few beams and drops in and out of single scans;
 a planner fed scan by scan would see the world flicker and switch sides around obstacles.
-Detections within ``match_m`` of a remembered obstacle refresh it (position and radius
-smoothed); an obstacle not seen for ``memory_s`` is forgotten (a person who walked away).
+Detections within ``match_m`` of a remembered obstacle refresh it (position smoothed,
+the radius the largest seen); an obstacle not seen for ``memory_s`` is forgotten (a person
+who walked away).
+
+Not being seen is not being gone. The LiDAR's lowest beam meets the ground some metres out
+(3.4 m for a VLP-16 at 0.9 m): as the robot closes in on a low obstacle, the beams pass over
+it and it drops out of every scan while it is still there, right in front of the wheels.
+So an obstacle within ``hold_range_m`` of the robot is forgotten only once its place has been
+seen free since it was last seen: ``free_min_points`` ground returns inside it (a beam reached
+the ground where it stood). Farther out, time alone forgets it, as before; the robot comes
+back in range of anything it left there and sees it again.
 Pure: row-frame arrays in, arrays out.
 """
 
@@ -12,6 +21,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+
+from mower_ctl.config.lidar import ObstacleMemoryConfig
 
 
 @dataclass
@@ -22,13 +33,16 @@ class _Remembered:
     last_seen_s: float
     hits: int = 1
     person: bool = False  # once it could be a person, it stays one while remembered
+    seen_free: bool = False  # its place was seen free since it was last seen
 
 
 class ObstacleMemory:
-    def __init__(self, match_m: float = 0.35, memory_s: float = 4.0, alpha: float = 0.3):
-        self.match_m = match_m
-        self.memory_s = memory_s
-        self.alpha = alpha  # smoothing of a refreshed obstacle's position and radius
+    def __init__(self, cfg: ObstacleMemoryConfig | None = None):
+        cfg = ObstacleMemoryConfig() if cfg is None else cfg
+        self.cfg = cfg
+        self.match_m = cfg.match_m
+        self.memory_s = cfg.memory_s
+        self.alpha = cfg.alpha  # smoothing of a refreshed obstacle's position
         self.items: list[_Remembered] = []
 
     def update(
@@ -37,9 +51,17 @@ class ObstacleMemory:
         radii: np.ndarray,
         now_s: float,
         persons: np.ndarray | None = None,
+        *,
+        free: np.ndarray | None = None,
+        robot_sd: tuple[float, float] | None = None,
     ) -> None:
         """Merge one scan's detections (row frame) taken at ``now_s``; ``persons`` marks
-        those that could be a person."""
+        those that could be a person. ``free`` (one per item remembered before this scan, in
+        the order of :meth:`arrays`): this scan saw the item's place free. ``robot_sd``: where
+        the robot is (row frame); without it nothing is held and time alone forgets."""
+        if free is not None:
+            for it, f in zip(self.items, np.asarray(free, dtype=bool).reshape(-1), strict=True):
+                it.seen_free |= bool(f)
         a = self.alpha
         radii = np.asarray(radii).reshape(-1)
         flags = np.zeros(len(radii), dtype=bool) if persons is None else np.asarray(persons)
@@ -57,10 +79,24 @@ class ObstacleMemory:
                 best.person |= bool(person)
                 best.s_m += a * (s - best.s_m)
                 best.d_m += a * (d - best.d_m)
-                best.radius_m = max(best.radius_m * (1 - a) + a * r, r)  # never shrink below
+                # never shrinks: a partial view (the lowest beam grazing the top of a low
+                # obstacle as the robot closes in, one side hidden) is no smaller obstacle
+                best.radius_m = max(best.radius_m, float(r))
                 best.last_seen_s = now_s
                 best.hits += 1
-        self.items = [it for it in self.items if now_s - it.last_seen_s <= self.memory_s]
+                best.seen_free = False
+        self.items = [it for it in self.items if self._keeps(it, now_s, robot_sd)]
+
+    def _keeps(self, it: _Remembered, now_s: float, robot_sd: tuple[float, float] | None) -> bool:
+        if now_s - it.last_seen_s <= self.memory_s:
+            return True
+        if it.seen_free or robot_sd is None:
+            return False
+        return float(np.hypot(it.s_m - robot_sd[0], it.d_m - robot_sd[1])) <= self.cfg.hold_range_m
+
+    def held(self, now_s: float) -> int:
+        """Obstacles kept past ``memory_s`` because their place was not seen free."""
+        return sum(now_s - it.last_seen_s > self.memory_s for it in self.items)
 
     def shift(self, ds_m: float, dd_m: float) -> None:
         """Move everything remembered: the pose it was mapped with jumped by (ds, dd)."""

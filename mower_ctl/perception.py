@@ -31,7 +31,7 @@ from __future__ import annotations
 import functools
 import logging
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from scipy import ndimage
@@ -106,6 +106,9 @@ class PerceptionResult:
     points_ground: int
     row_fit: RowFit | None = None  # the lane's trunk rows in this scan (with a lane given)
     row_along: AlongFix | None = None  # the fit's trunks matched to the map's (rowfit.py)
+    # (G, 2) float32 vehicle frame: the ground returns inside the ROI (where beams reached
+    # the ground: nothing stood there; the obstacle memory's free test)
+    ground_xy_vehicle: np.ndarray = field(default_factory=lambda: np.zeros((0, 2), np.float32))
 
 
 # ---------------------------------------------------------------- transforms
@@ -453,6 +456,7 @@ def perceive(
         points_ground=int(len(xyz) - np.count_nonzero(h > cfg.ground_threshold_m)),
         row_fit=fit,
         row_along=along,
+        ground_xy_vehicle=xyz[h <= cfg.ground_threshold_m, :2],
     )
 
 

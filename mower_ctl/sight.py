@@ -47,7 +47,7 @@ class Sight:
         self.cfg = cfg
         self.rows = rows
         self.row_geometry = row_geometry
-        self.memory = ObstacleMemory()
+        self.memory = ObstacleMemory(cfg.perception.memory)
         self.intrusion = IntrusionMonitor(cfg.safety)
         self.scans_blind = 0
         self._blind_reason = ""
@@ -159,9 +159,37 @@ class Sight:
         persons = np.array([o.could_be_person for o in res.obstacles], dtype=bool)
         if res.row_members:
             self._members = np.array([(o.x_m, o.y_m) for o in res.row_members])
-        self.memory.update(sd, radii, now, persons)
+        robot_sd = self.rows.to_row(pose.x_m, pose.y_m)
+        free = self._seen_free(res.ground_xy_vehicle, pose, robot_sd)
+        self.memory.update(sd, radii, now, persons, free=free, robot_sd=robot_sd)
         self.memory_changed()
         return ScanOutcome.PERCEIVED, zones, len(res.obstacles)
+
+    def _seen_free(
+        self, ground_xy: np.ndarray, pose: Pose2D, robot_sd: tuple[float, float]
+    ) -> np.ndarray:
+        """Per remembered obstacle: this scan has ground returns inside it (obstacles.py).
+        Only those within the hold range are looked at: time forgets the others."""
+        mc = self.cfg.perception.memory
+        out = np.zeros(len(self._sd), dtype=bool)
+        if not len(self._sd) or not len(ground_xy):
+            return out
+        near = np.flatnonzero(
+            np.hypot(self._sd[:, 0] - robot_sd[0], self._sd[:, 1] - robot_sd[1])
+            <= mc.hold_range_m
+        )
+        if not len(near):
+            return out
+        enu = self.rows.to_enu_array(self._sd[near])
+        local = enu_to_vehicle_xy(enu, pose.x_m, pose.y_m, pose.yaw_rad)
+        for k, (x, y), r in zip(near, local, self._radii[near], strict=True):
+            box = (np.abs(ground_xy[:, 0] - x) <= r) & (np.abs(ground_xy[:, 1] - y) <= r)
+            if np.count_nonzero(box) < mc.free_min_points:
+                continue
+            g = ground_xy[box]
+            inside = np.hypot(g[:, 0] - x, g[:, 1] - y) <= r
+            out[k] = np.count_nonzero(inside) >= mc.free_min_points
+        return out
 
     def _sees(self, scan: Scan) -> None:
         if self._blind_reason:

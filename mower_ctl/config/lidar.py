@@ -95,6 +95,27 @@ class RowFitConfig:
 
 
 @dataclass(frozen=True, slots=True)
+class ObstacleMemoryConfig:
+    """The obstacle memory (mower_ctl/obstacles.py): detections kept across scans."""
+
+    match_m: float = param(
+        0.35, gt=0, le=5, doc="a detection this near a remembered one refreshes it"
+    )
+    memory_s: float = param(
+        4.0, gt=0, le=600, doc="an obstacle not seen for this long is forgotten (see hold_range_m)"
+    )
+    alpha: float = param(0.3, gt=0, le=1, doc="smoothing of a refreshed obstacle's position")
+    hold_range_m: float = param(
+        5.0, ge=0, le=50,
+        doc="nearer the robot an obstacle is forgotten only once its place was seen free (ground "
+        "returns inside it): a low one drops below the lowest beam as the robot closes in",
+    )  # fmt: skip
+    free_min_points: int = param(
+        2, ge=1, le=1000, doc="ground returns inside a remembered obstacle that show it gone"
+    )
+
+
+@dataclass(frozen=True, slots=True)
 class PerceptionConfig:
     """Ground removal, clustering and the row/obstacle split (docs/architecture.md, "The tick")."""
 
@@ -132,6 +153,9 @@ class PerceptionConfig:
     person_max_width_m: float = param(1.2, gt=0, le=3, doc="two people side by side, arms out")
     row_fit: RowFitConfig = param(
         default_factory=RowFitConfig, doc="the lane's trunk rows fitted in each scan (rowfit.py)"
+    )
+    memory: ObstacleMemoryConfig = param(
+        default_factory=ObstacleMemoryConfig, doc="obstacles kept across scans (obstacles.py)"
     )
 
     def __post_init__(self) -> None:

@@ -157,3 +157,20 @@ def test_where_the_lane_leaves_no_room_the_robot_stops_and_waits():
     assert speed_at(r, 39.0) == pytest.approx(0.0, abs=0.01)
     assert s["collisions"] == [] and s["row_crossings"] == 0
     assert not blade_on_near(r, static_person(r, at), SAFETY.blade_danger_radius_m)
+
+
+# ---------------------------------------------------------------- what the LiDAR cannot see
+
+
+def test_a_low_box_that_drops_below_the_lowest_beam_is_not_forgotten():
+    # a 0.3 m box on the path, 2.9 m out: the lowest beam (0.9 m up, 15 degrees down) sees its
+    # top only beyond about 2.2 m from the sensor. The GNSS drops out as the robot starts, so
+    # it stands still in front of the box for longer than the memory's 4 s, the box unseen
+    # all the while; the run failed on the memory's time-only rule (campaign seed 1, orchard
+    # 17): it drove on into the box it had forgotten.
+    box = ObstacleSpec(at=(2.9, 0.0), radius_m=0.18, height_m=0.3, shape="box")
+    r, s = sim(scenario([box]), faults=["gnss-loss@1.5+8"])
+    assert [st["reason"] for st in s["stops"]][:1] == ["gnss_lost"]
+    assert s["collisions"] == [] and s["success"]
+    assert s["min_clearance_m"] > 0.1
+    assert r.ctl.sight.memory.held(s["sim_time_s"]) == 0  # nothing held once past it
