@@ -94,6 +94,10 @@ class ObstacleMemory:
             return False
         return float(np.hypot(it.s_m - robot_sd[0], it.d_m - robot_sd[1])) <= self.cfg.hold_range_m
 
+    def unseen(self, now_s: float) -> np.ndarray:
+        """(M,) bool, in the order of :meth:`arrays`: not seen in the scan taken at ``now_s``."""
+        return np.array([it.last_seen_s < now_s for it in self.items], dtype=bool)
+
     def held(self, now_s: float) -> int:
         """Obstacles kept past ``memory_s`` because their place was not seen free."""
         return sum(now_s - it.last_seen_s > self.memory_s for it in self.items)

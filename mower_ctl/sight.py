@@ -23,7 +23,7 @@ from mower_ctl.control import corridor_polygon
 from mower_ctl.frame import Localized, ScanOutcome, Seen
 from mower_ctl.geo import RowFrame, enu_to_vehicle_xy
 from mower_ctl.obstacles import ObstacleMemory
-from mower_ctl.perception import RowGeometry, perceive, zone_count
+from mower_ctl.perception import RowGeometry, perceive, points_in_polygon, zone_count
 from mower_ctl.rowfit import RowMeasurement
 from mower_ctl.safety import IntrusionMonitor
 from mower_ctl.visibility import scan_visibility
@@ -40,6 +40,10 @@ def zone_polygon(z, path_vehicle: np.ndarray | None) -> np.ndarray:
 
 
 _NO_MEMBERS = np.zeros((0, 2))
+_RIM = np.column_stack(
+    [np.cos(np.linspace(0, 2 * np.pi, 16, endpoint=False)),
+     np.sin(np.linspace(0, 2 * np.pi, 16, endpoint=False))]
+)  # fmt: skip
 
 
 class Sight:
@@ -145,10 +149,9 @@ class Sight:
                 res.row_fit, self.row_geometry.frame, pose.stamp_s, res.row_along
             )
         safety = self.cfg.safety
-        zones = (
-            zone_count(res, zone_polygon(safety.stop_zone, path_vehicle)),
-            zone_count(res, zone_polygon(safety.slow_zone, path_vehicle)),
-        )
+        stop_poly = zone_polygon(safety.stop_zone, path_vehicle)
+        slow_poly = zone_polygon(safety.slow_zone, path_vehicle)
+        stop, slow = zone_count(res, stop_poly), zone_count(res, slow_poly)
         world = [(o.x_m, o.y_m) for o in res.obstacles]
         self.intrusion.update(world, _to_vehicle(world, pose))
         if res.obstacles:
@@ -163,7 +166,23 @@ class Sight:
         free = self._seen_free(res.ground_xy_vehicle, pose, robot_sd)
         self.memory.update(sd, radii, now, persons, free=free, robot_sd=robot_sd)
         self.memory_changed()
-        return ScanOutcome.PERCEIVED, zones, len(res.obstacles)
+        # what is remembered but not in this scan (below the lowest beam, hidden) occupies a
+        # zone its disc reaches into: as many points as make the zone occupied
+        unseen = self.memory.unseen(now)
+        if unseen.any():
+            stop += safety.stop_zone.min_points * self.unseen_in(stop_poly, pose, unseen)
+            slow += safety.slow_zone.min_points * self.unseen_in(slow_poly, pose, unseen)
+        return ScanOutcome.PERCEIVED, (stop, slow), len(res.obstacles)
+
+    def unseen_in(self, polygon: np.ndarray, pose: Pose2D, unseen: np.ndarray) -> bool:
+        """Whether a remembered obstacle marked in ``unseen`` reaches into ``polygon``
+        (vehicle frame): its centre or a point of its rim inside."""
+        local = enu_to_vehicle_xy(
+            self.rows.to_enu_array(self._sd[unseen]), pose.x_m, pose.y_m, pose.yaw_rad
+        )
+        rim = local[:, None, :] + self._radii[unseen][:, None, None] * _RIM[None, :, :]
+        pts = np.vstack([local, rim.reshape(-1, 2)])
+        return bool(points_in_polygon(pts, polygon).any())
 
     def _seen_free(
         self, ground_xy: np.ndarray, pose: Pose2D, robot_sd: tuple[float, float]

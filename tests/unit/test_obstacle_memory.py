@@ -113,3 +113,32 @@ def test_the_sight_stage_sees_a_place_free_by_the_ground_returns_inside_it():
     free = sight._seen_free(ground, pose, rows.to_row(x0, y0))
     assert free.tolist() == [True, False, False]  # the far one is time's to forget
     assert sight._seen_free(ground[:1], pose, rows.to_row(x0, y0)).tolist() == [False] * 3
+
+
+def test_an_unseen_remembered_obstacle_occupies_the_zone_its_disc_reaches_into():
+    from mower_base.messages import Pose2D
+    from mower_base.scenario import World
+    from mower_ctl.config import Config
+    from mower_ctl.geo import RowFrame
+    from mower_ctl.perception import RowGeometry
+    from mower_ctl.sight import Sight, zone_polygon
+
+    site = World()
+    rows = RowFrame.from_world(site)
+    cfg = Config()
+    sight = Sight(cfg, rows, RowGeometry(0.0, 0.0, site.row_bearing_deg, 4.0))
+    x0, y0 = rows.to_enu(0.0, 0.0)
+    pose = Pose2D(0.0, float(x0), float(y0), rows.yaw_rad, sigma_xy_m=0.02)
+    stop = zone_polygon(cfg.safety.stop_zone, None)  # straight ahead: x 0.5 to 1.4
+    half = cfg.safety.stop_zone.half_width_m
+    # a disc whose centre is beside the zone but whose rim reaches in; one that stays out;
+    # one straight ahead
+    sight.memory.update(
+        np.array([[1.0, half + 0.15], [1.0, -half - 0.25], [1.0, 0.0]]), np.full(3, 0.2), 0.0
+    )
+    sight.memory_changed()
+    assert sight.unseen_in(stop, pose, np.array([True, False, False]))
+    assert not sight.unseen_in(stop, pose, np.array([False, True, False]))
+    assert sight.unseen_in(stop, pose, np.array([False, False, True]))
+    assert sight.memory.unseen(0.0).tolist() == [False] * 3  # seen in the scan at 0.0
+    assert sight.memory.unseen(0.1).tolist() == [True] * 3
