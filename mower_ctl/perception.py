@@ -440,6 +440,8 @@ def perceive(
             else:
                 _, d = rows.to_row(wxy[:, 0], wxy[:, 1])
             on_row = np.abs(np.abs(d) - rows.width_m / 2.0) <= cfg.row_band_m
+            if rows.trunks is not None:  # on a trunk line but where the map has no tree
+                on_row &= ~_person_off_trunks(clusters, wxy, d, rows, cfg)
         else:
             on_row = np.zeros(len(clusters), dtype=bool)
         for c, (wx, wy), row in zip(clusters, wxy, on_row, strict=True):
@@ -458,6 +460,25 @@ def perceive(
         row_along=along,
         ground_xy_vehicle=xyz[h <= cfg.ground_threshold_m, :2],
     )
+
+
+def _person_off_trunks(
+    clusters: list[Cluster], wxy: np.ndarray, d: np.ndarray, rows: RowGeometry,
+    cfg: PerceptionConfig,
+) -> np.ndarray:  # fmt: skip
+    """(N,) bool: a cluster of a person's size on a trunk line, farther along the row than
+    ``person_off_trunk_m`` from every tree the map has on that side (a person standing in
+    the line between two trees, or where a tree is missing, is no trunk)."""
+    out = np.zeros(len(clusters), dtype=bool)
+    trunks = rows.trunks
+    assert trunks is not None
+    s, _ = rows.to_row(wxy[:, 0], wxy[:, 1])
+    for i, c in enumerate(clusters):
+        if not could_be_person(c.height_m, 2.0 * c.radius_m, cfg):
+            continue
+        line = trunks.left_s_m if d[i] > 0.0 else trunks.right_s_m
+        out[i] = not len(line) or float(np.min(np.abs(line - s[i]))) > cfg.person_off_trunk_m
+    return out
 
 
 def _fit_lane(

@@ -151,6 +151,11 @@ class PerceptionConfig:
     person_max_height_m: float = param(2.2, gt=0, le=3)
     person_min_width_m: float = param(0.25, gt=0, le=2, doc="a person seen from the side")
     person_max_width_m: float = param(1.2, gt=0, le=3, doc="two people side by side, arms out")
+    person_off_trunk_m: float = param(
+        0.5, gt=0, le=10,
+        doc="on a trunk line, a person-sized cluster this far along the row from every mapped "
+        "tree is a person, not a trunk (with the map's trunks)",
+    )  # fmt: skip
     row_fit: RowFitConfig = param(
         default_factory=RowFitConfig, doc="the lane's trunk rows fitted in each scan (rowfit.py)"
     )

@@ -273,3 +273,26 @@ def test_region_prefilter_keeps_every_point_deskewing_brings_in(speed, yaw_rate)
     moved = np.count_nonzero(P.roi_mask(every, CFG, MOUNT) != P.roi_mask(veh, CFG, MOUNT))
     assert moved > 20  # the test means something: de-skewing moves points across the border
     assert res.points_in == want
+
+
+def test_a_person_standing_in_a_trunk_line_between_two_trees_is_a_person():
+    # trees every 2 m on the rows at d = +-2; a person against the left line at s = 7 (within
+    # the row band: the scenario keeps obstacles inside the rows), 1 m from the trees at 6
+    # and 8
+    person = {"kind": "person", "radius_m": 0.25, "height_m": 1.7}
+    sc = scenario(obstacles=[], extra=[{"at": [7.0, 1.7], **person}])
+    world = OrchardWorld.from_scenario(sc)
+    rows = P.RowGeometry.from_scenario(sc)
+    pts, pose, _ = scan_from(world, 2.0)
+    res = P.perceive(pts, pose, MOUNT, CFG, rows)
+    people = [o for o in res.obstacles if o.could_be_person]
+    assert len(people) == 1
+    assert row_coords(rows, people) == pytest.approx(np.array([[7.0, 1.7]]), abs=0.3)
+    # the trees themselves stay trunks, every one in view
+    members = row_coords(rows, res.row_members)
+    assert len(members) >= 8 and np.all(np.abs(np.abs(members[:, 1]) - 2.0) < 0.15)
+    assert np.min(np.hypot(members[:, 0] - 7.0, members[:, 1] - 1.7)) > 0.5
+    # without the map's trunks the same cluster is taken for a trunk, as before
+    bare = P.RowGeometry(rows.origin_x_m, rows.origin_y_m, rows.bearing_deg, rows.width_m)
+    res = P.perceive(pts, pose, MOUNT, CFG, bare)
+    assert not [o for o in res.obstacles if o.could_be_person]
