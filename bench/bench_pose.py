@@ -98,7 +98,7 @@ def bench_ekf(n: int = 3000) -> None:
                 e.predict_to(t)
         return (time.perf_counter() - t0) / n * 1e6
 
-    print(f"EKF (7 states, filterpy ExtendedKalmanFilter), {n} iterations, best of 3:")
+    print(f"EKF (7 states, fusion.KalmanState), {n} iterations, best of 3:")
     pred = min(run("predict") for _ in range(3))
     print(f"  predict only (20 ms)          : {pred:7.1f} us")
     for kind in ("gnss", "heading", "gyro", "odometry"):

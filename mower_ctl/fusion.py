@@ -1,4 +1,4 @@
-"""Pose EKF on filterpy: wheel odometry + gyro + RTK GNSS + dual-antenna heading + IMU yaw.
+"""Pose EKF: wheel odometry + gyro + RTK GNSS + dual-antenna heading + IMU yaw.
 
 Pure: messages in, :class:`Pose2D` out; no I/O, no clock (time is the messages' ``stamp_s``).
 
@@ -32,6 +32,11 @@ process noise (honestly: nothing is frozen when an input stops). Absolute update
   (``rows_along_ambiguous`` counts the ones left out). Without it the position along the row
   stays with GNSS and odometry.
 
+The filter's algebra is :class:`KalmanState`: the extended Kalman update in Joseph form,
+the same equations as filterpy's ``ExtendedKalmanFilter.update`` (which this module used
+before; tests/unit/test_fusion_core.py keeps it as the reference and compares the two on
+simulated runs), without the generic call's copies, inverse and bookkeeping.
+
 Every update passes a Mahalanobis gate (chi-square, 1 or 2 dof) first: an RTK jump or a
 multipath outlier is rejected and counted in ``counters`` (``<source>_rejected``).
 
@@ -50,7 +55,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from filterpy.kalman import ExtendedKalmanFilter
 
 from mower_base.messages import (
     GnssFix,
@@ -74,10 +78,40 @@ N = 7
 GST_SIGMA_MAX_M = 6.371e6
 
 
-def _residual_angle(z: np.ndarray, hx: np.ndarray) -> np.ndarray:
-    r = z - hx
-    r[0, 0] = wrap_pi(float(r[0, 0]))
-    return r
+_EYE = np.eye(N)
+_EYE.setflags(write=False)
+
+
+class KalmanState:
+    """The state ``x`` ((N, 1)) and its covariance ``P`` ((N, N)), and the update.
+
+    :meth:`correct` is the extended Kalman update with the Joseph-form covariance::
+
+        K = P H' S^-1,  x <- x + K y,  P <- (I - K H) P (I - K H)' + K R K'
+
+    with the innovation ``y`` and its covariance ``S = H P H' + R`` already computed by the
+    caller (which gates on them). Each call binds new arrays to ``x`` and ``P`` (an array
+    taken from them before stays as it was)."""
+
+    __slots__ = ("x", "P")
+
+    def __init__(self, x: np.ndarray, P: np.ndarray) -> None:
+        self.x = x
+        self.P = P
+
+    def correct(self, y: np.ndarray, H: np.ndarray, S: np.ndarray, R: np.ndarray) -> None:
+        P = self.P
+        if H.shape[0] == 1:  # one measured quantity: S is a number, K a column
+            h = H[0]
+            k = (P @ h) / S[0, 0]
+            self.x = self.x + k[:, None] * y[0, 0]
+            ikh = _EYE - np.multiply.outer(k, h)
+            self.P = ikh @ P @ ikh.T + R[0, 0] * np.multiply.outer(k, k)
+            return
+        K = (P @ H.T) @ np.linalg.inv(S)
+        self.x = self.x + K @ y
+        ikh = _EYE - K @ H
+        self.P = ikh @ P @ ikh.T + K @ R @ K.T
 
 
 class PoseEkf:
@@ -95,11 +129,10 @@ class PoseEkf:
         self.imu_cfg = imu or ImuConfig()
         self.frame = LocalFrame(*datum)
         self.lever = (self.gnss_cfg.lever_arm_x_m, self.gnss_cfg.lever_arm_y_m)
-        self.ekf = ExtendedKalmanFilter(dim_x=N, dim_z=1)
-        self.ekf.x = np.zeros((N, 1))
-        self.ekf.x[IK, 0] = 1.0
+        x0 = np.zeros((N, 1))
+        x0[IK, 0] = 1.0
         c = self.cfg
-        self.ekf.P = np.diag(
+        P0 = np.diag(
             [
                 1e6,
                 1e6,
@@ -110,6 +143,7 @@ class PoseEkf:
                 c.init_odo_scale_sigma**2,
             ]
         )
+        self.ekf = KalmanState(x0, P0)
         self.t_s: float | None = None
         self.have_position = False
         self.have_yaw = False
@@ -222,13 +256,7 @@ class PoseEkf:
         if not math.isfinite(d2) or d2 > gate:
             self._count(f"{source}_rejected")
             return False
-        self.ekf.update(
-            z,
-            HJacobian=lambda _x: H,
-            Hx=lambda _x: hx,
-            R=R,
-            residual=_residual_angle if angle else np.subtract,
-        )
+        self.ekf.correct(y, H, S, R)
         self.ekf.x[IYAW, 0] = wrap_pi(float(self.ekf.x[IYAW, 0]))
         self._count(f"{source}_accepted")
         return True
