@@ -2,14 +2,17 @@
 
     python bench/bench_controller.py [--realtime-s 60] [--lockstep-runs 3] [--scenario FILE]
 
-1. Lockstep speed: simulated seconds per wall second for paper field 1 (goal >= 5), each of
+1. Lockstep speed: simulated seconds per wall second for paper field 1 (goal >= 10), each of
    a few runs, their median, and the fastest run step by step (the host's stalls removed),
    beside how often the host held up a busy loop in the same command.
 2. A real-time run (the simulator and the controller in one process, paced on the wall
-   clock): tick period jitter p99, overruns per task, CPU share of one core used by the
-   controller's tasks (goal < 25 %) and by the whole process (controller plus simulator).
+   clock) with the black box recording to MCAP, the operator link publishing to a real
+   Mosquitto on 127.0.0.1 (started here, as the tests start it) and the row fit on: tick
+   period jitter p99, overruns per task (goal: none in 60 s), the CPU share of one core used
+   by the controller (its tasks, its frame sinks and its own threads; goal <= 12 %) and by
+   the whole process (controller plus simulator), the recorder's queue depth.
 3. Latency from the last UDP packet of a scan to the wheel command that used that scan
-   going onto the CAN bus: p50 and p99 (goal p99 < 15 ms). The simulator sends the packets
+   going onto the CAN bus: p50 and p99 (goal p99 < 8 ms). The simulator sends the packets
    of each 20 ms step at its start, then waits for the wall clock; the tick that follows
    is when the step's last packet would have left a real sensor, so the latency is taken
    from the start of that tick. A real sensor's packet waits in the socket until the next
@@ -25,10 +28,18 @@ from __future__ import annotations
 import argparse
 import os
 import resource
+import shutil
 import statistics
+import sys
+import tempfile
+import threading
 import time
+from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # tests.mqtt_broker
 
 from mower_base.rtproc import keep_freed_memory
 from mower_ctl.app import LOOP_PERIOD_S
@@ -86,7 +97,7 @@ def lockstep(scenario, cfg, runs: int = 3) -> None:
     n = min(len(d) for d in steps)
     fastest = np.min(np.stack([d[:n] for d in steps]), axis=0)
     print(
-        f"lockstep: median of {runs} runs {median:.2f} x real time (goal >= 5); step by step "
+        f"lockstep: median of {runs} runs {median:.2f} x real time (goal >= 10); step by step "
         f"the fastest of the {runs}: {n * LOOP_PERIOD_S / fastest.sum():.2f} x"
     )
     host_stalls()
@@ -143,8 +154,60 @@ def breakdown(scenario, cfg) -> None:
         print(f"  {name:<34} {sec:6.2f} s {100 * sec / wall:5.1f} %")
 
 
+SIM_THREADS = ("sim-", "Thread-")  # the simulator's threads (its caster's server, its pacer)
+
+
+def thread_cpu_s() -> dict[tuple[int, str], float]:
+    """CPU seconds (user + system) of each live thread but this one, by (native id, name):
+    /proc/self/task/TID/stat's utime and stime (the kernel's own accounting)."""
+    tick = os.sysconf("SC_CLK_TCK")
+    me = threading.get_native_id()
+    out = {}
+    for t in threading.enumerate():
+        tid = t.native_id
+        if tid is None or tid == me:
+            continue
+        try:
+            with open(f"/proc/self/task/{tid}/stat") as f:
+                fields = f.read().rsplit(")", 1)[1].split()
+        except OSError:  # ended meanwhile
+            continue
+        out[(tid, t.name)] = (int(fields[11]) + int(fields[12])) / tick
+    return out
+
+
 def realtime(scenario, cfg, seconds: float) -> None:
-    run = SimRun(scenario, cfg, realtime=True, duration_s=seconds)
+    """A real-time run with the black box recording (MCAP) and the operator link publishing
+    to a real Mosquitto on 127.0.0.1 (tests/mqtt_broker.py, the shipped ACL), the row fit on
+    (the configuration's default). The controller's CPU: in the loop's thread, its tasks and
+    its frame sinks (the recorder's and the link's, timed); and the CPU of its own threads
+    (the recorder's writer, the link's publisher and paho's network thread, the corrections'
+    client), from the kernel's per-thread accounting. The simulator's share is the rest."""
+    from tests.mqtt_broker import Broker
+
+    tmp = Path(tempfile.mkdtemp(prefix="bench-controller-"))
+    with Broker(tmp) as broker:
+        op = replace(
+            cfg.operator,
+            broker_url=broker.url("mower1"),
+            robot_id="mower1",
+            password_file=str(broker.password_file("mower1")),
+        )
+        rcfg = replace(cfg, operator=op)
+        run = SimRun(scenario, rcfg, realtime=True, duration_s=seconds, record=tmp / "run.mcap")
+        _realtime(run, scenario, seconds)
+        rec = run.record_stats
+        size = (tmp / "run.mcap").stat().st_size
+        print(
+            f"  recording: {size / 1e6:.1f} MB written; "
+            + ", ".join(f"{k} {v}" for k, v in sorted(vars(rec).items()) if isinstance(v, int))
+            if rec is not None
+            else "  recording: no stats"
+        )
+    shutil.rmtree(tmp, ignore_errors=True)
+
+
+def _realtime(run: SimRun, scenario, seconds: float) -> None:
     ctl = run.ctl
     latencies: list[float] = []
     ticks: list[float] = []
@@ -168,6 +231,23 @@ def realtime(scenario, cfg, seconds: float) -> None:
     tick = ctl.loop.tick
 
     tick_faults = [0]
+    sinks_s = [0.0]
+    threads: dict[tuple[int, str], float] = {}
+    queue_depth: list[int] = []
+    queue_frames = [0]
+    after = ctl.loop.after_tick
+
+    def timed_sinks():
+        t0 = time.perf_counter()
+        after()
+        sinks_s[0] += time.perf_counter() - t0
+        if run.recorder is not None:
+            queue_frames[0] = run.recorder.opt.queue_frames
+            queue_depth.append(run.recorder._queue.qsize())  # frames the writer has yet to write
+        if len(ticks) % 50 == 0:  # once a second: threads that end before the run does
+            threads.update(thread_cpu_s())
+
+    ctl.loop.after_tick = timed_sinks
 
     def timed_tick(now):
         ticks.append(time.perf_counter())
@@ -175,6 +255,7 @@ def realtime(scenario, cfg, seconds: float) -> None:
         tick(now)
 
     ctl.loop.tick = timed_tick
+    before = thread_cpu_s()
     c0, w0, st0 = cpu_s(), time.perf_counter(), steal_s()
     s = public(run.run())
     cpu, wall = cpu_s() - c0, time.perf_counter() - w0
@@ -185,7 +266,14 @@ def realtime(scenario, cfg, seconds: float) -> None:
         sum(t.stats.durations_s) / max(len(t.stats.durations_s), 1) * t.stats.runs
         for t in ctl.loop.tasks
     )
-    print(f"\nreal time: {s['sim_time_s']:.1f} s of {scenario.name} ({s['reason']})")
+    own = {
+        k: v - before.get(k, 0.0) for k, v in threads.items() if not k[1].startswith(SIM_THREADS)
+    }
+    own_s = sum(own.values())
+    overruns = sum(st["overruns"] for st in s["loop"].values())
+    print(f"\nreal time: {s['sim_time_s']:.1f} s of {scenario.name} ({s['reason']}), recording "
+          f"to MCAP, publishing to a Mosquitto on 127.0.0.1, row fit "
+          f"{'on' if ctl.cfg.perception.row_fit.enabled else 'off'}")  # fmt: skip
     print(
         f"  tick period {LOOP_PERIOD_S * 1e3:.0f} ms: jitter p50 "
         f"{np.percentile(jitter, 50) * 1e3:.2f} ms, p99 {np.percentile(jitter, 99) * 1e3:.2f} ms, "
@@ -197,10 +285,20 @@ def realtime(scenario, cfg, seconds: float) -> None:
             f"  task {name:<9} runs {st['runs']:>5} overruns {st['overruns']:>4} "
             f"(budget {st['budget_ms']:.1f} ms) p99 {st['p99_ms']:.2f} ms max {st['max_ms']:.2f} ms"
         )
+    print(f"  overruns in all: {overruns} in {wall:.0f} s (goal 0)")
+    ctl_share = 100 * (task_s + sinks_s[0] + own_s) / wall
     print(
-        f"  CPU of one core: controller tasks {100 * task_s / wall:.1f} % (goal < 25 %), "
-        f"whole process incl. the simulator {100 * cpu / wall:.1f} %"
+        f"  CPU of one core: controller {ctl_share:.1f} % (goal <= 12 %) = tasks "
+        f"{100 * task_s / wall:.1f} % + frame sinks {100 * sinks_s[0] / wall:.1f} % + its "
+        f"threads {100 * own_s / wall:.1f} % ("
+        + ", ".join(f"{n} {100 * v / wall:.1f} %" for (_, n), v in sorted(own.items()))
+        + f"); whole process incl. the simulator {100 * cpu / wall:.1f} %"
     )
+    if queue_depth:
+        q = np.array(queue_depth)
+        print(f"  recorder queue depth: p50 {np.percentile(q, 50):.0f}, p99 "
+              f"{np.percentile(q, 99):.0f}, max {q.max()} frames (it holds "
+              f"{queue_frames[0]})")  # fmt: skip
     print(
         f"  the hypervisor's steal over the run: {stolen:.2f} s of {os.cpu_count()} CPUs x "
         f"{wall:.1f} s ({100 * stolen / (wall * (os.cpu_count() or 1)):.1f} %)"
@@ -209,22 +307,22 @@ def realtime(scenario, cfg, seconds: float) -> None:
         lat = np.array(latencies) * 1e3
         print(
             f"  last scan packet -> wheel command on the bus: p50 {np.percentile(lat, 50):.2f} ms, "
-            f"p99 {np.percentile(lat, 99):.2f} ms over {len(lat)} scans (goal p99 < 15 ms); "
+            f"p99 {np.percentile(lat, 99):.2f} ms over {len(lat)} scans (goal p99 < 8 ms); "
             f"a real sensor adds 0-{LOOP_PERIOD_S * 1e3:.0f} ms of socket wait "
             f"(median {statistics.median([0, LOOP_PERIOD_S]) * 1e3:.0f} ms)"
         )
         sense_ms, perceive_ms = np.median(np.array(chain), axis=0) * 1e3
         print(
             f"  latency p99/p50 {np.percentile(lat, 99) / np.percentile(lat, 50):.2f}; "
-            f"{100 * np.mean(lat > 15.0):.1f} % of scans over 15 ms; in the ticks that used a "
+            f"{100 * np.mean(lat > 8.0):.1f} % of scans over 8 ms; in the ticks that used a "
             f"scan, median sense {sense_ms:.2f} ms, perceive {perceive_ms:.2f} ms, the rest "
             f"(control to the bus) {np.percentile(lat, 50) - sense_ms - perceive_ms:.2f} ms"
         )
         f = np.array(faults)
-        slow = lat > 15.0
+        slow = lat > 8.0
         print(
             f"  page faults in the ticks that used a scan: {f.sum()} in all, "
-            f"{np.count_nonzero(f)} ticks with any; in the ticks over 15 ms "
+            f"{np.count_nonzero(f)} ticks with any; in the ticks over 8 ms "
             f"{f[slow].mean() if slow.any() else 0.0:.1f} on average, in the others "
             f"{f[~slow].mean():.1f} (mower_base/rtproc.py)"
         )
@@ -266,7 +364,7 @@ def machine_anchor(chain_ms: float, runs: int) -> None:
         f"  anchor: a fixed workload of the chain's median length, {runs} runs one tick apart: "
         f"p50 {np.percentile(x, 50):.2f} ms, p99 {np.percentile(x, 99):.2f} ms "
         f"(p99/p50 {np.percentile(x, 99) / np.percentile(x, 50):.2f}); "
-        f"{100 * np.mean(x > 15.0):.1f} % of runs over 15 ms; steal meanwhile "
+        f"{100 * np.mean(x > 8.0):.1f} % of runs over 8 ms; steal meanwhile "
         f"{100 * (steal_s() - st0) / ((time.perf_counter() - w0) * (os.cpu_count() or 1)):.1f} %"
     )
 
