@@ -26,6 +26,8 @@ scan-to-command chain, run as often, shows how much of the tail is the machine i
 from __future__ import annotations
 
 import argparse
+import functools
+import math
 import os
 import resource
 import shutil
@@ -369,18 +371,167 @@ def machine_anchor(chain_ms: float, runs: int) -> None:
     )
 
 
+def _tick_costs(run) -> tuple[list[float], dict]:
+    """Run ``run`` in lockstep; the wall time of each controller tick (its tasks and its
+    frame sinks, not the simulator's step) and the run's summary."""
+    ctl = run.ctl
+    costs: list[float] = []
+    tick = ctl.loop.tick
+
+    def timed(now):
+        t0 = time.perf_counter()
+        tick(now)
+        costs.append(time.perf_counter() - t0)
+
+    ctl.loop.tick = timed
+    return costs, public(run.run())
+
+
+def _cost_row(label: str, costs: list[float], note: str = "") -> None:
+    c = np.array(costs) * 1e3
+    print(
+        f"  {label:<30} {len(c):>6} ticks  mean {c.mean():6.3f}  p50 {np.percentile(c, 50):6.3f}"
+        f"  p99 {np.percentile(c, 99):6.3f} ms/tick  {note}"
+    )
+
+
+def with_obstacles(scenario, n: int, seed: int = 0):
+    """``scenario`` with ``n`` obstacles in all: its own, then thin stakes (r 5 cm, 0.6 m
+    tall) drawn in the lane between the start and the goal, off the start's and goal's spot."""
+    from mower_base.scenario import ObstacleSpec
+
+    rng = np.random.default_rng(seed)
+    have = list(scenario.obstacles)[:n]
+    half = scenario.row.width_m / 2.0
+    (s0, _), (s1, _) = scenario.start, scenario.goal
+    while len(have) < n:
+        at = (float(rng.uniform(s0 + 3.0, s1)), float(rng.uniform(-half + 0.15, half - 0.15)))
+        if min(math.dist(at, scenario.start), math.dist(at, scenario.goal)) > 0.5:
+            have.append(ObstacleSpec(at=at, radius_m=0.05, height_m=0.6))
+    return replace(scenario, obstacles=tuple(have))
+
+
+def block_run(cfg, lanes: int, duration_s: float):
+    from mower_ctl.mission.blockgen import BlockSpec, block_geojson
+    from mower_ctl.mission.geomap import map_from_geojson
+    from mower_ctl.mission.plan import plan_mission
+    from mower_ctl.mission_sim import BlockRun
+
+    m = map_from_geojson(block_geojson(BlockSpec(lanes=lanes)), f"{lanes} lanes")
+    plan = plan_mission(m, cfg.mission, cfg.drives.track_width_m)
+    return BlockRun(plan, cfg, duration_s=duration_s)
+
+
+def _doubled(points: np.ndarray) -> np.ndarray:
+    """Twice the points of a scan: each one again 0.5 % further along its own ray (what a
+    sensor of twice the resolution sees of the same surfaces)."""
+    more = points.copy()
+    for k in ("x", "y", "z", "distance_m"):
+        more[k] *= np.float32(1.005)
+    return np.concatenate([points, more])
+
+
+def per_scan_costs(scenario, cfg, sim_s: float = 10.0, scans: int = 40) -> None:
+    """The controller's per-scan work (decode, visibility, perception with the row fit) on
+    scans of a lockstep run at 1x and 2x points: the packets decoded (n, then 2n packets),
+    the perception on the points and on :func:`_doubled`."""
+    import mower_ctl.sight as sight
+    from drivers import vlp16
+
+    got: list[tuple] = []
+    real = sight.perceive
+
+    def keep(points, *args, **kwargs):
+        if len(got) < scans:
+            got.append((points, args, kwargs))
+        return real(points, *args, **kwargs)
+
+    sight.perceive = keep
+    try:
+        run = SimRun(scenario, cfg, duration_s=sim_s)
+        packets: list[bytes] = []
+        poll = run.ctl.dev.lidar._receive
+
+        def receive(limit, now, dev=run.ctl.dev.lidar):
+            n0 = dev._n
+            out = poll(limit, now)
+            if len(packets) < 2000:
+                packets.extend(bytes(p) for p in dev._pkts[n0 : dev._n])
+            return out
+
+        run.ctl.dev.lidar._receive = receive
+        run.run()
+    finally:
+        sight.perceive = real
+    print(f"per scan, {len(got)} scans of {scenario.name} (best of 5 per scan, summed):")
+    raw = np.frombuffer(b"".join(packets[:76]), dtype=np.uint8).reshape(-1, vlp16.PACKET_SIZE)
+    for k in (1, 2):
+        batch = np.concatenate([raw] * k)
+        best = min(_timed(lambda b=batch: vlp16.decode_packets(b, strict=False)) for _ in range(5))
+        print(f"  decode {len(batch):>4} packets ({k}x a revolution)   {1e3 * best:7.3f} ms")
+    for k in (1, 2):
+        total, npts = 0.0, 0
+        for points, args, kwargs in got:
+            pts = points if k == 1 else _doubled(points)
+            npts += len(pts)
+            call = functools.partial(real, pts, *args, **kwargs)
+            total += min(_timed(call) for _ in range(5))
+        print(
+            f"  perceive ({k}x, {npts / max(len(got), 1):7.0f} points a scan)    "
+            f"{1e3 * total / max(len(got), 1):7.3f} ms a scan"
+        )
+
+
+def _timed(fn) -> float:
+    t0 = time.perf_counter()
+    fn()
+    return time.perf_counter() - t0
+
+
+def growth(scenario, cfg, sim_s: float, long_sim_s: float) -> None:
+    """How the controller's per-tick cost grows (lockstep, each row its own run)."""
+    print(f"\nhow cost grows: controller ticks in lockstep ({sim_s:g} simulated s a row)")
+    for n in (6, 60, 600):
+        costs, s = _tick_costs(SimRun(with_obstacles(scenario, n), cfg, duration_s=sim_s))
+        _cost_row(f"{n} obstacles", costs, f"({s['reason']})")
+    for lanes in (3, 12, 48):
+        costs, s = _tick_costs(block_run(cfg, lanes, sim_s))
+        _cost_row(f"block of {lanes} lanes", costs, f"({s.get('reason', '')})")
+    costs, s = _tick_costs(block_run(cfg, 3, long_sim_s))
+    k = max(1, len(costs) // 10)
+    first, last = np.array(costs[:k]) * 1e3, np.array(costs[-k:]) * 1e3
+    print(
+        f"  a long run ({len(costs)} ticks, {s['sim_time_s']:.0f} s, 3 lanes): first tenth "
+        f"mean {first.mean():.3f} p50 {np.median(first):.3f} ms, last tenth mean "
+        f"{last.mean():.3f} p50 {np.median(last):.3f} ms (ratio of medians "
+        f"{np.median(last) / np.median(first):.2f})"
+    )
+    per_scan_costs(scenario, cfg)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--scenario", default=str(DEFAULT_SCENARIO))
     ap.add_argument("--realtime-s", type=float, default=60.0)
     ap.add_argument("--lockstep-runs", type=int, default=3)
+    ap.add_argument("--growth-s", type=float, default=8.0, help="simulated s a growth row")
+    ap.add_argument("--long-s", type=float, default=120.0, help="simulated s of the long run")
+    ap.add_argument(
+        "--only", choices=("lockstep", "breakdown", "realtime", "growth"), action="append"
+    )
     a = ap.parse_args()
     print(f"allocator: freed memory kept in the process: {keep_freed_memory()}")
     sc = load_scenario(a.scenario)
     cfg = load_config(DEFAULT_CONFIG)
-    lockstep(sc, cfg, a.lockstep_runs)
-    breakdown(sc, cfg)
-    realtime(sc, cfg, a.realtime_s)
+    parts = a.only or ("lockstep", "breakdown", "realtime", "growth")
+    if "lockstep" in parts:
+        lockstep(sc, cfg, a.lockstep_runs)
+    if "breakdown" in parts:
+        breakdown(sc, cfg)
+    if "realtime" in parts:
+        realtime(sc, cfg, a.realtime_s)
+    if "growth" in parts:
+        growth(sc, cfg, a.growth_s, a.long_s)
 
 
 if __name__ == "__main__":
