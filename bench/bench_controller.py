@@ -209,6 +209,20 @@ def realtime(scenario, cfg, seconds: float) -> None:
     shutil.rmtree(tmp, ignore_errors=True)
 
 
+def _task_s(task) -> float:
+    """A loop task's time over the whole run (the mean of its kept durations times its runs:
+    the loop keeps the last 2048)."""
+    d = task.stats.durations_s
+    return sum(d) / max(len(d), 1) * task.stats.runs
+
+
+def cpu_anchor() -> str:
+    """The fixed workload's time for 1000 units, best of 5: this host's speed beside the CPU
+    shares (the same in every run of this bench, so hosts and hours compare)."""
+    best = min(_timed(functools.partial(_fixed_work, 1000)) for _ in range(5))
+    return f"anchor: the fixed workload of 1000 units took {1e3 * best:.1f} ms (best of 5)"
+
+
 def _realtime(run: SimRun, scenario, seconds: float) -> None:
     ctl = run.ctl
     latencies: list[float] = []
@@ -264,10 +278,7 @@ def _realtime(run: SimRun, scenario, seconds: float) -> None:
     stolen = steal_s() - st0
     periods = np.diff(np.array(ticks[len(ticks) // 20 :]))  # past the start-up
     jitter = np.abs(periods - LOOP_PERIOD_S)
-    task_s = sum(
-        sum(t.stats.durations_s) / max(len(t.stats.durations_s), 1) * t.stats.runs
-        for t in ctl.loop.tasks
-    )
+    task_s = sum(_task_s(t) for t in ctl.loop.tasks)
     own = {
         k: v - before.get(k, 0.0) for k, v in threads.items() if not k[1].startswith(SIM_THREADS)
     }
@@ -296,6 +307,7 @@ def _realtime(run: SimRun, scenario, seconds: float) -> None:
         + ", ".join(f"{n} {100 * v / wall:.1f} %" for (_, n), v in sorted(own.items()))
         + f"); whole process incl. the simulator {100 * cpu / wall:.1f} %"
     )
+    print(f"  {cpu_anchor()}")
     if queue_depth:
         q = np.array(queue_depth)
         print(f"  recorder queue depth: p50 {np.percentile(q, 50):.0f}, p99 "
@@ -373,7 +385,8 @@ def machine_anchor(chain_ms: float, runs: int) -> None:
 
 def _tick_costs(run) -> tuple[list[float], dict]:
     """Run ``run`` in lockstep; the wall time of each controller tick (its tasks and its
-    frame sinks, not the simulator's step) and the run's summary."""
+    frame sinks, not the simulator's step) and the run's summary, with each task's mean
+    cost per tick under ``tasks_ms``."""
     ctl = run.ctl
     costs: list[float] = []
     tick = ctl.loop.tick
@@ -384,14 +397,19 @@ def _tick_costs(run) -> tuple[list[float], dict]:
         costs.append(time.perf_counter() - t0)
 
     ctl.loop.tick = timed
-    return costs, public(run.run())
+    s = public(run.run())
+    n = max(len(costs), 1)
+    s["tasks_ms"] = {t.name: 1e3 * _task_s(t) / n for t in ctl.loop.tasks}
+    return costs, s
 
 
-def _cost_row(label: str, costs: list[float], note: str = "") -> None:
+def _cost_row(label: str, costs: list[float], summary: dict) -> None:
     c = np.array(costs) * 1e3
+    tasks = " ".join(f"{k} {v:.2f}" for k, v in summary["tasks_ms"].items())
     print(
-        f"  {label:<30} {len(c):>6} ticks  mean {c.mean():6.3f}  p50 {np.percentile(c, 50):6.3f}"
-        f"  p99 {np.percentile(c, 99):6.3f} ms/tick  {note}"
+        f"  {label:<22} {len(c):>5} ticks  mean {c.mean():6.3f}  p50 {np.percentile(c, 50):6.3f}"
+        f"  p99 {np.percentile(c, 99):6.3f} ms/tick; mean per task {tasks} "
+        f"({summary.get('reason', '')})"
     )
 
 
@@ -490,13 +508,16 @@ def _timed(fn) -> float:
 
 def growth(scenario, cfg, sim_s: float, long_sim_s: float) -> None:
     """How the controller's per-tick cost grows (lockstep, each row its own run)."""
-    print(f"\nhow cost grows: controller ticks in lockstep ({sim_s:g} simulated s a row)")
+    print(
+        f"\nhow cost grows: controller ticks in lockstep ({sim_s:g} simulated s a row); "
+        f"{cpu_anchor()}"
+    )
     for n in (6, 60, 600):
         costs, s = _tick_costs(SimRun(with_obstacles(scenario, n), cfg, duration_s=sim_s))
-        _cost_row(f"{n} obstacles", costs, f"({s['reason']})")
+        _cost_row(f"{n} obstacles", costs, s)
     for lanes in (3, 12, 48):
         costs, s = _tick_costs(block_run(cfg, lanes, sim_s))
-        _cost_row(f"block of {lanes} lanes", costs, f"({s.get('reason', '')})")
+        _cost_row(f"block of {lanes} lanes", costs, s)
     costs, s = _tick_costs(block_run(cfg, 3, long_sim_s))
     k = max(1, len(costs) // 10)
     first, last = np.array(costs[:k]) * 1e3, np.array(costs[-k:]) * 1e3

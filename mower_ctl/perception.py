@@ -181,6 +181,14 @@ def deskew(
     Constant speed and yaw rate over the scan (an arc); ``dt_s`` may be negative. Float32
     (the points' own precision: a scan spans 0.1 s, so ``dt_s`` keeps 10 ns steps).
     """
+    xyz = np.asarray(xyz, dtype=np.float32)
+    return _deskew_rows(np.ascontiguousarray(xyz.T), dt_s, speed_mps, yaw_rate_radps).T
+
+
+def _deskew_rows(
+    rows: np.ndarray, dt_s: np.ndarray, speed_mps: float, yaw_rate_radps: float
+) -> np.ndarray:
+    """:func:`deskew` of (3, N) float32 rows x, y, z (contiguous), into new (3, N) rows."""
     dt = np.asarray(dt_s, dtype=np.float32)
     w = np.float32(yaw_rate_radps)
     th = dt * w
@@ -191,12 +199,19 @@ def deskew(
     else:
         fx, fy = dt, np.float32(0.5) * w * dt * dt
     v = np.float32(speed_mps)
-    x, y = xyz[:, 0], xyz[:, 1]
-    out = np.empty_like(xyz, dtype=np.float32)
-    out[:, 0] = c * x - s * y + v * fx
-    out[:, 1] = s * x + c * y + v * fy
-    out[:, 2] = xyz[:, 2]
+    x, y = rows[0], rows[1]
+    out = np.empty((3, rows.shape[1]), dtype=np.float32)
+    out[0] = c * x - s * y + v * fx
+    out[1] = s * x + c * y + v * fy
+    out[2] = rows[2]
     return out
+
+
+def _take_rows(rows: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """The (3, K) columns of (3, N) ``rows`` where ``mask`` holds: the indices once, then
+    one contiguous gather per row (a boolean index of an (N, 3) array is several times
+    slower). The same values in the same order as ``rows.T[mask]``."""
+    return rows.take(np.flatnonzero(mask), axis=1)
 
 
 def vehicle_to_world_xy(xy: np.ndarray, pose: Pose2D) -> np.ndarray:
@@ -381,11 +396,13 @@ def perceive(
     the points are de-skewed to ``pose.stamp_s`` using the pose's speed and yaw rate: at
     mowing speed the robot moves several centimetres during one revolution.
     """
+    # the points as (3, N) rows x, y, z until the ROI is cut (xyz: their (N, 3) view)
     if points.dtype.names is not None:  # the decoder's fields, read in place
         fields = points["x"], points["y"], points["z"]
-        xyz = _to_vehicle_columns(*fields, mount, roll_rad, pitch_rad).T  # (N, 3) view
     else:
-        xyz = sensor_to_vehicle(xyz_of(points), mount, roll_rad, pitch_rad)
+        sensor = xyz_of(points)
+        fields = sensor[:, 0], sensor[:, 1], sensor[:, 2]
+    rows_xyz = _to_vehicle_columns(*fields, mount, roll_rad, pitch_rad)
     moving = (
         math.isfinite(pose.speed_mps)
         and math.isfinite(pose.yaw_rate_radps)
@@ -405,13 +422,17 @@ def perceive(
             max(abs(cfg.roi_x_min_m), cfg.roi_x_max_m), max(-cfg.roi_y_min_m, cfg.roi_y_max_m)
         )
         margin = dt_max * (abs(pose.speed_mps) + abs(pose.yaw_rate_radps) * (reach + 1.0))
-        near = roi_mask(xyz, cfg, mount, margin_m=margin + 0.01, min_range=False)
-        xyz = deskew(xyz[near], dt[near], pose.speed_mps, pose.yaw_rate_radps)
-    xyz = xyz[roi_mask(xyz, cfg, mount)]
+        near = roi_mask(rows_xyz.T, cfg, mount, margin_m=margin + 0.01, min_range=False)
+        idx = np.flatnonzero(near)
+        rows_xyz = _deskew_rows(
+            rows_xyz.take(idx, axis=1), dt.take(idx), pose.speed_mps, pose.yaw_rate_radps
+        )
+    rows_xyz = _take_rows(rows_xyz, roi_mask(rows_xyz.T, cfg, mount))
+    xyz = rows_xyz.T
     ground = fit_ground(xyz, cfg)
     h = xyz[:, 2] - ground.height(xyz[:, 0], xyz[:, 1])
     above = (h > cfg.ground_threshold_m) & (h < cfg.max_height_m)
-    ng = xyz[above]
+    ng = _take_rows(rows_xyz, above).T
     hn = h[above]
     shape = (
         int(math.ceil((cfg.roi_x_max_m - cfg.roi_x_min_m) / cfg.cluster_cell_m)) + 1,
