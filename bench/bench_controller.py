@@ -520,12 +520,13 @@ def growth(scenario, cfg, sim_s: float, long_sim_s: float) -> None:
         _cost_row(f"block of {lanes} lanes", costs, s)
     costs, s = _tick_costs(block_run(cfg, 3, long_sim_s))
     k = max(1, len(costs) // 10)
-    first, last = np.array(costs[:k]) * 1e3, np.array(costs[-k:]) * 1e3
+    tenths = [np.array(costs[i * k : (i + 1) * k]) * 1e3 for i in range(10)]
     print(
-        f"  a long run ({len(costs)} ticks, {s['sim_time_s']:.0f} s, 3 lanes): first tenth "
-        f"mean {first.mean():.3f} p50 {np.median(first):.3f} ms, last tenth mean "
-        f"{last.mean():.3f} p50 {np.median(last):.3f} ms (ratio of medians "
-        f"{np.median(last) / np.median(first):.2f})"
+        f"  a long run ({len(costs)} ticks, {s['sim_time_s']:.0f} s, 3 lanes), each tenth's "
+        "p50/mean ms/tick: "
+        + ", ".join(f"{np.median(t):.2f}/{t.mean():.2f}" for t in tenths if len(t))
+        + f"; last tenth over first (medians) {np.median(tenths[-1]) / np.median(tenths[0]):.2f}"
+        " (the tenths differ by what the robot does: in a lane, turning at its end)"
     )
     per_scan_costs(scenario, cfg)
 
