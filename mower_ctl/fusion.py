@@ -55,6 +55,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from scipy import linalg
 
 from mower_base.messages import (
     GnssFix,
@@ -85,13 +86,15 @@ _EYE.setflags(write=False)
 class KalmanState:
     """The state ``x`` ((N, 1)) and its covariance ``P`` ((N, N)), and the update.
 
-    :meth:`correct` is the extended Kalman update with the Joseph-form covariance::
+    :meth:`correct` is the extended Kalman update with the Joseph-form covariance, the
+    operations of filterpy's ``ExtendedKalmanFilter.update`` in its order (S inverted by
+    scipy as there), so the numbers are the same to the bit::
 
-        K = P H' S^-1,  x <- x + K y,  P <- (I - K H) P (I - K H)' + K R K'
+        K = (P H') S^-1,  S = H (P H') + R,  x <- x + K y,
+        P <- ((I - K H) P) (I - K H)' + (K R) K'
 
-    with the innovation ``y`` and its covariance ``S = H P H' + R`` already computed by the
-    caller (which gates on them). Each call binds new arrays to ``x`` and ``P`` (an array
-    taken from them before stays as it was)."""
+    given the innovation ``y`` (the caller gates on it). Each call binds new arrays to ``x``
+    and ``P`` (an array taken from them before stays as it was)."""
 
     __slots__ = ("x", "P")
 
@@ -99,19 +102,21 @@ class KalmanState:
         self.x = x
         self.P = P
 
-    def correct(self, y: np.ndarray, H: np.ndarray, S: np.ndarray, R: np.ndarray) -> None:
-        P = self.P
-        if H.shape[0] == 1:  # one measured quantity: S is a number, K a column
-            h = H[0]
-            k = (P @ h) / S[0, 0]
-            self.x = self.x + k[:, None] * y[0, 0]
-            ikh = _EYE - np.multiply.outer(k, h)
-            self.P = ikh @ P @ ikh.T + R[0, 0] * np.multiply.outer(k, k)
+    def correct(self, y: np.ndarray, H: np.ndarray, R: np.ndarray) -> None:
+        dot, P = np.dot, self.P
+        PHT = dot(P, H.T)
+        S = dot(H, PHT) + R
+        if S.shape == (1, 1):  # one quantity: S^-1 is 1 / S, the products are outer ones
+            # (the same single roundings as the general matrix products below)
+            K = PHT * (1.0 / S[0, 0])
+            self.x = self.x + K * y[0, 0]
+            ikh = _EYE - K * H
+            self.P = dot(ikh, P).dot(ikh.T) + (K * R[0, 0]) * K.T
             return
-        K = (P @ H.T) @ np.linalg.inv(S)
-        self.x = self.x + K @ y
-        ikh = _EYE - K @ H
-        self.P = ikh @ P @ ikh.T + K @ R @ K.T
+        K = PHT.dot(linalg.inv(S))  # scipy's, as filterpy's: the same LU, the same bits
+        self.x = self.x + dot(K, y)
+        ikh = _EYE - dot(K, H)
+        self.P = dot(ikh, P).dot(ikh.T) + dot(K, R).dot(K.T)
 
 
 class PoseEkf:
@@ -256,7 +261,7 @@ class PoseEkf:
         if not math.isfinite(d2) or d2 > gate:
             self._count(f"{source}_rejected")
             return False
-        self.ekf.correct(y, H, S, R)
+        self.ekf.correct(y, H, R)
         self.ekf.x[IYAW, 0] = wrap_pi(float(self.ekf.x[IYAW, 0]))
         self._count(f"{source}_accepted")
         return True

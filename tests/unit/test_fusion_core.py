@@ -3,7 +3,7 @@ replaced, filterpy's ``ExtendedKalmanFilter.update``: the same filter driven by 
 message, over simulated runs (GNSS, heading, IMU, odometry, row fits with and without the map's
 trunks, a jump the gate rejects, a lasting offset that resets the position, a float solution).
 After every message the two agree on every decision (used or not, the counters) and on the
-state and the covariance to float tolerance."""
+state and the covariance to the bit: the same operations in the same order."""
 
 from __future__ import annotations
 
@@ -24,7 +24,7 @@ class FilterpyState:
     def __init__(self, x: np.ndarray, P: np.ndarray) -> None:
         self.x, self.P = x, P
 
-    def correct(self, y: np.ndarray, H: np.ndarray, S: np.ndarray, R: np.ndarray) -> None:
+    def correct(self, y: np.ndarray, H: np.ndarray, R: np.ndarray) -> None:
         f = ExtendedKalmanFilter(dim_x=N, dim_z=len(y))
         f.x, f.P = self.x, self.P
         f.update(y, HJacobian=lambda _x: H, Hx=lambda _x: np.zeros_like(y), R=R)
@@ -34,7 +34,7 @@ class FilterpyState:
 class Twin(PoseEkf):
     """This filter and a copy on filterpy's update, fed the same messages, compared after each."""
 
-    worst: list[float] = []  # per message: the largest difference, in the reference's sigmas
+    compared = 0  # messages after which the two were compared
 
     def __init__(self, *args, **kwargs) -> None:
         super().__init__(*args, **kwargs)
@@ -48,19 +48,14 @@ class Twin(PoseEkf):
         return used
 
     def pose(self, now_s=None):
-        p, q = super().pose(now_s), self.ref.pose(now_s)
-        got = (p.x_m, p.y_m, p.yaw_rad, p.speed_mps, p.sigma_xy_m, p.sigma_yaw_rad)
-        want = (q.x_m, q.y_m, q.yaw_rad, q.speed_mps, q.sigma_xy_m, q.sigma_yaw_rad)
-        assert got == pytest.approx(want, rel=1e-9, abs=1e-9)
-        assert (p.reset_count, p.gnss_age_s) == (q.reset_count, q.gnss_age_s)
+        p = super().pose(now_s)
+        assert p == self.ref.pose(now_s)
         return p
 
     def _compare(self) -> None:
         assert self.ref.counters == self.counters
-        scale = np.sqrt(np.outer(np.diag(self.ref.P), np.diag(self.ref.P))) + 1e-300
-        dx = np.abs(self.x - self.ref.x) / (np.sqrt(np.diag(self.ref.P)) + 1e-12)
-        dP = np.abs(self.P - self.ref.P) / scale
-        Twin.worst.append(max(float(dx.max()), float(dP.max())))
+        assert np.array_equal(self.x, self.ref.x) and np.array_equal(self.P, self.ref.P)
+        Twin.compared += 1
 
 
 CASES = {
@@ -87,13 +82,11 @@ CASES = {
 @pytest.mark.parametrize("case", list(CASES))
 def test_the_update_matches_filterpys(case, monkeypatch) -> None:
     monkeypatch.setattr(test_fusion, "PoseEkf", Twin)
-    Twin.worst = []
+    Twin.compared = 0
     run = test_fusion.simulate(**CASES[case])
     ekf = run.ekf
     assert isinstance(ekf, Twin)
-    assert len(Twin.worst) > 1000
-    # in standard deviations of the reference: state and covariance agree to rounding
-    assert max(Twin.worst) < 1e-8
+    assert Twin.compared > 1000
     used = {k: v for k, v in ekf.counters.items() if k.endswith("_accepted")}
     assert used.get("gnss_accepted", 0) > 50 and used.get("odometry_speed_accepted", 0) > 500
     if "rows" in case:
@@ -102,6 +95,29 @@ def test_the_update_matches_filterpys(case, monkeypatch) -> None:
         assert used["rows_along_accepted"] > 50
     if "reset" in case:
         assert ekf.counters["gnss_reset"] == 1 and ekf.counters["gnss_rejected"] >= 10
+
+
+def random_update(rng: np.random.Generator, m: int):
+    """A covariance (scaled over 9 decades), a state, a sparse H of m rows, R, y."""
+    A = rng.standard_normal((N, N))
+    P = A @ A.T * rng.uniform(1e-6, 1e3)
+    H = rng.standard_normal((m, N)) * (rng.random((m, N)) < 0.4)
+    H[:, 0] += 1.0
+    R = np.diag(rng.uniform(1e-3, 1.0, m))
+    return rng.standard_normal((N, 1)), P, H, R, rng.standard_normal((m, 1))
+
+
+def test_random_updates_are_filterpys_to_the_bit() -> None:
+    rng = np.random.default_rng(1)
+    for m in (1, 2):
+        for _ in range(500):
+            x, P, H, R, y = random_update(rng, m)
+            ref = FilterpyState(x, P)
+            ref.correct(y, H, R)
+            new = KalmanState(x, P)
+            new.correct(y, H, R)
+            assert np.array_equal(new.x, ref.x) and np.array_equal(new.P, ref.P)
+            assert new.P is not P and new.x is not x  # new arrays, as filterpy binds
 
 
 def test_a_two_row_update_by_hand() -> None:
@@ -115,7 +131,7 @@ def test_a_two_row_update_by_hand() -> None:
     y = rng.standard_normal((2, 1))
     S = H @ P @ H.T + R
     s = KalmanState(x.copy(), P.copy())
-    s.correct(y, H, S, R)
+    s.correct(y, H, R)
     K = P @ H.T @ np.linalg.inv(S)
     assert s.x == pytest.approx(x + K @ y, rel=1e-12)
     assert s.P == pytest.approx(P - K @ S @ K.T, rel=1e-9)
