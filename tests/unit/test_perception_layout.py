@@ -108,6 +108,8 @@ def old_perceive(
             else:
                 _, d = rows.to_row(wxy[:, 0], wxy[:, 1])
             on_row = np.abs(np.abs(d) - rows.width_m / 2.0) <= cfg.row_band_m
+            if rows.trunks is not None:
+                on_row &= ~P._person_off_trunks(clusters, wxy, d, rows, cfg)
         else:
             on_row = np.zeros(len(clusters), dtype=bool)
         for c, (wx, wy), row in zip(clusters, wxy, on_row, strict=True):
@@ -124,6 +126,7 @@ def old_perceive(
         points_ground=int(len(xyz) - np.count_nonzero(h > cfg.ground_threshold_m)),
         row_fit=fit,
         row_along=along,
+        ground_xy_vehicle=xyz[h <= cfg.ground_threshold_m, :2],
     )
 
 
@@ -132,6 +135,7 @@ def same(a: P.PerceptionResult, b: P.PerceptionResult) -> None:
     assert a.ground == b.ground
     assert a.nonground_vehicle.dtype == b.nonground_vehicle.dtype
     assert np.array_equal(a.nonground_vehicle, b.nonground_vehicle)
+    assert np.array_equal(a.ground_xy_vehicle, b.ground_xy_vehicle)
     assert (a.points_in, a.points_ground, a.stamp_s) == (b.points_in, b.points_ground, b.stamp_s)
     assert (a.row_fit is None) == (b.row_fit is None) and a.row_along == b.row_along
     if a.row_fit is not None:
