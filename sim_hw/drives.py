@@ -24,8 +24,10 @@ methods: :meth:`DriveEmulator.inject_overcurrent` (with how long its cause lasts
 
 from __future__ import annotations
 
+import copy
 import logging
 import math
+import queue
 import random
 import threading
 import time
@@ -35,6 +37,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import can
+from can.interfaces.virtual import VirtualBus
 
 from drivers import canopen_codec as co
 from drivers.canbus import open_bus, to_message
@@ -92,6 +95,51 @@ class _Stats:
     by_kind: dict[str, int] = field(default_factory=dict)
 
 
+class FrameBus(VirtualBus):
+    """python-can's virtual bus for the emulators' end, without the deep copy of each frame.
+
+    :class:`can.interfaces.virtual.VirtualBus` deep-copies every frame it sends, once per
+    other bus on the channel. The emulators build a new :class:`can.Message` for every frame
+    and never touch it again, and no receiver modifies a received frame, so this bus hands
+    the frame itself to the one other bus of a lockstep run (the controller's), stamped as
+    the virtual bus stamps its copies (time, channel, ``is_rx``), and a shallow copy to each
+    further one. :meth:`drain` takes every waiting frame at once, without ``recv``'s
+    filter and timeout machinery (this bus has no filters)."""
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        self._check_if_open()
+        receivers = [q for q in self.channel if q is not self.queue]
+        stamp = time.time()
+        for k, bus_queue in enumerate(receivers):
+            out = msg if k == 0 else copy.copy(msg)
+            out.timestamp, out.channel, out.is_rx = stamp, self.channel_id, True
+            try:
+                bus_queue.put(out, block=True, timeout=timeout)
+            except queue.Full:
+                raise can.CanOperationError(
+                    "Could not send message to one or more recipients"
+                ) from None
+
+    def drain(self) -> list[can.Message]:
+        """Every frame waiting for this bus, in order (never blocks)."""
+        self._check_if_open()
+        out = []
+        get = self.queue.get_nowait
+        try:
+            while True:
+                out.append(get())
+        except queue.Empty:
+            return out
+
+
+def open_emulator_bus(cfg: Any, **extra: Any) -> can.BusABC:
+    """The emulators' bus for a ``drives.can`` section: a :class:`FrameBus` on a virtual
+    channel, else what :func:`drivers.canbus.open_bus` opens."""
+    if cfg.interface == "virtual" and not extra:
+        return FrameBus(channel=cfg.channel, receive_own_messages=False)
+    return open_bus(cfg, **extra)
+
+
 class SharedBus:
     """One python-can bus for several emulated nodes: :meth:`port` gives each node a bus-like
     object. A frame is received once and handed to every port (python-can's virtual bus
@@ -110,6 +158,11 @@ class SharedBus:
 
     def pump(self) -> None:
         """Move every frame waiting on the bus into every port's inbox (never blocks)."""
+        if isinstance(self.bus, FrameBus):
+            frames = self.bus.drain()
+            for p in self._ports:
+                p.inbox.extend(frames)
+            return
         while (msg := self.bus.recv(timeout=0.0)) is not None:
             for p in self._ports:
                 p.inbox.append(msg)
@@ -755,7 +808,7 @@ class SimDrives:
         self.units = WheelUnits.of(cfg.wheel)
         self.wheels = wheel_table(cfg.nodes)
         self.emulators: dict[int, DriveEmulator] = {}
-        self.bus = SharedBus(open_bus(cfg.can, **dict(bus_kwargs or {})))
+        self.bus = SharedBus(open_emulator_bus(cfg.can, **dict(bus_kwargs or {})))
         for k, node in enumerate(cfg.nodes):
             self.emulators[node.node_id] = DriveEmulator(
                 self.bus.port(),

@@ -11,7 +11,10 @@ the ground; the ground is a plane rising ``ground_slope_deg`` along +s.
 Ray casting is vectorized: the ground for every ray at once, and each solid only for the groups
 of rays (a firing block's 32) whose horizontal bearings overlap the solid's angular extent seen
 from the sensor (one vectorized solids x groups test), so the 5760 rays of a 20 ms simulation
-step against dozens of trunks cost a fraction of a millisecond.
+step against dozens of trunks cost a fraction of a millisecond. A scene of many solids is cast
+nearest first, in shells: a ray that already hit something nearer, that passes over a solid's
+top or under its bottom where it comes to it, or that has left the solids' heights, is not
+tested against the farther solids, so what the sensor cannot see costs little.
 """
 
 from __future__ import annotations
@@ -214,52 +217,82 @@ class OrchardWorld:
         u = np.asarray(dirs, dtype=np.float64)
         if ray_group < 1 or u.shape[0] % ray_group:
             raise ValueError(f"{u.shape[0]} rays do not make groups of {ray_group}")
-        rays = _Rays(*o.T, *u.T)
+        with np.errstate(divide="ignore", invalid="ignore"):  # every step below: inf, NaN fail
+            return self._cast(np.concatenate([o.T, u.T]), max_range_m, ray_group)
+
+    def _cast(
+        self, cols: np.ndarray, max_range_m: float, ray_group: int
+    ) -> tuple[np.ndarray, np.ndarray]:
+        rays = _Rays(*cols)
         gn = self._gn
         if self._grade == 0.0:  # level ground z = 0 (the same numbers, fewer passes)
             den, num = rays.uz, -rays.oz
         else:
             den = rays.ux * gn[0] + rays.uy * gn[1] + rays.uz * gn[2]
             num = self._gc - (rays.ox * gn[0] + rays.oy * gn[1] + rays.oz * gn[2])
-        with np.errstate(divide="ignore", invalid="ignore"):
-            tg = num / den
+        tg = num / den
         hit = (den < -1e-9) & (tg > 0)
         best = np.where(hit, tg, np.inf)
         kind = np.where(hit, KIND_GROUND, KIND_NONE).astype(np.uint8)
         if len(self.solids) and len(best):
-            self._cast_solids(rays, best, kind, max_range_m, ray_group)
+            self._cast_solids(cols, best, kind, max_range_m, ray_group)
         far = best > max_range_m
-        best[far] = np.inf
-        kind[far] = KIND_NONE
+        np.copyto(best, np.inf, where=far)
+        np.copyto(kind, KIND_NONE, where=far)
         return best, kind
 
     def _cast_solids(
-        self, rays: _Rays, best: np.ndarray, kind: np.ndarray, max_range_m: float, group: int
+        self, cols: np.ndarray, best: np.ndarray, kind: np.ndarray, max_range_m: float, group: int
     ) -> None:
         """Lower ``best`` (and set ``kind``) where a ray meets a solid before what it hit.
 
-        Every (solid, ray) pair that the culling keeps is tested in one batch, cylinders and
-        boxes each with their own parameters gathered per pair; on equal distances the solid
-        listed first wins (as when they are tested one after the other).
+        The solids are taken nearest first, in shells (:func:`_shells`); in each shell every
+        (solid, ray) pair that the culling keeps is tested in one batch, each shape with its
+        own parameters gathered per pair. The culling: the solid's bearings against the
+        group's (:func:`_solid_group_overlap`), then what the ray can still reach
+        (:class:`_Reach`): not past what it hit already (the ground, a nearer shell's solid),
+        not above the solid's top nor below its bottom where the ray comes to it. On equal
+        distances the solid listed first wins, and the ground wins over any solid (as when
+        the ground then each solid are tested one after the other).
         """
-        overlap = _solid_group_overlap(self._solid_arr, rays, max_range_m, group)
-        j, g = np.nonzero(overlap)
-        ray = (g[:, None] * group + np.arange(group)).ravel()
-        solid = np.repeat(j, group)
+        rays = _Rays(*cols)
+        cull = _solid_group_overlap(self._solid_arr, rays, max_range_m, group)
+        reach = _Reach.of(rays)
+        who = np.full(len(best), -1, dtype=np.intp)  # the solid that set a ray's best, or -1
+        top_m = float(self._solid_cols[4].max())
+        shells = _shells(cull.near_m)
+        for rows in shells:
+            j, g = np.nonzero(cull.overlap[rows])
+            if not len(j):
+                continue
+            ray = (g[:, None] * group + np.arange(group)).ravel()
+            solid = np.repeat(rows[j], group)
+            if len(shells) > 1:  # (a scene of a few dozen solids: cheaper to test every pair)
+                keep = reach.may_meet(ray, solid, cull.near_m, self._solid_cols, best, top_m,
+                                      max_range_m)  # fmt: skip
+                ray, solid = ray[keep], solid[keep]
+            if len(ray):
+                t = self._hit_shapes(cols, ray, solid)
+                _keep_nearest(best, kind, who, ray, solid, t, self._solid_cols[5])
+
+    def _hit_shapes(self, cols: np.ndarray, ray: np.ndarray, solid: np.ndarray) -> np.ndarray:
+        """Distance along ray ``ray[i]`` to ``solid[i]`` (inf = missed), any shapes."""
         shape = self._solid_cols[6, solid]
         if not shape.any():
-            t = self._hit_pairs(rays, ray, solid, SHAPE_CYLINDER)
-        else:
-            t = np.empty(len(ray))
-            for code in (SHAPE_CYLINDER, SHAPE_BOX, SHAPE_SPHEROID):
-                one = shape == code
-                if one.any():
-                    t[one] = self._hit_pairs(rays, ray[one], solid[one], code)
-        _keep_nearest(best, kind, ray, t, self._solid_cols[5, solid].astype(np.uint8))
+            return self._hit_pairs(cols, ray, solid, SHAPE_CYLINDER)
+        t = np.empty(len(ray))
+        for code in (SHAPE_CYLINDER, SHAPE_BOX, SHAPE_SPHEROID):
+            one = shape == code
+            if one.any():
+                t[one] = self._hit_pairs(cols, ray[one], solid[one], code)
+        return t
 
-    def _hit_pairs(self, rays: _Rays, ray: np.ndarray, solid: np.ndarray, shape: int) -> np.ndarray:
-        """Distance along ``rays[ray[i]]`` to ``solid[i]`` (all of one shape)."""
-        sub = _Rays(*(c[ray] for c in rays))
+    def _hit_pairs(
+        self, cols: np.ndarray, ray: np.ndarray, solid: np.ndarray, shape: int
+    ) -> np.ndarray:
+        """Distance along ray ``ray[i]`` (``cols``: (6, rays), origins then directions) to
+        ``solid[i]`` (all of one shape)."""
+        sub = _Rays(*cols[:, ray])
         cx, cy, size, z0, z1 = self._solid_cols[:5, solid]
         if shape == SHAPE_BOX:
             return _hit_boxes(sub, self.frame, cx, cy, size, z0, z1)
@@ -279,16 +312,25 @@ class _Rays(NamedTuple):
     uz: np.ndarray
 
 
-def _solid_group_overlap(
-    arr: np.ndarray, rays: _Rays, max_range_m: float, group: int
-) -> np.ndarray:
+class _Cull(NamedTuple):
+    """Which solids each group of rays may meet, and how far from the rays each one starts."""
+
+    overlap: np.ndarray  # (solids, groups) bool
+    near_m: np.ndarray  # (solids,) horizontal distance below which no ray meets the solid
+
+
+def _solid_group_overlap(arr: np.ndarray, rays: _Rays, max_range_m: float, group: int) -> _Cull:
     """(solids, ray groups) mask: may a ray of the group meet the solid?
 
     Seen from the centre of the ray origins' bounding box, a solid spans the bearings within
-    ``half`` of ``theta`` (its bounding circle grown by the origins' spread); a group spans
-    ``width`` around its first ray's bearing. A group can meet a solid only if the two
-    intervals overlap, and only solids whose bounding circle starts within ``max_range_m``;
-    every group may meet a solid whose bounding circle holds the sensor.
+    ``h`` of the bearing to its centre (its bounding circle grown by the origins' spread); a
+    group spans ``w`` around its first ray's horizontal direction ``c``. A group can meet a
+    solid only if the two intervals overlap: the angle between ``c`` and the solid's
+    direction ``v`` is at most ``h + w``, tested without a bearing per ray as
+    ``v . c >= cos(h + w)`` (``cos w``: the least cosine between ``c`` and a ray of the
+    group); a group wider than a right angle may meet any solid, and so may every group a
+    solid whose bounding circle holds the sensor. Only solids whose bounding circle starts
+    within ``max_range_m``.
     """
     x_lo, x_hi = float(rays.ox.min()), float(rays.ox.max())
     y_lo, y_hi = float(rays.oy.min()), float(rays.oy.max())
@@ -297,16 +339,84 @@ def _solid_group_overlap(
     dx, dy = arr[:, 0] - cx0, arr[:, 1] - cy0
     dist_m = np.hypot(dx, dy)
     bound_m = arr[:, 2] * np.where(arr[:, 6] == SHAPE_BOX, math.sqrt(2.0), 1.0) + spread_m + 0.02
-    theta = np.arctan2(dy, dx)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        half = np.where(dist_m > bound_m, np.arcsin(np.clip(bound_m / dist_m, 0, 1)), np.pi)
-    phi = np.arctan2(rays.uy, rays.ux).reshape(-1, group)
-    centre = phi[:, 0]
-    width = _abs_angle(phi - centre[:, None]).max(axis=1)
-    overlap = _abs_angle(theta[:, None] - centre[None, :]) <= half[:, None] + width[None, :]
-    overlap |= (half >= np.pi)[:, None]
-    overlap &= (dist_m - bound_m <= max_range_m)[:, None]
-    return overlap
+    outside = dist_m > bound_m
+    sin_h = np.where(outside, bound_m / dist_m, 1.0)
+    vx, vy = np.where(outside, dx / dist_m, 1.0), np.where(outside, dy / dist_m, 0.0)
+    cos_h = np.sqrt(1.0 - sin_h * sin_h)
+    # the groups: each ray's horizontal direction against its group's first ray's
+    ux, uy = rays.ux.reshape(-1, group), rays.uy.reshape(-1, group)
+    norm = np.sqrt(ux * ux + uy * uy)
+    cx, cy = ux[:, 0] / norm[:, 0], uy[:, 0] / norm[:, 0]
+    cos_i = (ux * cx[:, None] + uy * cy[:, None]) / norm
+    # a ray with no horizontal direction meets only the solids over its origin (every group's)
+    cos_w = np.minimum(np.where(norm > 0.0, cos_i, 1.0).min(axis=1), 1.0)
+    wide = ~(cos_w >= 0.0) | ~(norm[:, 0] > 0.0)  # wider than a right angle (or undefined)
+    cos_w = np.where(wide, 1.0, cos_w)
+    sin_w = np.sqrt(1.0 - cos_w * cos_w)
+    lowest = np.outer(cos_h, cos_w) - np.outer(sin_h, sin_w) - 1e-12  # cos(h + w), with margin
+    overlap = np.outer(vx, cx) + np.outer(vy, cy) >= lowest
+    overlap |= wide[None, :]
+    overlap |= ~outside[:, None]
+    near_m = dist_m - bound_m
+    overlap &= (near_m <= max_range_m)[:, None]
+    return _Cull(overlap, near_m)
+
+
+SHELL_SOLIDS = 64  # the nearest shell's solids; each next shell holds twice as many
+
+
+def _shells(near_m: np.ndarray) -> list[np.ndarray]:
+    """The solids' indices in shells, nearest first: the ``SHELL_SOLIDS`` nearest, then twice
+    as many, and so on; each shell's indices ascending (the listed order breaks ties)."""
+    n = len(near_m)
+    if n <= SHELL_SOLIDS:
+        return [np.arange(n)]
+    order = np.argsort(near_m, kind="stable")
+    out, lo, size = [], 0, SHELL_SOLIDS
+    while lo < n:
+        out.append(np.sort(order[lo : lo + size]))
+        lo, size = lo + size, 2 * size
+    return out
+
+
+class _Reach(NamedTuple):
+    """Per ray: its origin's height, its vertical direction, its horizontal share of length
+    and its rise per horizontal metre (+-inf for a vertical ray)."""
+
+    oz: np.ndarray
+    uz: np.ndarray
+    flat: np.ndarray
+    slope: np.ndarray
+
+    @classmethod
+    def of(cls, rays: _Rays) -> _Reach:
+        flat = np.sqrt(rays.ux * rays.ux + rays.uy * rays.uy)
+        return cls(rays.oz, rays.uz, flat, rays.uz / flat)
+
+    def may_meet(
+        self,
+        ray: np.ndarray,
+        solid: np.ndarray,
+        near_m: np.ndarray,
+        solid_cols: np.ndarray,
+        best: np.ndarray,
+        top_m: float,
+        max_range_m: float,
+    ) -> np.ndarray:
+        """Whether ray ``ray[i]`` may still meet ``solid[i]``, which no ray meets closer than
+        ``near_m`` horizontally: not if the ray hit something before (``best``), rose above
+        every solid's top (``top_m``) or ran out of range, nor if where it comes within
+        ``near_m`` it is already above the solid's top (rising) or below its bottom
+        (falling). A vertical ray: only a solid around its origin (``near_m <= 0``)."""
+        rise = np.where(self.uz > 0.0, (top_m - self.oz) / self.uz, np.inf)
+        reach_m = np.minimum(np.minimum(best, rise), max_range_m) * self.flat
+        near = near_m[solid]
+        keep = near <= reach_m[ray]
+        slope = self.slope[ray]
+        z_m = self.oz[ray] + np.maximum(near, 0.0) * slope  # NaN: a vertical ray at its origin
+        keep &= ~((slope > 0.0) & (z_m > solid_cols[4, solid]))
+        keep &= ~((slope < 0.0) & (z_m < solid_cols[3, solid]))
+        return keep
 
 
 def _hit_cylinders(
@@ -318,15 +428,17 @@ def _hit_cylinders(
     b = ox * r.ux + oy * r.uy
     c = ox * ox + oy * oy - rad * rad
     disc = b * b - a * c
-    with np.errstate(invalid="ignore", divide="ignore"):
-        ts = (-b - np.sqrt(disc)) / a
-        z = r.oz + ts * r.uz
-        side = (disc >= 0) & (a > 1e-12) & (ts > 0) & (z >= z0) & (z <= z1) & (c > 0)
-        t = np.where(side, ts, np.inf)
-        # top cap, for rays looking down onto it
-        tc = (z1 - r.oz) / r.uz
-        px, py = ox + tc * r.ux, oy + tc * r.uy
-        cap = (r.uz < 0) & (tc > 0) & (px * px + py * py <= rad * rad) & (tc < t)
+    ts = (-b - np.sqrt(disc)) / a
+    z = r.oz + ts * r.uz
+    side = (disc >= 0) & (a > 1e-12) & (ts > 0) & (z >= z0) & (z <= z1) & (c > 0)
+    t = np.where(side, ts, np.inf)
+    above = r.oz > z1
+    if not above.any():  # no ray starts above its cylinder: none can come down onto the cap
+        return t
+    # top cap, for rays looking down onto it (from above it: tc > 0 with uz < 0)
+    tc = (z1 - r.oz) / r.uz
+    px, py = ox + tc * r.ux, oy + tc * r.uy
+    cap = above & (r.uz < 0) & (px * px + py * py <= rad * rad) & (tc < t)
     return np.where(cap, tc, t)
 
 
@@ -342,8 +454,7 @@ def _hit_spheroids(
     b = ox * r.ux + oy * r.uy + oz * uz
     c = ox * ox + oy * oy + oz * oz - rad * rad
     disc = b * b - a * c
-    with np.errstate(invalid="ignore", divide="ignore"):
-        t = (-b - np.sqrt(disc)) / a
+    t = (-b - np.sqrt(disc)) / a
     return np.where((disc >= 0) & (c > 0) & (t > 0), t, np.inf)
 
 
@@ -367,30 +478,35 @@ def _hit_boxes(
     )
     t_in = np.full(len(r.ox), np.nan)
     t_out = np.full(len(r.ox), np.nan)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        for lo, lu, b_min, b_max in axes:
-            t1, t2 = (b_min - lo) / lu, (b_max - lo) / lu
-            t_in = np.fmax(t_in, np.minimum(t1, t2))
-            t_out = np.fmin(t_out, np.maximum(t1, t2))
+    for lo, lu, b_min, b_max in axes:
+        t1, t2 = (b_min - lo) / lu, (b_max - lo) / lu
+        t_in = np.fmax(t_in, np.minimum(t1, t2))
+        t_out = np.fmin(t_out, np.maximum(t1, t2))
     hit = (t_in <= t_out) & (t_in > 0)
     return np.where(hit, t_in, np.inf)
 
 
 def _keep_nearest(
-    best: np.ndarray, kind: np.ndarray, ray: np.ndarray, t: np.ndarray, t_kind: np.ndarray
+    best: np.ndarray,
+    kind: np.ndarray,
+    who: np.ndarray,
+    ray: np.ndarray,
+    solid: np.ndarray,
+    t: np.ndarray,
+    solid_kind: np.ndarray,
 ) -> None:
-    """best[ray] = min(best[ray], t) and its kind; a ray may repeat (the earliest wins ties)."""
+    """best[ray] = min(best[ray], t), with its kind and its solid (``who``); a ray may repeat.
+    On equal distances the solid listed first wins, and what ``who`` gives -1 (the ground)
+    wins over any solid."""
     before = best[ray]
-    np.minimum.at(best, ray, t)
-    win = np.flatnonzero((t < before) & (t == best[ray]))  # pairs that set their ray's best
-    if len(win):
-        r = ray[win]
-        first = np.full(len(best), len(t), dtype=np.intp)
-        np.minimum.at(first, r, win)  # of several (equal distances), the earliest pair
-        kind[r] = t_kind[first[r]]
-
-
-def _abs_angle(a: np.ndarray) -> np.ndarray:
-    """|a| wrapped into [0, pi] for angles a in (-2 pi, 2 pi) (differences of bearings)."""
-    a = np.abs(a)
-    return np.minimum(a, 2 * math.pi - a)
+    cand = np.flatnonzero((t < before) | ((t == before) & (solid < who[ray])))
+    if not len(cand):
+        return
+    r, tc = ray[cand], t[cand]
+    np.minimum.at(best, r, tc)
+    win = cand[tc == best[r]]  # pairs that set their ray's best
+    r = ray[win]
+    first = np.full(len(best), np.iinfo(np.intp).max, dtype=np.intp)
+    np.minimum.at(first, r, solid[win])  # of several (equal distances), the first listed
+    who[r] = first[r]
+    kind[r] = solid_kind[first[r]].astype(np.uint8)
