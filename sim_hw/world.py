@@ -362,12 +362,14 @@ def _solid_group_overlap(arr: np.ndarray, rays: _Rays, max_range_m: float, group
     return _Cull(overlap, near_m)
 
 
-SHELL_SOLIDS = 64  # the nearest shell's solids; each next shell holds twice as many
+SHELL_SOLIDS = 64  # the nearest shell's solids
+SHELL_GROWTH = 2  # each next shell holds this many times as many
 
 
 def _shells(near_m: np.ndarray) -> list[np.ndarray]:
-    """The solids' indices in shells, nearest first: the ``SHELL_SOLIDS`` nearest, then twice
-    as many, and so on; each shell's indices ascending (the listed order breaks ties)."""
+    """The solids' indices in shells, nearest first: the ``SHELL_SOLIDS`` nearest, then
+    ``SHELL_GROWTH`` times as many, and so on; each shell's indices ascending (the listed
+    order breaks ties)."""
     n = len(near_m)
     if n <= SHELL_SOLIDS:
         return [np.arange(n)]
@@ -375,7 +377,7 @@ def _shells(near_m: np.ndarray) -> list[np.ndarray]:
     out, lo, size = [], 0, SHELL_SOLIDS
     while lo < n:
         out.append(np.sort(order[lo : lo + size]))
-        lo, size = lo + size, 2 * size
+        lo, size = lo + size, SHELL_GROWTH * size
     return out
 
 

@@ -278,3 +278,134 @@ def test_crowns_cast_as_spheroids_match_brute_force_and_hide_what_is_behind():
     f = ((end[on, 0:1] - cx) ** 2 + (end[on, 1:2] - cy) ** 2) / c.crown_radius_m**2
     f += ((end[on, 2:3] - zc) / hh) ** 2
     assert np.abs(f - 1.0).min(axis=1).max() < 1e-6
+
+
+# ---------------------------------------------------------------- random scenes against brute force
+
+
+def _random_scene(seed: int, n_obstacles: int, crowns: bool) -> OrchardWorld:
+    """Trunks on a random slope and bearing, ``n_obstacles`` random cylinders, boxes and
+    people in and beside the lane, and the canopy's crowns over the trunks when asked."""
+    from sim_hw.canopy import CanopyParams
+    from sim_hw.orchard import crown_solids
+    from sim_hw.world import KIND_PERSON
+
+    rng = np.random.default_rng(seed)
+    base = make_world(
+        bearing=float(rng.uniform(0, 360)),
+        origin=(float(rng.uniform(-5, 5)), float(rng.uniform(-5, 5))),
+        slope=float(rng.uniform(-4, 4)),
+        obstacles=[],
+    )
+    g = math.tan(math.radians(base.ground_slope_deg))
+    solids = list(base.solids)
+    for _ in range(n_obstacles):
+        s, d = float(rng.uniform(-2, 27)), float(rng.uniform(-2.5, 2.5))
+        x, y = base.frame.to_enu(s, d)
+        person = rng.random() < 0.25
+        radius = 0.25 if person else float(rng.uniform(0.05, 0.4))
+        height = 1.7 if person else float(rng.uniform(0.2, 1.5))
+        kind = KIND_PERSON if person else KIND_OBSTACLE
+        box = not person and rng.random() < 0.4
+        solids.append(Solid(float(x), float(y), radius, g * s, g * s + height, kind, box, s, d))
+    if crowns:
+        solids += crown_solids(base, CanopyParams())
+    return OrchardWorld(base.frame, solids, base.ground_slope_deg)
+
+
+def _assert_cast_as_brute_force(w: OrchardWorld, o: np.ndarray, u: np.ndarray, group: int):
+    got_m, got_kind = w.cast(o, u, 100.0, ray_group=group)
+    ref_m, ref_kind = reference_cast(w, o, u, 100.0, brute=True)
+    assert np.array_equal(got_kind, ref_kind)
+    hit = np.isfinite(ref_m)
+    assert np.array_equal(np.isfinite(got_m), hit)
+    assert np.abs(got_m[hit] - ref_m[hit]).max() < 1e-9
+    return got_kind
+
+
+@pytest.mark.parametrize("crowns", [False, True])
+@pytest.mark.parametrize("n_obstacles", [6, 150])
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_cast_of_random_scenes_matches_brute_force(seed, n_obstacles, crowns):
+    """Random scenes of trunks, objects, people and crowns on a slope, with many solids (cast
+    in shells) and few: the VLP-16's own rays of a moving sensor, and random rays in groups."""
+    w = _random_scene(seed, n_obstacles, crowns)
+    rng = np.random.default_rng(100 + seed)
+    em = LidarEmitter(w, send=False, start_azimuth_deg=float(rng.uniform(0, 360)))
+    s0 = float(rng.uniform(0, 20))
+    x, y = w.frame.to_enu(s0, float(rng.uniform(-0.8, 0.8)))
+    z = float(w.ground_height(x, y)) + 0.9
+    yaw = w.frame.yaw_rad + float(rng.uniform(-0.3, 0.3))
+    pose = SensorPose(float(x), float(y), z, 0.02, -0.03, yaw)
+    pose_to = SensorPose(float(x) + 0.01, float(y) + 0.005, z, 0.021, -0.029, yaw + 0.01)
+    idx = em.packet_times(0.0, 0.1)  # a revolution
+    poses = em._packet_poses(idx * em.packet_time_s, 0.0, 0.1, pose, pose_to)
+    t_blk = (idx * em.packet_time_s)[:, None] + em._block_t[None, :]
+    cd = np.mod(np.rint(np.mod(em.start_azimuth_deg + em.rpm * 6.0 * t_blk, 360.0) * 100), 36000)
+    o, u = em._rays(cd.astype(np.int64), poses)
+    kinds = _assert_cast_as_brute_force(w, o.T, u.T, 32)
+    assert {KIND_GROUND, KIND_TRUNK, KIND_OBSTACLE} <= set(kinds.tolist())
+    if crowns:
+        assert KIND_CROWN in kinds
+    n = 32 * 150
+    xs, ys = w.frame.to_enu(rng.uniform(-1, 26, n), rng.uniform(-2.5, 2.5, n))
+    o = np.column_stack([xs, ys, rng.uniform(0.1, 4.0, n)])
+    u = rng.normal(size=(n, 3))
+    u[: n // 2, 2] *= 0.2
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    _assert_cast_as_brute_force(w, o, u, 32)
+    _assert_cast_as_brute_force(w, o, u, 1)
+
+
+def test_shells_keep_the_order_of_ties(monkeypatch):
+    """Every solid its own shell: coincident solids and a solid level with the ground keep
+    the winner they had when tested one after the other (the first listed, the ground)."""
+    import sim_hw.world as world_mod
+
+    monkeypatch.setattr(world_mod, "SHELL_SOLIDS", 1)
+    monkeypatch.setattr(world_mod, "SHELL_GROWTH", 1)
+    base = make_world()
+    far = Solid(9.0, 3.0, 0.3, 0.0, 1.5, KIND_OBSTACLE)  # listed first, farther
+    twin = Solid(3.0, 1.0, 0.3, 0.0, 1.5, KIND_TRUNK)
+    w = OrchardWorld(
+        base.frame, [far, twin, Solid(3.0, 1.0, 0.3, 0.0, 1.5, KIND_OBSTACLE), *base.solids]
+    )
+    assert len(world_mod._shells(np.arange(len(w.solids), dtype=float))) == len(w.solids)
+    rng = np.random.default_rng(5)
+    n = 32 * 100
+    o = np.column_stack([np.zeros(n), np.zeros(n), np.full(n, 0.8)])
+    a = np.arctan2(1.0, 3.0) + rng.uniform(-0.15, 0.15, n)
+    e = rng.uniform(-0.3, 0.2, n)
+    u = np.column_stack([np.cos(e) * np.cos(a), np.cos(e) * np.sin(a), np.sin(e)])
+    kinds = _assert_cast_as_brute_force(w, o, u, 32)
+    assert np.count_nonzero(kinds == KIND_TRUNK) > 100
+    # a moving scene of many solids in shells of one: the random scenes again
+    _assert_cast_as_brute_force(_random_scene(4, 20, True), o, u, 32)
+
+
+def test_render_with_a_walking_person_and_many_obstacles_matches_the_reference():
+    """The world changes every step (a person walks along the lane, as SimOrchard._walk moves
+    it) among enough obstacles to be cast in shells: the packets are the reference's."""
+    from sim_hw.world import KIND_PERSON
+
+    w0 = _random_scene(7, 120, crowns=False)
+    person = Solid(0.0, 0.0, 0.25, 0.0, 1.7, KIND_PERSON)
+    kw = dict(send=False, start_azimuth_deg=12.0, seed=9)
+    fast, ref = LidarEmitter(w0, **kw), LidarEmitter(w0, **kw)
+    x, y = w0.frame.to_enu(3.0, 0.0)
+    z = float(w0.ground_height(x, y)) + 0.9
+    pose = SensorPose(float(x), float(y), z, 0.0, 0.01, w0.frame.yaw_rad)
+    seen = 0
+    for k in range(6):
+        px, py = w0.frame.to_enu(5.0 + 0.05 * k, 0.2)
+        pz = float(w0.ground_height(px, py))
+        walker = Solid(float(px), float(py), person.radius_m, pz, pz + 1.7, KIND_PERSON)
+        w = OrchardWorld(w0.frame, [*w0.solids, walker], w0.ground_slope_deg)
+        fast.world = ref.world = w
+        t0, t1 = 0.02 * k, 0.02 * (k + 1)
+        a = fast.render(t0, t1, pose)
+        b = reference_render(ref, t0, t1, pose, brute=True)
+        _assert_same_packets(a, b)
+        pts = vlp16.decode_packets(a)
+        seen += np.count_nonzero(pts["intensity"] == w.INTENSITY[KIND_PERSON])
+    assert seen > 0
