@@ -214,11 +214,23 @@ def test_cast_matches_brute_force_for_any_grouping(max_range_m, group):
     assert box.box and np.count_nonzero(on_box) > 10
 
 
-def test_cast_level_ground_and_coincident_solids_the_first_listed_wins():
+@pytest.mark.parametrize("shell_each", [False, True])
+def test_cast_level_ground_and_coincident_solids_the_first_listed_wins(shell_each, monkeypatch):
+    """Also with every solid its own shell (sim_hw.world._shells): the coincident twins and a
+    farther solid listed before them keep the winner they had when tested one after the other."""
+    import sim_hw.world as world_mod
+
     base = make_world()  # level ground: the cast's shortcut for z = 0
     assert base.ground_slope_deg == 0.0
     twin = Solid(3.0, 1.0, 0.3, 0.0, 1.5, KIND_TRUNK)  # then an obstacle in the same place
-    w = OrchardWorld(base.frame, [twin, Solid(3.0, 1.0, 0.3, 0.0, 1.5, KIND_OBSTACLE)])
+    solids = [twin, Solid(3.0, 1.0, 0.3, 0.0, 1.5, KIND_OBSTACLE)]
+    if shell_each:
+        monkeypatch.setattr(world_mod, "SHELL_SOLIDS", 1)
+        monkeypatch.setattr(world_mod, "SHELL_GROWTH", 1)
+        solids = [Solid(9.0, 3.0, 0.3, 0.0, 1.5, KIND_OBSTACLE), *solids, *base.solids]
+    w = OrchardWorld(base.frame, solids)
+    shells = world_mod._shells(np.arange(len(w.solids), dtype=float))
+    assert len(shells) == (len(solids) if shell_each else 1)
     rng = np.random.default_rng(3)
     n = 32 * 100
     o = np.column_stack([np.zeros(n), np.zeros(n), np.full(n, 0.8)])
@@ -232,6 +244,8 @@ def test_cast_level_ground_and_coincident_solids_the_first_listed_wins():
     assert KIND_OBSTACLE not in got_kind and KIND_GROUND in got_kind
     down = u[:, 2] < -0.05
     assert np.all(got_m[down] <= 0.8 / -u[down, 2] + 1e-9)  # the ground at z = 0, or nearer
+    if shell_each:  # a scene of trunks, obstacles, people and crowns in shells of one
+        _assert_cast_as_brute_force(_random_scene(4, 20, True), o, u, 32)
 
 
 def test_emitter_rays_match_the_per_slot_trigonometry():
@@ -355,32 +369,6 @@ def test_cast_of_random_scenes_matches_brute_force(seed, n_obstacles, crowns):
     u /= np.linalg.norm(u, axis=1, keepdims=True)
     _assert_cast_as_brute_force(w, o, u, 32)
     _assert_cast_as_brute_force(w, o, u, 1)
-
-
-def test_shells_keep_the_order_of_ties(monkeypatch):
-    """Every solid its own shell: coincident solids and a solid level with the ground keep
-    the winner they had when tested one after the other (the first listed, the ground)."""
-    import sim_hw.world as world_mod
-
-    monkeypatch.setattr(world_mod, "SHELL_SOLIDS", 1)
-    monkeypatch.setattr(world_mod, "SHELL_GROWTH", 1)
-    base = make_world()
-    far = Solid(9.0, 3.0, 0.3, 0.0, 1.5, KIND_OBSTACLE)  # listed first, farther
-    twin = Solid(3.0, 1.0, 0.3, 0.0, 1.5, KIND_TRUNK)
-    w = OrchardWorld(
-        base.frame, [far, twin, Solid(3.0, 1.0, 0.3, 0.0, 1.5, KIND_OBSTACLE), *base.solids]
-    )
-    assert len(world_mod._shells(np.arange(len(w.solids), dtype=float))) == len(w.solids)
-    rng = np.random.default_rng(5)
-    n = 32 * 100
-    o = np.column_stack([np.zeros(n), np.zeros(n), np.full(n, 0.8)])
-    a = np.arctan2(1.0, 3.0) + rng.uniform(-0.15, 0.15, n)
-    e = rng.uniform(-0.3, 0.2, n)
-    u = np.column_stack([np.cos(e) * np.cos(a), np.cos(e) * np.sin(a), np.sin(e)])
-    kinds = _assert_cast_as_brute_force(w, o, u, 32)
-    assert np.count_nonzero(kinds == KIND_TRUNK) > 100
-    # a moving scene of many solids in shells of one: the random scenes again
-    _assert_cast_as_brute_force(_random_scene(4, 20, True), o, u, 32)
 
 
 def test_render_with_a_walking_person_and_many_obstacles_matches_the_reference():
