@@ -21,7 +21,9 @@ from __future__ import annotations
 
 import logging
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
+from functools import partial
 from typing import NamedTuple
 
 import numpy as np
@@ -249,31 +251,55 @@ class OrchardWorld:
         The solids are taken nearest first, in shells (:func:`_shells`); in each shell every
         (solid, ray) pair that the culling keeps is tested in one batch, each shape with its
         own parameters gathered per pair. The culling: the solid's bearings against the
-        group's (:func:`_solid_group_overlap`), then what the ray can still reach
-        (:class:`_Reach`): not past what it hit already (the ground, a nearer shell's solid),
-        not above the solid's top nor below its bottom where the ray comes to it. On equal
-        distances the solid listed first wins, and the ground wins over any solid (as when
-        the ground then each solid are tested one after the other).
+        group's (:func:`_solid_group_pairs`), then what the group's rays, and each ray, can
+        still reach (:class:`_Reach`): not past what they hit already (the ground, a nearer
+        shell's solid), not above the solid's top nor below its bottom where the ray comes to
+        it. On equal distances the solid listed first wins, and the ground wins over any solid
+        (as when the ground then each solid are tested one after the other).
         """
         rays = _Rays(*cols)
-        cull = _solid_group_overlap(self._solid_arr, rays, max_range_m, group)
-        reach = _Reach.of(rays)
+        cull = _solid_group_pairs(self._solid_arr, rays, max_range_m, group)
         who = np.full(len(best), -1, dtype=np.intp)  # the solid that set a ray's best, or -1
+        shell_of, shells = _shells(cull.near_m)
+        if shells == 1:  # a scene of a few dozen solids: cheaper to test every pair
+            self._hit_groups(cols, cull.solid, cull.group, group, best, kind, who)
+            return
+        reach = _Reach.of(rays)
         top_m = float(self._solid_cols[4].max())
-        shells = _shells(cull.near_m)
-        for rows in shells:
-            j, g = np.nonzero(cull.overlap[rows])
-            if not len(j):
-                continue
-            ray = (g[:, None] * group + np.arange(group)).ravel()
-            solid = np.repeat(rows[j], group)
-            if len(shells) > 1:  # (a scene of a few dozen solids: cheaper to test every pair)
-                keep = reach.may_meet(ray, solid, cull.near_m, self._solid_cols, best, top_m,
-                                      max_range_m)  # fmt: skip
-                ray, solid = ray[keep], solid[keep]
-            if len(ray):
-                t = self._hit_shapes(cols, ray, solid)
-                _keep_nearest(best, kind, who, ray, solid, t, self._solid_cols[5])
+        for k in range(shells):
+            # a nearer shell's hits may hide this one from whole groups, or from single rays
+            reach_m = reach.reach_m(best, top_m, max_range_m)
+            j, g = cull.solid, cull.group
+            group_m = reach_m.reshape(-1, group).max(axis=1)
+            mine = (shell_of[j] == k) & (cull.near_m[j] <= group_m[g])
+            keep = partial(
+                reach.may_meet, near_m=cull.near_m, cols=self._solid_cols, reach_m=reach_m
+            )
+            self._hit_groups(cols, j[mine], g[mine], group, best, kind, who, keep)
+
+    def _hit_groups(
+        self,
+        cols: np.ndarray,
+        j: np.ndarray,
+        g: np.ndarray,
+        group: int,
+        best: np.ndarray,
+        kind: np.ndarray,
+        who: np.ndarray,
+        keep: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None,
+    ) -> None:
+        """Test every ray of group ``g[i]`` against solid ``j[i]`` (those that ``keep(ray,
+        solid)`` keeps) and keep the nearest hits (:func:`_keep_nearest`)."""
+        if not len(j):
+            return
+        ray = (g[:, None] * group + np.arange(group)).ravel()
+        solid = np.repeat(j, group)
+        if keep is not None:
+            mask = keep(ray, solid)
+            ray, solid = ray[mask], solid[mask]
+        if len(ray):
+            t = self._hit_shapes(cols, ray, solid)
+            _keep_nearest(best, kind, who, ray, solid, t, self._solid_cols[5])
 
     def _hit_shapes(self, cols: np.ndarray, ray: np.ndarray, solid: np.ndarray) -> np.ndarray:
         """Distance along ray ``ray[i]`` to ``solid[i]`` (inf = missed), any shapes."""
@@ -312,25 +338,30 @@ class _Rays(NamedTuple):
     uz: np.ndarray
 
 
-class _Cull(NamedTuple):
-    """Which solids each group of rays may meet, and how far from the rays each one starts."""
+WIDE_GROUP_RAD = 0.1  # a group of rays wider than this may meet any solid
 
-    overlap: np.ndarray  # (solids, groups) bool
+
+class _Cull(NamedTuple):
+    """The (solid, group of rays) pairs that may meet, and how far from the rays each solid
+    starts."""
+
+    solid: np.ndarray  # (pairs,) solid index
+    group: np.ndarray  # (pairs,) group index
     near_m: np.ndarray  # (solids,) horizontal distance below which no ray meets the solid
 
 
-def _solid_group_overlap(arr: np.ndarray, rays: _Rays, max_range_m: float, group: int) -> _Cull:
-    """(solids, ray groups) mask: may a ray of the group meet the solid?
+def _solid_group_pairs(arr: np.ndarray, rays: _Rays, max_range_m: float, group: int) -> _Cull:
+    """The (solid, ray group) pairs in which a ray of the group may meet the solid.
 
     Seen from the centre of the ray origins' bounding box, a solid spans the bearings within
-    ``h`` of the bearing to its centre (its bounding circle grown by the origins' spread); a
-    group spans ``w`` around its first ray's horizontal direction ``c``. A group can meet a
-    solid only if the two intervals overlap: the angle between ``c`` and the solid's
-    direction ``v`` is at most ``h + w``, tested without a bearing per ray as
-    ``v . c >= cos(h + w)`` (``cos w``: the least cosine between ``c`` and a ray of the
-    group); a group wider than a right angle may meet any solid, and so may every group a
-    solid whose bounding circle holds the sensor. Only solids whose bounding circle starts
-    within ``max_range_m``.
+    ``half`` of the bearing ``theta`` to its centre (its bounding circle grown by the origins'
+    spread); a group spans ``w`` around its first ray's bearing ``phi`` (``w`` from the least
+    cosine between that ray's horizontal direction and another's). A group can meet a solid
+    only if the two intervals overlap: with the groups sorted by ``phi``, each solid's groups
+    are those whose ``phi`` lies within ``half + w_max`` of ``theta`` (``w_max``: the widest
+    group's ``w``; found by binary search, never a solids x groups table). A group wider than
+    ``WIDE_GROUP_RAD`` may meet any solid, and so may every group a solid whose bounding
+    circle holds the sensor. Only solids whose bounding circle starts within ``max_range_m``.
     """
     x_lo, x_hi = float(rays.ox.min()), float(rays.ox.max())
     y_lo, y_hi = float(rays.oy.min()), float(rays.oy.max())
@@ -339,46 +370,58 @@ def _solid_group_overlap(arr: np.ndarray, rays: _Rays, max_range_m: float, group
     dx, dy = arr[:, 0] - cx0, arr[:, 1] - cy0
     dist_m = np.hypot(dx, dy)
     bound_m = arr[:, 2] * np.where(arr[:, 6] == SHAPE_BOX, math.sqrt(2.0), 1.0) + spread_m + 0.02
-    outside = dist_m > bound_m
-    sin_h = np.where(outside, bound_m / dist_m, 1.0)
-    vx, vy = np.where(outside, dx / dist_m, 1.0), np.where(outside, dy / dist_m, 0.0)
-    cos_h = np.sqrt(1.0 - sin_h * sin_h)
+    near_m = dist_m - bound_m
+    half = np.where(near_m > 0.0, np.arcsin(np.minimum(bound_m / dist_m, 1.0)), np.pi)
+    in_range = near_m <= max_range_m
     # the groups: each ray's horizontal direction against its group's first ray's
     ux, uy = rays.ux.reshape(-1, group), rays.uy.reshape(-1, group)
     norm = np.sqrt(ux * ux + uy * uy)
     cx, cy = ux[:, 0] / norm[:, 0], uy[:, 0] / norm[:, 0]
     cos_i = (ux * cx[:, None] + uy * cy[:, None]) / norm
     # a ray with no horizontal direction meets only the solids over its origin (every group's)
-    cos_w = np.minimum(np.where(norm > 0.0, cos_i, 1.0).min(axis=1), 1.0)
-    wide = ~(cos_w >= 0.0) | ~(norm[:, 0] > 0.0)  # wider than a right angle (or undefined)
-    cos_w = np.where(wide, 1.0, cos_w)
-    sin_w = np.sqrt(1.0 - cos_w * cos_w)
-    lowest = np.outer(cos_h, cos_w) - np.outer(sin_h, sin_w) - 1e-12  # cos(h + w), with margin
-    overlap = np.outer(vx, cx) + np.outer(vy, cy) >= lowest
-    overlap |= wide[None, :]
-    overlap |= ~outside[:, None]
-    near_m = dist_m - bound_m
-    overlap &= (near_m <= max_range_m)[:, None]
-    return _Cull(overlap, near_m)
+    cos_w = np.where(norm > 0.0, cos_i, 1.0).min(axis=1)
+    width = np.arccos(np.clip(cos_w, -1.0, 1.0))
+    wide = ~(width <= WIDE_GROUP_RAD) | ~(norm[:, 0] > 0.0)  # (NaN: undefined, wide)
+    narrow = np.flatnonzero(~wide)
+    phi = np.arctan2(cy[narrow], cx[narrow])
+    order = np.argsort(phi)
+    ext = np.concatenate([phi[order], phi[order] + 2 * np.pi])  # once round, and again
+    reach = half + (float(width[narrow].max()) if len(narrow) else 0.0) + 1e-9
+    theta = np.arctan2(dy, dx)
+    start = np.mod(theta - reach + np.pi, 2 * np.pi) - np.pi  # in [-pi, pi)
+    lo = np.searchsorted(ext, start, side="left")
+    hi = np.searchsorted(ext, start + 2 * reach, side="right")
+    count = np.where(reach >= np.pi, len(narrow), np.minimum(hi - lo, len(narrow)))
+    count = np.where(in_range, count, 0)
+    solid = np.repeat(np.arange(len(arr)), count)
+    first = np.repeat(np.where(reach >= np.pi, 0, lo) - (np.cumsum(count) - count), count)
+    k = first + np.arange(len(solid))
+    groups = narrow[order[k % max(len(narrow), 1)]]
+    wide_g = np.flatnonzero(wide)
+    if len(wide_g):
+        near = np.flatnonzero(in_range)
+        solid = np.concatenate([solid, np.repeat(near, len(wide_g))])
+        groups = np.concatenate([groups, np.tile(wide_g, len(near))])
+    return _Cull(solid, groups, near_m)
 
 
 SHELL_SOLIDS = 64  # the nearest shell's solids
 SHELL_GROWTH = 2  # each next shell holds this many times as many
 
 
-def _shells(near_m: np.ndarray) -> list[np.ndarray]:
-    """The solids' indices in shells, nearest first: the ``SHELL_SOLIDS`` nearest, then
-    ``SHELL_GROWTH`` times as many, and so on; each shell's indices ascending (the listed
-    order breaks ties)."""
+def _shells(near_m: np.ndarray) -> tuple[np.ndarray, int]:
+    """Each solid's shell (0 the nearest) and how many: the ``SHELL_SOLIDS`` nearest solids,
+    then ``SHELL_GROWTH`` times as many, and so on."""
     n = len(near_m)
+    shell_of = np.zeros(n, dtype=np.intp)
     if n <= SHELL_SOLIDS:
-        return [np.arange(n)]
+        return shell_of, 1
     order = np.argsort(near_m, kind="stable")
-    out, lo, size = [], 0, SHELL_SOLIDS
+    lo, size, k = 0, SHELL_SOLIDS, 0
     while lo < n:
-        out.append(np.sort(order[lo : lo + size]))
-        lo, size = lo + size, SHELL_GROWTH * size
-    return out
+        shell_of[order[lo : lo + size]] = k
+        lo, size, k = lo + size, SHELL_GROWTH * size, k + 1
+    return shell_of, k
 
 
 class _Reach(NamedTuple):
@@ -395,29 +438,33 @@ class _Reach(NamedTuple):
         flat = np.sqrt(rays.ux * rays.ux + rays.uy * rays.uy)
         return cls(rays.oz, rays.uz, flat, rays.uz / flat)
 
+    def reach_m(self, best: np.ndarray, top_m: float, max_range_m: float) -> np.ndarray:
+        """How far each ray can still meet a solid, horizontally: not past what it hit
+        (``best``), nor where it rises above every solid's top (``top_m``), nor past the range
+        limit."""
+        rise = np.where(self.uz > 0.0, (top_m - self.oz) / self.uz, np.inf)
+        return np.minimum(np.minimum(best, rise), max_range_m) * self.flat
+
     def may_meet(
         self,
         ray: np.ndarray,
         solid: np.ndarray,
+        *,
         near_m: np.ndarray,
-        solid_cols: np.ndarray,
-        best: np.ndarray,
-        top_m: float,
-        max_range_m: float,
+        cols: np.ndarray,
+        reach_m: np.ndarray,
     ) -> np.ndarray:
         """Whether ray ``ray[i]`` may still meet ``solid[i]``, which no ray meets closer than
-        ``near_m`` horizontally: not if the ray hit something before (``best``), rose above
-        every solid's top (``top_m``) or ran out of range, nor if where it comes within
-        ``near_m`` it is already above the solid's top (rising) or below its bottom
-        (falling). A vertical ray: only a solid around its origin (``near_m <= 0``)."""
-        rise = np.where(self.uz > 0.0, (top_m - self.oz) / self.uz, np.inf)
-        reach_m = np.minimum(np.minimum(best, rise), max_range_m) * self.flat
+        ``near_m`` horizontally: not if that is beyond the ray's reach (``reach_m``, from
+        :meth:`reach_m`), nor if where the ray comes within ``near_m`` it is already above the
+        solid's top (rising) or below its bottom (falling; ``cols``: the solid columns). A
+        vertical ray: only a solid around its origin (``near_m <= 0``)."""
         near = near_m[solid]
         keep = near <= reach_m[ray]
         slope = self.slope[ray]
         z_m = self.oz[ray] + np.maximum(near, 0.0) * slope  # NaN: a vertical ray at its origin
-        keep &= ~((slope > 0.0) & (z_m > solid_cols[4, solid]))
-        keep &= ~((slope < 0.0) & (z_m < solid_cols[3, solid]))
+        keep &= ~((slope > 0.0) & (z_m > cols[4, solid]))
+        keep &= ~((slope < 0.0) & (z_m < cols[3, solid]))
         return keep
 
 

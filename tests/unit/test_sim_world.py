@@ -229,8 +229,8 @@ def test_cast_level_ground_and_coincident_solids_the_first_listed_wins(shell_eac
         monkeypatch.setattr(world_mod, "SHELL_GROWTH", 1)
         solids = [Solid(9.0, 3.0, 0.3, 0.0, 1.5, KIND_OBSTACLE), *solids, *base.solids]
     w = OrchardWorld(base.frame, solids)
-    shells = world_mod._shells(np.arange(len(w.solids), dtype=float))
-    assert len(shells) == (len(solids) if shell_each else 1)
+    _, shells = world_mod._shells(np.arange(len(w.solids), dtype=float))
+    assert shells == (len(solids) if shell_each else 1)
     rng = np.random.default_rng(3)
     n = 32 * 100
     o = np.column_stack([np.zeros(n), np.zeros(n), np.full(n, 0.8)])
