@@ -40,7 +40,8 @@ from mower_ctl.sim import DEFAULT_RIG, DEFAULT_SCENARIO  # noqa: E402
 from sim_hw.lidar_emitter import LidarEmitter, SensorPose  # noqa: E402
 from sim_hw.orchard import SimOrchard  # noqa: E402
 from sim_hw.rig import RigCan, load_rig  # noqa: E402
-from sim_hw.world import KIND_OBSTACLE, KIND_PERSON, KIND_TRUNK, OrchardWorld, Solid  # noqa: E402
+from sim_hw.world import KIND_TRUNK, OrchardWorld, Solid  # noqa: E402
+from tests.unit.lidar_reference import random_obstacles  # noqa: E402
 
 STEP_S = 0.02
 SPEED_MPS = 0.8
@@ -62,21 +63,12 @@ def anchor_s() -> float:
 
 
 def with_obstacles(world: OrchardWorld, n: int, seed: int = 1) -> OrchardWorld:
-    """``world`` with ``n`` random obstacles (a quarter people, a third of the rest boxes) in
-    the lane and a little beyond its rows, 2 to 25 m along it."""
-    rng = np.random.default_rng(seed)
+    """``world`` with ``n`` random obstacles (people, cylinders, boxes) in the lane and a little
+    beyond its rows, 2 to 25 m along it."""
     half = world.frame.width_m / 2.0
-    solids = list(world.solids)
-    for _ in range(n):
-        s, d = float(rng.uniform(2.0, 25.0)), float(rng.uniform(-half - 0.5, half + 0.5))
-        x, y = world.frame.to_enu(s, d)
-        person = rng.random() < 0.25
-        r = 0.25 if person else float(rng.uniform(0.05, 0.3))
-        h = 1.7 if person else float(rng.uniform(0.2, 1.2))
-        kind = KIND_PERSON if person else KIND_OBSTACLE
-        box = not person and rng.random() < 0.33
-        solids.append(Solid(float(x), float(y), r, 0.0, h, kind, box, s, d))
-    return OrchardWorld(world.frame, solids, world.ground_slope_deg)
+    rng = np.random.default_rng(seed)
+    extra = random_obstacles(world, n, rng, (2.0, 25.0), (-half - 0.5, half + 0.5))
+    return OrchardWorld(world.frame, [*world.solids, *extra], world.ground_slope_deg)
 
 
 def lanes_world(base: OrchardWorld, lanes: int, length_m: float = 25.0) -> OrchardWorld:

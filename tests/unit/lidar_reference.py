@@ -221,3 +221,29 @@ def _wrapped_intervals(lo: float, hi: float) -> list[tuple[float, float]]:
         hi = math.pi
     out.append((lo, hi))
     return out
+
+
+def random_obstacles(
+    world: OrchardWorld,
+    n: int,
+    rng: np.random.Generator,
+    s_range_m: tuple[float, float],
+    d_range_m: tuple[float, float],
+) -> list:
+    """``n`` random solids standing on ``world``'s ground, uniform in the row frame: a quarter
+    people (r 0.25 m, 1.7 m tall), the rest cylinders and (a third of them) boxes of radius
+    0.05-0.4 m and height 0.2-1.5 m (a test scene, and bench/bench_sim_cost.py's)."""
+    from sim_hw.world import KIND_OBSTACLE, KIND_PERSON, Solid
+
+    out = []
+    for _ in range(n):
+        s, d = float(rng.uniform(*s_range_m)), float(rng.uniform(*d_range_m))
+        x, y = world.frame.to_enu(s, d)
+        z0 = float(world.ground_height(x, y))
+        person = rng.random() < 0.25
+        r = 0.25 if person else float(rng.uniform(0.05, 0.4))
+        h = 1.7 if person else float(rng.uniform(0.2, 1.5))
+        box = not person and rng.random() < 1 / 3
+        kind = KIND_PERSON if person else KIND_OBSTACLE
+        out.append(Solid(float(x), float(y), r, z0, z0 + h, kind, box, s, d))
+    return out

@@ -22,7 +22,12 @@ from sim_hw.world import (
     Solid,
 )
 from tests.codecs.test_vlp16_codec import _cross_check
-from tests.unit.lidar_reference import reference_cast, reference_rays, reference_render
+from tests.unit.lidar_reference import (
+    random_obstacles,
+    reference_cast,
+    reference_rays,
+    reference_render,
+)
 
 
 def make_world(bearing=0.0, origin=(0.0, 0.0), slope=0.0, obstacles=None) -> OrchardWorld:
@@ -302,7 +307,6 @@ def _random_scene(seed: int, n_obstacles: int, crowns: bool) -> OrchardWorld:
     people in and beside the lane, and the canopy's crowns over the trunks when asked."""
     from sim_hw.canopy import CanopyParams
     from sim_hw.orchard import crown_solids
-    from sim_hw.world import KIND_PERSON
 
     rng = np.random.default_rng(seed)
     base = make_world(
@@ -311,17 +315,7 @@ def _random_scene(seed: int, n_obstacles: int, crowns: bool) -> OrchardWorld:
         slope=float(rng.uniform(-4, 4)),
         obstacles=[],
     )
-    g = math.tan(math.radians(base.ground_slope_deg))
-    solids = list(base.solids)
-    for _ in range(n_obstacles):
-        s, d = float(rng.uniform(-2, 27)), float(rng.uniform(-2.5, 2.5))
-        x, y = base.frame.to_enu(s, d)
-        person = rng.random() < 0.25
-        radius = 0.25 if person else float(rng.uniform(0.05, 0.4))
-        height = 1.7 if person else float(rng.uniform(0.2, 1.5))
-        kind = KIND_PERSON if person else KIND_OBSTACLE
-        box = not person and rng.random() < 0.4
-        solids.append(Solid(float(x), float(y), radius, g * s, g * s + height, kind, box, s, d))
+    solids = [*base.solids, *random_obstacles(base, n_obstacles, rng, (-2, 27), (-2.5, 2.5))]
     if crowns:
         solids += crown_solids(base, CanopyParams())
     return OrchardWorld(base.frame, solids, base.ground_slope_deg)
