@@ -2,9 +2,11 @@
 
     .venv/bin/python bench/bench_sim_cost.py [--steps 100] [--repeat 3]
 
-One lockstep step is 20 ms of simulated time. Three tables, each row the median wall time per
-step over ``--repeat`` runs of ``--steps`` steps, beside the anchor (a fixed mix of numpy and
-Python work run in the same command, between the rows) as a ratio, so hosts compare:
+One lockstep step is 20 ms of simulated time. Three tables, each row the mean wall time per
+step (what a run of them costs; a step whose blocks face the obstacles costs more than one
+facing away), the median of ``--repeat`` runs of ``--steps`` steps, beside the anchor (a
+fixed mix of numpy and Python work run in the same command, between the rows) as a ratio,
+so hosts compare:
 
 1. obstacles: paper field 1's lane (its trunks) with 6, 60 and 600 random obstacles (cylinders,
    boxes and people, seeded) in and beside the lane: the VLP-16 render of each step with the
@@ -14,8 +16,9 @@ Python work run in the same command, between the rows) as a ratio, so hosts comp
    second: a 32-line sensor's worth; the emitter has no 32-line model), 60 obstacles;
 3. lanes of trunks: blocks of 3, 12 and 48 parallel 25 m lanes, the sensor in the first.
 
-Nothing here grows with the length of a run: the last column is the time per step of the
-last tenth of the steps over that of the first tenth.
+The last column is the time per step of the last tenth of the steps over that of the first
+tenth: near 1 where nothing grows with the length of a run (the simulator rows: the robot
+stands); the render rows move the sensor up the lane, so their scene changes on the way.
 """
 
 from __future__ import annotations
@@ -132,10 +135,10 @@ def time_simulator(scenario, world: OrchardWorld, steps: int) -> list[float]:
 
 
 def row(name: str, runs: list[list[float]], anchor: float) -> None:
-    per = statistics.median(statistics.median(r) for r in runs)
+    per = statistics.median(statistics.fmean(r) for r in runs)
     tenth = max(1, len(runs[0]) // 10)
     growth = statistics.median(
-        statistics.median(r[-tenth:]) / statistics.median(r[:tenth]) for r in runs
+        statistics.fmean(r[-tenth:]) / statistics.fmean(r[:tenth]) for r in runs
     )
     print(
         f"  {name:<34} {per * 1e3:7.3f} ms/step  {per / anchor:6.2f} x anchor  "
