@@ -102,7 +102,7 @@ class FieldPlanner:
         self._gs, self._gd = float(self.goal[0]), float(self.goal[1])
         obs = np.zeros((0, 2)) if obstacles is None else np.asarray(obstacles, float).reshape(-1, 2)
         radii = np.full(len(obs), 0.1) if radii is None else np.asarray(radii, float).reshape(-1)
-        order = np.argsort(obs[:, 0], kind="stable")
+        order = np.lexsort((obs[:, 1], obs[:, 0]))  # by s, then d: as ObstacleWindow sorts
         self.obstacles, self.radii = obs[order], radii[order]
         self._window = fields.ObstacleWindow(self.obstacles.tolist())
         self._radius_list = self.radii.tolist()

@@ -145,3 +145,14 @@ def test_improved_plus_heading_rate_is_bounded():
     # its potential has its minimum at the goal and rises away from it
     vals = [fp.terms(s, 0.1)["navigation"][2] for s in (19.9, 18.0, 12.0, 1.0)]
     assert vals == sorted(vals) and vals[0] < 0.2 * PAPER_SIM.k_att
+
+
+def test_obstacles_at_the_same_s_keep_their_own_radii():
+    # two obstacles level with each other, listed with the larger d first: the collision
+    # test must pair each centre with its own radius (the window sorts by s, then d)
+    p = FieldPlanner(
+        "improved", PAPER_FIELD, 4.0, (20.0, 0.0), [(5.0, 1.0), (5.0, -1.0)], [0.6, 0.1]
+    )
+    assert p._hits(4.0, 0.5, 6.0, 0.5)  # passes 0.5 m from the big one (radius 0.6)
+    assert not p._hits(4.0, -0.5, 6.0, -0.5)  # 0.5 m from the small one (radius 0.1)
+    assert p.obstacles.tolist() == [[5.0, -1.0], [5.0, 1.0]] and p.radii.tolist() == [0.1, 0.6]
