@@ -94,8 +94,9 @@ def test_config_json_tells_the_broker_and_the_robot(serving):
 def test_nothing_else_is_served(serving):
     assert get(serving, page("vendor/"))[0] == 404  # no listing
     assert get(serving, page("vendor/mqtt"))[0] in (301, 404)  # a folder: at most a redirect
-    assert get(serving, "/../pyproject.toml")[0] == 404  # nothing outside the page's folder
-    assert get(serving, "/%2e%2e/pyproject.toml")[0] == 404
+    # nothing outside the page's folder: the project file one folder up, plain and encoded
+    assert get(serving, page("..") + page("pyproject.toml"))[0] == 404
+    assert get(serving, page("%2e%2e") + page("pyproject.toml"))[0] == 404
     assert get(serving, "/", method="POST")[0] == 501
     assert get(serving, "/", method="PUT")[0] == 501
 
