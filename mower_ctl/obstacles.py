@@ -40,9 +40,6 @@ class ObstacleMemory:
     def __init__(self, cfg: ObstacleMemoryConfig | None = None):
         cfg = ObstacleMemoryConfig() if cfg is None else cfg
         self.cfg = cfg
-        self.match_m = cfg.match_m
-        self.memory_s = cfg.memory_s
-        self.alpha = cfg.alpha  # smoothing of a refreshed obstacle's position
         self.items: list[_Remembered] = []
 
     def update(
@@ -62,13 +59,13 @@ class ObstacleMemory:
         if free is not None:
             for it, f in zip(self.items, np.asarray(free, dtype=bool).reshape(-1), strict=True):
                 it.seen_free |= bool(f)
-        a = self.alpha
+        a = self.cfg.alpha
         radii = np.asarray(radii).reshape(-1)
         flags = np.zeros(len(radii), dtype=bool) if persons is None else np.asarray(persons)
         for (s, d), r, person in zip(
             np.asarray(sd).reshape(-1, 2), radii, flags.reshape(-1), strict=True
         ):
-            best, best_dist = None, self.match_m
+            best, best_dist = None, self.cfg.match_m
             for it in self.items:
                 dist = float(np.hypot(it.s_m - s, it.d_m - d))
                 if dist <= best_dist:
@@ -88,7 +85,7 @@ class ObstacleMemory:
         self.items = [it for it in self.items if self._keeps(it, now_s, robot_sd)]
 
     def _keeps(self, it: _Remembered, now_s: float, robot_sd: tuple[float, float] | None) -> bool:
-        if now_s - it.last_seen_s <= self.memory_s:
+        if now_s - it.last_seen_s <= self.cfg.memory_s:
             return True
         if it.seen_free or robot_sd is None:
             return False
@@ -100,7 +97,7 @@ class ObstacleMemory:
 
     def held(self, now_s: float) -> int:
         """Obstacles kept past ``memory_s`` because their place was not seen free."""
-        return sum(now_s - it.last_seen_s > self.memory_s for it in self.items)
+        return sum(now_s - it.last_seen_s > self.cfg.memory_s for it in self.items)
 
     def shift(self, ds_m: float, dd_m: float) -> None:
         """Move everything remembered: the pose it was mapped with jumped by (ds, dd)."""

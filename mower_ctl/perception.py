@@ -434,6 +434,7 @@ def perceive(
     xyz = rows_xyz.T
     ground = fit_ground(xyz, cfg)
     h = xyz[:, 2] - ground.height(xyz[:, 0], xyz[:, 1])
+    on_ground = ~(h > cfg.ground_threshold_m)  # the ground returns (points_ground, the free test)
     above = (h > cfg.ground_threshold_m) & (h < cfg.max_height_m)
     ng = _take_rows(rows_xyz, above).T
     hn = h[above]
@@ -476,10 +477,10 @@ def perceive(
         ground=ground,
         nonground_vehicle=ng,
         points_in=len(xyz),
-        points_ground=int(len(xyz) - np.count_nonzero(h > cfg.ground_threshold_m)),
+        points_ground=int(np.count_nonzero(on_ground)),
         row_fit=fit,
         row_along=along,
-        ground_xy_vehicle=xyz[h <= cfg.ground_threshold_m, :2],
+        ground_xy_vehicle=xyz[on_ground, :2],
     )
 
 

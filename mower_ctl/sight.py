@@ -187,21 +187,24 @@ class Sight:
     def _seen_free(
         self, ground_xy: np.ndarray, pose: Pose2D, robot_sd: tuple[float, float]
     ) -> np.ndarray:
-        """Per remembered obstacle: this scan has ground returns inside it (obstacles.py).
-        Only those within the hold range are looked at: time forgets the others."""
+        """Per remembered obstacle, in the memory's own order: this scan has ground returns
+        inside it (obstacles.py). Only those within the hold range are looked at: time
+        forgets the others. Taken from the memory itself, not the cached arrays, so the
+        marks line up with its items by construction."""
         mc = self.cfg.perception.memory
-        out = np.zeros(len(self._sd), dtype=bool)
-        if not len(self._sd) or not len(ground_xy):
+        sd, radii = self.memory.arrays()
+        out = np.zeros(len(sd), dtype=bool)
+        if not len(sd) or not len(ground_xy):
             return out
         near = np.flatnonzero(
-            np.hypot(self._sd[:, 0] - robot_sd[0], self._sd[:, 1] - robot_sd[1])
-            <= mc.hold_range_m
+            np.hypot(sd[:, 0] - robot_sd[0], sd[:, 1] - robot_sd[1]) <= mc.hold_range_m
         )
         if not len(near):
             return out
-        enu = self.rows.to_enu_array(self._sd[near])
-        local = enu_to_vehicle_xy(enu, pose.x_m, pose.y_m, pose.yaw_rad)
-        for k, (x, y), r in zip(near, local, self._radii[near], strict=True):
+        local = enu_to_vehicle_xy(
+            self.rows.to_enu_array(sd[near]), pose.x_m, pose.y_m, pose.yaw_rad
+        )
+        for k, (x, y), r in zip(near, local, radii[near], strict=True):
             box = (np.abs(ground_xy[:, 0] - x) <= r) & (np.abs(ground_xy[:, 1] - y) <= r)
             if np.count_nonzero(box) < mc.free_min_points:
                 continue

@@ -126,7 +126,7 @@ def old_perceive(
         points_ground=int(len(xyz) - np.count_nonzero(h > cfg.ground_threshold_m)),
         row_fit=fit,
         row_along=along,
-        ground_xy_vehicle=xyz[h <= cfg.ground_threshold_m, :2],
+        ground_xy_vehicle=xyz[~(h > cfg.ground_threshold_m), :2],
     )
 
 
