@@ -480,11 +480,12 @@ class Controller:
 
     def _use_rows(self, rows: RowFrame, width_m: float, lane) -> None:
         """The navigator's new frame for every stage; ``lane`` (origin, bearing, width, mapped
-        trunks in ENU) is where perception finds the rows' trunks."""
+        trunks in ENU, every tree of the block in ENU) is where perception finds the rows'
+        trunks."""
         self.rows, self.row_width_m = rows, width_m
         self.localizer.rows = self.guard.rows = rows
-        (x0, y0), bearing, lane_width_m, trunks_enu = lane
-        geometry = RowGeometry(x0, y0, bearing, lane_width_m)
+        (x0, y0), bearing, lane_width_m, trunks_enu, trees_enu = lane
+        geometry = RowGeometry(x0, y0, bearing, lane_width_m, trees_enu_m=trees_enu)
         geometry = replace(geometry, trunks=LaneTrunks.from_enu(geometry.frame, trunks_enu))
         self.sight.use_rows(rows, geometry)
 

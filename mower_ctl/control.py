@@ -30,9 +30,10 @@ class Motion:
     omega_radps: float
 
 
-def inflate(radii_m: np.ndarray, half_width_m: float) -> np.ndarray:
-    """Obstacles go to the planner inflated by the robot's half width (configuration space)."""
-    return np.asarray(radii_m, float) + half_width_m
+def inflate(radii_m: np.ndarray, inflation_m: float) -> np.ndarray:
+    """Obstacles go to the planner inflated (configuration space), by
+    ``control.obstacle_inflation_m``: the robot's half width and a margin."""
+    return np.asarray(radii_m, float) + inflation_m
 
 
 def planner_lane_width_m(row_width_m: float, half_width_m: float) -> float:
@@ -57,13 +58,23 @@ class ReferencePlanner:
     WINDOW_BEHIND_M = 2.0
     WINDOW_MARGIN_M = 3.0
 
-    def __init__(self, cfg: ControlConfig, params: ApfParams, row_width_m: float):
+    def __init__(
+        self,
+        cfg: ControlConfig,
+        params: ApfParams,
+        row_width_m: float,
+        centre_d_m: float = 0.0,
+    ):
+        """``centre_d_m``: where the lane's centre line is in the frame (a detour's lane is
+        the real one, off the pass line); the field is built and rolled out about it."""
         self.cfg = cfg
         self.params = params
         self.lane_m = planner_lane_width_m(row_width_m, cfg.half_width_m)
+        self.centre_d_m = float(centre_d_m)
         self.field: FieldPlanner | None = None
         self.goal: tuple[float, float] | None = None
         self.builds = 0
+        self.blocked = False  # the last rollout ran into an obstacle (no way past it here)
         self._built: tuple[np.ndarray, np.ndarray, float, float] | None = None
 
     def forget(self) -> None:
@@ -108,13 +119,14 @@ class ReferencePlanner:
         ahead = max(self.cfg.horizon_m, self.cfg.lookahead_m + self.WINDOW_MARGIN_M + 1.0)
         window = (s_now - self.WINDOW_BEHIND_M, min(s_now + ahead, goal[0] + 1.0))
         self.goal = goal
+        c = self.centre_d_m
         self.field = FieldPlanner(
             self.cfg.method,
             self.params,
             self.lane_m,
-            goal,
-            obstacles,
-            inflate(radii, self.cfg.half_width_m),
+            (goal[0], goal[1] - c),
+            obstacles - np.array([0.0, c]),
+            inflate(radii, self.cfg.obstacle_inflation_m),
             s_range=window,
         )
         self._built = (obstacles, radii, s_now, now_s)
@@ -122,17 +134,22 @@ class ReferencePlanner:
         return True
 
     def reference(self, pose: RowPose) -> np.ndarray:
-        """The rollout (N, 2) from the pose, at most ``lookahead_m`` long."""
+        """The rollout (N, 2) from the pose, at most ``lookahead_m`` long; ``blocked`` says
+        whether the way is blocked: it ran into an (inflated) obstacle, or crosses free space
+        the navigation grid has no way to the goal from."""
         assert self.field is not None, "update() first"
         steps = max(2, int(math.ceil(self.cfg.lookahead_m / self.params.step_m)))
+        c = self.centre_d_m
         ro = self.field.rollout(
-            np.array([pose.s_m, pose.d_m]),
+            np.array([pose.s_m, pose.d_m - c]),
             steps,
             heading0_rad=pose.heading_rad,
             stop_at_goal=True,
             check_stall=False,
         )
-        return ro.path
+        nav = self.field.nav  # improved-plus: its grid knows when free space is cut off
+        self.blocked = ro.reason == "collision" or (nav is not None and nav.cut_off(ro.path))
+        return ro.path + np.array([0.0, c]) if c else ro.path
 
 
 def pure_pursuit_curvature(path: np.ndarray, pose: RowPose, lookahead_m: float) -> float:

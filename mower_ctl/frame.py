@@ -128,6 +128,7 @@ class Tracking:
     mission_done: bool
     mission_complete_now: bool = False  # the last pass ended this tick
     progress: Progress | None = None  # None until there is a pose
+    blocked: bool = False  # the rollout runs into an obstacle: no way past it planned
 
 
 @dataclass(frozen=True, slots=True)

@@ -114,6 +114,7 @@ class Guard:
             operator_link_lost=operator_link_lost,
             corrections_stale=corrections_stale(correction_age_s, c.ntrip),
             lane_held=lane_held(now, loc, c.safety),
+            path_blocked=tracking.blocked,
         )
         outcome: tuple[bool, str] | None = None
         if self._reset_until_s is not None:  # an operator's reset, once the drives agree

@@ -141,7 +141,7 @@ class BlockRun(SimRun):
             sc, cfg, world=block_world(plan, sc, obstacles, truth), navigator=navigator, **kw
         )
         lane0 = plan.lanes[0].frame
-        margin = cfg.control.half_width_m  # what the planner keeps from an obstacle at least
+        margin = cfg.control.obstacle_inflation_m  # what the planner keeps from an obstacle
         discs = [(*lane0.to_enu(*o.at), o.radius_m + margin) for o in obstacles]
         self.obstacles_enu_m = [[round(x, 3), round(y, 3)] for x, y, _ in discs]
         self.raster = MowedRaster(
@@ -273,6 +273,7 @@ class BlockRun(SimRun):
             turns=len(times),
             turn_time_median_s=round(statistics.median(times), 3) if times else None,
             handovers_misaligned=nav.handovers_misaligned if nav is not None else 0,
+            detours=nav.detours if nav is not None else 0,
             row_end_mismatch=nav.row_end_mismatch if nav is not None else None,
             resumed=self.resumed is not None,
             resumed_from=None

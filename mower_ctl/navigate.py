@@ -80,15 +80,39 @@ def row_pose(rows: RowFrame, p: Pose2D) -> RowPose:
     return RowPose(s, d, rows.yaw_to_row(p.yaw_rad))
 
 
+@dataclass(frozen=True, slots=True)
+class DetourLane:
+    """The real lane about a pass, in the pass's frame: its width and where its centre line is
+    (a pass near a trunk line plans in a corridor mirrored about the pass line, narrower than
+    the lane; a pass blocked in that corridor goes round the obstacle in the lane)."""
+
+    width_m: float
+    centre_d_m: float
+
+
 class Navigator:
-    def __init__(self, cfg: Config, rows: RowFrame, row_width_m: float, passes: tuple[Pass, ...]):
+    def __init__(
+        self,
+        cfg: Config,
+        rows: RowFrame,
+        row_width_m: float,
+        passes: tuple[Pass, ...],
+        detour: DetourLane | None = None,
+        label: str | None = None,
+    ):
+        """``label``: how the log names the pass (a block's pass has its own number)."""
         self.cfg = cfg
+        self.label = label
         self.rows = rows
         self.row_width_m = row_width_m
         self.passes = passes
-        self.planner = ReferencePlanner(
+        self.detour = detour
+        self.detours = 0  # passes whose corridor was blocked and went round in the lane
+        self._corridor = ReferencePlanner(
             cfg.control, cfg.planner[cfg.control.planner_set], row_width_m
         )
+        self.planner = self._corridor
+        self._planner_width_m = row_width_m
         self.limiter = MotionLimiter(cfg.control, cfg.drives.track_width_m)
         self.pass_index = 0
         self.mission_done = False
@@ -101,6 +125,7 @@ class Navigator:
         self.pass_index = 0
         self.mission_done = False
         self.reference_sd = None
+        self._leave_detour()
         self.planner.forget()  # rebuilt for the first pass at the next replan
 
     def progress(self, pose: Pose2D | None) -> Progress | None:
@@ -126,7 +151,8 @@ class Navigator:
         if s >= goal[0]:  # past the pass's end (control ends it when running): no window
             return False
         sd = seen.obstacles_sd
-        lane = np.abs(sd[:, 1]) < self.row_width_m / 2.0 if len(sd) else np.zeros(0, dtype=bool)
+        c, half = self.planner.centre_d_m, self._planner_width_m / 2.0
+        lane = np.abs(sd[:, 1] - c) < half if len(sd) else np.zeros(0, dtype=bool)
         # people are planned around with the clearance the robot must keep from them
         radii = seen.radii_m + np.where(seen.persons, self.cfg.safety.person_clearance_m, 0.0)
         self.planner.update(goal, sd[lane], radii[lane], s, now)
@@ -149,6 +175,8 @@ class Navigator:
                 complete_now = self._next_pass(pose, seen, now)
             else:
                 ref = self.planner.reference(rp)
+                if self.planner.blocked and self._take_detour(pose, seen, now):
+                    ref = self.planner.reference(rp)
                 self.reference_sd = ref
                 if running:
                     k = pure_pursuit_curvature(ref, rp, control.pursuit_m)
@@ -167,12 +195,42 @@ class Navigator:
             mission_done=self.mission_done,
             mission_complete_now=complete_now,
             progress=self.progress(pose),
+            blocked=self.planner.blocked,
         )
+
+    def _take_detour(self, pose: Pose2D, seen: Seen | None, now: float) -> bool:
+        """The pass's corridor is blocked: plan the rest of the pass in its lane (True when
+        that field is built; once per pass, the corridor is not taken back)."""
+        if self.detour is None or self.planner is not self._corridor or seen is None:
+            return False
+        d = self.detour
+        self.planner = ReferencePlanner(
+            self.cfg.control,
+            self.cfg.planner[self.cfg.control.planner_set],
+            d.width_m,
+            centre_d_m=d.centre_d_m,
+        )
+        self._planner_width_m = d.width_m
+        if not self.replan(pose, seen, now):
+            self._leave_detour()
+            return False
+        self.detours += 1
+        s, _ = self.rows.to_row(pose.x_m, pose.y_m)
+        log.info(
+            "%s: its corridor is blocked at s = %.1f m; round it in the lane",
+            self.label or f"row pass {self.pass_index + 1}",
+            s,
+        )
+        return True
+
+    def _leave_detour(self) -> None:
+        self.planner, self._planner_width_m = self._corridor, self.row_width_m
 
     def _next_pass(self, pose: Pose2D, seen: Seen | None, now: float) -> bool:
         """The next pass (its field built at once); True when the last one just ended."""
         if self.pass_index + 1 < len(self.passes):
             self.pass_index += 1
+            self._leave_detour()
             self.replan(pose, seen, now)
             log.info("row pass %d of %d", self.pass_index + 1, len(self.passes))
             return False

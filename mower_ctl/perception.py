@@ -55,6 +55,9 @@ class RowGeometry:
     bearing_deg: float = 0.0
     width_m: float = 4.0
     trunks: LaneTrunks | None = None  # the mapped trunks, for the position along the row
+    # every mapped tree of the block (M, 2) ENU, other rows' too: a cluster standing on one
+    # is that tree, not a person (None: the lane's rows are all there is)
+    trees_enu_m: np.ndarray | None = None
 
     @classmethod
     def from_scenario(cls, scenario: object) -> RowGeometry:
@@ -466,8 +469,9 @@ def perceive(
                 on_row &= ~_person_off_trunks(clusters, wxy, d, rows, cfg)
         else:
             on_row = np.zeros(len(clusters), dtype=bool)
-        for c, (wx, wy), row in zip(clusters, wxy, on_row, strict=True):
-            person = not row and could_be_person(c.height_m, 2.0 * c.radius_m, cfg)
+        on_tree = _on_mapped_tree(wxy, rows, cfg)
+        for c, (wx, wy), row, tree in zip(clusters, wxy, on_row, on_tree, strict=True):
+            person = not (row or tree) and could_be_person(c.height_m, 2.0 * c.radius_m, cfg)
             ob = Obstacle(float(wx), float(wy), c.radius_m, c.height_m, c.points, "enu", person)
             (members if row else obstacles).append(ob)
     return PerceptionResult(
@@ -482,6 +486,21 @@ def perceive(
         row_along=along,
         ground_xy_vehicle=xyz[on_ground, :2],
     )
+
+
+def _on_mapped_tree(wxy: np.ndarray, rows: RowGeometry | None, cfg: PerceptionConfig) -> np.ndarray:
+    """(N,) bool: a cluster centre within ``person_off_trunk_m`` of a tree of the block's map
+    (a tree of a row beyond the lane's two, seen across it or at a headland)."""
+    out = np.zeros(len(wxy), dtype=bool)
+    if rows is None or rows.trees_enu_m is None or not len(rows.trees_enu_m) or not len(wxy):
+        return out
+    trees, r = rows.trees_enu_m, cfg.person_off_trunk_m
+    lo, hi = wxy.min(axis=0) - r, wxy.max(axis=0) + r  # the trees near the clusters first
+    near = trees[np.all((trees >= lo) & (trees <= hi), axis=1)]
+    if len(near):
+        d2 = ((wxy[:, None, :] - near[None, :, :]) ** 2).sum(axis=2)
+        out = d2.min(axis=1) <= r * r
+    return out
 
 
 def _person_off_trunks(

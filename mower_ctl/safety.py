@@ -55,6 +55,7 @@ class Reason(str, Enum):
     GNSS_LOST = "gnss_lost"
     POSE_RESET = "pose_reset"
     OBSTACLE_STOP_ZONE = "obstacle_stop_zone"
+    PATH_BLOCKED = "path_blocked"  # beside the stop zone: the planner has no way past it
     INTRUSION = "intrusion"
     PERSON_AHEAD = "person_ahead"
     DRIVE_FAULT = "drive_fault"  # which drive and why: Decision.detail
@@ -122,6 +123,7 @@ class Inputs:
     operator_link_lost: bool = False  # the link policy asks for a pause (no broker)
     corrections_stale: bool = False  # the RTK corrections are older than their limit
     lane_held: bool = False  # a good row fit holds the robot in its lane (issue 20)
+    path_blocked: bool = False  # the planner's rollout finds no way past (navigate.py)
 
 
 @dataclass(frozen=True, slots=True)
@@ -320,6 +322,8 @@ class Supervisor:
             pause.append(Reason.POSE_RESET)
         if self._stop_zone.occupied:
             pause.append(Reason.OBSTACLE_STOP_ZONE)
+            if i.path_blocked:  # it will not clear by itself: say why
+                pause.append(Reason.PATH_BLOCKED)
         if i.intrusion:
             pause.append(Reason.INTRUSION)
         if i.person_ahead:

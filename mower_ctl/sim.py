@@ -100,8 +100,8 @@ def on_bus(rig: Rig, cfg: Config) -> Rig:
 
 def reference_plan(cfg: Config, sc: Scenario) -> np.ndarray:
     """The planner's offline plan for the scenario, as the controller sees the lane: the same
-    method and parameters, obstacles inflated by the half width, rows moved in by it, and a
-    long lane planned in windows of the controller's horizon."""
+    method and parameters, obstacles inflated as the controller inflates them, rows moved in by
+    the half width, and a long lane planned in windows of the controller's horizon."""
     c = cfg.control
     obs = np.array([o.at for o in sc.obstacles], float).reshape(-1, 2)
     radii = np.array([o.radius_m for o in sc.obstacles], float)
@@ -112,7 +112,7 @@ def reference_plan(cfg: Config, sc: Scenario) -> np.ndarray:
         sc.start,
         sc.goal,
         obs,
-        inflate(radii, c.half_width_m),
+        inflate(radii, c.obstacle_inflation_m),
         window_m=c.horizon_m,
     )
     return res.path

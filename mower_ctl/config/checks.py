@@ -22,6 +22,7 @@ from typing import Any
 
 from mower_base.params import short
 from mower_ctl.config.lidar import lowest_beam_ground_hit_m
+from mower_ctl.config.planner import PLUS_HARD_CLEARANCE_M
 
 # The offline plan (``mower-ctl plan``) covers the whole way from start to goal: a 1000 m row
 # 8 m wide in 5 cm cells is 3.2 M cells; each costs about 500 bytes while Dijkstra runs
@@ -39,6 +40,10 @@ CONTROL_MAX_ROLLOUT_STEPS = 1000
 PERCEPTION_MAX_CLUSTER_CELLS = 1_000_000
 # Room the robot's centre has across a lane once the rows move in by its half width.
 MIN_LANE_M = 0.6
+# How much wider than the stop zone's band the planner inflates obstacles: a perceived disc
+# and the fused pose are each off by centimetres, and a path planned at the band's edge
+# puts the obstacle's points in it.
+MIN_BAND_MARGIN_M = 0.05
 # A person must be visible between the ground threshold and the height limit.
 PERSON_BAND_M = 1.0
 
@@ -104,6 +109,17 @@ def control_problems(cfg: Any, row_width_m: float, row_width_key: str) -> list[s
                 f"must have at most {CONTROL_MAX_GRID_CELLS} cells "
                 f"(got {p.plus_grid_m:g}: {cells} cells)"
             )
+    band = cfg.safety.stop_zone.half_width_m
+    grid = PLUS_HARD_CLEARANCE_M if c.method == "improved-plus" else 0.0
+    if c.obstacle_inflation_m + grid < band + MIN_BAND_MARGIN_M:
+        beyond = f" (+ the navigation grid's {grid:g} m of {c.method})" if grid else ""
+        out.append(
+            f"control.obstacle_inflation_m: the planner's clearance from an obstacle{beyond} "
+            f"must exceed safety.stop_zone.half_width_m = {band:g} by at least "
+            f"{MIN_BAND_MARGIN_M:g} m, or its paths pass obstacles inside the band the "
+            f"supervisor stops for: >= {band + MIN_BAND_MARGIN_M - grid:g} "
+            f"(got {c.obstacle_inflation_m:g})"
+        )
     steps = math.ceil(c.lookahead_m / p.step_m)
     if steps > CONTROL_MAX_ROLLOUT_STEPS:
         out.append(

@@ -23,7 +23,16 @@ class ControlConfig:
     accel_mps2: float = param(0.5, ge=0.05, le=5)
     decel_mps2: float = param(1.0, ge=0.05, le=10)
     max_wheel_mps: float = param(1.2, ge=0.05, le=5)
-    half_width_m: float = param(0.35, ge=0.05, le=2, doc="obstacles are inflated by this")
+    half_width_m: float = param(
+        0.35, ge=0.05, le=2, doc="the robot's half width and a margin: the rows move in by this"
+    )
+    obstacle_inflation_m: float = param(
+        0.35,
+        ge=0.05,
+        le=3,
+        doc="obstacles are inflated by this for the planner (improved-plus keeps its grid's "
+        "hard clearance beyond): its paths must pass outside safety.stop_zone's band",
+    )
     goal_tolerance_m: float = param(0.15, ge=0.01, le=2, doc="a row pass ends within this")
     replan_period_s: float = param(
         0.02,

@@ -154,7 +154,8 @@ class PerceptionConfig:
     person_off_trunk_m: float = param(
         0.5, gt=0, le=10,
         doc="on a trunk line, a person-sized cluster this far along the row from every mapped "
-        "tree is a person, not a trunk (with the map's trunks)",
+        "tree is a person, not a trunk; off the lane, one this close to a tree of the block's "
+        "map is that tree (with the map's trunks)",
     )  # fmt: skip
     row_fit: RowFitConfig = param(
         default_factory=RowFitConfig, doc="the lane's trunk rows fitted in each scan (rowfit.py)"

@@ -6,6 +6,12 @@ from dataclasses import dataclass, replace
 
 from mower_base.params import param
 
+# improved-plus's navigation grid: blocked within this beyond an obstacle's (inflated) radius
+# and within this inside the planner's lane (m); its paths keep to the free cells when the
+# grid has a way through
+PLUS_HARD_CLEARANCE_M = 0.2
+PLUS_ROW_HARD_M = 0.2
+
 
 @dataclass(frozen=True, slots=True)
 class ApfParams:

@@ -33,7 +33,7 @@ from mower_ctl.control import MotionLimiter, pure_pursuit_curvature
 from mower_ctl.frame import Progress, Seen, Tracking
 from mower_ctl.mission.plan import MissionPlan, PlannedPass
 from mower_ctl.mission.rowend import row_end_disagreement
-from mower_ctl.navigate import Navigator, Pass, row_pose
+from mower_ctl.navigate import DetourLane, Navigator, Pass, row_pose
 from mower_ctl.safety import Decision, State
 
 log = logging.getLogger(__name__)
@@ -65,6 +65,9 @@ class BlockNavigator:
         self.passes_done: list[int] = []  # each pass as it ended, in order
         self._members: list[np.ndarray] = []  # the row members seen along this pass
         self.row_end_mismatch: str | None = None  # why the last pass's end disagreed
+        self._nav: Navigator | None = None
+        self._trees_enu_m = np.vstack([r.trees_enu_m for r in plan.map.rows])
+        self._detours_before = 0  # of the passes' navigators before this one
         self._start(0)
         if resume is not None:
             self._resume(resume)
@@ -111,12 +114,27 @@ class BlockNavigator:
             rec["turn_fraction"] = round(max(self._turn_i, 0) / max(len(self._turn_sd) - 1, 1), 3)
         return rec
 
+    @property
+    def detours(self) -> int:
+        """Passes that were blocked in their corridor and went round in the lane."""
+        return self._detours_before + self._nav.detours
+
     def _pass_navigator(self, index: int, from_s_m: float = 0.0) -> Navigator:
+        if self._nav is not None:
+            self._detours_before += self._nav.detours
         p = self.plan.passes[index]
         self._frame = p.drive_frame
         end = (p.length_m, 0.0)
         start = (min(max(from_s_m, 0.0), p.length_m - 2 * self.cfg.control.goal_tolerance_m), 0.0)
-        nav = Navigator(self.cfg, self._frame, p.drive_width_m, (Pass(start, end),))
+        width_m, centre_d_m = p.lane_in_drive_frame
+        nav = Navigator(
+            self.cfg,
+            self._frame,
+            p.drive_width_m,
+            (Pass(start, end),),
+            detour=DetourLane(width_m, centre_d_m),
+            label=f"pass {index + 1} (lane {p.lane.id})",
+        )
         nav.limiter = self.limiter  # one speed across passes and turns
         return nav
 
@@ -138,14 +156,15 @@ class BlockNavigator:
         return self.current.drive_width_m
 
     @property
-    def lane_geometry(self) -> tuple[tuple[float, float], float, float, np.ndarray]:
+    def lane_geometry(self) -> tuple[tuple[float, float], float, float, np.ndarray, np.ndarray]:
         """The lane of the pass in force: origin, bearing (the driving direction), the width
         between its trunk lines, and its mapped trunks (K, 2) in ENU, for perception's row
-        members and the position along the row."""
+        members and the position along the row; and every tree of the block (M, 2) in ENU (a
+        tree of another row is no person)."""
         f = self.current.frame
         lane = self.current.lane
         trunks = np.vstack((lane.left.trees_enu_m, lane.right.trees_enu_m))
-        return f.origin_enu_m, f.bearing_deg, lane.width_m, trunks
+        return f.origin_enu_m, f.bearing_deg, lane.width_m, trunks, self._trees_enu_m
 
     @property
     def planner(self):
@@ -183,7 +202,7 @@ class BlockNavigator:
     def track(
         self, pose: Pose2D | None, seen: Seen | None, previous: Decision, dt: float, now: float
     ) -> Tracking:
-        complete = False
+        complete = blocked = False
         wanted = (0.0, 0.0)
         running = previous.state is State.RUNNING
         if self.mission_done:
@@ -194,7 +213,7 @@ class BlockNavigator:
             if seen is not None and len(seen.row_members_enu_m):
                 self._members.append(seen.row_members_enu_m)
             t = self._nav.track(pose, seen, previous, dt, now)
-            wanted, self.reference_sd = t.wanted_mps, t.reference_sd
+            wanted, self.reference_sd, blocked = t.wanted_mps, t.reference_sd, t.blocked
             if t.mission_complete_now:
                 self._check_row_end(pose)
                 complete = self._pass_ended(pose, now)
@@ -207,6 +226,7 @@ class BlockNavigator:
             mission_done=self.mission_done,
             mission_complete_now=complete,
             progress=self.progress(pose),
+            blocked=blocked,
         )
 
     def _check_row_end(self, pose: Pose2D) -> None:

@@ -76,6 +76,25 @@ class PlannedPass:
         near = min(min(d - lane.d_at("right", s), lane.d_at("left", s) - d) for s, d in ends)
         return 2.0 * near
 
+    @property
+    def lane_in_drive_frame(self) -> tuple[float, float]:
+        """The lane about this pass in its drive frame: (width, d of its centre line) of the
+        band between the trunks' faces (the trunk lines less their trunks' radii) that holds
+        at both ends of the pass (rows that are not parallel make it narrower than the lane).
+        The planner keeps the robot's centre as far from its edges as the corridor's from
+        the trunk lines, so a trunk passed at that edge stays out of the stop zone's band."""
+        lane, drive = self.lane, self.drive_frame
+        lo, hi = -math.inf, math.inf
+        for x, y, _ in (self.start_pose(), self.end_pose()):
+            s, _ = lane.frame.to_row(x, y)
+            faces = []
+            for side, row in (("right", lane.right), ("left", lane.left)):
+                d = drive.to_row(*lane.frame.to_enu(s, lane.d_at(side, s)))[1]
+                faces.append((d, row.trunk_radius_m))
+            (d0, r0), (d1, r1) = sorted(faces)
+            lo, hi = max(lo, d0 + r0), min(hi, d1 - r1)
+        return hi - lo, (hi + lo) / 2.0
+
     def start_pose(self) -> tuple[float, float, float]:
         return self._pose(self.start_sd)
 

@@ -56,7 +56,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from mower_base.messages import PlanResult
-from mower_ctl.config.planner import ApfParams
+from mower_ctl.config.planner import PLUS_HARD_CLEARANCE_M, PLUS_ROW_HARD_M, ApfParams
 from mower_ctl.planning import evaluation as ev
 from mower_ctl.planning import fields
 from mower_ctl.planning.navgrid import NavigationFunction, NavParams
@@ -64,9 +64,6 @@ from mower_ctl.planning.navgrid import NavigationFunction, NavParams
 METHODS = ("improved", "traditional", "traditional-m1", "improved-plus")
 REASONS = ("success", "collision", "boundary_collision", "local_minimum", "max_steps")
 
-# Hard clearance of improved-plus beyond an obstacle's radius and inside the rows (m).
-PLUS_HARD_CLEARANCE_M = 0.2
-PLUS_ROW_HARD_M = 0.2
 PLUS_LOOKAHEAD_M = 0.4  # radius of the descent circle
 
 

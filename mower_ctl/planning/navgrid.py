@@ -232,6 +232,7 @@ class NavigationFunction:
         dist = dist.reshape(free.shape)
         reach = np.isfinite(dist)
         self.reachable = reach
+        self.free = free
         if reach.any():
             # Unreachable cells: value of the nearest reachable cell plus a steep slope.
             dt, (ii, jj) = ndimage.distance_transform_edt(~reach, return_indices=True)
@@ -283,6 +284,14 @@ class NavigationFunction:
 
     def reachable_at(self, p: np.ndarray) -> bool:
         return bool(self.reachable[self.grid.index(p)])
+
+    def cut_off(self, path: np.ndarray) -> bool:
+        """Whether a point of ``path`` (N, 2) lies in a free cell with no way to the goal
+        through free cells: the lane is blocked between it and the goal."""
+        g = self.grid
+        i = np.clip(np.rint((path[:, 0] - g.s_min_m) / g.cell_m).astype(int), 0, g.ns - 1)
+        j = np.clip(np.rint((path[:, 1] - g.d_min_m) / g.cell_m).astype(int), 0, g.nd - 1)
+        return bool(np.any(self.free[i, j] & ~self.reachable[i, j]))
 
     def descent(self, s: float, d: float) -> tuple[float, float]:
         """Descent direction at (s, d): bilinear blend of the four cells' flow, or the

@@ -31,6 +31,7 @@
     gnss_lost: "no GNSS fix",
     pose_reset: "the position jumped",
     obstacle_stop_zone: "an obstacle in the stop zone",
+    path_blocked: "no way past the obstacle",
     intrusion: "something came close",
     person_ahead: "a person ahead",
     drive_fault: "a drive fault",

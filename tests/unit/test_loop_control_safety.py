@@ -278,6 +278,17 @@ def test_pause_resumes_after_the_delay_and_records_the_stop():
     assert [(s.t_s, s.reason) for s in sup.stops] == [(3.0, "obstacle_stop_zone")]
 
 
+def test_a_blocked_path_is_named_beside_the_stop_zone_and_alone_does_not_pause():
+    sup = running_supervisor()
+    assert sup.update(inputs(1.0, path_blocked=True)).state is State.RUNNING
+    for _ in range(2):
+        sup.zones(stop_points=50, slow_points=80)
+    d = sup.update(inputs(1.1, path_blocked=True))
+    assert d.state is State.PAUSED
+    assert d.reasons == ("obstacle_stop_zone", "path_blocked")
+    assert d.text == "obstacle_stop_zone,path_blocked"
+
+
 def test_a_single_noisy_scan_does_not_stop():
     sup = running_supervisor()
     sup.zones(50, 0)

@@ -31,7 +31,7 @@ def test_drive_frames_are_centred_on_each_pass_with_the_nearer_trunk_line_as_row
             assert p.drive_width_m == pytest.approx(want, abs=0.02)
     nav = BlockNavigator(cfg, plan)
     assert nav.rows == plan.passes[0].drive_frame
-    origin, bearing, width, trunks = nav.lane_geometry
+    origin, bearing, width, trunks, trees = nav.lane_geometry
     assert width == plan.passes[0].lane.width_m
     lane = plan.passes[0].lane
     assert len(trunks) == len(lane.left.trees_enu_m) + len(lane.right.trees_enu_m) > 0

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -296,3 +297,25 @@ def test_a_person_standing_in_a_trunk_line_between_two_trees_is_a_person():
     bare = P.RowGeometry(rows.origin_x_m, rows.origin_y_m, rows.bearing_deg, rows.width_m)
     res = P.perceive(pts, pose, MOUNT, CFG, bare)
     assert not [o for o in res.obstacles if o.could_be_person]
+
+
+def test_a_tree_of_another_row_is_no_person_with_the_blocks_trees():
+    """A block: the rows beyond the lane's two carry trees that can look a person's size (a
+    trunk 0.2 m wide whose cluster spreads past 0.25 m, taller than a crouching adult). The
+    lane's rules do not reach them; the block's map does. A person in the lane stays one."""
+    person = {"kind": "person", "radius_m": 0.25, "height_m": 1.7}
+    sc = scenario(obstacles=[], extra=[{"at": [8.0, 0.5], **person}])
+    world = OrchardWorld.from_scenario(sc, neighbour_rows=1)
+    rows = P.RowGeometry.from_scenario(sc)
+    pts, pose, _ = scan_from(world, 2.0)
+    alone = P.perceive(pts, pose, MOUNT, CFG, rows)
+    people = row_coords(rows, [o for o in alone.obstacles if o.could_be_person])
+    beyond = np.abs(people[:, 1]) > 4.0  # the neighbour rows, at d = +-6
+    assert beyond.sum() >= 1  # without the block's trees such a tree is taken for a person
+    trees = np.array([(t.x_m, t.y_m) for t in world.trunks])
+    mapped = dataclasses.replace(rows, trees_enu_m=trees)
+    res = P.perceive(pts, pose, MOUNT, CFG, mapped)
+    people = row_coords(rows, [o for o in res.obstacles if o.could_be_person])
+    assert people == pytest.approx(np.array([[8.0, 0.5]]), abs=0.3)
+    # the trees stay obstacles (the planner keeps to its lane's), not people
+    assert len(res.obstacles) == len(alone.obstacles)
