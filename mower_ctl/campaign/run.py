@@ -81,12 +81,13 @@ def reproduce_command(settings: CampaignSettings, index: int) -> str:
     return cmd + (f" --config {settings.config_arg}" if settings.config_arg else "")
 
 
-def planned_time_s(plan: MissionPlan, cfg: Config) -> float:
-    """The plan's working distance at cruise speed and its turns at turn speed."""
+def planned_time_s(plan: MissionPlan, cfg: Config, speed_scale: float = 1.0) -> float:
+    """The plan's working distance at cruise speed and its turns at turn speed (both times
+    ``speed_scale``)."""
     return (
         plan.plan.working_m / cfg.control.cruise_mps
         + plan.plan.non_working_m / cfg.mission.turn_speed_mps
-    )
+    ) / speed_scale
 
 
 def fault_args(o: Orchard, planned_s: float) -> tuple[tuple[Fault, ...], tuple[float, ...]]:
@@ -209,6 +210,7 @@ def _result(s: dict, crossings: int, cap_s: float) -> dict:
         "passes_driven": s["passes_driven"],
         "passes_skipped": s["passes_skipped"],
         "passes_repeated": s["passes_repeated"],
+        "detours": s["detours"],
         "stops_by_reason": _counts(st["reason"] for st in s["stops"]),
         "drive_faults": len(s["drive_faults"]),
         "final_state": s["final_state"],
@@ -255,8 +257,11 @@ def _drive(settings: CampaignSettings, o: Orchard) -> dict:
     plan = plan_mission(map_from_geojson(gj, name), cfg.mission, cfg.drives.track_width_m)
     planned = planned_time_s(plan, cfg)
     faults, resets = fault_args(o, planned)
+    # the cap lets the whole block run at the speed below RTK fixed (under crowns the robot
+    # can be slowed for most of it); a robot that stops is ended by the stall rule instead
+    slowed = planned_time_s(plan, cfg, cfg.safety.degraded_speed_scale)
     cap = settings.sim_cap_s or (
-        SIM_CAP_FACTOR * planned + SIM_CAP_EXTRA_S + sum(f.duration_s for f in faults)
+        SIM_CAP_FACTOR * slowed + SIM_CAP_EXTRA_S + sum(f.duration_s for f in faults)
     )
     with tempfile.TemporaryDirectory(prefix="mower-campaign-") as tmp:
         run = OrchardRun(
