@@ -503,6 +503,20 @@ def _on_mapped_tree(wxy: np.ndarray, rows: RowGeometry | None, cfg: PerceptionCo
     return out
 
 
+def _at_lane_tree(wxy: np.ndarray, rows: RowGeometry, within_m: float) -> np.ndarray:
+    """(N,) bool: within ``within_m`` of a mapped tree of the lane's two rows (by the pose)."""
+    t = rows.trunks
+    assert t is not None
+    s, d = rows.to_row(wxy[:, 0], wxy[:, 1])
+    half = rows.width_m / 2.0
+    out = np.zeros(len(wxy), dtype=bool)
+    for line, d_line in ((t.left_s_m, half), (t.right_s_m, -half)):
+        if len(line):
+            ds = np.abs(s[:, None] - line[None, :]).min(axis=1)
+            out |= np.hypot(ds, d - d_line) <= within_m
+    return out
+
+
 def _person_off_trunks(
     clusters: list[Cluster], wxy: np.ndarray, d: np.ndarray, rows: RowGeometry,
     cfg: PerceptionConfig,
@@ -526,9 +540,14 @@ def _fit_lane(
     clusters: list[Cluster], cxy: np.ndarray, pose: Pose2D, rows: RowGeometry,
     cfg: PerceptionConfig,
 ) -> RowFit | None:  # fmt: skip
-    """The lane's two trunk rows fitted to this scan's narrow clusters (rowfit.py)."""
+    """The lane's two trunk rows fitted to this scan's narrow clusters (rowfit.py). A
+    cluster of a person's size is left out, unless it stands at one of the lane's mapped
+    trees (a trunk near the sensor: its top beams stop below 2.2 m, so it looks a person's
+    height; in a short row every trunk is that near)."""
     radius = np.array([c.radius_m for c in clusters])
     person = np.array([could_be_person(c.height_m, 2.0 * c.radius_m, cfg) for c in clusters])
+    if person.any() and rows.trunks is not None:
+        person &= ~_at_lane_tree(vehicle_to_world_xy(cxy, pose), rows, cfg.person_off_trunk_m)
     prior = wrap_pi(pose.yaw_rad - rows.frame.yaw_rad)
     trunks = trunk_candidates(cxy, radius, person, cfg.row_fit)
     return fit_rows(trunks, rows.width_m, prior, cfg.row_fit)

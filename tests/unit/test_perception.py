@@ -319,3 +319,40 @@ def test_a_tree_of_another_row_is_no_person_with_the_blocks_trees():
     assert people == pytest.approx(np.array([[8.0, 0.5]]), abs=0.3)
     # the trees stay obstacles (the planner keeps to its lane's), not people
     assert len(res.obstacles) == len(alone.obstacles)
+
+
+def test_the_rows_of_a_short_lane_fit_with_the_maps_trees():
+    """A 7 m lane of trunks 0.28 m thick every 1.8 m: from its middle every trunk is near, its
+    top beams stop below 2.2 m and it looks a person's size. Such clusters standing at the
+    map's trees are trunks for the row fit; without the map's trees there is no fit."""
+    sc = scenario_from_mapping(
+        {
+            "name": "short lane",
+            "planner": "paper_field",
+            "row": {"width_m": 3.0},
+            "start": [0, 0],
+            "goal": [6, 0],
+            "obstacles": [],
+            "world": {
+                "row_origin_enu_m": [5.0, -3.0],
+                "row_bearing_deg": 30.0,
+                "tree_spacing_m": 1.8,
+                "trunk_radius_m": 0.14,
+                "row_length_m": 7.0,
+            },
+        },
+        planner_sets=PAPER_SETS,
+    )
+    world = OrchardWorld.from_scenario(sc)
+    rows = P.RowGeometry.from_scenario(sc)
+    pts, pose, _ = scan_from(world, 3.0, 0.1)
+    bare = dataclasses.replace(rows, trunks=None)
+    res = P.perceive(pts, pose, MOUNT, CFG, bare)
+    assert res.row_fit is None
+    sized = [P.could_be_person(o.height_m, 2.0 * o.radius_m, CFG) for o in res.row_members]
+    assert sum(sized) >= 4  # the trunks are a person's size
+    res = P.perceive(pts, pose, MOUNT, CFG, rows)
+    fit = res.row_fit
+    assert fit is not None and fit.trunks_left + fit.trunks_right >= 6
+    assert fit.lateral_m == pytest.approx(0.1, abs=0.03)  # the robot's offset from the centre
+    assert abs(fit.heading_rad) < math.radians(1.0)
