@@ -82,9 +82,10 @@ def row_pose(rows: RowFrame, p: Pose2D) -> RowPose:
 
 @dataclass(frozen=True, slots=True)
 class DetourLane:
-    """The real lane about a pass, in the pass's frame: its width and where its centre line is
-    (a pass near a trunk line plans in a corridor mirrored about the pass line, narrower than
-    the lane; a pass blocked in that corridor goes round the obstacle in the lane)."""
+    """The lane about a pass between its trunks' faces, in the pass's frame: its width and
+    where its centre line is (a pass near a trunk line plans in a corridor mirrored about the
+    pass line, narrower than the lane; a pass blocked in that corridor goes round the obstacle
+    in the lane)."""
 
     width_m: float
     centre_d_m: float
