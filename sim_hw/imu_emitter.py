@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from drivers.witmotion import encode_sample
+from drivers.witmotion import ACCEL_SCALE, GYRO_SCALE, encode_sample
 from mower_base.messages import ImuSample
 from sim_hw.pty_device import PtyDevice
 from sim_hw.state import TrueState, emit_due
@@ -87,6 +87,9 @@ class ImuEmitter:
             + self._yaw_err
             + math.radians(p.yaw_noise_deg) * n[6]
         )
+        # a real WT901 saturates at its full scale (16 g, 2000 deg/s); so does this one
+        accel = _saturate(accel, ACCEL_SCALE)
+        gyro = _saturate(gyro, GYRO_SCALE)
         rpy = (0.002 * n[7], 0.0, yaw)
         quat = None
         if p.with_quat:
@@ -94,3 +97,9 @@ class ImuEmitter:
         return encode_sample(
             ImuSample(t_s, accel, gyro, rpy, quat, temperature_c=30.0), with_quat=p.with_quat
         )
+
+
+def _saturate(v: tuple[float, float, float], scale: float) -> tuple[float, float, float]:
+    """Each axis clipped to the range the sensor's int16 words hold at ``scale``."""
+    hi, lo = 32767 * scale, -32768 * scale
+    return tuple(min(hi, max(lo, x)) for x in v)  # type: ignore[return-value]

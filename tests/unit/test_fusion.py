@@ -356,3 +356,18 @@ def test_a_gst_sigma_that_overflows_its_square_never_reaches_the_update() -> Non
         GnssFix(3.0, DATUM[0], DATUM[1], DATUM[2], 4, sigma_lat_m=GST_SIGMA_MAX_M, sigma_lon_m=0.01)
     )
     assert ekf.counters["gnss_accepted"] == 3
+
+
+def test_the_simulated_imu_saturates_at_its_full_scale_as_a_real_one():
+    """A robot spun far past the WT901's 2000 deg/s and 16 g (a miscalibrated drive's wheel
+    speeds, found by the configuration property test) reads full scale, not a crash."""
+    from drivers.witmotion import ACCEL_SCALE, GYRO_SCALE, WitMotionStream
+    from sim_hw.state import TrueState
+
+    imu = ImuEmitter(ImuSimParams(seed=1))
+    wild = TrueState(0.0, 0.0, 0.0, speed_mps=40.0, yaw_rate_radps=60.0, accel_mps2=500.0)
+    data = imu.sample(0.01, wild)
+    (s,) = WitMotionStream().feed(data)
+    assert s.gyro_radps[2] == pytest.approx(32767 * GYRO_SCALE)
+    assert s.accel_mps2[0] == pytest.approx(32767 * ACCEL_SCALE)
+    assert s.accel_mps2[1] == pytest.approx(32767 * ACCEL_SCALE)  # 40 m/s x 60 rad/s
