@@ -74,12 +74,14 @@ class ReferencePlanner:
         self.field: FieldPlanner | None = None
         self.goal: tuple[float, float] | None = None
         self.builds = 0
-        self.blocked = False  # the last rollout ran into an obstacle (no way past it here)
+        self.blocked = False  # the last rollout found no way past an obstacle near ahead
+        self.reason = ""  # the last rollout's end (planning.apf.REASONS)
         self._built: tuple[np.ndarray, np.ndarray, float, float] | None = None
 
     def forget(self) -> None:
         """No field until the next update builds one (a mission begun again)."""
         self.field, self.goal, self._built = None, None, None
+        self.blocked, self.reason = False, ""
 
     def _stale(
         self, goal, obstacles: np.ndarray, radii: np.ndarray, s_now: float, now_s: float
@@ -133,10 +135,26 @@ class ReferencePlanner:
         self.builds += 1
         return True
 
+    def free_at(self, pose: RowPose) -> bool:
+        """Whether the pose stands in free space with a way to the goal: for improved-plus a
+        free and reachable cell of its grid (the hard clearance kept from every obstacle),
+        else outside every inflated obstacle."""
+        assert self.field is not None, "update() first"
+        p = np.array([pose.s_m, pose.d_m - self.centre_d_m])
+        nav = self.field.nav
+        if nav is not None:
+            i, j = nav.grid.index(p)
+            return bool(nav.free[i, j] and nav.reachable[i, j])
+        f = self.field
+        if not len(f.obstacles):
+            return True
+        return bool(np.all(np.hypot(*(f.obstacles - p).T) >= f.radii))
+
     def reference(self, pose: RowPose) -> np.ndarray:
         """The rollout (N, 2) from the pose, at most ``lookahead_m`` long; ``blocked`` says
-        whether the way is blocked: it ran into an (inflated) obstacle, or crosses free space
-        the navigation grid has no way to the goal from."""
+        whether the way is blocked near ahead: it ran into an (inflated) obstacle, or crosses
+        free space the navigation grid has no way to the goal from, which ends within
+        ``lookahead_m``."""
         assert self.field is not None, "update() first"
         steps = max(2, int(math.ceil(self.cfg.lookahead_m / self.params.step_m)))
         c = self.centre_d_m
@@ -148,7 +166,10 @@ class ReferencePlanner:
             check_stall=False,
         )
         nav = self.field.nav  # improved-plus: its grid knows when free space is cut off
-        self.blocked = ro.reason == "collision" or (nav is not None and nav.cut_off(ro.path))
+        self.reason = ro.reason
+        self.blocked = ro.reason == "collision" or (
+            nav is not None and nav.cut_off(ro.path, self.cfg.lookahead_m)
+        )
         return ro.path + np.array([0.0, c]) if c else ro.path
 
 

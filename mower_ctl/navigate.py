@@ -92,6 +92,8 @@ class DetourLane:
 
 
 class Navigator:
+    RETURN_TICKS = 25  # a detour ends once the corridor's rollout is clear this long (0.5 s)
+
     def __init__(
         self,
         cfg: Config,
@@ -114,6 +116,7 @@ class Navigator:
         )
         self.planner = self._corridor
         self._planner_width_m = row_width_m
+        self._clear_ticks = 0  # ticks in a row the corridor's rollout was clear (detouring)
         self.limiter = MotionLimiter(cfg.control, cfg.drives.track_width_m)
         self.pass_index = 0
         self.mission_done = False
@@ -151,12 +154,8 @@ class Navigator:
         goal = self.passes[self.pass_index].end
         if s >= goal[0]:  # past the pass's end (control ends it when running): no window
             return False
-        sd = seen.obstacles_sd
-        c, half = self.planner.centre_d_m, self._planner_width_m / 2.0
-        lane = np.abs(sd[:, 1] - c) < half if len(sd) else np.zeros(0, dtype=bool)
-        # people are planned around with the clearance the robot must keep from them
-        radii = seen.radii_m + np.where(seen.persons, self.cfg.safety.person_clearance_m, 0.0)
-        self.planner.update(goal, sd[lane], radii[lane], s, now)
+        obstacles, radii = self._in_lane(seen, self.planner.centre_d_m, self._planner_width_m)
+        self.planner.update(goal, obstacles, radii, s, now)
         return True
 
     def track(
@@ -175,9 +174,7 @@ class Navigator:
             if running and (to_goal <= control.goal_tolerance_m or rp.s_m >= goal[0]):
                 complete_now = self._next_pass(pose, seen, now)
             else:
-                ref = self.planner.reference(rp)
-                if self.planner.blocked and self._take_detour(pose, seen, now):
-                    ref = self.planner.reference(rp)
+                ref = self._reference(rp, pose, seen, now)
                 self.reference_sd = ref
                 if running:
                     k = pure_pursuit_curvature(ref, rp, control.pursuit_m)
@@ -199,9 +196,52 @@ class Navigator:
             blocked=self.planner.blocked,
         )
 
+    def _reference(self, rp: RowPose, pose: Pose2D, seen: Seen | None, now: float) -> np.ndarray:
+        """The rollout to follow: the corridor's; the lane's once the corridor is blocked (or
+        the robot is outside it, a block resumed mid-detour), until the robot stands in the
+        corridor's free space again and its rollout has been clear for ``RETURN_TICKS`` ticks
+        in a row."""
+        if self.planner is self._corridor:
+            ref = self._corridor.reference(rp)
+            outside = self._corridor.reason == "boundary_collision" and len(ref) <= 3
+            if (self._corridor.blocked or outside) and self._take_detour(pose, seen, now):
+                return self.planner.reference(rp)
+            return ref
+        lane_ref = self.planner.reference(rp)
+        if seen is not None and self._update_corridor(pose, seen, now):
+            ref = self._corridor.reference(rp)
+            clear = (
+                not self._corridor.blocked
+                and self._corridor.reason != "boundary_collision"
+                and self._corridor.free_at(rp)  # past the obstacle, not still beside it
+            )
+            self._clear_ticks = self._clear_ticks + 1 if clear else 0
+            if self._clear_ticks >= self.RETURN_TICKS:
+                self._leave_detour()
+                log.info("%s: back in its corridor", self.label or "row pass")
+                return ref
+        return lane_ref
+
+    def _update_corridor(self, pose: Pose2D, seen: Seen, now: float) -> bool:
+        """Keep the corridor's field current while the lane's drives (False: none to build)."""
+        s, _ = self.rows.to_row(pose.x_m, pose.y_m)
+        goal = self.passes[self.pass_index].end
+        if s >= goal[0]:
+            return False
+        self._corridor.update(goal, *self._in_lane(seen, 0.0, self.row_width_m), s, now)
+        return self._corridor.field is not None
+
+    def _in_lane(self, seen: Seen, centre_d_m: float, width_m: float):
+        """The remembered obstacles within a lane (centre, width), people grown by the
+        clearance the robot must keep from them: (centres, radii)."""
+        sd = seen.obstacles_sd
+        lane = np.abs(sd[:, 1] - centre_d_m) < width_m / 2.0 if len(sd) else np.zeros(0, bool)
+        radii = seen.radii_m + np.where(seen.persons, self.cfg.safety.person_clearance_m, 0.0)
+        return sd[lane], radii[lane]
+
     def _take_detour(self, pose: Pose2D, seen: Seen | None, now: float) -> bool:
-        """The pass's corridor is blocked: plan the rest of the pass in its lane (True when
-        that field is built; once per pass, the corridor is not taken back)."""
+        """The pass's corridor is blocked: plan on in its lane (True when that field is
+        built)."""
         if self.detour is None or self.planner is not self._corridor or seen is None:
             return False
         d = self.detour
@@ -212,6 +252,7 @@ class Navigator:
             centre_d_m=d.centre_d_m,
         )
         self._planner_width_m = d.width_m
+        self._clear_ticks = 0
         if not self.replan(pose, seen, now):
             self._leave_detour()
             return False

@@ -467,9 +467,9 @@ def perceive(
             on_row = np.abs(np.abs(d) - rows.width_m / 2.0) <= cfg.row_band_m
             if rows.trunks is not None:  # on a trunk line but where the map has no tree
                 on_row &= ~_person_off_trunks(clusters, wxy, d, rows, cfg)
+            on_tree = other_rows_tree(wxy, d, rows, cfg)
         else:
-            on_row = np.zeros(len(clusters), dtype=bool)
-        on_tree = _on_mapped_tree(wxy, rows, cfg)
+            on_row = on_tree = np.zeros(len(clusters), dtype=bool)
         for c, (wx, wy), row, tree in zip(clusters, wxy, on_row, on_tree, strict=True):
             person = not (row or tree) and could_be_person(c.height_m, 2.0 * c.radius_m, cfg)
             ob = Obstacle(float(wx), float(wy), c.radius_m, c.height_m, c.points, "enu", person)
@@ -488,18 +488,23 @@ def perceive(
     )
 
 
-def _on_mapped_tree(wxy: np.ndarray, rows: RowGeometry | None, cfg: PerceptionConfig) -> np.ndarray:
-    """(N,) bool: a cluster centre within ``person_off_trunk_m`` of a tree of the block's map
-    (a tree of a row beyond the lane's two, seen across it or at a headland)."""
+def other_rows_tree(
+    wxy: np.ndarray, d: np.ndarray, rows: RowGeometry, cfg: PerceptionConfig
+) -> np.ndarray:
+    """(N,) bool: a cluster beyond the lane's trunk lines (``d``, lateral in the lane, by
+    more than ``row_band_m``) whose centre (ENU, by the pose) lies within ``row_band_m`` of a
+    tree of the block's map: that tree, seen across the lane or at a headland, not a person.
+    Inside the lane's trunk lines the lane's own rules hold."""
+    beyond = np.abs(d) > rows.width_m / 2.0 + cfg.row_band_m
     out = np.zeros(len(wxy), dtype=bool)
-    if rows is None or rows.trees_enu_m is None or not len(rows.trees_enu_m) or not len(wxy):
+    if rows.trees_enu_m is None or not len(rows.trees_enu_m) or not beyond.any():
         return out
-    trees, r = rows.trees_enu_m, cfg.person_off_trunk_m
+    trees, r = rows.trees_enu_m, cfg.row_band_m
     lo, hi = wxy.min(axis=0) - r, wxy.max(axis=0) + r  # the trees near the clusters first
     near = trees[np.all((trees >= lo) & (trees <= hi), axis=1)]
     if len(near):
         d2 = ((wxy[:, None, :] - near[None, :, :]) ** 2).sum(axis=2)
-        out = d2.min(axis=1) <= r * r
+        out = beyond & (d2.min(axis=1) <= r * r)
     return out
 
 

@@ -109,6 +109,11 @@ def control_problems(cfg: Any, row_width_m: float, row_width_key: str) -> list[s
                 f"must have at most {CONTROL_MAX_GRID_CELLS} cells "
                 f"(got {p.plus_grid_m:g}: {cells} cells)"
             )
+    if c.obstacle_inflation_m < c.half_width_m:
+        out.append(
+            "control.obstacle_inflation_m: must be at least control.half_width_m = "
+            f"{c.half_width_m:g}, the robot's half width (got {c.obstacle_inflation_m:g})"
+        )
     band = cfg.safety.stop_zone.half_width_m
     grid = PLUS_HARD_CLEARANCE_M if c.method == "improved-plus" else 0.0
     if c.obstacle_inflation_m + grid < band + MIN_BAND_MARGIN_M:

@@ -135,7 +135,11 @@ class PerceptionConfig:
     max_ground_tilt_deg: float = param(20.0, gt=0, le=45, doc="reject a steeper fitted plane")
     cluster_cell_m: float = param(0.15, gt=0.02, le=1, doc="grid cell of the 2D clustering")
     cluster_min_points: int = param(3, ge=1, le=10_000)
-    row_band_m: float = param(0.35, gt=0, le=5, doc="row member: ||d| - L/2| within this band")
+    row_band_m: float = param(
+        0.35, gt=0, le=5,
+        doc="row member: ||d| - L/2| within this band; beyond the lane's rows, a cluster this "
+        "near a tree of the block's map is that tree",
+    )  # fmt: skip
     max_obstacle_radius_m: float = param(
         2.0, gt=0, le=20, doc="bigger clusters are split by the grid"
     )
@@ -154,8 +158,8 @@ class PerceptionConfig:
     person_off_trunk_m: float = param(
         0.5, gt=0, le=10,
         doc="on a trunk line, a person-sized cluster this far along the row from every mapped "
-        "tree is a person, not a trunk; off the lane, one this close to a tree of the block's "
-        "map is that tree (with the map's trunks)",
+        "tree is a person, not a trunk; nearer, it is a trunk for the row fit too (with the "
+        "map's trunks)",
     )  # fmt: skip
     row_fit: RowFitConfig = param(
         default_factory=RowFitConfig, doc="the lane's trunk rows fitted in each scan (rowfit.py)"

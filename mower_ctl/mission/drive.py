@@ -29,6 +29,7 @@ import numpy as np
 
 from mower_base.messages import Pose2D
 from mower_ctl.config import Config
+from mower_ctl.config.planner import PLUS_ROW_HARD_M
 from mower_ctl.control import MotionLimiter, pure_pursuit_curvature
 from mower_ctl.frame import Progress, Seen, Tracking
 from mower_ctl.mission.plan import MissionPlan, PlannedPass
@@ -119,6 +120,18 @@ class BlockNavigator:
         """Passes that were blocked in their corridor and went round in the lane."""
         return self._detours_before + self._nav.detours
 
+    def _detour_lane(self, p: PlannedPass) -> DetourLane | None:
+        """The lane a blocked pass goes round in, when it is wider than the pass's corridor
+        and holds the pass's line inside the room the planner keeps from its edges (else the
+        pass's goal lies in blocked cells and the lane's field cannot lead to it)."""
+        width_m, centre_d_m = p.lane_in_drive_frame
+        c = self.cfg
+        room = width_m / 2.0 - c.control.half_width_m - PLUS_ROW_HARD_M
+        room -= c.planner[c.control.planner_set].plus_grid_m
+        if width_m <= p.drive_width_m or abs(centre_d_m) > room:
+            return None
+        return DetourLane(width_m, centre_d_m)
+
     def _pass_navigator(self, index: int, from_s_m: float = 0.0) -> Navigator:
         if self._nav is not None:
             self._detours_before += self._nav.detours
@@ -126,13 +139,12 @@ class BlockNavigator:
         self._frame = p.drive_frame
         end = (p.length_m, 0.0)
         start = (min(max(from_s_m, 0.0), p.length_m - 2 * self.cfg.control.goal_tolerance_m), 0.0)
-        width_m, centre_d_m = p.lane_in_drive_frame
         nav = Navigator(
             self.cfg,
             self._frame,
             p.drive_width_m,
             (Pass(start, end),),
-            detour=DetourLane(width_m, centre_d_m),
+            detour=self._detour_lane(p),
             label=f"pass {index + 1} (lane {p.lane.id})",
         )
         nav.limiter = self.limiter  # one speed across passes and turns

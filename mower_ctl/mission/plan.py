@@ -82,7 +82,8 @@ class PlannedPass:
         band between the trunks' faces (the trunk lines less their trunks' radii) that holds
         at both ends of the pass (rows that are not parallel make it narrower than the lane).
         The planner keeps the robot's centre as far from its edges as the corridor's from
-        the trunk lines, so a trunk passed at that edge stays out of the stop zone's band."""
+        the trunk lines; with improved-plus's row margin a trunk passed at that edge stays
+        out of the stop zone's band."""
         lane, drive = self.lane, self.drive_frame
         lo, hi = -math.inf, math.inf
         for x, y, _ in (self.start_pose(), self.end_pose()):

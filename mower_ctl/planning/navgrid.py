@@ -233,6 +233,16 @@ class NavigationFunction:
         reach = np.isfinite(dist)
         self.reachable = reach
         self.free = free
+        # free space cut off from the goal: per piece, the farthest s it reaches
+        self._cut_labels: np.ndarray | None = None
+        self._cut_s_max: np.ndarray | None = None
+        cut = free & ~reach
+        if cut.any():
+            labels, n_cut = ndimage.label(cut, structure=np.ones((3, 3), dtype=bool))
+            self._cut_labels = labels
+            self._cut_s_max = np.asarray(
+                ndimage.maximum(S, labels, index=np.arange(1, n_cut + 1)), float
+            )
         if reach.any():
             # Unreachable cells: value of the nearest reachable cell plus a steep slope.
             dt, (ii, jj) = ndimage.distance_transform_edt(~reach, return_indices=True)
@@ -285,13 +295,21 @@ class NavigationFunction:
     def reachable_at(self, p: np.ndarray) -> bool:
         return bool(self.reachable[self.grid.index(p)])
 
-    def cut_off(self, path: np.ndarray) -> bool:
-        """Whether a point of ``path`` (N, 2) lies in a free cell with no way to the goal
-        through free cells: the lane is blocked between it and the goal."""
+    def cut_off(self, path: np.ndarray, within_m: float = math.inf) -> bool:
+        """Whether a point of ``path`` (N, 2) lies in free space with no way to the goal
+        through free cells, and that free space ends (along +s) within ``within_m`` of the
+        path's start: the lane is blocked that near ahead."""
+        if self._cut_labels is None or self._cut_s_max is None:
+            return False
         g = self.grid
         i = np.clip(np.rint((path[:, 0] - g.s_min_m) / g.cell_m).astype(int), 0, g.ns - 1)
         j = np.clip(np.rint((path[:, 1] - g.d_min_m) / g.cell_m).astype(int), 0, g.nd - 1)
-        return bool(np.any(self.free[i, j] & ~self.reachable[i, j]))
+        pieces = np.unique(self._cut_labels[i, j])
+        pieces = pieces[pieces > 0]
+        if not len(pieces):
+            return False
+        ends_m = self._cut_s_max[pieces - 1]
+        return bool(np.min(ends_m) - float(path[0, 0]) <= within_m)
 
     def descent(self, s: float, d: float) -> tuple[float, float]:
         """Descent direction at (s, d): bilinear blend of the four cells' flow, or the

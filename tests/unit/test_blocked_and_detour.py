@@ -15,7 +15,7 @@ from mower_ctl.control import ReferencePlanner, RowPose
 from mower_ctl.frame import ScanOutcome, Seen
 from mower_ctl.geo import RowFrame
 from mower_ctl.navigate import DetourLane, Navigator, Pass
-from mower_ctl.planning.navgrid import Grid, NavigationFunction, NavParams
+from mower_ctl.planning.navgrid import NavigationFunction, NavParams
 from mower_ctl.safety import Decision, State
 
 CFG = Config()
@@ -83,7 +83,21 @@ def test_cut_off_names_free_cells_with_no_way_to_the_goal():
     nav = NavigationFunction(np.array([8.0, 0.0]), wall, np.full(len(wall), 0.1), 2.0, (0, 9), p)
     assert nav.cut_off(np.array([[1.0, 0.0], [1.5, 0.0]]))  # behind the wall
     assert not nav.cut_off(np.array([[5.0, 0.0], [6.0, 0.0]]))  # past it
-    assert isinstance(nav.grid, Grid)
+    # the cut-off space ends at the wall (s = 3 less its clearance): near from s = 1, not
+    # within a metre of s = 0
+    assert nav.cut_off(np.array([[1.0, 0.0], [1.5, 0.0]]), within_m=2.0)
+    assert not nav.cut_off(np.array([[0.0, 0.0], [0.5, 0.0]]), within_m=1.0)
+
+
+def test_a_wall_far_ahead_is_not_a_blocked_way_until_the_robot_nears_it():
+    wall = np.array([[20.0, d] for d in np.arange(-1.0, 1.01, 0.1)])
+    rp = ReferencePlanner(CFG.control, PARAMS, 2.0)
+    rp.update((30.0, 0.0), wall, np.full(len(wall), 0.1), 0.0, 0.0)
+    rp.reference(RowPose(0.0, 0.0, 0.0))
+    assert not rp.blocked  # 20 m ahead: nothing to go round yet
+    rp.update((30.0, 0.0), wall, np.full(len(wall), 0.1), 17.0, 1.0)
+    rp.reference(RowPose(17.0, 0.0, 0.0))
+    assert rp.blocked
 
 
 def test_the_configuration_refuses_an_inflation_inside_the_stop_band():
@@ -97,6 +111,9 @@ def test_the_configuration_refuses_an_inflation_inside_the_stop_band():
     ok = dataclasses.replace(cfg, control=dataclasses.replace(c, obstacle_inflation_m=0.48))
     assert not any("obstacle_inflation_m" in p for p in control_problems(ok, 3.0, "x"))
     assert not any("obstacle_inflation_m" in p for p in control_problems(CFG, 3.0, "x"))
+    wide = dataclasses.replace(CFG.control, half_width_m=0.45)  # a wider robot, same inflation
+    problems = control_problems(dataclasses.replace(CFG, control=wide), 3.0, "x")
+    assert any(p.startswith("control.obstacle_inflation_m: must be at least") for p in problems)
 
 
 def seen_with(obstacles: np.ndarray, radii: np.ndarray) -> Seen:
@@ -138,9 +155,12 @@ def test_a_pass_blocked_in_its_corridor_goes_round_in_the_lane_and_ends():
     track = np.array(drive(nav, seen, 40.0))
     assert nav.mission_done and nav.detours == 1
     assert edge_distance_m(track, obs, radii) >= BAND_M + MIN_BAND_MARGIN_M
-    assert (
-        np.abs(track[:, 1] - lane.centre_d_m).max() <= lane.width_m / 2 - CFG.control.half_width_m
-    )
+    room = lane.width_m / 2 - CFG.control.half_width_m  # the robot's centre inside the lane
+    assert np.abs(track[:, 1] - lane.centre_d_m).max() <= room
+    # past the obstacle it is back in its corridor, on its line
+    assert nav.planner is nav._corridor
+    past = track[track[:, 0] > 7.5]
+    assert len(past) and np.abs(past[:, 1]).max() < 0.15
     # without the lane to go round in, the same pass reports its way blocked
     alone = Navigator(CFG, frame, 2.0, (Pass((0.0, 0.0), (9.0, 0.0)),))
     alone.replan(Pose2D(0.0, 0.0, 0.0, 0.0), seen, 0.0)
@@ -176,3 +196,25 @@ def test_an_outer_pass_knows_its_lane_in_its_own_frame(index):
             e, n = p.lane.frame.to_enu(s, p.lane.d_at(side, s))
             d = p.drive_frame.to_row(e, n)[1]
             assert abs(d - centre) >= width / 2 + row.trunk_radius_m - 1e-9
+
+
+def test_a_block_offers_a_detour_only_where_the_lane_is_wider_than_the_corridor():
+    from mower_ctl.mission.blockgen import BlockSpec, block_geojson
+    from mower_ctl.mission.drive import BlockNavigator
+    from mower_ctl.mission.geomap import map_from_geojson
+    from mower_ctl.mission.plan import plan_mission
+
+    m = map_from_geojson(block_geojson(BlockSpec()), "b")
+    plan = plan_mission(m, CFG.mission, CFG.drives.track_width_m)
+    block = BlockNavigator(CFG, plan)
+    offered = 0
+    for i, p in enumerate(plan.passes):
+        detour = block._pass_navigator(i).detour
+        width, _ = p.lane_in_drive_frame
+        if detour is None:
+            continue
+        offered += 1
+        assert detour.width_m == width > p.drive_width_m
+        # the pass's line lies inside the room the planner keeps from the band's edges
+        assert abs(detour.centre_d_m) < width / 2 - CFG.control.half_width_m
+    assert 0 < offered < len(plan.passes)  # the outer passes, not the centre ones

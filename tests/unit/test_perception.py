@@ -356,3 +356,25 @@ def test_the_rows_of_a_short_lane_fit_with_the_maps_trees():
     assert fit is not None and fit.trunks_left + fit.trunks_right >= 6
     assert fit.lateral_m == pytest.approx(0.1, abs=0.03)  # the robot's offset from the centre
     assert abs(fit.heading_rad) < math.radians(1.0)
+
+
+def test_only_a_cluster_beyond_the_lanes_rows_is_taken_for_a_tree_of_the_map():
+    """A lane 4 m wide (trunk lines at d = +-2), a neighbour row at d = +6, trees every 2 m."""
+    trees_sd = np.array([(s, d) for s in (0.0, 2.0, 4.0) for d in (-2.0, 2.0, 6.0)])
+    rows = P.RowGeometry(0.0, 0.0, 0.0, 4.0, trees_enu_m=np.zeros((0, 2)))
+    trees = np.column_stack(rows.frame.to_enu(trees_sd[:, 0], trees_sd[:, 1]))
+    rows = dataclasses.replace(rows, trees_enu_m=trees)
+    at_sd = np.array(
+        [
+            (2.0, 6.0),  # on a neighbour-row tree: that tree
+            (2.0, 5.75),  # 0.25 m from it, beyond the lane's rows: that tree
+            (2.0, 6.5),  # 0.5 m from it: not (a person beside the tree stays one)
+            (2.0, 1.55),  # 0.45 m from one of the lane's own trees, inside the lane: not
+            (2.0, 2.0),  # on a lane tree: the lane's own rules decide, not this one
+        ]
+    )
+    wxy = np.column_stack(rows.frame.to_enu(at_sd[:, 0], at_sd[:, 1]))
+    got = P.other_rows_tree(wxy, at_sd[:, 1], rows, CFG)
+    assert got.tolist() == [True, True, False, False, False]
+    bare = dataclasses.replace(rows, trees_enu_m=None)
+    assert not P.other_rows_tree(wxy, at_sd[:, 1], bare, CFG).any()
