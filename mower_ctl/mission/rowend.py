@@ -31,6 +31,8 @@ def row_end_disagreement(
     sign = 1.0 if forward else -1.0
     for side, row in (("right", lane.right), ("left", lane.left)):
         trees = f.to_row_array(row.trees_enu_m)
+        if not len(trees):  # every tree of the row is missing: no end to check it against
+            continue
         k = int(np.argmax(sign * trees[:, 0]))
         last = trees[k]
         if np.hypot(*(f.to_enu(*last) - np.asarray(end_enu_m))) > VIEW_M:

@@ -55,3 +55,20 @@ def test_a_last_tree_the_lidar_does_not_see_is_a_mismatch():
     # far from the row's end nothing is judged
     start = p.start_pose()[:2]
     assert row_end_disagreement(np.zeros((0, 2)), p.lane, True, start, TOL) is None
+
+
+def test_a_row_with_every_tree_missing_is_not_judged_and_the_other_still_is():
+    """A map may mark every tree of a row missing (campaign orchard 178 of seed 1: short rows,
+    three trees missing); the check crashed the loop on it (argmax of no trees)."""
+    import dataclasses
+
+    p, end = _setup()
+    right = p.lane.right
+    bare = dataclasses.replace(right, missing=tuple(range(right.tree_count)))
+    assert len(bare.trees_enu_m) == 0
+    lane = dataclasses.replace(p.lane, right=bare)
+    rng = np.random.default_rng(4)
+    left_only = p.lane.left.trees_enu_m + rng.normal(0, 0.05, p.lane.left.trees_enu_m.shape)
+    assert row_end_disagreement(left_only, lane, True, end, TOL) is None
+    why = row_end_disagreement(left_only[:-1], lane, True, end, TOL)
+    assert why is not None and p.lane.left.id in why
