@@ -484,9 +484,9 @@ def test_planner_set_lane_and_passes(tmp_path):
 
 
 def test_a_scenario_lane_too_narrow_for_the_configured_robot():
-    cfg = dataclasses.replace(
-        Config(), control=dataclasses.replace(ControlConfig(), half_width_m=0.6)
-    )
+    # a wider robot: its obstacles inflated at least by its half width (a rule of its own)
+    wider = dataclasses.replace(ControlConfig(), half_width_m=0.6, obstacle_inflation_m=0.6)
+    cfg = dataclasses.replace(Config(), control=wider)
     sc = load_scenario(paper_scenario_path("paper_sim_1"))
     assert run_problems(cfg, sc) == []
     narrow = dataclasses.replace(sc, row=dataclasses.replace(sc.row, width_m=1.6))
