@@ -123,6 +123,7 @@ def test_a_stream_that_stops_reconnects(caster, caplog):
         assert _wait(lambda: cl.counters["frames"] >= 3)
         caster.silent = True
         assert _wait(lambda: cl.failures["stream_stopped"] >= 1)
+        assert _wait(lambda: _log_lines(caplog, "stream stopped"))  # logged after the count
         (line,) = _log_lines(caplog, "stream stopped")[:1]
         assert "no data for 0.6 s" in line or "no data for 0.7 s" in line
         # the session had delivered frames: the next try comes after the shortest wait
@@ -144,6 +145,8 @@ def test_garbage_on_the_stream_passes_nothing_and_reconnects(caster, caplog):
         cl.take()
         caster.garbage = True
         assert _wait(lambda: cl.failures["garbage"] >= 1)
+        # the client thread counts the failure, then logs it: wait for the line too
+        assert _wait(lambda: _log_lines(caplog, "garbage on the stream"))
         (line, *_) = _log_lines(caplog, "garbage on the stream")
         assert "no good RTCM3 frame for 0.6 s" in line or "for 0.7 s" in line
         got = Rtcm3Stream()
