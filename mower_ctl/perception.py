@@ -454,8 +454,12 @@ def perceive(
     if clusters:
         cxy = np.array([(c.x_m, c.y_m) for c in clusters])
         wxy = vehicle_to_world_xy(cxy, pose)
+        radius = np.array([c.radius_m for c in clusters])
+        sized = np.array([could_be_person(c.height_m, 2.0 * c.radius_m, cfg) for c in clusters])
         if rows is not None:
-            fit = _fit_lane(clusters, cxy, pose, rows, cfg) if cfg.row_fit.enabled else None
+            fit = (
+                _fit_lane(cxy, wxy, radius, sized, pose, rows, cfg) if cfg.row_fit.enabled else None
+            )
             if fit is not None and rows.trunks is not None and cfg.row_fit.along_from_map:
                 s_prior, _ = rows.frame.to_row(pose.x_m, pose.y_m)
                 along = match_along(fit, float(s_prior), rows.trunks, cfg.row_fit)
@@ -466,13 +470,15 @@ def perceive(
                 _, d = rows.to_row(wxy[:, 0], wxy[:, 1])
             on_row = np.abs(np.abs(d) - rows.width_m / 2.0) <= cfg.row_band_m
             if rows.trunks is not None:  # on a trunk line but where the map has no tree
-                on_row &= ~_person_off_trunks(clusters, wxy, d, rows, cfg)
+                on_row &= ~_person_off_trunks(sized, wxy, d, rows, cfg)
             on_tree = other_rows_tree(wxy, d, rows, cfg)
         else:
             on_row = on_tree = np.zeros(len(clusters), dtype=bool)
-        for c, (wx, wy), row, tree in zip(clusters, wxy, on_row, on_tree, strict=True):
-            person = not (row or tree) and could_be_person(c.height_m, 2.0 * c.radius_m, cfg)
-            ob = Obstacle(float(wx), float(wy), c.radius_m, c.height_m, c.points, "enu", person)
+        people = sized & ~on_row & ~on_tree
+        for c, (wx, wy), row, person in zip(clusters, wxy, on_row, people, strict=True):
+            ob = Obstacle(
+                float(wx), float(wy), c.radius_m, c.height_m, c.points, "enu", bool(person)
+            )
             (members if row else obstacles).append(ob)
     return PerceptionResult(
         stamp_s=pose.stamp_s if stamp_s is None else stamp_s,
@@ -523,36 +529,33 @@ def _at_lane_tree(wxy: np.ndarray, rows: RowGeometry, within_m: float) -> np.nda
 
 
 def _person_off_trunks(
-    clusters: list[Cluster], wxy: np.ndarray, d: np.ndarray, rows: RowGeometry,
+    sized: np.ndarray, wxy: np.ndarray, d: np.ndarray, rows: RowGeometry,
     cfg: PerceptionConfig,
 ) -> np.ndarray:  # fmt: skip
-    """(N,) bool: a cluster of a person's size on a trunk line, farther along the row than
-    ``person_off_trunk_m`` from every tree the map has on that side (a person standing in
-    the line between two trees, or where a tree is missing, is no trunk)."""
-    out = np.zeros(len(clusters), dtype=bool)
+    """(N,) bool: a cluster of a person's size (``sized``) on a trunk line, farther along the
+    row than ``person_off_trunk_m`` from every tree the map has on that side (a person
+    standing in the line between two trees, or where a tree is missing, is no trunk)."""
+    out = np.zeros(len(sized), dtype=bool)
     trunks = rows.trunks
     assert trunks is not None
     s, _ = rows.to_row(wxy[:, 0], wxy[:, 1])
-    for i, c in enumerate(clusters):
-        if not could_be_person(c.height_m, 2.0 * c.radius_m, cfg):
-            continue
+    for i in np.flatnonzero(sized):
         line = trunks.left_s_m if d[i] > 0.0 else trunks.right_s_m
         out[i] = not len(line) or float(np.min(np.abs(line - s[i]))) > cfg.person_off_trunk_m
     return out
 
 
 def _fit_lane(
-    clusters: list[Cluster], cxy: np.ndarray, pose: Pose2D, rows: RowGeometry,
-    cfg: PerceptionConfig,
+    cxy: np.ndarray, wxy: np.ndarray, radius: np.ndarray, sized: np.ndarray, pose: Pose2D,
+    rows: RowGeometry, cfg: PerceptionConfig,
 ) -> RowFit | None:  # fmt: skip
     """The lane's two trunk rows fitted to this scan's narrow clusters (rowfit.py). A
     cluster of a person's size is left out, unless it stands at one of the lane's mapped
     trees (a trunk near the sensor: its top beams stop below 2.2 m, so it looks a person's
     height; in a short row every trunk is that near)."""
-    radius = np.array([c.radius_m for c in clusters])
-    person = np.array([could_be_person(c.height_m, 2.0 * c.radius_m, cfg) for c in clusters])
+    person = sized
     if person.any() and rows.trunks is not None:
-        person &= ~_at_lane_tree(vehicle_to_world_xy(cxy, pose), rows, cfg.person_off_trunk_m)
+        person = sized & ~_at_lane_tree(wxy, rows, cfg.person_off_trunk_m)
     prior = wrap_pi(pose.yaw_rad - rows.frame.yaw_rad)
     trunks = trunk_candidates(cxy, radius, person, cfg.row_fit)
     return fit_rows(trunks, rows.width_m, prior, cfg.row_fit)

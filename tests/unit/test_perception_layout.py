@@ -98,7 +98,13 @@ def old_perceive(
         cxy = np.array([(c.x_m, c.y_m) for c in clusters])
         wxy = P.vehicle_to_world_xy(cxy, pose)
         if rows is not None:
-            fit = P._fit_lane(clusters, cxy, pose, rows, cfg) if cfg.row_fit.enabled else None
+            radius = np.array([c.radius_m for c in clusters])
+            sized = np.array([P.could_be_person(c.height_m, 2 * c.radius_m, cfg) for c in clusters])
+            fit = (
+                P._fit_lane(cxy, wxy, radius, sized, pose, rows, cfg)
+                if cfg.row_fit.enabled
+                else None
+            )
             if fit is not None and rows.trunks is not None and cfg.row_fit.along_from_map:
                 s_prior, _ = rows.frame.to_row(pose.x_m, pose.y_m)
                 along = P.match_along(fit, float(s_prior), rows.trunks, cfg.row_fit)
@@ -109,7 +115,7 @@ def old_perceive(
                 _, d = rows.to_row(wxy[:, 0], wxy[:, 1])
             on_row = np.abs(np.abs(d) - rows.width_m / 2.0) <= cfg.row_band_m
             if rows.trunks is not None:
-                on_row &= ~P._person_off_trunks(clusters, wxy, d, rows, cfg)
+                on_row &= ~P._person_off_trunks(sized, wxy, d, rows, cfg)
         else:
             on_row = np.zeros(len(clusters), dtype=bool)
         for c, (wx, wy), row in zip(clusters, wxy, on_row, strict=True):
