@@ -16,6 +16,8 @@ from dataclasses import dataclass, field
 
 log = logging.getLogger(__name__)
 
+OVERRUN_LOG = 256  # the loop times of each task's latest overruns, kept for the summary
+
 
 @dataclass
 class TaskStats:
@@ -25,6 +27,7 @@ class TaskStats:
     last_s: float = 0.0
     max_s: float = 0.0
     durations_s: deque = field(default_factory=lambda: deque(maxlen=2048))
+    overrun_at_s: deque = field(default_factory=lambda: deque(maxlen=OVERRUN_LOG))
 
 
 @dataclass
@@ -82,6 +85,7 @@ class Loop:
             st.durations_s.append(dt)
             if dt > t.budget_s:
                 st.overruns += 1
+                st.overrun_at_s.append(now)
             if self.after_each is not None:
                 self.after_each()
             t.next_due_s += t.period_s
@@ -116,5 +120,6 @@ class Loop:
                 "max_ms": 1e3 * t.stats.max_s,
                 "p99_ms": 1e3 * p99,
                 "budget_ms": 1e3 * t.budget_s,
+                "overrun_at_s": [round(x, 3) for x in t.stats.overrun_at_s],
             }
         return out

@@ -20,6 +20,7 @@ import pytest
 import yaml
 
 from mower_ctl.config import CONFIG_DIR, load_config
+from mower_ctl.loop import OVERRUN_LOG
 from tests.mqtt_broker import Broker, Peer
 
 pytestmark = pytest.mark.timeout(240)
@@ -268,10 +269,17 @@ def test_the_broker_killed_mid_run_costs_the_loop_nothing_and_the_link_comes_bac
     # unattended (link_policy continue): it mowed on through the outage
     assert [x["reason"] for x in s["stops"]] == ["sigterm"]
     assert mowed_m >= 0.7 * CFG.control.cruise_mps * 8.0 and not s["collisions"]
-    # the loop's overruns (all tasks): no more than the robot without a broker's, running at
-    # the same time on the same cores (a margin for this machine's noise: a few per run)
-    over = {k: t["overruns"] for k, t in s["loop"].items()}
-    base = {k: t["overruns"] for k, t in b["loop"].items()}
+    # the loop's overruns (all tasks) from the kill to the end: no more than the robot without
+    # a broker's in its own last stretch of the same length, run at the same time on the same
+    # cores (both end together: the baseline is stopped right after). Not the whole runs: the
+    # two start apart, and the overruns of a start (the other process's imports, the ctl
+    # command's) fall in one run's start and the other's lane. A margin for this machine's
+    # noise: a few per run.
+    window_s = s["sim_time_s"] - t_kill
+    over = {k: sum(x >= t_kill for x in t["overrun_at_s"]) for k, t in s["loop"].items()}
+    t_from = b["sim_time_s"] - window_s
+    base = {k: sum(x >= t_from for x in t["overrun_at_s"]) for k, t in b["loop"].items()}
+    assert t_from > 0 and all(len(t["overrun_at_s"]) < OVERRUN_LOG for t in s["loop"].values())
     total, total_base = sum(over.values()), sum(base.values())
     assert total <= total_base + 5 + total_base // 2, (over, base)
     ticks = s["loop"]["sense"]["runs"] / s["sim_time_s"]
