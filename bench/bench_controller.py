@@ -9,8 +9,10 @@
    clock) with the black box recording to MCAP, the operator link publishing to a real
    Mosquitto on 127.0.0.1 (started here, as the tests start it) and the row fit on: tick
    period jitter p99, overruns per task (goal: none in 60 s), the CPU share of one core used
-   by the controller (its tasks, its frame sinks and its own threads; goal <= 12 %) and by
-   the whole process (controller plus simulator), the recorder's queue depth.
+   by the controller (its tasks and frame sinks on the loop thread's CPU clock, and its own
+   threads; goal <= 12 %) and by the whole process (controller plus simulator), the loop
+   thread's wall time in the controller beside it (the CPU plus the waits for the GIL that
+   the recorder's and the link's threads hold), the recorder's queue depth.
 3. Latency from the last UDP packet of a scan to the wheel command that used that scan
    going onto the CAN bus: p50 and p99 (goal p99 < 8 ms). The simulator sends the packets
    of each 20 ms step at its start, then waits for the wall clock; the tick that follows
@@ -210,8 +212,9 @@ def realtime(scenario, cfg, seconds: float) -> None:
 
 
 def _task_s(task) -> float:
-    """A loop task's time over the whole run (the mean of its kept durations times its runs:
-    the loop keeps the last 2048)."""
+    """A loop task's wall time over the whole run (the mean of its kept durations times its
+    runs: the loop keeps the last 2048). It includes the waits for the GIL while another
+    thread of the process (the recorder's writer, the link's publisher, paho) runs."""
     d = task.stats.durations_s
     return sum(d) / max(len(d), 1) * task.stats.runs
 
@@ -248,15 +251,17 @@ def _realtime(run: SimRun, scenario, seconds: float) -> None:
 
     tick_faults = [0]
     sinks_s = [0.0]
+    sinks_cpu_s = [0.0]
     threads: dict[tuple[int, str], float] = {}
     queue_depth: list[int] = []
     queue_frames = [0]
     after = ctl.loop.after_tick
 
     def timed_sinks():
-        t0 = time.perf_counter()
+        c0, t0 = time.thread_time(), time.perf_counter()
         after()
         sinks_s[0] += time.perf_counter() - t0
+        sinks_cpu_s[0] += time.thread_time() - c0
         if run.recorder is not None:
             queue_frames[0] = run.recorder.opt.queue_frames
             queue_depth.append(run.recorder._queue.qsize())  # frames the writer has yet to write
@@ -279,6 +284,7 @@ def _realtime(run: SimRun, scenario, seconds: float) -> None:
     periods = np.diff(np.array(ticks[len(ticks) // 20 :]))  # past the start-up
     jitter = np.abs(periods - LOOP_PERIOD_S)
     task_s = sum(_task_s(t) for t in ctl.loop.tasks)
+    task_cpu_s = sum(t.stats.cpu_s for t in ctl.loop.tasks)  # the loop thread's CPU clock
     own = {
         k: v - before.get(k, 0.0) for k, v in threads.items() if not k[1].startswith(SIM_THREADS)
     }
@@ -299,13 +305,18 @@ def _realtime(run: SimRun, scenario, seconds: float) -> None:
             f"(budget {st['budget_ms']:.1f} ms) p99 {st['p99_ms']:.2f} ms max {st['max_ms']:.2f} ms"
         )
     print(f"  overruns in all: {overruns} in {wall:.0f} s (goal 0)")
-    ctl_share = 100 * (task_s + sinks_s[0] + own_s) / wall
+    ctl_share = 100 * (task_cpu_s + sinks_cpu_s[0] + own_s) / wall
     print(
         f"  CPU of one core: controller {ctl_share:.1f} % (goal <= 12 %) = tasks "
-        f"{100 * task_s / wall:.1f} % + frame sinks {100 * sinks_s[0] / wall:.1f} % + its "
-        f"threads {100 * own_s / wall:.1f} % ("
+        f"{100 * task_cpu_s / wall:.1f} % + frame sinks {100 * sinks_cpu_s[0] / wall:.1f} % + "
+        f"its threads {100 * own_s / wall:.1f} % ("
         + ", ".join(f"{n} {100 * v / wall:.1f} %" for (_, n), v in sorted(own.items()))
         + f"); whole process incl. the simulator {100 * cpu / wall:.1f} %"
+    )
+    print(
+        f"  the loop thread's wall time in the controller: tasks {100 * task_s / wall:.1f} % + "
+        f"frame sinks {100 * sinks_s[0] / wall:.1f} % of the run (CPU above, plus its waits "
+        "for the GIL and the host)"
     )
     print(f"  {cpu_anchor()}")
     if queue_depth:

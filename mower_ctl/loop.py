@@ -26,6 +26,7 @@ class TaskStats:
     skipped: int = 0  # deadlines missed by more than one period (caught up, not replayed)
     last_s: float = 0.0
     max_s: float = 0.0
+    cpu_s: float = 0.0  # CPU time of the loop's thread in the task (not the GIL or host waits)
     durations_s: deque = field(default_factory=lambda: deque(maxlen=2048))
     overrun_at_s: deque = field(default_factory=lambda: deque(maxlen=OVERRUN_LOG))
 
@@ -48,6 +49,7 @@ class Loop:
         period_s: float,
         tasks: list[Task],
         timer: Callable[[], float] = time.perf_counter,
+        cpu_timer: Callable[[], float] = time.thread_time,
         after_each: Callable[[], None] | None = None,
         after_tick: Callable[[], None] | None = None,
     ):
@@ -58,6 +60,7 @@ class Loop:
         self.after_each = after_each  # after every task that ran (the drives' keep-alive)
         self.after_tick = after_tick  # once the tick's tasks ran (the frame is complete)
         self._timer = timer
+        self._cpu_timer = cpu_timer
         self.ticks = 0
         self.tick_jitter_s: deque = deque(maxlen=8192)
         self._next_tick_s: float | None = None
@@ -75,10 +78,11 @@ class Loop:
                 t.next_due_s = now
             if now + 1e-9 < t.next_due_s:
                 continue
-            t0 = self._timer()
+            c0, t0 = self._cpu_timer(), self._timer()
             t.fn(now)
             dt = self._timer() - t0
             st = t.stats
+            st.cpu_s += self._cpu_timer() - c0
             st.runs += 1
             st.last_s = dt
             st.max_s = max(st.max_s, dt)
@@ -120,6 +124,7 @@ class Loop:
                 "max_ms": 1e3 * t.stats.max_s,
                 "p99_ms": 1e3 * p99,
                 "budget_ms": 1e3 * t.budget_s,
+                "cpu_s": t.stats.cpu_s,
                 "overrun_at_s": [round(x, 3) for x in t.stats.overrun_at_s],
             }
         return out

@@ -93,6 +93,7 @@ def aggregate(campaign: Mapping, results: Sequence[Mapping]) -> dict:
         "row_crossings": sum(r["row_crossings"] for r in ran),
         "runs_with_row_crossings": sum(1 for r in ran if r["row_crossings"]),
         "fence_violations": sum(r["fence_violations"] for r in ran),
+        "cleared_at_start": sum(r.get("cleared_at_start", 0) for r in ran),
         "runs_with_fence_violations": sum(1 for r in ran if r["fence_violations"]),
         "coverage_fraction": _stats([r["coverage_fraction"] for r in ran]),
         "end_reasons": dict(sorted(Counter(r["reason"] for r in results).items())),
@@ -120,7 +121,8 @@ def format_text(rep: Mapping) -> str:
         f"collisions: {rep['collisions']} in {rep['runs_with_collisions']} runs "
         f"({_kv(rep['collisions_by_kind'])}); row crossings {rep['row_crossings']} in "
         f"{rep['runs_with_row_crossings']} runs; fence violations {rep['fence_violations']} "
-        f"in {rep['runs_with_fence_violations']} runs",
+        f"in {rep['runs_with_fence_violations']} runs; objects cleared by the start check "
+        f"{rep.get('cleared_at_start', 0)}",
         "coverage: "
         + (
             "-"

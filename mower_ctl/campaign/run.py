@@ -30,6 +30,7 @@ import numpy as np
 from mower_base.scenario import ObstacleSpec
 from mower_ctl.campaign.orchards import Orchard, draw_orchard, fault_mix_text, orchard_geojson
 from mower_ctl.config import Config, load_config
+from mower_ctl.config.lidar import blind_reach_m
 from mower_ctl.geo import RowFrame
 from mower_ctl.mission.geomap import map_from_geojson
 from mower_ctl.mission.plan import MissionPlan, plan_mission
@@ -42,6 +43,7 @@ SIM_CAP_FACTOR = 1.5  # a run may take this times its planned time ...
 SIM_CAP_EXTRA_S = 30.0  # ... and this long besides (start-up, the fault's own time)
 STALL_S = 30.0  # a run ends when the robot has not moved STALL_M in this long
 STALL_M = 0.3
+START_CHECK_MARGIN_M = 0.5  # the operator's look before a start clears this beyond the blind reach
 QUIET_LOGGERS = ("mower_ctl", "drivers", "sim_hw", "mower_base")
 
 
@@ -101,13 +103,43 @@ def fault_args(o: Orchard, planned_s: float) -> tuple[tuple[Fault, ...], tuple[f
     return (fault,), resets
 
 
-def block_obstacles(o: Orchard, plan: MissionPlan) -> list[ObstacleSpec]:
+def cleared_at_start(o: Orchard, plan: MissionPlan, cfg: Config) -> frozenset[int]:
+    """The operator's look before the start (docs/campaigns.md): the indices (into
+    ``o.placed``) of the objects that stand, at the first pass's start, where the LiDAR cannot
+    see them: nearer its sensor than the lowest beam's reach over their height
+    (config/lidar.blind_reach_m), and START_CHECK_MARGIN_M. A person taken there is tall
+    enough to be seen; an object there is moved away, as the operator would before a start."""
+    first = plan.passes[0]
+    x0, y0 = first.frame.to_enu(*first.start_sd)
+    x1, y1 = first.frame.to_enu(*first.end_sd)
+    yaw = math.atan2(y1 - y0, x1 - x0)
+    m = cfg.lidar.mount
+    sx = x0 + m.x_m * math.cos(yaw) - m.y_m * math.sin(yaw)
+    sy = y0 + m.x_m * math.sin(yaw) + m.y_m * math.cos(yaw)
+    block = RowFrame((0.0, 0.0), o.spec.bearing_deg)
+    out = set()
+    for k, p in enumerate(o.placed):
+        if p.kind != "object":
+            continue
+        ex, ey = block.to_enu(p.s_m, p.d_m)
+        edge_m = math.hypot(ex - sx, ey - sy) - p.radius_m
+        if edge_m < blind_reach_m(cfg.lidar.model, m, p.height_m) + START_CHECK_MARGIN_M:
+            out.add(k)
+    return frozenset(out)
+
+
+def block_obstacles(
+    o: Orchard, plan: MissionPlan, skip: frozenset[int] = frozenset()
+) -> list[ObstacleSpec]:
     """The orchard's obstacles and people in the frame of the plan's first lane (where
-    BlockRun places a scenario's obstacles)."""
+    BlockRun places a scenario's obstacles), but those of ``skip`` (indices into
+    ``o.placed``)."""
     block = RowFrame((0.0, 0.0), o.spec.bearing_deg)
     lane0 = plan.lanes[0].frame
     out = []
-    for p in o.placed:
+    for k, p in enumerate(o.placed):
+        if k in skip:
+            continue
         s, d = lane0.to_row(*block.to_enu(p.s_m, p.d_m))
         out.append(
             ObstacleSpec(
@@ -257,6 +289,7 @@ def _drive(settings: CampaignSettings, o: Orchard) -> dict:
     plan = plan_mission(map_from_geojson(gj, name), cfg.mission, cfg.drives.track_width_m)
     planned = planned_time_s(plan, cfg)
     faults, resets = fault_args(o, planned)
+    cleared = cleared_at_start(o, plan, cfg)
     # the cap lets the whole block run at the speed below RTK fixed (under crowns the robot
     # can be slowed for most of it); a robot that stops is ended by the stall rule instead
     slowed = planned_time_s(plan, cfg, cfg.safety.degraded_speed_scale)
@@ -267,7 +300,7 @@ def _drive(settings: CampaignSettings, o: Orchard) -> dict:
         run = OrchardRun(
             plan,
             cfg,
-            block_obstacles(o, plan),
+            block_obstacles(o, plan, cleared),
             canopy=o.canopy,
             faults=faults,
             resets_s=resets,
@@ -277,7 +310,7 @@ def _drive(settings: CampaignSettings, o: Orchard) -> dict:
         )
         summary = run.run()
     crossings = row_crossings(plan, summary["_true_xy"])
-    result = _result(summary, crossings, cap)
+    result = _result(summary, crossings, cap) | {"cleared_at_start": len(cleared)}
     if settings.out_dir:
         out = Path(settings.out_dir) / "orchards"
         out.mkdir(parents=True, exist_ok=True)

@@ -14,7 +14,7 @@ from drivers.lidar_config import MODELS, LidarConfig
 from mower_base.params import param
 from mower_base.robot import MountPose
 
-__all__ = ["LOWEST_BEAM_ELEVATION_DEG", "LidarConfig", "PerceptionConfig"]
+__all__ = ["LOWEST_BEAM_ELEVATION_DEG", "LidarConfig", "PerceptionConfig", "blind_reach_m"]
 
 # The lowest beam's elevation (degrees, sensor frame) of each model, from the codec's beam
 # table. The load-time checks use it to refuse a mount and range limits with which the lowest
@@ -58,6 +58,19 @@ def lowest_beam_ground_hit_m(model: str, mount: MountPose) -> tuple[float, float
         return None
     slant = mount.z_m / -down
     return slant, slant * horizontal
+
+
+def blind_reach_m(model: str, mount: MountPose, height_m: float) -> float:
+    """How far from the sensor (horizontally, flat ground) the lowest beam still passes above
+    an object ``height_m`` tall straight ahead: nearer than this such an object is in no
+    scan. 0 when the sensor is no higher than the object; inf when the lowest beam never
+    descends."""
+    hit = lowest_beam_ground_hit_m(model, mount)
+    if hit is None:
+        return math.inf
+    if height_m >= mount.z_m:
+        return 0.0
+    return hit[1] * (1.0 - height_m / mount.z_m)
 
 
 @dataclass(frozen=True, slots=True)

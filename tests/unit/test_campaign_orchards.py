@@ -19,8 +19,15 @@ from mower_ctl.campaign.orchards import (
     orchard_geojson,
     parse_fault_mix,
 )
-from mower_ctl.campaign.run import block_obstacles, fault_args, row_crossings
+from mower_ctl.campaign.run import (
+    START_CHECK_MARGIN_M,
+    block_obstacles,
+    cleared_at_start,
+    fault_args,
+    row_crossings,
+)
 from mower_ctl.config import load_config
+from mower_ctl.config.lidar import blind_reach_m
 from mower_ctl.geo import RowFrame
 from mower_ctl.mission.blockgen import row_lines_sd
 from mower_ctl.mission.geomap import map_from_geojson
@@ -190,3 +197,40 @@ def test_row_crossings_count_the_path_across_a_trunk_line_not_beyond_the_rows_en
     assert row_crossings(plan, np.array(beyond)) == 0
     along = [f.to_enu(s, (d_r + d_l) / 2) for s in (0.0, lane.length_m)]
     assert row_crossings(plan, np.array(along)) == 0
+
+
+def test_the_start_check_clears_the_objects_the_lidar_cannot_see_from_the_start(campaign_cfg):
+    """An object nearer the sensor at the first pass's start than the lowest beam's reach over
+    its height (and the margin) is in no scan: the campaign's operator moves it away before the
+    start. One beyond it stays, as does a person at the same place (tall: seen)."""
+    cfg = campaign_cfg
+    o = next(o for o in (draw_orchard(1, i, MIX) for i in range(50)) if o.spec.lanes == 1)
+    plan = plan_mission(map_from_geojson(orchard_geojson(o), "o"), cfg.mission,
+                        cfg.drives.track_width_m)  # fmt: skip
+    first = plan.passes[0]
+    block = RowFrame((0.0, 0.0), o.spec.bearing_deg)
+    x0, y0 = first.frame.to_enu(*first.start_sd)
+    x1, y1 = first.frame.to_enu(*first.end_sd)
+    yaw = math.atan2(y1 - y0, x1 - x0)
+    sensor = np.array([x0, y0]) + cfg.lidar.mount.x_m * np.array([math.cos(yaw), math.sin(yaw)])
+    h, r = 0.35, 0.11
+    reach = blind_reach_m(cfg.lidar.model, cfg.lidar.mount, h)
+    assert 1.5 < reach < 3.0  # a VLP-16 0.9 m up: about 2 m for a knee-high box
+    mount = cfg.lidar.mount  # straight lines: the ground hit at 0 m, nothing above the sensor
+    ground = blind_reach_m(cfg.lidar.model, mount, 0.0)
+    assert reach == pytest.approx(ground * (1 - h / mount.z_m))
+    assert ground == pytest.approx(mount.z_m / math.tan(math.radians(15.0)), rel=1e-3)
+    assert blind_reach_m(cfg.lidar.model, mount, mount.z_m + 0.1) == 0.0
+
+    def ahead(edge_m: float, kind: str = "object", height: float = h) -> og.Placed:
+        x, y = sensor + (edge_m + r) * np.array([math.cos(yaw), math.sin(yaw)])
+        s_m, d_m = block.to_row(x, y)
+        return og.Placed(kind, 0, float(s_m), float(d_m), r, height, "box")
+
+    near = reach + START_CHECK_MARGIN_M - 0.2
+    far = reach + START_CHECK_MARGIN_M + 0.2
+    placed = (ahead(near), ahead(far), ahead(near, "person", 1.7), ahead(0.5, height=1.0))
+    o2 = dataclasses.replace(o, placed=placed)
+    assert cleared_at_start(o2, plan, cfg) == {0}  # a 1 m object 0.5 m off is seen: kept
+    kept = block_obstacles(o2, plan, cleared_at_start(o2, plan, cfg))
+    assert [ob.kind for ob in kept] == ["object", "person", "object"]
