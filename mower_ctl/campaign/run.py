@@ -178,26 +178,40 @@ def row_crossings(plan: MissionPlan, xy: np.ndarray) -> int:
 
 
 class Stalled(Exception):
-    """The robot has not moved STALL_M in STALL_S of simulated time."""
+    """The robot has not moved STALL_M in STALL_S of simulated time, for the same reasons."""
+
+
+class StallWatch:
+    """Whether a robot stalls: STALL_S of simulated time without moving STALL_M while the
+    supervisor's state and reasons (``why``) stay the same. A change (a hazard that cleared,
+    another that came) starts the STALL_S again: a robot whose long fix outage ended just now
+    is about to go on, not stalled."""
+
+    def __init__(self) -> None:
+        self._anchor: tuple[float, float, float, str] | None = None  # x, y, since t, why
+
+    def stalled(self, x_m: float, y_m: float, now_s: float, why: str) -> bool:
+        a = self._anchor
+        if a is None or math.hypot(x_m - a[0], y_m - a[1]) >= STALL_M or why != a[3]:
+            self._anchor = (x_m, y_m, now_s, why)
+            return False
+        return now_s - a[2] >= STALL_S
 
 
 class OrchardRun(BlockRun):
-    """A BlockRun that ends once the robot stalls (it waits for a person that
-    never leaves, a fault it does not recover from): STALL_S of simulated time without
-    moving STALL_M. Run without signal handlers (a campaign runs in worker processes and
-    threads; the campaign's own process answers Ctrl-C)."""
+    """A BlockRun that ends once the robot stalls (:class:`StallWatch`: it waits for a person
+    that never leaves, a fault it does not recover from). Run without signal handlers (a
+    campaign runs in worker processes and threads; the campaign's own process answers
+    Ctrl-C)."""
 
     def __init__(self, plan: MissionPlan, cfg: Config, obstacles, **kw):
-        self._anchor: tuple[float, float, float] | None = None  # x, y, since t
+        self._stall = StallWatch()
         self.stalled_at_s: float | None = None
         super().__init__(plan, cfg, obstacles, **kw)
 
     def _advance(self, dt_s: float) -> None:
-        v, now = self.orchard.vehicle, self.clock.now()
-        a = self._anchor
-        if a is None or math.hypot(v.x_m - a[0], v.y_m - a[1]) >= STALL_M:
-            self._anchor = (v.x_m, v.y_m, now)
-        elif now - a[2] >= STALL_S:
+        v, now, d = self.orchard.vehicle, self.clock.now(), self.ctl.decision
+        if self._stall.stalled(v.x_m, v.y_m, now, f"{d.state.value} {d.text}"):
             self.stalled_at_s = now
             raise Stalled
         super()._advance(dt_s)

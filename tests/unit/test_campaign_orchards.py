@@ -234,3 +234,19 @@ def test_the_start_check_clears_the_objects_the_lidar_cannot_see_from_the_start(
     assert cleared_at_start(o2, plan, cfg) == {0}  # a 1 m object 0.5 m off is seen: kept
     kept = block_obstacles(o2, plan, cleared_at_start(o2, plan, cfg))
     assert [ob.kind for ob in kept] == ["object", "person", "object"]
+
+
+def test_a_stall_is_30_s_standing_for_the_same_reasons_and_a_change_starts_it_again():
+    from mower_ctl.campaign.run import STALL_M, STALL_S, StallWatch
+
+    w = StallWatch()
+    assert not w.stalled(0.0, 0.0, 0.0, "PAUSED gnss_lost")
+    assert not w.stalled(0.1, 0.0, STALL_S - 0.5, "PAUSED gnss_lost")  # crept, not moved
+    # the fix came back 29.5 s in: a fresh 30 s to resume, not a stall 0.5 s later
+    assert not w.stalled(0.1, 0.0, STALL_S - 0.5, "PAUSED ")
+    assert not w.stalled(0.1, 0.0, STALL_S + 0.5, "PAUSED ")
+    assert w.stalled(0.1, 0.0, 2 * STALL_S - 0.4, "PAUSED ")  # then standing on: stalled
+    w = StallWatch()
+    assert not w.stalled(0.0, 0.0, 0.0, "PAUSED person_ahead")
+    assert not w.stalled(STALL_M + 0.01, 0.0, STALL_S, "PAUSED person_ahead")  # it moved
+    assert w.stalled(STALL_M, 0.0, 2 * STALL_S, "PAUSED person_ahead")
