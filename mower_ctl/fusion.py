@@ -152,6 +152,8 @@ class PoseEkf:
         self.t_s: float | None = None
         self.have_position = False
         self.have_yaw = False
+        self._worse_seen = False  # the last fix was worse than trusted (or none)
+        self._recover_until_s = -math.inf  # fixes until then are step-limited
         self.last_gnss_s = -math.inf
         self.reset_count = 0
         self.last_reset_s: float | None = None
@@ -241,7 +243,12 @@ class PoseEkf:
         R: np.ndarray,
         gate: float,
         angle: bool = False,
+        max_step_m: float = 0.0,
     ) -> bool:
+        """Gate, then correct. ``max_step_m`` > 0: a correction that would move the position
+        further is scaled down to that length, by the measurement noise R' = S / rho - H P H'
+        (rho = max_step_m / the step): then K' = rho K exactly, the whole state moves rho of
+        the way, and the covariance update knows it took a weaker measurement."""
         y = z - hx
         if angle:
             y[0, 0] = wrap_pi(float(y[0, 0]))
@@ -261,6 +268,14 @@ class PoseEkf:
         if not math.isfinite(d2) or d2 > gate:
             self._count(f"{source}_rejected")
             return False
+        if max_step_m > 0.0:
+            PHT = self.ekf.P @ H.T
+            dx = PHT @ np.linalg.solve(S, y)
+            step = math.hypot(float(dx[IX, 0]), float(dx[IY, 0]))
+            if step > max_step_m:
+                rho = max_step_m / step
+                R = S / rho - H @ PHT
+                self._count(f"{source}_step_limited")
         self.ekf.correct(y, H, R)
         self.ekf.x[IYAW, 0] = wrap_pi(float(self.ekf.x[IYAW, 0]))
         self._count(f"{source}_accepted")
@@ -445,8 +460,18 @@ class PoseEkf:
             return max(m.sigma_lon_m, floor), max(m.sigma_lat_m, floor)
         return s, s
 
+    def _recovering(self, m: GnssFix) -> bool:
+        """Whether this fix falls in the window after a trusted fix (RTK fixed) followed a
+        worse one (float, single, no fix): there fixes are step-limited."""
+        trusted = int(m.quality) in self.cfg.gst_trusted_qualities
+        if trusted and self._worse_seen and self.have_position:
+            self._recover_until_s = m.stamp_s + self.cfg.fixed_return_window_s
+        self._worse_seen = not trusted
+        return m.stamp_s <= self._recover_until_s
+
     def on_fix(self, m: GnssFix) -> bool:
         """Use one fix; True when it updated (or re-initialized) the position."""
+        recovering = self._recovering(m)
         sig = self.fix_sigmas(m)
         if sig is None or m.quality <= 0:
             self._count("gnss_unusable")
@@ -472,7 +497,10 @@ class PoseEkf:
         H[1, IYAW] = ax
         hx = np.array([[float(x[IX]) + ax], [float(x[IY]) + ay]])
         R = np.diag([sig[0] ** 2, sig[1] ** 2])
-        if self._update("gnss", np.array([[e], [n]]), H, hx, R, self.cfg.gate_chi2_2dof):
+        step = self.cfg.fixed_return_max_step_m if recovering else 0.0
+        if self._update(
+            "gnss", np.array([[e], [n]]), H, hx, R, self.cfg.gate_chi2_2dof, max_step_m=step
+        ):
             self.last_gnss_s = m.stamp_s
             self._rejected_since_s = None
             return True

@@ -109,3 +109,14 @@ class FusionConfig:
     max_predict_step_s: float = param(
         0.05, ge=0.001, le=1.0, doc="predict in sub-steps of this size"
     )
+    fixed_return_max_step_m: float = param(
+        0.015,
+        ge=0,
+        le=10,
+        doc="once a trusted fix (RTK fixed) follows a worse one, a fix moves the position at "
+        "most this much, for fixed_return_window_s: the pose converges over a few epochs "
+        "instead of jumping (0: no limit)",
+    )
+    fixed_return_window_s: float = param(
+        5.0, ge=0, le=120, doc="how long after RTK fixed returns its fixes are step-limited"
+    )

@@ -371,3 +371,26 @@ def test_the_simulated_imu_saturates_at_its_full_scale_as_a_real_one():
     assert s.gyro_radps[2] == pytest.approx(32767 * GYRO_SCALE)
     assert s.accel_mps2[0] == pytest.approx(32767 * ACCEL_SCALE)
     assert s.accel_mps2[1] == pytest.approx(32767 * ACCEL_SCALE)  # 40 m/s x 60 rad/s
+
+
+@pytest.mark.parametrize("limit_m", [0.015, 0.0])
+def test_when_rtk_fixed_returns_the_pose_converges_in_steps_not_one_jump(limit_m) -> None:
+    """Float for 10 s with its error 0.25 m off: the filter follows it (float fixes weigh
+    little, but 10 s of them). When RTK fixed returns, each fix moves the position at most
+    fixed_return_max_step_m (1.5 cm): the error shrinks over the epochs, not in one; with the
+    limit off the first fixed epoch takes a larger part in one step."""
+    fusion = FusionConfig(fixed_return_max_step_m=limit_m)
+    run = simulate((Degradation(10.0, 20.0, "rtk_float", offset_enu_m=(0.25, 0.0)),),
+                   duration_s=26.0, fusion=fusion)  # fmt: skip
+    ekf = run.ekf
+    assert ekf is not None
+    before = float(run.arr("err_xy", 19.8, 20.0).mean())
+    assert before > 0.08  # the filter was pulled off by the float
+    steps = np.abs(np.diff(run.arr("err_xy", 19.9, 23.0)))  # 10 ms apart: a fix is a step
+    if limit_m:
+        assert steps.max() <= limit_m + 0.004, steps.max()
+        assert ekf.counters["gnss_step_limited"] >= 3
+    else:
+        assert steps.max() > 0.04, steps.max()
+        assert "gnss_step_limited" not in ekf.counters
+    assert max(run.arr("err_xy", 23.0)) <= 0.03  # converged either way, within 3 s
