@@ -21,10 +21,15 @@ lint: $(STAMP)
 	$(VENV)/bin/ruff check mower_base mower_ctl drivers sim_hw tests bench
 	$(VENV)/bin/lint-imports
 
-# the lockstep and pure tests on both cores, then the wall-clock ones alone (tests/conftest.py)
+# the lockstep and pure tests on both cores, then the wall-clock ones alone (tests/conftest.py).
+# Bytecode (and pytest's rewritten test modules) is cached under the venv even where the
+# environment sets PYTHONDONTWRITEBYTECODE: without it every pytest worker and every
+# `python -m mower_ctl.cli` a test starts compiles everything again (collection: 9 s, not 3 s).
+# loadgroup: tests that share one simulation (pytest.mark.xdist_group) run on one worker.
+TEST_ENV := PYTHONDONTWRITEBYTECODE= PYTHONPYCACHEPREFIX=$(abspath $(VENV))/pycache
 test: lint
-	$(PY) -m pytest -q -n 2 -m 'not hil and not realtime'
-	$(PY) -m pytest -q -m 'realtime and not hil'
+	$(TEST_ENV) $(PY) -m pytest -q -n 2 --dist loadgroup -m 'not hil and not realtime'
+	$(TEST_ENV) $(PY) -m pytest -q -m 'realtime and not hil'
 
 bench: $(STAMP)
 	for f in bench/bench_*.py; do echo "== $$f"; $(PY) $$f || exit 1; done

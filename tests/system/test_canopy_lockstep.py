@@ -19,10 +19,10 @@ pytestmark = pytest.mark.timeout(300)
 CANOPY = {"seed": 11}
 
 
-def canopy_run(cfg, change=lambda sc: sc):
+def canopy_run(cfg, change=lambda sc: sc, duration_s=None):
     base = load_scenario(paper_scenario_path("paper_field_1"))
     sc = change(dataclasses.replace(base, canopy=CANOPY))
-    r = SimRun(sc, cfg)
+    r = SimRun(sc, cfg, duration_s=duration_s)
     poses = []
     r.ctl.add_frame_sink("poses", lambda f: poses.append(f.localized.pose))
     s = r.run()
@@ -56,10 +56,18 @@ def test_under_the_canopy_the_rows_hold_the_lane_and_the_robot_mows_it():
 
 
 def test_without_the_lane_hold_float_slows_the_robot_and_stops_the_blade():
-    r, s, _, _ = canopy_run(NO_LANE_HOLD)
+    # Float from the start, so every second of the lane shows it: the first 30 s (the whole
+    # lane at half speed is over 65 s; 41 s under RTK fixed)
+    r, s, _, _ = canopy_run(NO_LANE_HOLD, duration_s=30.0)
+    assert s["collisions"] == [] and s["row_crossings"] == 0
     running = [row for row in r.trace if row[1] == "RUNNING"]
+    assert len(running) > 20 * 50  # it ran for most of the 30 s
     assert sum(1 for row in running if row[2]) < 0.1 * len(running)
-    assert s["sim_time_s"] > 1.6 * 41.0  # at half speed (41 s under RTK fixed)
+    # at the degraded speed, not cruise (the median: the odd fixed epoch between crowns
+    # lets it speed up for a moment); 2 s after it started, past the drives' ramp
+    cruising = sorted(row[3] for row in running[100:])
+    median = cruising[len(cruising) // 2]
+    assert 0.1 < median <= CFG.safety.degraded_speed_scale * CFG.control.cruise_mps + 0.03
 
 
 def hard_lane(sc):

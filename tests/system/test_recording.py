@@ -161,10 +161,13 @@ def test_replay_cli_json_and_window(field1):
 def test_a_changed_safety_zone_changes_the_stops(tmp_path):
     """A person steps in 2 m ahead at 8 s: recorded, the intrusion zone (to 3 m ahead)
     pauses the robot. Replayed with that zone ending 1 m ahead, the intrusion pause is gone;
-    the person check pauses it later, and the report shows both."""
+    the person check pauses it later, and the report shows both. Recorded until 20 s: the
+    person left at 14 s and the robot went on (the row's end adds nothing to the replay)."""
     path = tmp_path / "person.mcap"
-    _r, summary = record(path, faults=("person@8+6",))
-    assert summary["success"]
+    r, summary = record(path, faults=("person@8+6",), duration_s=20.0)
+    assert summary["collisions"] == []
+    *_, (_t, state, _blade, speed_mps, _rpm) = r.trace
+    assert state == "RUNNING" and speed_mps > 0.2  # going on after the pause
     same = replay(path)
     assert same.matched, same.first_difference
     rep = replay(path, sets={"safety.intrusion_zone.x_max_m": 1.0})
@@ -182,7 +185,7 @@ def test_a_changed_safety_zone_changes_the_stops(tmp_path):
 
 def test_replay_with_a_gnss_loss_matches(tmp_path):
     path = tmp_path / "gnss.mcap"
-    _r, summary = record(path, faults=("gnss-loss@6+4",))
+    _r, summary = record(path, faults=("gnss-loss@6+4",), duration_s=14.0)  # the fix is back
     rep = replay(path)
     assert rep.matched, rep.first_difference
     assert any(h["state"] == "PAUSED" for h in rep.recorded.holds)

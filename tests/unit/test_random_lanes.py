@@ -45,9 +45,11 @@ def test_solvable_stream_is_deterministic():
     )
 
 
-@pytest.mark.timeout(240)
-def test_improved_plus_goal_on_500_solvable_layouts_seed_1():
-    layouts, _ = solvable_layouts(500, seed=1)
+# The goal (at least 99 % success) on the first 100 solvable layouts of seed 1; the long run,
+# 500 per seed and more seeds, is bench/bench_random_lanes.py
+@pytest.mark.timeout(120)
+def test_improved_plus_goal_on_100_solvable_layouts_seed_1():
+    layouts, _ = solvable_layouts(100, seed=1)
     fails = []
     for lay in layouts:
         r = plan(
@@ -63,4 +65,5 @@ def test_improved_plus_goal_on_500_solvable_layouts_seed_1():
             fails.append(r.reason)
         else:
             assert r.min_clearance_m >= 0.1
-    assert len(fails) <= 5, fails  # at least 99 % success
+    assert len(layouts) == 100
+    assert len(fails) <= 1, fails  # at least 99 % success
