@@ -23,7 +23,8 @@ from mower_ctl.mission_sim import BlockRun
 from mower_ctl.sim import DEFAULT_CONFIG, public
 from tests.datafiles import data_file
 
-pytestmark = pytest.mark.timeout(400)
+# the tests share the module's run: one worker takes them all (--dist loadgroup)
+pytestmark = [pytest.mark.timeout(400), pytest.mark.xdist_group(__name__)]
 CANOPY = {"seed": 7}
 
 

@@ -22,7 +22,8 @@ import pytest
 from mower_ctl.cli import main
 from mower_ctl.mission.geomap import load_map
 
-pytestmark = pytest.mark.timeout(300)
+# the tests share the module's run: one worker takes them all (--dist loadgroup)
+pytestmark = [pytest.mark.timeout(300), pytest.mark.xdist_group(__name__)]
 ARGS = ["campaign", "--orchards", "4", "--seed", "11", "--sim-cap-s", "10", "--json"]
 DASK = Path(sys.executable).with_name("dask")
 

@@ -17,6 +17,8 @@ from mower_ctl.sim import SimRun
 from sim_hw.orchard import Fault
 from tests.system.test_sim_controller import CFG
 
+# the tests share the module's run: one worker takes them all (--dist loadgroup)
+pytestmark = pytest.mark.xdist_group(__name__)
 EVENT = re.compile(r"event t (\d+\.\d+) s: (.*)")
 
 

@@ -19,7 +19,8 @@ from mower_ctl.ha_discovery import discovery_messages
 from mower_ctl.operator_api import ACTIVITY, Reporter, topics
 from mower_ctl.sim import DEFAULT_CONFIG, SimRun
 
-pytestmark = pytest.mark.timeout(120)
+# the tests share the module's run: one worker takes them all (--dist loadgroup)
+pytestmark = [pytest.mark.timeout(120), pytest.mark.xdist_group(__name__)]
 
 # the keys Home Assistant documents for MQTT discovery, by component (a subset of each list:
 # every key we use must be one of these)

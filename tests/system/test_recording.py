@@ -22,7 +22,8 @@ from mower_ctl.recording.schemas import RAW_TOPICS, CanFrame, RawBytes
 from mower_ctl.sim import DEFAULT_CONFIG, SimRun
 from sim_hw.orchard import Fault
 
-pytestmark = pytest.mark.timeout(600)
+# the tests share the module's run: one worker takes them all (--dist loadgroup)
+pytestmark = [pytest.mark.timeout(600), pytest.mark.xdist_group(__name__)]
 CFG = load_config(DEFAULT_CONFIG)
 FOXGLOVE = {
     "lidar/points": "foxglove.PointCloud",

@@ -7,6 +7,7 @@ frames through ptys, CANopen frames on a python-can virtual bus.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import math
 import os
@@ -62,9 +63,21 @@ def assert_blade_off_when_stopped(r):
             left = None
 
 
-@pytest.mark.parametrize("name", PAPER_SCENARIOS)
+@functools.cache
+def paper_run(name):
+    """One run of each paper scenario for the tests that ask for it, kept for this worker's
+    session: tests that share one carry the same ``xdist_group`` (make test: loadgroup)."""
+    return run(name)
+
+
+SHARED = {"paper_field_2": pytest.mark.xdist_group("paper_field_2")}
+
+
+@pytest.mark.parametrize(
+    "name", [pytest.param(n, marks=SHARED.get(n, ())) for n in PAPER_SCENARIOS]
+)
 def test_paper_scenarios(name):
-    r, s = run(name)
+    r, s = paper_run(name)
     assert s["success"], public(s)
     assert s["collisions"] == [] and s["row_crossings"] == 0
     assert s["final_state"] == "STOPPED"
@@ -80,6 +93,7 @@ def test_paper_scenarios(name):
     assert_blade_off_when_stopped(r)
 
 
+@SHARED["paper_field_2"]
 def test_rotated_orchard_elsewhere_gives_the_same_result():
     base = load_scenario(paper_scenario_path("paper_field_2"))
     world = dataclasses.replace(
@@ -89,7 +103,7 @@ def test_rotated_orchard_elsewhere_gives_the_same_result():
         row_origin_enu_m=(12.0, -7.5),
     )
     rotated = dataclasses.replace(base, world=world)
-    _, a = run(scenario=base)
+    _, a = paper_run("paper_field_2")  # the unrotated one: test_paper_scenarios' run
     _, b = run(scenario=rotated)
     assert a["success"] and b["success"]
     assert b["path_length_m"] == pytest.approx(a["path_length_m"], abs=0.1)
@@ -134,24 +148,6 @@ def test_rtk_float_slows_and_the_blade_stops_unless_the_rows_hold_the_lane():
     assert s["success"], public(s)
     assert all(blade_at(r, t) for t in (7.0, 9.0, 11.0, 13.0, 16.0))
     assert speed_at(r, 11.0) == pytest.approx(CRUISE, abs=0.05)
-
-
-def test_a_gnss_jump_pauses_over_the_pose_reset_and_the_row_is_completed():
-    # Fixes that agree with one another 0.5 m ahead of the truth (a wrong RTK fix), and 6 s
-    # later back: each time the gate rejects them until the filter re-initializes from them.
-    r, s = run(faults=["gnss-jump@8+6"])
-    assert s["success"], public(s)
-    after = CFG.fusion.gnss_reset_after_s
-    resets = [st["t_s"] for st in s["stops"] if "pose_reset" in st["reason"]]
-    assert len(resets) == 2
-    assert resets[0] == pytest.approx(8.0 + after, abs=0.2)
-    assert resets[1] == pytest.approx(14.0 + after, abs=0.2)
-    # while every fix is refused: as without a fix (slow, blade off); paused over each jump
-    assert speed_at(r, 9.5) <= CFG.safety.degraded_speed_scale * CRUISE + 0.03
-    assert speed_at(r, 9.5) > 0.1
-    for t in resets:
-        assert speed_at(r, t + CFG.safety.pose_reset_pause_s - 0.2) == pytest.approx(0, abs=0.01)
-    assert_blade_off_when_stopped(r)
 
 
 def test_imu_silence_stops():

@@ -4,7 +4,8 @@ Through the whole controller in lockstep on paper field 1, with the GNSS jump fa
 0.5 m ahead for 6 s: the pose filter re-initializes its position twice): every tick's frame is
 complete when its sinks see it, what was sent is what the gate let through, the gate never
 adds to what the tracker wanted, and the filter's position jump arrives on the pose
-(``Pose2D.reset_count``) and reaches the supervisor in the same tick.
+(``Pose2D.reset_count``) and reaches the supervisor in the same tick. The same run shows
+what the fault does to the robot: it slows, pauses over each reset and completes the row.
 """
 
 from __future__ import annotations
@@ -19,9 +20,10 @@ from mower_ctl.frame import Action, Frame, ScanOutcome
 from mower_ctl.safety import Reason, State
 from mower_ctl.sim import SimRun, public
 from sim_hw.orchard import GNSS_JUMP_M, Fault
-from tests.system.test_sim_controller import CFG
+from tests.system.test_sim_controller import CFG, CRUISE, assert_blade_off_when_stopped, speed_at
 
-pytestmark = pytest.mark.timeout(300)
+# the tests share the module's run: one worker takes them all (--dist loadgroup)
+pytestmark = [pytest.mark.timeout(300), pytest.mark.xdist_group(__name__)]
 
 
 class Tape:
@@ -72,11 +74,11 @@ def taped():
     r.ctl.add_frame_sink("tape", tape)
     s = public(r.run())
     assert s["success"], s  # the broken sink stopped nothing
-    return r, tape
+    return r, tape, s
 
 
 def test_every_frame_is_complete_and_the_command_flows_one_way(taped):
-    r, tape = taped
+    r, tape, _ = taped
     rows = tape.rows
     assert tape.incomplete == []
     assert len(rows) == r.ctl.loop.ticks  # one frame a tick, each seen once
@@ -109,7 +111,7 @@ def test_every_frame_is_complete_and_the_command_flows_one_way(taped):
 
 
 def test_a_position_jump_arrives_on_the_pose_and_pauses_in_the_same_tick(taped):
-    r, tape = taped
+    r, tape, _ = taped
     jumps = [x for x in tape.rows if x["shift"] is not None]
     assert len(jumps) == 2 == r.ctl.ekf.counters["gnss_reset"]
     after = CFG.fusion.gnss_reset_after_s
@@ -125,3 +127,21 @@ def test_a_position_jump_arrives_on_the_pose_and_pauses_in_the_same_tick(taped):
         # the supervisor sees the reset in that same tick's decision
         assert Reason.POSE_RESET in j["reasons"]
     assert counts[-1] == 2
+
+
+def test_a_gnss_jump_pauses_over_the_pose_reset_and_the_row_is_completed(taped):
+    # Fixes that agree with one another 0.5 m ahead of the truth (a wrong RTK fix), and 6 s
+    # later back: each time the gate rejects them until the filter re-initializes from them.
+    r, _, s = taped
+    assert s["success"], s
+    after = CFG.fusion.gnss_reset_after_s
+    resets = [st["t_s"] for st in s["stops"] if "pose_reset" in st["reason"]]
+    assert len(resets) == 2
+    assert resets[0] == pytest.approx(8.0 + after, abs=0.2)
+    assert resets[1] == pytest.approx(14.0 + after, abs=0.2)
+    # while every fix is refused: as without a fix (slow, blade off); paused over each jump
+    assert speed_at(r, 9.5) <= CFG.safety.degraded_speed_scale * CRUISE + 0.03
+    assert speed_at(r, 9.5) > 0.1
+    for t in resets:
+        assert speed_at(r, t + CFG.safety.pose_reset_pause_s - 0.2) == pytest.approx(0, abs=0.01)
+    assert_blade_off_when_stopped(r)
