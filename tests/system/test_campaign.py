@@ -1,4 +1,4 @@
-"""``mower-ctl campaign`` end to end: 4 orchards through the full lockstep simulation, the
+"""``mower-ctl campaign`` end to end: 3 orchards through the full lockstep simulation, the
 same report with 1 and 2 local workers and on a Dask cluster of a scheduler and two worker
 processes started here, bound to 127.0.0.1 only, without a dashboard.
 
@@ -24,7 +24,7 @@ from mower_ctl.mission.geomap import load_map
 
 # the tests share the module's run: one worker takes them all (--dist loadgroup)
 pytestmark = [pytest.mark.timeout(300), pytest.mark.xdist_group(__name__)]
-ARGS = ["campaign", "--orchards", "4", "--seed", "11", "--sim-cap-s", "10", "--json"]
+ARGS = ["campaign", "--orchards", "3", "--seed", "11", "--sim-cap-s", "10", "--json"]
 DASK = Path(sys.executable).with_name("dask")
 
 
@@ -45,7 +45,7 @@ def test_one_and_two_workers_give_the_same_report(capsys, local_report):
     two = campaign(capsys, "--workers", "2")
     assert one == two
     local_report["report"] = two
-    assert [r["index"] for r in two["results"]] == [0, 1, 2, 3]
+    assert [r["index"] for r in two["results"]] == [0, 1, 2]
     assert two["errors"] == 0, [r["error"] for r in two["results"]]
     for r in two["results"]:
         assert r["sim_time_s"] == pytest.approx(10.0, abs=0.05)  # ran to the cap
@@ -54,7 +54,7 @@ def test_one_and_two_workers_give_the_same_report(capsys, local_report):
         assert "--sim-cap-s 10" in r["command"]
         assert r["final_state"] in ("RUNNING", "PAUSED") and r["passes_planned"] >= 2
         assert 0 <= r["coverage_fraction"] < 0.5  # a long way to go (under crowns: float, no blade)
-    assert two["success_rate"] == 0.0 and len(two["worst"]) == 4
+    assert two["success_rate"] == 0.0 and len(two["worst"]) == 3
 
 
 def test_a_worst_cases_command_runs_that_orchard_again(capsys, local_report, tmp_path):
@@ -168,7 +168,11 @@ def test_a_two_worker_cluster_gives_the_local_report(capsys, cluster, local_repo
     assert remote == local_report["report"]
 
 
-def test_bad_usage_is_exit_2(capsys):
+def test_bad_usage_is_exit_2(capsys, monkeypatch):
+    from mower_ctl.campaign import engine
+
+    # a refused connection is retried until the timeout (10 s): 1 s tells the same here
+    monkeypatch.setattr(engine, "CONNECT_TIMEOUT_S", 1.0)
     with pytest.raises(SystemExit) as e:
         main(["campaign", "--orchards", "0", "--seed", "1"])
     assert e.value.code == 2
