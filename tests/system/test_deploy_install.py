@@ -53,7 +53,10 @@ def make(target: str, destdir: Path, **extra: str) -> subprocess.CompletedProces
         f"INSTALL_PYTHON={install_python()}",
         *(f"{k}={v}" for k, v in extra.items()),
     ]
-    r = subprocess.run(args, cwd=ROOT, capture_output=True, text=True, timeout=600)
+    # the test run's bytecode cache (make test: PYTHONPYCACHEPREFIX) is not the install's: its
+    # venv keeps its own bytecode, compiled for its final place, as on the vehicle
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONPYCACHEPREFIX"}
+    r = subprocess.run(args, cwd=ROOT, env=env, capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
     return r
 
