@@ -1,7 +1,15 @@
 """Which tests run on the wall clock (``realtime``): they start processes that run in real
 time (a broker, a realtime robot, systemd in a container), or time sockets, threads and
 sleeps. `make test` runs everything else on both cores (pytest-xdist) and then these alone,
-one at a time, so that no lockstep run competes with a wall-clock deadline."""
+one at a time, so that no lockstep run competes with a wall-clock deadline (tried two at a
+time: test_vehicle_entry's vehicle runs lost their drives' heartbeats).
+
+The first run distributes with ``--dist loadgroup``: the tests of a module that share one
+module-scoped simulation carry ``pytest.mark.xdist_group(__name__)``, so one worker runs
+them all and simulates it once (with ``--dist load`` each worker that got one of them ran
+the fixture again; test_campaign's cluster test then ran its own campaign too). xdist hands
+out the groups before the single tests (the groups of most tests first), which also starts
+the long shared runs early."""
 
 from __future__ import annotations
 
