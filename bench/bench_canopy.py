@@ -29,7 +29,8 @@ The pose's step when RTK fixed returns at a headland: a generated block of two 4
 two metres past the row ends is open enough), driven whole (BlockRun). For every change of
 the receiver from float (or worse) to RTK fixed, the largest step of the fused pose in the
 second after it, less what the robot drove meanwhile (``recovery_step_m``; the issue's goal
-is 2 cm), beside GNSS-only fusion on the same seed. About 3 minutes a run.
+is 2 cm), beside GNSS-only fusion on the same seed. About 3 minutes a run; a run is capped at
+900 s simulated (its ``reason`` then says the block was not done).
 """
 
 from __future__ import annotations
@@ -50,6 +51,7 @@ from mower_ctl.config import load_config, load_scenario  # noqa: E402
 from mower_ctl.sim import DEFAULT_CONFIG, SimRun  # noqa: E402
 
 LANE_M = 100.0
+HEADLAND_CAP_S = 900.0  # simulated seconds a headland block may take
 SPEED_MPS = 1.0
 
 
@@ -131,7 +133,10 @@ def headland(seed: int, rows: bool) -> dict:
     spec = BlockSpec(lanes=2, lane_width_m=4.0, row_length_m=30.0, headland_m=6.0)
     plan = plan_mission(map_from_geojson(block_geojson(spec), "headland block"), cfg.mission,
                         cfg.drives.track_width_m)  # fmt: skip
-    run = BlockRun(plan, cfg, canopy={"seed": seed, "fixed_below": 0.25})
+    # capped: a fusion that loses the block (GNSS-only after a pose reset, at an obstacle
+    # stop) would otherwise stand there for good; the row fit's runs end near 660 s
+    run = BlockRun(plan, cfg, canopy={"seed": seed, "fixed_below": 0.25},
+                   duration_s=HEADLAND_CAP_S)  # fmt: skip
     poses = []
     run.ctl.add_frame_sink("poses", lambda f: poses.append(f.localized.pose))
     s = run.run()
