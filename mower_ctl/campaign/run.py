@@ -27,6 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
+from mower_base.messages import Pose2D
 from mower_base.scenario import ObstacleSpec
 from mower_ctl.campaign.orchards import Orchard, draw_orchard, fault_mix_text, orchard_geojson
 from mower_ctl.config import Config, load_config
@@ -35,6 +36,7 @@ from mower_ctl.geo import RowFrame
 from mower_ctl.mission.geomap import map_from_geojson
 from mower_ctl.mission.plan import MissionPlan, plan_mission
 from mower_ctl.mission_sim import BlockRun
+from mower_ctl.perception import vehicle_to_world_xy
 from mower_ctl.sim import public
 from sim_hw.orchard import Fault
 
@@ -109,13 +111,9 @@ def cleared_at_start(o: Orchard, plan: MissionPlan, cfg: Config) -> frozenset[in
     see them: nearer its sensor than the lowest beam's reach over their height
     (config/lidar.blind_reach_m), and START_CHECK_MARGIN_M. A person taken there is tall
     enough to be seen; an object there is moved away, as the operator would before a start."""
-    first = plan.passes[0]
-    x0, y0 = first.frame.to_enu(*first.start_sd)
-    x1, y1 = first.frame.to_enu(*first.end_sd)
-    yaw = math.atan2(y1 - y0, x1 - x0)
+    x0, y0, yaw = plan.passes[0].start_pose()
     m = cfg.lidar.mount
-    sx = x0 + m.x_m * math.cos(yaw) - m.y_m * math.sin(yaw)
-    sy = y0 + m.x_m * math.sin(yaw) + m.y_m * math.cos(yaw)
+    sx, sy = vehicle_to_world_xy(np.array([m.x_m, m.y_m]), Pose2D(0.0, x0, y0, yaw))
     block = RowFrame((0.0, 0.0), o.spec.bearing_deg)
     out = set()
     for k, p in enumerate(o.placed):
