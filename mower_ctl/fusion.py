@@ -259,18 +259,20 @@ class PoseEkf:
                 self._count(f"{source}_singular")
                 return False
             d2 = float(y[0, 0]) ** 2 / s00
+            s_inv_y = y / s00
         else:
             try:
-                d2 = (y.T @ np.linalg.solve(S, y)).item()
+                s_inv_y = np.linalg.solve(S, y)
             except np.linalg.LinAlgError:
                 self._count(f"{source}_singular")
                 return False
+            d2 = (y.T @ s_inv_y).item()
         if not math.isfinite(d2) or d2 > gate:
             self._count(f"{source}_rejected")
             return False
         if max_step_m > 0.0:
             PHT = self.ekf.P @ H.T
-            dx = PHT @ np.linalg.solve(S, y)
+            dx = PHT @ s_inv_y  # the correction K y the update would make
             step = math.hypot(float(dx[IX, 0]), float(dx[IY, 0]))
             if step > max_step_m:
                 rho = max_step_m / step

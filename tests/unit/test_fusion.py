@@ -394,3 +394,17 @@ def test_when_rtk_fixed_returns_the_pose_converges_in_steps_not_one_jump(limit_m
         assert steps.max() > 0.04, steps.max()
         assert "gnss_step_limited" not in ekf.counters
     assert max(run.arr("err_xy", 23.0)) <= 0.03  # converged either way, within 3 s
+
+
+def test_a_fixed_return_too_far_for_the_gate_still_resets_the_position() -> None:
+    """The step limit acts on accepted fixes only. RTK fixed returning 1.5 m from a filter that
+    followed a float jump is refused by the gate, and the reset after gnss_reset_after_s
+    brings the position back, as without the limit: no lock-out in the recovery window."""
+    run = simulate((Degradation(10.0, 20.0, "rtk_float", offset_enu_m=(1.5, 0.0)),),
+                   duration_s=28.0)  # fmt: skip
+    ekf = run.ekf
+    assert ekf is not None
+    assert run.arr("err_xy", 19.8, 20.0).mean() > 1.0  # it had followed the float off
+    after = FusionConfig().gnss_reset_after_s
+    assert ekf.last_reset_s == pytest.approx(20.0 + after, abs=0.11)  # reset by the fixes
+    assert max(run.arr("err_xy", 20.0 + after + 1.0)) <= 0.03
