@@ -11,13 +11,17 @@ Not being seen is not being gone. The LiDAR's lowest beam meets the ground some 
 it and it drops out of every scan while it is still there, right in front of the wheels.
 So an obstacle within ``hold_range_m`` of the robot is forgotten only once its place has been
 seen free since it was last seen: ``free_min_points`` ground returns inside it (a beam reached
-the ground where it stood). Farther out, time alone forgets it, as before; the robot comes
-back in range of anything it left there and sees it again.
+the ground where it stood), or ``free_min_rays`` returns beyond it on rays that crossed its
+place lower than the tallest it was seen, by ``free_view_margin_m`` (the sensor would have
+seen it there: a person who walked away from a place whose ground no beam reaches). Farther
+out, time alone forgets it, as before; the robot comes back in range of anything it left
+there and sees it again.
 Pure: row-frame arrays in, arrays out.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -33,6 +37,7 @@ class _Remembered:
     last_seen_s: float
     hits: int = 1
     person: bool = False  # once it could be a person, it stays one while remembered
+    height_m: float = 0.0  # the tallest it was seen above the ground (0: not known)
     seen_free: bool = False  # its place was seen free since it was last seen
 
 
@@ -49,21 +54,24 @@ class ObstacleMemory:
         now_s: float,
         persons: np.ndarray | None = None,
         *,
+        heights: np.ndarray | None = None,
         free: np.ndarray | None = None,
         robot_sd: tuple[float, float] | None = None,
     ) -> None:
         """Merge one scan's detections (row frame) taken at ``now_s``; ``persons`` marks
         those that could be a person. ``free`` (one per item remembered before this scan, in
         the order of :meth:`arrays`): this scan saw the item's place free. ``robot_sd``: where
-        the robot is (row frame); without it nothing is held and time alone forgets."""
+        the robot is (row frame); without it nothing is held and time alone forgets.
+        ``heights``: each detection's height above the ground (kept as the tallest seen)."""
         if free is not None:
             for it, f in zip(self.items, np.asarray(free, dtype=bool).reshape(-1), strict=True):
                 it.seen_free |= bool(f)
         a = self.cfg.alpha
         radii = np.asarray(radii).reshape(-1)
         flags = np.zeros(len(radii), dtype=bool) if persons is None else np.asarray(persons)
-        for (s, d), r, person in zip(
-            np.asarray(sd).reshape(-1, 2), radii, flags.reshape(-1), strict=True
+        tops = np.zeros(len(radii)) if heights is None else np.asarray(heights).reshape(-1)
+        for (s, d), r, person, top in zip(
+            np.asarray(sd).reshape(-1, 2), radii, flags.reshape(-1), tops, strict=True
         ):
             best, best_dist = None, self.cfg.match_m
             for it in self.items:
@@ -71,7 +79,9 @@ class ObstacleMemory:
                 if dist <= best_dist:
                     best, best_dist = it, dist
             if best is None:
-                self.items.append(_Remembered(float(s), float(d), float(r), now_s, 1, bool(person)))
+                self.items.append(
+                    _Remembered(float(s), float(d), float(r), now_s, 1, bool(person), float(top))
+                )
             else:
                 best.person |= bool(person)
                 best.s_m += a * (s - best.s_m)
@@ -79,6 +89,7 @@ class ObstacleMemory:
                 # never shrinks: a partial view (the lowest beam grazing the top of a low
                 # obstacle as the robot closes in, one side hidden) is no smaller obstacle
                 best.radius_m = max(best.radius_m, float(r))
+                best.height_m = max(best.height_m, float(top))
                 best.last_seen_s = now_s
                 best.hits += 1
                 best.seen_free = False
@@ -114,6 +125,14 @@ class ObstacleMemory:
             np.array([it.radius_m for it in self.items]),
         )
 
+    def heights(self) -> np.ndarray:
+        """(M,) the tallest each was seen, in the order of :meth:`arrays`."""
+        return np.array([it.height_m for it in self.items], dtype=float)
+
+    def last_seen(self) -> np.ndarray:
+        """(M,) when each was last seen, in the order of :meth:`arrays`."""
+        return np.array([it.last_seen_s for it in self.items], dtype=float)
+
     def persons(self, now_s: float, seen_within_s: float) -> np.ndarray:
         """(M,) bool, in the order of :meth:`arrays`: could be a person and seen within
         ``seen_within_s`` (a person is seen in every scan; one who walked away is gone
@@ -122,3 +141,31 @@ class ObstacleMemory:
             [it.person and now_s - it.last_seen_s <= seen_within_s for it in self.items],
             dtype=bool,
         )
+
+
+def rays_crossing(
+    points_xy: np.ndarray,
+    heights_m: np.ndarray,
+    sensor_xy: tuple[float, float],
+    sensor_height_m: float,
+    centre_xy: tuple[float, float],
+    radius_m: float,
+    floor_m: float,
+    ceiling_m: float,
+) -> int:
+    """How many returns (``points_xy``, ``heights_m`` above the ground) lie beyond the disc
+    (``centre_xy``, ``radius_m``) on rays from the sensor that crossed it between
+    ``floor_m`` and ``ceiling_m`` above the ground: beams that went through the place and
+    met nothing there. Heights along a ray are linear in its horizontal distance."""
+    v = np.asarray(points_xy, dtype=float) - np.asarray(sensor_xy, dtype=float)
+    rho = np.hypot(v[:, 0], v[:, 1])
+    cx, cy = centre_xy[0] - sensor_xy[0], centre_xy[1] - sensor_xy[1]
+    ok = rho > math.hypot(cx, cy) + radius_m
+    if not ok.any():
+        return 0
+    v, rho, h = v[ok], rho[ok], np.asarray(heights_m, dtype=float)[ok]
+    along = (v[:, 0] * cx + v[:, 1] * cy) / rho  # where the ray passes nearest the centre
+    lateral = np.abs(v[:, 0] * cy - v[:, 1] * cx) / rho
+    z = sensor_height_m + (h - sensor_height_m) * (along / rho)
+    crossed = (along > 0) & (lateral <= radius_m) & (z >= floor_m) & (z <= ceiling_m)
+    return int(np.count_nonzero(crossed))

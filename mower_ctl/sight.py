@@ -22,8 +22,14 @@ from mower_ctl.config import Config
 from mower_ctl.control import corridor_polygon
 from mower_ctl.frame import Localized, ScanOutcome, Seen
 from mower_ctl.geo import RowFrame, enu_to_vehicle_xy
-from mower_ctl.obstacles import ObstacleMemory
-from mower_ctl.perception import RowGeometry, perceive, points_in_polygon, zone_count
+from mower_ctl.obstacles import ObstacleMemory, rays_crossing
+from mower_ctl.perception import (
+    PerceptionResult,
+    RowGeometry,
+    perceive,
+    points_in_polygon,
+    zone_count,
+)
 from mower_ctl.rowfit import RowMeasurement
 from mower_ctl.safety import IntrusionMonitor
 from mower_ctl.visibility import scan_visibility
@@ -163,8 +169,9 @@ class Sight:
         if res.row_members:
             self._members = np.array([(o.x_m, o.y_m) for o in res.row_members])
         robot_sd = self.rows.to_row(pose.x_m, pose.y_m)
-        free = self._seen_free(res.ground_xy_vehicle, pose, robot_sd)
-        self.memory.update(sd, radii, now, persons, free=free, robot_sd=robot_sd)
+        heights = np.array([o.height_m for o in res.obstacles], dtype=float)
+        free = self._seen_free(res, pose, robot_sd, now)
+        self.memory.update(sd, radii, now, persons, heights=heights, free=free, robot_sd=robot_sd)
         self.memory_changed()
         # what is remembered but not in this scan (below the lowest beam, hidden) occupies a
         # zone its disc reaches into: as many points as make the zone occupied
@@ -185,16 +192,18 @@ class Sight:
         return bool(points_in_polygon(pts, polygon).any())
 
     def _seen_free(
-        self, ground_xy: np.ndarray, pose: Pose2D, robot_sd: tuple[float, float]
+        self, res: PerceptionResult, pose: Pose2D, robot_sd: tuple[float, float], now: float
     ) -> np.ndarray:
-        """Per remembered obstacle, in the memory's own order: this scan has ground returns
-        inside it (obstacles.py). Only those within the hold range are looked at: time
-        forgets the others. Taken from the memory itself, not the cached arrays, so the
-        marks line up with its items by construction."""
+        """Per remembered obstacle, in the memory's own order: this scan shows its place free
+        (obstacles.py): ground returns inside it, or, once it has missed scans for
+        ``free_view_after_s``, rays that crossed its place below its top and met nothing.
+        Only those within the hold range are looked at: time forgets the others. Taken
+        from the memory itself, not the cached arrays, so the marks line up with its items
+        by construction."""
         mc = self.cfg.perception.memory
         sd, radii = self.memory.arrays()
         out = np.zeros(len(sd), dtype=bool)
-        if not len(sd) or not len(ground_xy):
+        if not len(sd):
             return out
         near = np.flatnonzero(
             np.hypot(sd[:, 0] - robot_sd[0], sd[:, 1] - robot_sd[1]) <= mc.hold_range_m
@@ -204,14 +213,34 @@ class Sight:
         local = enu_to_vehicle_xy(
             self.rows.to_enu_array(sd[near]), pose.x_m, pose.y_m, pose.yaw_rad
         )
+        ground_xy = res.ground_xy_vehicle
+        missed = now - self.memory.last_seen() >= mc.free_view_after_s
+        tops = self.memory.heights()
         for k, (x, y), r in zip(near, local, radii[near], strict=True):
-            box = (np.abs(ground_xy[:, 0] - x) <= r) & (np.abs(ground_xy[:, 1] - y) <= r)
-            if np.count_nonzero(box) < mc.free_min_points:
-                continue
-            g = ground_xy[box]
-            inside = np.hypot(g[:, 0] - x, g[:, 1] - y) <= r
-            out[k] = np.count_nonzero(inside) >= mc.free_min_points
+            out[k] = _ground_inside(ground_xy, x, y, r, mc.free_min_points) or bool(
+                missed[k] and self._looked_through(res, x, y, r, tops[k])
+            )
         return out
+
+    def _looked_through(self, res: PerceptionResult, x: float, y: float, r: float, top: float):
+        """Whether this scan's beams crossed the disc (vehicle frame) below ``top`` (less the
+        margin) and met nothing in it: it would have been seen there."""
+        mc, mount = self.cfg.perception.memory, self.cfg.lidar.mount
+        floor, ceiling = self.cfg.perception.ground_threshold_m, top - mc.free_view_margin_m
+        if ceiling <= floor:
+            return False
+        ng = res.nonground_vehicle.astype(float)
+        ng_h = ng[:, 2] - res.ground.height(ng[:, 0], ng[:, 1])
+        if np.any((np.hypot(ng[:, 0] - x, ng[:, 1] - y) <= r) & (ng_h <= top)):
+            return False  # returns where it stood
+        g = res.ground_xy_vehicle
+        pts = np.vstack([g.astype(float).reshape(-1, 2), ng[:, :2]])
+        heights = np.concatenate([np.zeros(len(g)), ng_h])
+        sensor_h = mount.z_m - float(res.ground.height(mount.x_m, mount.y_m))
+        crossed = rays_crossing(
+            pts, heights, (mount.x_m, mount.y_m), sensor_h, (x, y), r, floor, ceiling
+        )
+        return crossed >= mc.free_min_rays
 
     def _sees(self, scan: Scan) -> None:
         if self._blind_reason:
@@ -235,3 +264,14 @@ def _to_vehicle(world: list[tuple[float, float]], pose: Pose2D) -> list[tuple[fl
         return []
     xy = enu_to_vehicle_xy(np.array(world), pose.x_m, pose.y_m, pose.yaw_rad)
     return [tuple(v) for v in xy.tolist()]
+
+
+def _ground_inside(ground_xy: np.ndarray, x: float, y: float, r: float, min_points: int) -> bool:
+    """At least ``min_points`` ground returns (vehicle frame) inside the disc."""
+    if not len(ground_xy):
+        return False
+    box = (np.abs(ground_xy[:, 0] - x) <= r) & (np.abs(ground_xy[:, 1] - y) <= r)
+    if np.count_nonzero(box) < min_points:
+        return False
+    g = ground_xy[box]
+    return int(np.count_nonzero(np.hypot(g[:, 0] - x, g[:, 1] - y) <= r)) >= min_points

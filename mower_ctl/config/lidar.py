@@ -126,6 +126,19 @@ class ObstacleMemoryConfig:
     free_min_points: int = param(
         2, ge=1, le=1000, doc="ground returns inside a remembered obstacle that show it gone"
     )
+    free_min_rays: int = param(
+        5,
+        ge=1,
+        le=10000,
+        doc="or returns beyond it on rays that crossed its place below its top (it would have "
+        "been seen): a person gone from where no beam reaches the ground",
+    )
+    free_view_margin_m: float = param(
+        0.2, ge=0, le=2, doc="such a ray crosses this far below the tallest it was seen, or more"
+    )
+    free_view_after_s: float = param(
+        0.25, ge=0, le=10, doc="and only once it has not been seen for this long"
+    )
 
 
 @dataclass(frozen=True, slots=True)

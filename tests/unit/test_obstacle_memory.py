@@ -87,6 +87,102 @@ def test_free_marks_follow_the_order_of_the_arrays():
         m.update(*NONE, CFG.memory_s + 0.2, free=[False, True], robot_sd=(1.0, 0.0))
 
 
+def perceived(ground_xy, nonground_xyz=None):
+    """A scan's perception with only what the free test reads: flat ground at z = 0."""
+    from mower_ctl.perception import GroundPlane, PerceptionResult
+
+    ng = np.zeros((0, 3), np.float32) if nonground_xyz is None else nonground_xyz
+    return PerceptionResult(
+        0.0, (), (), GroundPlane(0.0, 0.0, 0.0, 10), np.asarray(ng, np.float32), 0, 0,
+        ground_xy_vehicle=np.asarray(ground_xy, np.float32),
+    )  # fmt: skip
+
+
+def test_the_tallest_height_seen_is_kept():
+    m = ObstacleMemory(CFG)
+    m.update(np.array([[3.0, 0.2]]), np.array([0.2]), 0.0, heights=np.array([1.6]))
+    m.update(np.array([[3.05, 0.2]]), np.array([0.2]), 0.1, heights=np.array([0.9]))
+    assert m.heights().tolist() == [1.6] and m.last_seen().tolist() == [0.1]
+    assert remembered().heights().tolist() == [0.0]  # not given: not known
+
+
+def test_rays_crossing_counts_beams_that_went_through_a_place_below_a_height():
+    from mower_ctl.obstacles import rays_crossing
+
+    sensor, h_s = (0.0, 0.0), 0.9
+    # a disc 2 m out: ground returns at 4 m on its bearing pass it at 0.45 m; at 2.5 m, at
+    # 0.18 m; at 4 m but 0.6 m aside they miss it; one nearer than the disc proves nothing
+    pts = np.array([[4.0, 0.0], [4.0, 0.05], [2.5, 0.0], [4.0, 0.6], [1.5, 0.0]])
+    h = np.zeros(len(pts))
+    n = rays_crossing(pts, h, sensor, h_s, (2.0, 0.0), 0.25, 0.12, 1.5)
+    assert n == 3
+    assert rays_crossing(pts, h, sensor, h_s, (2.0, 0.0), 0.25, 0.12, 0.3) == 1  # only 0.18
+    assert rays_crossing(pts, h, sensor, h_s, (2.0, 0.0), 0.25, 0.3, 1.5) == 2  # not 0.18
+    # a return high on a trunk behind it: the ray crossed at 0.9 + (1.2 - 0.9) * 0.5
+    assert rays_crossing(np.array([[4.0, 0.0]]), np.array([1.2]), sensor, h_s,
+                         (2.0, 0.0), 0.25, 0.12, 1.0) == 0  # fmt: skip
+    assert rays_crossing(np.array([[4.0, 0.0]]), np.array([1.2]), sensor, h_s,
+                         (2.0, 0.0), 0.25, 0.12, 1.1) == 1  # fmt: skip
+
+
+def sight_at_row_start():
+    """A sight stage in the default row frame and a robot at its origin, along the row."""
+    from mower_base.messages import Pose2D
+    from mower_base.scenario import World
+    from mower_ctl.config import Config
+    from mower_ctl.geo import RowFrame
+    from mower_ctl.perception import RowGeometry
+    from mower_ctl.sight import Sight
+
+    site = World()
+    rows = RowFrame.from_world(site)
+    cfg = Config()
+    sight = Sight(cfg, rows, RowGeometry(0.0, 0.0, site.row_bearing_deg, 4.0))
+    x0, y0 = rows.to_enu(0.0, 0.0)
+    pose = Pose2D(0.0, float(x0), float(y0), rows.yaw_rad, sigma_xy_m=0.02)
+    return sight, cfg, rows, pose, (x0, y0)
+
+
+def looked_at(height_m, ground_xy, nonground_xyz=None, missed_s=1.0):
+    """A robot at s = 0 remembers one obstacle 1.9 m ahead, tall ``height_m``, last seen
+    ``missed_s`` ago; what this scan's ground (and non-ground) returns make of it."""
+    sight, cfg, rows, pose, (x0, y0) = sight_at_row_start()
+    at = 1.9 + cfg.lidar.mount.x_m  # vehicle x of a place 1.9 m ahead of the sensor
+    sight.memory.update(np.array([[at, 0.0]]), np.array([0.25]), 0.0, heights=[height_m])
+    res = perceived(ground_xy, nonground_xyz)
+    return sight._seen_free(res, pose, rows.to_row(x0, y0), missed_s).tolist()[0], cfg, at
+
+
+def behind_it(cfg, at, n=8):
+    """Ground returns beyond the place on its bearing, where the lowest beams meet the
+    ground (3.4 m and on for a VLP-16 0.9 m up): none of them inside it."""
+    xs = cfg.lidar.mount.x_m + np.linspace(3.4, 6.0, n)
+    return np.column_stack([xs, np.linspace(-0.05, 0.05, n)])
+
+
+def test_a_person_who_walked_away_from_where_no_beam_reaches_the_ground_is_seen_gone():
+    """Orchard 5 of the campaign (seed 1): a person stood 1.9 m ahead, nearer than the
+    lowest beam reaches the ground, and walked away; with ground returns alone its place
+    was never seen free, and the robot waited for it for ever."""
+    _, cfg, at = looked_at(1.7, np.zeros((0, 2)))
+    ground = behind_it(cfg, at)
+    assert looked_at(1.7, ground)[0]  # beams crossed its place at 0.4 m and below its top
+    assert not looked_at(1.7, ground, missed_s=0.1)[0]  # one scan missed is not gone
+
+
+def test_a_low_obstacle_below_the_beams_or_an_unseen_place_stays_remembered():
+    _, cfg, at = looked_at(1.7, np.zeros((0, 2)))
+    ground = behind_it(cfg, at)
+    assert not looked_at(0.35, ground)[0]  # the beams pass over a 0.35 m box at 1.9 m
+    assert not looked_at(0.0, ground)[0]  # a height not known
+    assert not looked_at(1.7, np.zeros((0, 2)))[0]  # nothing came back from beyond it
+    aside = ground + np.array([0.0, 1.0])
+    assert not looked_at(1.7, aside)[0]  # returns on another bearing prove nothing
+    # something still stands there (a return inside its disc, below its top)
+    inside = np.array([[at + 0.1, 0.0, 0.8]], np.float32)
+    assert not looked_at(1.7, ground, inside)[0]
+
+
 def test_the_sight_stage_sees_a_place_free_by_the_ground_returns_inside_it():
     from mower_base.messages import Pose2D
     from mower_base.scenario import World
@@ -110,25 +206,16 @@ def test_the_sight_stage_sees_a_place_free_by_the_ground_returns_inside_it():
          [11.0, 0.0], [11.05, 0.0]],               # inside the far one
         dtype=np.float32,
     )  # fmt: skip
-    free = sight._seen_free(ground, pose, rows.to_row(x0, y0))
+    free = sight._seen_free(perceived(ground), pose, rows.to_row(x0, y0), 0.0)
     assert free.tolist() == [True, False, False]  # the far one is time's to forget
-    assert sight._seen_free(ground[:1], pose, rows.to_row(x0, y0)).tolist() == [False] * 3
+    one = perceived(ground[:1])
+    assert sight._seen_free(one, pose, rows.to_row(x0, y0), 0.0).tolist() == [False] * 3
 
 
 def test_an_unseen_remembered_obstacle_occupies_the_zone_its_disc_reaches_into():
-    from mower_base.messages import Pose2D
-    from mower_base.scenario import World
-    from mower_ctl.config import Config
-    from mower_ctl.geo import RowFrame
-    from mower_ctl.perception import RowGeometry
-    from mower_ctl.sight import Sight, zone_polygon
+    from mower_ctl.sight import zone_polygon
 
-    site = World()
-    rows = RowFrame.from_world(site)
-    cfg = Config()
-    sight = Sight(cfg, rows, RowGeometry(0.0, 0.0, site.row_bearing_deg, 4.0))
-    x0, y0 = rows.to_enu(0.0, 0.0)
-    pose = Pose2D(0.0, float(x0), float(y0), rows.yaw_rad, sigma_xy_m=0.02)
+    sight, cfg, _, pose, _ = sight_at_row_start()
     stop = zone_polygon(cfg.safety.stop_zone, None)  # straight ahead: x 0.5 to 1.4
     half = cfg.safety.stop_zone.half_width_m
     # a disc whose centre is beside the zone but whose rim reaches in; one that stays out;
