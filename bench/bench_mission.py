@@ -87,6 +87,10 @@ def main() -> int:
         f"fit the map: {plan.boustrophedon.unfit_turns}"
     )
     print(
+        f"no order of these turns is shorter than {plan.order_bound_m:.1f} m (assignment "
+        f"bound, {100 * (1 - plan.order_bound_m / bn):.1f} % below boustrophedon)"
+    )
+    print(
         f"turns: plan {dict(kinds)}, boustrophedon {dict(bkinds)}; headland depth used "
         f"{depth:.2f} m"
     )
@@ -103,7 +107,9 @@ def main() -> int:
             f"{len(s['collisions'])}, fence violations {s['fence_violations']}, coverage "
             f"{100 * s['coverage_fraction']:.2f} %, largest gap {s['largest_gap_m']:.2f} m, "
             f"gaps listed {len(s['gaps'])}, turn time median {s['turn_time_median_s']} s, "
-            f"misaligned hand-overs {s['handovers_misaligned']}; sim {s['sim_time_s']:.0f} s "
+            f"misaligned hand-overs {s['handovers_misaligned']}, touch-ups {s['touch_ups']} "
+            f"({s['touch_up_m']:.1f} m, {s['touch_ups_unfit']} left for want of room); sim "
+            f"{s['sim_time_s']:.0f} s "
             f"in {time.monotonic() - t0:.0f} s wall ({s['reason']})"
         )
         checks |= {

@@ -98,7 +98,8 @@ def format_summary(s: dict) -> str:
     lines.append(
         f"working {s['working_m']:.1f} m, non-working {s['non_working_m']:.1f} m; "
         f"boustrophedon non-working {s['boustrophedon_non_working_m']:.1f} m "
-        f"({100 * s['non_working_saving_fraction']:.0f} % saved)"
+        f"({100 * s['non_working_saving_fraction']:.0f} % saved); no order of these turns "
+        f"under {s['non_working_bound_m']:.1f} m"
     )
     lines.append(f"headland depth used {s['headland_depth_m']:.2f} m")
     if "plot" in s:

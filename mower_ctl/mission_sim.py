@@ -270,8 +270,12 @@ class BlockRun(SimRun):
             ],
             fence_violations=self.fence_violations,
             obstacles_enu_m=self.obstacles_enu_m,
-            turns=len(times),
+            # a touch-up leg ends in its planned turn: counted here, timed apart
+            turns=len(times) + (len(nav.touch_up_times_s) if nav is not None else 0),
             turn_time_median_s=round(statistics.median(times), 3) if times else None,
+            touch_ups=len(nav.touch_ups_m) if nav is not None else 0,
+            touch_up_m=round(sum(nav.touch_ups_m), 2) if nav is not None else 0.0,
+            touch_ups_unfit=nav.touch_ups_unfit if nav is not None else 0,
             handovers_misaligned=nav.handovers_misaligned if nav is not None else 0,
             detours=nav.detours if nav is not None else 0,
             row_end_mismatch=nav.row_end_mismatch if nav is not None else None,

@@ -200,3 +200,11 @@ class MissionConfig:
         "within this, else the robot stops (row_end_mismatch)",
     )
     gap_report_m: float = param(0.2, gt=0, le=5, doc="unmowed gaps this wide or wider are listed")
+    touch_up_min_band_m: float = param(
+        0.1,
+        ge=0,
+        le=5,
+        doc="a pass that swerved round an obstacle so far that the band beside it left "
+        "unmowed (the swerve less overlap_m) is this wide or wider is followed by a touch-up "
+        "round the obstacle (mission/touchup.py)",
+    )

@@ -34,6 +34,8 @@ from mower_ctl.control import MotionLimiter, pure_pursuit_curvature
 from mower_ctl.frame import Progress, Seen, Tracking
 from mower_ctl.mission.plan import MissionPlan, PlannedPass
 from mower_ctl.mission.rowend import row_end_disagreement
+from mower_ctl.mission.touchup import Shadow, in_the_way, shadows, touch_up
+from mower_ctl.mission.turns import NoTurn, Turn, TurnSpace
 from mower_ctl.navigate import DetourLane, Navigator, Pass, row_pose
 from mower_ctl.safety import Decision, State
 
@@ -62,6 +64,11 @@ class BlockNavigator:
         self.limiter = MotionLimiter(cfg.control, cfg.drives.track_width_m)
         self._lengths_m = [p.length_m for p in plan.passes]
         self.turn_times_s: list[float] = []
+        self.touch_up_times_s: list[float] = []
+        self.touch_ups_m: list[float] = []  # each touch-up leg's length (mission/touchup.py)
+        self.touch_ups_unfit = 0  # shadows left: no room round the obstacles
+        self._space: TurnSpace | None = None
+        self._touch_up: list[Shadow] | None = None  # the shadows the turn in force goes round
         self.handovers_misaligned = 0
         self.passes_done: list[int] = []  # each pass as it ended, in order
         self._members: list[np.ndarray] = []  # the row members seen along this pass
@@ -77,6 +84,7 @@ class BlockNavigator:
 
     def _start(self, index: int) -> None:
         self.leg = Leg("pass", index)
+        self._driven_sd: list[tuple[float, float]] = []  # where the robot went on this pass
         self.mission_done = False
         self.reference_sd: np.ndarray | None = None
         self._nav = self._pass_navigator(index)
@@ -87,7 +95,13 @@ class BlockNavigator:
         self.passes_done = [int(k) for k in rec["passes_done"]]
         index = int(rec["pass"])
         if rec["leg"] == "turn":
-            self._enter_turn(index, None)
+            leg = None
+            if rec.get("touch_up"):  # the touch-up after pass index - 1, again
+                ended = self.plan.passes[index - 1]
+                f = ended.drive_frame
+                found = [Shadow(*f.to_row(x, y), r) for x, y, r in rec["touch_up"]]
+                leg = self._touch_up_leg(index - 1, found)
+            self._enter_turn(index, None, leg)
             self._turn_i = -1  # found from the pose at the first tick
         else:
             self.leg = Leg("pass", index)
@@ -113,6 +127,12 @@ class BlockNavigator:
                 rec["s_m"] = round(self.rows.to_row(pose.x_m, pose.y_m)[0], 3)
         if self.turning and self._turn_sd is not None:
             rec["turn_fraction"] = round(max(self._turn_i, 0) / max(len(self._turn_sd) - 1, 1), 3)
+        if self.turning and self._touch_up:
+            f = self.plan.passes[self.leg.index - 1].drive_frame
+            rec["touch_up"] = [
+                [*(round(float(v), 3) for v in f.to_enu(o.s_m, o.d_m)), round(o.radius_m, 3)]
+                for o in self._touch_up
+            ]
         return rec
 
     @property
@@ -224,11 +244,13 @@ class BlockNavigator:
         else:
             if seen is not None and len(seen.row_members_enu_m):
                 self._members.append(seen.row_members_enu_m)
+            if pose is not None and running:
+                self._driven_sd.append(self.rows.to_row(pose.x_m, pose.y_m))
             t = self._nav.track(pose, seen, previous, dt, now)
             wanted, self.reference_sd, blocked = t.wanted_mps, t.reference_sd, t.blocked
             if t.mission_complete_now:
                 self._check_row_end(pose)
-                complete = self._pass_ended(pose, now)
+                complete = self._pass_ended(seen, now)
         if not running:
             self.limiter.reset()
         return Tracking(
@@ -254,23 +276,84 @@ class BlockNavigator:
             log.warning("pass %d: %s", self.leg.index + 1, why)
             self.row_end_mismatch = why
 
-    def _pass_ended(self, pose: Pose2D, now: float) -> bool:
+    def _pass_ended(self, seen: Seen | None, now: float) -> bool:
         i = self.leg.index
         self.passes_done.append(i)
         if i + 1 >= len(self.plan.passes):
             self.mission_done = True
             log.info("block done: %d passes", len(self.passes_done))
             return True
-        self._enter_turn(i + 1, now)
         turn = self.plan.turns[i]
-        log.info("pass %d done; %s (%.1f m) to pass %d", i + 1, turn.type, turn.length_m, i + 2)
+        leg = None
+        if seen is not None:
+            c = self.cfg
+            driven = np.array(self._driven_sd) if self._driven_sd else np.zeros((0, 2))
+            found = shadows(
+                self.current,
+                seen.obstacles_sd,
+                seen.radii_m,
+                seen.persons,
+                driven,
+                c.mission,
+                c.control.obstacle_inflation_m,
+            )
+            if found:
+                found = in_the_way(
+                    self.current,
+                    seen.obstacles_sd,
+                    seen.radii_m,
+                    seen.persons,
+                    found,
+                    c.safety.stop_zone.half_width_m,
+                )
+                leg = self._touch_up_leg(i, found)
+        self._enter_turn(i + 1, now, leg)
+        if leg is not None:
+            self.touch_ups_m.append(leg.length_m - turn.length_m)
+            log.info(
+                "pass %d done; a touch-up round %d obstacle(s) (%.1f m), then %s to pass %d",
+                i + 1,
+                len(self._touch_up or ()),
+                leg.length_m - turn.length_m,
+                turn.type,
+                i + 2,
+            )
+        else:
+            log.info("pass %d done; %s (%.1f m) to pass %d", i + 1, turn.type, turn.length_m, i + 2)
         return False
 
-    def _enter_turn(self, index: int, now: float | None) -> None:
-        """The turn before pass ``index``, followed in that pass's drive frame."""
+    def _touch_up_leg(self, i: int, found: list[Shadow]) -> Turn | None:
+        """The touch-up after pass ``i`` round ``found`` (mission/touchup.py); None when it
+        does not fit."""
+        c, plan = self.cfg, self.plan
+        if self._space is None:
+            self._space = TurnSpace(plan.map, c.mission, [lane.polygon() for lane in plan.lanes])
+        try:
+            leg = touch_up(
+                plan.passes[i],
+                plan.turns[i],
+                found,
+                self._space,
+                plan.radius_m,
+                c.mission.allow_pivot,
+                c.safety.stop_zone.half_width_m,
+            )
+        except NoTurn as exc:
+            self.touch_ups_unfit += 1
+            log.warning("pass %d: its obstacles' shadow is left: %s", i + 1, exc)
+            return None
+        self._touch_up = found
+        return leg
+
+    def _enter_turn(self, index: int, now: float | None, leg: Turn | None = None) -> None:
+        """The turn before pass ``index`` (or ``leg``, a touch-up ending in it), followed in
+        that pass's drive frame."""
+        if leg is None:
+            self._touch_up = None
         self.leg = Leg("turn", index, now)
         self._frame = self.current.drive_frame
-        turn = self.rows.to_row_array(self.plan.turns[index - 1].poses[:, :2])
+        poses = (leg if leg is not None else self.plan.turns[index - 1]).poses
+        turn = self.rows.to_row_array(poses[:, :2])
         step = np.hypot(*np.diff(turn, axis=0).T)
         # the pass line continues the turn: a robot not yet aligned at the turn's end
         # follows it (at most ALIGN_EXTRA_M) until it is
@@ -294,7 +377,7 @@ class BlockNavigator:
         path = self._turn_sd
         rp = row_pose(self.rows, pose)
         if self._turn_i < 0:  # resumed mid-turn: the nearest point of the whole turn
-            self._turn_i = int(np.argmin(np.hypot(path[:, 0] - rp.s_m, path[:, 1] - rp.d_m)))
+            self._turn_i = _nearest_heading_along(path, rp)
         hi = min(len(path), self._turn_i + SEARCH_AHEAD)
         near = path[self._turn_i : hi]
         self._turn_i += int(np.argmin(np.hypot(near[:, 0] - rp.s_m, near[:, 1] - rp.d_m)))
@@ -333,7 +416,25 @@ class BlockNavigator:
                 math.degrees(heading),
             )
         if self.leg.started_s is not None:  # a resumed turn's time is not known whole
-            self.turn_times_s.append(now - self.leg.started_s)
+            times = self.touch_up_times_s if self._touch_up else self.turn_times_s
+            times.append(now - self.leg.started_s)
+        self._touch_up = None
         self.leg = Leg("pass", self.leg.index)
+        self._driven_sd = []
         self._nav = self._pass_navigator(self.leg.index)
         self._turn_sd = None
+
+
+def _nearest_heading_along(path: np.ndarray, rp) -> int:
+    """The point of ``path`` (row frame) nearest the robot among those whose direction is
+    within 90 degrees of its heading (a touch-up drives its line both ways), else the
+    nearest."""
+    d = np.diff(path, axis=0)
+    heading = np.arctan2(d[:, 1], d[:, 0])
+    heading = np.append(heading, heading[-1])
+    dist = np.hypot(path[:, 0] - rp.s_m, path[:, 1] - rp.d_m)
+    off = np.abs(np.remainder(heading - rp.heading_rad + np.pi, 2 * np.pi) - np.pi)
+    along = off <= np.pi / 2.0
+    if along.any():
+        dist = np.where(along, dist, np.inf)
+    return int(np.argmin(dist))

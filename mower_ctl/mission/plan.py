@@ -177,6 +177,7 @@ class MissionPlan:
     boustrophedon: Sequence
     radius_m: float
     digest: str  # of the map and the plan's parameters
+    order_bound_m: float = 0.0  # no order of these turns sums to less (order_lower_bound_m)
 
     @property
     def passes(self) -> tuple[PlannedPass, ...]:
@@ -373,7 +374,30 @@ def plan_mission(m: OrchardMap, cfg: MissionConfig, track_width_m: float) -> Mis
         raise ConfigError([str(failure)])
     if not bous.unfit_turns and bous.non_working_m < plan.non_working_m:  # misjudged
         plan = bous
-    return MissionPlan(m, lanes, plan, bous, r, plan_digest(m, cfg, track_width_m))
+    bound = order_lower_bound_m(far, near)
+    return MissionPlan(m, lanes, plan, bous, r, plan_digest(m, cfg, track_width_m), bound)
+
+
+def order_lower_bound_m(far: np.ndarray, near: np.ndarray) -> float:
+    """A lower bound on the non-working distance of any order of the passes with these
+    turns: every pass but the last is left by one turn and every pass but the first is
+    entered by one, so the turns of an order are an assignment of successors (the
+    Hungarian method over the shorter of each pair's two turns, a dummy pass closing the
+    path). It allows loops and ignores at which headland a turn lies: the true best order
+    is at least this long."""
+    from scipy.optimize import linear_sum_assignment
+
+    n = len(far)
+    if n < 2:
+        return 0.0
+    both = np.minimum(far, near)
+    big = 1e6  # a turn that does not fit
+    cost = np.zeros((n + 1, n + 1))
+    cost[:n, :n] = np.where(np.isfinite(both), both, big)
+    np.fill_diagonal(cost[:n, :n], big)
+    cost[n, n] = big  # the dummy closes the path once: one pass starts, one ends
+    rows, cols = linear_sum_assignment(cost)
+    return float(cost[rows, cols].sum())
 
 
 def lane_order(plan: MissionPlan) -> list[Lane]:
@@ -437,5 +461,6 @@ def plan_summary(plan: MissionPlan) -> dict:
         "boustrophedon_non_working_m": round(bn, 3),
         "boustrophedon_unfit_turns": plan.boustrophedon.unfit_turns,
         "non_working_saving_fraction": round(1.0 - plan.plan.non_working_m / bn, 4) if bn else 0.0,
+        "non_working_bound_m": round(plan.order_bound_m, 3),
         "headland_depth_m": round(max((t.headland_depth_m for t in plan.turns), default=0.0), 3),
     }

@@ -8,7 +8,6 @@ one missing tree, one obstacle on a pass line (test_block_obstacle.yaml). The bl
 from __future__ import annotations
 
 import json
-import math
 from pathlib import Path
 
 import pytest
@@ -61,20 +60,18 @@ def test_every_pass_once_without_collision_or_fence_violation(block):
     assert s["final_state"] == "STOPPED"
 
 
-def test_the_mowable_area_is_covered_and_the_obstacles_shadow_is_listed(block):
-    """The issue asks >= 98 % and no gap over 0.2 m. Without an obstacle the block gets
-    99.9 % and no gap wider than a cell (docs/missions.md); with one on a pass line the
-    paper's planner swerves round it over its 3 m influence and nothing mows the shadow
-    again, so the gap beside the obstacle is what is left: about 2 % and 0.35 m. The test
-    asserts what the run measures, and that the gap is listed where it is."""
+def test_the_mowable_area_is_covered_and_the_obstacles_shadow_is_mowed_again(block):
+    """The issue's figures: >= 98 % of the mowable area and no gap wider than 0.2 m. The
+    pass with the obstacle on its line swerves round it and leaves a band beside it (97.2 %
+    and two gaps of 0.35 m before touch-ups, docs/missions.md); its touch-up goes round the
+    obstacle on both sides and mows it. The neighbouring passes swerve less than
+    overlap_m + touch_up_min_band_m and get none."""
     _, s, _ = block
-    assert s["coverage_fraction"] >= 0.97
-    assert s["largest_gap_m"] <= 0.5
-    assert s["gaps"], "the swerve's shadow is listed"
-    assert all(g["width_m"] >= 0.2 for g in s["gaps"])
-    obstacle = s["obstacles_enu_m"][0]
-    for g in s["gaps"]:  # every listed gap is beside the obstacle
-        assert math.dist((g["x_m"], g["y_m"]), obstacle) < 2.5
+    assert s["coverage_fraction"] >= 0.98
+    assert s["largest_gap_m"] < 0.2 and s["gaps"] == []
+    assert s["touch_ups"] == 1 and s["touch_ups_unfit"] == 0
+    # two drives of a 6 m lane (with its overrun) and two turns at most
+    assert 12.0 < s["touch_up_m"] < 12.6 + 2 * 8.0
 
 
 def test_turns_and_summary_keys_beside_todays(block):
@@ -83,7 +80,8 @@ def test_turns_and_summary_keys_beside_todays(block):
     for key in ("path_length_m", "min_clearance_m", "loop", "stops", "sim_time_s"):
         assert key in s
     assert s["row_crossings"] is None
-    assert s["min_clearance_m"] is not None and s["min_clearance_m"] > 0.1  # the obstacle
+    # the touch-up passes the obstacle outside the stop zone's band, pure pursuit cutting in
+    assert s["min_clearance_m"] is not None and s["min_clearance_m"] > 0.1
     assert png.stat().st_size > 10_000
     gj = json.loads(png.with_suffix(".coverage.geojson").read_text())
     assert gj["features"][0]["properties"]["kind"] == "mowed"

@@ -58,7 +58,7 @@ def test_a_turn_is_followed_forward_with_its_rollout_ahead_for_the_safety_zones(
     m = map_from_geojson(block_geojson(BlockSpec()), "b")
     plan = plan_mission(m, cfg.mission, cfg.drives.track_width_m)
     nav = BlockNavigator(cfg, plan)
-    nav._pass_ended(Pose2D(0.0, *plan.passes[0].end_pose()), 10.0)  # pass 1 just ended
+    nav._pass_ended(None, 10.0)  # pass 1 just ended (no scan: no touch-up)
     assert nav.turning and nav.rows == plan.passes[1].drive_frame
     turn = plan.turns[0]
     running = Decision(State.RUNNING, 1.0, (), True)

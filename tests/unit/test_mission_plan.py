@@ -199,3 +199,23 @@ def test_the_summary_has_the_keys_the_cli_promises():
     assert all({"id", "passes", "length_m"} <= set(lane) for lane in s["lanes"])
     assert all({"type", "length_m"} <= set(t) for t in s["turns"])
     assert s["working_m"] == pytest.approx(sum(p["length_m"] for p in s["passes"]), abs=0.01)
+
+
+def test_the_order_bound_is_an_assignment_of_successors_below_every_order():
+    from mower_ctl.mission.plan import order_lower_bound_m
+
+    inf = math.inf
+    line = np.array([[inf, 1, 2, 3], [1, inf, 1, 2], [2, 1, inf, 1], [3, 2, 1, inf]], float)
+    assert order_lower_bound_m(line, line) == pytest.approx(3.0)  # 0-1-2-3, the best path
+    # two tight pairs far apart: the bound may close each pair on itself (a loop), so it is
+    # below the best path (1 + 10 + 1)
+    pairs = np.array([[inf, 1, 10, 10], [1, inf, 10, 10], [10, 10, inf, 1], [10, 10, 1, inf]])
+    assert order_lower_bound_m(pairs, pairs) <= 12.0
+    # the shorter of the two headlands' turns counts
+    assert order_lower_bound_m(line + 5.0, line) == pytest.approx(3.0)
+    m = map_from_geojson(block_geojson(BlockSpec(lanes=3)), "b")
+    cfg = MissionConfig()
+    plan = plan_mission(m, cfg, 0.5)
+    assert 0.0 < plan.order_bound_m <= plan.plan.non_working_m + 1e-6
+    assert plan.order_bound_m <= plan.boustrophedon.non_working_m + 1e-6
+    assert plan_summary(plan)["non_working_bound_m"] == pytest.approx(plan.order_bound_m, abs=1e-3)

@@ -1,0 +1,197 @@
+"""Re-mowing an obstacle's shadow: the touch-up after a pass that swerved round an obstacle.
+
+The paper's planner takes a pass round an obstacle on or near its line over the reach of
+its repulsion (metres before and after it), and no later pass of the plan mows the band it
+left (docs/missions.md, "Coverage"). A pass ends; the remembered obstacles (not people)
+whose planner disc (radius + ``control.obstacle_inflation_m``) reaches into the band it cut,
+and beside which it swerved so far off its line that the band left is
+``mission.touch_up_min_band_m`` wide or wider (the swerve less ``overlap_m``), get a
+touch-up. The robot drives the pass's line twice more before the planned turn: back along
+it (T1) and forward again (T2). Each leaves the line only to go round the obstacles as
+tightly as the stop zone allows, T1 on one side and T2 on the other, so the blade passes
+both sides of each obstacle. T2 ends where the pass ended, so the plan's own turn follows
+it unchanged.
+
+Round an obstacle the path keeps ``clearance_m(r)`` = r + the stop zone's half width +
+``ZONE_MARGIN_M`` from its centre: the obstacle stays outside the stop zone's band about the
+path (the robot slows in the slow zone; it does not stop). The bulb is two arcs of the
+turning radius (out and back, turning by at most ``MAX_SLOPE_RAD``) with a straight between
+them where the excursion is larger than the arcs make: its curvature is never above the
+turns' own. Several obstacles take the largest excursion each place asks for.
+
+The whole leg (turn, T1, turn, T2, the plan's turn) is followed like a headland turn (pure
+pursuit, the stop and slow zones along it) and must fit the turning space (trunks, fence,
+keep-outs) as turns do. A side that does not fit takes the other side's path, and a
+touch-up that fits neither way is left out (logged, counted). Pure: poses in, poses out.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from mower_ctl.config.control import MissionConfig
+from mower_ctl.mission.plan import PlannedPass
+from mower_ctl.mission.turns import SAMPLE_M, NoTurn, Turn, TurnSpace, plan_turn
+
+# beyond the stop zone's band, the obstacle's edge from the planned path (pure pursuit cuts
+# inside a bulb's arc of the turning radius by about 0.06 m)
+ZONE_MARGIN_M = 0.15
+SWERVE_REACH_M = 4.0  # a pass's swerve is looked for this far before and after an obstacle
+MAX_SLOPE_RAD = math.radians(60.0)  # the bulb leaves the line at most this steeply
+
+
+@dataclass(frozen=True, slots=True)
+class Shadow:
+    """A remembered obstacle in a pass's drive frame (s along the pass, d to its left)."""
+
+    s_m: float
+    d_m: float
+    radius_m: float
+
+
+def shadows(
+    p: PlannedPass,
+    obstacles_sd: np.ndarray,
+    radii_m: np.ndarray,
+    persons: np.ndarray,
+    driven_sd: np.ndarray,
+    m: MissionConfig,
+    inflation_m: float,
+) -> list[Shadow]:
+    """The obstacles (drive frame of ``p``, not people) whose planner disc reaches into the
+    band the pass cut, along its length, and beside which the robot (``driven_sd``, its
+    positions along the pass) swerved off the line by more than ``overlap_m`` +
+    ``touch_up_min_band_m``: the band it left is that wide."""
+    out = []
+    swerve = m.overlap_m + m.touch_up_min_band_m
+    for (s, d), r, person in zip(obstacles_sd, radii_m, persons, strict=True):
+        if person or not (0.0 <= s <= p.length_m):
+            continue
+        if abs(d) >= m.cut_width_m / 2.0 + r + inflation_m:
+            continue
+        near = np.abs(driven_sd[:, 0] - s) <= SWERVE_REACH_M if len(driven_sd) else []
+        if len(driven_sd) and np.abs(driven_sd[near, 1]).max(initial=0.0) > swerve:
+            out.append(Shadow(float(s), float(d), float(r)))
+    return out
+
+
+def in_the_way(
+    p: PlannedPass,
+    obstacles_sd: np.ndarray,
+    radii_m: np.ndarray,
+    persons: np.ndarray,
+    found: list[Shadow],
+    stop_half_width_m: float,
+) -> list[Shadow]:
+    """``found`` and the other remembered obstacles (not people) along the pass that its
+    line passes nearer than the touch-up's clearance: the touch-up goes round them all."""
+    out = list(found)
+    for (s, d), r, person in zip(obstacles_sd, radii_m, persons, strict=True):
+        o = Shadow(float(s), float(d), float(r))
+        if person or o in found or not (0.0 <= s <= p.length_m):
+            continue
+        if abs(d) < clearance_m(r, stop_half_width_m):
+            out.append(o)
+    return out
+
+
+def bulb_excursion_m(u_m: np.ndarray, height_m: float, radius_m: float) -> np.ndarray:
+    """How far off the line a bulb of ``height_m`` is at ``u_m`` from its top: two arcs of
+    ``radius_m`` (the top one about the obstacle, the other back onto the line) turning by
+    at most MAX_SLOPE_RAD, joined by a straight where that is not enough."""
+    u = np.abs(np.asarray(u_m, dtype=float))
+    if height_m <= 0.0:
+        return np.zeros_like(u)
+    r = radius_m
+    theta = min(math.acos(max(1.0 - height_m / (2.0 * r), -1.0)), MAX_SLOPE_RAD)
+    rise = 2.0 * r * (1.0 - math.cos(theta))  # what the two arcs give
+    straight = max(height_m - rise, 0.0) / math.sin(theta)  # along the straight
+    u1 = r * math.sin(theta)  # the top arc ends
+    u2 = u1 + straight * math.cos(theta)  # the straight ends
+    u3 = u2 + u1  # back on the line
+    y = np.zeros_like(u)
+    top = u <= u1
+    y[top] = height_m - r + np.sqrt(np.maximum(r * r - u[top] ** 2, 0.0))
+    mid = (u > u1) & (u <= u2)
+    y[mid] = height_m - r * (1.0 - math.cos(theta)) - (u[mid] - u1) * math.tan(theta)
+    low = (u > u2) & (u < u3)
+    y[low] = r - np.sqrt(np.maximum(r * r - (u[low] - u3) ** 2, 0.0))
+    return y
+
+
+def clearance_m(radius_m: float, stop_half_width_m: float) -> float:
+    return radius_m + stop_half_width_m + ZONE_MARGIN_M
+
+
+def line_round(
+    length_m: float,
+    obstacles: list[Shadow],
+    side: int,
+    turn_radius_m: float,
+    stop_half_width_m: float,
+) -> np.ndarray:
+    """(N, 2) the pass line from s = 0 to ``length_m`` (drive frame), leaving it on ``side``
+    (+1 left, -1 right) round each obstacle."""
+    n = max(2, math.ceil(length_m / SAMPLE_M) + 1)
+    s = np.linspace(0.0, length_m, n)
+    y = np.zeros(n)
+    for o in obstacles:
+        height = clearance_m(o.radius_m, stop_half_width_m) + side * o.d_m
+        y = np.maximum(y, bulb_excursion_m(s - o.s_m, height, turn_radius_m))
+    return np.column_stack([s, side * y])
+
+
+def _poses(p: PlannedPass, sd: np.ndarray) -> np.ndarray:
+    """(N, 4) ENU poses (x, y, yaw, curvature) along drive-frame points of ``p``."""
+    xy = p.drive_frame.to_enu_array(sd)
+    d = np.diff(xy, axis=0)
+    yaw = np.arctan2(d[:, 1], d[:, 0])
+    yaw = np.append(yaw, yaw[-1])
+    step = np.maximum(np.hypot(d[:, 0], d[:, 1]), 1e-9)
+    k = np.append(np.diff(np.unwrap(yaw))[:-1] / step[:-1], [0.0, 0.0])
+    return np.column_stack([xy, yaw, k])
+
+
+def touch_up(
+    p: PlannedPass,
+    then: Turn,
+    obstacles: list[Shadow],
+    space: TurnSpace,
+    turn_radius_m: float,
+    allow_pivot: bool,
+    stop_half_width_m: float,
+) -> Turn:
+    """The leg from the end of pass ``p`` round its ``obstacles`` and back to where it ended,
+    then ``then`` (the plan's turn to the next pass). Raises NoTurn when it fits neither way."""
+    x1, y1, yaw = p.end_pose()
+    x0, y0, _ = p.start_pose()
+    back = (x1, y1, yaw + math.pi)
+    lines = {}
+    for side in (1, -1):
+        sd = line_round(p.length_m, obstacles, side, turn_radius_m, stop_half_width_m)
+        on_line_at_ends = abs(sd[0, 1]) < 1e-6 and abs(sd[-1, 1]) < 1e-6
+        poses = _poses(p, sd)
+        lines[side] = poses if on_line_at_ends and space.fits(poses) else None
+    if lines[1] is None and lines[-1] is None:
+        raise NoTurn("no room round the obstacles on either side")
+    fwd = lines[-1] if lines[-1] is not None else lines[1]
+    rev_line = lines[1] if lines[1] is not None else lines[-1]
+    rev = _poses(p, p.drive_frame.to_row_array(rev_line[::-1, :2]))
+    out = plan_turn(p.end_pose(), back, space, turn_radius_m, allow_pivot)
+    turn_back = plan_turn((x0, y0, yaw + math.pi), (x0, y0, yaw), space, turn_radius_m, allow_pivot)
+    parts = [out.poses, rev[1:], turn_back.poses[1:], fwd[1:], then.poses[1:]]
+    poses = np.vstack(parts)
+    length = out.length_m + turn_back.length_m + then.length_m
+    length += 2.0 * float(np.hypot(*np.diff(fwd[:, :2], axis=0).T).sum())
+    return Turn("touch-up", poses, length, out.exit_m, "touch-up", then.headland_depth_m)
+
+
+def min_obstacle_gap_m(leg: Turn, p: PlannedPass, obstacles: list[Shadow]) -> float:
+    """The smallest distance from the leg's path to an obstacle's edge."""
+    sd = p.drive_frame.to_row_array(leg.poses[:, :2])
+    return min(
+        float(np.hypot(sd[:, 0] - o.s_m, sd[:, 1] - o.d_m).min()) - o.radius_m for o in obstacles
+    )

@@ -1,0 +1,205 @@
+"""The touch-up round an obstacle's shadow (mower_ctl/mission/touchup.py): its geometry, when
+a pass gets one, and the navigator that drives it and resumes it."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from mower_base.messages import Pose2D
+from mower_ctl.config import Config
+from mower_ctl.frame import ScanOutcome, Seen
+from mower_ctl.mission.blockgen import BlockSpec, block_geojson
+from mower_ctl.mission.drive import BlockNavigator
+from mower_ctl.mission.geomap import map_from_geojson
+from mower_ctl.mission.plan import plan_mission
+from mower_ctl.mission.touchup import (
+    MAX_SLOPE_RAD,
+    Shadow,
+    bulb_excursion_m,
+    clearance_m,
+    in_the_way,
+    line_round,
+    min_obstacle_gap_m,
+    shadows,
+    touch_up,
+)
+from mower_ctl.mission.turns import TurnSpace
+
+CFG = Config()
+R = 0.8
+STOP_HALF = CFG.safety.stop_zone.half_width_m
+
+
+@pytest.mark.parametrize("height", [0.3, 0.65, 1.2, 2.0])
+def test_a_bulb_rises_to_its_height_and_back_with_no_curvature_above_the_turns(height):
+    u = np.arange(0.0, 6.0, 0.005)
+    y = bulb_excursion_m(u, height, R)
+    assert y[0] == pytest.approx(height)
+    assert y[-1] == 0.0 and np.all(y >= 0.0) and np.all(np.diff(y) <= 1e-12)
+    slope = np.diff(y) / np.diff(u)
+    assert np.abs(slope).max() <= math.tan(MAX_SLOPE_RAD) + 1e-6
+    assert np.abs(np.diff(y)).max() < 0.01  # continuous
+    d1 = np.gradient(y, u)
+    k = np.abs(np.gradient(d1, u)) / (1.0 + d1**2) ** 1.5
+    assert k[5:-5].max() <= 1.0 / R * 1.05  # two arcs of the turning radius and a straight
+    assert bulb_excursion_m(u, 0.0, R).max() == 0.0 and bulb_excursion_m(u, -1.0, R).max() == 0.0
+
+
+@pytest.mark.parametrize("d", [-0.5, 0.0, 0.4])
+@pytest.mark.parametrize("side", [1, -1])
+def test_the_line_round_obstacles_keeps_the_clearance_and_returns_to_the_line(d, side):
+    obstacles = [Shadow(6.0, d, 0.12), Shadow(7.0, -0.2, 0.1)]
+    sd = line_round(14.0, obstacles, side, R, STOP_HALF)
+    for o in obstacles:
+        gap = np.hypot(sd[:, 0] - o.s_m, sd[:, 1] - o.d_m).min()
+        assert gap >= clearance_m(o.radius_m, STOP_HALF) - 0.01
+    assert np.all(side * sd[:, 1] >= 0.0)  # on its side only
+    far = (sd[:, 0] < 2.5) | (sd[:, 0] > 10.5)
+    assert np.abs(sd[far, 1]).max() < 1e-9  # the line itself away from them
+    assert sd[0, 0] == 0.0 and sd[-1, 0] == pytest.approx(14.0)
+
+
+def block_plan():
+    m = map_from_geojson(block_geojson(BlockSpec(lanes=2, lane_width_m=3.2)), "b")
+    return plan_mission(m, CFG.mission, CFG.drives.track_width_m)
+
+
+def test_only_an_obstacle_the_pass_swerved_round_by_more_than_the_overlap_and_band_counts():
+    p = block_plan().passes[0]
+    m = CFG.mission
+    infl = CFG.control.obstacle_inflation_m
+    s = np.linspace(0.0, p.length_m, 200)
+    swerve = m.overlap_m + m.touch_up_min_band_m
+    on_line = np.array([[5.0, 0.05]])
+    r, no = np.array([0.1]), np.array([False])
+
+    def driven(peak):
+        return np.column_stack([s, peak * np.exp(-(((s - 5.0) / 1.5) ** 2))])
+
+    assert shadows(p, on_line, r, no, driven(swerve + 0.05), m, infl) == [Shadow(5.0, 0.05, 0.1)]
+    assert shadows(p, on_line, r, no, driven(swerve - 0.05), m, infl) == []
+    assert shadows(p, on_line, r, np.array([True]), driven(0.8), m, infl) == []  # a person
+    beside = np.array([[5.0, m.cut_width_m / 2 + 0.1 + infl + 0.01]])  # its disc not in the band
+    assert shadows(p, beside, r, no, driven(0.8), m, infl) == []
+    beyond = np.array([[p.length_m + 0.5, 0.0]])  # not along the pass
+    assert shadows(p, beyond, r, no, driven(0.8), m, infl) == []
+    # a swerve elsewhere along the pass is not this obstacle's
+    far = np.column_stack([s, 0.8 * np.exp(-(((s - 12.0) / 0.5) ** 2))])
+    assert shadows(p, on_line, r, no, far, m, infl) == []
+
+
+def test_a_touch_up_goes_round_the_obstacle_both_ways_and_ends_in_the_planned_turn():
+    plan = block_plan()
+    # the pass in the middle of its lane: room on both sides
+    i = max(range(len(plan.passes) - 1), key=lambda k: plan.passes[k].drive_width_m)
+    p, then = plan.passes[i], plan.turns[i]
+    space = TurnSpace(plan.map, CFG.mission, [lane.polygon() for lane in plan.lanes])
+    found = [Shadow(p.length_m / 2.0, 0.0, 0.1)]
+    leg = touch_up(p, then, found, space, plan.radius_m, False, STOP_HALF)
+    assert leg.type == "touch-up" and space.fits(leg.poses)
+    assert np.allclose(leg.poses[0, :2], p.end_pose()[:2])
+    assert np.allclose(leg.poses[-1, :2], then.poses[-1, :2])  # the next pass's start
+    gap = min_obstacle_gap_m(leg, p, found)
+    assert gap >= STOP_HALF + 0.1  # the stop zone's band and the margin, from its edge
+    # both sides of it: the path passes left and right of the obstacle
+    sd = p.drive_frame.to_row_array(leg.poses[:, :2])
+    at = np.abs(sd[:, 0] - found[0].s_m) < 0.05
+    assert sd[at, 1].max() > 0.5 and sd[at, 1].min() < -0.5
+    # two drives of the lane, two turns and the planned one
+    assert leg.length_m > 2 * p.length_m + then.length_m
+    assert leg.inner_wheel_min_mps(CFG.mission.turn_speed_mps, CFG.drives.track_width_m) >= 0
+
+
+def test_beside_a_trunk_line_both_drives_go_round_on_the_side_with_room():
+    plan = block_plan()
+    # an outer pass of its lane, by the trunks
+    i = min(range(len(plan.passes) - 1), key=lambda k: plan.passes[k].drive_width_m)
+    p, then = plan.passes[i], plan.turns[i]
+    space = TurnSpace(plan.map, CFG.mission, [lane.polygon() for lane in plan.lanes])
+    found = [Shadow(p.length_m / 2.0, 0.0, 0.1)]
+    leg = touch_up(p, then, found, space, plan.radius_m, False, STOP_HALF)
+    assert space.fits(leg.poses)
+    sd = p.drive_frame.to_row_array(leg.poses[:, :2])
+    at = np.abs(sd[:, 0] - found[0].s_m) < 0.05
+    side = np.sign(sd[at, 1])
+    assert len(set(side)) == 1  # one side, twice
+    trees = p.drive_frame.to_row_array(
+        np.vstack([p.lane.left.trees_enu_m, p.lane.right.trees_enu_m])
+    )
+    nearest = trees[np.argmin(np.abs(trees[:, 1]))]
+    assert side[0] == -np.sign(nearest[1])  # away from the nearer trunk line
+
+
+def seen_with(obstacles_sd, radii, persons):
+    return Seen(
+        scan_stamp_s=None,
+        outcome=ScanOutcome.NONE,
+        blind_reason="",
+        lidar_last_s=None,
+        lidar_blind_last_s=None,
+        zone_points=None,
+        obstacles_now=0,
+        obstacles_sd=np.asarray(obstacles_sd, float),
+        radii_m=np.asarray(radii, float),
+        persons=np.asarray(persons, bool),
+        intrusion=False,
+    )
+
+
+def test_the_navigator_drives_a_touch_up_after_a_swerve_and_resumes_it_where_it_was():
+    plan = block_plan()
+    nav = BlockNavigator(CFG, plan)
+    p = plan.passes[0]
+    mid = p.length_m / 2.0
+    s = np.linspace(0.0, p.length_m, 300)
+    nav._driven_sd = list(zip(s, 0.6 * np.exp(-(((s - mid) / 1.5) ** 2)), strict=True))
+    seen = seen_with([[mid, 0.0]], [0.1], [False])
+    nav._pass_ended(seen, 10.0)
+    assert nav.turning and nav._touch_up == [Shadow(mid, 0.0, 0.1)]
+    assert len(nav.touch_ups_m) == 1 and nav.touch_ups_m[0] > 2 * p.length_m
+    # on the way back along the pass (T1), in the lane's middle, heading back
+    x, y = p.drive_frame.to_enu(mid + 2.0, 0.0)
+    yaw = p.end_pose()[2] + math.pi
+    pose = Pose2D(20.0, x, y, yaw)
+    rec = nav.snapshot(pose)
+    assert rec["leg"] == "turn" and len(rec["touch_up"]) == 1
+    again = BlockNavigator(CFG, plan, resume=rec)
+    assert again._touch_up is not None and len(again._touch_up) == 1
+    assert np.allclose(again._turn_sd, nav._turn_sd, atol=1e-3)  # the same leg
+    from mower_ctl.safety import Decision, State
+
+    again.track(pose, None, Decision(State.PAUSED, 0.0, (), False), 0.02, 20.0)
+    # resumed on T1, heading back: not on T2, the same place the other way
+    path = again._turn_sd
+    i = again._turn_i
+    step = path[min(i + 1, len(path) - 1)] - path[i]
+    heading = math.atan2(step[1], step[0])
+    rp_heading = again.rows.yaw_to_row(yaw)
+    assert abs(math.remainder(heading - rp_heading, 2 * math.pi)) < math.pi / 2
+    assert i < len(path) / 2  # T1 comes before T2
+
+
+def test_a_pass_that_kept_its_line_gets_no_touch_up():
+    plan = block_plan()
+    nav = BlockNavigator(CFG, plan)
+    p = plan.passes[0]
+    s = np.linspace(0.0, p.length_m, 300)
+    nav._driven_sd = list(zip(s, np.full(len(s), 0.03), strict=True))
+    nav._pass_ended(seen_with([[p.length_m / 2.0, 0.6]], [0.1], [False]), 10.0)
+    assert nav.turning and nav._touch_up is None and nav.touch_ups_m == []
+    assert "touch_up" not in nav.snapshot(Pose2D(11.0, *p.end_pose()))
+
+
+def test_the_touch_up_also_goes_round_what_else_stands_near_the_line():
+    p = block_plan().passes[0]
+    found = [Shadow(5.0, 0.0, 0.1)]
+    sd = np.array([[5.0, 0.0], [9.0, 0.5], [9.0, -0.2], [11.0, 1.2], [p.length_m + 1.0, 0.0]])
+    r = np.full(5, 0.1)
+    persons = np.array([False, False, True, False, False])
+    got = in_the_way(p, sd, r, persons, found, STOP_HALF)
+    # the one 0.5 m off the line is within the clearance (0.1 + 0.45 + 0.15); the person,
+    # the one 1.2 m off and the one past the pass's end are not
+    assert got == [Shadow(5.0, 0.0, 0.1), Shadow(9.0, 0.5, 0.1)]
