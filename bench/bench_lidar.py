@@ -149,43 +149,49 @@ def bench_perception(sc, world: OrchardWorld) -> None:
         b = vlp16.decode_packets(em.render(0.0, 0.1, pose_b))
         singles.append((a, veh))
         merged.append((np.concatenate([a, b]), veh))
-    fit_lane, match = P._fit_lane, P.match_along
+    fit_lane, match, overhanging = P._fit_lane, P.match_along, P.overhanging
+    elevations = tuple(sorted(float(e) for e in vlp16.beam_table("VLP16").elevation_deg))
     in_fit = [0.0]  # this scan's time in the two calls
+    in_hang = [0.0]  # and in the overhang test
 
-    def timed(f):
+    def timed(f, into=in_fit):
         def call(*args):
             t = time.perf_counter()
             out = f(*args)
-            in_fit[0] += time.perf_counter() - t
+            into[0] += time.perf_counter() - t
             return out
 
         return call
 
     for name, scans in (("one revolution", singles), ("two merged revolutions", merged)):
-        times, bare, per_scan, fits = [], [], [], 0
+        times, bare, per_scan, hang, fits = [], [], [], [], 0
+        kw = {"ring_elevation_deg": elevations}
         for pts, veh in scans:
-            fits += P.perceive(pts, veh, mount, cfg, rows).row_fit is not None
+            fits += P.perceive(pts, veh, mount, cfg, rows, **kw).row_fit is not None
             for _ in range(5):
                 t = time.perf_counter()
-                P.perceive(pts, veh, mount, no_fit, rows)
+                P.perceive(pts, veh, mount, no_fit, rows, **kw)
                 bare.append(time.perf_counter() - t)
             P._fit_lane, P.match_along = timed(fit_lane), timed(match)
+            P.overhanging = timed(overhanging, in_hang)
             try:
                 for _ in range(5):
-                    in_fit[0] = 0.0
+                    in_fit[0] = in_hang[0] = 0.0
                     t = time.perf_counter()
-                    P.perceive(pts, veh, mount, cfg, rows)
+                    P.perceive(pts, veh, mount, cfg, rows, **kw)
                     times.append(time.perf_counter() - t)
                     per_scan.append(in_fit[0])
+                    hang.append(in_hang[0])
             finally:
-                P._fit_lane, P.match_along = fit_lane, match
+                P._fit_lane, P.match_along, P.overhanging = fit_lane, match, overhanging
         npts = int(np.median([len(p) for p, _ in scans]))
         print(
             f"perception, {name} (~{npts} points): median {statistics.median(times) * 1e3:.2f} ms"
             f" per scan, p90 {np.percentile(times, 90) * 1e3:.2f} ms; without the row fit"
             f" {statistics.median(bare) * 1e3:.2f} ms; the row fit and the along-row match"
             f" inside it: median {statistics.median(per_scan) * 1e3:.3f} ms, p90"
-            f" {np.percentile(per_scan, 90) * 1e3:.3f} ms ({fits}/{len(scans)} scans fitted)"
+            f" {np.percentile(per_scan, 90) * 1e3:.3f} ms ({fits}/{len(scans)} scans fitted);"
+            f" the overhang test inside it: median {statistics.median(hang) * 1e3:.3f} ms"
         )
 
 

@@ -213,6 +213,85 @@ def _deskew_rows(
     return out
 
 
+OVERHANG_BIN_DEG = 0.25  # azimuth bins of the ring-below look-up (VLP-16 at 10 Hz: 0.2 deg)
+OVERHANG_PAST_M = 0.2  # the ring below reached this much farther: it passed under the point
+OVERHANG_SAME_M = 0.4  # or met what itself hangs within this of the point's range
+
+
+def overhanging(
+    points: np.ndarray,
+    height_m: np.ndarray,
+    ring_elevation_deg: tuple[float, ...],
+    min_height_m: float,
+) -> np.ndarray | None:
+    """(N,) bool: points at ``min_height_m`` or higher (``height_m``, roughly above the
+    ground) below which the beams of the next lower ring passed. Its nearest return in the
+    point's azimuth bin and the two beside it lies OVERHANG_PAST_M or more farther; or it is
+    a rising beam that returned nothing (the sky); or it met a point that itself hangs,
+    within OVERHANG_SAME_M of this one's range (the rest of a crown above its lowest
+    leaves). A point in front of which the ring below met something nearer (an obstacle
+    hiding a trunk's foot, a bush below a person) does not hang: what stands below it is
+    not known. None when the points carry no ring and azimuth (not the decoder's) or the
+    test is off."""
+    names = points.dtype.names
+    if min_height_m <= 0 or not names or "ring" not in names or "azimuth_deg" not in names:
+        return None
+    n = len(points)
+    out = np.zeros(n, dtype=bool)
+    high = np.flatnonzero(np.asarray(height_m) >= min_height_m)
+    if n == 0 or not len(high):
+        return out
+    ring = points["ring"].astype(np.intp)
+    rings = int(ring.max()) + 1
+    rho = np.hypot(points["x"], points["y"]).astype(np.float64)
+    nb = int(math.ceil(360.0 / OVERHANG_BIN_DEG))
+    b = (np.mod(points["azimuth_deg"], 360.0) / OVERHANG_BIN_DEG).astype(np.intp) % nb
+    cell = ring * nb + b
+    nearest = np.full(rings * nb, np.inf)  # per ring and bin: the nearest return
+    np.minimum.at(nearest, cell, rho)
+    # the ring below a high point, in its bin and both neighbours (the rings' firings are
+    # offset in azimuth: a beam beside a trunk's edge is no beam under it)
+    h = high[ring[high] > 0]
+    rh, bh, rho_h = ring[h], b[h], rho[h]
+    below_cells = (rh - 1)[None, :] * nb + (bh[None, :] + np.array([[-1], [0], [1]])) % nb
+    cand = nearest[below_cells]
+    j = np.argmin(cand, axis=0)
+    cols = np.arange(len(h))
+    below, below_cell = cand[j, cols], below_cells[j, cols]
+    none = ~np.isfinite(below)
+    rising = np.zeros(rings, dtype=bool)
+    if len(ring_elevation_deg) >= rings:
+        rising = np.asarray(ring_elevation_deg[:rings], dtype=float) > 0.0
+    free = ((below >= rho_h + OVERHANG_PAST_M) & ~none) | (none & rising[rh - 1])
+    out[h] = free
+    # or it met a point that itself hangs, near this one's range: ring by ring upwards, the
+    # hanging of each cell's nearest return
+    chain = np.flatnonzero(~free & ~none & (np.abs(below - rho_h) <= OVERHANG_SAME_M))
+    if len(chain):
+        hangs = np.zeros(rings * nb, dtype=bool)
+        is_nearest = rho[high] <= nearest[cell[high]]
+        for r in range(rings):
+            mine = chain[rh[chain] == r]
+            if len(mine):
+                out[h[mine]] |= hangs[below_cell[mine]]
+            at = high[(ring[high] == r) & is_nearest]
+            hangs[cell[at]] = out[at]
+    # along each ring: a run of high returns whose range changes by at most OVERHANG_SAME_M
+    # from one to the next is one surface; most of it hanging, all of it hangs (the strip of
+    # a crown behind a post, where the rings below met the post)
+    hr = ring[high]
+    srt = high[np.lexsort((points["azimuth_deg"][high], hr))]
+    if len(srt) > 1:
+        r_s, rho_s = ring[srt], rho[srt]
+        az = points["azimuth_deg"][srt]
+        cut = (r_s[1:] != r_s[:-1]) | (np.abs(np.diff(rho_s)) > OVERHANG_SAME_M)
+        cut |= np.diff(az) > 2.0 * OVERHANG_BIN_DEG  # a gap in the ring: another surface
+        run = np.concatenate([[0], np.cumsum(cut)])
+        share = np.bincount(run, weights=out[srt]) / np.bincount(run)
+        out[srt] = share[run] > 0.5
+    return out
+
+
 def _take_rows(rows: np.ndarray, mask: np.ndarray) -> np.ndarray:
     """The (3, K) columns of (3, N) ``rows`` where ``mask`` holds: the indices once, then
     one contiguous gather per row (a boolean index of an (N, 3) array is several times
@@ -395,12 +474,15 @@ def perceive(
     pitch_rad: float = 0.0,
     stamp_s: float | None = None,
     scan_stamp_s: float | None = None,
+    ring_elevation_deg: tuple[float, ...] = (),
 ) -> PerceptionResult:
     """Obstacles and row members (ENU) of one scan seen from ``pose``.
 
     With ``scan_stamp_s`` (the host time of the points' ``time_s`` = 0, i.e. ``Scan.stamp_s``)
     the points are de-skewed to ``pose.stamp_s`` using the pose's speed and yaw rate: at
     mowing speed the robot moves several centimetres during one revolution.
+    ``ring_elevation_deg`` (``Scan.ring_elevation_deg``): which rings rise, for
+    :func:`overhanging` (without it a ring's missing return never shows free space).
     """
     # the points as (3, N) rows x, y, z until the ROI is cut (xyz: their (N, 3) view)
     if points.dtype.names is not None:  # the decoder's fields, read in place
@@ -409,6 +491,8 @@ def perceive(
         sensor = xyz_of(points)
         fields = sensor[:, 0], sensor[:, 1], sensor[:, 2]
     rows_xyz = _to_vehicle_columns(*fields, mount, roll_rad, pitch_rad)
+    # crowns' and branches' undersides (heights above the vehicle's ground plane: a gate)
+    hangs = overhanging(points, rows_xyz[2], ring_elevation_deg, cfg.overhang_min_height_m)
     moving = (
         math.isfinite(pose.speed_mps)
         and math.isfinite(pose.yaw_rate_radps)
@@ -433,12 +517,17 @@ def perceive(
         rows_xyz = _deskew_rows(
             rows_xyz.take(idx, axis=1), dt.take(idx), pose.speed_mps, pose.yaw_rate_radps
         )
-    rows_xyz = _take_rows(rows_xyz, roi_mask(rows_xyz.T, cfg, mount))
+        hangs = hangs.take(idx) if hangs is not None else None
+    roi = np.flatnonzero(roi_mask(rows_xyz.T, cfg, mount))
+    rows_xyz = rows_xyz.take(roi, axis=1)
+    hangs = hangs.take(roi) if hangs is not None else None
     xyz = rows_xyz.T
     ground = fit_ground(xyz, cfg)
     h = xyz[:, 2] - ground.height(xyz[:, 0], xyz[:, 1])
     on_ground = ~(h > cfg.ground_threshold_m)  # the ground returns (points_ground, the free test)
     above = (h > cfg.ground_threshold_m) & (h < cfg.max_height_m)
+    if hangs is not None:
+        above &= ~hangs
     ng = _take_rows(rows_xyz, above).T
     hn = h[above]
     shape = (

@@ -145,6 +145,7 @@ class Sight:
             roll_rad=loc.roll_pitch_rad[0],
             pitch_rad=loc.roll_pitch_rad[1],
             scan_stamp_s=scan.stamp_s,
+            ring_elevation_deg=scan.ring_elevation_deg,
         )
         if res.ground.fallback:
             self._blind(scan, f"no ground plane ({res.ground.seeds} ground seeds)")

@@ -154,6 +154,12 @@ class PerceptionConfig:
         2.5, gt=0, le=20,
         doc="ignore points higher above the ground: under crowns, below their lowest leaves",
     )  # fmt: skip
+    overhang_min_height_m: float = param(
+        1.0, ge=0, le=20,
+        doc="a point this high or higher that the beam of the ring below passed under (its "
+        "return farther, or none from a rising beam) hangs: a crown's or a branch's underside, "
+        "not an obstacle; 0 turns the test off (perception.overhanging)",
+    )  # fmt: skip
     ground_cell_m: float = param(1.0, gt=0.1, le=5, doc="cell of the lowest-point ground seeds")
     ground_threshold_m: float = param(0.12, gt=0, le=1, doc="non-ground: above the ground by more")
     ground_outlier_m: float = param(0.2, gt=0, le=2, doc="seed residual rejected by the plane fit")

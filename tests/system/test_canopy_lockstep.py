@@ -55,6 +55,25 @@ def test_under_the_canopy_the_rows_hold_the_lane_and_the_robot_mows_it():
     assert ekf["rows_along_accepted"] > 300
 
 
+def test_with_the_crowns_in_the_scans_the_lane_is_mowed_and_the_rows_still_fitted():
+    """The LiDAR sees the crowns too (lidar_sees_crowns): their undersides over the lane,
+    down to 1 m, hang over free space (perception.overhanging) and are no obstacle, so
+    nothing is taken for a person; before, the robot stood PAUSED on person_ahead from 5 s
+    to the end of the run."""
+
+    def seen(sc):
+        return dataclasses.replace(sc, canopy={**CANOPY, "lidar_sees_crowns": True})
+
+    r, s, lateral, along = canopy_run(CFG, seen)
+    assert s["success"], s["reason"]
+    assert s["collisions"] == [] and s["row_crossings"] == 0
+    assert [x["reason"] for x in s["stops"]] == ["mission_complete"]
+    assert float(np.abs(lateral).max()) < 0.05 and float(np.abs(along).max()) < 0.05
+    running = [row for row in r.trace if row[1] == "RUNNING"]
+    assert sum(1 for row in running if row[2]) > 0.95 * len(running)  # the blade mowed
+    assert r.ctl.localizer.ekf.counters["rows_accepted"] > 300
+
+
 def test_without_the_lane_hold_float_slows_the_robot_and_stops_the_blade():
     # Float from the start, so every second of the lane shows it: the first 30 s (the whole
     # lane at half speed is over 65 s; 41 s under RTK fixed)

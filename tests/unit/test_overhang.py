@@ -1,0 +1,87 @@
+"""perception.overhanging: what hangs over free space (a crown's underside) is no obstacle;
+what stands, or what the rings below could not see under, stays."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from mower_ctl.perception import overhanging
+
+SENSOR_M = 0.9
+ELEV = tuple(float(e) for e in range(-15, 16, 2))  # VLP-16 rings, ring 0 lowest
+DTYPE = np.dtype([("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("azimuth_deg", "<f4"), ("ring", "u1")])
+
+
+def cast(slab=None, walls=()):
+    """A scan of flat ground, a horizontal ``slab`` (z, x_from, x_to) and vertical
+    ``walls`` (x, half-angle in degrees, top z): the nearest hit of every beam, azimuths
+    -12 to 12 degrees every 0.2. Returns the points and their heights above the ground."""
+    rows = []
+    for ring, el in enumerate(ELEV):
+        t = math.tan(math.radians(el))
+        for az in np.arange(-12.0, 12.0001, 0.2):
+            hits = []
+            if t < 0:
+                hits.append(SENSOR_M / -t)
+            if slab is not None and t > 0:
+                z, x0, x1 = slab
+                rng = (z - SENSOR_M) / t
+                if x0 <= rng <= x1:
+                    hits.append(rng)
+            for x, half_deg, top in walls:
+                if abs(az) <= half_deg and 0.0 <= SENSOR_M + x * t <= top:
+                    hits.append(x)
+            if not hits:
+                continue  # a rising beam into the sky
+            rng = min(hits)
+            a = math.radians(az)
+            rows.append((rng * math.cos(a), rng * math.sin(a), rng * t, az, ring))
+    pts = np.array(rows, dtype=DTYPE)
+    return pts, SENSOR_M + pts["z"].astype(float)
+
+
+def test_a_crowns_underside_over_free_space_hangs_and_nothing_below_the_gate_does():
+    pts, h = cast(slab=(1.3, 4.0, 6.0))
+    hangs = overhanging(pts, h, ELEV, 1.0)
+    slab = np.abs(h - 1.3) < 1e-3
+    assert slab.sum() > 50 and hangs[slab].all()
+    assert not hangs[h < 1.0].any()  # the ground
+
+
+def test_a_trunk_stands_and_does_not_hang():
+    pts, h = cast(walls=[(5.0, 1.0, 2.5)])
+    hangs = overhanging(pts, h, ELEV, 1.0)
+    trunk = np.abs(np.hypot(pts["x"], pts["y"]) - 5.0) < 0.05
+    assert (trunk & (h >= 1.0)).sum() > 20 and not hangs.any()
+
+
+def test_a_crown_strip_behind_a_post_hangs_with_the_rest_of_its_surface():
+    """The rings below the strip met the post (nearer): alone, that strip could hide
+    anything; along its ring it is one surface with the crown beside it, which hangs."""
+    # the post at 3 m stops the ring below the slab (+3 deg, 1.06 m there), not the slab's own
+    pts, h = cast(slab=(1.3, 4.0, 6.0), walls=[(3.0, 2.0, 1.1)])
+    hangs = overhanging(pts, h, ELEV, 1.0)
+    slab = np.abs(h - 1.3) < 1e-3
+    behind = slab & (np.abs(pts["azimuth_deg"]) <= 2.0)
+    assert behind.sum() > 5 and hangs[behind].all()
+    post = np.abs(pts["x"] - 3.0) < 0.01
+    assert post.any() and not hangs[post].any()
+
+
+def test_a_head_above_a_bush_is_not_taken_for_a_crown():
+    """The rings below met the bush, nearer: what stands behind it is not known, and the
+    head is a surface of its own along its ring (the background beside it is far)."""
+    pts, h = cast(walls=[(3.0, 3.0, 1.0), (3.3, 1.0, 1.7)])
+    hangs = overhanging(pts, h, ELEV, 1.0)
+    head = (np.abs(np.hypot(pts["x"], pts["y"]) - 3.3) < 0.05) & (h >= 1.0)
+    assert head.sum() >= 5 and not hangs[head].any()
+
+
+def test_off_or_without_rings_there_is_no_test():
+    pts, h = cast(slab=(1.3, 4.0, 6.0))
+    assert overhanging(pts, h, ELEV, 0.0) is None
+    plain = np.column_stack([pts["x"], pts["y"], pts["z"]])
+    assert overhanging(plain, h, ELEV, 1.0) is None
+    assert overhanging(pts[:0], h[:0], ELEV, 1.0).shape == (0,)
