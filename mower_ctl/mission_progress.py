@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import json
 import logging
+import math
 import os
 import queue
 import threading
@@ -66,6 +67,10 @@ def load_progress(path: Path, digest: str) -> dict | None:
         ok = isinstance(rec, dict) and {"digest", "leg", "pass", "passes_done"} <= set(rec)
     except json.JSONDecodeError:
         ok = False
+    if ok:  # a touch-up's discs: [x, y, r] numbers each
+        for key in ("touch_up", "touch_up_others"):
+            discs = rec.get(key, [])
+            ok = ok and isinstance(discs, list) and all(_disc(d) for d in discs)
     if not ok:
         raise ConfigError([f"{path}: not a block's progress record; delete it to start anew"])
     if rec["digest"] != digest:
@@ -77,6 +82,15 @@ def load_progress(path: Path, digest: str) -> dict | None:
             ]
         )
     return rec
+
+
+def _disc(d) -> bool:
+    return (
+        isinstance(d, list)
+        and len(d) == 3
+        and all(isinstance(v, int | float) and not isinstance(v, bool) for v in d)
+        and all(math.isfinite(v) for v in d)
+    )
 
 
 class ProgressWriter:

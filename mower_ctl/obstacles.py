@@ -11,9 +11,11 @@ Not being seen is not being gone. The LiDAR's lowest beam meets the ground some 
 it and it drops out of every scan while it is still there, right in front of the wheels.
 So an obstacle within ``hold_range_m`` of the robot is forgotten only once its place has been
 seen free since it was last seen: ``free_min_points`` ground returns inside it (a beam reached
-the ground where it stood), or ``free_min_rays`` returns beyond it on rays that crossed its
-place lower than the tallest it was seen, by ``free_view_margin_m`` (the sensor would have
-seen it there: a person who walked away from a place whose ground no beam reaches). Farther
+the ground where it stood), or, for what was never taken for a person, ``free_min_rays``
+returns beyond it on rays that crossed its place lower than the tallest it was seen, by
+``free_view_margin_m`` (the sensor would have seen it there: a tall post taken away). Not a
+person: one who lies down there is below every beam that crosses the place, and stays
+remembered; one who walks away is followed out by the detections. Farther
 out, time alone forgets it, as before; the robot comes back in range of anything it left
 there and sees it again.
 Pure: row-frame arrays in, arrays out.
@@ -83,9 +85,13 @@ class ObstacleMemory:
                     _Remembered(float(s), float(d), float(r), now_s, 1, bool(person), float(top))
                 )
             else:
+                # a person is followed where they are seen (a walking one would leave its
+                # smoothed place behind, held near the robot as if still there); a thin
+                # obstacle that flickers in and out of scans is smoothed
+                follow = 1.0 if (person or best.person) else a
                 best.person |= bool(person)
-                best.s_m += a * (s - best.s_m)
-                best.d_m += a * (d - best.d_m)
+                best.s_m += follow * (s - best.s_m)
+                best.d_m += follow * (d - best.d_m)
                 # never shrinks: a partial view (the lowest beam grazing the top of a low
                 # obstacle as the robot closes in, one side hidden) is no smaller obstacle
                 best.radius_m = max(best.radius_m, float(r))
@@ -128,6 +134,10 @@ class ObstacleMemory:
     def heights(self) -> np.ndarray:
         """(M,) the tallest each was seen, in the order of :meth:`arrays`."""
         return np.array([it.height_m for it in self.items], dtype=float)
+
+    def ever_persons(self) -> np.ndarray:
+        """(M,) bool, in the order of :meth:`arrays`: could once have been a person."""
+        return np.array([it.person for it in self.items], dtype=bool)
 
     def last_seen(self) -> np.ndarray:
         """(M,) when each was last seen, in the order of :meth:`arrays`."""

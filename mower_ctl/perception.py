@@ -263,32 +263,32 @@ def overhanging(
     if len(ring_elevation_deg) >= rings:
         rising = np.asarray(ring_elevation_deg[:rings], dtype=float) > 0.0
     free = ((below >= rho_h + OVERHANG_PAST_M) & ~none) | (none & rising[rh - 1])
-    out[h] = free
-    # or it met a point that itself hangs, near this one's range: ring by ring upwards, the
-    # hanging of each cell's nearest return
-    chain = np.flatnonzero(~free & ~none & (np.abs(below - rho_h) <= OVERHANG_SAME_M))
-    if len(chain):
-        hangs = np.zeros(rings * nb, dtype=bool)
-        is_nearest = rho[high] <= nearest[cell[high]]
-        for r in range(rings):
-            mine = chain[rh[chain] == r]
-            if len(mine):
-                out[h[mine]] |= hangs[below_cell[mine]]
-            at = high[(ring[high] == r) & is_nearest]
-            hangs[cell[at]] = out[at]
-    # along each ring: a run of high returns whose range changes by at most OVERHANG_SAME_M
-    # from one to the next is one surface; most of it hanging, all of it hangs (the strip of
-    # a crown behind a post, where the rings below met the post)
-    hr = ring[high]
-    srt = high[np.lexsort((points["azimuth_deg"][high], hr))]
-    if len(srt) > 1:
-        r_s, rho_s = ring[srt], rho[srt]
-        az = points["azimuth_deg"][srt]
-        cut = (r_s[1:] != r_s[:-1]) | (np.abs(np.diff(rho_s)) > OVERHANG_SAME_M)
-        cut |= np.diff(az) > 2.0 * OVERHANG_BIN_DEG  # a gap in the ring: another surface
-        run = np.concatenate([[0], np.cumsum(cut)])
-        share = np.bincount(run, weights=out[srt]) / np.bincount(run)
-        out[srt] = share[run] > 0.5
+    # met at its own range: it hangs if what it met hangs, else it stands on it
+    same = ~free & ~none & (np.abs(below - rho_h) <= OVERHANG_SAME_M)
+    unknown = ~free & ~same  # the ring below met something nearer, or nothing
+    # Ring by ring upwards (each ring reads the one below, final): the chain, then the runs
+    # along the ring. A run of high returns whose range changes by at most OVERHANG_SAME_M
+    # from one to the next is one surface: most of it hanging, what could not be seen under
+    # hangs with it (the strip of a crown behind a post, where the rings below met the post);
+    # what stands on the return below it never does; in a run mostly not hanging, nothing does.
+    hangs = np.zeros(rings * nb, dtype=bool)  # per ring and bin: its nearest return hangs
+    is_nearest = rho[high] <= nearest[cell[high]]
+    az_h = points["azimuth_deg"][h]
+    for r in range(1, rings):
+        mine = np.flatnonzero(rh == r)
+        if not len(mine):
+            continue
+        mine = mine[np.argsort(az_h[mine], kind="stable")]
+        hang = free[mine] | (same[mine] & hangs[below_cell[mine]])
+        if len(mine) > 1:
+            cut = np.abs(np.diff(rho_h[mine])) > OVERHANG_SAME_M
+            cut |= np.diff(az_h[mine]) > 2.0 * OVERHANG_BIN_DEG  # a gap: another surface
+            run = np.concatenate([[0], np.cumsum(cut)])
+            most = (np.bincount(run, weights=hang) / np.bincount(run))[run] > 0.5
+            hang = most & (hang | unknown[mine])
+        out[h[mine]] = hang
+        at = high[(ring[high] == r) & is_nearest]
+        hangs[cell[at]] = out[at]
     return out
 
 
@@ -491,7 +491,8 @@ def perceive(
         sensor = xyz_of(points)
         fields = sensor[:, 0], sensor[:, 1], sensor[:, 2]
     rows_xyz = _to_vehicle_columns(*fields, mount, roll_rad, pitch_rad)
-    # crowns' and branches' undersides (heights above the vehicle's ground plane: a gate)
+    # crowns' and branches' undersides (heights above the vehicle's own ground for the test;
+    # the gate holds again above the fitted ground below)
     hangs = overhanging(points, rows_xyz[2], ring_elevation_deg, cfg.overhang_min_height_m)
     moving = (
         math.isfinite(pose.speed_mps)
@@ -526,8 +527,8 @@ def perceive(
     h = xyz[:, 2] - ground.height(xyz[:, 0], xyz[:, 1])
     on_ground = ~(h > cfg.ground_threshold_m)  # the ground returns (points_ground, the free test)
     above = (h > cfg.ground_threshold_m) & (h < cfg.max_height_m)
-    if hangs is not None:
-        above &= ~hangs
+    if hangs is not None:  # the gate again, now above the fitted ground
+        above &= ~(hangs & (h >= cfg.overhang_min_height_m))
     ng = _take_rows(rows_xyz, above).T
     hn = h[above]
     shape = (

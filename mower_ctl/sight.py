@@ -197,7 +197,8 @@ class Sight:
     ) -> np.ndarray:
         """Per remembered obstacle, in the memory's own order: this scan shows its place free
         (obstacles.py): ground returns inside it, or, once it has missed scans for
-        ``free_view_after_s``, rays that crossed its place below its top and met nothing.
+        ``free_view_after_s`` and never was a person, rays that crossed its place below its
+        top and met nothing.
         Only those within the hold range are looked at: time forgets the others. Taken
         from the memory itself, not the cached arrays, so the marks line up with its items
         by construction."""
@@ -215,29 +216,41 @@ class Sight:
             self.rows.to_enu_array(sd[near]), pose.x_m, pose.y_m, pose.yaw_rad
         )
         ground_xy = res.ground_xy_vehicle
+        # never for what could be a person: one who lay down is below the beams there
         missed = now - self.memory.last_seen() >= mc.free_view_after_s
+        missed &= ~self.memory.ever_persons()
         tops = self.memory.heights()
+        returns = None  # this scan's returns as the look-through reads them, once
         for k, (x, y), r in zip(near, local, radii[near], strict=True):
-            out[k] = _ground_inside(ground_xy, x, y, r, mc.free_min_points) or bool(
-                missed[k] and self._looked_through(res, x, y, r, tops[k])
-            )
+            if _ground_inside(ground_xy, x, y, r, mc.free_min_points):
+                out[k] = True
+            elif missed[k]:
+                returns = returns or self._returns(res)
+                out[k] = self._looked_through(returns, x, y, r, tops[k])
         return out
 
-    def _looked_through(self, res: PerceptionResult, x: float, y: float, r: float, top: float):
+    def _returns(self, res: PerceptionResult):
+        """The scan's returns (vehicle frame xy, heights above its ground) for the
+        look-through, the non-ground ones apart, and the sensor's height there."""
+        mount = self.cfg.lidar.mount
+        ng = res.nonground_vehicle.astype(float)
+        ng_h = ng[:, 2] - res.ground.height(ng[:, 0], ng[:, 1])
+        g = res.ground_xy_vehicle.astype(float).reshape(-1, 2)
+        pts = np.vstack([g, ng[:, :2]])
+        heights = np.concatenate([np.zeros(len(g)), ng_h])
+        sensor_h = mount.z_m - float(res.ground.height(mount.x_m, mount.y_m))
+        return ng, ng_h, pts, heights, sensor_h
+
+    def _looked_through(self, returns, x: float, y: float, r: float, top: float) -> bool:
         """Whether this scan's beams crossed the disc (vehicle frame) below ``top`` (less the
         margin) and met nothing in it: it would have been seen there."""
         mc, mount = self.cfg.perception.memory, self.cfg.lidar.mount
         floor, ceiling = self.cfg.perception.ground_threshold_m, top - mc.free_view_margin_m
         if ceiling <= floor:
             return False
-        ng = res.nonground_vehicle.astype(float)
-        ng_h = ng[:, 2] - res.ground.height(ng[:, 0], ng[:, 1])
+        ng, ng_h, pts, heights, sensor_h = returns
         if np.any((np.hypot(ng[:, 0] - x, ng[:, 1] - y) <= r) & (ng_h <= top)):
             return False  # returns where it stood
-        g = res.ground_xy_vehicle
-        pts = np.vstack([g.astype(float).reshape(-1, 2), ng[:, :2]])
-        heights = np.concatenate([np.zeros(len(g)), ng_h])
-        sensor_h = mount.z_m - float(res.ground.height(mount.x_m, mount.y_m))
         crossed = rays_crossing(
             pts, heights, (mount.x_m, mount.y_m), sensor_h, (x, y), r, floor, ceiling
         )

@@ -49,6 +49,11 @@ PERSON_RADIUS_M = 0.25
 PERSON_HEIGHT_M = 1.7
 PERSON_AHEAD_M = 2.0
 PERSON_STAY_S = 10.0
+# a person fault ends with the person walking away, on along the robot's heading when it
+# appeared, then gone: a person does not vanish from where they stood (the obstacle memory
+# holds what drops out of the scans near the robot, docs/architecture.md)
+PERSON_WALK_MPS = 1.2
+PERSON_LEAVE_S = 4.0
 LIDAR_FLOOD_COPIES = 10  # lidar-flood: every packet 10 times, from the sensor's address
 GNSS_JUMP_M = 0.5  # gnss-jump: fixes that agree with one another, this far ahead along the row
 _FOREVER = 1e9
@@ -260,6 +265,7 @@ class SimOrchard:
         self.truth = Truth()
         self.t_s = 0.0
         self._person: Solid | None = None
+        self._leaving: tuple[float, float, float] | None = None  # since, heading's cos, sin
         # people walking along the row (ObstacleSpec.walk_mps): their index in the base world
         n0 = len(self.base_world.solids) - len(scenario.obstacles)
         self._walkers = [
@@ -317,9 +323,7 @@ class SimOrchard:
                     self._set_world([*self.base_world.solids, self._person])
                     self.person_history.append([t, math.inf, px, py])
                 elif t >= f.t_end_s and self._person is not None:
-                    self._person = None  # walks away
-                    self.person_history[-1][1] = t
-                    self._set_world(list(self.base_world.solids))
+                    self._leave(t)
                 continue
             if t < f.t_s or f.kind not in ("drive-heartbeat", "drive-fault"):
                 continue
@@ -333,6 +337,29 @@ class SimOrchard:
             elif f.kind == "drive-heartbeat" and t >= f.t_end_s and k not in self._ended_faults:
                 self._ended_faults.add(k)
                 node.reconnect()
+
+    def _leave(self, t: float) -> None:
+        """The person fault's person walks away (PERSON_WALK_MPS for PERSON_LEAVE_S), then is
+        gone; ``person_history`` has them leave when they start to walk."""
+        p = self._person
+        if self._leaving is None:
+            self.person_history[-1][1] = t
+            v = self.vehicle
+            self._leaving = (t, math.cos(v.yaw_rad), math.sin(v.yaw_rad))
+        since, ux, uy = self._leaving
+        if t - since >= PERSON_LEAVE_S:
+            self._person, self._leaving = None, None
+            self._set_world(list(self.base_world.solids))
+            return
+        x0, y0 = self.person_history[-1][2], self.person_history[-1][3]
+        walked = PERSON_WALK_MPS * (t - since)
+        px, py = x0 + walked * ux, y0 + walked * uy
+        s, d = self.frame.from_enu(px, py)
+        z0 = float(self.world.ground_height(px, py))
+        self._person = Solid(
+            px, py, p.radius_m, z0, z0 + PERSON_HEIGHT_M, KIND_PERSON, False, float(s), float(d)
+        )
+        self._set_world([*self.base_world.solids, self._person])
 
     def _trunks_xy_m(self) -> np.ndarray:
         """(N, 2) ENU centres of the trees (the canopy's crowns stand over them)."""

@@ -130,8 +130,8 @@ class ObstacleMemoryConfig:
         5,
         ge=1,
         le=10000,
-        doc="or returns beyond it on rays that crossed its place below its top (it would have "
-        "been seen): a person gone from where no beam reaches the ground",
+        doc="or, never taken for a person, returns beyond it on rays that crossed its place "
+        "below its top (it would have been seen there)",
     )
     free_view_margin_m: float = param(
         0.2, ge=0, le=2, doc="such a ray crosses this far below the tallest it was seen, or more"
@@ -139,6 +139,9 @@ class ObstacleMemoryConfig:
     free_view_after_s: float = param(
         0.25, ge=0, le=10, doc="and only once it has not been seen for this long"
     )
+
+
+OVERHANG_PERSON_MARGIN_M = 0.1  # the overhang gate above the height that makes a person
 
 
 @dataclass(frozen=True, slots=True)
@@ -206,5 +209,12 @@ class PerceptionConfig:
             problems.append("person_min_height_m: must be < person_max_height_m")
         if self.person_min_width_m >= self.person_max_width_m:
             problems.append("person_min_width_m: must be < person_max_width_m")
+        gate = self.person_min_height_m + OVERHANG_PERSON_MARGIN_M
+        if 0 < self.overhang_min_height_m < gate - 1e-9:
+            problems.append(
+                f"overhang_min_height_m: 0 (off) or at least person_min_height_m + "
+                f"{OVERHANG_PERSON_MARGIN_M:g} = {gate:g}: a person must keep what makes a "
+                f"person below the overhangs (got {self.overhang_min_height_m:g})"
+            )
         if problems:
             raise ValueError("\n".join(problems))

@@ -34,7 +34,7 @@ from mower_ctl.control import MotionLimiter, pure_pursuit_curvature
 from mower_ctl.frame import Progress, Seen, Tracking
 from mower_ctl.mission.plan import MissionPlan, PlannedPass
 from mower_ctl.mission.rowend import row_end_disagreement
-from mower_ctl.mission.touchup import Shadow, in_the_way, shadows, touch_up
+from mower_ctl.mission.touchup import Shadow, known, shadows, touch_up
 from mower_ctl.mission.turns import NoTurn, Turn, TurnSpace
 from mower_ctl.navigate import DetourLane, Navigator, Pass, row_pose
 from mower_ctl.safety import Decision, State
@@ -44,6 +44,7 @@ SEARCH_AHEAD = 40  # turn points searched ahead of the last nearest one
 MAX_MEMBER_SCANS = 600  # the row members of this many scans are kept along a pass
 HANDOVER_M = 0.2  # the turn ends this far before its end (or at the pass's start line)
 ALIGN_EXTRA_M = 1.0  # and, not yet aligned there, follows the pass line this much further
+RESUME_SAME_M = 0.3  # a resumed turn's stretches this much farther than the nearest are as near
 
 
 @dataclass
@@ -68,7 +69,9 @@ class BlockNavigator:
         self.touch_ups_m: list[float] = []  # each touch-up leg's length (mission/touchup.py)
         self.touch_ups_unfit = 0  # shadows left: no room round the obstacles
         self._space: TurnSpace | None = None
-        self._touch_up: list[Shadow] | None = None  # the shadows the turn in force goes round
+        # the turn in force, a touch-up: the shadows it goes round and what else it keeps clear of
+        self._touch_up: tuple[list[Shadow], list[Shadow]] | None = None
+        self._resume_fraction: float | None = None  # how far into its turn a record was
         self.handovers_misaligned = 0
         self.passes_done: list[int] = []  # each pass as it ended, in order
         self._members: list[np.ndarray] = []  # the row members seen along this pass
@@ -97,12 +100,15 @@ class BlockNavigator:
         if rec["leg"] == "turn":
             leg = None
             if rec.get("touch_up"):  # the touch-up after pass index - 1, again
-                ended = self.plan.passes[index - 1]
-                f = ended.drive_frame
-                found = [Shadow(*f.to_row(x, y), r) for x, y, r in rec["touch_up"]]
-                leg = self._touch_up_leg(index - 1, found)
+                f = self.plan.passes[index - 1].drive_frame
+                found, others = (
+                    [Shadow(*map(float, f.to_row(x, y)), float(r)) for x, y, r in rec.get(k, [])]
+                    for k in ("touch_up", "touch_up_others")
+                )
+                leg = self._touch_up_leg(index - 1, found, others)
             self._enter_turn(index, None, leg)
             self._turn_i = -1  # found from the pose at the first tick
+            self._resume_fraction = rec.get("turn_fraction")
         else:
             self.leg = Leg("pass", index)
             self._nav = self._pass_navigator(index, float(rec.get("s_m", 0.0)))
@@ -129,10 +135,11 @@ class BlockNavigator:
             rec["turn_fraction"] = round(max(self._turn_i, 0) / max(len(self._turn_sd) - 1, 1), 3)
         if self.turning and self._touch_up:
             f = self.plan.passes[self.leg.index - 1].drive_frame
-            rec["touch_up"] = [
-                [*(round(float(v), 3) for v in f.to_enu(o.s_m, o.d_m)), round(o.radius_m, 3)]
-                for o in self._touch_up
-            ]
+            for key, discs in zip(("touch_up", "touch_up_others"), self._touch_up, strict=True):
+                rec[key] = [
+                    [*(round(float(v), 3) for v in f.to_enu(o.s_m, o.d_m)), round(o.radius_m, 3)]
+                    for o in discs
+                ]
         return rec
 
     @property
@@ -298,22 +305,18 @@ class BlockNavigator:
                 c.control.obstacle_inflation_m,
             )
             if found:
-                found = in_the_way(
-                    self.current,
-                    seen.obstacles_sd,
-                    seen.radii_m,
-                    seen.persons,
-                    found,
-                    c.safety.stop_zone.half_width_m,
+                everything = known(
+                    seen.obstacles_sd, seen.radii_m, seen.persons, c.safety.person_clearance_m
                 )
-                leg = self._touch_up_leg(i, found)
+                others = [o for o in everything if o not in found]
+                leg = self._touch_up_leg(i, found, others)
         self._enter_turn(i + 1, now, leg)
         if leg is not None:
             self.touch_ups_m.append(leg.length_m - turn.length_m)
             log.info(
                 "pass %d done; a touch-up round %d obstacle(s) (%.1f m), then %s to pass %d",
                 i + 1,
-                len(self._touch_up or ()),
+                len(self._touch_up[0]) if self._touch_up else 0,
                 leg.length_m - turn.length_m,
                 turn.type,
                 i + 2,
@@ -322,17 +325,20 @@ class BlockNavigator:
             log.info("pass %d done; %s (%.1f m) to pass %d", i + 1, turn.type, turn.length_m, i + 2)
         return False
 
-    def _touch_up_leg(self, i: int, found: list[Shadow]) -> Turn | None:
-        """The touch-up after pass ``i`` round ``found`` (mission/touchup.py); None when it
-        does not fit."""
+    def _touch_up_leg(self, i: int, found: list[Shadow], others: list[Shadow]) -> Turn | None:
+        """The touch-up after pass ``i`` round ``found``, clear of ``others``
+        (mission/touchup.py); None when it does not fit."""
         c, plan = self.cfg, self.plan
         if self._space is None:
-            self._space = TurnSpace(plan.map, c.mission, [lane.polygon() for lane in plan.lanes])
+            self._space = plan.space or TurnSpace(
+                plan.map, c.mission, [lane.polygon() for lane in plan.lanes]
+            )
         try:
             leg = touch_up(
                 plan.passes[i],
                 plan.turns[i],
                 found,
+                others,
                 self._space,
                 plan.radius_m,
                 c.mission.allow_pivot,
@@ -342,7 +348,7 @@ class BlockNavigator:
             self.touch_ups_unfit += 1
             log.warning("pass %d: its obstacles' shadow is left: %s", i + 1, exc)
             return None
-        self._touch_up = found
+        self._touch_up = (found, others)
         return leg
 
     def _enter_turn(self, index: int, now: float | None, leg: Turn | None = None) -> None:
@@ -377,7 +383,7 @@ class BlockNavigator:
         path = self._turn_sd
         rp = row_pose(self.rows, pose)
         if self._turn_i < 0:  # resumed mid-turn: the nearest point of the whole turn
-            self._turn_i = _nearest_heading_along(path, rp)
+            self._turn_i = _nearest_heading_along(path, rp, self._resume_fraction)
         hi = min(len(path), self._turn_i + SEARCH_AHEAD)
         near = path[self._turn_i : hi]
         self._turn_i += int(np.argmin(np.hypot(near[:, 0] - rp.s_m, near[:, 1] - rp.d_m)))
@@ -425,10 +431,12 @@ class BlockNavigator:
         self._turn_sd = None
 
 
-def _nearest_heading_along(path: np.ndarray, rp) -> int:
+def _nearest_heading_along(path: np.ndarray, rp, fraction: float | None = None) -> int:
     """The point of ``path`` (row frame) nearest the robot among those whose direction is
     within 90 degrees of its heading (a touch-up drives its line both ways), else the
-    nearest."""
+    nearest. Where several stretches pass as near (within RESUME_SAME_M: a touch-up's exit
+    and the planned turn's start the same), the one nearest ``fraction`` of the way along
+    (the record's ``turn_fraction``)."""
     d = np.diff(path, axis=0)
     heading = np.arctan2(d[:, 1], d[:, 0])
     heading = np.append(heading, heading[-1])
@@ -437,4 +445,9 @@ def _nearest_heading_along(path: np.ndarray, rp) -> int:
     along = off <= np.pi / 2.0
     if along.any():
         dist = np.where(along, dist, np.inf)
-    return int(np.argmin(dist))
+    best = int(np.argmin(dist))
+    if fraction is None:
+        return best
+    near = np.flatnonzero(dist <= dist[best] + RESUME_SAME_M)
+    want = float(fraction) * (len(path) - 1)
+    return int(near[np.argmin(np.abs(near - want))])

@@ -178,6 +178,7 @@ class MissionPlan:
     radius_m: float
     digest: str  # of the map and the plan's parameters
     order_bound_m: float = 0.0  # no order of these turns sums to less (order_lower_bound_m)
+    space: TurnSpace | None = None  # where its turns may go (a touch-up's too)
 
     @property
     def passes(self) -> tuple[PlannedPass, ...]:
@@ -375,7 +376,8 @@ def plan_mission(m: OrchardMap, cfg: MissionConfig, track_width_m: float) -> Mis
     if not bous.unfit_turns and bous.non_working_m < plan.non_working_m:  # misjudged
         plan = bous
     bound = order_lower_bound_m(far, near)
-    return MissionPlan(m, lanes, plan, bous, r, plan_digest(m, cfg, track_width_m), bound)
+    digest = plan_digest(m, cfg, track_width_m)
+    return MissionPlan(m, lanes, plan, bous, r, digest, bound, space)
 
 
 def order_lower_bound_m(far: np.ndarray, near: np.ndarray) -> float:
@@ -383,8 +385,9 @@ def order_lower_bound_m(far: np.ndarray, near: np.ndarray) -> float:
     turns: every pass but the last is left by one turn and every pass but the first is
     entered by one, so the turns of an order are an assignment of successors (the
     Hungarian method over the shorter of each pair's two turns, a dummy pass closing the
-    path). It allows loops and ignores at which headland a turn lies: the true best order
-    is at least this long."""
+    path). It allows loops and ignores at which headland a turn lies: the best order over
+    these tables (planned turns within EXACT_WITHIN tracks, estimates beyond) is at least
+    this long."""
     from scipy.optimize import linear_sum_assignment
 
     n = len(far)

@@ -40,6 +40,8 @@ from mower_ctl.mission.turns import SAMPLE_M, NoTurn, Turn, TurnSpace, plan_turn
 # inside a bulb's arc of the turning radius by about 0.06 m)
 ZONE_MARGIN_M = 0.15
 SWERVE_REACH_M = 4.0  # a pass's swerve is looked for this far before and after an obstacle
+CLEARANCE_SLACK_M = 0.01  # the sampled path may pass this much nearer than the clearance
+MAX_ROUNDS = 4  # obstacles taken into a touch-up's line as it meets them, at most so often
 MAX_SLOPE_RAD = math.radians(60.0)  # the bulb leaves the line at most this steeply
 
 
@@ -78,45 +80,39 @@ def shadows(
     return out
 
 
-def in_the_way(
-    p: PlannedPass,
-    obstacles_sd: np.ndarray,
-    radii_m: np.ndarray,
-    persons: np.ndarray,
-    found: list[Shadow],
-    stop_half_width_m: float,
+def known(
+    obstacles_sd: np.ndarray, radii_m: np.ndarray, persons: np.ndarray, person_clearance_m: float
 ) -> list[Shadow]:
-    """``found`` and the other remembered obstacles (not people) along the pass that its
-    line passes nearer than the touch-up's clearance: the touch-up goes round them all."""
-    out = list(found)
-    for (s, d), r, person in zip(obstacles_sd, radii_m, persons, strict=True):
-        o = Shadow(float(s), float(d), float(r))
-        if person or o in found or not (0.0 <= s <= p.length_m):
-            continue
-        if abs(d) < clearance_m(r, stop_half_width_m):
-            out.append(o)
-    return out
+    """Everything remembered, as discs a touch-up must keep its clearance from: people
+    grown by the clearance the robot keeps from them."""
+    return [
+        Shadow(float(s), float(d), float(r + (person_clearance_m if person else 0.0)))
+        for (s, d), r, person in zip(obstacles_sd, radii_m, persons, strict=True)
+    ]
 
 
-def bulb_excursion_m(u_m: np.ndarray, height_m: float, radius_m: float) -> np.ndarray:
-    """How far off the line a bulb of ``height_m`` is at ``u_m`` from its top: two arcs of
-    ``radius_m`` (the top one about the obstacle, the other back onto the line) turning by
-    at most MAX_SLOPE_RAD, joined by a straight where that is not enough."""
+def bulb_excursion_m(
+    u_m: np.ndarray, height_m: float, radius_m: float, top_radius_m: float | None = None
+) -> np.ndarray:
+    """How far off the line a bulb of ``height_m`` is at ``u_m`` from its top: an arc of
+    ``top_radius_m`` (default ``radius_m``) about the obstacle, an arc of ``radius_m`` back
+    onto the line, each turning by at most MAX_SLOPE_RAD, joined by a straight where that is
+    not enough. A top arc at least as wide as the clearance keeps the clearance all round."""
     u = np.abs(np.asarray(u_m, dtype=float))
     if height_m <= 0.0:
         return np.zeros_like(u)
-    r = radius_m
-    theta = min(math.acos(max(1.0 - height_m / (2.0 * r), -1.0)), MAX_SLOPE_RAD)
-    rise = 2.0 * r * (1.0 - math.cos(theta))  # what the two arcs give
+    r, rt = radius_m, radius_m if top_radius_m is None else top_radius_m
+    theta = min(math.acos(max(1.0 - height_m / (r + rt), -1.0)), MAX_SLOPE_RAD)
+    rise = (r + rt) * (1.0 - math.cos(theta))  # what the two arcs give
     straight = max(height_m - rise, 0.0) / math.sin(theta)  # along the straight
-    u1 = r * math.sin(theta)  # the top arc ends
+    u1 = rt * math.sin(theta)  # the top arc ends
     u2 = u1 + straight * math.cos(theta)  # the straight ends
-    u3 = u2 + u1  # back on the line
+    u3 = u2 + r * math.sin(theta)  # back on the line
     y = np.zeros_like(u)
     top = u <= u1
-    y[top] = height_m - r + np.sqrt(np.maximum(r * r - u[top] ** 2, 0.0))
+    y[top] = height_m - rt + np.sqrt(np.maximum(rt * rt - u[top] ** 2, 0.0))
     mid = (u > u1) & (u <= u2)
-    y[mid] = height_m - r * (1.0 - math.cos(theta)) - (u[mid] - u1) * math.tan(theta)
+    y[mid] = height_m - rt * (1.0 - math.cos(theta)) - (u[mid] - u1) * math.tan(theta)
     low = (u > u2) & (u < u3)
     y[low] = r - np.sqrt(np.maximum(r * r - (u[low] - u3) ** 2, 0.0))
     return y
@@ -134,14 +130,51 @@ def line_round(
     stop_half_width_m: float,
 ) -> np.ndarray:
     """(N, 2) the pass line from s = 0 to ``length_m`` (drive frame), leaving it on ``side``
-    (+1 left, -1 right) round each obstacle."""
+    (+1 left, -1 right) round each obstacle at its clearance."""
     n = max(2, math.ceil(length_m / SAMPLE_M) + 1)
     s = np.linspace(0.0, length_m, n)
     y = np.zeros(n)
     for o in obstacles:
-        height = clearance_m(o.radius_m, stop_half_width_m) + side * o.d_m
-        y = np.maximum(y, bulb_excursion_m(s - o.s_m, height, turn_radius_m))
+        c = clearance_m(o.radius_m, stop_half_width_m)
+        height = c + side * o.d_m
+        top = max(turn_radius_m, c)
+        y = np.maximum(y, bulb_excursion_m(s - o.s_m, height, turn_radius_m, top))
     return np.column_stack([s, side * y])
+
+
+def _too_near(sd: np.ndarray, others: list[Shadow], stop_half_width_m: float) -> list[Shadow]:
+    """Those of ``others`` the path ``sd`` passes nearer than their clearance."""
+    return [
+        o
+        for o in others
+        if np.hypot(sd[:, 0] - o.s_m, sd[:, 1] - o.d_m).min()
+        < clearance_m(o.radius_m, stop_half_width_m) - CLEARANCE_SLACK_M
+    ]
+
+
+def side_line(
+    length_m: float,
+    found: list[Shadow],
+    others: list[Shadow],
+    side: int,
+    turn_radius_m: float,
+    stop_half_width_m: float,
+) -> np.ndarray | None:
+    """The line round ``found`` on ``side`` and round whatever else it would pass too near
+    (taken in as it comes, a few times); None when it still passes something too near or
+    leaves the line at the pass's ends."""
+    bulbs = list(found)
+    for _ in range(MAX_ROUNDS):
+        sd = line_round(length_m, bulbs, side, turn_radius_m, stop_half_width_m)
+        near = _too_near(sd, [*found, *others], stop_half_width_m)
+        if not near:
+            on_line_at_ends = abs(sd[0, 1]) < 1e-6 and abs(sd[-1, 1]) < 1e-6
+            return sd if on_line_at_ends else None
+        extra = [o for o in near if o not in bulbs]
+        if not extra:
+            return None
+        bulbs.extend(extra)
+    return None
 
 
 def _poses(p: PlannedPass, sd: np.ndarray) -> np.ndarray:
@@ -158,23 +191,24 @@ def _poses(p: PlannedPass, sd: np.ndarray) -> np.ndarray:
 def touch_up(
     p: PlannedPass,
     then: Turn,
-    obstacles: list[Shadow],
+    found: list[Shadow],
+    others: list[Shadow],
     space: TurnSpace,
     turn_radius_m: float,
     allow_pivot: bool,
     stop_half_width_m: float,
 ) -> Turn:
-    """The leg from the end of pass ``p`` round its ``obstacles`` and back to where it ended,
-    then ``then`` (the plan's turn to the next pass). Raises NoTurn when it fits neither way."""
+    """The leg from the end of pass ``p`` round its ``found`` obstacles and back to where it
+    ended, then ``then`` (the plan's turn to the next pass); ``others`` (all else remembered,
+    people grown) are kept at their clearance too. Raises NoTurn when it fits neither way."""
     x1, y1, yaw = p.end_pose()
     x0, y0, _ = p.start_pose()
     back = (x1, y1, yaw + math.pi)
     lines = {}
     for side in (1, -1):
-        sd = line_round(p.length_m, obstacles, side, turn_radius_m, stop_half_width_m)
-        on_line_at_ends = abs(sd[0, 1]) < 1e-6 and abs(sd[-1, 1]) < 1e-6
-        poses = _poses(p, sd)
-        lines[side] = poses if on_line_at_ends and space.fits(poses) else None
+        sd = side_line(p.length_m, found, others, side, turn_radius_m, stop_half_width_m)
+        poses = _poses(p, sd) if sd is not None else None
+        lines[side] = poses if poses is not None and space.fits(poses) else None
     if lines[1] is None and lines[-1] is None:
         raise NoTurn("no room round the obstacles on either side")
     fwd = lines[-1] if lines[-1] is not None else lines[1]
@@ -185,7 +219,8 @@ def touch_up(
     parts = [out.poses, rev[1:], turn_back.poses[1:], fwd[1:], then.poses[1:]]
     poses = np.vstack(parts)
     length = out.length_m + turn_back.length_m + then.length_m
-    length += 2.0 * float(np.hypot(*np.diff(fwd[:, :2], axis=0).T).sum())
+    for line in (fwd, rev):
+        length += float(np.hypot(*np.diff(line[:, :2], axis=0).T).sum())
     return Turn("touch-up", poses, length, out.exit_m, "touch-up", then.headland_depth_m)
 
 

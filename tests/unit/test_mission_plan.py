@@ -207,10 +207,10 @@ def test_the_order_bound_is_an_assignment_of_successors_below_every_order():
     inf = math.inf
     line = np.array([[inf, 1, 2, 3], [1, inf, 1, 2], [2, 1, inf, 1], [3, 2, 1, inf]], float)
     assert order_lower_bound_m(line, line) == pytest.approx(3.0)  # 0-1-2-3, the best path
-    # two tight pairs far apart: the bound may close each pair on itself (a loop), so it is
-    # below the best path (1 + 10 + 1)
+    # two tight pairs far apart: the bound closes one pair on itself (a loop: 1 + 1) and
+    # runs the other into the path's ends (1), below the best path (1 + 10 + 1)
     pairs = np.array([[inf, 1, 10, 10], [1, inf, 10, 10], [10, 10, inf, 1], [10, 10, 1, inf]])
-    assert order_lower_bound_m(pairs, pairs) <= 12.0
+    assert order_lower_bound_m(pairs, pairs) == pytest.approx(3.0)
     # the shorter of the two headlands' turns counts
     assert order_lower_bound_m(line + 5.0, line) == pytest.approx(3.0)
     m = map_from_geojson(block_geojson(BlockSpec(lanes=3)), "b")

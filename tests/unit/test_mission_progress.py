@@ -48,6 +48,14 @@ def test_a_record_of_another_plan_or_not_a_record_is_refused(tmp_path):
     p.write_text("{not json")
     with pytest.raises(ConfigError, match="not a block's progress record"):
         load_progress(p, REC["digest"])
+    # a touch-up's discs are [x, y, r] numbers each
+    good = {**REC, "leg": "turn", "touch_up": [[1.0, 2.0, 0.1]], "touch_up_others": []}
+    write_atomic(p, good)
+    assert load_progress(p, REC["digest"])["touch_up"] == [[1.0, 2.0, 0.1]]
+    for bad in ([[1.0, 2.0]], [[1.0, "2", 0.1]], {"x": 1}, [[1.0, 2.0, True]]):
+        write_atomic(p, {**good, "touch_up": bad})
+        with pytest.raises(ConfigError, match="not a block's progress record"):
+            load_progress(p, REC["digest"])
 
 
 def test_a_writer_that_cannot_write_counts_it_and_goes_on(tmp_path):

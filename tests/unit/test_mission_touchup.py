@@ -20,13 +20,13 @@ from mower_ctl.mission.touchup import (
     Shadow,
     bulb_excursion_m,
     clearance_m,
-    in_the_way,
+    known,
     line_round,
     min_obstacle_gap_m,
     shadows,
     touch_up,
 )
-from mower_ctl.mission.turns import TurnSpace
+from mower_ctl.mission.turns import NoTurn, TurnSpace
 
 CFG = Config()
 R = 0.8
@@ -98,7 +98,7 @@ def test_a_touch_up_goes_round_the_obstacle_both_ways_and_ends_in_the_planned_tu
     p, then = plan.passes[i], plan.turns[i]
     space = TurnSpace(plan.map, CFG.mission, [lane.polygon() for lane in plan.lanes])
     found = [Shadow(p.length_m / 2.0, 0.0, 0.1)]
-    leg = touch_up(p, then, found, space, plan.radius_m, False, STOP_HALF)
+    leg = touch_up(p, then, found, [], space, plan.radius_m, False, STOP_HALF)
     assert leg.type == "touch-up" and space.fits(leg.poses)
     assert np.allclose(leg.poses[0, :2], p.end_pose()[:2])
     assert np.allclose(leg.poses[-1, :2], then.poses[-1, :2])  # the next pass's start
@@ -120,7 +120,7 @@ def test_beside_a_trunk_line_both_drives_go_round_on_the_side_with_room():
     p, then = plan.passes[i], plan.turns[i]
     space = TurnSpace(plan.map, CFG.mission, [lane.polygon() for lane in plan.lanes])
     found = [Shadow(p.length_m / 2.0, 0.0, 0.1)]
-    leg = touch_up(p, then, found, space, plan.radius_m, False, STOP_HALF)
+    leg = touch_up(p, then, found, [], space, plan.radius_m, False, STOP_HALF)
     assert space.fits(leg.poses)
     sd = p.drive_frame.to_row_array(leg.poses[:, :2])
     at = np.abs(sd[:, 0] - found[0].s_m) < 0.05
@@ -158,7 +158,7 @@ def test_the_navigator_drives_a_touch_up_after_a_swerve_and_resumes_it_where_it_
     nav._driven_sd = list(zip(s, 0.6 * np.exp(-(((s - mid) / 1.5) ** 2)), strict=True))
     seen = seen_with([[mid, 0.0]], [0.1], [False])
     nav._pass_ended(seen, 10.0)
-    assert nav.turning and nav._touch_up == [Shadow(mid, 0.0, 0.1)]
+    assert nav.turning and nav._touch_up == ([Shadow(mid, 0.0, 0.1)], [])
     assert len(nav.touch_ups_m) == 1 and nav.touch_ups_m[0] > 2 * p.length_m
     # on the way back along the pass (T1), in the lane's middle, heading back
     x, y = p.drive_frame.to_enu(mid + 2.0, 0.0)
@@ -167,7 +167,7 @@ def test_the_navigator_drives_a_touch_up_after_a_swerve_and_resumes_it_where_it_
     rec = nav.snapshot(pose)
     assert rec["leg"] == "turn" and len(rec["touch_up"]) == 1
     again = BlockNavigator(CFG, plan, resume=rec)
-    assert again._touch_up is not None and len(again._touch_up) == 1
+    assert again._touch_up is not None and len(again._touch_up[0]) == 1
     assert np.allclose(again._turn_sd, nav._turn_sd, atol=1e-3)  # the same leg
     from mower_ctl.safety import Decision, State
 
@@ -180,6 +180,17 @@ def test_the_navigator_drives_a_touch_up_after_a_swerve_and_resumes_it_where_it_
     rp_heading = again.rows.yaw_to_row(yaw)
     assert abs(math.remainder(heading - rp_heading, 2 * math.pi)) < math.pi / 2
     assert i < len(path) / 2  # T1 comes before T2
+    # the same place heading forward, as on T2: the later stretch of the two
+    x, y = p.drive_frame.to_enu(mid - 2.0, 0.0)
+    fwd_pose = Pose2D(30.0, x, y, p.end_pose()[2])
+    rec = nav.snapshot(fwd_pose)
+    later = BlockNavigator(CFG, plan, resume=rec)
+    later.track(fwd_pose, None, Decision(State.PAUSED, 0.0, (), False), 0.02, 30.0)
+    rp = (later.rows.to_row(x, y), later.rows.yaw_to_row(fwd_pose.yaw_rad))
+    path = later._turn_sd
+    here = np.flatnonzero(np.hypot(path[:, 0] - rp[0][0], path[:, 1] - rp[0][1]) < 0.06)
+    assert len(here) >= 2 and here.min() < len(path) / 2  # T1 and T2 both pass here
+    assert later._turn_i >= here.max() - 1  # T2's
 
 
 def test_a_pass_that_kept_its_line_gets_no_touch_up():
@@ -193,13 +204,37 @@ def test_a_pass_that_kept_its_line_gets_no_touch_up():
     assert "touch_up" not in nav.snapshot(Pose2D(11.0, *p.end_pose()))
 
 
-def test_the_touch_up_also_goes_round_what_else_stands_near_the_line():
-    p = block_plan().passes[0]
-    found = [Shadow(5.0, 0.0, 0.1)]
-    sd = np.array([[5.0, 0.0], [9.0, 0.5], [9.0, -0.2], [11.0, 1.2], [p.length_m + 1.0, 0.0]])
-    r = np.full(5, 0.1)
-    persons = np.array([False, False, True, False, False])
-    got = in_the_way(p, sd, r, persons, found, STOP_HALF)
-    # the one 0.5 m off the line is within the clearance (0.1 + 0.45 + 0.15); the person,
-    # the one 1.2 m off and the one past the pass's end are not
-    assert got == [Shadow(5.0, 0.0, 0.1), Shadow(9.0, 0.5, 0.1)]
+def test_the_touch_up_keeps_its_clearance_from_everything_else_remembered():
+    """Another obstacle 0.75 m beside the one it goes round: the left bulb would pass 5 cm
+    from it. Round both on the left there is no room in the lane, so both drives go right,
+    clear of both. A person in the lane (grown by the 1 m person clearance) leaves no room:
+    no touch-up."""
+    plan = block_plan()
+    i = max(range(len(plan.passes) - 1), key=lambda k: plan.passes[k].drive_width_m)
+    p, then = plan.passes[i], plan.turns[i]
+    space = TurnSpace(plan.map, CFG.mission, [lane.polygon() for lane in plan.lanes])
+    found = [Shadow(p.length_m / 2.0, 0.0, 0.1)]
+    other = Shadow(p.length_m / 2.0, 0.75, 0.1)
+    alone = line_round(p.length_m, found, 1, R, STOP_HALF)
+    assert np.hypot(alone[:, 0] - other.s_m, alone[:, 1] - other.d_m).min() < 0.2
+    leg = touch_up(p, then, found, [other], space, R, False, STOP_HALF)
+    for o in (*found, other):
+        gap = min_obstacle_gap_m(leg, p, [o])
+        assert gap >= clearance_m(o.radius_m, STOP_HALF) - o.radius_m - 0.011
+    sd = p.drive_frame.to_row_array(leg.poses[:, :2])
+    at = np.abs(sd[:, 0] - found[0].s_m) < 0.05
+    assert sd[at, 1].max() < 0.0  # right of both, twice
+    person = known(np.array([[p.length_m / 2.0 + 3.0, -0.6]]), np.array([0.25]),
+                   np.array([True]), CFG.safety.person_clearance_m)  # fmt: skip
+    assert person[0].radius_m == pytest.approx(0.25 + CFG.safety.person_clearance_m)
+    with pytest.raises(NoTurn):
+        touch_up(p, then, found, [other, *person], space, R, False, STOP_HALF)
+
+
+@pytest.mark.parametrize("radius", [0.3, 0.6, 1.0])
+def test_round_a_wide_obstacle_the_clearance_holds_all_round(radius):
+    """The top arc is as wide as the clearance where that is wider than the turning radius:
+    the obstacle stays out of the stop zone's band all the way round."""
+    sd = line_round(20.0, [Shadow(10.0, 0.0, radius)], 1, R, STOP_HALF)
+    gap = np.hypot(sd[:, 0] - 10.0, sd[:, 1]).min() - radius
+    assert gap >= STOP_HALF + 0.15 - 0.01

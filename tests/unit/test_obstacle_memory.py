@@ -143,12 +143,15 @@ def sight_at_row_start():
     return sight, cfg, rows, pose, (x0, y0)
 
 
-def looked_at(height_m, ground_xy, nonground_xyz=None, missed_s=1.0):
+def looked_at(height_m, ground_xy, nonground_xyz=None, missed_s=1.0, person=False):
     """A robot at s = 0 remembers one obstacle 1.9 m ahead, tall ``height_m``, last seen
-    ``missed_s`` ago; what this scan's ground (and non-ground) returns make of it."""
+    ``missed_s`` ago (``person``: it could have been one); what this scan's ground (and
+    non-ground) returns make of it."""
     sight, cfg, rows, pose, (x0, y0) = sight_at_row_start()
     at = 1.9 + cfg.lidar.mount.x_m  # vehicle x of a place 1.9 m ahead of the sensor
-    sight.memory.update(np.array([[at, 0.0]]), np.array([0.25]), 0.0, heights=[height_m])
+    sight.memory.update(
+        np.array([[at, 0.0]]), np.array([0.25]), 0.0, np.array([person]), heights=[height_m]
+    )
     res = perceived(ground_xy, nonground_xyz)
     return sight._seen_free(res, pose, rows.to_row(x0, y0), missed_s).tolist()[0], cfg, at
 
@@ -160,14 +163,20 @@ def behind_it(cfg, at, n=8):
     return np.column_stack([xs, np.linspace(-0.05, 0.05, n)])
 
 
-def test_a_person_who_walked_away_from_where_no_beam_reaches_the_ground_is_seen_gone():
-    """Orchard 5 of the campaign (seed 1): a person stood 1.9 m ahead, nearer than the
-    lowest beam reaches the ground, and walked away; with ground returns alone its place
-    was never seen free, and the robot waited for it for ever."""
+def test_a_tall_obstacle_taken_away_from_where_no_beam_reaches_the_ground_is_seen_gone():
+    """A post 1.9 m ahead of the sensor, nearer than the lowest beam meets the ground, is
+    taken away: with ground returns alone its place is never seen free."""
     _, cfg, at = looked_at(1.7, np.zeros((0, 2)))
     ground = behind_it(cfg, at)
     assert looked_at(1.7, ground)[0]  # beams crossed its place at 0.4 m and below its top
     assert not looked_at(1.7, ground, missed_s=0.1)[0]  # one scan missed is not gone
+
+
+def test_a_person_who_dropped_out_of_the_scans_near_the_robot_stays_remembered():
+    """The same rays cross the place above a person who lay down there (0.4 m at 1.9 m):
+    no proof that they are gone. One who walks away is followed out by the detections."""
+    _, cfg, at = looked_at(1.7, np.zeros((0, 2)))
+    assert not looked_at(1.7, behind_it(cfg, at), person=True)[0]
 
 
 def test_a_low_obstacle_below_the_beams_or_an_unseen_place_stays_remembered():

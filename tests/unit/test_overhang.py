@@ -6,6 +6,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pytest
 
 from mower_ctl.perception import overhanging
 
@@ -14,10 +15,11 @@ ELEV = tuple(float(e) for e in range(-15, 16, 2))  # VLP-16 rings, ring 0 lowest
 DTYPE = np.dtype([("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("azimuth_deg", "<f4"), ("ring", "u1")])
 
 
-def cast(slab=None, walls=()):
-    """A scan of flat ground, a horizontal ``slab`` (z, x_from, x_to) and vertical
-    ``walls`` (x, half-angle in degrees, top z): the nearest hit of every beam, azimuths
-    -12 to 12 degrees every 0.2. Returns the points and their heights above the ground."""
+def cast(slab=None, walls=(), curtains=()):
+    """A scan of flat ground, a horizontal ``slab`` (z, x_from, x_to), vertical ``walls``
+    (x, half-angle in degrees, top z) and hanging ``curtains`` (x, half-angle, bottom z, top
+    z): the nearest hit of every beam, azimuths -12 to 12 degrees every 0.2. Returns the
+    points and their heights above the ground."""
     rows = []
     for ring, el in enumerate(ELEV):
         t = math.tan(math.radians(el))
@@ -32,6 +34,9 @@ def cast(slab=None, walls=()):
                     hits.append(rng)
             for x, half_deg, top in walls:
                 if abs(az) <= half_deg and 0.0 <= SENSOR_M + x * t <= top:
+                    hits.append(x)
+            for x, half_deg, bottom, top in curtains:
+                if abs(az) <= half_deg and bottom <= SENSOR_M + x * t <= top:
                     hits.append(x)
             if not hits:
                 continue  # a rising beam into the sky
@@ -48,6 +53,32 @@ def test_a_crowns_underside_over_free_space_hangs_and_nothing_below_the_gate_doe
     slab = np.abs(h - 1.3) < 1e-3
     assert slab.sum() > 50 and hangs[slab].all()
     assert not hangs[h < 1.0].any()  # the ground
+
+
+def test_a_face_hanging_over_free_space_hangs_ring_by_ring_up_from_its_lowest_leaves():
+    """A crown's face from 1.0 to 2.0 m, 5 m out: the ring under its lowest return passes
+    below it into the sky; each ring above meets the face at the same range as the one below
+    it, which hangs (the chain, ring by ring)."""
+    pts, h = cast(curtains=[(5.0, 6.0, 1.0, 2.0)])
+    hangs = overhanging(pts, h, ELEV, 1.0)
+    face = np.abs(np.hypot(pts["x"], pts["y"]) - 5.0) < 0.05
+    assert len(set(pts["ring"][face])) >= 4  # rings +3, +5, +7 and +9 meet it
+    assert hangs[face].all()
+
+
+def test_a_person_by_a_crowns_edge_stands_on_the_returns_below_and_does_not_hang():
+    """The person's high returns lie in one run along the ring with the crown's (the same
+    range): the crown hangs, the person does not, since each ring below met the person."""
+    pts, h = cast(slab=(1.3, 4.0, 6.0), walls=[(4.3, 1.0, 1.7)])
+    hangs = overhanging(pts, h, ELEV, 1.0)
+    rho = np.hypot(pts["x"], pts["y"])
+    person = (np.abs(rho - 4.3 / np.cos(np.radians(pts["azimuth_deg"]))) < 0.02) & (h >= 1.0)
+    assert person.sum() >= 5 and not hangs[person].any()
+    # its ring +5 deg returns (1.28 m) and the crown's beside them (4.57 m) are one run
+    at5 = pts["ring"] == ELEV.index(5.0)
+    assert (person & at5).any() and (hangs & at5).any()
+    crown = (np.abs(h - 1.3) < 0.02) & (np.abs(pts["azimuth_deg"]) > 2.0)
+    assert crown.sum() > 20 and hangs[crown].all()
 
 
 def test_a_trunk_stands_and_does_not_hang():
@@ -85,3 +116,12 @@ def test_off_or_without_rings_there_is_no_test():
     plain = np.column_stack([pts["x"], pts["y"], pts["z"]])
     assert overhanging(plain, h, ELEV, 1.0) is None
     assert overhanging(pts[:0], h[:0], ELEV, 1.0).shape == (0,)
+
+
+def test_the_gate_is_refused_below_what_makes_a_person():
+    from mower_ctl.config.lidar import PerceptionConfig
+
+    with pytest.raises(ValueError, match="overhang_min_height_m: 0 .off. or at least"):
+        PerceptionConfig(overhang_min_height_m=0.95)
+    assert PerceptionConfig(overhang_min_height_m=0.0).overhang_min_height_m == 0.0
+    assert PerceptionConfig().overhang_min_height_m >= PerceptionConfig().person_min_height_m
