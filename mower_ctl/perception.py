@@ -215,7 +215,17 @@ def _deskew_rows(
 
 OVERHANG_BIN_DEG = 0.25  # azimuth bins of the ring-below look-up (VLP-16 at 10 Hz: 0.2 deg)
 OVERHANG_PAST_M = 0.2  # the ring below reached this much farther: it passed under the point
+OVERHANG_PERSON_MARGIN_M = 0.1  # the gate at least this above the height that makes a person
 OVERHANG_SAME_M = 0.4  # or met what itself hangs within this of the point's range
+
+
+def overhang_gate_m(cfg: PerceptionConfig) -> float:
+    """The height from which returns may hang: ``overhang_min_height_m`` (0: the test is
+    off), and never below ``person_min_height_m`` + OVERHANG_PERSON_MARGIN_M, so a person
+    keeps what makes a person below it."""
+    if cfg.overhang_min_height_m <= 0:
+        return 0.0
+    return max(cfg.overhang_min_height_m, cfg.person_min_height_m + OVERHANG_PERSON_MARGIN_M)
 
 
 def overhanging(
@@ -493,7 +503,8 @@ def perceive(
     rows_xyz = _to_vehicle_columns(*fields, mount, roll_rad, pitch_rad)
     # crowns' and branches' undersides (heights above the vehicle's own ground for the test;
     # the gate holds again above the fitted ground below)
-    hangs = overhanging(points, rows_xyz[2], ring_elevation_deg, cfg.overhang_min_height_m)
+    gate = overhang_gate_m(cfg)
+    hangs = overhanging(points, rows_xyz[2], ring_elevation_deg, gate)
     moving = (
         math.isfinite(pose.speed_mps)
         and math.isfinite(pose.yaw_rate_radps)
@@ -528,7 +539,7 @@ def perceive(
     on_ground = ~(h > cfg.ground_threshold_m)  # the ground returns (points_ground, the free test)
     above = (h > cfg.ground_threshold_m) & (h < cfg.max_height_m)
     if hangs is not None:  # the gate again, now above the fitted ground
-        above &= ~(hangs & (h >= cfg.overhang_min_height_m))
+        above &= ~(hangs & (h >= gate))
     ng = _take_rows(rows_xyz, above).T
     hn = h[above]
     shape = (

@@ -141,9 +141,6 @@ class ObstacleMemoryConfig:
     )
 
 
-OVERHANG_PERSON_MARGIN_M = 0.1  # the overhang gate above the height that makes a person
-
-
 @dataclass(frozen=True, slots=True)
 class PerceptionConfig:
     """Ground removal, clustering and the row/obstacle split (docs/architecture.md, "The tick")."""
@@ -159,9 +156,10 @@ class PerceptionConfig:
     )  # fmt: skip
     overhang_min_height_m: float = param(
         1.0, ge=0, le=20,
-        doc="a point this high or higher that the beam of the ring below passed under (its "
-        "return farther, or none from a rising beam) hangs: a crown's or a branch's underside, "
-        "not an obstacle; 0 turns the test off (perception.overhanging)",
+        doc="a point this high or higher (and never below person_min_height_m + 0.1) that the "
+        "beam of the ring below passed under (its return farther, or none from a rising beam) "
+        "hangs: a crown's or a branch's underside, not an obstacle; 0 turns the test off "
+        "(perception.overhanging)",
     )  # fmt: skip
     ground_cell_m: float = param(1.0, gt=0.1, le=5, doc="cell of the lowest-point ground seeds")
     ground_threshold_m: float = param(0.12, gt=0, le=1, doc="non-ground: above the ground by more")
@@ -209,12 +207,5 @@ class PerceptionConfig:
             problems.append("person_min_height_m: must be < person_max_height_m")
         if self.person_min_width_m >= self.person_max_width_m:
             problems.append("person_min_width_m: must be < person_max_width_m")
-        gate = self.person_min_height_m + OVERHANG_PERSON_MARGIN_M
-        if 0 < self.overhang_min_height_m < gate - 1e-9:
-            problems.append(
-                f"overhang_min_height_m: 0 (off) or at least person_min_height_m + "
-                f"{OVERHANG_PERSON_MARGIN_M:g} = {gate:g}: a person must keep what makes a "
-                f"person below the overhangs (got {self.overhang_min_height_m:g})"
-            )
         if problems:
             raise ValueError("\n".join(problems))

@@ -118,10 +118,14 @@ def test_off_or_without_rings_there_is_no_test():
     assert overhanging(pts[:0], h[:0], ELEV, 1.0).shape == (0,)
 
 
-def test_the_gate_is_refused_below_what_makes_a_person():
-    from mower_ctl.config.lidar import PerceptionConfig
+def test_the_gate_never_drops_below_what_makes_a_person():
+    import dataclasses
 
-    with pytest.raises(ValueError, match="overhang_min_height_m: 0 .off. or at least"):
-        PerceptionConfig(overhang_min_height_m=0.95)
-    assert PerceptionConfig(overhang_min_height_m=0.0).overhang_min_height_m == 0.0
-    assert PerceptionConfig().overhang_min_height_m >= PerceptionConfig().person_min_height_m
+    from mower_ctl.config.lidar import PerceptionConfig
+    from mower_ctl.perception import overhang_gate_m
+
+    cfg = PerceptionConfig()
+    assert overhang_gate_m(cfg) == cfg.overhang_min_height_m == 1.0
+    taller = dataclasses.replace(cfg, person_min_height_m=1.4, person_max_height_m=2.2)
+    assert overhang_gate_m(taller) == pytest.approx(1.5)
+    assert overhang_gate_m(dataclasses.replace(cfg, overhang_min_height_m=0.0)) == 0.0
