@@ -49,9 +49,10 @@ PERSON_RADIUS_M = 0.25
 PERSON_HEIGHT_M = 1.7
 PERSON_AHEAD_M = 2.0
 PERSON_STAY_S = 10.0
-# a person fault ends with the person walking away, on along the robot's heading when it
-# appeared, then gone: a person does not vanish from where they stood (the obstacle memory
-# holds what drops out of the scans near the robot, docs/architecture.md)
+# a person fault ends with the person stepping out of the robot's way, square to its heading
+# (to their own side of it, else its left), then gone: a person does not vanish from where
+# they stood (the obstacle memory holds what drops out of the scans near the robot,
+# docs/architecture.md)
 PERSON_WALK_MPS = 1.2
 PERSON_LEAVE_S = 4.0
 LIDAR_FLOOD_COPIES = 10  # lidar-flood: every packet 10 times, from the sensor's address
@@ -339,13 +340,15 @@ class SimOrchard:
                 node.reconnect()
 
     def _leave(self, t: float) -> None:
-        """The person fault's person walks away (PERSON_WALK_MPS for PERSON_LEAVE_S), then is
-        gone; ``person_history`` has them leave when they start to walk."""
+        """The person fault's person steps out of the way (PERSON_WALK_MPS for PERSON_LEAVE_S),
+        then is gone; ``person_history`` has them leave when they start to walk."""
         p = self._person
         if self._leaving is None:
             self.person_history[-1][1] = t
             v = self.vehicle
-            self._leaving = (t, math.cos(v.yaw_rad), math.sin(v.yaw_rad))
+            lx, ly = -math.sin(v.yaw_rad), math.cos(v.yaw_rad)  # the robot's left
+            side = -1.0 if (p.x_m - v.x_m) * lx + (p.y_m - v.y_m) * ly < 0 else 1.0
+            self._leaving = (t, side * lx, side * ly)
         since, ux, uy = self._leaving
         if t - since >= PERSON_LEAVE_S:
             self._person, self._leaving = None, None
