@@ -497,8 +497,15 @@ class IntrusionMonitor:
             t.y_m += dy_m
 
     def update(
-        self, world_xy: list[tuple[float, float]], vehicle_xy: list[tuple[float, float]]
+        self,
+        world_xy: list[tuple[float, float]],
+        vehicle_xy: list[tuple[float, float]],
+        also_seen_xy: list[tuple[float, float]] = (),
     ) -> bool:
+        """``world_xy``/``vehicle_xy``: this scan's obstacles; ``also_seen_xy`` (world): what
+        else it saw (the trunks of the rows), never an intruder, and known for the next scan:
+        a trunk that a change of lane turns from a row member into an obstacle did not
+        appear (bench_mission seed 3: two row-end trunks held the robot PAUSED for ever)."""
         c = self.cfg
         z = c.intrusion_zone
         match = c.intrusion_match_m
@@ -526,6 +533,6 @@ class IntrusionMonitor:
         # what the robot has seen recently (intruders excluded: they stay intruders)
         self.known = [
             w for w in world_xy if not near(w, [(t.x_m, t.y_m) for t in self.intruders], match)
-        ]
+        ] + list(also_seen_xy)
         self.history += 1
         return self.active

@@ -160,7 +160,8 @@ class Sight:
         slow_poly = zone_polygon(safety.slow_zone, path_vehicle)
         stop, slow = zone_count(res, stop_poly), zone_count(res, slow_poly)
         world = [(o.x_m, o.y_m) for o in res.obstacles]
-        self.intrusion.update(world, _to_vehicle(world, pose))
+        trunks = [(o.x_m, o.y_m) for o in res.row_members]
+        self.intrusion.update(world, _to_vehicle(world, pose), trunks)
         if res.obstacles:
             sd = self.rows.to_row_array(np.array(world))
             radii = np.array([o.radius_m for o in res.obstacles])

@@ -364,6 +364,20 @@ def test_intrusion_only_for_what_appears_close_and_clears_when_gone():
     assert not mon.update(static + [(30.0, 0.0)], [(1.0, 0.1), (20.0, 0.0)])
 
 
+def test_a_trunk_that_turns_from_a_row_member_into_an_obstacle_did_not_appear():
+    """At a change of lane a row-end trunk of the last lane's rows is no member of the new
+    lane's: it turns up among the obstacles, close ahead, having been seen all along
+    (bench_mission seed 3 stood PAUSED for ever on two such trunks)."""
+    cfg = SafetyConfig()
+    mon = IntrusionMonitor(cfg)
+    trunk = (10.0, 2.0)
+    for _ in range(8):  # seen as a trunk of the rows, not an obstacle
+        assert not mon.update([], [], [trunk])
+    assert not mon.update([trunk], [(1.5, 0.0)])  # now an obstacle 1.5 m ahead
+    # something that was in neither list still appears
+    assert mon.update([trunk, (11.0, 2.0)], [(1.5, 0.0), (1.2, 0.1)])
+
+
 def test_after_a_pose_jump_what_was_seen_moves_with_it():
     cfg = SafetyConfig()
     for shifted in (True, False):
