@@ -35,7 +35,7 @@ from mower_ctl.frame import Progress, Seen, Tracking
 from mower_ctl.mission.plan import MissionPlan, PlannedPass
 from mower_ctl.mission.rowend import row_end_disagreement
 from mower_ctl.mission.touchup import Shadow, known, shadows, touch_up
-from mower_ctl.mission.turns import NoTurn, Turn, TurnSpace
+from mower_ctl.mission.turns import NoTurn, Turn
 from mower_ctl.navigate import DetourLane, Navigator, Pass, row_pose
 from mower_ctl.safety import Decision, State
 
@@ -68,7 +68,6 @@ class BlockNavigator:
         self.touch_up_times_s: list[float] = []
         self.touch_ups_m: list[float] = []  # each touch-up leg's length (mission/touchup.py)
         self.touch_ups_unfit = 0  # shadows left: no room round the obstacles
-        self._space: TurnSpace | None = None
         # the turn in force, a touch-up: the shadows it goes round and what else it keeps clear of
         self._touch_up: tuple[list[Shadow], list[Shadow]] | None = None
         self._resume_fraction: float | None = None  # how far into its turn a record was
@@ -329,17 +328,13 @@ class BlockNavigator:
         """The touch-up after pass ``i`` round ``found``, clear of ``others``
         (mission/touchup.py); None when it does not fit."""
         c, plan = self.cfg, self.plan
-        if self._space is None:
-            self._space = plan.space or TurnSpace(
-                plan.map, c.mission, [lane.polygon() for lane in plan.lanes]
-            )
         try:
             leg = touch_up(
                 plan.passes[i],
                 plan.turns[i],
                 found,
                 others,
-                self._space,
+                plan.space,
                 plan.radius_m,
                 c.mission.allow_pivot,
                 c.safety.stop_zone.half_width_m,

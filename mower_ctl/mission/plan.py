@@ -177,8 +177,8 @@ class MissionPlan:
     boustrophedon: Sequence
     radius_m: float
     digest: str  # of the map and the plan's parameters
-    order_bound_m: float = 0.0  # no order of these turns sums to less (order_lower_bound_m)
-    space: TurnSpace | None = None  # where its turns may go (a touch-up's too)
+    order_bound_m: float  # no order of these turns sums to less (order_lower_bound_m)
+    space: TurnSpace  # where its turns may go (a touch-up's too)
 
     @property
     def passes(self) -> tuple[PlannedPass, ...]:

@@ -26,7 +26,7 @@ from mower_ctl.mission.touchup import (
     shadows,
     touch_up,
 )
-from mower_ctl.mission.turns import NoTurn, TurnSpace
+from mower_ctl.mission.turns import NoTurn
 
 CFG = Config()
 R = 0.8
@@ -67,6 +67,14 @@ def block_plan():
     return plan_mission(m, CFG.mission, CFG.drives.track_width_m)
 
 
+def pass_of(pick):
+    """The block, its pass that ``pick`` (max or min) finds by its corridor's width (the
+    middle of a lane, or by the trunks), the planned turn after it and the turning space."""
+    plan = block_plan()
+    i = pick(range(len(plan.passes) - 1), key=lambda k: plan.passes[k].drive_width_m)
+    return plan, plan.passes[i], plan.turns[i], plan.space
+
+
 def test_only_an_obstacle_the_pass_swerved_round_by_more_than_the_overlap_and_band_counts():
     p = block_plan().passes[0]
     m = CFG.mission
@@ -92,11 +100,7 @@ def test_only_an_obstacle_the_pass_swerved_round_by_more_than_the_overlap_and_ba
 
 
 def test_a_touch_up_goes_round_the_obstacle_both_ways_and_ends_in_the_planned_turn():
-    plan = block_plan()
-    # the pass in the middle of its lane: room on both sides
-    i = max(range(len(plan.passes) - 1), key=lambda k: plan.passes[k].drive_width_m)
-    p, then = plan.passes[i], plan.turns[i]
-    space = TurnSpace(plan.map, CFG.mission, [lane.polygon() for lane in plan.lanes])
+    plan, p, then, space = pass_of(max)  # the middle of its lane: room on both sides
     found = [Shadow(p.length_m / 2.0, 0.0, 0.1)]
     leg = touch_up(p, then, found, [], space, plan.radius_m, False, STOP_HALF)
     assert leg.type == "touch-up" and space.fits(leg.poses)
@@ -114,11 +118,7 @@ def test_a_touch_up_goes_round_the_obstacle_both_ways_and_ends_in_the_planned_tu
 
 
 def test_beside_a_trunk_line_both_drives_go_round_on_the_side_with_room():
-    plan = block_plan()
-    # an outer pass of its lane, by the trunks
-    i = min(range(len(plan.passes) - 1), key=lambda k: plan.passes[k].drive_width_m)
-    p, then = plan.passes[i], plan.turns[i]
-    space = TurnSpace(plan.map, CFG.mission, [lane.polygon() for lane in plan.lanes])
+    plan, p, then, space = pass_of(min)  # an outer pass of its lane, by the trunks
     found = [Shadow(p.length_m / 2.0, 0.0, 0.1)]
     leg = touch_up(p, then, found, [], space, plan.radius_m, False, STOP_HALF)
     assert space.fits(leg.poses)
@@ -209,10 +209,7 @@ def test_the_touch_up_keeps_its_clearance_from_everything_else_remembered():
     from it. Round both on the left there is no room in the lane, so both drives go right,
     clear of both. A person in the lane (grown by the 1 m person clearance) leaves no room:
     no touch-up."""
-    plan = block_plan()
-    i = max(range(len(plan.passes) - 1), key=lambda k: plan.passes[k].drive_width_m)
-    p, then = plan.passes[i], plan.turns[i]
-    space = TurnSpace(plan.map, CFG.mission, [lane.polygon() for lane in plan.lanes])
+    plan, p, then, space = pass_of(max)
     found = [Shadow(p.length_m / 2.0, 0.0, 0.1)]
     other = Shadow(p.length_m / 2.0, 0.75, 0.1)
     alone = line_round(p.length_m, found, 1, R, STOP_HALF)
