@@ -45,6 +45,14 @@ MAX_MEMBER_SCANS = 600  # the row members of this many scans are kept along a pa
 HANDOVER_M = 0.2  # the turn ends this far before its end (or at the pass's start line)
 ALIGN_EXTRA_M = 1.0  # and, not yet aligned there, follows the pass line this much further
 RESUME_SAME_M = 0.3  # a resumed turn's stretches this much farther than the nearest are as near
+# A turn with no pivot is followed by its own curvature plus feedback on the offset and the
+# heading error from it (k = k_path - TURN_GAIN_D_PER_M2 e_d - TURN_GAIN_H_PER_M sin e_h, the
+# linear path-tracking law of a unicycle per metre travelled: e_d'' + 2 zeta w e_d' + w^2 e_d
+# = 0 with w = 2.5 per metre, zeta = 1). Pure pursuit alone cuts a 0.8 m arc by about 0.25 m
+# at a 0.6 m look-ahead and leaves the turn's end with a heading error: the outline would
+# leave the checked path, and the entry would have to be longer to realign.
+TURN_GAIN_D_PER_M2 = 6.25
+TURN_GAIN_H_PER_M = 5.0
 
 
 @dataclass
@@ -72,6 +80,8 @@ class BlockNavigator:
         self._touch_up: tuple[list[Shadow], list[Shadow]] | None = None
         self._resume_fraction: float | None = None  # how far into its turn a record was
         self.handovers_misaligned = 0
+        self.handover_errors: list[tuple[float, float]] = []  # (lateral m, heading deg)
+        self.turn_tracking_max_m = 0.0  # the farthest off a turn's path (curvature-followed)
         self.passes_done: list[int] = []  # each pass as it ended, in order
         self._members: list[np.ndarray] = []  # the row members seen along this pass
         self.row_end_mismatch: str | None = None  # why the last pass's end disagreed
@@ -91,6 +101,7 @@ class BlockNavigator:
         self.reference_sd: np.ndarray | None = None
         self._nav = self._pass_navigator(index)
         self._turn_sd: np.ndarray | None = None
+        self._turn_k: np.ndarray | None = None
         self._turn_i = 0
 
     def _resume(self, rec: dict) -> None:
@@ -363,6 +374,9 @@ class BlockNavigator:
         self._turn_sd = np.vstack([turn, extra])
         self._turn_left_m = np.concatenate([np.cumsum(step[::-1])[::-1], [0.0], -s_extra])
         self._turn_i = 0
+        k = poses[:, 3]
+        # a pivot turns in place: pure pursuit of its points (no curvature to feed forward)
+        self._turn_k = None if np.isnan(k).any() else np.concatenate([k, np.zeros(len(s_extra))])
 
     def _turn(
         self,
@@ -396,9 +410,28 @@ class BlockNavigator:
         self.reference_sd = np.vstack([[rp.s_m, rp.d_m], ahead[:keep]])
         if not running:
             return 0.0, 0.0
-        k = pure_pursuit_curvature(ahead[:keep], rp, self.cfg.control.pursuit_m)
+        if self._turn_k is None:
+            k = pure_pursuit_curvature(ahead[:keep], rp, self.cfg.control.pursuit_m)
+        else:
+            k = self._turn_curvature(rp)
         v = self.cfg.mission.turn_speed_mps * previous.speed_scale
         return self.limiter.wheels(self.limiter.step(v, k, dt))
+
+    def _turn_curvature(self, rp) -> float:
+        """The turn's curvature at the nearest point and the feedback on the offset (left of
+        the path positive) and heading error from it; the turn's tracking error is kept."""
+        path, i = self._turn_sd, self._turn_i
+        j = min(i, len(path) - 2)
+        tx, ty = path[j + 1] - path[j]
+        norm = math.hypot(tx, ty)
+        if norm < 1e-9:
+            return float(self._turn_k[i])
+        tx, ty = tx / norm, ty / norm
+        ex, ey = rp.s_m - path[i, 0], rp.d_m - path[i, 1]
+        e_d = tx * ey - ty * ex
+        e_h = math.remainder(rp.heading_rad - math.atan2(ty, tx), 2 * math.pi)
+        self.turn_tracking_max_m = max(self.turn_tracking_max_m, abs(e_d))
+        return float(self._turn_k[i]) - TURN_GAIN_D_PER_M2 * e_d - TURN_GAIN_H_PER_M * math.sin(e_h)
 
     def _aligned(self, rp) -> bool:
         m = self.cfg.mission
@@ -408,6 +441,7 @@ class BlockNavigator:
 
     def _hand_over(self, rp, now: float) -> None:
         lateral, heading = abs(rp.d_m), abs(rp.heading_rad)
+        self.handover_errors.append((lateral, math.degrees(heading)))
         if not self._aligned(rp):
             self.handovers_misaligned += 1
             log.warning(
