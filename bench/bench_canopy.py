@@ -8,11 +8,15 @@ the lane's trunk rows fitted and fused (the default) and with ``perception.row_f
 off (GNSS only; the supervisor's lane hold then never applies). Printed per run and as the
 worst over the seeds, against the simulator's truth:
 
-- ``lateral_max_m``, ``lateral_rms_m``: the fused pose's lateral error in the lane;
+- ``lateral_max_m``, ``lateral_rms_m``: the fused pose's lateral error in the lane, from the
+  robot's first motion;
 - ``heading_max_deg``: its heading error;
 - ``along_end_m``: its error along the row where the run ended;
 - ``within_2sigma_fraction``: the share of ticks whose lateral error lies within twice the
   pose's own sigma (its largest, ``sigma_xy_m``);
+- ``start_lateral_m``: the lateral error while the robot stood at its start, before its
+  first motion (1 cm): the first fix's, until the first scan's rows are fused; the figures
+  above count from that motion;
 - ``recovery_step_m``: the largest step of the fused pose between two ticks (the lane ends
   inside the canopy in a single-lane scenario: the headland's return to RTK fixed is the
   missions' block, not measured here);
@@ -53,6 +57,7 @@ from mower_ctl.sim import DEFAULT_CONFIG, SimRun  # noqa: E402
 LANE_M = 100.0
 HEADLAND_CAP_S = 900.0  # simulated seconds a headland block may take
 SPEED_MPS = 1.0
+START_MOVED_M = 0.01  # the errors count once the robot has moved this far from its start
 
 
 def lane(seed: int):
@@ -82,13 +87,20 @@ def one(seed: int, rows: bool) -> dict:
     run.ctl.add_frame_sink("poses", lambda f: poses.append(f.localized.pose))
     s = run.run()
     tr, frame = run.orchard.truth, run.orchard.frame
-    lat, head, along, sig, steps = [], [], [], [], []
+    # the robot stands at its start until the pose is good enough to drive on: the errors
+    # count from its first motion (1 cm); the first fix's error before that is printed apart
+    off = np.hypot(tr.sd[:, 0] - tr.sd[0, 0], tr.sd[:, 1] - tr.sd[0, 1])
+    t_move = float(tr.t_s[np.argmax(off > START_MOVED_M)]) if (off > START_MOVED_M).any() else 0.0
+    lat, head, along, sig, steps, standing = [], [], [], [], [], [0.0]
     prev = None
     for p in poses:
         if not math.isfinite(p.sigma_xy_m):
             continue
         i = int(np.argmin(np.abs(tr.t_s - p.stamp_s)))
         s_est, d_est = frame.from_enu(p.x_m, p.y_m)
+        if p.stamp_s < t_move:
+            standing.append(abs(float(d_est) - float(tr.sd[i, 1])))
+            continue
         lat.append(float(d_est) - float(tr.sd[i, 1]))
         along.append(float(s_est) - float(tr.sd[i, 0]))
         head.append(math.degrees(math.remainder(p.yaw_rad - float(tr.yaw_rad[i]), 2 * math.pi)))
@@ -107,6 +119,8 @@ def one(seed: int, rows: bool) -> dict:
         "along_end_m": float(abs(along[-1])),
         "within_2sigma_fraction": float(np.mean(lat_a <= 2.0 * np.array(sig))),
         "recovery_step_m": float(max(steps) if steps else 0.0),
+        "start_lateral_m": float(max(standing)),  # standing, before its first motion
+        "first_motion_s": t_move,
         # the mission completed (the sim's "success" also wants the stop within its goal
         # tolerance, which the float's along-row error may exceed: along_end_m says by how much)
         "completed": bool(
@@ -194,7 +208,7 @@ def main() -> int:
         return print_headland(args)
     runs = [one(seed, rows) for seed in args.seeds for rows in (True, False)]
     keys = ("lateral_max_m", "lateral_rms_m", "heading_max_deg", "along_end_m",
-            "recovery_step_m", "sim_s")  # fmt: skip
+            "recovery_step_m", "start_lateral_m", "sim_s")  # fmt: skip
     worst = {}
     for mode in ("rows", "gnss_only"):
         mine = [r for r in runs if r["fusion"] == mode]

@@ -217,6 +217,9 @@ OVERHANG_BIN_DEG = 0.25  # azimuth bins of the ring-below look-up (VLP-16 at 10 
 OVERHANG_PAST_M = 0.2  # the ring below reached this much farther: it passed under the point
 OVERHANG_PERSON_MARGIN_M = 0.1  # the gate at least this above the height that makes a person
 OVERHANG_SAME_M = 0.4  # or met what itself hangs within this of the point's range
+OVERHANG_LEAN = 1.0  # (tan 45 deg) farther per metre of rise than this: the ring passed under
+OVERHANG_RANGE_NOISE_M = 0.05  # but never less than this (the sensor's ranging noise, 2 sigma)
+OVERHANG_MIN_SEEN = 3  # a surface's returns seen under (hanging or standing) that decide it
 
 
 def overhang_gate_m(cfg: PerceptionConfig) -> float:
@@ -259,6 +262,10 @@ def overhanging(
     cell = ring * nb + b
     nearest = np.full(rings * nb, np.inf)  # per ring and bin: the nearest return
     np.minimum.at(nearest, cell, rho)
+    nearest_h = np.zeros(rings * nb)  # ... and its height
+    first = np.lexsort((rho, cell))
+    lead = first[np.concatenate([[True], np.diff(cell[first]) != 0])] if n else first
+    nearest_h[cell[lead]] = np.asarray(height_m, dtype=float)[lead]
     # the ring below a high point, in its bin and both neighbours (the rings' firings are
     # offset in azimuth: a beam beside a trunk's edge is no beam under it)
     h = high[ring[high] > 0]
@@ -272,16 +279,28 @@ def overhanging(
     rising = np.zeros(rings, dtype=bool)
     if len(ring_elevation_deg) >= rings:
         rising = np.asarray(ring_elevation_deg[:rings], dtype=float) > 0.0
-    free = ((below >= rho_h + OVERHANG_PAST_M) & ~none) | (none & rising[rh - 1])
+    # passed under: farther by OVERHANG_PAST_M, or, nearer the sensor where the rings lie
+    # closer, by more than the rise from that return to this one (the surface between them
+    # leans towards the sensor by more than OVERHANG_LEAN: an underside, no standing body)
+    rise = np.asarray(height_m, dtype=float)[h] - nearest_h[below_cell]
+    past = np.clip(OVERHANG_LEAN * rise, OVERHANG_RANGE_NOISE_M, OVERHANG_PAST_M)
+    free = ((below >= rho_h + past) & ~none) | (none & rising[rh - 1])
     # met at its own range: it hangs if what it met hangs, else it stands on it
     same = ~free & ~none & (np.abs(below - rho_h) <= OVERHANG_SAME_M)
     unknown = ~free & ~same  # the ring below met something nearer, or nothing
     # Ring by ring upwards (each ring reads the one below, final): the chain, then the runs
-    # along the ring. A run of high returns whose range changes by at most OVERHANG_SAME_M
-    # from one to the next is one surface: most of it hanging, what could not be seen under
-    # hangs with it (the strip of a crown behind a post, where the rings below met the post);
-    # what stands on the return below it never does; in a run mostly not hanging, nothing does.
+    # along the ring. A return met at its own range rests on what it met: it hangs if that
+    # hangs, stands if that stands (a return below the gate stands), and is not known if
+    # that was not (the strip of a crown above a post's top rests on the post's shadow). A
+    # run of high returns whose range changes by at most OVERHANG_SAME_M from one to the
+    # next is one surface. Its returns seen under (hanging or standing) decide, at least
+    # OVERHANG_MIN_SEEN of them (or all): most of those hanging, what could not be seen under
+    # hangs with it (the strip of a crown behind a post, however much of it the post hides);
+    # what stands never hangs; in a run mostly standing, or with too few seen under, nothing
+    # does, and what was not known stays not known for the ring above.
     hangs = np.zeros(rings * nb, dtype=bool)  # per ring and bin: its nearest return hangs
+    blind = np.zeros(rings * nb, dtype=bool)  # ... or rests on what was not seen under
+    unseen = np.zeros(n, dtype=bool)
     is_nearest = rho[high] <= nearest[cell[high]]
     az_h = points["azimuth_deg"][h]
     for r in range(1, rings):
@@ -289,16 +308,24 @@ def overhanging(
         if not len(mine):
             continue
         mine = mine[np.argsort(az_h[mine], kind="stable")]
-        hang = free[mine] | (same[mine] & hangs[below_cell[mine]])
+        rests = same[mine]
+        hang = free[mine] | (rests & hangs[below_cell[mine]])
+        unk = unknown[mine] | (rests & blind[below_cell[mine]])
         if len(mine) > 1:
             cut = np.abs(np.diff(rho_h[mine])) > OVERHANG_SAME_M
             cut |= np.diff(az_h[mine]) > 2.0 * OVERHANG_BIN_DEG  # a gap: another surface
             run = np.concatenate([[0], np.cumsum(cut)])
-            most = (np.bincount(run, weights=hang) / np.bincount(run))[run] > 0.5
-            hang = most & (hang | unknown[mine])
+            seen = ~unk
+            n_seen = np.bincount(run, weights=seen)
+            enough = n_seen >= np.minimum(OVERHANG_MIN_SEEN, np.bincount(run))
+            votes = np.bincount(run, weights=hang & seen) / np.maximum(n_seen, 1.0)
+            most = ((votes > 0.5) & enough)[run]
+            hang = most & (hang | unk)
         out[h[mine]] = hang
+        unseen[h[mine]] = unk & ~hang
         at = high[(ring[high] == r) & is_nearest]
         hangs[cell[at]] = out[at]
+        blind[cell[at]] = unseen[at]
     return out
 
 
