@@ -156,9 +156,7 @@ def test_a_crown_face_above_a_posts_shadow_rests_on_what_was_not_seen_and_hangs(
     1.08 m), 1.25 m beside it. The ring under those lowest returns met the post, 0.5 m
     nearer: not known. The ring above rests on them (the same range), so it is not known
     there either, not standing; beside the post it is seen to hang, so all of it hangs."""
-    pts, h = cast(
-        walls=[(3.0, 5.0, 1.08)], curtains=[(3.5, 4.0, 1.1, 2.0), (3.5, 10.0, 1.25, 2.0)]
-    )
+    pts, h = cast(walls=[(3.0, 5.0, 1.08)], curtains=[(3.5, 4.0, 1.1, 2.0), (3.5, 10.0, 1.25, 2.0)])
     hangs = overhanging(pts, h, ELEV, 1.0)
     rho = np.hypot(pts["x"], pts["y"])
     face = np.abs(rho - 3.5 / np.cos(np.radians(pts["azimuth_deg"]))) < 0.02
