@@ -219,6 +219,7 @@ OVERHANG_PERSON_MARGIN_M = 0.1  # the gate at least this above the height that m
 OVERHANG_SAME_M = 0.4  # or met what itself hangs within this of the point's range
 OVERHANG_LEAN = 1.0  # (tan 45 deg) farther per metre of rise than this: the ring passed under
 OVERHANG_RANGE_NOISE_M = 0.05  # but never less than this (the sensor's ranging noise, 2 sigma)
+_STANDS, _HANGS, _BLIND, _NONE = 0, 1, 2, 3  # a return's state, in order of preference
 OVERHANG_MIN_SEEN = 3  # a surface's returns seen under (hanging or standing) that decide it
 
 
@@ -262,10 +263,6 @@ def overhanging(
     cell = ring * nb + b
     nearest = np.full(rings * nb, np.inf)  # per ring and bin: the nearest return
     np.minimum.at(nearest, cell, rho)
-    nearest_h = np.zeros(rings * nb)  # ... and its height
-    first = np.lexsort((rho, cell))
-    lead = first[np.concatenate([[True], np.diff(cell[first]) != 0])] if n else first
-    nearest_h[cell[lead]] = np.asarray(height_m, dtype=float)[lead]
     # the ring below a high point, in its bin and both neighbours (the rings' firings are
     # offset in azimuth: a beam beside a trunk's edge is no beam under it)
     h = high[ring[high] > 0]
@@ -282,8 +279,11 @@ def overhanging(
     # passed under: farther by OVERHANG_PAST_M, or, nearer the sensor where the rings lie
     # closer, by more than the rise from that return to this one (the surface between them
     # leans towards the sensor by more than OVERHANG_LEAN: an underside, no standing body)
-    rise = np.asarray(height_m, dtype=float)[h] - nearest_h[below_cell]
-    past = np.clip(OVERHANG_LEAN * rise, OVERHANG_RANGE_NOISE_M, OVERHANG_PAST_M)
+    past = np.full(len(h), OVERHANG_PAST_M)
+    if len(ring_elevation_deg) >= rings:  # the rise from that return, by the beams' angles
+        tan_el = np.tan(np.radians(np.asarray(ring_elevation_deg[:rings], dtype=float)))
+        rise = rho_h * tan_el[rh] - np.where(none, rho_h, below) * tan_el[rh - 1]
+        past = np.clip(OVERHANG_LEAN * rise, OVERHANG_RANGE_NOISE_M, OVERHANG_PAST_M)
     free = ((below >= rho_h + past) & ~none) | (none & rising[rh - 1])
     # met at its own range: it hangs if what it met hangs, else it stands on it
     same = ~free & ~none & (np.abs(below - rho_h) <= OVERHANG_SAME_M)
@@ -298,34 +298,44 @@ def overhanging(
     # hangs with it (the strip of a crown behind a post, however much of it the post hides);
     # what stands never hangs; in a run mostly standing, or with too few seen under, nothing
     # does, and what was not known stays not known for the ring above.
-    hangs = np.zeros(rings * nb, dtype=bool)  # per ring and bin: its nearest return hangs
-    blind = np.zeros(rings * nb, dtype=bool)  # ... or rests on what was not seen under
-    unseen = np.zeros(n, dtype=bool)
-    is_nearest = rho[high] <= nearest[cell[high]]
+    # per ring and bin, what its nearest return does: stands (below the gate too), hangs,
+    # or rests on what was not seen under; NONE: the point's bin is not at its range
+    state = np.zeros(rings * nb, dtype=np.int8)
     az_h = points["azimuth_deg"][h]
+    o = np.lexsort((az_h, rh))  # ring by ring, along each ring: each ring a slice
+    bounds = np.searchsorted(rh[o], np.arange(rings + 1))
+    pts_o, rho_o, az_o, cell_o = h[o], rho_h[o], az_h[o], cell[h[o]]
+    free_o, unknown_o, rests_o = free[o], unknown[o], same[o]
+    bc_o, ar_o = below_cells[:, o], np.abs(cand[:, o] - rho_o) <= OVERHANG_SAME_M
+    own_o = ar_o[1]
+    nearest_o = rho[pts_o] <= nearest[cell_o]  # the return its cell's state is read from
+    # a run of high returns along a ring: one surface (a ring's first return starts one)
+    cut = np.ones(len(o), dtype=bool)
+    cut[1:] = (np.abs(np.diff(rho_o)) > OVERHANG_SAME_M) | (np.diff(az_o) > 2 * OVERHANG_BIN_DEG)
+    cut[bounds[:-1][bounds[:-1] < len(o)]] = True
+    run_o = np.cumsum(cut) - 1
     for r in range(1, rings):
-        mine = np.flatnonzero(rh == r)
-        if not len(mine):
+        lo, hi = bounds[r], bounds[r + 1]
+        if lo == hi:
             continue
-        mine = mine[np.argsort(az_h[mine], kind="stable")]
-        rests = same[mine]
-        hang = free[mine] | (rests & hangs[below_cell[mine]])
-        unk = unknown[mine] | (rests & blind[below_cell[mine]])
-        if len(mine) > 1:
-            cut = np.abs(np.diff(rho_h[mine])) > OVERHANG_SAME_M
-            cut |= np.diff(az_h[mine]) > 2.0 * OVERHANG_BIN_DEG  # a gap: another surface
-            run = np.concatenate([[0], np.cumsum(cut)])
+        # what it rests on: the return in its own bin at its range, else one of the two
+        # beside it, a standing one first (a trunk's edge beside leaves that hang)
+        sc = np.where(ar_o[:, lo:hi], state[bc_o[:, lo:hi]], _NONE)
+        on = np.where(own_o[lo:hi], sc[1], sc.min(axis=0))
+        rest = rests_o[lo:hi]
+        hang = free_o[lo:hi] | (rest & (on == _HANGS))
+        unk = unknown_o[lo:hi] | (rest & (on >= _BLIND))
+        if unk.any():
+            run = run_o[lo:hi] - run_o[lo]
             seen = ~unk
             n_seen = np.bincount(run, weights=seen)
             enough = n_seen >= np.minimum(OVERHANG_MIN_SEEN, np.bincount(run))
             votes = np.bincount(run, weights=hang & seen) / np.maximum(n_seen, 1.0)
-            most = ((votes > 0.5) & enough)[run]
-            hang = most & (hang | unk)
-        out[h[mine]] = hang
-        unseen[h[mine]] = unk & ~hang
-        at = high[(ring[high] == r) & is_nearest]
-        hangs[cell[at]] = out[at]
-        blind[cell[at]] = unseen[at]
+            hang |= ((votes > 0.5) & enough)[run] & unk
+        out[pts_o[lo:hi]] = hang
+        near = nearest_o[lo:hi]
+        st = np.where(hang, _HANGS, np.where(unk, _BLIND, _STANDS)).astype(np.int8)
+        state[cell_o[lo:hi][near]] = st[near]
     return out
 
 

@@ -164,3 +164,16 @@ def test_a_crown_face_above_a_posts_shadow_rests_on_what_was_not_seen_and_hangs(
     assert above_post.sum() > 20 and hangs[face & (h > 1.25)].all()
     post = np.abs(pts["x"] - 3.0) < 0.01
     assert post.any() and not hangs[post].any()
+
+
+def test_a_crowns_lowest_leaves_beside_a_trunk_hang_and_the_trunk_stands():
+    """Leaves from 1.0 to 1.3 m around a trunk, at its range and wider than it: the ring
+    below passed beside the trunk under the leaves there, so those hang, though most of
+    their run stands on the trunk. Left standing they made the trunk look a person's width."""
+    pts, h = cast(walls=[(3.0, 3.0, 2.0)], curtains=[(3.0, 5.0, 1.0, 1.3)])
+    hangs = overhanging(pts, h, ELEV, 1.0)
+    at = np.abs(pts["x"] - 3.0) < 0.01
+    trunk = at & (np.abs(pts["azimuth_deg"]) <= 2.9)
+    beside = at & (np.abs(pts["azimuth_deg"]) > 3.6) & (h >= 1.0)  # a bin from its edge
+    assert beside.sum() >= 10 and hangs[beside].all()
+    assert trunk.sum() > 100 and not hangs[trunk].any()
