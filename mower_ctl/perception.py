@@ -269,9 +269,7 @@ def overhanging(
     rh, bh, rho_h = ring[h], b[h], rho[h]
     below_cells = (rh - 1)[None, :] * nb + (bh[None, :] + np.array([[-1], [0], [1]])) % nb
     cand = nearest[below_cells]
-    j = np.argmin(cand, axis=0)
-    cols = np.arange(len(h))
-    below, below_cell = cand[j, cols], below_cells[j, cols]
+    below = cand.min(axis=0)  # the nearest of the three
     none = ~np.isfinite(below)
     rising = np.zeros(rings, dtype=bool)
     if len(ring_elevation_deg) >= rings:
