@@ -22,6 +22,8 @@ import sys
 import time
 from collections import Counter
 
+import numpy as np
+
 from mower_base.scenario import ObstacleSpec
 from mower_ctl.config import load_config
 from mower_ctl.mission.blockgen import BlockSpec, block_geojson
@@ -111,6 +113,19 @@ def main() -> int:
             f"({s['touch_up_m']:.1f} m, {s['touch_ups_unfit']} left for want of room); sim "
             f"{s['sim_time_s']:.0f} s "
             f"in {time.monotonic() - t0:.0f} s wall ({s['reason']})"
+        )
+        obs = np.array(s["obstacles_enu_m"], dtype=float).reshape(-1, 2)
+        for g in s["gaps"]:  # where each listed gap lies: beside an obstacle, or not
+            near = float(np.hypot(*(obs - (g["x_m"], g["y_m"])).T).min()) if len(obs) else None
+            print(
+                f"  gap at ({g['x_m']:.1f}, {g['y_m']:.1f}) m: {g['width_m']:.2f} m wide, "
+                f"{g['area_m2']:.3f} m2, nearest obstacle "
+                + ("none" if near is None else f"{near:.2f} m")
+            )
+        print(
+            f"  hand-overs: worst {s['handover_lateral_max_m']} m, "
+            f"{s['handover_heading_max_deg']} deg; farthest off a turn's path "
+            f"{s['turn_tracking_max_m']} m"
         )
         checks |= {
             "completed": s["success"],
