@@ -17,7 +17,8 @@ worst over the seeds, against the simulator's truth:
 - ``start_lateral_m``: the lateral error while the robot stood at its start, before its
   first motion (1 cm): the first fix's, until the first scan's rows are fused; the figures
   above count from that motion;
-- ``recovery_step_m``: the largest step of the fused pose between two ticks (the lane ends
+- ``recovery_step_m``: the largest step of the fused pose between two ticks, over the whole
+  run, the robot's standing start included (the lane ends
   inside the canopy in a single-lane scenario: the headland's return to RTK fixed is the
   missions' block, not measured here);
 - ``completed``: the mission completed without collision or row crossing (the run's own
@@ -98,6 +99,10 @@ def one(seed: int, rows: bool) -> dict:
             continue
         i = int(np.argmin(np.abs(tr.t_s - p.stamp_s)))
         s_est, d_est = frame.from_enu(p.x_m, p.y_m)
+        if prev is not None:  # the whole run: the step when the first scan's rows fuse too
+            moved = math.hypot(p.x_m - prev.x_m, p.y_m - prev.y_m)
+            steps.append(abs(moved - abs(prev.speed_mps) * (p.stamp_s - prev.stamp_s)))
+        prev = p
         if p.stamp_s < t_move:
             standing.append(abs(float(d_est) - float(tr.sd[i, 1])))
             continue
@@ -105,10 +110,6 @@ def one(seed: int, rows: bool) -> dict:
         along.append(float(s_est) - float(tr.sd[i, 0]))
         head.append(math.degrees(math.remainder(p.yaw_rad - float(tr.yaw_rad[i]), 2 * math.pi)))
         sig.append(p.sigma_xy_m)
-        if prev is not None:
-            moved = math.hypot(p.x_m - prev.x_m, p.y_m - prev.y_m)
-            steps.append(abs(moved - abs(prev.speed_mps) * (p.stamp_s - prev.stamp_s)))
-        prev = p
     lat_a = np.abs(np.array(lat))
     return {
         "seed": seed,
@@ -208,7 +209,7 @@ def main() -> int:
         return print_headland(args)
     runs = [one(seed, rows) for seed in args.seeds for rows in (True, False)]
     keys = ("lateral_max_m", "lateral_rms_m", "heading_max_deg", "along_end_m",
-            "recovery_step_m", "start_lateral_m", "sim_s")  # fmt: skip
+            "recovery_step_m", "start_lateral_m", "first_motion_s", "sim_s")  # fmt: skip
     worst = {}
     for mode in ("rows", "gnss_only"):
         mine = [r for r in runs if r["fusion"] == mode]

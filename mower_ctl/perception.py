@@ -217,10 +217,6 @@ OVERHANG_BIN_DEG = 0.25  # azimuth bins of the ring-below look-up (VLP-16 at 10 
 OVERHANG_PAST_M = 0.2  # the ring below reached this much farther: it passed under the point
 OVERHANG_PERSON_MARGIN_M = 0.1  # the gate at least this above the height that makes a person
 OVERHANG_SAME_M = 0.4  # or met what itself hangs within this of the point's range
-OVERHANG_LEAN = 1.0  # (tan 45 deg) farther per metre of rise than this: the ring passed under
-OVERHANG_RANGE_NOISE_M = 0.05  # but never less than this (the sensor's ranging noise, 2 sigma)
-_STANDS, _HANGS, _BLIND, _NONE = 0, 1, 2, 3  # a return's state, in order of preference
-OVERHANG_MIN_SEEN = 3  # a surface's returns seen under (hanging or standing) that decide it
 
 
 def overhang_gate_m(cfg: PerceptionConfig) -> float:
@@ -269,71 +265,40 @@ def overhanging(
     rh, bh, rho_h = ring[h], b[h], rho[h]
     below_cells = (rh - 1)[None, :] * nb + (bh[None, :] + np.array([[-1], [0], [1]])) % nb
     cand = nearest[below_cells]
-    below = cand.min(axis=0)  # the nearest of the three
+    j = np.argmin(cand, axis=0)
+    cols = np.arange(len(h))
+    below, below_cell = cand[j, cols], below_cells[j, cols]
     none = ~np.isfinite(below)
     rising = np.zeros(rings, dtype=bool)
     if len(ring_elevation_deg) >= rings:
         rising = np.asarray(ring_elevation_deg[:rings], dtype=float) > 0.0
-    # passed under: farther by OVERHANG_PAST_M, or, nearer the sensor where the rings lie
-    # closer, by more than the rise from that return to this one (the surface between them
-    # leans towards the sensor by more than OVERHANG_LEAN: an underside, no standing body)
-    past = np.full(len(h), OVERHANG_PAST_M)
-    if len(ring_elevation_deg) >= rings:  # the rise from that return, by the beams' angles
-        tan_el = np.tan(np.radians(np.asarray(ring_elevation_deg[:rings], dtype=float)))
-        rise = rho_h * tan_el[rh] - np.where(none, rho_h, below) * tan_el[rh - 1]
-        past = np.clip(OVERHANG_LEAN * rise, OVERHANG_RANGE_NOISE_M, OVERHANG_PAST_M)
-    free = ((below >= rho_h + past) & ~none) | (none & rising[rh - 1])
+    free = ((below >= rho_h + OVERHANG_PAST_M) & ~none) | (none & rising[rh - 1])
     # met at its own range: it hangs if what it met hangs, else it stands on it
     same = ~free & ~none & (np.abs(below - rho_h) <= OVERHANG_SAME_M)
     unknown = ~free & ~same  # the ring below met something nearer, or nothing
     # Ring by ring upwards (each ring reads the one below, final): the chain, then the runs
-    # along the ring. A return met at its own range rests on what it met: it hangs if that
-    # hangs, stands if that stands (a return below the gate stands), and is not known if
-    # that was not (the strip of a crown above a post's top rests on the post's shadow). A
-    # run of high returns whose range changes by at most OVERHANG_SAME_M from one to the
-    # next is one surface. Its returns seen under (hanging or standing) decide, at least
-    # OVERHANG_MIN_SEEN of them (or all): most of those hanging, what could not be seen under
-    # hangs with it (the strip of a crown behind a post, however much of it the post hides);
-    # what stands never hangs; in a run mostly standing, or with too few seen under, nothing
-    # does, and what was not known stays not known for the ring above.
-    # per ring and bin, what its nearest return does: stands (below the gate too), hangs,
-    # or rests on what was not seen under; NONE: the point's bin is not at its range
-    state = np.zeros(rings * nb, dtype=np.int8)
+    # along the ring. A run of high returns whose range changes by at most OVERHANG_SAME_M
+    # from one to the next is one surface: most of it hanging, what could not be seen under
+    # hangs with it (the strip of a crown behind a post, where the rings below met the post);
+    # what stands on the return below it never does; in a run mostly not hanging, nothing does.
+    hangs = np.zeros(rings * nb, dtype=bool)  # per ring and bin: its nearest return hangs
+    is_nearest = rho[high] <= nearest[cell[high]]
     az_h = points["azimuth_deg"][h]
-    o = np.lexsort((az_h, rh))  # ring by ring, along each ring: each ring a slice
-    bounds = np.searchsorted(rh[o], np.arange(rings + 1))
-    pts_o, rho_o, az_o, cell_o = h[o], rho_h[o], az_h[o], cell[h[o]]
-    free_o, unknown_o, rests_o = free[o], unknown[o], same[o]
-    bc_o, ar_o = below_cells[:, o], np.abs(cand[:, o] - rho_o) <= OVERHANG_SAME_M
-    own_o = ar_o[1]
-    nearest_o = rho[pts_o] <= nearest[cell_o]  # the return its cell's state is read from
-    # a run of high returns along a ring: one surface (a ring's first return starts one)
-    cut = np.ones(len(o), dtype=bool)
-    cut[1:] = (np.abs(np.diff(rho_o)) > OVERHANG_SAME_M) | (np.diff(az_o) > 2 * OVERHANG_BIN_DEG)
-    cut[bounds[:-1][bounds[:-1] < len(o)]] = True
-    run_o = np.cumsum(cut) - 1
     for r in range(1, rings):
-        lo, hi = bounds[r], bounds[r + 1]
-        if lo == hi:
+        mine = np.flatnonzero(rh == r)
+        if not len(mine):
             continue
-        # what it rests on: the return in its own bin at its range, else one of the two
-        # beside it, a standing one first (a trunk's edge beside leaves that hang)
-        sc = np.where(ar_o[:, lo:hi], state[bc_o[:, lo:hi]], _NONE)
-        on = np.where(own_o[lo:hi], sc[1], sc.min(axis=0))
-        rest = rests_o[lo:hi]
-        hang = free_o[lo:hi] | (rest & (on == _HANGS))
-        unk = unknown_o[lo:hi] | (rest & (on >= _BLIND))
-        if unk.any():
-            run = run_o[lo:hi] - run_o[lo]
-            seen = ~unk
-            n_seen = np.bincount(run, weights=seen)
-            enough = n_seen >= np.minimum(OVERHANG_MIN_SEEN, np.bincount(run))
-            votes = np.bincount(run, weights=hang & seen) / np.maximum(n_seen, 1.0)
-            hang |= ((votes > 0.5) & enough)[run] & unk
-        out[pts_o[lo:hi]] = hang
-        near = nearest_o[lo:hi]
-        st = np.where(hang, _HANGS, np.where(unk, _BLIND, _STANDS)).astype(np.int8)
-        state[cell_o[lo:hi][near]] = st[near]
+        mine = mine[np.argsort(az_h[mine], kind="stable")]
+        hang = free[mine] | (same[mine] & hangs[below_cell[mine]])
+        if len(mine) > 1:
+            cut = np.abs(np.diff(rho_h[mine])) > OVERHANG_SAME_M
+            cut |= np.diff(az_h[mine]) > 2.0 * OVERHANG_BIN_DEG  # a gap: another surface
+            run = np.concatenate([[0], np.cumsum(cut)])
+            most = (np.bincount(run, weights=hang) / np.bincount(run))[run] > 0.5
+            hang = most & (hang | unknown[mine])
+        out[h[mine]] = hang
+        at = high[(ring[high] == r) & is_nearest]
+        hangs[cell[at]] = out[at]
     return out
 
 

@@ -48,9 +48,10 @@ RESUME_SAME_M = 0.3  # a resumed turn's stretches this much farther than the nea
 # A turn with no pivot is followed by its own curvature plus feedback on the offset and the
 # heading error from it (k = k_path - TURN_GAIN_D_PER_M2 e_d - TURN_GAIN_H_PER_M sin e_h, the
 # linear path-tracking law of a unicycle per metre travelled: e_d'' + 2 zeta w e_d' + w^2 e_d
-# = 0 with w = 2.5 per metre, zeta = 1). Pure pursuit alone cuts a 0.8 m arc by about 0.25 m
-# at a 0.6 m look-ahead and leaves the turn's end with a heading error: the outline would
-# leave the checked path, and the entry would have to be longer to realign.
+# = 0 with w = 2.5 per metre, zeta = 1). Pure pursuit alone at a 0.6 m look-ahead cuts the
+# 0.8 m arcs (on the test block 0.116 m off the planned path at worst, 4.4 deg off at the
+# hand-over; docs/missions.md): the outline would leave the checked path, and the entry
+# would have to be longer to realign.
 TURN_GAIN_D_PER_M2 = 6.25
 TURN_GAIN_H_PER_M = 5.0
 
@@ -410,28 +411,37 @@ class BlockNavigator:
         self.reference_sd = np.vstack([[rp.s_m, rp.d_m], ahead[:keep]])
         if not running:
             return 0.0, 0.0
+        errors = self._turn_errors(rp)
         if self._turn_k is None:
             k = pure_pursuit_curvature(ahead[:keep], rp, self.cfg.control.pursuit_m)
         else:
-            k = self._turn_curvature(rp)
+            k = self._turn_curvature(errors)
         v = self.cfg.mission.turn_speed_mps * previous.speed_scale
         return self.limiter.wheels(self.limiter.step(v, k, dt))
 
-    def _turn_curvature(self, rp) -> float:
-        """The turn's curvature at the nearest point and the feedback on the offset (left of
-        the path positive) and heading error from it; the turn's tracking error is kept."""
+    def _turn_errors(self, rp) -> tuple[float, float] | None:
+        """The offset from the turn's path at the nearest point (left positive) and the
+        heading error from it; None on a zero-length step (a pivot's). Kept: the largest
+        offset, whichever law follows the turn."""
         path, i = self._turn_sd, self._turn_i
         j = min(i, len(path) - 2)
         tx, ty = path[j + 1] - path[j]
         norm = math.hypot(tx, ty)
         if norm < 1e-9:
-            return float(self._turn_k[i])
+            return None
         tx, ty = tx / norm, ty / norm
         ex, ey = rp.s_m - path[i, 0], rp.d_m - path[i, 1]
         e_d = tx * ey - ty * ex
-        e_h = math.remainder(rp.heading_rad - math.atan2(ty, tx), 2 * math.pi)
         self.turn_tracking_max_m = max(self.turn_tracking_max_m, abs(e_d))
-        return float(self._turn_k[i]) - TURN_GAIN_D_PER_M2 * e_d - TURN_GAIN_H_PER_M * math.sin(e_h)
+        return e_d, math.remainder(rp.heading_rad - math.atan2(ty, tx), 2 * math.pi)
+
+    def _turn_curvature(self, errors: tuple[float, float] | None) -> float:
+        """The turn's curvature at the nearest point and the feedback on its errors."""
+        k = float(self._turn_k[self._turn_i])
+        if errors is None:
+            return k
+        e_d, e_h = errors
+        return k - TURN_GAIN_D_PER_M2 * e_d - TURN_GAIN_H_PER_M * math.sin(e_h)
 
     def _aligned(self, rp) -> bool:
         m = self.cfg.mission

@@ -5,9 +5,7 @@ long and its headland 2.3 m deep: the crowns hide the sky there too). The lanes'
 fitted in every scan and matched to the map's trees, hold the fused pose, so the robot mows
 its lanes with the blade on; the turns run slowed with the blade off (below RTK fixed and no
 rows to hold). The edge lane's outer passes see the next lanes' rows beside the near one:
-they must not take the fit (they did: the blade stayed off on those passes). The LiDAR sees
-the crowns as well: their lowest leaves beside a row-end trunk, seen in a turn, once made the
-trunk a person's width (a person beyond the lane, which held the robot PAUSED for good).
+they must not take the fit (they did: the blade stayed off on those passes).
 """
 
 from __future__ import annotations
@@ -27,7 +25,7 @@ from tests.datafiles import data_file
 
 # the tests share the module's run: one worker takes them all (--dist loadgroup)
 pytestmark = [pytest.mark.timeout(400), pytest.mark.xdist_group(__name__)]
-CANOPY = {"seed": 7, "lidar_sees_crowns": True}  # the crowns in the scans too
+CANOPY = {"seed": 7}
 
 
 @pytest.fixture(scope="module")

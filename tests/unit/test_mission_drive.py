@@ -87,7 +87,7 @@ def test_a_turn_is_followed_forward_with_its_rollout_ahead_for_the_safety_zones(
 def test_a_turn_is_followed_on_its_own_curvature_and_hands_over_aligned():
     """A unicycle driven by the navigator's wheel speeds, started 0.1 m off the turn: it
     closes on the path, stays within a few centimetres of it (pure pursuit at the 0.6 m
-    look-ahead cuts the 0.8 m arcs by about 0.25 m) and reaches the pass aligned."""
+    look-ahead cuts the 0.8 m arcs and fails this) and reaches the pass aligned."""
     from mower_ctl.safety import Decision, State
 
     cfg = Config()

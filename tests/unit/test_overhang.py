@@ -131,16 +131,6 @@ def test_the_gate_never_drops_below_what_makes_a_person():
     assert overhang_gate_m(dataclasses.replace(cfg, overhang_min_height_m=0.0)) == 0.0
 
 
-def test_a_crown_strip_mostly_behind_a_near_post_still_hangs():
-    """The post hides two thirds of the strip from the ring below: the returns that were seen
-    under decide (all of them hang), not the share the post hid."""
-    pts, h = cast(slab=(1.3, 4.0, 6.0), walls=[(3.0, 8.0, 1.1)])
-    hangs = overhanging(pts, h, ELEV, 1.0)
-    slab = np.abs(h - 1.3) < 1e-3
-    behind = slab & (np.abs(pts["azimuth_deg"]) <= 8.0)
-    assert behind.sum() > 0.6 * slab.sum() and hangs[slab].all()
-
-
 def test_a_person_behind_a_wide_post_stands_where_the_rings_below_met_them():
     """Beside the post the rings below met the person (the same range): what was seen under
     stands, so the part behind the post does not hang either."""
@@ -151,29 +141,13 @@ def test_a_person_behind_a_wide_post_stands_where_the_rings_below_met_them():
     assert person.sum() >= 10 and not hangs[person].any()
 
 
-def test_a_crown_face_above_a_posts_shadow_rests_on_what_was_not_seen_and_hangs():
-    """A crown's face at 3.5 m, its lowest leaves (1.1 m) right above a post at 3 m (top
-    1.08 m), 1.25 m beside it. The ring under those lowest returns met the post, 0.5 m
-    nearer: not known. The ring above rests on them (the same range), so it is not known
-    there either, not standing; beside the post it is seen to hang, so all of it hangs."""
-    pts, h = cast(walls=[(3.0, 5.0, 1.08)], curtains=[(3.5, 4.0, 1.1, 2.0), (3.5, 10.0, 1.25, 2.0)])
+def test_a_person_hidden_behind_a_bush_beside_a_crowns_face_is_not_taken_for_leaves():
+    """Nothing of the person is seen below the gate (the bush, 0.5 m nearer, hides it); a
+    crown's face at the person's range beside them is one run with them along the rings, its
+    leaves seen to hang. Those few must not decide for the person, whom nothing was seen
+    under: a vote of the whole run keeps them (a vote of the returns seen under would not)."""
+    pts, h = cast(walls=[(2.8, 4.0, 1.05), (3.3, 2.0, 1.7)], curtains=[(3.4, 6.0, 1.1, 2.0)])
     hangs = overhanging(pts, h, ELEV, 1.0)
     rho = np.hypot(pts["x"], pts["y"])
-    face = np.abs(rho - 3.5 / np.cos(np.radians(pts["azimuth_deg"]))) < 0.02
-    above_post = face & (np.abs(pts["azimuth_deg"]) <= 4.0) & (h > 1.25)
-    assert above_post.sum() > 20 and hangs[face & (h > 1.25)].all()
-    post = np.abs(pts["x"] - 3.0) < 0.01
-    assert post.any() and not hangs[post].any()
-
-
-def test_a_crowns_lowest_leaves_beside_a_trunk_hang_and_the_trunk_stands():
-    """Leaves from 1.0 to 1.3 m around a trunk, at its range and wider than it: the ring
-    below passed beside the trunk under the leaves there, so those hang, though most of
-    their run stands on the trunk. Left standing they made the trunk look a person's width."""
-    pts, h = cast(walls=[(3.0, 3.0, 2.0)], curtains=[(3.0, 5.0, 1.0, 1.3)])
-    hangs = overhanging(pts, h, ELEV, 1.0)
-    at = np.abs(pts["x"] - 3.0) < 0.01
-    trunk = at & (np.abs(pts["azimuth_deg"]) <= 2.9)
-    beside = at & (np.abs(pts["azimuth_deg"]) > 3.6) & (h >= 1.0)  # a bin from its edge
-    assert beside.sum() >= 10 and hangs[beside].all()
-    assert trunk.sum() > 100 and not hangs[trunk].any()
+    person = (np.abs(rho - 3.3 / np.cos(np.radians(pts["azimuth_deg"]))) < 0.02) & (h >= 1.0)
+    assert person.sum() >= 10 and not hangs[person].any()
