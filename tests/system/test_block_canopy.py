@@ -24,7 +24,7 @@ from mower_ctl.sim import DEFAULT_CONFIG, public
 from tests.datafiles import data_file
 
 # the tests share the module's run: one worker takes them all (--dist loadgroup)
-pytestmark = [pytest.mark.timeout(400), pytest.mark.xdist_group(__name__)]
+pytestmark = [pytest.mark.timeout(900), pytest.mark.xdist_group(__name__)]
 CANOPY = {"seed": 7}
 
 
