@@ -45,15 +45,6 @@ MAX_MEMBER_SCANS = 600  # the row members of this many scans are kept along a pa
 HANDOVER_M = 0.2  # the turn ends this far before its end (or at the pass's start line)
 ALIGN_EXTRA_M = 1.0  # and, not yet aligned there, follows the pass line this much further
 RESUME_SAME_M = 0.3  # a resumed turn's stretches this much farther than the nearest are as near
-# A turn with no pivot is followed by its own curvature plus feedback on the offset and the
-# heading error from it (k = k_path - TURN_GAIN_D_PER_M2 e_d - TURN_GAIN_H_PER_M sin e_h, the
-# linear path-tracking law of a unicycle per metre travelled: e_d'' + 2 zeta w e_d' + w^2 e_d
-# = 0 with w = 2.5 per metre, zeta = 1). Pure pursuit alone at a 0.6 m look-ahead cuts the
-# 0.8 m arcs (on the test block 0.116 m off the planned path at worst, 4.4 deg off at the
-# hand-over; docs/missions.md): the outline would leave the checked path, and the entry
-# would have to be longer to realign.
-TURN_GAIN_D_PER_M2 = 6.25
-TURN_GAIN_H_PER_M = 5.0
 
 
 @dataclass
@@ -81,8 +72,6 @@ class BlockNavigator:
         self._touch_up: tuple[list[Shadow], list[Shadow]] | None = None
         self._resume_fraction: float | None = None  # how far into its turn a record was
         self.handovers_misaligned = 0
-        self.handover_errors: list[tuple[float, float]] = []  # (lateral m, heading deg)
-        self.turn_tracking_max_m = 0.0  # the farthest off a turn's path (curvature-followed)
         self.passes_done: list[int] = []  # each pass as it ended, in order
         self._members: list[np.ndarray] = []  # the row members seen along this pass
         self.row_end_mismatch: str | None = None  # why the last pass's end disagreed
@@ -102,7 +91,6 @@ class BlockNavigator:
         self.reference_sd: np.ndarray | None = None
         self._nav = self._pass_navigator(index)
         self._turn_sd: np.ndarray | None = None
-        self._turn_k: np.ndarray | None = None
         self._turn_i = 0
 
     def _resume(self, rec: dict) -> None:
@@ -375,9 +363,6 @@ class BlockNavigator:
         self._turn_sd = np.vstack([turn, extra])
         self._turn_left_m = np.concatenate([np.cumsum(step[::-1])[::-1], [0.0], -s_extra])
         self._turn_i = 0
-        k = poses[:, 3]
-        # a pivot turns in place: pure pursuit of its points (no curvature to feed forward)
-        self._turn_k = None if np.isnan(k).any() else np.concatenate([k, np.zeros(len(s_extra))])
 
     def _turn(
         self,
@@ -411,37 +396,9 @@ class BlockNavigator:
         self.reference_sd = np.vstack([[rp.s_m, rp.d_m], ahead[:keep]])
         if not running:
             return 0.0, 0.0
-        errors = self._turn_errors(rp)
-        if self._turn_k is None:
-            k = pure_pursuit_curvature(ahead[:keep], rp, self.cfg.control.pursuit_m)
-        else:
-            k = self._turn_curvature(errors)
+        k = pure_pursuit_curvature(ahead[:keep], rp, self.cfg.control.pursuit_m)
         v = self.cfg.mission.turn_speed_mps * previous.speed_scale
         return self.limiter.wheels(self.limiter.step(v, k, dt))
-
-    def _turn_errors(self, rp) -> tuple[float, float] | None:
-        """The offset from the turn's path at the nearest point (left positive) and the
-        heading error from it; None on a zero-length step (a pivot's). Kept: the largest
-        offset, whichever law follows the turn."""
-        path, i = self._turn_sd, self._turn_i
-        j = min(i, len(path) - 2)
-        tx, ty = path[j + 1] - path[j]
-        norm = math.hypot(tx, ty)
-        if norm < 1e-9:
-            return None
-        tx, ty = tx / norm, ty / norm
-        ex, ey = rp.s_m - path[i, 0], rp.d_m - path[i, 1]
-        e_d = tx * ey - ty * ex
-        self.turn_tracking_max_m = max(self.turn_tracking_max_m, abs(e_d))
-        return e_d, math.remainder(rp.heading_rad - math.atan2(ty, tx), 2 * math.pi)
-
-    def _turn_curvature(self, errors: tuple[float, float] | None) -> float:
-        """The turn's curvature at the nearest point and the feedback on its errors."""
-        k = float(self._turn_k[self._turn_i])
-        if errors is None:
-            return k
-        e_d, e_h = errors
-        return k - TURN_GAIN_D_PER_M2 * e_d - TURN_GAIN_H_PER_M * math.sin(e_h)
 
     def _aligned(self, rp) -> bool:
         m = self.cfg.mission
@@ -451,7 +408,6 @@ class BlockNavigator:
 
     def _hand_over(self, rp, now: float) -> None:
         lateral, heading = abs(rp.d_m), abs(rp.heading_rad)
-        self.handover_errors.append((lateral, math.degrees(heading)))
         if not self._aligned(rp):
             self.handovers_misaligned += 1
             log.warning(
