@@ -308,18 +308,8 @@ class SimOrchard:
                     v = self.vehicle
                     px = v.x_m + PERSON_AHEAD_M * math.cos(v.yaw_rad)
                     py = v.y_m + PERSON_AHEAD_M * math.sin(v.yaw_rad)
-                    s, d = self.frame.from_enu(px, py)
-                    z0 = float(self.world.ground_height(px, py))
-                    self._person = Solid(
-                        px,
-                        py,
-                        PERSON_RADIUS_M,
-                        z0,
-                        z0 + PERSON_HEIGHT_M,
-                        KIND_PERSON,
-                        False,
-                        float(s),
-                        float(d),
+                    self._person = self._standing(
+                        px, py, PERSON_RADIUS_M, PERSON_HEIGHT_M, KIND_PERSON, False
                     )
                     self._set_world([*self.base_world.solids, self._person])
                     self.person_history.append([t, math.inf, px, py])
@@ -356,13 +346,18 @@ class SimOrchard:
             return
         x0, y0 = self.person_history[-1][2], self.person_history[-1][3]
         walked = PERSON_WALK_MPS * (t - since)
-        px, py = x0 + walked * ux, y0 + walked * uy
-        s, d = self.frame.from_enu(px, py)
-        z0 = float(self.world.ground_height(px, py))
-        self._person = Solid(
-            px, py, p.radius_m, z0, z0 + PERSON_HEIGHT_M, KIND_PERSON, False, float(s), float(d)
+        self._person = self._standing(
+            x0 + walked * ux, y0 + walked * uy, p.radius_m, PERSON_HEIGHT_M, KIND_PERSON, False
         )
         self._set_world([*self.base_world.solids, self._person])
+
+    def _standing(
+        self, x: float, y: float, radius_m: float, height_m: float, kind: str, box: bool
+    ) -> Solid:
+        """A solid standing on the ground at ENU (x, y), its row-frame place with it."""
+        s, d = self.frame.from_enu(x, y)
+        z0 = float(self.base_world.ground_height(x, y))
+        return Solid(float(x), float(y), radius_m, z0, z0 + height_m, kind, box, float(s), float(d))
 
     def _trunks_xy_m(self) -> np.ndarray:
         """(N, 2) ENU centres of the trees (the canopy's crowns stand over them)."""
@@ -373,11 +368,8 @@ class SimOrchard:
         solids = list(self.base_world.solids)
         for k, v_mps in self._walkers:
             o = solids[k]
-            s_m = o.s_m + v_mps * t
-            x, y = self.frame.to_enu(s_m, o.d_m)
-            z0 = float(self.base_world.ground_height(x, y))
-            solids[k] = Solid(float(x), float(y), o.radius_m, z0, z0 + (o.z1_m - o.z0_m),
-                              o.kind, o.box, s_m, o.d_m)  # fmt: skip
+            x, y = self.frame.to_enu(o.s_m + v_mps * t, o.d_m)
+            solids[k] = self._standing(x, y, o.radius_m, o.z1_m - o.z0_m, o.kind, o.box)
         self._set_world(solids if self._person is None else [*solids, self._person])
 
     def _set_world(self, solids: list[Solid]) -> None:

@@ -14,16 +14,21 @@ from sim_hw.rig import load_rig
 from sim_hw.world import KIND_OBSTACLE
 
 
-@pytest.fixture
-def orchard(tmp_path):
+def make_orchard(tmp_path, faults=()) -> SimOrchard:
     sc = load_scenario(DEFAULT_SCENARIO)  # paper field 1: obstacles at (4, 0.6), (8, -0.8) ...
     cfg = sim_config(load_config(DEFAULT_CONFIG), sc, tmp_path / "devices.json")
-    o = SimOrchard(
+    return SimOrchard(
         sc,
         on_bus(load_rig(DEFAULT_RIG), cfg),
         lidar_target=("127.0.0.1", 9),
         device_file=tmp_path / "devices.json",
+        faults=faults,
     )
+
+
+@pytest.fixture
+def orchard(tmp_path):
+    o = make_orchard(tmp_path)
     yield o
     o.close()
 
@@ -89,3 +94,34 @@ def test_the_truth_costs_32_bytes_a_step_and_keeps_every_step(orchard):
     assert tr.sd[-1] == pytest.approx([float(s), float(d)], abs=1e-12)
     xy = np.array(o.frame.to_enu(*tr.sd.T))
     assert tr.path_length_m == pytest.approx(float(np.hypot(*np.diff(xy, axis=1)).sum()))
+
+
+def test_the_person_fault_steps_out_of_the_robots_way_then_is_gone(tmp_path):
+    """The person appears 2 m ahead; when the fault ends they walk square to the robot's
+    heading (to its left when straight ahead) at PERSON_WALK_MPS, and after PERSON_LEAVE_S
+    they are gone: they never vanish where they stood."""
+    from sim_hw.orchard import PERSON_AHEAD_M, PERSON_LEAVE_S, PERSON_WALK_MPS, Fault
+
+    o = make_orchard(tmp_path, (Fault("person", 1.0, 2.0),))
+    try:
+        v = o.vehicle
+        heading = np.array([math.cos(v.yaw_rad), math.sin(v.yaw_rad)])
+        left = np.array([-heading[1], heading[0]])
+        o._apply_faults(1.0)
+        start = np.array([o._person.x_m, o._person.y_m])
+        assert np.allclose(start, (v.x_m, v.y_m) + PERSON_AHEAD_M * heading)
+        assert any(s is o._person for s in o.world.solids)
+        o._apply_faults(2.5)  # still standing there
+        assert np.allclose((o._person.x_m, o._person.y_m), start)
+        o._apply_faults(3.0)  # the fault ends: they start to walk
+        assert o.person_history[-1][1] == 3.0
+        o._apply_faults(4.0)
+        moved = np.array([o._person.x_m, o._person.y_m]) - start
+        assert moved @ left == pytest.approx(PERSON_WALK_MPS * 1.0)
+        assert moved @ heading == pytest.approx(0.0, abs=1e-9)
+        z0 = o.base_world.ground_height(o._person.x_m, o._person.y_m)
+        assert o._person.z0_m == pytest.approx(z0)
+        o._apply_faults(3.0 + PERSON_LEAVE_S)
+        assert o._person is None and len(o.world.solids) == len(o.base_world.solids)
+    finally:
+        o.close()
