@@ -81,6 +81,12 @@ def config(rows: bool):
     )
 
 
+def pose_step_m(prev, p) -> float:
+    """How far the fused pose jumped between two ticks, less what the robot drove."""
+    moved = math.hypot(p.x_m - prev.x_m, p.y_m - prev.y_m)
+    return abs(moved - abs(prev.speed_mps) * (p.stamp_s - prev.stamp_s))
+
+
 def one(seed: int, rows: bool) -> dict:
     sc = lane(seed)
     run = SimRun(sc, config(rows))
@@ -100,8 +106,7 @@ def one(seed: int, rows: bool) -> dict:
         i = int(np.argmin(np.abs(tr.t_s - p.stamp_s)))
         s_est, d_est = frame.from_enu(p.x_m, p.y_m)
         if prev is not None:  # the whole run: the step when the first scan's rows fuse too
-            moved = math.hypot(p.x_m - prev.x_m, p.y_m - prev.y_m)
-            steps.append(abs(moved - abs(prev.speed_mps) * (p.stamp_s - prev.stamp_s)))
+            steps.append(pose_step_m(prev, p))
         prev = p
         if p.stamp_s < t_move:
             standing.append(abs(float(d_est) - float(tr.sd[i, 1])))
@@ -161,8 +166,7 @@ def headland(seed: int, rows: bool) -> dict:
         if not (math.isfinite(prev.sigma_xy_m) and math.isfinite(p.sigma_xy_m)):
             continue
         if any(0.0 <= p.stamp_s - t <= 1.0 for t in returns):
-            moved = math.hypot(p.x_m - prev.x_m, p.y_m - prev.y_m)
-            worst = max(worst, abs(moved - abs(prev.speed_mps) * (p.stamp_s - prev.stamp_s)))
+            worst = max(worst, pose_step_m(prev, p))
     return {
         "seed": seed,
         "fusion": "rows" if rows else "gnss_only",

@@ -24,6 +24,7 @@ infinite values never pass. Pure: the loop feeds it.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from enum import Enum
 
@@ -500,7 +501,7 @@ class IntrusionMonitor:
         self,
         world_xy: list[tuple[float, float]],
         vehicle_xy: list[tuple[float, float]],
-        also_seen_xy: list[tuple[float, float]] = (),
+        also_seen_xy: Sequence[tuple[float, float]] = (),
     ) -> bool:
         """``world_xy``/``vehicle_xy``: this scan's obstacles; ``also_seen_xy`` (world): what
         else it saw (the trunks of the rows), never an intruder, and known for the next scan:
