@@ -79,6 +79,13 @@ def median_period(ts: list[float]) -> float:
     return statistics.median(b - a for a, b in zip(ts, ts[1:], strict=False))
 
 
+MOVED_M = 0.05  # mower-sim's robot has left its start (along the row)
+
+
+class NeverMoved(AssertionError):
+    """The robot stood at its start for a whole wait: a start-up that did not happen."""
+
+
 @dataclass
 class HilRun:
     """One HIL run in ``workdir``: start(), then wait/kill, then finish() -> summary."""
@@ -182,15 +189,52 @@ class HilRun:
         return last  # type: ignore[return-value]
 
     def wait_until_s(self, s_m: float, timeout_wall_s: float) -> None:
+        """Until mower-sim's robot has passed ``s_m`` along the row. :class:`NeverMoved` if it
+        stood at the start for the whole timeout (what the controller said is in the error)."""
         deadline = time.monotonic() + timeout_wall_s
+        moved = False
         while True:
             st = self.sim_status()
             if st is not None and st[1] >= s_m:
                 return
+            moved = moved or (st is not None and abs(st[1]) >= MOVED_M)
             assert self.procs["sim"].poll() is None, "mower-sim ended early:\n" + self.log("sim")
             assert self.procs["ctl"].poll() is None, "mower-ctl ended early:\n" + self.log("ctl")
-            assert time.monotonic() < deadline, f"s never reached {s_m} m:\n" + self.log("sim")
+            if time.monotonic() >= deadline:
+                logs = f"mower-ctl:\n{self.log('ctl')}\nmower-sim:\n{self.log('sim')[-1500:]}"
+                if not moved:
+                    raise NeverMoved(f"{self.workdir.name}: the robot never moved\n{logs}")
+                raise AssertionError(f"s never reached {s_m} m\n{logs}")
             time.sleep(0.2)
+
+    def start_until_s(self, s_m: float, timeout_wall_s: float) -> HilRun:
+        """start(), then :meth:`wait_until_s`; the run whose robot got there.
+
+        A robot that never left the start is a start-up that failed, which is not what the
+        tests that call this check (test_paper_field_1_reaches_goal does, with no second
+        chance): its logs are printed and one fresh run, in ``workdir/second-start``, is
+        made. A robot that moved but fell short fails at once."""
+        self.start()
+        try:
+            self.wait_until_s(s_m, timeout_wall_s)
+            return self
+        except NeverMoved as first:
+            print(f"\nHIL start-up failed, one more run:\n{first}")
+            self.close()
+        again = HilRun(
+            self.workdir / "second-start",
+            faults=self.faults,
+            exit_when_still_s=self.exit_when_still_s,
+            duration_s=self.duration_s,
+            k=self.k,
+        )
+        try:
+            again.start()
+            again.wait_until_s(s_m, timeout_wall_s)
+        except BaseException:
+            again.close()
+            raise
+        return again
 
     def kill_controller(self) -> None:
         self.t_kill = time.time()  # the signal is sent (the process may still run a moment)

@@ -157,8 +157,7 @@ def test_drive_heartbeat_loss_stops(hil_dir):
 def test_killed_controller_drives_quick_stop(hil_dir):
     run = HilRun(hil_dir, duration_s=SIM_RUN_S)
     try:
-        run.start()
-        run.wait_until_s(3.0, run.k * 40 + 400)
+        run = run.start_until_s(3.0, run.k * 40 + 400)
         s_kill = run.sim_status()[1]
         run.kill_controller()
         summary = run.wait_sim(run.k * 20 + 30)
