@@ -276,6 +276,7 @@ class BlockRun(SimRun):
             touch_ups=len(nav.touch_ups_m) if nav is not None else 0,
             touch_up_m=round(sum(nav.touch_ups_m), 2) if nav is not None else 0.0,
             touch_ups_unfit=nav.touch_ups_unfit if nav is not None else 0,
+            touch_up_replans=nav.touch_up_replans if nav is not None else 0,
             handovers_misaligned=nav.handovers_misaligned if nav is not None else 0,
             detours=nav.detours if nav is not None else 0,
             row_end_mismatch=nav.row_end_mismatch if nav is not None else None,

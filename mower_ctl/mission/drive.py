@@ -45,6 +45,15 @@ MAX_MEMBER_SCANS = 600  # the row members of this many scans are kept along a pa
 HANDOVER_M = 0.2  # the turn ends this far before its end (or at the pass's start line)
 ALIGN_EXTRA_M = 1.0  # and, not yet aligned there, follows the pass line this much further
 RESUME_SAME_M = 0.3  # a resumed turn's stretches this much farther than the nearest are as near
+# A touch-up's path keeps touchup.ZONE_MARGIN_M (0.15 m) beyond the stop zone's band from the
+# obstacles it goes round, where they were remembered when its pass ended. The memory moves
+# with the pose it was seen from: under RTK float the obstacle of the missions' canopy block
+# moved 0.2 m across the line as the robot came back to it, its disc reached into the stop
+# zone and the robot waited there for minutes. Once one of them is remembered this far from
+# where the leg was planned round it, the leg is planned again round where it is now and
+# followed on from the robot's place on it (as a resumed turn is).
+TOUCH_UP_REPLAN_M = 0.05
+TOUCH_UP_MATCH_M = 0.5  # the remembered obstacle nearest a touch-up's, within this, is it
 
 
 @dataclass
@@ -70,6 +79,8 @@ class BlockNavigator:
         self.touch_ups_unfit = 0  # shadows left: no room round the obstacles
         # the turn in force, a touch-up: the shadows it goes round and what else it keeps clear of
         self._touch_up: tuple[list[Shadow], list[Shadow]] | None = None
+        self.touch_up_replans = 0  # touch-ups planned again round where their obstacles moved
+        self._touch_up_tried: list[Shadow] | None = None  # where a new plan last did not fit
         self._resume_fraction: float | None = None  # how far into its turn a record was
         self.handovers_misaligned = 0
         self.passes_done: list[int] = []  # each pass as it ended, in order
@@ -324,9 +335,12 @@ class BlockNavigator:
             log.info("pass %d done; %s (%.1f m) to pass %d", i + 1, turn.type, turn.length_m, i + 2)
         return False
 
-    def _touch_up_leg(self, i: int, found: list[Shadow], others: list[Shadow]) -> Turn | None:
+    def _touch_up_leg(
+        self, i: int, found: list[Shadow], others: list[Shadow], again: bool = False
+    ) -> Turn | None:
         """The touch-up after pass ``i`` round ``found``, clear of ``others``
-        (mission/touchup.py); None when it does not fit."""
+        (mission/touchup.py); None when it does not fit (a shadow left, counted, unless
+        ``again``: a leg planned anew whose old one goes on)."""
         c, plan = self.cfg, self.plan
         try:
             leg = touch_up(
@@ -340,10 +354,14 @@ class BlockNavigator:
                 c.safety.stop_zone.half_width_m,
             )
         except NoTurn as exc:
+            if again:
+                log.info("pass %d: its touch-up goes on as planned: %s", i + 1, exc)
+                return None
             self.touch_ups_unfit += 1
             log.warning("pass %d: its obstacles' shadow is left: %s", i + 1, exc)
             return None
         self._touch_up = (found, others)
+        self._touch_up_tried = None
         return leg
 
     def _enter_turn(self, index: int, now: float | None, leg: Turn | None = None) -> None:
@@ -375,6 +393,8 @@ class BlockNavigator:
     ) -> tuple[float, float]:
         if pose is None:
             return 0.0, 0.0
+        if self._touch_up is not None and seen is not None:
+            self._follow_touch_up(seen)
         path = self._turn_sd
         rp = row_pose(self.rows, pose)
         if self._turn_i < 0:  # resumed mid-turn: the nearest point of the whole turn
@@ -399,6 +419,51 @@ class BlockNavigator:
         k = pure_pursuit_curvature(ahead[:keep], rp, self.cfg.control.pursuit_m)
         v = self.cfg.mission.turn_speed_mps * previous.speed_scale
         return self.limiter.wheels(self.limiter.step(v, k, dt))
+
+    def _follow_touch_up(self, seen: Seen) -> None:
+        """The touch-up planned again once an obstacle it goes round is remembered
+        TOUCH_UP_REPLAN_M or more from where it was (module docstring); the old leg stays
+        when the new one does not fit."""
+        found, others = self._touch_up
+        if not len(seen.obstacles_sd):
+            return
+        f = self.plan.passes[self.leg.index - 1].drive_frame
+        now_enu = self.rows.to_enu_array(seen.obstacles_sd)
+        moved, drift = [], 0.0
+        for o in self._touch_up_tried or found:
+            x, y = f.to_enu(o.s_m, o.d_m)
+            dist = np.hypot(now_enu[:, 0] - x, now_enu[:, 1] - y)
+            k = int(np.argmin(dist))
+            if dist[k] > TOUCH_UP_MATCH_M:  # forgotten or not seen: where it was planned
+                moved.append(o)
+                continue
+            drift = max(drift, float(dist[k]))
+            s, d = f.to_row(*now_enu[k])
+            moved.append(Shadow(float(s), float(d), float(seen.radii_m[k])))
+        if drift < TOUCH_UP_REPLAN_M:
+            return
+        sd = np.array(f.to_row_array(now_enu)).reshape(-1, 2)
+        everything = known(sd, seen.radii_m, seen.persons, self.cfg.safety.person_clearance_m)
+        rest = [
+            e
+            for e in everything
+            if min(math.hypot(e.s_m - o.s_m, e.d_m - o.d_m) for o in moved) > TOUCH_UP_MATCH_M
+        ]
+        i, started_s = self.leg.index - 1, self.leg.started_s
+        fraction = max(self._turn_i, 0) / max(len(self._turn_sd) - 1, 1)
+        leg = self._touch_up_leg(i, moved, rest, again=True)
+        if leg is None:  # the old leg goes on; tried again once they move on from here
+            self._touch_up_tried = moved
+            return
+        self.touch_up_replans += 1
+        log.info(
+            "pass %d's touch-up planned again: its obstacle is remembered %.2f m from where it was",
+            i + 1,
+            drift,
+        )
+        self._enter_turn(i + 1, started_s, leg)
+        self._turn_i = -1  # the robot's place on the new leg, found as a resumed turn's
+        self._resume_fraction = fraction
 
     def _aligned(self, rp) -> bool:
         m = self.cfg.mission

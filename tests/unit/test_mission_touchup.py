@@ -149,13 +149,20 @@ def seen_with(obstacles_sd, radii, persons):
     )
 
 
-def test_the_navigator_drives_a_touch_up_after_a_swerve_and_resumes_it_where_it_was():
+def swerved_first_pass():
+    """A navigator at the end of the block's first pass, which swerved 0.6 m round the
+    middle of its line: the plan, the navigator, the pass and the middle's s."""
     plan = block_plan()
     nav = BlockNavigator(CFG, plan)
     p = plan.passes[0]
     mid = p.length_m / 2.0
     s = np.linspace(0.0, p.length_m, 300)
     nav._driven_sd = list(zip(s, 0.6 * np.exp(-(((s - mid) / 1.5) ** 2)), strict=True))
+    return plan, nav, p, mid
+
+
+def test_the_navigator_drives_a_touch_up_after_a_swerve_and_resumes_it_where_it_was():
+    plan, nav, p, mid = swerved_first_pass()
     seen = seen_with([[mid, 0.0]], [0.1], [False])
     nav._pass_ended(seen, 10.0)
     assert nav.turning and nav._touch_up == ([Shadow(mid, 0.0, 0.1)], [])
@@ -191,6 +198,80 @@ def test_the_navigator_drives_a_touch_up_after_a_swerve_and_resumes_it_where_it_
     here = np.flatnonzero(np.hypot(path[:, 0] - rp[0][0], path[:, 1] - rp[0][1]) < 0.06)
     assert len(here) >= 2 and here.min() < len(path) / 2  # T1 and T2 both pass here
     assert later._turn_i >= here.max() - 1  # T2's
+
+
+def test_a_touch_up_is_planned_again_round_where_its_obstacle_is_remembered_now():
+    """Under RTK float the remembered obstacle moves with the pose it is seen from (0.2 m
+    across the line on the missions' canopy block): the leg planned round where it was would
+    take its disc into the stop zone. 3 cm is noise; 12 cm gets a new leg round the new place,
+    followed on from where the robot is, its clearance kept, the turn's start time kept."""
+    from mower_ctl.mission.drive import TOUCH_UP_REPLAN_M
+    from mower_ctl.safety import Decision, State
+
+    plan, nav, p, mid = swerved_first_pass()
+    nav._pass_ended(seen_with([[mid, 0.0]], [0.1], [False]), 10.0)
+    assert nav._touch_up == ([Shadow(mid, 0.0, 0.1)], [])
+    old = nav._turn_sd.copy()
+    x, y = p.drive_frame.to_enu(mid + 2.0, 0.0)  # on T1, heading back along the pass
+    pose = Pose2D(20.0, x, y, p.end_pose()[2] + math.pi)
+    paused = Decision(State.PAUSED, 0.0, (), False)
+
+    def remembered_at(d_m, *more):
+        xy = [p.drive_frame.to_enu(mid, d_m), *(p.drive_frame.to_enu(*m) for m in more)]
+        n = len(xy)
+        return seen_with([nav.rows.to_row(*e) for e in xy], [0.1] * n, [False] * n)
+
+    def gap(path_sd, d_m):
+        ox, oy = nav.rows.to_row(*p.drive_frame.to_enu(mid, d_m))
+        return np.hypot(path_sd[:, 0] - ox, path_sd[:, 1] - oy).min()
+
+    nav.track(pose, remembered_at(0.03), paused, 0.02, 20.0)
+    assert 0.03 < TOUCH_UP_REPLAN_M and nav.touch_up_replans == 0
+    assert np.array_equal(nav._turn_sd, old)
+    nav.track(pose, remembered_at(0.12), paused, 0.02, 20.02)
+    assert nav.touch_up_replans == 1 and nav.touch_ups_unfit == 0
+    (moved,), others = nav._touch_up
+    assert (moved.s_m, moved.d_m) == pytest.approx((mid, 0.12), abs=1e-9) and others == []
+    want = clearance_m(0.1, STOP_HALF) - 0.011
+    assert gap(old, 0.12) < want <= gap(nav._turn_sd, 0.12)  # the old leg was too near
+    assert nav.leg.started_s == 10.0 and nav.turning
+    here = nav._turn_sd[nav._turn_i]
+    assert math.dist(here, nav.rows.to_row(x, y)) < 0.1  # on from the robot's place, on T1
+    assert nav._turn_i < len(nav._turn_sd) / 2
+    nav.track(pose, remembered_at(0.12), paused, 0.02, 20.04)
+    assert nav.touch_up_replans == 1  # planned round the new place: nothing moved since
+    # moved on, with another obstacle remembered 0.75 m beside it: no new leg fits on its
+    # left, the right one round both is taken
+    nav.track(pose, remembered_at(0.2, (mid, 0.95)), paused, 0.02, 20.06)
+    assert nav.touch_up_replans == 2 and len(nav._touch_up[1]) == 1
+    sd = nav._turn_sd
+    assert gap(sd, 0.2) >= want
+
+
+def test_a_touch_up_that_no_longer_fits_goes_on_as_planned_and_is_not_tried_each_tick(
+    monkeypatch,
+):
+    """Moved, with another obstacle 0.75 m on its left and a person in the lane on its
+    right (grown by the person clearance): no new leg fits. The old one goes on (the stop
+    zone still stops the robot where it must), no shadow is counted as left, and the
+    planning is not done again each tick while nothing moves further."""
+    import mower_ctl.mission.drive as drive
+    from mower_ctl.safety import Decision, State
+
+    plan, nav, p, mid = swerved_first_pass()
+    nav._pass_ended(seen_with([[mid, 0.0]], [0.1], [False]), 10.0)
+    old = nav._turn_sd.copy()
+    calls = []
+    real = drive.touch_up
+    monkeypatch.setattr(drive, "touch_up", lambda *a: calls.append(1) or real(*a))
+    x, y = p.drive_frame.to_enu(mid + 2.0, 0.0)
+    pose = Pose2D(20.0, x, y, p.end_pose()[2] + math.pi)
+    xy = [p.drive_frame.to_enu(*sd) for sd in ((mid, 0.12), (mid, 0.87), (mid + 3.0, -0.6))]
+    seen = seen_with([nav.rows.to_row(*e) for e in xy], [0.1, 0.1, 0.25], [False, False, True])
+    for k in range(3):
+        nav.track(pose, seen, Decision(State.PAUSED, 0.0, (), False), 0.02, 20.0 + 0.02 * k)
+    assert len(calls) == 1 and nav.touch_up_replans == 0 and nav.touch_ups_unfit == 0
+    assert np.array_equal(nav._turn_sd, old) and nav._touch_up[0] == [Shadow(mid, 0.0, 0.1)]
 
 
 def test_a_pass_that_kept_its_line_gets_no_touch_up():
