@@ -45,7 +45,16 @@ The gate cannot lock the filter out: when every fix has been rejected for
 position is re-initialized from the fix (``gnss_reset``; yaw is kept, so the jump is a pure
 translation), unless the map's trunks held the position along and across the row within
 that time and the fix is not RTK fixed: under a canopy it is the float's multipath jump
-that disagrees, not the filter (``gnss_reset_refused_trunks``). Every :class:`Pose2D` says so
+that disagrees, not the filter (``gnss_reset_refused_trunks``). The row fits cannot be locked
+out either: a float solution's error wanders over seconds, a filter that takes its fixes as
+independent follows the wander and grows sure of it, and then refuses every fit of the rows
+that disagrees (the missions' canopy block: 0.37 m off, sigma 0.02 m, every fit refused for
+280 s). When every fit has been refused for ``fusion.rows_reset_after_s``, no RTK fixed fix
+has been used meanwhile and the refused fits agree across the lane (within
+``rows_reset_spread_m`` of their median, which is at most ``rows_reset_max_m``: farther is
+another lane's rows), the filter's variance across the lane is opened to the median's square
+and the fit taken (``rows_reset``); with RTK fixed in use the fits are wrong
+(``rows_reset_refused_fixed``). Every :class:`Pose2D` says so
 (``reset_count``, ``reset_stamp_s``, ``reset_shift_enu_m``): the supervisor pauses the robot
 over the jump, and what was mapped with the old position moves with it.
 """
@@ -158,8 +167,11 @@ class PoseEkf:
         self.reset_count = 0
         self.last_reset_s: float | None = None
         self.last_reset_shift_m = (0.0, 0.0)  # the position's jump (ENU) at that reset
+        self.last_reset_why = ""  # what moved it, in words (the journal's)
         self._rejected_since_s: float | None = None  # first fix of the current rejected run
         self.last_along_s: float | None = None  # the last along-row fix from the map's trunks
+        self.last_trusted_fix_s = -math.inf  # the last fix used whose sigma is trusted
+        self._rows_refused: list[tuple[float, float]] = []  # (stamp, lateral innovation)
         self._last_imu_yaw_s = -math.inf
         self.counters: dict[str, int] = {}
 
@@ -414,11 +426,56 @@ class PoseEkf:
         rel_yaw = wrap_pi(float(x[IYAW]) - m.rows.yaw_rad)
         hx = np.array([[(float(x[IX]) - ox) * lx + (float(x[IY]) - oy) * ly], [rel_yaw]])
         z = np.array([[lateral], [rel_yaw + wrap_pi(psi - rel_yaw)]])  # no wrap across pi
-        used = self._update("rows", z, H, hx, np.array(m.fit.cov, dtype=float),
-                            self.cfg.gate_chi2_2dof)  # fmt: skip
+        R = np.array(m.fit.cov, dtype=float)
+        used = self._update("rows", z, H, hx, R, self.cfg.gate_chi2_2dof)
+        if used:
+            self._rows_refused.clear()
+        elif self._rows_locked_out(m.stamp_s, float(z[0, 0] - hx[0, 0])):
+            self._reopen_across(H, hx, z, R)
+            used = True
         if m.along is not None:
             self._on_along(m, lag)
         return used
+
+    def _rows_locked_out(self, stamp_s: float, lateral_m: float) -> bool:
+        """One more refused fit (its innovation across the lane); True when the refused run
+        says the filter is wrong across the lane (see the module text)."""
+        c = self.cfg
+        run = self._rows_refused
+        run.append((stamp_s, lateral_m))
+        if c.rows_reset_after_s <= 0.0 or stamp_s - run[0][0] < c.rows_reset_after_s:
+            return False
+        if stamp_s - self.last_trusted_fix_s <= c.rows_reset_after_s:
+            self._count("rows_reset_refused_fixed")
+            run.clear()
+            return False
+        ys = np.array([y for _, y in run])
+        median = float(np.median(ys))
+        if np.abs(ys - median).max() > c.rows_reset_spread_m or abs(median) > c.rows_reset_max_m:
+            run.pop(0)  # the run goes on; its oldest fit leaves the judgement
+            return False
+        return True
+
+    def _reopen_across(self, H: np.ndarray, hx: np.ndarray, z: np.ndarray, R: np.ndarray) -> None:
+        """The refused run's verdict: the variance across the lane opened by the median
+        innovation's square (the filter honestly unsure there), then this fit taken; a
+        position reset as a GNSS reset is (the supervisor pauses over the jump)."""
+        ys = np.array([y for _, y in self._rows_refused])
+        median = float(np.median(ys))
+        self._rows_refused.clear()
+        u = H[0].reshape(N, 1)  # across the lane, in the state's x and y
+        P = self.ekf.P
+        P += (median * median + float(ys.var())) * (u @ u.T)
+        old_x, old_y = float(self.x[IX]), float(self.x[IY])
+        if not self._update("rows", z, H, hx, R, math.inf):
+            return
+        self._count("rows_reset")
+        self.reset_count += 1
+        self.last_reset_s = self.t_s
+        self.last_reset_shift_m = (float(self.x[IX]) - old_x, float(self.x[IY]) - old_y)
+        self.last_reset_why = (
+            f"onto the trunk rows after {self.cfg.rows_reset_after_s:.1f} s of refused fits"
+        )
 
     def _on_along(self, m: RowMeasurement, lag_s: float) -> bool:
         """The position along the lane from the map's trunks (see the module text)."""
@@ -505,6 +562,8 @@ class PoseEkf:
         ):
             self.last_gnss_s = m.stamp_s
             self._rejected_since_s = None
+            if int(m.quality) in self.cfg.gst_trusted_qualities:
+                self.last_trusted_fix_s = m.stamp_s
             return True
         if self._rejected_since_s is None:
             self._rejected_since_s = m.stamp_s
@@ -519,6 +578,7 @@ class PoseEkf:
             self.reset_count += 1
             self.last_reset_s = m.stamp_s
             self.last_reset_shift_m = (e - ax - old_x, n - ay - old_y)
+            self.last_reset_why = f"from GNSS after {reset_after:.1f} s of rejected fixes"
             return True
         return False
 

@@ -69,9 +69,7 @@ class Localizer:
             s1, d1 = self.rows.to_row(dx, dy)
             shift = (s1 - s0, d1 - d0)
             log.warning(
-                "pose re-initialized from GNSS after %.1f s of rejected fixes: moved %.2f m",
-                ekf.cfg.gnss_reset_after_s,
-                math.hypot(dx, dy),
+                "pose re-initialized %s: moved %.2f m", ekf.last_reset_why, math.hypot(dx, dy)
             )
         return Localized(
             pose=pose,

@@ -106,6 +106,27 @@ class FusionConfig:
         le=60,
         doc="every fix rejected this long: re-initialize the position from the fix (0: never)",
     )
+    rows_reset_after_s: float = param(
+        1.0,
+        ge=0,
+        le=60,
+        doc="every row fit refused this long while no RTK fixed fix is in use, the fits "
+        "agreeing across the lane within rows_reset_spread_m: the filter is taken to be wrong "
+        "across the lane and moved onto them (0: never)",
+    )
+    rows_reset_spread_m: float = param(
+        0.05,
+        ge=0.001,
+        le=1.0,
+        doc="how far the refused fits may lie from their median across the lane",
+    )
+    rows_reset_max_m: float = param(
+        0.5,
+        ge=0.01,
+        le=2.0,
+        doc="the refused fits move the filter at most this far across the lane: farther, "
+        "they are another lane's rows (a lane is 2.5 m or more wide)",
+    )
     max_predict_step_s: float = param(
         0.05, ge=0.001, le=1.0, doc="predict in sub-steps of this size"
     )

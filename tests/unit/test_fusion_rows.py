@@ -158,3 +158,59 @@ def test_a_float_jump_does_not_reset_a_position_the_trunks_hold():
     assert np.abs(held.arr("err_lateral", 10.0)).max() < 0.05
     lateral_only = simulate(schedule=JUMP, extra=row_fits())
     assert lateral_only.ekf.counters.get("gnss_reset", 0) >= 1
+
+
+def late_rows(start_s: float, shift_m: float = 0.0):
+    """The row fits from ``start_s`` on (before it the lane's rows were out of sight), each
+    ``shift_m`` off across the lane (0: right)."""
+    good = row_fits()
+
+    def extra(t, st):
+        if t < start_s:
+            return []
+        out = good(t, st)
+        for i, m in enumerate(out):
+            f = m.fit
+            moved = RowFit(f.lateral_m + shift_m, f.heading_rad, f.cov, 10, 10, 0.02, 20.0)
+            out[i] = RowMeasurement(moved, m.rows, m.stamp_s)
+        return out
+
+    return extra
+
+
+def test_rows_refused_by_a_filter_that_followed_the_float_take_it_back():
+    """20 s of float 0.4 m off across the lane with no rows in sight: the filter follows it
+    and grows sure of it, so the gate refuses every fit of the rows once they come (the
+    missions' canopy block: 280 s). After rows_reset_after_s of agreeing refused fits the
+    filter is moved onto them (a position reset: the supervisor pauses over it); without
+    the escape it stays off."""
+    start = 20.0
+    locked = simulate(
+        schedule=FLOAT, extra=late_rows(start), fusion=FusionConfig(rows_reset_after_s=0.0)
+    )
+    c = locked.ekf.counters
+    assert c["rows_rejected"] > 100 and "rows_reset" not in c
+    assert np.abs(locked.arr("err_lateral", start + 5.0)).min() > 0.25  # the float's, believed
+    run = simulate(schedule=FLOAT, extra=late_rows(start))
+    c = run.ekf.counters
+    assert c["rows_reset"] == 1 and c["rows_accepted"] > 100
+    assert run.ekf.reset_count == 1
+    after = FusionConfig().rows_reset_after_s
+    assert start + after <= run.ekf.last_reset_s <= start + 2.0 * after + 1.0
+    shift = math.hypot(*run.ekf.last_reset_shift_m)
+    assert 0.3 < shift < 0.5
+    lat = run.arr("err_lateral", start + 2.0)
+    assert np.abs(lat).max() < 0.05
+
+
+def test_another_lanes_rows_or_rows_that_disagree_with_rtk_fixed_move_nothing():
+    """Fits a lane's width off (another lane's rows) are refused for good: never farther than
+    rows_reset_max_m. Fits 0.4 m off while RTK fixed is in use are the wrong ones: refused
+    and counted, the position stays RTK's."""
+    far = simulate(schedule=FLOAT, extra=late_rows(20.0, shift_m=2.8 - BIAS_M))
+    assert "rows_reset" not in far.ekf.counters and far.ekf.reset_count == 0
+    fixed = simulate(extra=late_rows(5.0, shift_m=0.4))
+    c = fixed.ekf.counters
+    assert "rows_reset" not in c and c["rows_reset_refused_fixed"] >= 1
+    assert fixed.ekf.reset_count == 0
+    assert np.abs(fixed.arr("err_lateral", 10.0)).max() < 0.05
