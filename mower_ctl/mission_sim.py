@@ -227,6 +227,7 @@ class BlockRun(SimRun):
         done = nav.passes_done if nav is not None else []
         planned = len(self.plan.passes)
         times = nav.turn_times_s if nav is not None else []
+        errors = nav.handover_errors if nav is not None else []
         gaps = self.raster.gaps(self.cfg.mission.gap_report_m)
         skipped = planned - len(set(done))
         success = (
@@ -278,6 +279,9 @@ class BlockRun(SimRun):
             touch_ups_unfit=nav.touch_ups_unfit if nav is not None else 0,
             touch_up_replans=nav.touch_up_replans if nav is not None else 0,
             handovers_misaligned=nav.handovers_misaligned if nav is not None else 0,
+            handover_lateral_max_m=round(max((e[0] for e in errors), default=0.0), 3),
+            handover_heading_max_deg=round(max((e[1] for e in errors), default=0.0), 2),
+            turn_tracking_max_m=round(nav.turn_tracking_max_m, 3) if nav is not None else 0.0,
             detours=nav.detours if nav is not None else 0,
             row_end_mismatch=nav.row_end_mismatch if nav is not None else None,
             resumed=self.resumed is not None,

@@ -1,5 +1,6 @@
 """Driving a block's plan: each pass by the paper's planner in its own row frame, each headland
-turn by pure pursuit along the planned turn, and the hand-over between them.
+turn on the planned turn's own curvature with feedback on the offset and heading error from
+it (a pivot by pure pursuit of its points), and the hand-over between them.
 
 :class:`BlockNavigator` stands where :class:`mower_ctl.navigate.Navigator` stands in the tick
 (the same ``replan``/``track``/``restart``/``progress``), and drives one Navigator per pass, in
@@ -54,6 +55,14 @@ RESUME_SAME_M = 0.3  # a resumed turn's stretches this much farther than the nea
 # followed on from the robot's place on it (as a resumed turn is).
 TOUCH_UP_REPLAN_M = 0.05
 TOUCH_UP_MATCH_M = 0.5  # the remembered obstacle nearest a touch-up's, within this, is it
+# A turn with no pivot is followed by its own curvature plus feedback on the offset and the
+# heading error from it (k = k_path - TURN_GAIN_D_PER_M2 e_d - TURN_GAIN_H_PER_M sin e_h, the
+# linear path-tracking law of a unicycle per metre travelled: e_d'' + 2 zeta w e_d' + w^2 e_d
+# = 0 with w = 2.5 per metre, zeta = 1). Pure pursuit alone cuts a 0.8 m arc by about 0.25 m
+# at a 0.6 m look-ahead and leaves the turn's end with a heading error: the outline would
+# leave the checked path, and the entry would have to be longer to realign.
+TURN_GAIN_D_PER_M2 = 6.25
+TURN_GAIN_H_PER_M = 5.0
 
 
 @dataclass
@@ -83,6 +92,8 @@ class BlockNavigator:
         self._touch_up_tried: list[Shadow] | None = None  # where a new plan last did not fit
         self._resume_fraction: float | None = None  # how far into its turn a record was
         self.handovers_misaligned = 0
+        self.handover_errors: list[tuple[float, float]] = []  # (lateral m, heading deg)
+        self.turn_tracking_max_m = 0.0  # the farthest off a turn's path (curvature-followed)
         self.passes_done: list[int] = []  # each pass as it ended, in order
         self._members: list[np.ndarray] = []  # the row members seen along this pass
         self.row_end_mismatch: str | None = None  # why the last pass's end disagreed
@@ -102,6 +113,7 @@ class BlockNavigator:
         self.reference_sd: np.ndarray | None = None
         self._nav = self._pass_navigator(index)
         self._turn_sd: np.ndarray | None = None
+        self._turn_k: np.ndarray | None = None
         self._turn_i = 0
 
     def _resume(self, rec: dict) -> None:
@@ -381,6 +393,9 @@ class BlockNavigator:
         self._turn_sd = np.vstack([turn, extra])
         self._turn_left_m = np.concatenate([np.cumsum(step[::-1])[::-1], [0.0], -s_extra])
         self._turn_i = 0
+        k = poses[:, 3]
+        # a pivot turns in place: pure pursuit of its points (no curvature to feed forward)
+        self._turn_k = None if np.isnan(k).any() else np.concatenate([k, np.zeros(len(s_extra))])
 
     def _turn(
         self,
@@ -416,7 +431,10 @@ class BlockNavigator:
         self.reference_sd = np.vstack([[rp.s_m, rp.d_m], ahead[:keep]])
         if not running:
             return 0.0, 0.0
-        k = pure_pursuit_curvature(ahead[:keep], rp, self.cfg.control.pursuit_m)
+        if self._turn_k is None:
+            k = pure_pursuit_curvature(ahead[:keep], rp, self.cfg.control.pursuit_m)
+        else:
+            k = self._turn_curvature(rp)
         v = self.cfg.mission.turn_speed_mps * previous.speed_scale
         return self.limiter.wheels(self.limiter.step(v, k, dt))
 
@@ -465,6 +483,22 @@ class BlockNavigator:
         self._turn_i = -1  # the robot's place on the new leg, found as a resumed turn's
         self._resume_fraction = fraction
 
+    def _turn_curvature(self, rp) -> float:
+        """The turn's curvature at the nearest point and the feedback on the offset (left of
+        the path positive) and heading error from it; the turn's tracking error is kept."""
+        path, i = self._turn_sd, self._turn_i
+        j = min(i, len(path) - 2)
+        tx, ty = path[j + 1] - path[j]
+        norm = math.hypot(tx, ty)
+        if norm < 1e-9:
+            return float(self._turn_k[i])
+        tx, ty = tx / norm, ty / norm
+        ex, ey = rp.s_m - path[i, 0], rp.d_m - path[i, 1]
+        e_d = tx * ey - ty * ex
+        e_h = math.remainder(rp.heading_rad - math.atan2(ty, tx), 2 * math.pi)
+        self.turn_tracking_max_m = max(self.turn_tracking_max_m, abs(e_d))
+        return float(self._turn_k[i]) - TURN_GAIN_D_PER_M2 * e_d - TURN_GAIN_H_PER_M * math.sin(e_h)
+
     def _aligned(self, rp) -> bool:
         m = self.cfg.mission
         return abs(rp.d_m) <= m.align_lateral_m and abs(rp.heading_rad) <= math.radians(
@@ -473,6 +507,7 @@ class BlockNavigator:
 
     def _hand_over(self, rp, now: float) -> None:
         lateral, heading = abs(rp.d_m), abs(rp.heading_rad)
+        self.handover_errors.append((lateral, math.degrees(heading)))
         if not self._aligned(rp):
             self.handovers_misaligned += 1
             log.warning(

@@ -19,8 +19,8 @@ turning radius (out and back, turning by at most ``MAX_SLOPE_RAD``) with a strai
 them where the excursion is larger than the arcs make: its curvature is never above the
 turns' own. Several obstacles take the largest excursion each place asks for.
 
-The whole leg (turn, T1, turn, T2, the plan's turn) is followed like a headland turn (pure
-pursuit, the stop and slow zones along it) and must fit the turning space (trunks, fence,
+The whole leg (turn, T1, turn, T2, the plan's turn) is followed like a headland turn (on its
+curvature, the stop and slow zones along it) and must fit the turning space (trunks, fence,
 keep-outs) as turns do. A side that does not fit takes the other side's path, and a
 touch-up that fits neither way is left out (logged, counted). Pure: poses in, poses out.
 """
@@ -36,8 +36,9 @@ from mower_ctl.config.control import MissionConfig
 from mower_ctl.mission.plan import PlannedPass
 from mower_ctl.mission.turns import SAMPLE_M, NoTurn, Turn, TurnSpace, plan_turn
 
-# beyond the stop zone's band, the obstacle's edge from the planned path (pure pursuit cuts
-# inside a bulb's arc of the turning radius by about 0.06 m)
+# beyond the stop zone's band, the obstacle's edge from the planned path (pure pursuit cut
+# inside a bulb's arc of the turning radius by about 0.06 m; the turns' own law keeps within
+# 0.05 m of it, mission/drive.py)
 ZONE_MARGIN_M = 0.15
 SWERVE_REACH_M = 4.0  # a pass's swerve is looked for this far before and after an obstacle
 CLEARANCE_SLACK_M = 0.01  # the sampled path may pass this much nearer than the clearance

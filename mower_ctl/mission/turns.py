@@ -35,7 +35,7 @@ from mower_ctl.mission.geomap import OrchardMap
 SAMPLE_M = 0.1  # poses along a turn are checked this often
 PIVOT_STEP_RAD = math.radians(10.0)
 EXIT_STEP_M = 0.2
-ENTRY_MIN_M = 0.6  # the straight entry at least: the follower aligns on it
+ENTRY_MIN_M = 0.3  # the straight entry at least: the hand-over (0.2 m before its end) lies on it
 MAX_EXIT_M = 20.0
 UTURN_MAX_TURNING_RAD = math.pi + math.radians(30.0)
 OUTLINE_POINT_STEP_M = 0.15  # the outline is checked at points this far apart
@@ -179,7 +179,9 @@ def candidate_turns(
         turns.append(Turn("pivot", poses, gap + exit_m + entry_m, exit_m, "pivot"))
     for p in dubins_paths(a, b, radius_m):
         kind = "u-turn" if p.is_csc and p.turning_rad <= UTURN_MAX_TURNING_RAD else "omega"
-        poses = np.vstack([out_leg, p.sample(SAMPLE_M)[1:], in_leg[1:]])
+        body = p.sample(SAMPLE_M)
+        body[-1, 3] = 0.0  # and the entry's straight starts at its end
+        poses = np.vstack([out_leg[:-1], body, in_leg[1:]])  # the exit's end starts the body
         turns.append(Turn(kind, poses, p.length_m + exit_m + entry_m, exit_m, p.word))
     return sorted(turns, key=lambda t: t.length_m)
 

@@ -57,6 +57,8 @@ def test_every_pass_once_without_collision_or_fence_violation(block):
     assert s["collisions"] == [] and s["fence_violations"] == 0
     assert s["turns"] == s["passes_planned"] - 1
     assert s["handovers_misaligned"] == 0
+    # the turns are followed on their curvature: pure pursuit alone was 0.12 m off, 4.4 deg
+    assert s["turn_tracking_max_m"] < 0.1 and s["handover_heading_max_deg"] < 5.0
     assert s["final_state"] == "STOPPED"
 
 

@@ -6,6 +6,7 @@ import math
 
 import numpy as np
 import pytest
+import shapely
 
 from mower_base.messages import Pose2D
 from mower_ctl.config import Config
@@ -81,3 +82,37 @@ def test_a_turn_is_followed_forward_with_its_rollout_ahead_for_the_safety_zones(
     length = np.hypot(*np.diff(ref, axis=0).T).sum()
     left_m = np.hypot(*np.diff(want, axis=0).T).sum()
     assert length == pytest.approx(min(cfg.control.lookahead_m, left_m), abs=0.3)
+
+
+def test_a_turn_is_followed_on_its_own_curvature_and_hands_over_aligned():
+    """A unicycle driven by the navigator's wheel speeds, started 0.1 m off the turn: it
+    closes on the path, stays within a few centimetres of it (pure pursuit at the 0.6 m
+    look-ahead cuts the 0.8 m arcs by about 0.25 m) and reaches the pass aligned."""
+    from mower_ctl.safety import Decision, State
+
+    cfg = Config()
+    m = map_from_geojson(block_geojson(BlockSpec()), "b")
+    plan = plan_mission(m, cfg.mission, cfg.drives.track_width_m)
+    nav = BlockNavigator(cfg, plan)
+    nav._pass_ended(None, 10.0)
+    turn = plan.turns[0]
+    running = Decision(State.RUNNING, 1.0, (), True)
+    path = shapely.LineString(turn.poses[:, :2])
+    x, y, yaw = turn.poses[0, :3]
+    x, y = x - 0.1 * math.sin(yaw), y + 0.1 * math.cos(yaw)  # 0.1 m to the left
+    dt, now, off, travelled = 0.02, 10.0, [], [0.0]
+    for _ in range(int(3 * turn.length_m / cfg.mission.turn_speed_mps / dt)):
+        t = nav.track(Pose2D(now, x, y, yaw), None, running, dt, now)
+        if not nav.turning:
+            break
+        left, right = t.wanted_mps
+        v, w = (left + right) / 2, (right - left) / cfg.drives.track_width_m
+        x, y, yaw = x + v * dt * math.cos(yaw), y + v * dt * math.sin(yaw), yaw + w * dt
+        off.append(path.distance(shapely.Point(x, y)))
+        travelled.append(travelled[-1] + v * dt)
+        now += dt
+    assert not nav.turning, "the turn never handed over"
+    lateral, heading_deg = nav.handover_errors[-1]
+    assert nav.handovers_misaligned == 0
+    assert lateral < 0.03 and heading_deg < 3.0
+    assert max(o for o, s in zip(off, travelled[1:], strict=True) if s > 1.0) < 0.05

@@ -225,27 +225,29 @@ def test_a_touch_up_is_planned_again_round_where_its_obstacle_is_remembered_now(
         ox, oy = nav.rows.to_row(*p.drive_frame.to_enu(mid, d_m))
         return np.hypot(path_sd[:, 0] - ox, path_sd[:, 1] - oy).min()
 
-    nav.track(pose, remembered_at(0.03), paused, 0.02, 20.0)
+    want = clearance_m(0.1, STOP_HALF) - 0.011
+    side = 1.0 if gap(old, 0.12) < gap(old, -0.12) else -1.0  # towards the nearer bulb
+    nav.track(pose, remembered_at(side * 0.03), paused, 0.02, 20.0)
     assert 0.03 < TOUCH_UP_REPLAN_M and nav.touch_up_replans == 0
     assert np.array_equal(nav._turn_sd, old)
-    nav.track(pose, remembered_at(0.12), paused, 0.02, 20.02)
+    nav.track(pose, remembered_at(side * 0.12), paused, 0.02, 20.02)
     assert nav.touch_up_replans == 1 and nav.touch_ups_unfit == 0
     (moved,), others = nav._touch_up
-    assert (moved.s_m, moved.d_m) == pytest.approx((mid, 0.12), abs=1e-9) and others == []
-    want = clearance_m(0.1, STOP_HALF) - 0.011
-    assert gap(old, 0.12) < want <= gap(nav._turn_sd, 0.12)  # the old leg was too near
+    assert (moved.s_m, moved.d_m) == pytest.approx((mid, side * 0.12), abs=1e-9)
+    assert others == []
+    # the old leg was too near the new place, the new one is not
+    assert gap(old, side * 0.12) < want <= gap(nav._turn_sd, side * 0.12)
     assert nav.leg.started_s == 10.0 and nav.turning
     here = nav._turn_sd[nav._turn_i]
     assert math.dist(here, nav.rows.to_row(x, y)) < 0.1  # on from the robot's place, on T1
     assert nav._turn_i < len(nav._turn_sd) / 2
-    nav.track(pose, remembered_at(0.12), paused, 0.02, 20.04)
+    nav.track(pose, remembered_at(side * 0.12), paused, 0.02, 20.04)
     assert nav.touch_up_replans == 1  # planned round the new place: nothing moved since
-    # moved on, with another obstacle remembered 0.75 m beside it: no new leg fits on its
-    # left, the right one round both is taken
-    nav.track(pose, remembered_at(0.2, (mid, 0.95)), paused, 0.02, 20.06)
+    # moved on, with another obstacle remembered 0.75 m beyond it: a leg round both
+    nav.track(pose, remembered_at(side * 0.2, (mid, side * 0.95)), paused, 0.02, 20.06)
     assert nav.touch_up_replans == 2 and len(nav._touch_up[1]) == 1
     sd = nav._turn_sd
-    assert gap(sd, 0.2) >= want
+    assert gap(sd, side * 0.2) >= want and gap(sd, side * 0.95) >= want
 
 
 def test_a_touch_up_that_no_longer_fits_goes_on_as_planned_and_is_not_tried_each_tick(
