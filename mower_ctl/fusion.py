@@ -53,7 +53,9 @@ that disagrees (the missions' canopy block: 0.37 m off, sigma 0.02 m, every fit 
 has been used meanwhile and the refused fits agree across the lane (within
 ``rows_reset_spread_m`` of their median, which is at most ``rows_reset_max_m``: farther is
 another lane's rows), the filter's variance across the lane is opened to the median's square
-and the fit taken (``rows_reset``); with RTK fixed in use the fits are wrong
+and the fit's lateral offset taken (``rows_reset``). Only a run of fits on both rows, one
+after another, over some of the row counts (``ROWS_RESET_*``): a robot standing still, or a
+fit on one row, never moves the filter; with RTK fixed in use the fits are wrong
 (``rows_reset_refused_fixed``). Every :class:`Pose2D` says so
 (``reset_count``, ``reset_stamp_s``, ``reset_shift_enu_m``): the supervisor pauses the robot
 over the jump, and what was mapped with the old position moves with it.
@@ -86,6 +88,12 @@ N = 7
 # A GST sigma above the Earth's radius locates nothing (the NMEA codec drops such a GST); a
 # bound also keeps sigma**2 finite: 1e200 m raised OverflowError in the update.
 GST_SIGMA_MAX_M = 6.371e6
+# The row fits' escape from the gate (module text): the refused fits it judges rest on both
+# rows, follow one another (a gap longer than this starts the run again: a headland, a blind
+# scan), number this many at least, and were taken over this much of the row.
+ROWS_RESET_MAX_GAP_S = 0.5
+ROWS_RESET_MIN_FITS = 5
+ROWS_RESET_MIN_TRAVEL_M = 0.3
 
 
 _EYE = np.eye(N)
@@ -171,7 +179,7 @@ class PoseEkf:
         self._rejected_since_s: float | None = None  # first fix of the current rejected run
         self.last_along_s: float | None = None  # the last along-row fix from the map's trunks
         self.last_trusted_fix_s = -math.inf  # the last fix used whose sigma is trusted
-        self._rows_refused: list[tuple[float, float]] = []  # (stamp, lateral innovation)
+        self._rows_refused: list[tuple[float, float, float]] = []  # (stamp, innovation, along)
         self._last_imu_yaw_s = -math.inf
         self.counters: dict[str, int] = {}
 
@@ -428,39 +436,56 @@ class PoseEkf:
         z = np.array([[lateral], [rel_yaw + wrap_pi(psi - rel_yaw)]])  # no wrap across pi
         R = np.array(m.fit.cov, dtype=float)
         used = self._update("rows", z, H, hx, R, self.cfg.gate_chi2_2dof)
+        ux, uy = math.sin(b), math.cos(b)  # +s in ENU
+        along = (float(x[IX]) - ox) * ux + (float(x[IY]) - oy) * uy
         if used:
             self._rows_refused.clear()
-        elif self._rows_locked_out(m.stamp_s, float(z[0, 0] - hx[0, 0])):
-            self._reopen_across(H, hx, z, R)
+        elif self._rows_locked_out(m, float(z[0, 0] - hx[0, 0]), along):
+            self._reopen_across(H[:1], hx[:1], z[:1], R[:1, :1])
             used = True
         if m.along is not None:
             self._on_along(m, lag)
         return used
 
-    def _rows_locked_out(self, stamp_s: float, lateral_m: float) -> bool:
-        """One more refused fit (its innovation across the lane); True when the refused run
-        says the filter is wrong across the lane (see the module text)."""
+    def _rows_locked_out(self, m: RowMeasurement, lateral_m: float, along_m: float) -> bool:
+        """One more refused fit (its innovation across the lane, the filter's place along
+        it); True when the refused run says the filter is wrong across the lane (see the
+        module text). The run counts fits on both rows only, ROWS_RESET_MAX_GAP_S apart at
+        most, and judges once it holds ROWS_RESET_MIN_FITS of them over ROWS_RESET_MIN_TRAVEL_M
+        along the row (a robot standing still sees one scene again and again)."""
         c = self.cfg
-        run = self._rows_refused
-        run.append((stamp_s, lateral_m))
-        if c.rows_reset_after_s <= 0.0 or stamp_s - run[0][0] < c.rows_reset_after_s:
+        if c.rows_reset_after_s <= 0.0:
             return False
-        if stamp_s - self.last_trusted_fix_s <= c.rows_reset_after_s:
+        fit, stamp_s, run = m.fit, m.stamp_s, self._rows_refused
+        if fit.trunks_left < 2 or fit.trunks_right < 2:
+            return False
+        if run and stamp_s - run[-1][0] > ROWS_RESET_MAX_GAP_S:
+            run.clear()
+        run.append((stamp_s, lateral_m, along_m))
+        if stamp_s - run[0][0] < c.rows_reset_after_s or len(run) < ROWS_RESET_MIN_FITS:
+            return False
+        if self.last_trusted_fix_s >= run[0][0]:
             self._count("rows_reset_refused_fixed")
             run.clear()
             return False
-        ys = np.array([y for _, y in run])
+        ys = np.array([y for _, y, _ in run])
+        s_m = [a for _, _, a in run]
         median = float(np.median(ys))
-        if np.abs(ys - median).max() > c.rows_reset_spread_m or abs(median) > c.rows_reset_max_m:
+        if (
+            np.abs(ys - median).max() > c.rows_reset_spread_m
+            or abs(median) > c.rows_reset_max_m
+            or max(s_m) - min(s_m) < ROWS_RESET_MIN_TRAVEL_M
+        ):
             run.pop(0)  # the run goes on; its oldest fit leaves the judgement
             return False
         return True
 
     def _reopen_across(self, H: np.ndarray, hx: np.ndarray, z: np.ndarray, R: np.ndarray) -> None:
         """The refused run's verdict: the variance across the lane opened by the median
-        innovation's square (the filter honestly unsure there), then this fit taken; a
-        position reset as a GNSS reset is (the supervisor pauses over the jump)."""
-        ys = np.array([y for _, y in self._rows_refused])
+        innovation's square (the filter honestly unsure there), then this fit's lateral offset
+        taken (its heading is not forced); a position reset as a GNSS reset is (the
+        supervisor pauses over the jump)."""
+        ys = np.array([y for _, y, _ in self._rows_refused])
         median = float(np.median(ys))
         self._rows_refused.clear()
         u = H[0].reshape(N, 1)  # across the lane, in the state's x and y

@@ -55,6 +55,10 @@ RESUME_SAME_M = 0.3  # a resumed turn's stretches this much farther than the nea
 # followed on from the robot's place on it (as a resumed turn is).
 TOUCH_UP_REPLAN_M = 0.05
 TOUCH_UP_MATCH_M = 0.5  # the remembered obstacle nearest a touch-up's, within this, is it
+# A new leg is taken only where the robot is this near its place on it: a leg round the other
+# side of an obstacle is twice the clearance (1.4 m or more) away, a bulb that starts a little
+# earlier or later some decimetres (0.33 m on its ramp for an obstacle moved by 0.12 m)
+TOUCH_UP_STAY_M = 0.5
 # A turn with no pivot is followed by its own curvature plus feedback on the offset and the
 # heading error from it (k = k_path - TURN_GAIN_D_PER_M2 e_d - TURN_GAIN_H_PER_M sin e_h, the
 # linear path-tracking law of a unicycle per metre travelled: e_d'' + 2 zeta w e_d' + w^2 e_d
@@ -63,6 +67,11 @@ TOUCH_UP_MATCH_M = 0.5  # the remembered obstacle nearest a touch-up's, within t
 # leave the checked path, and the entry would have to be longer to realign.
 TURN_GAIN_D_PER_M2 = 6.25
 TURN_GAIN_H_PER_M = 5.0
+# Beyond these the linear law is out of its range (6.25 e_d outgrows the heading term's 5 at
+# 0.8 m, and from 1.2 m off a robot swings round by 150 degrees or more before it converges):
+# pure pursuit of the path ahead brings it back instead.
+TURN_LAW_MAX_OFFSET_M = 0.3
+TURN_LAW_MAX_HEADING_RAD = math.radians(60.0)
 
 
 @dataclass
@@ -408,10 +417,10 @@ class BlockNavigator:
     ) -> tuple[float, float]:
         if pose is None:
             return 0.0, 0.0
-        if self._touch_up is not None and seen is not None:
-            self._follow_touch_up(seen)
-        path = self._turn_sd
         rp = row_pose(self.rows, pose)
+        if self._touch_up is not None and seen is not None:
+            self._follow_touch_up(seen, rp)
+        path = self._turn_sd
         if self._turn_i < 0:  # resumed mid-turn: the nearest point of the whole turn
             self._turn_i = _nearest_heading_along(path, rp, self._resume_fraction)
         hi = min(len(path), self._turn_i + SEARCH_AHEAD)
@@ -431,30 +440,35 @@ class BlockNavigator:
         self.reference_sd = np.vstack([[rp.s_m, rp.d_m], ahead[:keep]])
         if not running:
             return 0.0, 0.0
-        if self._turn_k is None:
+        k = self._turn_curvature(rp) if self._turn_k is not None else None
+        if k is None:  # a pivot, or too far off the path for the linear law
             k = pure_pursuit_curvature(ahead[:keep], rp, self.cfg.control.pursuit_m)
-        else:
-            k = self._turn_curvature(rp)
         v = self.cfg.mission.turn_speed_mps * previous.speed_scale
         return self.limiter.wheels(self.limiter.step(v, k, dt))
 
-    def _follow_touch_up(self, seen: Seen) -> None:
+    def _follow_touch_up(self, seen: Seen, rp) -> None:
         """The touch-up planned again once an obstacle it goes round is remembered
-        TOUCH_UP_REPLAN_M or more from where it was (module docstring); the old leg stays
-        when the new one does not fit."""
+        TOUCH_UP_REPLAN_M or more from where it was (module docstring). The old leg stays
+        when the new one does not fit, when the nearest remembered thing could be a person
+        (never taken for the obstacle), and when the robot is not on the new leg (it would
+        go round the other side: the robot would have to cross over)."""
         found, others = self._touch_up
         if not len(seen.obstacles_sd):
             return
         f = self.plan.passes[self.leg.index - 1].drive_frame
         now_enu = self.rows.to_enu_array(seen.obstacles_sd)
-        moved, drift = [], 0.0
+        moved, matched, drift = [], set(), 0.0
         for o in self._touch_up_tried or found:
             x, y = f.to_enu(o.s_m, o.d_m)
             dist = np.hypot(now_enu[:, 0] - x, now_enu[:, 1] - y)
+            dist[list(matched)] = np.inf  # one remembered obstacle is one of the leg's
             k = int(np.argmin(dist))
             if dist[k] > TOUCH_UP_MATCH_M:  # forgotten or not seen: where it was planned
                 moved.append(o)
                 continue
+            if seen.persons[k]:
+                return
+            matched.add(k)
             drift = max(drift, float(dist[k]))
             s, d = f.to_row(*now_enu[k])
             moved.append(Shadow(float(s), float(d), float(seen.radii_m[k])))
@@ -462,15 +476,20 @@ class BlockNavigator:
             return
         sd = np.array(f.to_row_array(now_enu)).reshape(-1, 2)
         everything = known(sd, seen.radii_m, seen.persons, self.cfg.safety.person_clearance_m)
-        rest = [
-            e
-            for e in everything
-            if min(math.hypot(e.s_m - o.s_m, e.d_m - o.d_m) for o in moved) > TOUCH_UP_MATCH_M
-        ]
+        rest = [e for j, e in enumerate(everything) if j not in matched]
         i, started_s = self.leg.index - 1, self.leg.started_s
-        fraction = max(self._turn_i, 0) / max(len(self._turn_sd) - 1, 1)
+        if self._turn_i < 0:  # resumed, its place not found yet: the record's fraction
+            fraction = self._resume_fraction
+        else:
+            fraction = self._turn_i / max(len(self._turn_sd) - 1, 1)
         leg = self._touch_up_leg(i, moved, rest, again=True)
+        if leg is not None:
+            path = self.rows.to_row_array(leg.poses[:, :2])
+            at = path[_nearest_heading_along(path, rp)]  # its nearest place, any stretch
+            if math.hypot(at[0] - rp.s_m, at[1] - rp.d_m) > TOUCH_UP_STAY_M:
+                leg = None
         if leg is None:  # the old leg goes on; tried again once they move on from here
+            self._touch_up = (found, others)
             self._touch_up_tried = moved
             return
         self.touch_up_replans += 1
@@ -483,9 +502,11 @@ class BlockNavigator:
         self._turn_i = -1  # the robot's place on the new leg, found as a resumed turn's
         self._resume_fraction = fraction
 
-    def _turn_curvature(self, rp) -> float:
+    def _turn_curvature(self, rp) -> float | None:
         """The turn's curvature at the nearest point and the feedback on the offset (left of
-        the path positive) and heading error from it; the turn's tracking error is kept."""
+        the path positive) and heading error from it; the turn's tracking error is kept.
+        None beyond TURN_LAW_MAX_OFFSET_M or TURN_LAW_MAX_HEADING_RAD off the path (after a
+        pose reset, a resume off it): the linear law would swing the robot round there."""
         path, i = self._turn_sd, self._turn_i
         j = min(i, len(path) - 2)
         tx, ty = path[j + 1] - path[j]
@@ -496,6 +517,8 @@ class BlockNavigator:
         ex, ey = rp.s_m - path[i, 0], rp.d_m - path[i, 1]
         e_d = tx * ey - ty * ex
         e_h = math.remainder(rp.heading_rad - math.atan2(ty, tx), 2 * math.pi)
+        if abs(e_d) > TURN_LAW_MAX_OFFSET_M or abs(e_h) > TURN_LAW_MAX_HEADING_RAD:
+            return None
         self.turn_tracking_max_m = max(self.turn_tracking_max_m, abs(e_d))
         return float(self._turn_k[i]) - TURN_GAIN_D_PER_M2 * e_d - TURN_GAIN_H_PER_M * math.sin(e_h)
 

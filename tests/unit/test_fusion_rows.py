@@ -214,3 +214,27 @@ def test_another_lanes_rows_or_rows_that_disagree_with_rtk_fixed_move_nothing():
     assert "rows_reset" not in c and c["rows_reset_refused_fixed"] >= 1
     assert fixed.ekf.reset_count == 0
     assert np.abs(fixed.arr("err_lateral", 10.0)).max() < 0.05
+
+
+def test_a_robot_standing_still_or_fits_on_one_row_never_move_the_filter():
+    """A filter made sure of a float position by 100 fixes on one spot, then fits 0.4 m off
+    for 3 s. Standing still, each scan shows the same scene: they agree with one another
+    whatever is wrong with them, so they never move the filter. Nor do fits that rest on one
+    row only."""
+    from mower_base.messages import GnssFix, GnssHeading
+    from mower_ctl.fusion import PoseEkf
+    from tests.unit.test_fusion import DATUM
+
+    for left, right in ((10, 10), (10, 0)):
+        ekf = PoseEkf(DATUM)
+        ekf.handle(GnssHeading(0.0, ROW.bearing_deg))
+        for k in range(100):
+            ekf.handle(GnssFix(0.1 * k, DATUM[0], DATUM[1], DATUM[2], 5))
+        pose = ekf.pose()
+        d0 = ROW.to_row(pose.x_m, pose.y_m)[1]
+        cov = np.diag([SIGMA_D_M**2, SIGMA_PSI_RAD**2])
+        for k in range(30):
+            fit = RowFit(d0 + 0.4, 0.0, cov, left, right, SIGMA_D_M, 20.0)
+            ekf.handle(RowMeasurement(fit, ROW, 10.0 + 0.1 * k))
+        c = ekf.counters
+        assert c["rows_rejected"] == 30 and "rows_reset" not in c and ekf.reset_count == 0

@@ -116,3 +116,30 @@ def test_a_turn_is_followed_on_its_own_curvature_and_hands_over_aligned():
     assert nav.handovers_misaligned == 0
     assert lateral < 0.03 and heading_deg < 3.0
     assert max(o for o, s in zip(off, travelled[1:], strict=True) if s > 1.0) < 0.05
+
+
+def test_far_off_a_turn_the_linear_law_gives_way_to_pure_pursuit():
+    """0.5 m off the turn (after a pose reset, say) the law would ask 3 per metre, and from
+    1.2 m a swing of 150 degrees or more: beyond TURN_LAW_MAX_OFFSET_M or
+    TURN_LAW_MAX_HEADING_RAD it gives none, and the navigator pursues the path ahead."""
+    from mower_ctl.mission.drive import TURN_LAW_MAX_HEADING_RAD, TURN_LAW_MAX_OFFSET_M
+    from mower_ctl.navigate import row_pose
+    from mower_ctl.safety import Decision, State
+
+    cfg = Config()
+    m = map_from_geojson(block_geojson(BlockSpec()), "b")
+    plan = plan_mission(m, cfg.mission, cfg.drives.track_width_m)
+    nav = BlockNavigator(cfg, plan)
+    nav._pass_ended(None, 10.0)
+    x, y, yaw = plan.turns[0].poses[5, :3]
+    running = Decision(State.RUNNING, 1.0, (), True)
+    for off_m, turn_rad, law in ((0.1, 0.0, True), (0.5, 0.0, False), (0.0, 1.2, False)):
+        nav._turn_i = 0
+        px, py = x - off_m * math.sin(yaw), y + off_m * math.cos(yaw)
+        pose = Pose2D(10.0, px, py, yaw + turn_rad)
+        nav.track(pose, None, running, 0.02, 10.0)
+        k = nav._turn_curvature(row_pose(nav.rows, pose))
+        assert (k is not None) is law
+        left, right = nav.track(pose, None, running, 0.02, 10.02).wanted_mps
+        assert math.isfinite(left) and math.isfinite(right) and left + right > 0.0
+    assert TURN_LAW_MAX_OFFSET_M < 0.5 and TURN_LAW_MAX_HEADING_RAD < 1.2

@@ -205,7 +205,7 @@ def test_a_touch_up_is_planned_again_round_where_its_obstacle_is_remembered_now(
     across the line on the missions' canopy block): the leg planned round where it was would
     take its disc into the stop zone. 3 cm is noise; 12 cm gets a new leg round the new place,
     followed on from where the robot is, its clearance kept, the turn's start time kept."""
-    from mower_ctl.mission.drive import TOUCH_UP_REPLAN_M
+    from mower_ctl.mission.drive import TOUCH_UP_REPLAN_M, TOUCH_UP_STAY_M
     from mower_ctl.safety import Decision, State
 
     plan, nav, p, mid = swerved_first_pass()
@@ -239,8 +239,8 @@ def test_a_touch_up_is_planned_again_round_where_its_obstacle_is_remembered_now(
     assert gap(old, side * 0.12) < want <= gap(nav._turn_sd, side * 0.12)
     assert nav.leg.started_s == 10.0 and nav.turning
     here = nav._turn_sd[nav._turn_i]
-    assert math.dist(here, nav.rows.to_row(x, y)) < 0.1  # on from the robot's place, on T1
-    assert nav._turn_i < len(nav._turn_sd) / 2
+    assert math.dist(here, nav.rows.to_row(x, y)) < TOUCH_UP_STAY_M  # on from the robot's
+    assert nav._turn_i < len(nav._turn_sd) / 2  # place, on T1
     nav.track(pose, remembered_at(side * 0.12), paused, 0.02, 20.04)
     assert nav.touch_up_replans == 1  # planned round the new place: nothing moved since
     # moved on, with another obstacle remembered 0.75 m beyond it: a leg round both
@@ -318,3 +318,48 @@ def test_round_a_wide_obstacle_the_clearance_holds_all_round(radius):
     sd = line_round(20.0, [Shadow(10.0, 0.0, radius)], 1, R, STOP_HALF)
     gap = np.hypot(sd[:, 0] - 10.0, sd[:, 1]).min() - radius
     assert gap >= STOP_HALF + 0.15 - 0.01
+
+
+def test_a_new_leg_is_not_taken_where_the_robot_is_not_on_it_nor_round_a_person(monkeypatch):
+    """A new leg whose nearest place is more than TOUCH_UP_STAY_M from the robot (round the
+    other side of the obstacle, 1.4 m or more across it) is not taken: the old leg goes on.
+    One 0.3 m off (a bulb's ramp moved) is. And the nearest thing remembered being perhaps
+    a person, it is never taken for the obstacle."""
+    import dataclasses
+
+    import mower_ctl.mission.drive as drive
+    from mower_ctl.safety import Decision, State
+
+    paused = Decision(State.PAUSED, 0.0, (), False)
+    real = drive.touch_up
+    for shift_m, taken in ((1.2, False), (0.3, True)):
+        plan, nav, p, mid = swerved_first_pass()
+        nav._pass_ended(seen_with([[mid, 0.0]], [0.1], [False]), 10.0)
+        old = nav._turn_sd.copy()
+        yaw = p.end_pose()[2]
+        normal = np.array([-math.sin(yaw), math.cos(yaw)])
+
+        def beside(*a, shift_m=shift_m, normal=normal):
+            leg = real(*a)
+            poses = leg.poses.copy()
+            poses[:, :2] += shift_m * normal
+            return dataclasses.replace(leg, poses=poses)
+
+        monkeypatch.setattr(drive, "touch_up", beside)
+        x, y = p.drive_frame.to_enu(mid + 3.0, 0.0)  # on T1's line, heading back
+        pose = Pose2D(20.0, x, y, yaw + math.pi)
+        moved = nav.rows.to_row(*p.drive_frame.to_enu(mid, 0.12))
+        nav.track(pose, seen_with([moved], [0.1], [False]), paused, 0.02, 20.0)
+        assert nav.touch_up_replans == int(taken)
+        assert np.array_equal(nav._turn_sd, old) is not taken
+        assert (nav._touch_up[0] == [Shadow(mid, 0.0, 0.1)]) is not taken
+        monkeypatch.setattr(drive, "touch_up", real)
+    # a person remembered where the obstacle was, 12 cm off: not the obstacle
+    plan, nav, p, mid = swerved_first_pass()
+    nav._pass_ended(seen_with([[mid, 0.0]], [0.1], [False]), 10.0)
+    old = nav._turn_sd.copy()
+    x, y = p.drive_frame.to_enu(mid + 2.0, 0.0)
+    pose = Pose2D(20.0, x, y, p.end_pose()[2] + math.pi)
+    person = nav.rows.to_row(*p.drive_frame.to_enu(mid, 0.12))
+    nav.track(pose, seen_with([person], [0.25], [True]), paused, 0.02, 20.0)
+    assert nav.touch_up_replans == 0 and np.array_equal(nav._turn_sd, old)
