@@ -94,6 +94,7 @@ GST_SIGMA_MAX_M = 6.371e6
 ROWS_RESET_MAX_GAP_S = 0.5
 ROWS_RESET_MIN_FITS = 5
 ROWS_RESET_MIN_TRAVEL_M = 0.3
+ROWS_RESET_MAX_FITS = 300  # a run that has not travelled keeps this many (30 s of scans)
 
 
 _EYE = np.eye(N)
@@ -468,14 +469,14 @@ class PoseEkf:
             self._count("rows_reset_refused_fixed")
             run.clear()
             return False
-        ys = np.array([y for _, y, _ in run])
         s_m = [a for _, _, a in run]
+        if max(s_m) - min(s_m) < ROWS_RESET_MIN_TRAVEL_M:  # the run grows until it has
+            if len(run) > ROWS_RESET_MAX_FITS:  # travelled (a slowed robot: seconds)
+                run.pop(0)
+            return False
+        ys = np.array([y for _, y, _ in run])
         median = float(np.median(ys))
-        if (
-            np.abs(ys - median).max() > c.rows_reset_spread_m
-            or abs(median) > c.rows_reset_max_m
-            or max(s_m) - min(s_m) < ROWS_RESET_MIN_TRAVEL_M
-        ):
+        if np.abs(ys - median).max() > c.rows_reset_spread_m or abs(median) > c.rows_reset_max_m:
             run.pop(0)  # the run goes on; its oldest fit leaves the judgement
             return False
         return True
