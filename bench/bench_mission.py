@@ -122,6 +122,11 @@ def main() -> int:
                 f"{g['area_m2']:.3f} m2, nearest obstacle "
                 + ("none" if near is None else f"{near:.2f} m")
             )
+        print(
+            f"  hand-overs: worst {s['handover_lateral_max_m']} m, "
+            f"{s['handover_heading_max_deg']} deg; farthest off a turn's path "
+            f"{s['turn_tracking_max_m']} m"
+        )
         checks |= {
             "completed": s["success"],
             "0 skipped or repeated": s["passes_skipped"] == 0 and s["passes_repeated"] == 0,

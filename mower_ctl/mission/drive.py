@@ -440,7 +440,8 @@ class BlockNavigator:
         self.reference_sd = np.vstack([[rp.s_m, rp.d_m], ahead[:keep]])
         if not running:
             return 0.0, 0.0
-        k = self._turn_curvature(rp) if self._turn_k is not None else None
+        errors = self._turn_errors(rp)
+        k = self._turn_curvature(errors) if self._turn_k is not None else None
         if k is None:  # a pivot, or too far off the path for the linear law
             k = pure_pursuit_curvature(ahead[:keep], rp, self.cfg.control.pursuit_m)
         v = self.cfg.mission.turn_speed_mps * previous.speed_scale
@@ -502,25 +503,33 @@ class BlockNavigator:
         self._turn_i = -1  # the robot's place on the new leg, found as a resumed turn's
         self._resume_fraction = fraction
 
-    def _turn_curvature(self, rp) -> float | None:
-        """The turn's curvature at the nearest point and the feedback on the offset (left of
-        the path positive) and heading error from it; the turn's tracking error is kept.
-        None beyond TURN_LAW_MAX_OFFSET_M or TURN_LAW_MAX_HEADING_RAD off the path (after a
-        pose reset, a resume off it): the linear law would swing the robot round there."""
+    def _turn_errors(self, rp) -> tuple[float, float] | None:
+        """The offset from the turn's path at the nearest point (left positive) and the
+        heading error from it; None on a zero-length step (a pivot's). Kept: the largest
+        offset, whichever law follows the turn."""
         path, i = self._turn_sd, self._turn_i
         j = min(i, len(path) - 2)
         tx, ty = path[j + 1] - path[j]
         norm = math.hypot(tx, ty)
         if norm < 1e-9:
-            return float(self._turn_k[i])
+            return None
         tx, ty = tx / norm, ty / norm
         ex, ey = rp.s_m - path[i, 0], rp.d_m - path[i, 1]
         e_d = tx * ey - ty * ex
-        e_h = math.remainder(rp.heading_rad - math.atan2(ty, tx), 2 * math.pi)
+        self.turn_tracking_max_m = max(self.turn_tracking_max_m, abs(e_d))
+        return e_d, math.remainder(rp.heading_rad - math.atan2(ty, tx), 2 * math.pi)
+
+    def _turn_curvature(self, errors: tuple[float, float] | None) -> float | None:
+        """The turn's curvature at the nearest point and the feedback on its errors. None
+        beyond TURN_LAW_MAX_OFFSET_M or TURN_LAW_MAX_HEADING_RAD off the path (after a pose
+        reset, a resume off it): the linear law would swing the robot round there."""
+        k = float(self._turn_k[self._turn_i])
+        if errors is None:
+            return k
+        e_d, e_h = errors
         if abs(e_d) > TURN_LAW_MAX_OFFSET_M or abs(e_h) > TURN_LAW_MAX_HEADING_RAD:
             return None
-        self.turn_tracking_max_m = max(self.turn_tracking_max_m, abs(e_d))
-        return float(self._turn_k[i]) - TURN_GAIN_D_PER_M2 * e_d - TURN_GAIN_H_PER_M * math.sin(e_h)
+        return k - TURN_GAIN_D_PER_M2 * e_d - TURN_GAIN_H_PER_M * math.sin(e_h)
 
     def _aligned(self, rp) -> bool:
         m = self.cfg.mission

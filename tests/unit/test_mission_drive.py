@@ -138,8 +138,10 @@ def test_far_off_a_turn_the_linear_law_gives_way_to_pure_pursuit():
         px, py = x - off_m * math.sin(yaw), y + off_m * math.cos(yaw)
         pose = Pose2D(10.0, px, py, yaw + turn_rad)
         nav.track(pose, None, running, 0.02, 10.0)
-        k = nav._turn_curvature(row_pose(nav.rows, pose))
+        k = nav._turn_curvature(nav._turn_errors(row_pose(nav.rows, pose)))
         assert (k is not None) is law
         left, right = nav.track(pose, None, running, 0.02, 10.02).wanted_mps
         assert math.isfinite(left) and math.isfinite(right) and left + right > 0.0
     assert TURN_LAW_MAX_OFFSET_M < 0.5 and TURN_LAW_MAX_HEADING_RAD < 1.2
+    # the summary's farthest off a turn's path counts the ticks pure pursuit followed too
+    assert nav.turn_tracking_max_m == pytest.approx(0.5, abs=0.05)
