@@ -29,6 +29,7 @@ class TaskStats:
     cpu_s: float = 0.0  # CPU time of the loop's thread in the task (not the GIL or host waits)
     durations_s: deque = field(default_factory=lambda: deque(maxlen=2048))
     overrun_at_s: deque = field(default_factory=lambda: deque(maxlen=OVERRUN_LOG))
+    overrun_s: deque = field(default_factory=lambda: deque(maxlen=OVERRUN_LOG))  # how long each
 
 
 @dataclass
@@ -90,6 +91,7 @@ class Loop:
             if dt > t.budget_s:
                 st.overruns += 1
                 st.overrun_at_s.append(now)
+                st.overrun_s.append(dt)
             if self.after_each is not None:
                 self.after_each()
             t.next_due_s += t.period_s
@@ -126,5 +128,6 @@ class Loop:
                 "budget_ms": 1e3 * t.budget_s,
                 "cpu_s": t.stats.cpu_s,
                 "overrun_at_s": [round(x, 3) for x in t.stats.overrun_at_s],
+                "overrun_ms": [round(1e3 * x, 2) for x in t.stats.overrun_s],
             }
         return out

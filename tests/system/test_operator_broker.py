@@ -19,6 +19,7 @@ from pathlib import Path
 import pytest
 import yaml
 
+from mower_ctl.app import LOOP_PERIOD_S
 from mower_ctl.config import CONFIG_DIR, load_config
 from mower_ctl.loop import OVERRUN_LOG
 from tests.mqtt_broker import Broker, Peer
@@ -269,19 +270,30 @@ def test_the_broker_killed_mid_run_costs_the_loop_nothing_and_the_link_comes_bac
     # unattended (link_policy continue): it mowed on through the outage
     assert [x["reason"] for x in s["stops"]] == ["sigterm"]
     assert mowed_m >= 0.7 * CFG.control.cruise_mps * 8.0 and not s["collisions"]
-    # the loop's overruns (all tasks) from the kill to the end: no more than the robot without
-    # a broker's in its own last stretch of the same length, run at the same time on the same
-    # cores (both end together: the baseline is stopped right after). Not the whole runs: the
-    # two start apart, and the overruns of a start (the other process's imports, the ctl
-    # command's) fall in one run's start and the other's lane. A margin for this machine's
-    # noise: a few per run.
+    # the loop never waited on the broker from the kill to the end. A wait on the network (a
+    # connect, a publish waited for, a keep-alive) lasts as long as the outage or paho's socket
+    # timeout: seconds, and tens of periods. What this 2-core machine's other processes (the
+    # baseline robot, the broker, this test) cost a step is a few periods at worst, so: no step
+    # from the kill on took 0.25 s, and the overruns are few. They are compared with the robot
+    # without a broker in its own last stretch of the same length, run at the same time on the
+    # same cores, for the record only: CI saw 9 against 1 once, from the scheduler, not the
+    # link (counts, not wall-clock times, are what a test can hold to).
     window_s = s["sim_time_s"] - t_kill
-    over = {k: sum(x >= t_kill for x in t["overrun_at_s"]) for k, t in s["loop"].items()}
     t_from = b["sim_time_s"] - window_s
-    base = {k: sum(x >= t_from for x in t["overrun_at_s"]) for k, t in b["loop"].items()}
     assert t_from > 0 and all(len(t["overrun_at_s"]) < OVERRUN_LOG for t in s["loop"].values())
-    total, total_base = sum(over.values()), sum(base.values())
-    assert total <= total_base + 5 + total_base // 2, (over, base)
+
+    def after(loop, t0):
+        return {
+            k: [d for x, d in zip(t["overrun_at_s"], t["overrun_ms"], strict=True) if x >= t0]
+            for k, t in loop.items()
+        }
+
+    over, base = after(s["loop"], t_kill), after(b["loop"], t_from)
+    longest_ms = max((d for v in over.values() for d in v), default=0.0)
+    ticks_in_window = window_s / LOOP_PERIOD_S
+    n_over = sum(len(v) for v in over.values())
+    assert longest_ms < 250.0, (over, base)
+    assert n_over <= 0.03 * ticks_in_window, (over, base)
     ticks = s["loop"]["sense"]["runs"] / s["sim_time_s"]
     assert ticks == pytest.approx(50.0, rel=0.02)  # the loop kept its period throughout
 
