@@ -42,7 +42,7 @@ from mower_ctl.guard import Guard
 from mower_ctl.localize import Localizer
 from mower_ctl.loop import Loop, Task
 from mower_ctl.mqtt_link import MqttLink
-from mower_ctl.navigate import Navigator, drivable_passes, reference_vehicle, row_pose
+from mower_ctl.navigate import Navigator, drivable_passes, row_pose, zone_path
 from mower_ctl.operator_api import Reporter
 from mower_ctl.operator_view import block_map, lane_map
 from mower_ctl.perception import RowGeometry
@@ -427,12 +427,8 @@ class Controller:
 
     def _perceive(self, now: float) -> None:
         f = self.frame
-        running = self._decision.state is State.RUNNING
-        # the safety zones follow the path of the last rollout while running
-        path = (
-            reference_vehicle(self.navigator.reference_sd, f.localized.pose, self.rows)
-            if running
-            else None
+        path = zone_path(
+            self._decision.state, self.navigator.reference_sd, f.localized.pose, self.rows
         )
         f.seen = self.sight.update(f.drained.scan, f.drained.lidar_flooded, f.localized, path, now)
         self._last_seen = f.seen  # its row fit is the next tick's pose stage's

@@ -280,6 +280,9 @@ class Navigator:
         return True
 
 
+ZONES_FOLLOW_PATH = frozenset({State.RUNNING, State.PAUSED})
+
+
 def reference_vehicle(
     reference_sd: np.ndarray | None, pose: Pose2D | None, rows: RowFrame
 ) -> np.ndarray | None:
@@ -288,3 +291,16 @@ def reference_vehicle(
         return None
     xy = enu_to_vehicle_xy(rows.to_enu_array(reference_sd), pose.x_m, pose.y_m, pose.yaw_rad)
     return np.vstack([[0.0, 0.0], xy])
+
+
+def zone_path(
+    state: State, reference_sd: np.ndarray | None, pose: Pose2D | None, rows: RowFrame
+) -> np.ndarray | None:
+    """The path the safety zones follow (vehicle frame): the last rollout while the robot is
+    on its pass (``ZONES_FOLLOW_PATH``: running, and paused, from which it resumes along that
+    path), else None: straight ahead. Straight ahead while paused, an obstacle beside a curved
+    path left the zone as the robot stopped and entered it as it went on: a stop and a start
+    every resume delay, creeping forward."""
+    if state not in ZONES_FOLLOW_PATH:
+        return None
+    return reference_vehicle(reference_sd, pose, rows)

@@ -87,8 +87,8 @@ class Sight:
         path_vehicle: np.ndarray | None,
         now: float,
     ) -> Seen:
-        """``path_vehicle``: the path the safety zones follow (the last rollout while
-        running, else None: straight ahead)."""
+        """``path_vehicle``: the path the safety zones follow (navigate.zone_path: the last
+        rollout while running or paused, else None: straight ahead)."""
         if loc.reset_shift_row_m is not None:
             self._follow_reset(loc)
         self._row_fit = None

@@ -238,3 +238,27 @@ def test_an_unseen_remembered_obstacle_occupies_the_zone_its_disc_reaches_into()
     assert sight.unseen_in(stop, pose, np.array([False, False, True]))
     assert sight.memory.unseen(0.0).tolist() == [False] * 3  # seen in the scan at 0.0
     assert sight.memory.unseen(0.1).tolist() == [True] * 3
+
+
+@pytest.mark.parametrize("state", ["RUNNING", "PAUSED", "IDLE", "STOPPED"])
+def test_the_zones_follow_the_path_while_on_the_pass_paused_as_running(state):
+    """An obstacle on a path that bends left, beside the straight-ahead zone: it occupies the
+    stop zone running and paused alike (straight ahead while paused, the zone emptied as the
+    robot stopped and filled as it went on: a stop and a start every resume delay)."""
+    from mower_ctl.navigate import zone_path
+    from mower_ctl.safety import State
+    from mower_ctl.sight import zone_polygon
+
+    sight, cfg, rows, pose, _ = sight_at_row_start()
+    s = np.linspace(0.0, 3.0, 31)
+    bend_sd = np.column_stack([s, 0.5 * s**2])  # row frame: d grows to the left
+    half = cfg.safety.stop_zone.half_width_m
+    on_bend_sd = np.array([[1.05, 0.5 * 1.05**2]])  # 0.55 m left, 1.24 m along the bend
+    assert on_bend_sd[0, 1] - 0.05 > half  # its rim outside the straight zone
+    sight.memory.update(on_bend_sd, np.array([0.05]), 0.0)
+    sight.memory_changed()
+    path = zone_path(State(state), bend_sd, pose, rows)
+    inside = sight.unseen_in(zone_polygon(cfg.safety.stop_zone, path), pose, np.array([True]))
+    on_pass = state in ("RUNNING", "PAUSED")
+    assert (path is not None) == on_pass and inside == on_pass
+    assert zone_path(State(state), None, pose, rows) is None  # no rollout: straight ahead
