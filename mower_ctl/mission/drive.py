@@ -265,8 +265,15 @@ class BlockNavigator:
     # ------------------------------------------------------------ the tick
 
     def replan(self, pose: Pose2D | None, seen: Seen | None, now: float) -> bool:
-        if self.mission_done or self.turning:
+        """The replan task's work (after the command is on the bus): the pass's field, or in
+        a touch-up, a new leg round where its obstacles are remembered now (2.8 ms median to
+        plan: too much for the control task's budget). True when either changed."""
+        if self.mission_done:
             return False
+        if self.turning:
+            if self._touch_up is None or seen is None or pose is None:
+                return False
+            return self._follow_touch_up(seen, row_pose(self.rows, pose))
         return self._nav.replan(pose, seen, now)
 
     def track(
@@ -418,8 +425,6 @@ class BlockNavigator:
         if pose is None:
             return 0.0, 0.0
         rp = row_pose(self.rows, pose)
-        if self._touch_up is not None and seen is not None:
-            self._follow_touch_up(seen, rp)
         path = self._turn_sd
         if self._turn_i < 0:  # resumed mid-turn: the nearest point of the whole turn
             self._turn_i = _nearest_heading_along(path, rp, self._resume_fraction)
@@ -447,15 +452,15 @@ class BlockNavigator:
         v = self.cfg.mission.turn_speed_mps * previous.speed_scale
         return self.limiter.wheels(self.limiter.step(v, k, dt))
 
-    def _follow_touch_up(self, seen: Seen, rp) -> None:
+    def _follow_touch_up(self, seen: Seen, rp) -> bool:
         """The touch-up planned again once an obstacle it goes round is remembered
-        TOUCH_UP_REPLAN_M or more from where it was (module docstring). The old leg stays
-        when the new one does not fit, when the nearest remembered thing could be a person
-        (never taken for the obstacle), and when the robot is not on the new leg (it would
-        go round the other side: the robot would have to cross over)."""
+        TOUCH_UP_REPLAN_M or more from where it was (module docstring); True when it was.
+        The old leg stays when the new one does not fit, when the nearest remembered thing
+        could be a person (never taken for the obstacle), and when the robot is not on the
+        new leg (it would go round the other side: the robot would have to cross over)."""
         found, others = self._touch_up
         if not len(seen.obstacles_sd):
-            return
+            return False
         f = self.plan.passes[self.leg.index - 1].drive_frame
         now_enu = self.rows.to_enu_array(seen.obstacles_sd)
         moved, matched, drift = [], set(), 0.0
@@ -468,13 +473,13 @@ class BlockNavigator:
                 moved.append(o)
                 continue
             if seen.persons[k]:
-                return
+                return False
             matched.add(k)
             drift = max(drift, float(dist[k]))
             s, d = f.to_row(*now_enu[k])
             moved.append(Shadow(float(s), float(d), float(seen.radii_m[k])))
         if drift < TOUCH_UP_REPLAN_M:
-            return
+            return False
         sd = np.array(f.to_row_array(now_enu)).reshape(-1, 2)
         everything = known(sd, seen.radii_m, seen.persons, self.cfg.safety.person_clearance_m)
         rest = [e for j, e in enumerate(everything) if j not in matched]
@@ -492,7 +497,7 @@ class BlockNavigator:
         if leg is None:  # the old leg goes on; tried again once they move on from here
             self._touch_up = (found, others)
             self._touch_up_tried = moved
-            return
+            return False
         self.touch_up_replans += 1
         log.info(
             "pass %d's touch-up planned again: its obstacle is remembered %.2f m from where it was",
@@ -502,6 +507,7 @@ class BlockNavigator:
         self._enter_turn(i + 1, started_s, leg)
         self._turn_i = -1  # the robot's place on the new leg, found as a resumed turn's
         self._resume_fraction = fraction
+        return True
 
     def _turn_errors(self, rp) -> tuple[float, float] | None:
         """The offset from the turn's path at the nearest point (left positive) and the

@@ -149,6 +149,14 @@ def seen_with(obstacles_sd, radii, persons):
     )
 
 
+def step(nav, pose, seen, decision, dt, now):
+    """One tick as the loop runs it: the replan task's work (a touch-up's new leg), then the
+    control task's track (as the next tick's, in the loop: the replan task runs after it)."""
+    replanned = nav.replan(pose, seen, now)
+    nav.track(pose, seen, decision, dt, now)
+    return replanned
+
+
 def swerved_first_pass():
     """A navigator at the end of the block's first pass, which swerved 0.6 m round the
     middle of its line: the plan, the navigator, the pass and the middle's s."""
@@ -227,10 +235,10 @@ def test_a_touch_up_is_planned_again_round_where_its_obstacle_is_remembered_now(
 
     want = clearance_m(0.1, STOP_HALF) - 0.011
     side = 1.0 if gap(old, 0.12) < gap(old, -0.12) else -1.0  # towards the nearer bulb
-    nav.track(pose, remembered_at(side * 0.03), paused, 0.02, 20.0)
+    assert not step(nav, pose, remembered_at(side * 0.03), paused, 0.02, 20.0)
     assert 0.03 < TOUCH_UP_REPLAN_M and nav.touch_up_replans == 0
     assert np.array_equal(nav._turn_sd, old)
-    nav.track(pose, remembered_at(side * 0.12), paused, 0.02, 20.02)
+    assert step(nav, pose, remembered_at(side * 0.12), paused, 0.02, 20.02)  # replan's work
     assert nav.touch_up_replans == 1 and nav.touch_ups_unfit == 0
     (moved,), others = nav._touch_up
     assert (moved.s_m, moved.d_m) == pytest.approx((mid, side * 0.12), abs=1e-9)
@@ -241,10 +249,10 @@ def test_a_touch_up_is_planned_again_round_where_its_obstacle_is_remembered_now(
     here = nav._turn_sd[nav._turn_i]
     assert math.dist(here, nav.rows.to_row(x, y)) < TOUCH_UP_STAY_M  # on from the robot's
     assert nav._turn_i < len(nav._turn_sd) / 2  # place, on T1
-    nav.track(pose, remembered_at(side * 0.12), paused, 0.02, 20.04)
+    step(nav, pose, remembered_at(side * 0.12), paused, 0.02, 20.04)
     assert nav.touch_up_replans == 1  # planned round the new place: nothing moved since
     # moved on, with another obstacle remembered 0.75 m beyond it: a leg round both
-    nav.track(pose, remembered_at(side * 0.2, (mid, side * 0.95)), paused, 0.02, 20.06)
+    step(nav, pose, remembered_at(side * 0.2, (mid, side * 0.95)), paused, 0.02, 20.06)
     assert nav.touch_up_replans == 2 and len(nav._touch_up[1]) == 1
     sd = nav._turn_sd
     assert gap(sd, side * 0.2) >= want and gap(sd, side * 0.95) >= want
@@ -271,7 +279,7 @@ def test_a_touch_up_that_no_longer_fits_goes_on_as_planned_and_is_not_tried_each
     xy = [p.drive_frame.to_enu(*sd) for sd in ((mid, 0.12), (mid, 0.87), (mid + 3.0, -0.6))]
     seen = seen_with([nav.rows.to_row(*e) for e in xy], [0.1, 0.1, 0.25], [False, False, True])
     for k in range(3):
-        nav.track(pose, seen, Decision(State.PAUSED, 0.0, (), False), 0.02, 20.0 + 0.02 * k)
+        step(nav, pose, seen, Decision(State.PAUSED, 0.0, (), False), 0.02, 20.0 + 0.02 * k)
     assert len(calls) == 1 and nav.touch_up_replans == 0 and nav.touch_ups_unfit == 0
     assert np.array_equal(nav._turn_sd, old) and nav._touch_up[0] == [Shadow(mid, 0.0, 0.1)]
 
@@ -349,7 +357,7 @@ def test_a_new_leg_is_not_taken_where_the_robot_is_not_on_it_nor_round_a_person(
         x, y = p.drive_frame.to_enu(mid + 3.0, 0.0)  # on T1's line, heading back
         pose = Pose2D(20.0, x, y, yaw + math.pi)
         moved = nav.rows.to_row(*p.drive_frame.to_enu(mid, 0.12))
-        nav.track(pose, seen_with([moved], [0.1], [False]), paused, 0.02, 20.0)
+        step(nav, pose, seen_with([moved], [0.1], [False]), paused, 0.02, 20.0)
         assert nav.touch_up_replans == int(taken)
         assert np.array_equal(nav._turn_sd, old) is not taken
         assert (nav._touch_up[0] == [Shadow(mid, 0.0, 0.1)]) is not taken
@@ -361,5 +369,5 @@ def test_a_new_leg_is_not_taken_where_the_robot_is_not_on_it_nor_round_a_person(
     x, y = p.drive_frame.to_enu(mid + 2.0, 0.0)
     pose = Pose2D(20.0, x, y, p.end_pose()[2] + math.pi)
     person = nav.rows.to_row(*p.drive_frame.to_enu(mid, 0.12))
-    nav.track(pose, seen_with([person], [0.25], [True]), paused, 0.02, 20.0)
+    step(nav, pose, seen_with([person], [0.25], [True]), paused, 0.02, 20.0)
     assert nav.touch_up_replans == 0 and np.array_equal(nav._turn_sd, old)
