@@ -76,6 +76,7 @@ class Localized:
     pose_update_s: float | None  # the newest measurement the filter took
     roll_pitch_rad: tuple[float, float]  # the IMU's, for perception's levelling
     reset_shift_row_m: tuple[float, float] | None = None  # a position jump this tick (s, d)
+    reset_shift_enu_m: tuple[float, float] | None = None  # the same jump in ENU
     rows_used_s: float | None = None  # the scan time of the newest row fit the filter took
     rows_lateral_sigma_m: float = float("inf")  # that fit's lateral sigma
 

@@ -176,6 +176,7 @@ class PoseEkf:
         self.reset_count = 0
         self.last_reset_s: float | None = None
         self.last_reset_shift_m = (0.0, 0.0)  # the position's jump (ENU) at that reset
+        self.reset_shift_sum_m = (0.0, 0.0)  # all the resets' jumps (ENU): two in one tick
         self.last_reset_why = ""  # what moved it, in words (the journal's)
         self._rejected_since_s: float | None = None  # first fix of the current rejected run
         self.last_along_s: float | None = None  # the last along-row fix from the map's trunks
@@ -496,12 +497,20 @@ class PoseEkf:
         if not self._update("rows", z, H, hx, R, math.inf):
             return
         self._count("rows_reset")
-        self.reset_count += 1
-        self.last_reset_s = self.t_s
-        self.last_reset_shift_m = (float(self.x[IX]) - old_x, float(self.x[IY]) - old_y)
-        self.last_reset_why = (
-            f"onto the trunk rows after {self.cfg.rows_reset_after_s:.1f} s of refused fits"
+        self._note_reset(
+            self.t_s,
+            (float(self.x[IX]) - old_x, float(self.x[IY]) - old_y),
+            f"onto the trunk rows after {self.cfg.rows_reset_after_s:.1f} s of refused fits",
         )
+
+    def _note_reset(self, stamp_s: float | None, shift_m: tuple[float, float], why: str) -> None:
+        """A position reset: counted, its jump (ENU) kept and added up, its cause in words."""
+        self.reset_count += 1
+        self.last_reset_s = stamp_s
+        self.last_reset_shift_m = shift_m
+        sx, sy = self.reset_shift_sum_m
+        self.reset_shift_sum_m = (sx + shift_m[0], sy + shift_m[1])
+        self.last_reset_why = why
 
     def _on_along(self, m: RowMeasurement, lag_s: float) -> bool:
         """The position along the lane from the map's trunks (see the module text)."""
@@ -601,10 +610,11 @@ class PoseEkf:
                 return False
             old_x, old_y = float(x[IX]), float(x[IY])
             self._set_position(m, e - ax, n - ay, sig, "gnss_reset")
-            self.reset_count += 1
-            self.last_reset_s = m.stamp_s
-            self.last_reset_shift_m = (e - ax - old_x, n - ay - old_y)
-            self.last_reset_why = f"from GNSS after {reset_after:.1f} s of rejected fixes"
+            self._note_reset(
+                m.stamp_s,
+                (e - ax - old_x, n - ay - old_y),
+                f"from GNSS after {reset_after:.1f} s of rejected fixes",
+            )
             return True
         return False
 

@@ -32,6 +32,7 @@ class Localizer:
         self._pose_update_s: float | None = None
         self._roll_pitch = (0.0, 0.0)
         self._resets_seen = 0
+        self._shift_seen_m = (0.0, 0.0)  # the filter's reset_shift_sum_m at the last tick
         self._rows_used: tuple[float, float] | None = None  # (scan time, lateral sigma)
 
     def update(self, d: Drained, now: float, rows: RowMeasurement | None = None) -> Localized:
@@ -61,15 +62,21 @@ class Localizer:
         if fused:  # the fused pose is as fresh as its newest measurement
             self._pose_update_s = now
         pose = ekf.pose(now)
-        shift = None
-        if pose.reset_count != self._resets_seen:
+        shift = shift_enu = None
+        if pose.reset_count != self._resets_seen:  # every reset since the last tick, summed
+            n = pose.reset_count - self._resets_seen
             self._resets_seen = pose.reset_count
-            dx, dy = pose.reset_shift_enu_m
+            (sx, sy), (seen_x, seen_y) = ekf.reset_shift_sum_m, self._shift_seen_m
+            self._shift_seen_m = ekf.reset_shift_sum_m
+            shift_enu = (sx - seen_x, sy - seen_y)
             s0, d0 = self.rows.to_row(0.0, 0.0)
-            s1, d1 = self.rows.to_row(dx, dy)
+            s1, d1 = self.rows.to_row(*shift_enu)
             shift = (s1 - s0, d1 - d0)
             log.warning(
-                "pose re-initialized %s: moved %.2f m", ekf.last_reset_why, math.hypot(dx, dy)
+                "pose re-initialized %s: moved %.2f m%s",
+                ekf.last_reset_why,
+                math.hypot(*shift_enu),
+                f" ({n} resets)" if n > 1 else "",
             )
         return Localized(
             pose=pose,
@@ -79,6 +86,7 @@ class Localizer:
             pose_update_s=self._pose_update_s,
             roll_pitch_rad=self._roll_pitch,
             reset_shift_row_m=shift,
+            reset_shift_enu_m=shift_enu,
             rows_used_s=self._rows_used[0] if self._rows_used else None,
             rows_lateral_sigma_m=self._rows_used[1] if self._rows_used else math.inf,
         )

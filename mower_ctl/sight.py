@@ -114,7 +114,7 @@ class Sight:
         ds, dd = loc.reset_shift_row_m
         self.memory.shift(ds, dd)
         self.memory_changed()
-        self.intrusion.shift(*loc.pose.reset_shift_enu_m)
+        self.intrusion.shift(*loc.reset_shift_enu_m)
 
     def _look(
         self,

@@ -78,7 +78,16 @@ def localized(x_m: float, shift=None, shift_enu=(0.0, 0.0), resets=0) -> Localiz
     pose = Pose2D(
         0.0, x_m, 0.0, 0.0, sigma_xy_m=0.02, reset_count=resets, reset_shift_enu_m=shift_enu
     )
-    return Localized(pose, None, None, 0.0, 0.0, (0.0, 0.0), reset_shift_row_m=shift)
+    return Localized(
+        pose,
+        None,
+        None,
+        0.0,
+        0.0,
+        (0.0, 0.0),
+        reset_shift_row_m=shift,
+        reset_shift_enu_m=None if shift is None else shift_enu,
+    )
 
 
 def test_the_sight_stage_moves_its_memory_with_a_position_jump():
@@ -94,3 +103,32 @@ def test_the_sight_stage_moves_its_memory_with_a_position_jump():
     assert seen.obstacles_sd[0].tolist() == pytest.approx([5.5, 0.2])
     # the person was last seen 1.2 s ago: no longer counted as there (person_memory_s 1.0)
     assert sight.update(None, False, localized(0.5), None, 1.2).persons.tolist() == [False]
+
+
+def test_two_resets_in_one_tick_move_the_memory_by_both():
+    """A GNSS reset and a rows reset between two ticks: the pose stage hands on the sum of
+    their jumps (it handed on the last one's only), and the memory moves by both."""
+    from mower_ctl.frame import Drained
+    from mower_ctl.fusion import PoseEkf
+    from mower_ctl.localize import Localizer
+
+    site = World()
+    rows = RowFrame.from_world(site)
+    ekf = PoseEkf.from_config(Config(), site.datum)
+    stage = Localizer(ekf, rows)
+    assert stage.update(Drained(), 0.0).reset_shift_row_m is None
+    east, north = rows.to_enu(1.0, 0.0) - np.array(rows.to_enu(0.0, 0.0))  # +s in ENU
+    ekf._note_reset(0.05, (0.3 * east, 0.3 * north), "from GNSS")
+    ekf._note_reset(0.08, (-0.2 * north, 0.2 * east), "onto the trunk rows")  # +d: left
+    loc = stage.update(Drained(), 0.1)
+    assert loc.reset_shift_row_m == pytest.approx((0.3, 0.2), abs=1e-9)
+    assert loc.reset_shift_enu_m == pytest.approx(
+        (0.3 * east - 0.2 * north, 0.3 * north + 0.2 * east), abs=1e-9
+    )
+    assert ekf.last_reset_shift_m == pytest.approx((-0.2 * north, 0.2 * east))  # the journal's
+    sight = Sight(Config(), rows, RowGeometry(0.0, 0.0, site.row_bearing_deg, 4.0))
+    sight.memory.update(np.array([[5.0, 0.3]]), np.array([0.2]), 0.0, np.array([False]))
+    sight.memory_changed()
+    seen = sight.update(None, False, loc, None, 0.1)
+    assert seen.obstacles_sd[0].tolist() == pytest.approx([5.3, 0.5])
+    assert stage.update(Drained(), 0.12).reset_shift_row_m is None  # each jump handed on once
