@@ -22,6 +22,7 @@ import socket
 import ssl
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import paho.mqtt.client as mqtt
@@ -302,7 +303,17 @@ def test_tls_client_certificate_required(tmp_path: Path):
         bare.wait_disconnected(1)
         bare.close()
         assert bare.connacks == []
-        assert "peer did not return a certificate" in broker.log_tail(20000)
+        # the broker says why: no certificate. Once in CI (a loaded machine) the client had
+        # hung up before the broker read its empty certificate, and the broker logged the
+        # handshake's end instead ("unexpected eof while reading"): refused all the same
+        deadline = time.monotonic() + 3.0
+        while True:
+            log = broker.log_tail(20000)
+            why = [w for w in ("peer did not return a certificate", "unexpected eof") if w in log]
+            if why or time.monotonic() > deadline:
+                break
+            time.sleep(0.05)
+        assert why and "Client connection from 127.0.0.1 failed" in log, log
         with Peer(broker, "operator", tls=True, client_cert=True) as ok:
             assert [rc.value for rc in ok.connacks] == [0]
 
