@@ -33,6 +33,7 @@ from mower_ctl.config import Config
 from mower_ctl.config.planner import PLUS_ROW_HARD_M
 from mower_ctl.control import MotionLimiter, pure_pursuit_curvature
 from mower_ctl.frame import Progress, Seen, Tracking
+from mower_ctl.geo import RowFrame
 from mower_ctl.mission.plan import MissionPlan, PlannedPass
 from mower_ctl.mission.rowend import row_end_disagreement
 from mower_ctl.mission.touchup import Shadow, known, shadows, touch_up
@@ -230,9 +231,18 @@ class BlockNavigator:
         """The lane of the pass in force: origin, bearing (the driving direction), the width
         between its trunk lines, and its mapped trunks (K, 2) in ENU, for perception's row
         members and the position along the row; and every tree of the block (M, 2) in ENU (a
-        tree of another row is no person)."""
-        f = self.current.frame
-        lane = self.current.lane
+        tree of another row is no person). During a touch-up, the lane of the pass it mows
+        again, the other way (the robot drives back along it; the next pass's lane from the
+        hand-over): with the next pass's lane, often another (passes skip lanes), no fit held
+        the robot in the lane it mowed, and under the canopy the blade stayed off there."""
+        p = self.current
+        f = p.frame
+        if self.turning and self._touch_up is not None:
+            p = self.plan.passes[self.leg.index - 1]
+            f = RowFrame(
+                p.frame.to_enu(p.lane.length_m, 0.0), (p.frame.bearing_deg + 180.0) % 360.0
+            )
+        lane = p.lane
         trunks = np.vstack((lane.left.trees_enu_m, lane.right.trees_enu_m))
         return f.origin_enu_m, f.bearing_deg, lane.width_m, trunks, self._trees_enu_m
 

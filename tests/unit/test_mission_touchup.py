@@ -371,3 +371,53 @@ def test_a_new_leg_is_not_taken_where_the_robot_is_not_on_it_nor_round_a_person(
     person = nav.rows.to_row(*p.drive_frame.to_enu(mid, 0.12))
     step(nav, pose, seen_with([person], [0.25], [True]), paused, 0.02, 20.0)
     assert nav.touch_up_replans == 0 and np.array_equal(nav._turn_sd, old)
+
+
+def test_during_a_touch_up_perception_fits_the_lane_it_mows_again_the_other_way():
+    """A touch-up after a pass whose next pass lies in another lane (passes skip lanes):
+    the robot drives back along its lane, so perception fits that lane's rows, the other
+    way (it fitted the next pass's lane, and under the canopy no fit held the robot: the
+    canopy block's touch-up drove 29 m below RTK fixed and unheld, its blade off). From
+    the hand-over, the next pass's lane."""
+    from mower_ctl.navigate import row_pose
+
+    plan = block_plan()
+    i = next(k for k in range(len(plan.passes) - 1)
+             if plan.passes[k].lane.id != plan.passes[k + 1].lane.id)  # fmt: skip
+    p, q = plan.passes[i], plan.passes[i + 1]
+    mid = p.length_m / 2.0
+    s = np.linspace(0.0, p.length_m, 300)
+    swerve = list(zip(s, 0.6 * np.exp(-(((s - mid) / 1.5) ** 2)), strict=True))
+
+    def at_pass_end(seen):
+        nav = BlockNavigator(CFG, plan)
+        nav._start(i)
+        nav._driven_sd = list(swerve)
+        assert nav.lane_geometry[1] == pytest.approx(p.frame.bearing_deg)  # its own lane
+        frame = nav.rows
+        nav._pass_ended(seen, 10.0)
+        assert nav.turning and nav.rows is not frame  # the controller moves its stages now
+        return nav
+
+    def trees(lane):
+        return np.vstack((lane.left.trees_enu_m, lane.right.trees_enu_m))
+
+    nav = at_pass_end(seen_with([[mid, 0.0]], [0.1], [False]))
+    assert nav._touch_up is not None
+    (x0, y0), bearing, width, trunks, _ = nav.lane_geometry
+    assert bearing == pytest.approx((p.frame.bearing_deg + 180.0) % 360.0)
+    assert abs(p.lane.frame.to_row(x0, y0)[1]) < 1e-9  # on its centre line
+    assert width == p.lane.width_m and np.array_equal(trunks, trees(p.lane))
+    assert not np.array_equal(trunks, trees(q.lane))
+    # the planned turn alone (nothing to mow again): the next pass's lane at once
+    plain = at_pass_end(None)
+    assert plain._touch_up is None
+    assert plain.lane_geometry[1] == pytest.approx(q.frame.bearing_deg)
+    assert np.array_equal(plain.lane_geometry[3], trees(q.lane))
+    # the touch-up handed over: the next pass's lane, in a frame of its own
+    frame = nav.rows
+    x, y, yaw = q.start_pose()
+    nav._hand_over(row_pose(nav.rows, Pose2D(30.0, x, y, yaw)), 30.0)
+    assert not nav.turning and nav.rows is not frame
+    assert nav.lane_geometry[1] == pytest.approx(q.frame.bearing_deg)
+    assert np.array_equal(nav.lane_geometry[3], trees(q.lane))
