@@ -76,9 +76,9 @@ class Localized:
     pose_update_s: float | None  # the newest measurement the filter took
     roll_pitch_rad: tuple[float, float]  # the IMU's, for perception's levelling
     reset_shift_row_m: tuple[float, float] | None = None  # a position jump this tick (s, d)
-    reset_shift_enu_m: tuple[float, float] | None = None  # the same jump in ENU
     rows_used_s: float | None = None  # the scan time of the newest row fit the filter took
     rows_lateral_sigma_m: float = float("inf")  # that fit's lateral sigma
+    reset_shift_enu_m: tuple[float, float] | None = None  # the same jump in ENU
 
 
 class ScanOutcome(str, Enum):
@@ -130,6 +130,7 @@ class Tracking:
     mission_complete_now: bool = False  # the last pass ended this tick
     progress: Progress | None = None  # None until there is a pose
     blocked: bool = False  # the rollout runs into an obstacle: no way past it planned
+    turning: bool = False  # on a headland turn or a touch-up (a block's), not on a pass
 
 
 @dataclass(frozen=True, slots=True)

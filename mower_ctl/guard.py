@@ -66,6 +66,7 @@ class Guard:
             cfg.safety, blade_enabled=cfg.mission.blade, autostart=autostart
         )
         self._reset_until_s: float | None = None
+        self._last_xy: tuple[float, float, int] | None = None  # the pose's, and its resets
 
     def ask_reset(self, now: float) -> bool:
         """The operator's reset: leave FAULT once the drives agree (within RESET_WAIT_S)."""
@@ -115,6 +116,8 @@ class Guard:
             corrections_stale=corrections_stale(correction_age_s, c.ntrip),
             lane_held=lane_held(now, loc, c.safety),
             path_blocked=tracking.blocked,
+            travelled_m=self._travelled_m(pose),
+            turning=tracking.turning,
         )
         outcome: tuple[bool, str] | None = None
         if self._reset_until_s is not None:  # an operator's reset, once the drives agree
@@ -131,6 +134,17 @@ class Guard:
         left, right = tracking.wanted_mps
         gated = gate(left, right, d, c.control.max_wheel_mps)
         return Guarded(inputs, people, d, gated, reset_outcome=outcome)
+
+    def _travelled_m(self, pose) -> float:
+        """The fused pose's distance since the last tick; 0 over a position reset (a jump is
+        no travel) and without a position."""
+        last, self._last_xy = self._last_xy, None
+        if not (math.isfinite(pose.x_m) and math.isfinite(pose.y_m)):
+            return 0.0
+        self._last_xy = (pose.x_m, pose.y_m, pose.reset_count)
+        if last is None or last[2] != pose.reset_count:
+            return 0.0
+        return math.hypot(pose.x_m - last[0], pose.y_m - last[1])
 
     def _people(self, loc: Localized, seen: Seen, tracking: Tracking) -> PeopleCheck:
         """People of the obstacle memory against the path the robot would take now."""

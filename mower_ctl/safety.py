@@ -68,6 +68,7 @@ class Reason(str, Enum):
     OPERATOR_ABORT = "operator_abort"
     OPERATOR_LINK_LOST = "operator_link_lost"  # the link policy 'pause': no broker for too long
     CORRECTIONS_STALE = "corrections_stale"  # RTK corrections too old: slow, blade off
+    UNHELD_TOO_FAR = "unheld_too_far"  # driven too far below RTK fixed with no lane held
     SIGTERM = "sigterm"
     SIGINT = "sigint"
 
@@ -125,6 +126,8 @@ class Inputs:
     corrections_stale: bool = False  # the RTK corrections are older than their limit
     lane_held: bool = False  # a good row fit holds the robot in its lane (issue 20)
     path_blocked: bool = False  # the planner's rollout finds no way past (navigate.py)
+    travelled_m: float = 0.0  # the fused pose's distance since the last tick (0 over a reset)
+    turning: bool = False  # a block's headland turn or touch-up: no lane's rows to hold it
 
 
 @dataclass(frozen=True, slots=True)
@@ -196,6 +199,7 @@ class Supervisor:
         self._clear_since_s: float | None = None
         self._started = autostart
         self._hold = False  # an operator's pause
+        self.unheld_m = 0.0  # driven since RTK fixed or a held lane last placed the robot
         self._idle_stop: Reason | None = None  # a controlled stop that ends in IDLE
         self._stop_requested = False
         self._finished = False
@@ -331,6 +335,8 @@ class Supervisor:
             pause.append(Reason.PERSON_AHEAD)
         if i.operator_link_lost:
             pause.append(Reason.OPERATOR_LINK_LOST)
+        if self.unheld_m > c.unheld_drive_max_m:
+            pause.append(Reason.UNHELD_TOO_FAR)
         scale = 1.0
         if i.gnss_quality != FixQuality.RTK_FIXED and not self._lane_holds(i):
             scale = min(scale, c.degraded_speed_scale)
@@ -356,6 +362,14 @@ class Supervisor:
         return degraded
 
     def update(self, i: Inputs) -> Decision:
+        # the distance driven on a turn (a block's headland turn or touch-up) on a pose
+        # neither RTK fixed nor held by a lane: under the canopy a float's error is
+        # decimetres and its sigma says less. Past safety.unheld_drive_max_m the robot stops
+        # until either returns. On a pass the rules below the lane hold apply as before.
+        if not i.turning or i.gnss_quality == FixQuality.RTK_FIXED or self._lane_holds(i):
+            self.unheld_m = 0.0
+        else:
+            self.unheld_m += i.travelled_m
         faults, pause, scale = self._hazards(i)
         degraded = self._degraded(i)
         held = [*pause, Reason.OPERATOR_PAUSE] if self._hold else pause

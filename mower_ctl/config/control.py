@@ -81,6 +81,13 @@ class SafetyConfig:
     lane_hold_fit_age_s: float = param(
         0.5, gt=0, le=10, doc="the lane is held while the pose filter took such a fit this recently"
     )
+    unheld_drive_max_m: float = param(
+        20.0,
+        gt=0,
+        le=1000,
+        doc="a block's turn below RTK fixed and not held by a lane: drive at most this far, "
+        "then stop until either returns",
+    )
     slow_speed_scale: float = param(0.4, gt=0, le=1, doc="something in the slow zone")
     max_sigma_xy_m: float = param(0.25, gt=0, le=10, doc="worse pose uncertainty: stop")
     blade_max_sigma_xy_m: float = param(0.1, gt=0, le=10)

@@ -316,6 +316,7 @@ class BlockNavigator:
             mission_complete_now=complete,
             progress=self.progress(pose),
             blocked=blocked,
+            turning=self.turning,
         )
 
     def _check_row_end(self, pose: Pose2D) -> None:

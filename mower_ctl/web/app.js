@@ -43,6 +43,7 @@
     operator_abort: "aborted by an operator",
     operator_link_lost: "the broker link was lost",
     corrections_stale: "RTK corrections too old",
+    unheld_too_far: "too far without RTK fixed or the rows",
     sigterm: "the service was stopped",
     sigint: "interrupted",
   };

@@ -87,3 +87,45 @@ def test_in_the_lanes_the_blade_mows_and_the_pose_is_the_trunks(block_under_cano
     assert np.count_nonzero(mowing) > 0.7 * np.count_nonzero(lane)
     assert float(err[mowing].max()) < 0.08  # lateral and along: rows and trunks hold both
     assert counters["rows_accepted"] > 500 and counters["rows_along_accepted"] > 500
+
+
+def test_a_turn_below_rtk_fixed_and_unheld_stops_at_its_bound(tmp_path):
+    """The same block with ``safety.unheld_drive_max_m`` at 1 m: the first turn (under the
+    crowns, float, no lane's rows) stops about 1 m in, with the reason named, and stands:
+    RTK fixed does not come back there. (At the default 20 m the block above is done; its
+    longest such stretch is a turn's 3.5 m.)"""
+    import dataclasses
+
+    base = load_config(DEFAULT_CONFIG)
+    cfg_file = tmp_path / "sim-block.yaml"
+    cfg_file.write_text(
+        Path(DEFAULT_CONFIG).read_text(encoding="utf-8") + "mission:\n  cut_width_m: 0.8\n",
+        encoding="utf-8",
+    )
+    cfg = load_config(cfg_file)
+    cfg = dataclasses.replace(cfg, safety=dataclasses.replace(base.safety, unheld_drive_max_m=1.0))
+    plan = plan_mission(
+        load_map(data_file("maps", "test_block.geojson")), cfg.mission, cfg.drives.track_width_m
+    )
+    run = BlockRun(plan, cfg, canopy=CANOPY, duration_s=50.0)
+    turning, where = [], []
+
+    def sink(f):
+        if f.guarded is None or f.localized is None:
+            return
+        d = f.guarded.decision
+        turning.append((f.t_s, run.navigator.turning, d.state.name, [r.value for r in d.reasons]))
+        where.append((f.localized.pose.x_m, f.localized.pose.y_m))
+
+    run.ctl.add_frame_sink("bound-test", sink)
+    s = public(run.run())
+    first_turn = next(k for k, (_, turn, _, _) in enumerate(turning) if turn)
+    stop = next(k for k, (_, _, _, why) in enumerate(turning) if "unheld_too_far" in why)
+    assert stop > first_turn and all(turning[k][1] for k in range(first_turn, len(turning)))
+    xy = np.array(where[first_turn : stop + 1])
+    driven_m = float(np.hypot(*np.diff(xy, axis=0).T).sum())
+    assert 1.0 <= driven_m <= 1.1  # the bound, and one tick's travel past it
+    after = turning[stop:]
+    assert all(state != "RUNNING" for _, _, state, _ in after)  # it stands to the end
+    assert after[-1][0] - turning[stop][0] > 20.0 and s["passes_driven"] == 1
+    assert [x["reason"] for x in s["stops"]][-1] == "unheld_too_far"

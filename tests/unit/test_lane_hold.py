@@ -51,3 +51,59 @@ def test_a_held_lane_without_any_fix_slows_and_stops_as_before():
     late = 0.9 + CFG.gnss_no_fix_stop_s + 0.1
     d = sup.update(inputs(late, gnss_quality=0, gnss_last_used_s=0.9, lane_held=True))
     assert "gnss_lost" in [r.value for r in d.reasons] and d.speed_scale == 0.0
+
+
+def test_driven_too_far_neither_fixed_nor_held_stops_until_either_returns():
+    """A block's turn under the canopy: below RTK fixed with no lane to hold, the robot drives
+    on slowed for at most safety.unheld_drive_max_m, then stands until RTK fixed or a held
+    lane returns. Standing adds nothing; RTK fixed, a held lane or a pass starts the count
+    again, and on a pass nothing is counted (the lane hold's rules apply there)."""
+    from mower_ctl.safety import Reason, State
+
+    limit = CFG.unheld_drive_max_m
+    sup, t, step_m = running_supervisor(), 1.0, 0.01
+
+    def tick(**kw):
+        nonlocal t
+        t += 0.02
+        kw.setdefault("turning", True)
+        return sup.update(inputs(t, gnss_quality=FLOAT, **kw))
+
+    for _ in range(int(0.5 * limit / step_m)):
+        d = tick(travelled_m=step_m)
+    assert d.state is State.RUNNING and sup.unheld_m == pytest.approx(0.5 * limit)
+    d = tick(travelled_m=step_m, lane_held=True)  # a lane held: counted again from 0
+    assert sup.unheld_m == 0.0 and d.speed_scale == 1.0
+    for _ in range(int(2 * limit / step_m)):  # on a pass, unheld: slowed, never counted
+        d = tick(travelled_m=step_m, turning=False)
+    assert d.state is State.RUNNING and sup.unheld_m == 0.0
+    assert d.speed_scale == pytest.approx(CFG.degraded_speed_scale)
+    for _ in range(int(limit / step_m) - 1):
+        d = tick(travelled_m=step_m)
+    assert d.state is State.RUNNING and Reason.UNHELD_TOO_FAR not in d.reasons
+    d = tick(travelled_m=2 * step_m)
+    assert d.state is State.PAUSED and Reason.UNHELD_TOO_FAR in d.reasons
+    assert d.speed_scale == 0.0 and not d.blade_on
+    for _ in range(3 * int(CFG.resume_delay_s / 0.02)):  # standing: no travel, no way out
+        d = tick(travelled_m=0.0)
+    assert d.state is State.PAUSED and d.reasons == (Reason.UNHELD_TOO_FAR,)
+    for _ in range(2 + int(CFG.resume_delay_s / 0.02)):  # RTK fixed back (open sky)
+        t += 0.02
+        d = sup.update(inputs(t, gnss_quality=int(FixQuality.RTK_FIXED)))
+    assert d.state is State.RUNNING and sup.unheld_m == 0.0
+
+
+def test_the_guard_counts_the_pose_s_travel_and_no_jump():
+    from mower_base.scenario import World
+    from mower_ctl.config import Config
+    from mower_ctl.geo import RowFrame
+    from mower_ctl.guard import Guard
+
+    g = Guard(Config(), RowFrame.from_world(World()))
+    assert g._travelled_m(Pose2D(0.0, 1.0, 2.0, 0.0)) == 0.0  # the first pose
+    assert g._travelled_m(Pose2D(0.02, 1.03, 2.04, 0.0)) == pytest.approx(0.05)
+    reset = Pose2D(0.04, 1.53, 2.04, 0.0, reset_count=1)  # a 0.5 m reset: no travel
+    assert g._travelled_m(reset) == 0.0
+    assert g._travelled_m(Pose2D(0.06, 1.55, 2.04, 0.0, reset_count=1)) == pytest.approx(0.02)
+    assert g._travelled_m(Pose2D(0.08, math.nan, math.nan, 0.0, reset_count=1)) == 0.0
+    assert g._travelled_m(Pose2D(0.1, 1.6, 2.04, 0.0, reset_count=1)) == 0.0  # after none
