@@ -34,7 +34,7 @@ from mower_ctl.mission.drive import BlockNavigator
 from mower_ctl.mission.geomap import load_map
 from mower_ctl.mission.plan import MissionPlan, plan_mission
 from mower_ctl.mission_progress import ProgressWriter, load_progress, progress_path
-from mower_ctl.sim import DEFAULT_CONFIG, DEFAULT_RIG, SimRun, exit_code, public
+from mower_ctl.sim import DEFAULT_CONFIG, DEFAULT_RIG, SimRun, check_record_path, exit_code, public
 from sim_hw.rig import load_rig
 from sim_hw.world import KIND_OBSTACLE, KIND_PERSON, KIND_TRUNK, OrchardWorld, Solid
 from sim_hw.world import RowFrame as WorldFrame
@@ -55,6 +55,10 @@ def block_scenario(plan: MissionPlan, at: tuple[float, float, float] | None = No
     if at is not None:
         origin, bearing = (at[0], at[1]), math.degrees(math.pi / 2 - at[2])
         start, goal = (0.0, 0.0), (1.0, 0.0)
+    # plain floats: the scenario and the configuration built from it are dumped to YAML (a
+    # recording's metadata), which takes no numpy scalars
+    origin, bearing = (float(origin[0]), float(origin[1])), float(bearing)
+    start, goal = (float(start[0]), float(start[1])), (float(goal[0]), float(goal[1]))
     world = World(
         datum=Datum(lat, lon, h),
         row_origin_enu_m=origin,
@@ -65,7 +69,7 @@ def block_scenario(plan: MissionPlan, at: tuple[float, float, float] | None = No
     )
     return Scenario(
         name=Path(plan.map.source).stem,
-        row=Row(width_m=max(1.5, p.lane.width_m)),
+        row=Row(width_m=float(max(1.5, p.lane.width_m))),
         start=start,
         goal=goal,
         world=world,
@@ -341,6 +345,7 @@ def run_block_cli(args) -> int:
         rig = load_rig(args.rig or DEFAULT_RIG)
         state_dir = Path(args.state_dir) if args.state_dir else None
         resume = load_progress(progress_path(state_dir), plan.digest) if state_dir else None
+        check_record_path(args.record)
     except (ConfigError, ValueError) as exc:
         print(f"mower-ctl: {exc}", file=sys.stderr, flush=True)
         return cmdline.EXIT_BAD_USAGE
@@ -357,6 +362,7 @@ def run_block_cli(args) -> int:
         realtime=args.realtime,
         speedup=args.speedup,
         **({"duration_s": args.duration} if args.duration else {}),
+        record=Path(args.record) if args.record else None,
         status=lambda line: print(line, flush=True),
     )
     t0 = time.monotonic()

@@ -514,6 +514,17 @@ def exit_code(summary: dict) -> int:
     return cmdline.EXIT_OK if clean and stopped else cmdline.EXIT_RUN_FAILED
 
 
+def check_record_path(path: str | None) -> None:
+    """``--record FILE``: a file it cannot write is bad usage (ValueError), found before any
+    device opens."""
+    if not path:
+        return
+    try:
+        Path(path).open("wb").close()
+    except OSError as exc:
+        raise ValueError(f"--record {path}: {exc.strerror}") from None
+
+
 def run_cli(args) -> int:
     """``mower-ctl --sim ...``: load, validate (before any device opens), run, report; the
     exit code is :func:`exit_code` of the summary (2 for a bad file or --fault)."""
@@ -535,11 +546,7 @@ def run_cli(args) -> int:
                 raise ValueError(f"--ntrip: {exc}") from None
             except OSError as exc:
                 raise ValueError(f"--ntrip: ntrip.password_file: {exc}") from None
-        if args.record:
-            try:  # a file it cannot write: usage, before any device opens
-                Path(args.record).open("wb").close()
-            except OSError as exc:
-                raise ValueError(f"--record {args.record}: {exc.strerror}") from None
+        check_record_path(args.record)
         passes = sim_config(cfg, sc, Path(os.devnull)).mission.passes
         drivable_passes(passes, sc.world, where=f"{args.scenario or DEFAULT_SCENARIO}: start, goal")
     except (ConfigError, ValueError) as exc:

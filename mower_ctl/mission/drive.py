@@ -90,6 +90,7 @@ class BlockNavigator:
         passes done, and the pass (from the metres along it) or the turn it was in."""
         self.cfg = cfg
         self.plan = plan
+        self.resumed_from = resume  # the record it started from (a recording keeps it)
         self.limiter = MotionLimiter(cfg.control, cfg.drives.track_width_m)
         self._lengths_m = [p.length_m for p in plan.passes]
         self.turn_times_s: list[float] = []

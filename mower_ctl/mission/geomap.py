@@ -100,6 +100,7 @@ class OrchardMap:
     headland_width_m: float | None
     properties: Mapping[str, Any] = field(default_factory=dict)
     digest: str = ""  # sha256 of the file's bytes
+    text: str = ""  # the file as read (UTF-8): a recording carries it for its replay
 
     @property
     def frame(self) -> LocalFrame:
@@ -130,6 +131,21 @@ def load_map(path: str | Path) -> OrchardMap:
         raise ConfigError([f"{path}: not GeoJSON (UTF-8 JSON): {exc}"]) from None
     m = map_from_geojson(data, str(path))
     object.__setattr__(m, "digest", hashlib.sha256(raw).hexdigest())
+    object.__setattr__(m, "text", raw.decode("utf-8"))
+    return m
+
+
+def map_from_text(text: str, source: str) -> OrchardMap:
+    """A map from its file's text (a recording's copy), with the digest that file had."""
+    import hashlib
+
+    try:
+        data = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise ConfigError([f"{source}: not GeoJSON (UTF-8 JSON): {exc}"]) from None
+    m = map_from_geojson(data, source)
+    object.__setattr__(m, "digest", hashlib.sha256(text.encode("utf-8")).hexdigest())
+    object.__setattr__(m, "text", text)
     return m
 
 

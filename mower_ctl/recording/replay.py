@@ -33,7 +33,7 @@ from mower_base.params import ConfigError, build
 from mower_base.scenario import World
 from mower_ctl.app import RAW_STREAMS, Controller
 from mower_ctl.commands import Command, CommandRequest
-from mower_ctl.config import load_config
+from mower_ctl.config import Config, load_config
 from mower_ctl.recording.devices import ReplayClock, ReplayFeeds, open_replay_devices
 from mower_ctl.recording.reading import RecordingError, Recovered, run_metadata, scan
 from mower_ctl.recording.recorder import tick_record
@@ -165,9 +165,15 @@ def recorded_config(meta: dict[str, str], sets: dict[str, Any]):
     try:
         cfg = load_config(f.name)
     except ConfigError as exc:  # name the command line, not the temporary file
-        raise ConfigError(
-            [p.replace(f.name, "--set on the recorded configuration") for p in exc.problems]
-        ) from None
+        problems = exc.problems
+        if "map_geojson" in meta:  # a block's: its plan drives, not mission.passes (a
+            # placeholder at the first pass, overrun included: outside the single lane's row)
+            problems = [p for p in problems if not p.startswith(f"{f.name}: mission.passes[")]
+        if problems:
+            raise ConfigError(
+                [p.replace(f.name, "--set on the recorded configuration") for p in problems]
+            ) from None
+        cfg = build(Config, data, f.name)  # every other rule held
     finally:
         Path(f.name).unlink()
     lidar = build(LidarConfig, _with_sets(yaml.safe_load(meta["lidar_yaml"]), sets, "lidar."))
@@ -180,6 +186,26 @@ def recorded_config(meta: dict[str, str], sets: dict[str, Any]):
         },
     )
     return cfg, lidar
+
+
+def block_navigator(meta: dict[str, str], cfg):
+    """A block's navigator planned again from the recorded map (session.block_metadata), as
+    the recorded run resumed it; None for a single lane. RecordingError when the plan is not
+    the recorded one (a changed mission parameter plans another block: no replay of it)."""
+    if "map_geojson" not in meta:
+        return None
+    from mower_ctl.mission.drive import BlockNavigator
+    from mower_ctl.mission.geomap import map_from_text
+    from mower_ctl.mission.plan import plan_mission
+
+    m = map_from_text(meta["map_geojson"], meta.get("map_source", "the recorded map"))
+    plan = plan_mission(m, cfg.mission, cfg.drives.track_width_m)
+    if plan.digest != meta.get("plan_digest"):
+        raise RecordingError(
+            f"the recorded block plans differently here (plan {plan.digest[:12]}, recorded "
+            f"{meta.get('plan_digest', '?')[:12]}): a --set of mission or drives parameters?"
+        )
+    return BlockNavigator(cfg, plan, json.loads(meta.get("resume_json", "null")))
 
 
 class Replay:
@@ -199,6 +225,7 @@ class Replay:
             service=ServiceLink.from_env({}),
             autostart=meta["autostart"] == "True",
             end_on_complete=meta["end_on_complete"] == "True",
+            navigator=block_navigator(meta, self.cfg),
         )
         self._link_lost = False
         self.ctl.link_lost = lambda _now: self._link_lost

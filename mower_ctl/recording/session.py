@@ -4,6 +4,7 @@ the site, the lane width, how the mission starts and ends)."""
 
 from __future__ import annotations
 
+import json
 import logging
 import math
 import sys
@@ -54,6 +55,22 @@ def run_metadata(
         "drive_waits": "stepped" if mode == "sim" else "blocking",
         "autostart": str(ctl.supervisor.autostart),
         "end_on_complete": str(ctl.end_on_complete),
+    } | block_metadata(ctl.navigator)
+
+
+def block_metadata(navigator) -> dict[str, str]:
+    """A block's mission (mower_ctl/mission): its map as read, the map's and the plan's
+    hashes, and the progress record it resumed from, for a replay to plan it again; nothing
+    for a single lane."""
+    plan = getattr(navigator, "plan", None)
+    if plan is None:
+        return {}
+    return {
+        "map_source": plan.map.source,
+        "map_sha256": plan.map.digest,
+        "map_geojson": plan.map.text,
+        "plan_digest": plan.digest,
+        "resume_json": json.dumps(navigator.resumed_from),
     }
 
 

@@ -315,6 +315,39 @@ def test_a_record_file_it_cannot_write_is_bad_usage(tmp_path):
     assert "Traceback" not in out.stderr
 
 
+def test_a_block_is_recorded_with_its_map_and_replays_bit_for_bit(tmp_path):
+    """``mower-ctl --sim --map FILE --record``: the file holds the map as read and its hash,
+    and the replay plans the same block from it and matches every tick, over the first
+    pass, its turn and into the second. A --set of a mission parameter plans another block:
+    refused by name, not replayed wrong. (--record with --map was ignored before.)"""
+    import hashlib
+
+    from tests.datafiles import data_file
+
+    path, block = tmp_path / "block.mcap", data_file("maps", "test_block.geojson")
+    cli = [sys.executable, "-m", "mower_ctl.cli"]
+    run = [*cli, "--sim", "--lockstep", "--map", str(block), "--duration", "25"]
+    out = subprocess.run([*run, "--record", str(path)], capture_output=True, text=True,
+                         timeout=300)  # fmt: skip
+    assert "Traceback" not in out.stderr and path.stat().st_size > 0, out.stderr[-2000:]
+    meta = reading.run_metadata(reading.info(path))
+    assert meta["map_sha256"] == hashlib.sha256(block.read_bytes()).hexdigest()
+    assert meta["map_geojson"] == block.read_text(encoding="utf-8")
+    assert len(meta["plan_digest"]) == 64 and json.loads(meta["resume_json"]) is None
+    rep = replay(path)
+    assert rep.ticks >= 1200 and rep.ticks_matched == rep.ticks, rep.first_difference
+    import math
+
+    ticks = [json.loads(i.data) for i in reading.scan(path) if i.topic == "mower/tick"]
+    yaws = [t["pose"][2] for t in ticks if t["pose"] and t["pose"][2] is not None]
+    turned = abs(math.remainder(yaws[-1] - yaws[0], 2 * math.pi))
+    assert turned > math.radians(150)  # the first pass, its headland turn, the second pass
+    bad = subprocess.run([*cli, "replay", str(path), "--set", "mission.cut_width_m=0.5"],
+                         capture_output=True, text=True, timeout=300)  # fmt: skip
+    assert bad.returncode == 1 and "plans differently" in bad.stderr, bad.stderr[-2000:]
+    assert "Traceback" not in bad.stderr
+
+
 def test_replay_refuses_bad_input_by_name(field1, tmp_path):
     path, _ = field1
     cli = [sys.executable, "-m", "mower_ctl.cli", "replay"]
