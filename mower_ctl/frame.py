@@ -75,10 +75,12 @@ class Localized:
     imu_last_s: float | None
     pose_update_s: float | None  # the newest measurement the filter took
     roll_pitch_rad: tuple[float, float]  # the IMU's, for perception's levelling
-    reset_shift_row_m: tuple[float, float] | None = None  # a position jump this tick (s, d)
+    reset_shift_row_m: tuple[float, float] | None = None  # the position's jumps this tick (s, d)
     rows_used_s: float | None = None  # the scan time of the newest row fit the filter took
     rows_lateral_sigma_m: float = float("inf")  # that fit's lateral sigma
-    reset_shift_enu_m: tuple[float, float] | None = None  # the same jump in ENU
+    # the same in ENU: the sum of every reset's jump since the last tick (Pose2D's own
+    # reset_shift_enu_m is the last reset's alone)
+    reset_shift_enu_m: tuple[float, float] | None = None
 
 
 class ScanOutcome(str, Enum):

@@ -62,6 +62,12 @@ def load_progress(path: Path, digest: str) -> dict | None:
         return None
     except OSError as exc:
         raise ConfigError([f"{path}: cannot read the block's progress: {exc}"]) from None
+    return parse_progress(text, path, digest)
+
+
+def parse_progress(text: str, path: Path | str, digest: str) -> dict:
+    """A progress record's text (a file's, or a recording's copy named ``path``), checked:
+    ConfigError when it is not one, or of another plan."""
     try:
         rec = json.loads(text)
         ok = isinstance(rec, dict) and {"digest", "leg", "pass", "passes_done"} <= set(rec)

@@ -230,6 +230,7 @@ class Supervisor:
         self._idle_stop = reason
         self._started = False
         self._hold = False
+        self.unheld_m = 0.0  # a start after it is the operator's: the turn's bound anew
 
     def finished_stopping(self) -> None:
         self._finished = True
@@ -365,10 +366,12 @@ class Supervisor:
         # the distance driven on a turn (a block's headland turn or touch-up) on a pose
         # neither RTK fixed nor held by a lane: under the canopy a float's error is
         # decimetres and its sigma says less. Past safety.unheld_drive_max_m the robot stops
-        # until either returns. On a pass the rules below the lane hold apply as before.
+        # until either returns, or an operator's stop or abort (stop_to_idle) ends the spell.
+        # Only driving counts: a paused or standing robot's pose wanders with the float. On
+        # a pass the rules below the lane hold apply as before.
         if not i.turning or i.gnss_quality == FixQuality.RTK_FIXED or self._lane_holds(i):
             self.unheld_m = 0.0
-        else:
+        elif self.state is State.RUNNING and not i.standing:
             self.unheld_m += i.travelled_m
         faults, pause, scale = self._hazards(i)
         degraded = self._degraded(i)

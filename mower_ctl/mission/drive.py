@@ -165,7 +165,11 @@ class BlockNavigator:
             if not self.turning:
                 rec["s_m"] = round(self.rows.to_row(pose.x_m, pose.y_m)[0], 3)
         if self.turning and self._turn_sd is not None:
-            rec["turn_fraction"] = round(max(self._turn_i, 0) / max(len(self._turn_sd) - 1, 1), 3)
+            if self._turn_i < 0:  # resumed or planned again, its place not found yet
+                fraction = self._resume_fraction or 0.0
+            else:
+                fraction = self._turn_i / max(len(self._turn_sd) - 1, 1)
+            rec["turn_fraction"] = round(fraction, 3)
         if self.turning and self._touch_up:
             f = self.plan.passes[self.leg.index - 1].drive_frame
             for key, discs in zip(("touch_up", "touch_up_others"), self._touch_up, strict=True):
@@ -233,8 +237,10 @@ class BlockNavigator:
         between its trunk lines, and its mapped trunks (K, 2) in ENU, for perception's row
         members and the position along the row; and every tree of the block (M, 2) in ENU (a
         tree of another row is no person). During a touch-up, the lane of the pass it mows
-        again, the other way (the robot drives back along it; the next pass's lane from the
-        hand-over): with the next pass's lane, often another (passes skip lanes), no fit held
+        again, the other way (the robot drives back along it, and forward again), for the
+        whole leg: its closing turn into the next pass's lane too, where the rows of the old
+        lane are out of sight or refused by the filter's gate; the next pass's lane from the
+        hand-over. With the next pass's lane, often another (passes skip lanes), no fit held
         the robot in the lane it mowed, and under the canopy the blade stayed off there."""
         p = self.current
         f = p.frame
@@ -282,7 +288,10 @@ class BlockNavigator:
         if self.mission_done:
             return False
         if self.turning:
-            if self._touch_up is None or seen is None or pose is None:
+            # not on the tick the touch-up began: that tick's sight was made in the ended
+            # pass's frame, the navigator is in the next pass's (it read the obstacles 0.33 m
+            # off on the test block)
+            if self._touch_up is None or seen is None or pose is None or self.leg.started_s == now:
                 return False
             return self._follow_touch_up(seen, row_pose(self.rows, pose))
         return self._nav.replan(pose, seen, now)

@@ -332,6 +332,7 @@ def plan_digest(m: OrchardMap, cfg: MissionConfig, track_width_m: float) -> str:
         "cut_width_m",
         "overlap_m",
         "trunk_clearance_m",
+        "edge_overlap_m",
         "turn_radius_m",
         "turn_speed_mps",
         "inner_wheel_min_mps",

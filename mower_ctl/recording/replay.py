@@ -188,7 +188,7 @@ def recorded_config(meta: dict[str, str], sets: dict[str, Any]):
     return cfg, lidar
 
 
-def block_navigator(meta: dict[str, str], cfg):
+def block_navigator(meta: dict[str, str], cfg, changed: bool = False):
     """A block's navigator planned again from the recorded map (session.block_metadata), as
     the recorded run resumed it; None for a single lane. RecordingError when the plan is not
     the recorded one (a changed mission parameter plans another block: no replay of it)."""
@@ -197,15 +197,30 @@ def block_navigator(meta: dict[str, str], cfg):
     from mower_ctl.mission.drive import BlockNavigator
     from mower_ctl.mission.geomap import map_from_text
     from mower_ctl.mission.plan import plan_mission
+    from mower_ctl.mission_progress import parse_progress
 
-    m = map_from_text(meta["map_geojson"], meta.get("map_source", "the recorded map"))
-    plan = plan_mission(m, cfg.mission, cfg.drives.track_width_m)
+    try:
+        m = map_from_text(meta["map_geojson"], "the recording's map_geojson")
+    except ConfigError as exc:  # the file's: it cannot be replayed
+        raise RecordingError("; ".join(exc.problems)) from None
+    try:
+        plan = plan_mission(m, cfg.mission, cfg.drives.track_width_m)
+    except ConfigError as exc:  # with --set, the command line's (exit 2); else the file's
+        if changed:
+            raise ConfigError([f"--set: {p}" for p in exc.problems]) from None
+        raise RecordingError("; ".join(exc.problems)) from None
     if plan.digest != meta.get("plan_digest"):
         raise RecordingError(
             f"the recorded block plans differently here (plan {plan.digest[:12]}, recorded "
             f"{meta.get('plan_digest', '?')[:12]}): a --set of mission or drives parameters?"
         )
-    return BlockNavigator(cfg, plan, json.loads(meta.get("resume_json", "null")))
+    resume = None
+    if meta.get("resume_json", "null") != "null":
+        try:
+            resume = parse_progress(meta["resume_json"], "the recording's resume_json", plan.digest)
+        except ConfigError as exc:
+            raise RecordingError("; ".join(exc.problems)) from None
+    return BlockNavigator(cfg, plan, resume)
 
 
 class Replay:
@@ -225,7 +240,7 @@ class Replay:
             service=ServiceLink.from_env({}),
             autostart=meta["autostart"] == "True",
             end_on_complete=meta["end_on_complete"] == "True",
-            navigator=block_navigator(meta, self.cfg),
+            navigator=block_navigator(meta, self.cfg, changed=bool(sets)),
         )
         self._link_lost = False
         self.ctl.link_lost = lambda _now: self._link_lost

@@ -270,14 +270,16 @@ def test_the_broker_killed_mid_run_costs_the_loop_nothing_and_the_link_comes_bac
     # unattended (link_policy continue): it mowed on through the outage
     assert [x["reason"] for x in s["stops"]] == ["sigterm"]
     assert mowed_m >= 0.7 * CFG.control.cruise_mps * 8.0 and not s["collisions"]
-    # the loop never waited on the broker from the kill to the end. A wait on the network (a
-    # connect, a publish waited for, a keep-alive) lasts as long as the outage or paho's socket
-    # timeout: seconds, and tens of periods. What this 2-core machine's other processes (the
-    # baseline robot, the broker, this test) cost a step is a few periods at worst, so: no step
-    # from the kill on took 0.25 s, and the overruns are few. They are compared with the robot
-    # without a broker in its own last stretch of the same length, run at the same time on the
-    # same cores, for the record only: CI saw 9 against 1 once, from the scheduler, not the
-    # link (counts, not wall-clock times, are what a test can hold to).
+    # the loop never waited on the broker from the kill to the end. A publish waited for, or
+    # a read of a link that is down, lasts until the broker is back or paho gives up:
+    # seconds, tens of periods (a connect to the killed broker on this host is refused at
+    # once: milliseconds, a tick's overrun at most, which the count below bounds). What this
+    # 2-core machine's other processes (the baseline robot, the broker, this test) cost a step
+    # is a few periods at worst, so: no step from the kill on took 0.25 s, and the overruns
+    # are few. They are compared with the robot without a broker in its own last stretch of
+    # the same length, run at the same time on the same cores, for the record only: CI saw 9
+    # against 1 once, from the scheduler, not the link (counts, not wall-clock times, are
+    # what a test can hold to).
     window_s = s["sim_time_s"] - t_kill
     t_from = b["sim_time_s"] - window_s
     assert t_from > 0 and all(len(t["overrun_at_s"]) < OVERRUN_LOG for t in s["loop"].values())

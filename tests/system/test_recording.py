@@ -364,3 +364,30 @@ def test_replay_refuses_bad_input_by_name(field1, tmp_path):
             [*cli, str(path), "--set", arg], capture_output=True, text=True, timeout=120
         )
         assert out.returncode == 2 and words in out.stderr, (arg, out.stderr)
+
+
+def test_a_blocks_metadata_that_is_not_right_is_refused_by_name():
+    """A recording's map or progress record that cannot be read is the file's fault: a
+    RecordingError naming the key (exit 1), never a traceback or a bad-usage exit."""
+    from mower_ctl.mission.geomap import map_from_text
+    from mower_ctl.mission.plan import plan_mission
+    from mower_ctl.recording.reading import RecordingError
+    from mower_ctl.recording.replay import block_navigator
+    from tests.datafiles import data_file
+
+    text = data_file("maps", "test_block.geojson").read_text(encoding="utf-8")
+    digest = plan_mission(map_from_text(text, "m"), CFG.mission, CFG.drives.track_width_m).digest
+    good = {"map_geojson": text, "plan_digest": digest, "resume_json": "null"}
+    assert block_navigator(good, CFG).plan.digest == digest
+    record = {"digest": digest, "leg": "pass", "pass": 1, "passes_done": [0]}
+    nav = block_navigator(good | {"resume_json": json.dumps(record)}, CFG)
+    assert nav.passes_done == [0] and nav.pass_index == 1
+    for bad, key in (
+        ({"map_geojson": "{not json"}, "map_geojson"),
+        ({"map_geojson": json.dumps({"type": "FeatureCollection", "features": []})}, "map_geojson"),
+        ({"resume_json": "{bad"}, "resume_json"),
+        ({"resume_json": "{}"}, "resume_json"),
+        ({"resume_json": json.dumps(record | {"digest": "0" * 64})}, "resume_json"),
+    ):
+        with pytest.raises(RecordingError, match=key):
+            block_navigator(good | bad, CFG)

@@ -84,13 +84,43 @@ def test_driven_too_far_neither_fixed_nor_held_stops_until_either_returns():
     d = tick(travelled_m=2 * step_m)
     assert d.state is State.PAUSED and Reason.UNHELD_TOO_FAR in d.reasons
     assert d.speed_scale == 0.0 and not d.blade_on
-    for _ in range(3 * int(CFG.resume_delay_s / 0.02)):  # standing: no travel, no way out
-        d = tick(travelled_m=0.0)
+    held_at = sup.unheld_m
+    for _ in range(3 * int(CFG.resume_delay_s / 0.02)):  # paused: the float's wander of a
+        d = tick(travelled_m=step_m, standing=True)  # standing pose is no travel
     assert d.state is State.PAUSED and d.reasons == (Reason.UNHELD_TOO_FAR,)
+    assert sup.unheld_m == held_at
     for _ in range(2 + int(CFG.resume_delay_s / 0.02)):  # RTK fixed back (open sky)
         t += 0.02
-        d = sup.update(inputs(t, gnss_quality=int(FixQuality.RTK_FIXED)))
+        d = sup.update(inputs(t, gnss_quality=int(FixQuality.RTK_FIXED), turning=True))
     assert d.state is State.RUNNING and sup.unheld_m == 0.0
+
+
+def test_an_operators_stop_ends_the_unheld_spell_and_a_start_drives_on():
+    """Paused at the bound in a headland where neither RTK fixed nor a lane's rows come back:
+    an operator's stop (or abort) takes the robot to IDLE, and a start is accepted and drives
+    the turn on with the bound counted anew (it was refused: the pause outlived the stop)."""
+    from mower_ctl.safety import Reason, State
+
+    sup, t = running_supervisor(), 1.0
+    limit = CFG.unheld_drive_max_m
+
+    def tick(moved_m, standing=False):
+        nonlocal t
+        t += 0.02
+        return sup.update(
+            inputs(t, gnss_quality=FLOAT, turning=True, travelled_m=moved_m, standing=standing)
+        )
+
+    d = tick(limit + 0.1)
+    assert d.state is State.PAUSED and Reason.UNHELD_TOO_FAR in d.reasons
+    assert sup.command("stop")[0]
+    for _ in range(5):
+        d = tick(0.0, standing=True)
+    assert d.state is State.IDLE and Reason.UNHELD_TOO_FAR not in d.reasons
+    assert sup.command("start")[0]
+    for _ in range(3):
+        d = tick(0.01)
+    assert d.state is State.RUNNING and sup.unheld_m == pytest.approx(0.02)
 
 
 def test_the_guard_counts_the_pose_s_travel_and_no_jump():

@@ -219,3 +219,38 @@ def test_the_order_bound_is_an_assignment_of_successors_below_every_order():
     assert 0.0 < plan.order_bound_m <= plan.plan.non_working_m + 1e-6
     assert plan.order_bound_m <= plan.boustrophedon.non_working_m + 1e-6
     assert plan_summary(plan)["non_working_bound_m"] == pytest.approx(plan.order_bound_m, abs=1e-3)
+
+
+def test_every_mission_parameter_that_moves_the_plan_changes_its_digest():
+    """The digest stands for the plan (a resumed block's record and a recording's replay are
+    checked against it): each number of MissionConfig changed by 10 % (a flag flipped) that
+    moves a pass or a turn must change it. edge_overlap_m moved the passes and was missing."""
+    from mower_ctl.mission.plan import plan_digest
+
+    m = map_from_geojson(block_geojson(BlockSpec(lanes=3, lane_width_m=3.6)), "b")
+    base_cfg = MissionConfig()
+    base = plan_mission(m, base_cfg, 0.6)
+
+    def shape(plan):
+        passes = [(p.lane.id, p.start_sd, p.end_sd) for p in plan.passes]
+        turns = [(t.type, round(t.length_m, 9)) for t in plan.turns]
+        return passes, turns
+
+    moved = []
+    for f in dataclasses.fields(MissionConfig):
+        v = getattr(base_cfg, f.name)
+        if isinstance(v, bool):
+            new = not v
+        elif isinstance(v, int | float):
+            new = type(v)(v * 1.1) if v else type(v)(0.05)
+        else:
+            continue
+        try:
+            cfg = dataclasses.replace(base_cfg, **{f.name: new})
+            plan = plan_mission(m, cfg, 0.6)
+        except (ConfigError, ValueError):
+            continue
+        if shape(plan) != shape(base):
+            moved.append(f.name)
+            assert plan_digest(m, cfg, 0.6) != base.digest, f"{f.name} moves the plan"
+    assert {"cut_width_m", "edge_overlap_m", "turn_radius_m"} <= set(moved)

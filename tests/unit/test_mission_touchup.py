@@ -235,10 +235,17 @@ def test_a_touch_up_is_planned_again_round_where_its_obstacle_is_remembered_now(
 
     want = clearance_m(0.1, STOP_HALF) - 0.011
     side = 1.0 if gap(old, 0.12) < gap(old, -0.12) else -1.0  # towards the nearer bulb
+    # the tick the touch-up began: its sight was made in the ended pass's frame, not the
+    # navigator's now; no new leg from it however far the obstacle seems to have moved
+    assert not nav.replan(pose, remembered_at(side * 0.3), 10.0)
+    assert nav.touch_up_replans == 0 and np.array_equal(nav._turn_sd, old)
     assert not step(nav, pose, remembered_at(side * 0.03), paused, 0.02, 20.0)
     assert 0.03 < TOUCH_UP_REPLAN_M and nav.touch_up_replans == 0
     assert np.array_equal(nav._turn_sd, old)
-    assert step(nav, pose, remembered_at(side * 0.12), paused, 0.02, 20.02)  # replan's work
+    assert nav.replan(pose, remembered_at(side * 0.12), 20.02)  # the replan task's work
+    rec = nav.snapshot(pose)  # before a track finds its place on the new leg: the record
+    assert nav._turn_i < 0 and rec["turn_fraction"] == round(nav._resume_fraction, 3)
+    nav.track(pose, remembered_at(side * 0.12), paused, 0.02, 20.02)
     assert nav.touch_up_replans == 1 and nav.touch_ups_unfit == 0
     (moved,), others = nav._touch_up
     assert (moved.s_m, moved.d_m) == pytest.approx((mid, side * 0.12), abs=1e-9)
