@@ -238,3 +238,53 @@ def test_a_robot_standing_still_or_fits_on_one_row_never_move_the_filter():
             ekf.handle(RowMeasurement(fit, ROW, 10.0 + 0.1 * k))
         c = ekf.counters
         assert c["rows_rejected"] == 30 and "rows_reset" not in c and ekf.reset_count == 0
+
+
+def _escape_filter():
+    """A filter whose row-fit escape is judged directly (fusion.PoseEkf._rows_locked_out)."""
+    from mower_base.scenario import World
+    from mower_ctl.config import Config
+    from mower_ctl.fusion import PoseEkf
+
+    return PoseEkf.from_config(Config(), World().datum)
+
+
+def _both_rows_fit(t_s: float):
+    from types import SimpleNamespace
+
+    return SimpleNamespace(fit=SimpleNamespace(trunks_left=3, trunks_right=3), stamp_s=t_s)
+
+
+def test_the_escape_s_run_restarts_after_a_gap_in_the_fits():
+    """Refused fits 0.1 s apart that agree, while the robot drives: the run is judged once it
+    spans rows_reset_after_s. A gap of more than ROWS_RESET_MAX_GAP_S (no fit: a lane's end,
+    a turn) starts it again, so fits from both sides of a gap are never judged together."""
+    from mower_ctl.fusion import ROWS_RESET_MAX_GAP_S
+
+    after = FusionConfig().rows_reset_after_s
+    ekf = _escape_filter()
+    verdicts = [ekf._rows_locked_out(_both_rows_fit(0.1 * k), 0.3, 0.1 * k) for k in range(11)]
+    assert verdicts[-1] and not any(verdicts[:-1])  # at 1.0 s: judged, and locked out
+    ekf = _escape_filter()
+    for k in range(6):  # 0.5 s of the run, then a gap
+        assert not ekf._rows_locked_out(_both_rows_fit(0.1 * k), 0.3, 0.1 * k)
+    t0 = 0.5 + ROWS_RESET_MAX_GAP_S + 0.05
+    late = [ekf._rows_locked_out(_both_rows_fit(t0 + 0.1 * k), 0.3, 2.0 + 0.1 * k)
+            for k in range(13)]  # fmt: skip
+    # with the fits before the gap the run would span 1 s at once: judged a whole run later
+    first = late.index(True)
+    assert round(after / 0.1) <= first <= round(after / 0.1) + 1 and not any(late[:first])
+
+
+def test_a_standing_robot_s_run_is_kept_to_its_cap_and_judged_once_it_drives():
+    """A robot that does not travel ROWS_RESET_MIN_TRAVEL_M along the row keeps its run
+    growing (a slowed robot needs seconds), never past ROWS_RESET_MAX_FITS, and never judged;
+    once it has driven that far it is."""
+    from mower_ctl.fusion import ROWS_RESET_MAX_FITS, ROWS_RESET_MIN_TRAVEL_M
+
+    ekf = _escape_filter()
+    n = ROWS_RESET_MAX_FITS + 100
+    assert not any(ekf._rows_locked_out(_both_rows_fit(0.1 * k), 0.3, 5.0) for k in range(n))
+    assert len(ekf._rows_refused) == ROWS_RESET_MAX_FITS
+    t = 0.1 * n
+    assert ekf._rows_locked_out(_both_rows_fit(t), 0.3, 5.0 + ROWS_RESET_MIN_TRAVEL_M + 0.01)
