@@ -356,6 +356,10 @@ class Controller:
         # that raises is counted by name and logged, and the tick goes on (add_frame_sink)
         self._sinks: dict[str, Callable[[Frame], None]] = {}
         self.sink_errors: dict[str, int] = {}
+        if self.navigator.rows is not self.rows:  # a block's: its first leg's frame and lane
+            # from the first tick (the first tick's sight was in the site's frame otherwise)
+            nav = self.navigator
+            self._use_rows(nav.rows, nav.row_width_m, nav.lane_geometry)
 
     # ------------------------------------------------------------ what others read
 

@@ -53,21 +53,23 @@ def write_atomic(path: Path, record: dict) -> None:
         os.close(dfd)
 
 
-def load_progress(path: Path, digest: str) -> dict | None:
+def load_progress(path: Path, digest: str, passes: int | None = None) -> dict | None:
     """The interrupted block's record, None without one; ConfigError (exit 2) when it is of
-    another plan or cannot be read."""
+    another plan or cannot be read. ``passes``: the plan's number of passes, which every
+    pass index of the record must lie below."""
     try:
         text = path.read_text(encoding="utf-8")
     except FileNotFoundError:
         return None
     except OSError as exc:
         raise ConfigError([f"{path}: cannot read the block's progress: {exc}"]) from None
-    return parse_progress(text, path, digest)
+    return parse_progress(text, path, digest, passes)
 
 
-def parse_progress(text: str, path: Path | str, digest: str) -> dict:
+def parse_progress(text: str, path: Path | str, digest: str, passes: int | None = None) -> dict:
     """A progress record's text (a file's, or a recording's copy named ``path``), checked:
-    ConfigError when it is not one, or of another plan."""
+    ConfigError when it is not one (its keys, and each value's type and range), or of
+    another plan."""
     try:
         rec = json.loads(text)
         ok = isinstance(rec, dict) and {"digest", "leg", "pass", "passes_done"} <= set(rec)
@@ -77,6 +79,19 @@ def parse_progress(text: str, path: Path | str, digest: str) -> dict:
         for key in ("touch_up", "touch_up_others"):
             discs = rec.get(key, [])
             ok = ok and isinstance(discs, list) and all(_disc(d) for d in discs)
+    if ok:  # the leg, its pass (a turn leads to pass 1 or later) and the passes done
+        done = rec["passes_done"]
+        ok = (
+            rec["leg"] in ("pass", "turn")
+            and _index(rec["pass"])
+            and (rec["leg"] == "pass" or rec["pass"] >= 1)
+            and isinstance(done, list)
+            and all(_index(k) for k in done)
+            and all(_number(rec[k]) for k in ("s_m", "turn_fraction") if k in rec)
+            and ("pose" not in rec or _numbers(rec["pose"], 3))
+        )
+        if ok and passes is not None:
+            ok = rec["pass"] < passes and all(k < passes for k in done)
     if not ok:
         raise ConfigError([f"{path}: not a block's progress record; delete it to start anew"])
     if rec["digest"] != digest:
@@ -90,13 +105,20 @@ def parse_progress(text: str, path: Path | str, digest: str) -> dict:
     return rec
 
 
+def _number(v) -> bool:
+    return isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
+
+
+def _numbers(v, n: int) -> bool:
+    return isinstance(v, list) and len(v) == n and all(_number(x) for x in v)
+
+
+def _index(v) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool) and v >= 0
+
+
 def _disc(d) -> bool:
-    return (
-        isinstance(d, list)
-        and len(d) == 3
-        and all(isinstance(v, int | float) and not isinstance(v, bool) for v in d)
-        and all(math.isfinite(v) for v in d)
-    )
+    return _numbers(d, 3)
 
 
 class ProgressWriter:

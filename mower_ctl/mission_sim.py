@@ -344,7 +344,11 @@ def run_block_cli(args) -> int:
         obstacles = scenario.obstacles if scenario is not None else ()
         rig = load_rig(args.rig or DEFAULT_RIG)
         state_dir = Path(args.state_dir) if args.state_dir else None
-        resume = load_progress(progress_path(state_dir), plan.digest) if state_dir else None
+        resume = (
+            load_progress(progress_path(state_dir), plan.digest, len(plan.passes))
+            if state_dir
+            else None
+        )
         check_record_path(args.record)
     except (ConfigError, ValueError) as exc:
         print(f"mower-ctl: {exc}", file=sys.stderr, flush=True)

@@ -243,6 +243,7 @@ class Supervisor:
             self.fault_detail = ()
             self._started = self.autostart
             self._hold = False
+            self.unheld_m = 0.0  # an operator's act, as a stop is: the turn's bound anew
             return True
         return False
 
@@ -270,6 +271,11 @@ class Supervisor:
             if st is State.PAUSED and self._hold:
                 self._hold = False
                 return True, "resuming (held by an operator)"
+            if st is State.PAUSED and Reason.UNHELD_TOO_FAR in last.reasons:
+                return False, (
+                    f"paused by {last.text}: it resumes once RTK fixed or a lane's rows are "
+                    "back; a stop, then a start, drives on"
+                )
             if st is State.PAUSED:
                 return False, f"paused by {last.text}: it resumes by itself once clear"
             return False, "already running"

@@ -327,21 +327,24 @@ def _best_order(far: np.ndarray, near: np.ndarray) -> list[int]:
     return min(candidates, key=lambda o: (_order_cost(o, far, near), o))
 
 
+# the mission parameters a plan is made from (plan_mission reads these and ``outline``)
+DIGEST_KEYS = (
+    "cut_width_m",
+    "overlap_m",
+    "trunk_clearance_m",
+    "edge_overlap_m",
+    "turn_radius_m",
+    "turn_speed_mps",
+    "inner_wheel_min_mps",
+    "allow_pivot",
+    "turn_clearance_m",
+    "pass_overrun_m",
+)
+
+
 def plan_digest(m: OrchardMap, cfg: MissionConfig, track_width_m: float) -> str:
-    keys = (
-        "cut_width_m",
-        "overlap_m",
-        "trunk_clearance_m",
-        "edge_overlap_m",
-        "turn_radius_m",
-        "turn_speed_mps",
-        "inner_wheel_min_mps",
-        "allow_pivot",
-        "turn_clearance_m",
-        "pass_overrun_m",
-    )
     text = json.dumps(
-        {k: getattr(cfg, k) for k in keys}
+        {k: getattr(cfg, k) for k in DIGEST_KEYS}
         | {
             "map": m.digest,
             "track_width_m": track_width_m,

@@ -217,7 +217,12 @@ def block_navigator(meta: dict[str, str], cfg, changed: bool = False):
     resume = None
     if meta.get("resume_json", "null") != "null":
         try:
-            resume = parse_progress(meta["resume_json"], "the recording's resume_json", plan.digest)
+            resume = parse_progress(
+                meta["resume_json"],
+                "the recording's resume_json",
+                plan.digest,
+                passes=len(plan.passes),
+            )
         except ConfigError as exc:
             raise RecordingError("; ".join(exc.problems)) from None
     return BlockNavigator(cfg, plan, resume)
@@ -240,7 +245,9 @@ class Replay:
             service=ServiceLink.from_env({}),
             autostart=meta["autostart"] == "True",
             end_on_complete=meta["end_on_complete"] == "True",
-            navigator=block_navigator(meta, self.cfg, changed=bool(sets)),
+            navigator=block_navigator(
+                meta, self.cfg, changed=any(k.startswith(("mission.", "drives.")) for k in sets)
+            ),
         )
         self._link_lost = False
         self.ctl.link_lost = lambda _now: self._link_lost

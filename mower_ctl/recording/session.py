@@ -47,7 +47,7 @@ def run_metadata(
         "config_yaml": config_text,
         "site_sha256": config_hash(site_text),
         "site_yaml": site_text,
-        "row_width_m": repr(ctl.row_width_m),
+        "row_width_m": repr(float(ctl.row_width_m)),
         # the receiver as opened (a simulation's loopback overrides are not in the config)
         "lidar_yaml": dump(ctl.dev.lidar.config, "the LiDAR receiver as opened"),
         "start_clock_s": repr(start_s),

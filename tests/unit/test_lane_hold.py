@@ -137,3 +137,28 @@ def test_the_guard_counts_the_pose_s_travel_and_no_jump():
     assert g._travelled_m(Pose2D(0.06, 1.55, 2.04, 0.0, reset_count=1)) == pytest.approx(0.02)
     assert g._travelled_m(Pose2D(0.08, math.nan, math.nan, 0.0, reset_count=1)) == 0.0
     assert g._travelled_m(Pose2D(0.1, 1.6, 2.04, 0.0, reset_count=1)) == 0.0  # after none
+
+
+def test_a_fault_reset_ends_the_unheld_spell_and_a_start_while_paused_says_the_way_out():
+    """A fault latched while paused at the bound, then reset by an operator: IDLE, and a start
+    is accepted (it was refused, and stop and resume too: only an abort got out). While
+    paused at the bound a start says how to drive on."""
+    from mower_ctl.safety import Reason, State
+
+    sup, t = running_supervisor(), 1.0
+
+    def tick(**kw):
+        nonlocal t
+        t += 0.02
+        base = dict(gnss_quality=FLOAT, turning=True, travelled_m=0.0, standing=True)
+        return sup.update(inputs(t, **(base | kw)))
+
+    d = tick(travelled_m=CFG.unheld_drive_max_m + 0.1, standing=False)
+    assert d.state is State.PAUSED and Reason.UNHELD_TOO_FAR in d.reasons
+    ok, why = sup.command("start")
+    assert not ok and "a stop, then a start" in why
+    assert tick(drive_faults=("drive node 1: fault",)).state is State.FAULT
+    assert sup.reset() and sup.unheld_m == 0.0
+    d = tick()
+    assert d.state is State.IDLE and Reason.UNHELD_TOO_FAR not in d.reasons
+    assert sup.command("start")[0]

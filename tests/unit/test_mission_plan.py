@@ -254,3 +254,25 @@ def test_every_mission_parameter_that_moves_the_plan_changes_its_digest():
             moved.append(f.name)
             assert plan_digest(m, cfg, 0.6) != base.digest, f"{f.name} moves the plan"
     assert {"cut_width_m", "edge_overlap_m", "turn_radius_m"} <= set(moved)
+
+
+def test_the_digest_holds_every_mission_parameter_the_plan_reads():
+    """What plan_mission reads of the mission configuration, recorded through a proxy, is in
+    the digest (DIGEST_KEYS, and the outline): a parameter added to the planning later and
+    not to the digest fails here, whether or not a 10 % change happens to move this block."""
+    from mower_ctl.mission.plan import DIGEST_KEYS
+
+    read = set()
+
+    class Reading:
+        def __init__(self, cfg):
+            self._cfg = cfg
+
+        def __getattr__(self, name):
+            read.add(name)
+            return getattr(self._cfg, name)
+
+    m = map_from_geojson(block_geojson(BlockSpec(lanes=3, lane_width_m=3.6)), "b")
+    plan = plan_mission(m, Reading(MissionConfig()), 0.6)
+    assert plan.passes and read
+    assert read <= set(DIGEST_KEYS) | {"outline"}, read - set(DIGEST_KEYS)

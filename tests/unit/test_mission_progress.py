@@ -67,3 +67,34 @@ def test_a_writer_that_cannot_write_counts_it_and_goes_on(tmp_path):
     w.offer(REC)
     w.close()
     assert w.errors >= 1 and w.writes == 0
+
+
+@pytest.mark.parametrize(
+    "change",
+    [
+        {"leg": "swerve"},
+        {"pass": "x"},
+        {"pass": -1},
+        {"pass": True},
+        {"pass": 9},  # the plan has 5 passes
+        {"leg": "turn", "pass": 0},  # no turn leads to the first pass
+        {"passes_done": 3},
+        {"passes_done": [0, "1"]},
+        {"passes_done": [0, 7]},
+        {"s_m": "a"},
+        {"s_m": float("nan")},
+        {"turn_fraction": "a"},
+        {"pose": [1.0, 2.0]},
+        {"pose": [1.0, 2.0, None]},
+    ],
+)
+def test_a_record_whose_values_are_wrong_is_refused_by_name(tmp_path, change):
+    """Each value's type and range, not only the keys (a pass beyond the plan, a passes_done
+    that is not a list: a traceback later, in the navigator)."""
+    p = progress_path(tmp_path)
+    write_atomic(p, REC | change)
+    with pytest.raises(ConfigError, match="not a block's progress record"):
+        load_progress(p, REC["digest"], passes=5)
+    ok = REC | {"leg": "turn", "pass": 1, "turn_fraction": 0.5, "pose": [1.0, 2.0, 0.3]}
+    write_atomic(p, ok)
+    assert load_progress(p, REC["digest"], passes=5) == ok
