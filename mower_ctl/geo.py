@@ -87,6 +87,10 @@ class RowFrame:
         ux, uy = math.sin(b), math.cos(b)  # +s in ENU
         return ux, uy, -uy, ux  # +d = +s rotated 90 deg counter-clockwise (left)
 
+    def reversed_at(self, s_m: float) -> RowFrame:
+        """The same line the other way, its origin at ``s_m`` of this one (d's sign flips)."""
+        return RowFrame(self.to_enu(s_m, 0.0), (self.bearing_deg + 180.0) % 360.0)
+
     def to_row(self, x_m: float, y_m: float) -> tuple[float, float]:
         ux, uy, lx, ly = self._axes()
         dx, dy = x_m - self.origin_enu_m[0], y_m - self.origin_enu_m[1]

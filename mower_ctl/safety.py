@@ -345,13 +345,19 @@ class Supervisor:
         if self.unheld_m > c.unheld_drive_max_m:
             pause.append(Reason.UNHELD_TOO_FAR)
         scale = 1.0
-        if i.gnss_quality != FixQuality.RTK_FIXED and not self._lane_holds(i):
+        if not self._placed(i):
             scale = min(scale, c.degraded_speed_scale)
         if self._slow_zone.occupied:
             scale = min(scale, c.slow_speed_scale)
         if i.corrections_stale:
             scale = min(scale, c.degraded_speed_scale)
         return faults, pause, scale
+
+    @classmethod
+    def _placed(cls, i: Inputs) -> bool:
+        """RTK fixed, or a held lane standing in for it: full speed, and the turn's bound
+        starts again."""
+        return i.gnss_quality == FixQuality.RTK_FIXED or cls._lane_holds(i)
 
     @staticmethod
     def _lane_holds(i: Inputs) -> bool:
@@ -375,7 +381,7 @@ class Supervisor:
         # until either returns, or an operator's stop or abort (stop_to_idle) ends the spell.
         # Only driving counts: a paused or standing robot's pose wanders with the float. On
         # a pass the rules below the lane hold apply as before.
-        if not i.turning or i.gnss_quality == FixQuality.RTK_FIXED or self._lane_holds(i):
+        if not i.turning or self._placed(i):
             self.unheld_m = 0.0
         elif self.state is State.RUNNING and not i.standing:
             self.unheld_m += i.travelled_m

@@ -33,7 +33,6 @@ from mower_ctl.config import Config
 from mower_ctl.config.planner import PLUS_ROW_HARD_M
 from mower_ctl.control import MotionLimiter, pure_pursuit_curvature
 from mower_ctl.frame import Progress, Seen, Tracking
-from mower_ctl.geo import RowFrame
 from mower_ctl.mission.plan import MissionPlan, PlannedPass
 from mower_ctl.mission.rowend import row_end_disagreement
 from mower_ctl.mission.touchup import Shadow, known, shadows, touch_up
@@ -246,9 +245,7 @@ class BlockNavigator:
         f = p.frame
         if self.turning and self._touch_up is not None:
             p = self.plan.passes[self.leg.index - 1]
-            f = RowFrame(
-                p.frame.to_enu(p.lane.length_m, 0.0), (p.frame.bearing_deg + 180.0) % 360.0
-            )
+            f = p.frame.reversed_at(p.lane.length_m)
         lane = p.lane
         trunks = np.vstack((lane.left.trees_enu_m, lane.right.trees_enu_m))
         return f.origin_enu_m, f.bearing_deg, lane.width_m, trunks, self._trees_enu_m

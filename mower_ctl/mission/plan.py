@@ -124,8 +124,7 @@ class Track:
         d0, d1 = self.near_d_m - slope * o, self.far_d_m + slope * o
         if forward:
             return PlannedPass(self.lane, self.index, track, True, f, (-o, d0), (L + o, d1))
-        ox, oy = f.to_enu(L, 0.0)
-        back = RowFrame((ox, oy), (f.bearing_deg + 180.0) % 360.0)
+        back = f.reversed_at(L)
         return PlannedPass(self.lane, self.index, track, False, back, (-o, -d1), (L + o, -d0))
 
 

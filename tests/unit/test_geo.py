@@ -73,3 +73,15 @@ def test_row_frame() -> None:
     assert rf.to_enu_array(sd) == pytest.approx(pts)
     assert sd[3] == pytest.approx(rf.to_row(*pts[3]))
     assert rf.yaw_from_row(rf.yaw_to_row(1.0)) == pytest.approx(1.0)
+
+
+def test_a_reversed_row_frame_is_the_same_line_the_other_way():
+    from mower_ctl.geo import RowFrame
+
+    f = RowFrame((3.0, -2.0), 37.0)
+    back = f.reversed_at(12.0)
+    assert back.bearing_deg == 217.0
+    for s, d in ((0.0, 0.0), (5.0, 1.2), (12.0, -0.7)):
+        x, y = f.to_enu(s, d)
+        s2, d2 = back.to_row(x, y)
+        assert (s2, d2) == pytest.approx((12.0 - s, -d), abs=1e-9)
