@@ -122,17 +122,12 @@ class _Problems:
 
 def load_map(path: str | Path) -> OrchardMap:
     """Read and check a map file (at most MAX_MAP_BYTES of UTF-8 JSON)."""
-    import hashlib
-
     raw = read_bounded(path, MAX_MAP_BYTES, "a map")
     try:
-        data = json.loads(raw.decode("utf-8"))
-    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
         raise ConfigError([f"{path}: not GeoJSON (UTF-8 JSON): {exc}"]) from None
-    m = map_from_geojson(data, str(path))
-    object.__setattr__(m, "digest", hashlib.sha256(raw).hexdigest())
-    object.__setattr__(m, "text", raw.decode("utf-8"))
-    return m
+    return map_from_text(text, str(path))
 
 
 def map_from_text(text: str, source: str) -> OrchardMap:
