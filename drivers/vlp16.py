@@ -290,7 +290,8 @@ def known_modes(modes: np.ndarray) -> np.ndarray:
 def valid_packets(rec: np.ndarray) -> np.ndarray:
     """(n,) bool: every block flag is FF EE and every azimuth is below 360 deg."""
     blocks = rec["blocks"]
-    return np.all(blocks["flag"] == BLOCK_FLAG, axis=1) & np.all(blocks["azimuth"] < 36000, axis=1)
+    flags_ok = (blocks["flag"] == BLOCK_FLAG).all(axis=1)  # methods: no numpy dispatch layer
+    return flags_ok & (blocks["azimuth"] < 36000).all(axis=1)
 
 
 def _mode_code(return_mode: ReturnMode | int | str | None) -> int | None:
@@ -439,21 +440,21 @@ def _decode_uniform(rec: np.ndarray, mode: int, t: _Tables, ref_us: int) -> np.n
         f3 = ws.get("f3", k, np.float32)
         d_m = np.multiply(dist[i], np.float32(DISTANCE_UNIT_M), out=ws.get("d", k, np.float32))
         o["distance_m"] = d_m
-        az = np.take(az_grid, i, out=ws.get("az", k, np.float32))
+        az = az_grid.take(i, out=ws.get("az", k, np.float32))
         az[az >= np.float32(36000.0)] -= np.float32(36000.0)
         az *= np.float32(0.01)
         o["azimuth_deg"] = az
         rad = np.multiply(az, np.float32(np.pi / 180.0), out=f1)
-        xy = np.multiply(d_m, np.take(t.cos_w, slot, out=f2), out=f2)
+        xy = np.multiply(d_m, t.cos_w.take(slot, out=f2), out=f2)
         o["x"] = np.multiply(xy, np.cos(rad, out=f3), out=f3)
         np.sin(rad, out=f3)
         np.negative(f3, out=f3)
         o["y"] = np.multiply(xy, f3, out=f3)
-        np.multiply(d_m, np.take(t.sin_w, slot, out=f1), out=f1)
-        o["z"] = np.add(f1, np.take(t.offset, slot, out=f2), out=f1)
-        o["time_s"] = np.take(t_grid, i, out=ws.get("t", k, np.float64))
+        np.multiply(d_m, t.sin_w.take(slot, out=f1), out=f1)
+        o["z"] = np.add(f1, t.offset.take(slot, out=f2), out=f1)
+        o["time_s"] = t_grid.take(i, out=ws.get("t", k, np.float64))
         # intensity, ring, return_type, channel: one packed little-endian uint32 per point
-        packed = np.take(packed_table, slot, out=ws.get("p", k, np.uint32))
+        packed = packed_table.take(slot, out=ws.get("p", k, np.uint32))
         packed |= refl[i]
         if both_grid is not None:
             both = np.flatnonzero(both_grid[i])

@@ -255,14 +255,21 @@ def overhanging(
     rings = int(ring.max()) + 1
     rho = np.hypot(points["x"], points["y"]).astype(np.float64)
     nb = int(math.ceil(360.0 / OVERHANG_BIN_DEG))
-    b = (np.mod(points["azimuth_deg"], 360.0) / OVERHANG_BIN_DEG).astype(np.intp) % nb
+    az = points["azimuth_deg"]
+    if len(az) and (az.min() < 0.0 or az.max() >= 360.0):  # not the decoder's [0, 360)
+        az = np.mod(az, 360.0)
+    b = (az / OVERHANG_BIN_DEG).astype(np.intp) % nb
     cell = ring * nb + b
     nearest = np.full(rings * nb, np.inf)  # per ring and bin: the nearest return
     np.minimum.at(nearest, cell, rho)
+    # the high points above ring 0, sorted ring by ring and along each ring
+    h = high[ring[high] > 0]
+    az_h = points["azimuth_deg"][h]
+    order = np.lexsort((az_h, ring[h]))  # by ring, then azimuth; ties in index order
+    h, az_h = h[order], az_h[order]
+    rh, bh, rho_h = ring[h], b[h], rho[h]
     # the ring below a high point, in its bin and both neighbours (the rings' firings are
     # offset in azimuth: a beam beside a trunk's edge is no beam under it)
-    h = high[ring[high] > 0]
-    rh, bh, rho_h = ring[h], b[h], rho[h]
     below_cells = (rh - 1)[None, :] * nb + (bh[None, :] + np.array([[-1], [0], [1]])) % nb
     cand = nearest[below_cells]
     j = np.argmin(cand, axis=0)
@@ -276,29 +283,33 @@ def overhanging(
     # met at its own range: it hangs if what it met hangs, else it stands on it
     same = ~free & ~none & (np.abs(below - rho_h) <= OVERHANG_SAME_M)
     unknown = ~free & ~same  # the ring below met something nearer, or nothing
-    # Ring by ring upwards (each ring reads the one below, final): the chain, then the runs
-    # along the ring. A run of high returns whose range changes by at most OVERHANG_SAME_M
-    # from one to the next is one surface: most of it hanging, what could not be seen under
-    # hangs with it (the strip of a crown behind a post, where the rings below met the post);
-    # what stands on the return below it never does; in a run mostly not hanging, nothing does.
+    # A run of high returns along a ring whose range changes by at most OVERHANG_SAME_M from
+    # one to the next is one surface: most of it hanging, what could not be seen under hangs
+    # with it (the strip of a crown behind a post, where the rings below met the post); what
+    # stands on the return below it never does; in a run mostly not hanging, nothing does.
+    # Runs split where the range jumps, at an azimuth gap (another surface) and between rings.
+    cut = np.abs(np.diff(rho_h)) > OVERHANG_SAME_M
+    cut |= np.diff(az_h) > 2.0 * OVERHANG_BIN_DEG
+    cut |= np.diff(rh) != 0
+    run = np.concatenate([[0], np.cumsum(cut)])
+    run_len = np.bincount(run)
+    # each ring's segment of the sorted high points; those that are their bin's nearest
+    bounds = np.searchsorted(rh, np.arange(1, rings + 1))
+    cell_h = cell[h]
+    is_nearest = rho_h <= nearest[cell_h]
     hangs = np.zeros(rings * nb, dtype=bool)  # per ring and bin: its nearest return hangs
-    is_nearest = rho[high] <= nearest[cell[high]]
-    az_h = points["azimuth_deg"][h]
-    for r in range(1, rings):
-        mine = np.flatnonzero(rh == r)
-        if not len(mine):
+    for r in range(1, rings):  # upwards: each ring reads the one below, final
+        lo, hi = bounds[r - 1], bounds[r]
+        if lo == hi:
             continue
-        mine = mine[np.argsort(az_h[mine], kind="stable")]
-        hang = free[mine] | (same[mine] & hangs[below_cell[mine]])
-        if len(mine) > 1:
-            cut = np.abs(np.diff(rho_h[mine])) > OVERHANG_SAME_M
-            cut |= np.diff(az_h[mine]) > 2.0 * OVERHANG_BIN_DEG  # a gap: another surface
-            run = np.concatenate([[0], np.cumsum(cut)])
-            most = (np.bincount(run, weights=hang) / np.bincount(run))[run] > 0.5
-            hang = most & (hang | unknown[mine])
-        out[h[mine]] = hang
-        at = high[(ring[high] == r) & is_nearest]
-        hangs[cell[at]] = out[at]
+        hang = free[lo:hi] | (same[lo:hi] & hangs[below_cell[lo:hi]])
+        rr = run[lo:hi]
+        r0 = rr[0]
+        most = (np.bincount(rr - r0, weights=hang) / run_len[r0 : rr[-1] + 1])[rr - r0] > 0.5
+        hang = most & (hang | unknown[lo:hi])
+        out[h[lo:hi]] = hang
+        mine = is_nearest[lo:hi]
+        hangs[cell_h[lo:hi][mine]] = hang[mine]
     return out
 
 

@@ -51,6 +51,7 @@ from __future__ import annotations
 
 import math
 from bisect import bisect_left, bisect_right
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -131,6 +132,7 @@ class FieldPlanner:
                     lookahead_m=max(p.step_m, PLUS_LOOKAHEAD_M),
                 ),
             )
+            self._plus_heading = plus_heading(self.nav.descent_fn, self._turn_limit_rad)
 
     # ------------------------------------------------------------ fields
 
@@ -177,13 +179,7 @@ class FieldPlanner:
         if self.nav is None:
             fs, fd = self.force(s, d)
             return math.atan2(fd, fs)
-        vs, vd = self.nav.descent(s, d)  # improved-plus: descent, then the turn limit
-        want = math.atan2(vd, vs)
-        if prev_heading_rad is None:
-            return want
-        limit = self._turn_limit_rad
-        delta = (want - prev_heading_rad + math.pi) % (2 * math.pi) - math.pi
-        return prev_heading_rad + max(-limit, min(limit, delta))
+        return self._plus_heading(s, d, prev_heading_rad)
 
     def _hits(self, s0: float, d0: float, s1: float, d1: float) -> bool:
         """Does the step (s0, d0) -> (s1, d1) touch an obstacle disc?"""
@@ -215,7 +211,8 @@ class FieldPlanner:
         half = self.width_m / 2.0
         gs, gd = self._gs, self._gd
         tol = p.goal_tolerance_m
-        heading, hits, cos, sin, hypot = self.heading, self._hits, math.cos, math.sin, math.hypot
+        heading = self.heading if self.nav is None else self._plus_heading
+        hits, cos, sin, hypot = self._hits, math.cos, math.sin, math.hypot
         obstacles = bool(self._radius_list)
         s, d = float(start[0]), float(start[1])
         path = [(s, d)]
@@ -245,6 +242,24 @@ class FieldPlanner:
                 reason = "local_minimum"
                 break
         return Rollout(np.array(path), reason)
+
+
+def plus_heading(
+    descent: Callable[[float, float], tuple[float, float]], limit_rad: float
+) -> Callable[[float, float, float | None], float]:
+    """improved-plus's heading at (s, d): the navigation function's descent, then the turn
+    limit of ``limit_rad`` a step from the previous heading (None: no limit)."""
+    atan2, pi, tau = math.atan2, math.pi, 2 * math.pi
+
+    def heading(s: float, d: float, prev_heading_rad: float | None = None) -> float:
+        vs, vd = descent(s, d)
+        want = atan2(vd, vs)
+        if prev_heading_rad is None:
+            return want
+        delta = (want - prev_heading_rad + pi) % tau - pi
+        return prev_heading_rad + max(-limit_rad, min(limit_rad, delta))
+
+    return heading
 
 
 def max_steps_for(params: ApfParams, start: np.ndarray, goal: np.ndarray) -> int:

@@ -13,6 +13,7 @@ Row frame: s along the row, d lateral, metres; cell (i, j) has centre
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -254,6 +255,7 @@ class NavigationFunction:
         # descent() reads four cells per call, many times per tick: Python floats in nested
         # lists index and multiply several times faster than numpy scalars
         self._flow_rows = (self._flow_s.tolist(), self._flow_d.tolist())
+        self.descent_fn = self._bind_descent()
 
     def _descent_flow(self, goal: np.ndarray, lookahead_m: float) -> tuple[np.ndarray, np.ndarray]:
         """Per cell, the unit direction of steepest descent toward the cells on a circle of
@@ -314,20 +316,31 @@ class NavigationFunction:
     def descent(self, s: float, d: float) -> tuple[float, float]:
         """Descent direction at (s, d): bilinear blend of the four cells' flow, or the
         nearest cell's where they disagree (a ridge)."""
+        return self.descent_fn(s, d)
+
+    def _bind_descent(self) -> Callable[[float, float], tuple[float, float]]:
+        """:meth:`descent` with the grid and the flow bound once (a rollout calls it each
+        step, tens of times a tick)."""
         g = self.grid
-        fi = min(max((s - g.s_min_m) / g.cell_m, 0.0), g.ns - 1.000001)
-        fj = min(max((d - g.d_min_m) / g.cell_m, 0.0), g.nd - 1.000001)
-        i, j = int(fi), int(fj)
-        ti, tj = fi - i, fj - j
+        s_min, d_min, cell = g.s_min_m, g.d_min_m, g.cell_m
+        i_max, j_max = g.ns - 1.000001, g.nd - 1.000001
         FS, FD = self._flow_rows
-        s0, s1, d0, d1 = FS[i], FS[i + 1], FD[i], FD[i + 1]
-        w00, w10, w01, w11 = (1 - ti) * (1 - tj), ti * (1 - tj), (1 - ti) * tj, ti * tj
-        vs = w00 * s0[j] + w10 * s1[j] + w01 * s0[j + 1] + w11 * s1[j + 1]
-        vd = w00 * d0[j] + w10 * d1[j] + w01 * d0[j + 1] + w11 * d1[j + 1]
-        if vs * vs + vd * vd < 0.25:
-            ni, nj = i + (ti >= 0.5), j + (tj >= 0.5)
-            return FS[ni][nj], FD[ni][nj]
-        return vs, vd
+
+        def descent(s: float, d: float) -> tuple[float, float]:
+            fi = min(max((s - s_min) / cell, 0.0), i_max)
+            fj = min(max((d - d_min) / cell, 0.0), j_max)
+            i, j = int(fi), int(fj)
+            ti, tj = fi - i, fj - j
+            s0, s1, d0, d1 = FS[i], FS[i + 1], FD[i], FD[i + 1]
+            w00, w10, w01, w11 = (1 - ti) * (1 - tj), ti * (1 - tj), (1 - ti) * tj, ti * tj
+            vs = w00 * s0[j] + w10 * s1[j] + w01 * s0[j + 1] + w11 * s1[j + 1]
+            vd = w00 * d0[j] + w10 * d1[j] + w01 * d0[j + 1] + w11 * d1[j + 1]
+            if vs * vs + vd * vd < 0.25:
+                ni, nj = i + (ti >= 0.5), j + (tj >= 0.5)
+                return FS[ni][nj], FD[ni][nj]
+            return vs, vd
+
+        return descent
 
     def value(self, P: np.ndarray) -> np.ndarray:
         """The navigation function at points (P, 2), bilinear between cell centres."""

@@ -8,7 +8,10 @@ reads the same way to its footer. ``mower-ctl record info FILE`` prints that.
 
 from __future__ import annotations
 
+import dataclasses
 import json
+import multiprocessing
+import pickle
 import zlib
 from collections import Counter
 from collections.abc import Iterator
@@ -148,6 +151,72 @@ def _record(r, schemas, channels, rec: Recovered) -> Iterator[Item]:
                 rec.replayable = False
                 rec.replayable_until_s = state.get("replayable_until_s")
         yield Item(ch.topic, r.log_time, r.data, schemas.get(ch.schema_id), ch.message_encoding)
+
+
+AHEAD_BATCH = 256  # messages a batch, from the reading process to the replaying one
+
+
+def scan_ahead(
+    path: str | Path, out: Recovered, topics: frozenset[str] | None = None
+) -> Iterator[tuple[str, bytes]]:
+    """:func:`scan`'s (topic, data), ``topics`` only (None: all), read by a child process:
+    the file is read, decompressed and split into messages on another core while this one
+    uses them. The pipe between them holds a few batches, so the child runs at most that far
+    ahead. ``out`` holds the metadata from the first message on and all of :class:`Recovered`
+    once the iterator is exhausted; a :class:`RecordingError` in the child is raised here."""
+    ctx = multiprocessing.get_context("fork")
+    mine, theirs = ctx.Pipe(duplex=False)
+    child = ctx.Process(target=_read_ahead, args=(str(path), out.path, topics, theirs), daemon=True)
+    child.start()
+    theirs.close()
+    try:
+        while True:
+            try:
+                kind, body = pickle.loads(mine.recv_bytes())
+            except EOFError:
+                raise RecordingError(f"{path}: the reading process ended early") from None
+            if kind == "items":
+                metadata, items = body
+                if metadata is not None:
+                    out.metadata.update(metadata)
+                yield from items
+            elif kind == "done":
+                for f in dataclasses.fields(Recovered):
+                    setattr(out, f.name, getattr(body, f.name))
+                return
+            else:
+                raise RecordingError(body)
+    finally:
+        mine.close()
+        child.join(timeout=1.0)
+        if child.is_alive():  # the consumer stopped early: the child waits on a full pipe
+            child.terminate()
+            child.join()
+
+
+def _read_ahead(path: str, name: str, topics: frozenset[str] | None, conn) -> None:
+    rec = Recovered(name)
+    batch: list[tuple[str, bytes]] = []
+    sent_metadata = False
+
+    def send(kind, body) -> None:
+        conn.send_bytes(pickle.dumps((kind, body), protocol=pickle.HIGHEST_PROTOCOL))
+
+    try:
+        for item in scan(path, rec):
+            if topics is None or item.topic in topics:
+                batch.append((item.topic, item.data))
+            if len(batch) >= AHEAD_BATCH:
+                send("items", (None if sent_metadata else dict(rec.metadata), batch))
+                sent_metadata, batch = True, []
+        send("items", (None if sent_metadata else dict(rec.metadata), batch))
+        send("done", rec)
+    except RecordingError as exc:
+        send("error", str(exc))
+    except (BrokenPipeError, KeyboardInterrupt):
+        pass
+    finally:
+        conn.close()
 
 
 def info(path: str | Path) -> Recovered:

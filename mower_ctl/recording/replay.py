@@ -35,7 +35,7 @@ from mower_ctl.app import RAW_STREAMS, Controller
 from mower_ctl.commands import Command, CommandRequest
 from mower_ctl.config import Config, load_config
 from mower_ctl.recording.devices import ReplayClock, ReplayFeeds, open_replay_devices
-from mower_ctl.recording.reading import RecordingError, Recovered, run_metadata, scan
+from mower_ctl.recording.reading import RecordingError, Recovered, run_metadata, scan_ahead
 from mower_ctl.recording.recorder import tick_record
 from mower_ctl.recording.schemas import (
     CAN_STREAMS,
@@ -60,6 +60,7 @@ COMPARED = (
     "blade_rpm",
 )
 _STREAM_OF_TOPIC = {t: s for s, t in RAW_TOPICS.items()}
+_REPLAYED_TOPICS = frozenset(_STREAM_OF_TOPIC) | {COMMANDS_TOPIC, TICK_TOPIC}
 _HELD = ("PAUSED", "STOPPING", "STOPPED", "FAULT")
 
 
@@ -336,19 +337,19 @@ def replay(
     commands: list[dict] = []
     index = 0
     try:
-        for item in scan(path, recovered):
+        for topic, data in scan_ahead(path, recovered, _REPLAYED_TOPICS):
             if r is None:
                 meta = run_metadata(recovered)
                 if "config_yaml" not in meta:
                     raise RecordingError(f"{path}: its metadata holds no configuration")
                 r = Replay(meta, sets)
-            stream = _STREAM_OF_TOPIC.get(item.topic)
+            stream = _STREAM_OF_TOPIC.get(topic)
             if stream is not None:
-                r.feed(stream, item.data)
-            elif item.topic == COMMANDS_TOPIC:
-                commands.append(json.loads(item.data))
-            elif item.topic == TICK_TOPIC:
-                rec = json.loads(item.data)
+                r.feed(stream, data)
+            elif topic == COMMANDS_TOPIC:
+                commands.append(json.loads(data))
+            elif topic == TICK_TOPIC:
+                rec = json.loads(data)
                 t = rec["t_s"]
                 if until_s is not None and t > until_s:
                     break

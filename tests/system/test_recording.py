@@ -67,6 +67,38 @@ def raw_sizes(path):
     return count, size
 
 
+def test_reading_ahead_in_a_child_gives_what_scan_gives(field1, tmp_path):
+    """replay reads the file in a child process (reading.scan_ahead): the same messages in
+    the same order as scan, the same Recovered; a cut file and a file that is no recording
+    alike; a consumer that stops early leaves no child behind."""
+    import multiprocessing
+
+    path, _ = field1
+    data = path.read_bytes()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[: int(len(data) * 0.6)])
+    for p in (path, cut):
+        ref = reading.Recovered(str(p))
+        want = [(i.topic, i.data) for i in reading.scan(p, ref)]
+        got_rec = reading.Recovered(str(p))
+        topics = frozenset(RAW_TOPICS.values())
+        got = list(reading.scan_ahead(p, got_rec))
+        assert got == want and got_rec == ref
+        assert len(got) > 10_000
+        assert list(reading.scan_ahead(p, reading.Recovered(str(p)), topics)) == [
+            w for w in want if w[0] in topics
+        ]
+    assert not ref.finished and ref.chunks > 0  # the cut one
+    junk = tmp_path / "junk.mcap"
+    junk.write_bytes(b"not an mcap file at all")
+    with pytest.raises(reading.RecordingError, match="junk.mcap: not an MCAP recording"):
+        list(reading.scan_ahead(junk, reading.Recovered(str(junk))))
+    it = reading.scan_ahead(path, reading.Recovered(str(path)))
+    next(it)
+    it.close()  # stopped after one message: the child, blocked on the pipe, is ended
+    assert multiprocessing.active_children() == []
+
+
 def test_taps_hold_what_the_drivers_counted(field1):
     path, r = field1
     count, size = raw_sizes(path)
