@@ -1,6 +1,6 @@
 """Recorder benchmark: what the black box costs the loop, what it writes, how fast it replays.
 
-    python bench/bench_recorder.py [--seconds 30] [--pairs 2]
+    python bench/bench_recorder.py [--seconds 30] [--pairs 2] [--replays 3]
 
 Side by side in one command, paper field 1 in real time (the simulator and the controller
 in one process, paced on the wall clock, the sensors at their simulated rates: VLP-16 754
@@ -12,7 +12,9 @@ with ``--record``, ``--pairs`` times:
 2. the latency from the start of the tick that got a scan's last packet to its wheel command
    on the bus, p50 and p99, and the p99 added by recording (goal <= 1 ms);
 3. bytes per second written and the compression ratio (message bytes over file bytes);
-4. replay of the recording: simulated seconds per wall second (goal >= 10x).
+4. replay of the last recording, ``--replays`` times: simulated seconds per wall second,
+   each and the median (goal >= 10x), with bench_controller's fixed-workload anchor before
+   and after (the host's speed drifts by tens of percent within minutes).
 
 Printed, never asserted; each with-recording number is against the run without it just
 before, in the same command (the anchor).
@@ -27,7 +29,7 @@ import time
 from pathlib import Path
 
 import numpy as np
-from bench_controller import cpu_s
+from bench_controller import cpu_anchor, cpu_s
 
 from mower_ctl.config import load_config, load_scenario
 from mower_ctl.recording.reading import info
@@ -85,6 +87,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--seconds", type=float, default=30.0, help="each real-time run")
     ap.add_argument("--pairs", type=int, default=2, help="runs without and with recording")
+    ap.add_argument("--replays", type=int, default=3, help="replays of the last recording")
     args = ap.parse_args()
     sc = load_scenario(DEFAULT_SCENARIO)
     cfg = load_config(DEFAULT_CONFIG)
@@ -115,13 +118,21 @@ def main() -> None:
     )
     path = pairs[-1][2]
     rec_info = info(path)
-    t0 = time.perf_counter()
-    rep = replay(path)
-    wall = time.perf_counter() - t0
     span = rec_info.last_s - rec_info.first_s
+    print(f"  {cpu_anchor()}")
+    speeds = []
+    for _ in range(args.replays):
+        t0 = time.perf_counter()
+        rep = replay(path)
+        wall = time.perf_counter() - t0
+        speeds.append(span / wall)
+        print(
+            f"replay: {rep.ticks} ticks ({span:.1f} s of the run) in {wall:.2f} s wall = "
+            f"{span / wall:.1f} x real time; {rep.ticks_matched} ticks matched"
+        )
     print(
-        f"replay: {rep.ticks} ticks ({span:.1f} s of the run) in {wall:.1f} s wall = "
-        f"{span / wall:.1f} x real time (goal >= 10); {rep.ticks_matched} ticks matched"
+        f"replay median of {len(speeds)}: {statistics.median(speeds):.1f} x real time "
+        f"(goal >= 10); {cpu_anchor()}"
     )
 
 

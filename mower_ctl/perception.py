@@ -256,7 +256,7 @@ def overhanging(
     rho = np.hypot(points["x"], points["y"]).astype(np.float64)
     nb = int(math.ceil(360.0 / OVERHANG_BIN_DEG))
     az = points["azimuth_deg"]
-    if len(az) and (az.min() < 0.0 or az.max() >= 360.0):  # not the decoder's [0, 360)
+    if not ((az >= 0.0) & (az < 360.0)).all():  # not the decoder's [0, 360) (or a NaN)
         az = np.mod(az, 360.0)
     b = (az / OVERHANG_BIN_DEG).astype(np.intp) % nb
     cell = ring * nb + b
@@ -293,10 +293,14 @@ def overhanging(
     cut |= np.diff(rh) != 0
     run = np.concatenate([[0], np.cumsum(cut)])
     run_len = np.bincount(run)
-    # each ring's segment of the sorted high points; those that are their bin's nearest
+    # each ring's segment of the sorted high points; and the ring's points that are their
+    # bin's nearest, in index order (of two at the same range the later one says), as bounds
+    # into `writers`
     bounds = np.searchsorted(rh, np.arange(1, rings + 1))
     cell_h = cell[h]
-    is_nearest = rho_h <= nearest[cell_h]
+    writers = np.flatnonzero(rho_h <= nearest[cell_h])
+    writers = writers[np.lexsort((h[writers], rh[writers]))]
+    w_bounds = np.searchsorted(rh[writers], np.arange(1, rings + 1))
     hangs = np.zeros(rings * nb, dtype=bool)  # per ring and bin: its nearest return hangs
     for r in range(1, rings):  # upwards: each ring reads the one below, final
         lo, hi = bounds[r - 1], bounds[r]
@@ -308,8 +312,8 @@ def overhanging(
         most = (np.bincount(rr - r0, weights=hang) / run_len[r0 : rr[-1] + 1])[rr - r0] > 0.5
         hang = most & (hang | unknown[lo:hi])
         out[h[lo:hi]] = hang
-        mine = is_nearest[lo:hi]
-        hangs[cell_h[lo:hi][mine]] = hang[mine]
+        w = writers[w_bounds[r - 1] : w_bounds[r]]
+        hangs[cell_h[w]] = out[h[w]]
     return out
 
 

@@ -12,6 +12,7 @@ import dataclasses
 import json
 import multiprocessing
 import pickle
+import signal
 import zlib
 from collections import Counter
 from collections.abc import Iterator
@@ -154,6 +155,7 @@ def _record(r, schemas, channels, rec: Recovered) -> Iterator[Item]:
 
 
 AHEAD_BATCH = 256  # messages a batch, from the reading process to the replaying one
+AHEAD_STALL_S = 30.0  # no batch from the reading process for this long: it is stuck
 
 
 def scan_ahead(
@@ -161,20 +163,32 @@ def scan_ahead(
 ) -> Iterator[tuple[str, bytes]]:
     """:func:`scan`'s (topic, data), ``topics`` only (None: all), read by a child process:
     the file is read, decompressed and split into messages on another core while this one
-    uses them. The pipe between them holds a few batches, so the child runs at most that far
-    ahead. ``out`` holds the metadata from the first message on and all of :class:`Recovered`
-    once the iterator is exhausted; a :class:`RecordingError` in the child is raised here."""
+    uses them. The child blocks on the pipe once a batch is in it unread, so it runs at most
+    about two batches ahead. ``out`` holds the metadata from the first batch on, and all of
+    :class:`Recovered` once the iterator is exhausted. A :class:`RecordingError` in the child
+    is raised here as it is; the child failing otherwise (an error reading the file, a bug,
+    killed) raises a RecordingError that says so, with the child's message and exit code.
+    Stopping early (closing the iterator) ends the child: the pipe breaks under it."""
     ctx = multiprocessing.get_context("fork")
     mine, theirs = ctx.Pipe(duplex=False)
-    child = ctx.Process(target=_read_ahead, args=(str(path), out.path, topics, theirs), daemon=True)
+    child = ctx.Process(
+        target=_read_ahead, args=(str(path), out.path, topics, theirs, mine), daemon=True
+    )
     child.start()
     theirs.close()
     try:
         while True:
+            if not mine.poll(AHEAD_STALL_S):
+                raise RecordingError(
+                    f"{path}: the reading process sent nothing for {AHEAD_STALL_S:g} s"
+                )
             try:
                 kind, body = pickle.loads(mine.recv_bytes())
-            except EOFError:
-                raise RecordingError(f"{path}: the reading process ended early") from None
+            except (EOFError, OSError):
+                child.join(timeout=1.0)
+                raise RecordingError(
+                    f"{path}: the reading process ended early (exit code {child.exitcode})"
+                ) from None
             if kind == "items":
                 metadata, items = body
                 if metadata is not None:
@@ -184,17 +198,22 @@ def scan_ahead(
                 for f in dataclasses.fields(Recovered):
                     setattr(out, f.name, getattr(body, f.name))
                 return
-            else:
+            elif kind == "error":
                 raise RecordingError(body)
+            else:
+                raise RecordingError(f"{path}: the reading process failed: {body}")
     finally:
-        mine.close()
-        child.join(timeout=1.0)
-        if child.is_alive():  # the consumer stopped early: the child waits on a full pipe
-            child.terminate()
+        mine.close()  # the child's next write breaks: it ends
+        child.join(timeout=2.0)
+        if child.is_alive():
+            child.kill()
             child.join()
 
 
-def _read_ahead(path: str, name: str, topics: frozenset[str] | None, conn) -> None:
+def _read_ahead(path: str, name: str, topics: frozenset[str] | None, conn, other_end) -> None:
+    other_end.close()  # else the pipe never breaks when the reader goes away
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)  # not the parent's handlers
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's: it ends us
     rec = Recovered(name)
     batch: list[tuple[str, bytes]] = []
     sent_metadata = False
@@ -213,8 +232,13 @@ def _read_ahead(path: str, name: str, topics: frozenset[str] | None, conn) -> No
         send("done", rec)
     except RecordingError as exc:
         send("error", str(exc))
-    except (BrokenPipeError, KeyboardInterrupt):
-        pass
+    except (BrokenPipeError, ConnectionResetError):
+        pass  # the reader stopped early
+    except Exception as exc:  # noqa: BLE001 - handed to the reader, which raises it
+        try:
+            send("failed", f"{type(exc).__name__}: {exc}")
+        except OSError:
+            pass
     finally:
         conn.close()
 

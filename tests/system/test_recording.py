@@ -95,8 +95,27 @@ def test_reading_ahead_in_a_child_gives_what_scan_gives(field1, tmp_path):
         list(reading.scan_ahead(junk, reading.Recovered(str(junk))))
     it = reading.scan_ahead(path, reading.Recovered(str(path)))
     next(it)
-    it.close()  # stopped after one message: the child, blocked on the pipe, is ended
-    assert multiprocessing.active_children() == []
+    (child,) = multiprocessing.active_children()
+    it.close()  # stopped after one message: the pipe breaks under the child, it ends itself
+    assert child.exitcode == 0 and multiprocessing.active_children() == []
+
+
+def test_reading_ahead_says_when_the_reading_process_fails(monkeypatch):
+    """An error in the child that is not a RecordingError (a disk's EIO, a bug) reaches the
+    reader as a RecordingError naming it, not a hang and not a silent end."""
+
+    def failing(path, rec):
+        rec.metadata["m"] = {}
+        for i in range(1000):
+            if i == 300:
+                raise OSError(5, "Input/output error")
+            yield reading.Item("t", i, b"x" * 1200, None, "")
+
+    monkeypatch.setattr(reading, "scan", failing)  # the forked child inherits it
+    got = []
+    with pytest.raises(reading.RecordingError, match=r"failed: OSError: \[Errno 5\] Input/out"):
+        got.extend(reading.scan_ahead("f.mcap", reading.Recovered("f.mcap")))
+    assert len(got) == 256  # the first batch came through
 
 
 def test_taps_hold_what_the_drivers_counted(field1):

@@ -151,3 +151,38 @@ def test_a_person_hidden_behind_a_bush_beside_a_crowns_face_is_not_taken_for_lea
     rho = np.hypot(pts["x"], pts["y"])
     person = (np.abs(rho - 3.3 / np.cos(np.radians(pts["azimuth_deg"]))) < 0.02) & (h >= 1.0)
     assert person.sum() >= 10 and not hangs[person].any()
+
+
+def _points(rows):
+    return np.array([(x, y, z, az, ring) for x, y, z, ring, az in rows], dtype=DTYPE)
+
+
+def test_an_azimuth_out_of_range_is_binned_modulo_360_even_beside_a_nan():
+    # ring 0's return at 359.6 deg is 10 m out; the high ring-1 return at -0.1 deg (the same
+    # bin modulo 360) is at 5 m: the beam below passed under it. A NaN elsewhere in the scan
+    # must not make the azimuths look in range.
+    pts = _points([(10, 0, 0, 0, 359.6), (5, 0, 2, 1, -0.1), (5, 0, 0, 2, math.nan)])
+    with np.errstate(invalid="ignore"):
+        got = overhanging(pts, pts["z"].astype(float), (-15.0, -13.0, -11.0), 1.0)
+    assert got.tolist() == [False, True, False]
+
+
+def test_of_two_nearest_returns_at_one_range_in_a_bin_the_later_one_decides_above():
+    # ring 1, bin 40: A (index 2) and B (index 6) both at 5 m, its nearest. C at 8 m between
+    # them in azimuth splits them into two runs: B's run (with the free D, D2) hangs, A's
+    # does not. E above (ring 2) met the same range, so it hangs as the bin's nearest does:
+    # B's verdict, the later return's, as in the order the scan was taken.
+    pts = _points(
+        [
+            (10, 0, 0, 0, 9.6),
+            (2, 0, 0, 0, 10.3),
+            (5, 0, 2, 1, 10.2),  # A
+            (5.1, 0, 2, 1, 9.8),  # D2
+            (5.1, 0, 2, 1, 9.9),  # D
+            (8, 0, 2, 1, 10.15),  # C
+            (5, 0, 2, 1, 10.1),  # B
+            (5, 0, 2, 2, 10.1),  # E
+        ]
+    )
+    got = overhanging(pts, pts["z"].astype(float), (-15.0, -13.0, -11.0), 1.0)
+    assert got.astype(int).tolist() == [0, 0, 0, 1, 1, 0, 1, 1]
