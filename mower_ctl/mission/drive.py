@@ -30,6 +30,7 @@ import numpy as np
 
 from mower_base.messages import Pose2D
 from mower_ctl.config import Config
+from mower_ctl.config.lidar import blind_reach_m
 from mower_ctl.config.planner import PLUS_ROW_HARD_M
 from mower_ctl.control import MotionLimiter, pure_pursuit_curvature
 from mower_ctl.frame import Progress, Seen, Tracking
@@ -55,6 +56,13 @@ RESUME_SAME_M = 0.3  # a resumed turn's stretches this much farther than the nea
 # followed on from the robot's place on it (as a resumed turn is).
 TOUCH_UP_REPLAN_M = 0.05
 TOUCH_UP_MATCH_M = 0.5  # the remembered obstacle nearest a touch-up's, within this, is it
+# Only an obstacle that is still seen whole moves the leg: its near face beyond the reach of
+# the lowest beam over a return just off the ground (perception.ground_threshold_m), and this
+# much more. Nearer, a short obstacle is seen in part (its top edge by the lowest ring) or not
+# at all, and its remembered centre wanders with those partial views: 0.34 m on a campaign's
+# orchard (seed 1, orchard 14), and the legs planned round it led into it (the stop zone,
+# which follows the leg, went round it too). There the old leg stays and the stop zone decides.
+TOUCH_UP_SEEN_MARGIN_M = 0.5
 # A new leg is taken only where the robot is this near its place on it: a leg round the other
 # side of an obstacle is twice the clearance (1.4 m or more) away, a bulb that starts a little
 # earlier or later some decimetres (0.33 m on its ramp for an obstacle moved by 0.12 m)
@@ -89,6 +97,10 @@ class BlockNavigator:
         passes done, and the pass (from the metres along it) or the turn it was in."""
         self.cfg = cfg
         self.plan = plan
+        self._seen_whole_from_m = (
+            blind_reach_m(cfg.lidar.model, cfg.lidar.mount, cfg.perception.ground_threshold_m)
+            + TOUCH_UP_SEEN_MARGIN_M
+        )
         self.resumed_from = resume  # the record it started from (a recording keeps it)
         self.limiter = MotionLimiter(cfg.control, cfg.drives.track_width_m)
         self._lengths_m = [p.length_m for p in plan.passes]
@@ -482,6 +494,8 @@ class BlockNavigator:
         f = self.plan.passes[self.leg.index - 1].drive_frame
         now_enu = self.rows.to_enu_array(seen.obstacles_sd)
         moved, matched, drift = [], set(), 0.0
+        sensor = self._sensor_enu(rp)
+        whole_from_m = self._seen_whole_from_m
         for o in self._touch_up_tried or found:
             x, y = f.to_enu(o.s_m, o.d_m)
             dist = np.hypot(now_enu[:, 0] - x, now_enu[:, 1] - y)
@@ -493,6 +507,10 @@ class BlockNavigator:
             if seen.persons[k]:
                 return False
             matched.add(k)
+            near_face_m = math.dist(now_enu[k], sensor) - float(seen.radii_m[k])
+            if near_face_m < whole_from_m:  # seen in part or not at all: where it was planned
+                moved.append(o)
+                continue
             drift = max(drift, float(dist[k]))
             s, d = f.to_row(*now_enu[k])
             moved.append(Shadow(float(s), float(d), float(seen.radii_m[k])))
@@ -526,6 +544,12 @@ class BlockNavigator:
         self._turn_i = -1  # the robot's place on the new leg, found as a resumed turn's
         self._resume_fraction = fraction
         return True
+
+    def _sensor_enu(self, rp) -> tuple[float, float]:
+        """The LiDAR's place (ENU) with the robot at row pose ``rp``."""
+        m = self.cfg.lidar.mount
+        c, s = math.cos(rp.heading_rad), math.sin(rp.heading_rad)
+        return self.rows.to_enu(rp.s_m + c * m.x_m - s * m.y_m, rp.d_m + s * m.x_m + c * m.y_m)
 
     def _turn_errors(self, rp) -> tuple[float, float] | None:
         """The offset from the turn's path at the nearest point (left positive) and the

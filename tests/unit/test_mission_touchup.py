@@ -220,7 +220,9 @@ def test_a_touch_up_is_planned_again_round_where_its_obstacle_is_remembered_now(
     nav._pass_ended(seen_with([[mid, 0.0]], [0.1], [False]), 10.0)
     assert nav._touch_up == ([Shadow(mid, 0.0, 0.1)], [])
     old = nav._turn_sd.copy()
-    x, y = p.drive_frame.to_enu(mid + 2.0, 0.0)  # on T1, heading back along the pass
+    # on T1, heading back along the pass, the obstacle 4 m ahead: seen whole (its near face
+    # beyond the lowest beam's reach over a return off the ground, and the margin)
+    x, y = p.drive_frame.to_enu(mid + 4.0, 0.0)
     pose = Pose2D(20.0, x, y, p.end_pose()[2] + math.pi)
     paused = Decision(State.PAUSED, 0.0, (), False)
 
@@ -242,6 +244,12 @@ def test_a_touch_up_is_planned_again_round_where_its_obstacle_is_remembered_now(
     assert not step(nav, pose, remembered_at(side * 0.03), paused, 0.02, 20.0)
     assert 0.03 < TOUCH_UP_REPLAN_M and nav.touch_up_replans == 0
     assert np.array_equal(nav._turn_sd, old)
+    # 2 m ahead a short obstacle is seen in part (by the lowest ring) or not at all: its
+    # remembered place wanders with those views, so it moves no leg there
+    xn, yn = p.drive_frame.to_enu(mid + 2.0, 0.0)
+    near = Pose2D(20.0, xn, yn, pose.yaw_rad)
+    assert not nav.replan(near, remembered_at(side * 0.12), 20.01)
+    assert nav.touch_up_replans == 0 and np.array_equal(nav._turn_sd, old)
     assert nav.replan(pose, remembered_at(side * 0.12), 20.02)  # the replan task's work
     rec = nav.snapshot(pose)  # before a track finds its place on the new leg: the record
     assert nav._turn_i < 0 and rec["turn_fraction"] == round(nav._resume_fraction, 3)
@@ -281,7 +289,7 @@ def test_a_touch_up_that_no_longer_fits_goes_on_as_planned_and_is_not_tried_each
     calls = []
     real = drive.touch_up
     monkeypatch.setattr(drive, "touch_up", lambda *a: calls.append(1) or real(*a))
-    x, y = p.drive_frame.to_enu(mid + 2.0, 0.0)
+    x, y = p.drive_frame.to_enu(mid + 4.0, 0.0)
     pose = Pose2D(20.0, x, y, p.end_pose()[2] + math.pi)
     xy = [p.drive_frame.to_enu(*sd) for sd in ((mid, 0.12), (mid, 0.87), (mid + 3.0, -0.6))]
     seen = seen_with([nav.rows.to_row(*e) for e in xy], [0.1, 0.1, 0.25], [False, False, True])
@@ -361,7 +369,7 @@ def test_a_new_leg_is_not_taken_where_the_robot_is_not_on_it_nor_round_a_person(
             return dataclasses.replace(leg, poses=poses)
 
         monkeypatch.setattr(drive, "touch_up", beside)
-        x, y = p.drive_frame.to_enu(mid + 3.0, 0.0)  # on T1's line, heading back
+        x, y = p.drive_frame.to_enu(mid + 4.5, 0.0)  # on T1's line, heading back
         pose = Pose2D(20.0, x, y, yaw + math.pi)
         moved = nav.rows.to_row(*p.drive_frame.to_enu(mid, 0.12))
         step(nav, pose, seen_with([moved], [0.1], [False]), paused, 0.02, 20.0)
@@ -373,7 +381,7 @@ def test_a_new_leg_is_not_taken_where_the_robot_is_not_on_it_nor_round_a_person(
     plan, nav, p, mid = swerved_first_pass()
     nav._pass_ended(seen_with([[mid, 0.0]], [0.1], [False]), 10.0)
     old = nav._turn_sd.copy()
-    x, y = p.drive_frame.to_enu(mid + 2.0, 0.0)
+    x, y = p.drive_frame.to_enu(mid + 4.5, 0.0)
     pose = Pose2D(20.0, x, y, p.end_pose()[2] + math.pi)
     person = nav.rows.to_row(*p.drive_frame.to_enu(mid, 0.12))
     step(nav, pose, seen_with([person], [0.25], [True]), paused, 0.02, 20.0)
