@@ -60,8 +60,9 @@ TOUCH_UP_MATCH_M = 0.5  # the remembered obstacle nearest a touch-up's, within t
 # the lowest beam over a return just off the ground (perception.ground_threshold_m), and this
 # much more. Nearer, a short obstacle is seen in part (its top edge by the lowest ring) or not
 # at all, and its remembered centre wanders with those partial views: 0.34 m on a campaign's
-# orchard (seed 1, orchard 14), and the legs planned round it led into it (the stop zone,
-# which follows the leg, went round it too). There the old leg stays and the stop zone decides.
+# orchard (seed 1, orchard 14), where the robot drove into it; a bisection of that collision
+# found the re-planning (legs, and the stop zone that follows them, round the remembered
+# place). There the old leg stays and the stop zone decides.
 TOUCH_UP_SEEN_MARGIN_M = 0.5
 # A new leg is taken only where the robot is this near its place on it: a leg round the other
 # side of an obstacle is twice the clearance (1.4 m or more) away, a bulb that starts a little
