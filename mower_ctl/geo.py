@@ -14,6 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 import pymap3d
 
+from mower_base.messages import Pose2D
 from mower_base.scenario import World
 
 
@@ -124,6 +125,13 @@ class RowFrame:
 
     def yaw_from_row(self, row_yaw_rad: float) -> float:
         return wrap_pi(row_yaw_rad + self.yaw_rad)
+
+
+def vehicle_to_world_xy(xy: np.ndarray, pose: Pose2D) -> np.ndarray:
+    """Vehicle-frame points (..., 2) of ``pose`` -> ENU: the inverse of enu_to_vehicle_xy."""
+    c, s = math.cos(pose.yaw_rad), math.sin(pose.yaw_rad)
+    x, y = xy[..., 0], xy[..., 1]
+    return np.stack([pose.x_m + c * x - s * y, pose.y_m + s * x + c * y], axis=-1)
 
 
 def enu_to_vehicle_xy(xy: np.ndarray, x_m: float, y_m: float, yaw_rad: float) -> np.ndarray:

@@ -38,7 +38,7 @@ from scipy import ndimage
 
 from mower_base.messages import Obstacle, Pose2D
 from mower_ctl.config.lidar import MountPose, PerceptionConfig
-from mower_ctl.geo import RowFrame, wrap_pi
+from mower_ctl.geo import RowFrame, vehicle_to_world_xy, wrap_pi
 from mower_ctl.rowfit import AlongFix, LaneTrunks, RowFit, fit_rows, match_along, trunk_candidates
 
 log = logging.getLogger(__name__)
@@ -322,12 +322,6 @@ def _take_rows(rows: np.ndarray, mask: np.ndarray) -> np.ndarray:
     one contiguous gather per row (a boolean index of an (N, 3) array is several times
     slower). The same values in the same order as ``rows.T[mask]``."""
     return rows.take(np.flatnonzero(mask), axis=1)
-
-
-def vehicle_to_world_xy(xy: np.ndarray, pose: Pose2D) -> np.ndarray:
-    c, s = math.cos(pose.yaw_rad), math.sin(pose.yaw_rad)
-    x, y = xy[..., 0], xy[..., 1]
-    return np.stack([pose.x_m + c * x - s * y, pose.y_m + s * x + c * y], axis=-1)
 
 
 def roi_mask(

@@ -32,11 +32,10 @@ from mower_base.scenario import ObstacleSpec
 from mower_ctl.campaign.orchards import Orchard, draw_orchard, fault_mix_text, orchard_geojson
 from mower_ctl.config import Config, load_config
 from mower_ctl.config.lidar import blind_reach_m
-from mower_ctl.geo import RowFrame
+from mower_ctl.geo import RowFrame, vehicle_to_world_xy
 from mower_ctl.mission.geomap import map_from_geojson
 from mower_ctl.mission.plan import MissionPlan, plan_mission
 from mower_ctl.mission_sim import BlockRun
-from mower_ctl.perception import vehicle_to_world_xy
 from mower_ctl.sim import public
 from sim_hw.orchard import Fault
 

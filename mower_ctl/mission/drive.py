@@ -34,6 +34,7 @@ from mower_ctl.config.lidar import blind_reach_m
 from mower_ctl.config.planner import PLUS_ROW_HARD_M
 from mower_ctl.control import MotionLimiter, pure_pursuit_curvature
 from mower_ctl.frame import Progress, Seen, Tracking
+from mower_ctl.geo import vehicle_to_world_xy
 from mower_ctl.mission.plan import MissionPlan, PlannedPass
 from mower_ctl.mission.rowend import row_end_disagreement
 from mower_ctl.mission.touchup import Shadow, known, shadows, touch_up
@@ -303,7 +304,7 @@ class BlockNavigator:
             # off on the test block)
             if self._touch_up is None or seen is None or pose is None or self.leg.started_s == now:
                 return False
-            return self._follow_touch_up(seen, row_pose(self.rows, pose))
+            return self._follow_touch_up(seen, pose)
         return self._nav.replan(pose, seen, now)
 
     def track(
@@ -483,7 +484,7 @@ class BlockNavigator:
         v = self.cfg.mission.turn_speed_mps * previous.speed_scale
         return self.limiter.wheels(self.limiter.step(v, k, dt))
 
-    def _follow_touch_up(self, seen: Seen, rp) -> bool:
+    def _follow_touch_up(self, seen: Seen, pose: Pose2D) -> bool:
         """The touch-up planned again once an obstacle it goes round is remembered
         TOUCH_UP_REPLAN_M or more from where it was (module docstring); True when it was.
         The old leg stays when the new one does not fit, when the nearest remembered thing
@@ -495,7 +496,9 @@ class BlockNavigator:
         f = self.plan.passes[self.leg.index - 1].drive_frame
         now_enu = self.rows.to_enu_array(seen.obstacles_sd)
         moved, matched, drift = [], set(), 0.0
-        sensor = self._sensor_enu(rp)
+        rp = row_pose(self.rows, pose)
+        mount = self.cfg.lidar.mount
+        sensor = vehicle_to_world_xy(np.array([mount.x_m, mount.y_m]), pose)
         whole_from_m = self._seen_whole_from_m
         for o in self._touch_up_tried or found:
             x, y = f.to_enu(o.s_m, o.d_m)
@@ -545,12 +548,6 @@ class BlockNavigator:
         self._turn_i = -1  # the robot's place on the new leg, found as a resumed turn's
         self._resume_fraction = fraction
         return True
-
-    def _sensor_enu(self, rp) -> tuple[float, float]:
-        """The LiDAR's place (ENU) with the robot at row pose ``rp``."""
-        m = self.cfg.lidar.mount
-        c, s = math.cos(rp.heading_rad), math.sin(rp.heading_rad)
-        return self.rows.to_enu(rp.s_m + c * m.x_m - s * m.y_m, rp.d_m + s * m.x_m + c * m.y_m)
 
     def _turn_errors(self, rp) -> tuple[float, float] | None:
         """The offset from the turn's path at the nearest point (left positive) and the
