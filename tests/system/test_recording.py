@@ -118,6 +118,26 @@ def test_reading_ahead_says_when_the_reading_process_fails(monkeypatch):
     assert len(got) == 256  # the first batch came through
 
 
+def test_reading_ahead_says_when_the_reading_process_is_killed(monkeypatch):
+    """The child killed mid-file (OOM, a kill -9): the reader is told, with the exit code,
+    after what came through; it neither hangs nor ends as if the file had ended."""
+    import os
+    import signal
+
+    def killed(path, rec):
+        rec.metadata["m"] = {}
+        for i in range(1000):
+            if i == 300:
+                os.kill(os.getpid(), signal.SIGKILL)
+            yield reading.Item("t", i, b"x" * 1200, None, "")
+
+    monkeypatch.setattr(reading, "scan", killed)
+    got = []
+    with pytest.raises(reading.RecordingError, match=r"ended early \(exit code -9\)"):
+        got.extend(reading.scan_ahead("f.mcap", reading.Recovered("f.mcap")))
+    assert len(got) == 256
+
+
 def test_taps_hold_what_the_drivers_counted(field1):
     path, r = field1
     count, size = raw_sizes(path)
