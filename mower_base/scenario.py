@@ -109,9 +109,9 @@ class CanopyParams:
     crown_base_m: float = param(1.0, ge=0, le=20, doc="height of a crown's lowest leaves")
     crown_top_m: float = param(3.5, gt=0, le=40, doc="height of a crown's top")
     lidar_sees_crowns: bool = param(
-        False,
-        doc="the crowns in the LiDAR's scene too (opaque spheroids); off: the sky's only "
-        "(the perception cannot yet tell a crown over the lane from an obstacle: docs/canopy.md)",
+        True,
+        doc="the crowns in the LiDAR's scene too (opaque spheroids); off: the sky's only, for "
+        "the receiver (docs/canopy.md)",
     )
     elevation_mask_deg: float = param(15.0, ge=0, le=60, doc="the receiver tracks nothing lower")
     antenna_height_m: float = param(1.0, gt=0, le=10, doc="the simulated robot's antenna")

@@ -407,17 +407,86 @@ def cluster_2d(
     xy: np.ndarray, cell_m: float, origin: tuple[float, float], shape: tuple[int, int]
 ) -> np.ndarray:
     """Labels (0..k-1, or -1) of 8-connected occupied grid cells for (N, 2) points."""
+    return cluster_cells(xy, cell_m, origin, shape)[0]
+
+
+def cluster_cells(
+    xy: np.ndarray, cell_m: float, origin: tuple[float, float], shape: tuple[int, int]
+) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`cluster_2d`'s labels, and its grid of labels + 1 (0: an empty cell)."""
     if len(xy) == 0:
-        return np.empty(0, dtype=np.int64)
-    ix = np.floor((xy[:, 0] - origin[0]) / cell_m).astype(np.int64)
-    iy = np.floor((xy[:, 1] - origin[1]) / cell_m).astype(np.int64)
-    inside = (ix >= 0) & (ix < shape[0]) & (iy >= 0) & (iy < shape[1])
+        return np.empty(0, dtype=np.int64), np.zeros(shape, dtype=np.int32)
+    ix, iy, inside = _cells_of(xy, cell_m, origin, shape)
     grid = np.zeros(shape, dtype=bool)
     grid[ix[inside], iy[inside]] = True
     lab, _ = ndimage.label(grid, structure=np.ones((3, 3), dtype=bool))
     out = np.full(len(xy), -1, dtype=np.int64)
     out[inside] = lab[ix[inside], iy[inside]] - 1
-    return out
+    return out, lab
+
+
+def _cells_of(
+    xy: np.ndarray, cell_m: float, origin: tuple[float, float], shape: tuple[int, int]
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    ix = np.floor((xy[:, 0] - origin[0]) / cell_m).astype(np.int64)
+    iy = np.floor((xy[:, 1] - origin[1]) / cell_m).astype(np.int64)
+    return ix, iy, (ix >= 0) & (ix < shape[0]) & (iy >= 0) & (iy < shape[1])
+
+
+VLP16_RING_STEP_DEG = 2.0  # without the rings' elevations: the VLP-16's
+
+
+def ring_step_rad(ring_elevation_deg: tuple[float, ...]) -> float:
+    """The largest step between neighbouring rings' elevations (radians)."""
+    if len(ring_elevation_deg) < 2:
+        return math.radians(VLP16_RING_STEP_DEG)
+    return math.radians(float(np.diff(np.sort(np.asarray(ring_elevation_deg, float))).max()))
+
+
+OVERHEAD_GAP_M = 0.1  # reach_up: a step up this high always joins (one return missed)
+OVERHEAD_GAP_RINGS = 2.0  # and this many ring steps at the return's range (a ring missed)
+
+
+def reach_up(
+    labels: np.ndarray,
+    height_m: np.ndarray,
+    over_labels: np.ndarray,
+    over_height_m: np.ndarray,
+    over_range_m: np.ndarray,
+    ring_step_rad: float,
+) -> np.ndarray:
+    """(M,) bool: which overhead returns stand on a cluster below the overhead height.
+
+    ``labels``, ``height_m``: the clusters' returns below perception.overhead_m (their
+    labels, -1 for none, and heights above the ground); ``over_*``: the overhead returns',
+    each labelled by the clustering grid's cell under it (-1: over no cluster), and their
+    horizontal ranges from the sensor. Upwards from a cluster's highest return, it takes
+    each overhead return above it while no step from one to the next is higher than
+    OVERHEAD_GAP_M plus OVERHEAD_GAP_RINGS ring steps at that return's range: a person's
+    upper body or a trunk continues what stands below, a crown's underside 0.7 m over a
+    clump of grass does not."""
+    joined = np.zeros(len(over_labels), dtype=bool)
+    on = np.flatnonzero(over_labels >= 0)
+    if not len(on):
+        return joined
+    k = int(max(labels.max(initial=-1), over_labels.max())) + 1
+    tops = np.full(k, -np.inf)
+    body = labels >= 0
+    np.maximum.at(tops, labels[body], np.asarray(height_m, dtype=np.float64)[body])
+    lab, h = over_labels[on], np.asarray(over_height_m, dtype=np.float64)[on]
+    allowed = OVERHEAD_GAP_M + OVERHEAD_GAP_RINGS * ring_step_rad * np.asarray(over_range_m)[on]
+    order = np.lexsort((h, lab))  # by cluster, then upwards
+    lab, h, allowed, on = lab[order], h[order], allowed[order], on[order]
+    first = np.ones(len(lab), dtype=bool)
+    first[1:] = lab[1:] != lab[:-1]
+    below = np.empty(len(h))
+    below[1:] = h[:-1]
+    below[first] = tops[lab[first]]
+    broken = np.cumsum(h - below > allowed)  # a step too high: nothing above it joins
+    start = np.maximum.accumulate(np.where(first, np.arange(len(h)), 0))
+    before = np.where(start > 0, broken[start - 1], 0)
+    joined[on[broken == before]] = True
+    return joined
 
 
 def describe_clusters(
@@ -426,8 +495,12 @@ def describe_clusters(
     labels: np.ndarray,
     sensor_xy: tuple[float, float],
     min_points: int,
+    above: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> list[Cluster]:
-    """Centre, radius, height and size of every labelled cluster (silhouette estimate)."""
+    """Centre, radius, height and size of every labelled cluster (silhouette estimate).
+    ``above``: the labels and heights of returns that stand on the clusters above the
+    overhead height (:func:`reach_up`): they add to a cluster's height and its count of
+    points, not to its place or width (what the vehicle can meet)."""
     ok = labels >= 0
     if not np.any(ok):
         return []
@@ -453,6 +526,10 @@ def describe_clusters(
     np.maximum.at(lmax, lab, lat)
     np.minimum.at(dmin, lab, depth)
     np.maximum.at(hmax, lab, h)
+    total = cnt
+    if above is not None and len(above[0]):
+        np.maximum.at(hmax, above[0], above[1].astype(np.float64))
+        total = cnt + np.bincount(above[0], minlength=k)[:k]
     width = (lmax - lmin) + HORIZONTAL_STEP_RAD * np.maximum(dmin, 0.0)
     radius = np.maximum(width / 2.0, 0.02)
     lmid = (lmax + lmin) / 2.0
@@ -464,9 +541,9 @@ def describe_clusters(
     centre_depth = front + radius
     cx = sensor_xy[0] + ux * centre_depth - uy * lmid
     cy = sensor_xy[1] + uy * centre_depth + ux * lmid
-    keep = np.flatnonzero(cnt >= min_points)
+    keep = np.flatnonzero((total >= min_points) & (cnt > 0))
     return [
-        Cluster(float(cx[i]), float(cy[i]), float(radius[i]), float(hmax[i]), int(cnt[i]))
+        Cluster(float(cx[i]), float(cy[i]), float(radius[i]), float(hmax[i]), int(total[i]))
         for i in keep
     ]
 
@@ -549,14 +626,29 @@ def perceive(
     above = (h > cfg.ground_threshold_m) & (h < cfg.max_height_m)
     if hangs is not None:  # the gate again, now above the fitted ground
         above &= ~(hangs & (h >= gate))
-    ng = _take_rows(rows_xyz, above).T
-    hn = h[above]
+    # what the vehicle can meet: below the overhead height (the rest passes over it)
+    body = above & (h < cfg.overhead_m) if cfg.overhead_m > 0 else above
+    ng = _take_rows(rows_xyz, body).T
+    hn = h[body]
     shape = (
         int(math.ceil((cfg.roi_x_max_m - cfg.roi_x_min_m) / cfg.cluster_cell_m)) + 1,
         int(math.ceil((cfg.roi_y_max_m - cfg.roi_y_min_m) / cfg.cluster_cell_m)) + 1,
     )
-    labels = cluster_2d(ng[:, :2], cfg.cluster_cell_m, (cfg.roi_x_min_m, cfg.roi_y_min_m), shape)
-    clusters = describe_clusters(ng, hn, labels, (mount.x_m, mount.y_m), cfg.cluster_min_points)
+    origin = (cfg.roi_x_min_m, cfg.roi_y_min_m)
+    labels, grid = cluster_cells(ng[:, :2], cfg.cluster_cell_m, origin, shape)
+    stands = None
+    over = np.flatnonzero(above & ~body)
+    if len(over) and len(ng):  # with what stands on them above the overhead height
+        oxy = rows_xyz.take(over, axis=1)
+        ix, iy, inside = _cells_of(oxy[:2].T, cfg.cluster_cell_m, origin, shape)
+        olab = np.full(len(over), -1, dtype=np.int64)
+        olab[inside] = grid[ix[inside], iy[inside]].astype(np.int64) - 1
+        orange = np.hypot(oxy[0] - mount.x_m, oxy[1] - mount.y_m)
+        joined = reach_up(labels, hn, olab, h[over], orange, ring_step_rad(ring_elevation_deg))
+        stands = olab[joined], h[over][joined]
+    clusters = describe_clusters(
+        ng, hn, labels, (mount.x_m, mount.y_m), cfg.cluster_min_points, stands
+    )
     obstacles: list[Obstacle] = []
     members: list[Obstacle] = []
     fit: RowFit | None = None

@@ -46,6 +46,11 @@ MIN_LANE_M = 0.6
 MIN_BAND_MARGIN_M = 0.05
 # A person must be visible between the ground threshold and the height limit.
 PERSON_BAND_M = 1.0
+# The LiDAR's top above its optical centre (lidar.mount.z_m), with a margin: the VLP-16's
+# housing is 71.7 mm tall, its centre about 38 mm above the base.
+LIDAR_TOP_M = 0.05
+# perception.overhead_m at least this above a person's lowest height.
+PERSON_OVERHEAD_MARGIN_M = 0.1
 
 # The controller's window (mower_ctl.control.ReferencePlanner): this far behind the robot,
 # lookahead plus this margin plus a metre ahead at least, and a metre beyond a goal inside.
@@ -271,7 +276,36 @@ def lidar_problems(cfg: Any) -> list[str]:
             f"perception.person_min_height_m: must be < perception.max_height_m = "
             f"{per.max_height_m:g}, points higher are dropped (got {per.person_min_height_m:g})"
         )
+    else:
+        out += _overhead_problems(per, mount)
     return out
+
+
+def _overhead_problems(per: Any, mount: Any) -> list[str]:
+    """perception.overhead_m between the vehicle's top and the height limit."""
+    top = mount.z_m + LIDAR_TOP_M
+    over = per.overhead_m
+    if over <= 0:
+        return []
+    if over < top:
+        return [
+            f"perception.overhead_m: must be at least the LiDAR's top, lidar.mount.z_m + "
+            f"{LIDAR_TOP_M:g} = {top:g}: lower, what the vehicle's top meets is taken to "
+            f"pass over it (got {over:g})"
+        ]
+    if over < per.person_min_height_m + PERSON_OVERHEAD_MARGIN_M:
+        return [
+            f"perception.overhead_m: must be at least perception.person_min_height_m + "
+            f"{PERSON_OVERHEAD_MARGIN_M:g} = {per.person_min_height_m + PERSON_OVERHEAD_MARGIN_M:g}"
+            f": a person near the robot keeps the returns that make a person below it "
+            f"(got {over:g})"
+        ]
+    if over > per.max_height_m:
+        return [
+            f"perception.overhead_m: must not exceed perception.max_height_m = "
+            f"{per.max_height_m:g}, above which returns are dropped anyway (got {over:g})"
+        ]
+    return []
 
 
 def config_problems(cfg: Any) -> list[str]:

@@ -161,6 +161,13 @@ class PerceptionConfig:
         "hangs: a crown's or a branch's underside, not an obstacle; 0 turns the test off "
         "(perception.overhanging)",
     )  # fmt: skip
+    overhead_m: float = param(
+        1.0, ge=0, le=20,
+        doc="returns this high above the ground or higher pass over the vehicle (set it above "
+        "its highest part, the LiDAR on its mast, with a margin): no obstacle is made of them "
+        "and no safety zone counts them; they only give an obstacle that reaches up to them "
+        "its height, for the person test (perception.reach_up); 0 turns this off",
+    )  # fmt: skip
     ground_cell_m: float = param(1.0, gt=0.1, le=5, doc="cell of the lowest-point ground seeds")
     ground_threshold_m: float = param(0.12, gt=0, le=1, doc="non-ground: above the ground by more")
     ground_outlier_m: float = param(0.2, gt=0, le=2, doc="seed residual rejected by the plane fit")

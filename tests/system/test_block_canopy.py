@@ -6,6 +6,10 @@ fitted in every scan and matched to the map's trees, hold the fused pose, so the
 its lanes with the blade on; the turns run slowed with the blade off (below RTK fixed and no
 rows to hold). The edge lane's outer passes see the next lanes' rows beside the near one:
 they must not take the fit (they did: the blade stayed off on those passes).
+
+The LiDAR sees the crowns too. Their undersides come down to 1 m over the headland's turns;
+before perception.overhead_m the robot stood PAUSED on obstacle_stop_zone in a turn from
+66.5 s to the end of its run, coverage 24.6 % (docs/canopy.md).
 """
 
 from __future__ import annotations
@@ -25,7 +29,7 @@ from tests.datafiles import data_file
 
 # the tests share the module's run: one worker takes them all (--dist loadgroup)
 pytestmark = [pytest.mark.timeout(900), pytest.mark.xdist_group(__name__)]
-CANOPY = {"seed": 7}
+CANOPY = {"seed": 7, "lidar_sees_crowns": True}  # crowns over the lanes, in the scans too
 
 
 @pytest.fixture(scope="module")

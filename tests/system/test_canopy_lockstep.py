@@ -56,11 +56,11 @@ def test_under_the_canopy_the_rows_hold_the_lane_and_the_robot_mows_it():
 
 
 def test_with_the_crowns_in_the_scans_the_lane_is_mowed_and_the_rows_still_fitted():
-    """The LiDAR sees the crowns too (lidar_sees_crowns): their undersides over the lane,
-    down to 1 m, hang over free space (perception.overhanging) and are no obstacle. With
-    the test off the robot stands PAUSED from 24 s to the end of the run (docs/canopy.md).
-    What the rings below could not see under, and what stands on the returns below it,
-    stays: a crown strip by a post still pauses the robot once or twice on its way."""
+    """The LiDAR sees the crowns too (lidar_sees_crowns): their undersides over the lane
+    reach down to 1 m. What hangs over free space is dropped (perception.overhanging); what
+    is left at perception.overhead_m (1 m) or higher passes over the vehicle: it makes no
+    obstacle and no safety zone counts it (perception.reach_up). Before the overhead height
+    this run paused twice, the blade on 64 % of the running time (docs/canopy.md)."""
 
     def seen(sc):
         return dataclasses.replace(sc, canopy={**CANOPY, "lidar_sees_crowns": True})
@@ -68,15 +68,13 @@ def test_with_the_crowns_in_the_scans_the_lane_is_mowed_and_the_rows_still_fitte
     r, s, lateral, along = canopy_run(CFG, seen)
     assert s["success"], s["reason"]
     assert s["collisions"] == [] and s["row_crossings"] == 0
-    assert s["stops"][-1]["reason"] == "mission_complete" and len(s["stops"]) <= 3
-    assert s["sim_time_s"] < 60.0  # 48 s without a pause
+    assert [x["reason"] for x in s["stops"]] == ["mission_complete"]  # no pause on the way
+    assert s["sim_time_s"] < 45.0  # 41.2 s, as with the crowns out of the scans
     assert float(np.abs(lateral).max()) < 0.05 and float(np.abs(along).max()) < 0.05
     running = [row for row in r.trace if row[1] == "RUNNING"]
     blade = sum(1 for row in running if row[2]) / len(running)
     print(f"blade on {100 * blade:.0f} % of the running time")
-    # not yet > 95 % as without crowns in the scans: fragments that stand on the returns
-    # below them are still taken for people near the blade (docs/canopy.md)
-    assert blade > 0.5
+    assert blade > 0.95
     assert r.ctl.localizer.ekf.counters["rows_accepted"] > 300
 
 

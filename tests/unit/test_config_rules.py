@@ -306,7 +306,8 @@ def test_ground_hit_agrees_with_perceptions_mounting_transform(model, mount):
             ],
         ),
         (
-            "lidar: {model: PuckHiRes, mount: {z_m: 2.0, pitch_deg: -12}}",
+            "lidar: {model: PuckHiRes, mount: {z_m: 2.0, pitch_deg: -12}}\n"
+            "perception: {overhead_m: 2.1}",
             [
                 "lidar.mount.pitch_deg: the lowest beam of the PuckHiRes must descend to the "
                 "ground ahead (got -12 with z_m 2)",
@@ -338,13 +339,13 @@ def test_lidar_configuration_must_see_what_safety_needs(tmp_path, capsys, text, 
 def test_the_clustering_grid_is_bounded(tmp_path, monkeypatch):
     per = PerceptionConfig(roi_x_min_m=-50, roi_x_max_m=100, roi_y_min_m=-50, cluster_cell_m=0.05)
     shapes = []
-    real = perception.cluster_2d
+    real = perception.cluster_cells
 
     def spy(xy, cell_m, origin, shape):
         shapes.append(shape)
         return real(xy, cell_m, origin, shape)
 
-    monkeypatch.setattr(perception, "cluster_2d", spy)
+    monkeypatch.setattr(perception, "cluster_cells", spy)
     points = np.array([[5.0, 0.0, 0.0], [6.0, 1.0, 0.5], [7.0, -1.0, 1.0]], dtype=np.float32)
     perception.perceive(points, Pose2D(0.0, 0.0, 0.0, 0.0), MountPose(), per)
     assert cluster_grid_cells(per) == shapes[0][0] * shapes[0][1] == 3001 * 1161
@@ -364,7 +365,10 @@ def test_the_clustering_grid_is_bounded(tmp_path, monkeypatch):
 
 
 def test_no_ring_could_prove_a_scan_sees(tmp_path):
-    p = write(tmp_path, "c.yaml", "lidar: {mount: {z_m: 3.2}}\n")
+    p = write(
+        tmp_path, "c.yaml",
+        "lidar: {mount: {z_m: 3.2}}\nperception: {overhead_m: 3.3, max_height_m: 3.5}\n",
+    )  # fmt: skip
     with pytest.raises(ConfigError) as e:
         load_config(p)
     slant = 3.2 / math.sin(math.radians(15.0))
@@ -381,7 +385,11 @@ def test_no_ring_could_prove_a_scan_sees(tmp_path):
 
 
 def test_a_pitched_mount_that_still_sees_the_ground_passes(tmp_path):
-    p = write(tmp_path, "c.yaml", "lidar: {mount: {z_m: 1.2, pitch_deg: 5}, min_range_m: 0.4}\n")
+    p = write(
+        tmp_path, "c.yaml",
+        "lidar: {mount: {z_m: 1.2, pitch_deg: 5}, min_range_m: 0.4}\n"
+        "perception: {overhead_m: 1.3}\n",
+    )  # fmt: skip
     cfg = load_config(p)
     slant, _ = lowest_beam_ground_hit_m("VLP16", cfg.lidar.mount)
     assert slant == pytest.approx(1.2 / math.sin(math.radians(20.0)))

@@ -85,9 +85,18 @@ def test_paper_field_1_obstacles_and_rows(s0):
     assert np.all(dist.min(axis=1) < 0.1)
     for o in res.obstacles:
         assert 0.05 < o.radius_m < 0.2 and 0.5 < o.height_m <= 1.05 and o.points >= 3
-    # every trunk in view is a row member; members are trunks
+    # every trunk in view below the overhead height is a row member; members are trunks (a
+    # trunk seen only above it, its foot behind an obstacle, is not: nothing seen stands)
     members = row_coords(rows, res.row_members)
-    trunks = np.array([(t.s_m, t.d_m) for t in world.trunks if s0 - 2.0 <= t.s_m <= s0 + 18.0])
+    xyz = P._to_vehicle_columns(pts["x"], pts["y"], pts["z"], MOUNT, 0.0, 0.0)
+    low = xyz[:, (xyz[2] > CFG.ground_threshold_m) & (xyz[2] < CFG.overhead_m)]
+    s_low, d_low = rows.to_row(*P.vehicle_to_world_xy(low[:2].T.astype(float), pose).T)
+    trunks = np.array([
+        (t.s_m, t.d_m) for t in world.trunks
+        if s0 - 2.0 <= t.s_m <= s0 + 18.0
+        and np.count_nonzero(np.hypot(s_low - t.s_m, d_low - t.d_m) < 0.3) >= 1
+    ])  # fmt: skip
+    assert len(trunks) >= 12
     dm = np.linalg.norm(members[:, None, :] - trunks[None, :, :], axis=2)
     assert np.all(dm.min(axis=0) < 0.1), trunks[dm.min(axis=0) >= 0.1]
     all_trunks = np.array([(t.s_m, t.d_m) for t in world.trunks])
@@ -308,13 +317,15 @@ def test_a_tree_of_another_row_is_no_person_with_the_blocks_trees():
     world = OrchardWorld.from_scenario(sc, neighbour_rows=1)
     rows = P.RowGeometry.from_scenario(sc)
     pts, pose, _ = scan_from(world, 2.0)
-    alone = P.perceive(pts, pose, MOUNT, CFG, rows)
+    # people as narrow as a trunk seen from afar (0.18 m): the trees beyond are their size
+    cfg = dataclasses.replace(CFG, person_min_width_m=0.18)
+    alone = P.perceive(pts, pose, MOUNT, cfg, rows)
     people = row_coords(rows, [o for o in alone.obstacles if o.could_be_person])
     beyond = np.abs(people[:, 1]) > 4.0  # the neighbour rows, at d = +-6
-    assert beyond.sum() >= 1  # without the block's trees such a tree is taken for a person
+    assert beyond.sum() >= 3  # without the block's trees such trees are taken for people
     trees = np.array([(t.x_m, t.y_m) for t in world.trunks])
     mapped = dataclasses.replace(rows, trees_enu_m=trees)
-    res = P.perceive(pts, pose, MOUNT, CFG, mapped)
+    res = P.perceive(pts, pose, MOUNT, cfg, mapped)
     people = row_coords(rows, [o for o in res.obstacles if o.could_be_person])
     assert people == pytest.approx(np.array([[8.0, 0.5]]), abs=0.3)
     # the trees stay obstacles (the planner keeps to its lane's), not people

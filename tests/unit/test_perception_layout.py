@@ -7,6 +7,7 @@ is the same to the bit."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -16,7 +17,11 @@ from mower_base.messages import Obstacle, Pose2D
 from mower_ctl import perception as P
 from mower_ctl.config.lidar import MountPose, PerceptionConfig
 from sim_hw.world import OrchardWorld
-from tests.unit.test_perception import CFG, MOUNT, scan_from, scenario
+from tests.unit.test_perception import CFG as CFG_NOW
+from tests.unit.test_perception import MOUNT, scan_from, scenario
+
+# the reference predates perception.overhead_m (tested in test_overhead.py): off here
+CFG = dataclasses.replace(CFG_NOW, overhead_m=0.0)
 
 
 def old_deskew(xyz, dt_s, speed_mps: float, yaw_rate_radps: float) -> np.ndarray:
@@ -188,7 +193,7 @@ def test_random_points_and_a_plain_array() -> None:
         pts["time_s"] = np.sort(rng.uniform(0.0, 0.1, n))
         pose = Pose2D(5.0, 1.0, 2.0, 0.3, float(rng.uniform(-1, 1)), float(rng.uniform(-1, 1)))
         mount = MountPose(x_m=0.4, z_m=0.9, pitch_deg=float(rng.uniform(-5, 5)), yaw_deg=1.0)
-        cfg = PerceptionConfig()
+        cfg = PerceptionConfig(overhead_m=0.0)
         kw = dict(roll_rad=0.02, pitch_rad=-0.01, scan_stamp_s=4.95)
         same(P.perceive(pts, pose, mount, cfg, **kw), old_perceive(pts, pose, mount, cfg, **kw))
         plain = np.column_stack([pts["x"], pts["y"], pts["z"]])
