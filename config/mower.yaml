@@ -39,6 +39,10 @@ lidar:                                # the VLP-16 over UDP
     pitch_deg: 0.0                    # positive tilts the beams down
     yaw_deg: 0.0
 
+perception:
+  overhead_m: CHANGEME                # returns higher pass over the vehicle (m): its highest
+                                      # part (LiDAR, mast, antenna) + 0.12 m at least
+
 gnss:                                 # the RTK receiver: NMEA (GGA, GST, HDT/THS) over serial
   port: /dev/gnss                     # the udev name (systemd/99-mower-ctl.rules)
   baud: 115200

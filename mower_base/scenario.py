@@ -106,7 +106,11 @@ class CanopyParams:
     """The scenario's ``canopy`` section (absent: open sky everywhere)."""
 
     crown_radius_m: float = param(1.2, gt=0, le=10, doc="horizontal radius of a tree's crown")
-    crown_base_m: float = param(1.0, ge=0, le=20, doc="height of a crown's lowest leaves")
+    crown_base_m: float = param(
+        1.2, ge=0, le=20,
+        doc="height of a crown's lowest leaves (over the simulated robot's top, 0.95 m, by "
+        "the ground fit's error: docs/canopy.md)",
+    )  # fmt: skip
     crown_top_m: float = param(3.5, gt=0, le=40, doc="height of a crown's top")
     lidar_sees_crowns: bool = param(
         True,

@@ -401,6 +401,15 @@ class Cluster:
     radius_m: float
     height_m: float
     points: int
+    width_m: float  # across the line of sight, for the person test: with what stands on it
+
+
+def cluster_grid_shape(cfg: PerceptionConfig) -> tuple[int, int]:
+    """Cells of the clustering grid over the region of interest, along x and y."""
+    return (
+        int(math.ceil((cfg.roi_x_max_m - cfg.roi_x_min_m) / cfg.cluster_cell_m)) + 1,
+        int(math.ceil((cfg.roi_y_max_m - cfg.roi_y_min_m) / cfg.cluster_cell_m)) + 1,
+    )
 
 
 def cluster_2d(
@@ -495,12 +504,13 @@ def describe_clusters(
     labels: np.ndarray,
     sensor_xy: tuple[float, float],
     min_points: int,
-    above: tuple[np.ndarray, np.ndarray] | None = None,
+    above: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
 ) -> list[Cluster]:
     """Centre, radius, height and size of every labelled cluster (silhouette estimate).
-    ``above``: the labels and heights of returns that stand on the clusters above the
-    overhead height (:func:`reach_up`): they add to a cluster's height and its count of
-    points, not to its place or width (what the vehicle can meet)."""
+    ``above``: the labels, heights and (M, 2) places of returns that stand on the clusters
+    above the overhead height (:func:`reach_up`): they add to a cluster's height, its count
+    of points and the width the person test reads, not to its place or radius (what the
+    vehicle can meet)."""
     ok = labels >= 0
     if not np.any(ok):
         return []
@@ -526,12 +536,20 @@ def describe_clusters(
     np.maximum.at(lmax, lab, lat)
     np.minimum.at(dmin, lab, depth)
     np.maximum.at(hmax, lab, h)
-    total = cnt
-    if above is not None and len(above[0]):
-        np.maximum.at(hmax, above[0], above[1].astype(np.float64))
-        total = cnt + np.bincount(above[0], minlength=k)[:k]
     width = (lmax - lmin) + HORIZONTAL_STEP_RAD * np.maximum(dmin, 0.0)
     radius = np.maximum(width / 2.0, 0.02)
+    total, seen_width = cnt, 2.0 * radius
+    if above is not None and len(above[0]):
+        alab = above[0]
+        np.maximum.at(hmax, alab, above[1].astype(np.float64))
+        total = cnt + np.bincount(alab, minlength=k)[:k]
+        q = above[2].astype(np.float64) - np.asarray(sensor_xy)
+        alat = -q[:, 0] * uy[alab] + q[:, 1] * ux[alab]
+        wmin, wmax = lmin.copy(), lmax.copy()
+        np.minimum.at(wmin, alab, alat)
+        np.maximum.at(wmax, alab, alat)
+        wide = (wmax - wmin) + HORIZONTAL_STEP_RAD * np.maximum(dmin, 0.0)
+        seen_width = np.maximum(seen_width, wide)
     lmid = (lmax + lmin) / 2.0
     central = np.abs(lat - lmid[lab]) <= 0.35 * radius[lab]
     ccnt = np.bincount(lab[central], minlength=k)
@@ -541,9 +559,12 @@ def describe_clusters(
     centre_depth = front + radius
     cx = sensor_xy[0] + ux * centre_depth - uy * lmid
     cy = sensor_xy[1] + uy * centre_depth + ux * lmid
-    keep = np.flatnonzero((total >= min_points) & (cnt > 0))
+    keep = np.flatnonzero(total >= min_points)
     return [
-        Cluster(float(cx[i]), float(cy[i]), float(radius[i]), float(hmax[i]), int(total[i]))
+        Cluster(
+            float(cx[i]), float(cy[i]), float(radius[i]), float(hmax[i]), int(total[i]),
+            float(seen_width[i]),
+        )  # fmt: skip
         for i in keep
     ]
 
@@ -626,26 +647,18 @@ def perceive(
     above = (h > cfg.ground_threshold_m) & (h < cfg.max_height_m)
     if hangs is not None:  # the gate again, now above the fitted ground
         above &= ~(hangs & (h >= gate))
-    # what the vehicle can meet: below the overhead height (the rest passes over it)
-    body = above & (h < cfg.overhead_m) if cfg.overhead_m > 0 else above
+    # what the vehicle can meet: below the overhead height, square to the fitted ground
+    # (the rest passes over it)
+    body = above
+    if cfg.overhead_m > 0:
+        body = above & (h < cfg.overhead_m * math.hypot(1.0, ground.a, ground.b))
     ng = _take_rows(rows_xyz, body).T
     hn = h[body]
-    shape = (
-        int(math.ceil((cfg.roi_x_max_m - cfg.roi_x_min_m) / cfg.cluster_cell_m)) + 1,
-        int(math.ceil((cfg.roi_y_max_m - cfg.roi_y_min_m) / cfg.cluster_cell_m)) + 1,
-    )
     origin = (cfg.roi_x_min_m, cfg.roi_y_min_m)
-    labels, grid = cluster_cells(ng[:, :2], cfg.cluster_cell_m, origin, shape)
-    stands = None
-    over = np.flatnonzero(above & ~body)
-    if len(over) and len(ng):  # with what stands on them above the overhead height
-        oxy = rows_xyz.take(over, axis=1)
-        ix, iy, inside = _cells_of(oxy[:2].T, cfg.cluster_cell_m, origin, shape)
-        olab = np.full(len(over), -1, dtype=np.int64)
-        olab[inside] = grid[ix[inside], iy[inside]].astype(np.int64) - 1
-        orange = np.hypot(oxy[0] - mount.x_m, oxy[1] - mount.y_m)
-        joined = reach_up(labels, hn, olab, h[over], orange, ring_step_rad(ring_elevation_deg))
-        stands = olab[joined], h[over][joined]
+    labels, grid = cluster_cells(ng[:, :2], cfg.cluster_cell_m, origin, cluster_grid_shape(cfg))
+    stands, loose = _over_the_clusters(
+        rows_xyz, h, above & ~body, labels, hn, grid, origin, mount, cfg, ring_elevation_deg
+    )
     clusters = describe_clusters(
         ng, hn, labels, (mount.x_m, mount.y_m), cfg.cluster_min_points, stands
     )
@@ -657,7 +670,7 @@ def perceive(
         cxy = np.array([(c.x_m, c.y_m) for c in clusters])
         wxy = vehicle_to_world_xy(cxy, pose)
         radius = np.array([c.radius_m for c in clusters])
-        sized = np.array([could_be_person(c.height_m, 2.0 * c.radius_m, cfg) for c in clusters])
+        sized = np.array([could_be_person(c.height_m, c.width_m, cfg) for c in clusters])
         if rows is not None:
             fit = (
                 _fit_lane(cxy, wxy, radius, sized, pose, rows, cfg) if cfg.row_fit.enabled else None
@@ -665,11 +678,7 @@ def perceive(
             if fit is not None and rows.trunks is not None and cfg.row_fit.along_from_map:
                 s_prior, _ = rows.frame.to_row(pose.x_m, pose.y_m)
                 along = match_along(fit, float(s_prior), rows.trunks, cfg.row_fit)
-            if fit is not None:  # the lane where its trunks are, whatever the pose's error
-                sn, cs = math.sin(fit.heading_rad), math.cos(fit.heading_rad)
-                d = fit.lateral_m + cxy[:, 0] * sn + cxy[:, 1] * cs
-            else:
-                _, d = rows.to_row(wxy[:, 0], wxy[:, 1])
+            d = _lateral(cxy, wxy, fit, rows)
             on_row = np.abs(np.abs(d) - rows.width_m / 2.0) <= cfg.row_band_m
             if rows.trunks is not None:  # on a trunk line but where the map has no tree
                 on_row &= ~_person_off_trunks(sized, wxy, d, rows, cfg)
@@ -682,6 +691,8 @@ def perceive(
                 float(wx), float(wy), c.radius_m, c.height_m, c.points, "enu", bool(person)
             )
             (members if row else obstacles).append(ob)
+    if loose is not None:  # people seen only above the overhead height
+        obstacles += _people_above(*loose, ng, hn, pose, mount, cfg, rows, fit)
     return PerceptionResult(
         stamp_s=pose.stamp_s if stamp_s is None else stamp_s,
         obstacles=tuple(obstacles),
@@ -694,6 +705,119 @@ def perceive(
         row_along=along,
         ground_xy_vehicle=xyz[on_ground, :2],
     )
+
+
+def _lateral(cxy: np.ndarray, wxy: np.ndarray, fit: RowFit | None, rows: RowGeometry):
+    """Clusters' lateral places in the lane: where the fit's trunks put them, whatever the
+    pose's error; without a fit, by the pose."""
+    if fit is not None:
+        sn, cs = math.sin(fit.heading_rad), math.cos(fit.heading_rad)
+        return fit.lateral_m + cxy[:, 0] * sn + cxy[:, 1] * cs
+    return rows.to_row(wxy[:, 0], wxy[:, 1])[1]
+
+
+def _over_the_clusters(
+    rows_xyz: np.ndarray,
+    h: np.ndarray,
+    overhead: np.ndarray,
+    labels: np.ndarray,
+    hn: np.ndarray,
+    grid: np.ndarray,
+    origin: tuple[float, float],
+    mount: MountPose,
+    cfg: PerceptionConfig,
+    ring_elevation_deg: tuple[float, ...],
+):
+    """The returns above the overhead height (``overhead``, a mask over ``rows_xyz``):
+    ``stands``, those that stand on a cluster (labels, heights, (M, 2) places:
+    :func:`reach_up`, over the cluster's cells and the cells beside them, so a person's
+    shoulders wider than the hips count), for describe_clusters; and ``loose``, the rest
+    ((3, L) places and heights), where a person seen only above something nearer may be.
+    Either None when there is none."""
+    over = np.flatnonzero(overhead)
+    if not len(over):
+        return None, None
+    oxy = rows_xyz.take(over, axis=1)
+    oh = h[over]
+    olab = np.full(len(over), -1, dtype=np.int64)
+    if len(labels):
+        ix, iy, inside = _cells_of(oxy[:2].T, cfg.cluster_cell_m, origin, grid.shape)
+        own = grid[ix[inside], iy[inside]]
+        beside = ndimage.grey_dilation(grid, size=(3, 3))[ix[inside], iy[inside]]
+        olab[inside] = np.where(own > 0, own, beside).astype(np.int64) - 1
+    orange = np.hypot(oxy[0] - mount.x_m, oxy[1] - mount.y_m)
+    joined = reach_up(labels, hn, olab, oh, orange, ring_step_rad(ring_elevation_deg))
+    stands = (olab[joined], oh[joined], oxy[:2, joined].T) if joined.any() else None
+    loose = (oxy[:, ~joined], oh[~joined]) if not joined.all() else None
+    return stands, loose
+
+
+def _people_above(
+    xyz: np.ndarray,
+    height_m: np.ndarray,
+    body: np.ndarray,
+    body_h: np.ndarray,
+    pose: Pose2D,
+    mount: MountPose,
+    cfg: PerceptionConfig,
+    rows: RowGeometry | None,
+    fit: RowFit | None,
+) -> list[Obstacle]:
+    """People seen only above the overhead height: clusters of the loose overhead returns
+    ((3, L) vehicle frame, heights) of a person's size, off the rows and the map's trees,
+    behind something below the overhead height (``body``, (N, 3), heights ``body_h``) that
+    hid what they stand on: nearer to the sensor across their bearings by OVERHANG_PAST_M
+    or more than their nearest return, and high enough to hide their lowest one (above the
+    line from the sensor to it, less OVERHEAD_GAP_M). Marked as people and kept by the
+    obstacle memory; they add no points to a zone."""
+    sensor = (mount.x_m, mount.y_m)
+    origin = (cfg.roi_x_min_m, cfg.roi_y_min_m)
+    labels = cluster_2d(xyz[:2].T, cfg.cluster_cell_m, origin, cluster_grid_shape(cfg))
+    found = [
+        (k, c)
+        for k, c in enumerate(
+            describe_clusters(xyz.T, height_m, labels, sensor, cfg.cluster_min_points)
+        )
+        if could_be_person(c.height_m, c.width_m, cfg)
+    ]
+    if not found or not len(body):
+        return []
+    k = int(labels.max()) + 1
+    rho = np.hypot(xyz[0] - sensor[0], xyz[1] - sensor[1])
+    near, low = np.full(k, np.inf), np.full(k, np.inf)
+    ok = labels >= 0
+    np.minimum.at(near, labels[ok], rho[ok])
+    np.minimum.at(low, labels[ok], np.asarray(height_m, dtype=np.float64)[ok])
+    keep_labels = np.flatnonzero(np.bincount(labels[ok], minlength=k) >= cfg.cluster_min_points)
+    bx, by = body[:, 0] - sensor[0], body[:, 1] - sensor[1]
+    b_az, b_rho = np.arctan2(by, bx), np.hypot(bx, by)
+    eye = mount.z_m  # the sensor over the ground, near enough for a line of sight
+    out = []
+    for i, c in found:
+        lab = keep_labels[i]
+        px, py = c.x_m - sensor[0], c.y_m - sensor[1]
+        half = math.asin(min(1.0, c.width_m / 2.0 / max(math.hypot(px, py), 1e-6)))
+        across = np.abs(wrap_pi(b_az - math.atan2(py, px))) <= half
+        nearer = b_rho <= near[lab] - OVERHANG_PAST_M
+        sight = eye + (low[lab] - eye) * b_rho / near[lab]  # the line to its lowest return
+        hid = across & nearer & (body_h >= sight - OVERHEAD_GAP_M)
+        if np.count_nonzero(hid) >= cfg.cluster_min_points:
+            out.append(c)
+    if not out:
+        return []
+    cxy = np.array([(c.x_m, c.y_m) for c in out])
+    wxy = vehicle_to_world_xy(cxy, pose)
+    if rows is not None:
+        d = _lateral(cxy, wxy, fit, rows)
+        off = np.abs(np.abs(d) - rows.width_m / 2.0) > cfg.row_band_m
+        off &= ~other_rows_tree(wxy, d, rows, cfg)
+    else:
+        off = np.ones(len(out), dtype=bool)
+    return [
+        Obstacle(float(wx), float(wy), c.radius_m, c.height_m, c.points, "enu", True)
+        for c, (wx, wy), keep in zip(out, wxy, off, strict=True)
+        if keep
+    ]
 
 
 def other_rows_tree(

@@ -21,6 +21,7 @@ TEST_SITE = {
     "lidar.mount.x_m": 0.4,
     "lidar.mount.y_m": 0.0,
     "lidar.mount.z_m": 0.9,
+    "perception.overhead_m": 1.1,
     "gnss.lever_arm_x_m": 0.0,
     "gnss.lever_arm_y_m": 0.0,
     "site.datum.lat_deg": 36.2,

@@ -282,16 +282,18 @@ def lidar_problems(cfg: Any) -> list[str]:
 
 
 def _overhead_problems(per: Any, mount: Any) -> list[str]:
-    """perception.overhead_m between the vehicle's top and the height limit."""
-    top = mount.z_m + LIDAR_TOP_M
+    """perception.overhead_m above the vehicle's top by the ground fit's error, and below the
+    height limit."""
+    top = mount.z_m + LIDAR_TOP_M + per.ground_threshold_m
     over = per.overhead_m
     if over <= 0:
         return []
     if over < top:
         return [
             f"perception.overhead_m: must be at least the LiDAR's top, lidar.mount.z_m + "
-            f"{LIDAR_TOP_M:g} = {top:g}: lower, what the vehicle's top meets is taken to "
-            f"pass over it (got {over:g})"
+            f"{LIDAR_TOP_M:g}, plus perception.ground_threshold_m (how far the fitted ground "
+            f"may be off) = {top:g}: lower, what the vehicle's top meets may be taken to pass "
+            f"over it (got {over:g})"
         ]
     if over < per.person_min_height_m + PERSON_OVERHEAD_MARGIN_M:
         return [

@@ -162,11 +162,13 @@ class PerceptionConfig:
         "(perception.overhanging)",
     )  # fmt: skip
     overhead_m: float = param(
-        1.0, ge=0, le=20,
-        doc="returns this high above the ground or higher pass over the vehicle (set it above "
-        "its highest part, the LiDAR on its mast, with a margin): no obstacle is made of them "
-        "and no safety zone counts them; they only give an obstacle that reaches up to them "
-        "its height, for the person test (perception.reach_up); 0 turns this off",
+        1.1, ge=0, le=20,
+        doc="returns this high above the ground (square to its fitted plane) or higher pass "
+        "over the vehicle: no obstacle is made of them and no safety zone counts them; they "
+        "give what stands below them its height and width for the person test, and one seen "
+        "only above something nearer may be a person (perception.reach_up). Set it above the "
+        "vehicle's highest part (the LiDAR, a mast, an antenna) by the ground fit's error; "
+        "0 turns this off",
     )  # fmt: skip
     ground_cell_m: float = param(1.0, gt=0.1, le=5, doc="cell of the lowest-point ground seeds")
     ground_threshold_m: float = param(0.12, gt=0, le=1, doc="non-ground: above the ground by more")

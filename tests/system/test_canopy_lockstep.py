@@ -37,8 +37,13 @@ def canopy_run(cfg, change=lambda sc: sc, duration_s=None):
     return r, s, err[:, 1], err[:, 0]
 
 
+def out_of_the_scans(sc):
+    """The crowns for the receiver only (the LiDAR's scene without them)."""
+    return dataclasses.replace(sc, canopy={**CANOPY, "lidar_sees_crowns": False})
+
+
 def test_under_the_canopy_the_rows_hold_the_lane_and_the_robot_mows_it():
-    r, s, lateral, along = canopy_run(CFG)
+    r, s, lateral, along = canopy_run(CFG, out_of_the_scans)
     fix = s["fix_time_s"]
     assert fix.get("rtk_float", 0.0) > 0.9 * sum(fix.values())  # float between the crowns
     assert s["success"], s["reason"]
@@ -69,7 +74,8 @@ def test_with_the_crowns_in_the_scans_the_lane_is_mowed_and_the_rows_still_fitte
     assert s["success"], s["reason"]
     assert s["collisions"] == [] and s["row_crossings"] == 0
     assert [x["reason"] for x in s["stops"]] == ["mission_complete"]  # no pause on the way
-    assert s["sim_time_s"] < 45.0  # 41.2 s, as with the crowns out of the scans
+    _, out, _, _ = canopy_run(CFG, out_of_the_scans)
+    assert s["sim_time_s"] <= out["sim_time_s"] + 1.0  # as fast as with the crowns out
     assert float(np.abs(lateral).max()) < 0.05 and float(np.abs(along).max()) < 0.05
     running = [row for row in r.trace if row[1] == "RUNNING"]
     blade = sum(1 for row in running if row[2]) / len(running)

@@ -81,6 +81,9 @@ def completed(run: SampledRun) -> dict:
     return s
 
 
+NO_ROW_FIT = r(CFG, perception=r(CFG.perception, row_fit=r(CFG.perception.row_fit, enabled=False)))
+
+
 def test_wheels_3_percent_larger_the_filter_estimates_the_odometry_scale():
     true_radius = 1.03 * CFG.drives.wheel.radius_m
     run = SampledRun(r(RIG, drives=r(RIG.drives, wheel=r(RIG.drives.wheel, radius_m=true_radius))))
@@ -93,7 +96,13 @@ def test_wheels_3_percent_larger_the_filter_estimates_the_odometry_scale():
 
 
 def test_lidar_yawed_1_degree_turns_what_it_sees_and_the_row_is_still_completed():
-    run = SampledRun(r(RIG, lidar=r(RIG.lidar, mount=r(RIG.lidar.mount, yaw_deg=1.0))))
+    """Without the lane's rows fitted (as GNSS alone): the yawed sensor's trunk rows would
+    give the fused heading the sensor's 1 degree once a fit passes the filter's gate at the
+    standing start, where the heading is still loose. Whether one does hangs on small
+    differences in the first fits: before perception.overhead_m none did, after it the fit
+    of the fifth scan does (below)."""
+    yawed = r(RIG, lidar=r(RIG.lidar, mount=r(RIG.lidar.mount, yaw_deg=1.0)))
+    run = SampledRun(yawed, NO_ROW_FIT)
     s = completed(run)
     ahead, err_d = run.obstacle_errors()
     # turned 1 degree counter-clockwise, the sensor puts each obstacle 1 degree clockwise of
@@ -108,7 +117,16 @@ def test_lidar_yawed_1_degree_turns_what_it_sees_and_the_row_is_still_completed(
     assert s["min_clearance_m"] > 0.3  # the controller planned around what it saw up close
 
 
-NO_ROW_FIT = r(CFG, perception=r(CFG.perception, row_fit=r(CFG.perception.row_fit, enabled=False)))
+def test_lidar_yawed_1_degree_with_the_row_fit_the_row_is_completed_clear_of_everything():
+    """With the rows fitted the fused heading may take the sensor's yaw (the rows are
+    straight in its frame): what it sees and where it drives then agree, and the row is
+    mowed clear of every obstacle either way."""
+    run = SampledRun(r(RIG, lidar=r(RIG.lidar, mount=r(RIG.lidar.mount, yaw_deg=1.0))))
+    s = completed(run)
+    assert s["min_clearance_m"] > 0.3
+    ahead, err_d = run.obstacle_errors()
+    close = (ahead > -1.0) & (ahead < 1.0)
+    assert abs(err_d[close].mean()) < 0.05
 
 
 def test_antenna_5_cm_off_the_robot_mows_a_line_5_cm_beside_the_one_it_believes():

@@ -307,7 +307,7 @@ def test_ground_hit_agrees_with_perceptions_mounting_transform(model, mount):
         ),
         (
             "lidar: {model: PuckHiRes, mount: {z_m: 2.0, pitch_deg: -12}}\n"
-            "perception: {overhead_m: 2.1}",
+            "perception: {overhead_m: 2.2}",
             [
                 "lidar.mount.pitch_deg: the lowest beam of the PuckHiRes must descend to the "
                 "ground ahead (got -12 with z_m 2)",
@@ -367,7 +367,7 @@ def test_the_clustering_grid_is_bounded(tmp_path, monkeypatch):
 def test_no_ring_could_prove_a_scan_sees(tmp_path):
     p = write(
         tmp_path, "c.yaml",
-        "lidar: {mount: {z_m: 3.2}}\nperception: {overhead_m: 3.3, max_height_m: 3.5}\n",
+        "lidar: {mount: {z_m: 3.2}}\nperception: {overhead_m: 3.4, max_height_m: 3.5}\n",
     )  # fmt: skip
     with pytest.raises(ConfigError) as e:
         load_config(p)
@@ -388,7 +388,7 @@ def test_a_pitched_mount_that_still_sees_the_ground_passes(tmp_path):
     p = write(
         tmp_path, "c.yaml",
         "lidar: {mount: {z_m: 1.2, pitch_deg: 5}, min_range_m: 0.4}\n"
-        "perception: {overhead_m: 1.3}\n",
+        "perception: {overhead_m: 1.4}\n",
     )  # fmt: skip
     cfg = load_config(p)
     slant, _ = lowest_beam_ground_hit_m("VLP16", cfg.lidar.mount)

@@ -19,6 +19,7 @@ from mower_ctl.config.lidar import MountPose, PerceptionConfig
 
 MOUNT = MountPose()
 CFG = PerceptionConfig()
+OVER = CFG.overhead_m  # 1.1 m
 ELEVATIONS_DEG = np.arange(-15.0, 16.0, 2.0)
 POSE = Pose2D(0.0, 0.0, 0.0, 0.0)
 ZONE = np.array([[0.6, -0.5], [4.0, -0.5], [4.0, 0.5], [0.6, 0.5]])  # ahead, the robot's width
@@ -58,7 +59,7 @@ def run(points, cfg=CFG):
 
 
 def test_leaves_over_the_path_make_no_obstacle_and_no_zone_points():
-    leaves = sheet(1.0, 1.6, -0.3, 0.4, 1.08)  # as in the block's turns: 1.06-1.26 m
+    leaves = sheet(1.0, 1.6, -0.3, 0.4, OVER + 0.02)  # the block's turns: 1.06-1.26 m
     res, zone = run([ground(), leaves])
     assert zone == 0 and res.obstacles == ()
     off, zone_off = run([ground(), leaves], dataclasses.replace(CFG, overhead_m=0.0))
@@ -66,7 +67,7 @@ def test_leaves_over_the_path_make_no_obstacle_and_no_zone_points():
 
 
 def test_a_branch_below_the_overhead_height_still_stops_the_robot():
-    branch = sheet(1.5, 2.5, -0.3, 0.3, 0.95)
+    branch = sheet(1.5, 2.5, -0.3, 0.3, OVER - 0.03)
     res, zone = run([ground(), branch])
     assert zone == len(branch) and len(res.obstacles) >= 1
 
@@ -83,7 +84,7 @@ def test_a_person_keeps_a_persons_height_at_every_range(distance_m):
 
 def test_a_clump_under_a_crown_keeps_its_own_height():
     clump = column(3.0, 0.0, 0.3, 0.15, 0.35)  # above the ground threshold
-    crown = sheet(2.6, 3.4, -0.4, 0.4, 1.05)  # 0.7 m above it: no step of a ring or two
+    crown = sheet(2.6, 3.4, -0.4, 0.4, OVER + 0.05)  # 0.8 m above: no step of a ring or two
     res, zone = run([ground(), clump, crown])
     (ob,) = res.obstacles
     assert ob.height_m < 0.4 and not ob.could_be_person
@@ -92,18 +93,57 @@ def test_a_clump_under_a_crown_keeps_its_own_height():
 
 def test_a_trunk_under_its_crown_stays_a_trunk_and_no_person():
     """The block's false person: a trunk 0.2 m wide whose crown's leaves beside it, down to
-    1.05 m, joined its cluster into one 1.1 m wide, a person's size."""
+    1.05 m, joined its cluster into one 1.1 m wide, a person's size, off the row line."""
     trunk = column(3.0, 1.0, 0.1, 0.0, 1.0)
-    leaves = sheet(2.5, 3.6, 0.5, 1.6, 1.06)
-    alone, _ = run([ground(), trunk])
-    res, _ = run([ground(), trunk, leaves])
+    leaves = sheet(2.5, 3.6, 0.5, 1.6, OVER + 0.06)
+    rows = P.RowGeometry(0.0, 0.0, 90.0, 2.0)  # rows along x at y = +-1: the trunk on one
+    alone = P.perceive(np.vstack([ground(), trunk]).astype(np.float32), POSE, MOUNT, CFG, rows)
+    both = np.vstack([ground(), trunk, leaves]).astype(np.float32)
+    res = P.perceive(both, POSE, MOUNT, CFG, rows)
+    (ob,), (ref,) = res.row_members, alone.row_members
+    assert res.obstacles == ()  # no person, no obstacle
+    assert ob.radius_m == pytest.approx(ref.radius_m, abs=0.01) and ob.radius_m < 0.15
+    assert math.hypot(ob.x_m - ref.x_m, ob.y_m - ref.y_m) < 0.01
+    off = P.perceive(both, POSE, MOUNT, dataclasses.replace(CFG, overhead_m=0.0), rows)
+    assert max(o.radius_m for o in off.obstacles + off.row_members) > 0.4  # the leaves' doing
+
+
+@pytest.mark.parametrize("distance_m", [3.0, 6.0, 10.0])
+def test_a_person_side_on_keeps_the_width_of_the_upper_body(distance_m):
+    """Legs 0.2 m across up to the overhead height, the torso 0.3 m above it: the width the
+    person test reads comes from the torso too."""
+    legs = column(distance_m, 0.0, 0.1, 0.0, OVER - 0.01)
+    torso = column(distance_m, 0.0, 0.15, OVER, 1.7)
+    res, _ = run([ground(), legs, torso])
     (ob,) = res.obstacles
-    (ref,) = alone.obstacles
-    assert ob.radius_m == pytest.approx(ref.radius_m, abs=0.03) and ob.radius_m < 0.15
-    assert math.hypot(ob.x_m - ref.x_m, ob.y_m - ref.y_m) < 0.03
-    assert not ob.could_be_person
-    off, _ = run([ground(), trunk, leaves], dataclasses.replace(CFG, overhead_m=0.0))
-    assert max(o.radius_m for o in off.obstacles) > 0.4  # what the leaves did before
+    assert ob.could_be_person
+    assert ob.height_m == pytest.approx(torso[:, 2].max() + MOUNT.z_m, abs=0.02)
+    assert ob.radius_m < 0.13  # its place and radius: the legs, what the vehicle can meet
+    off, _ = run([ground(), legs, torso], dataclasses.replace(CFG, overhead_m=0.0))
+    assert off.obstacles[0].could_be_person
+
+
+def test_a_person_seen_only_above_a_bush_is_a_person_and_no_zone_point():
+    """A bush up to the overhead height 3 m ahead hides a person 5 m ahead below 1.23 m
+    (the line from the sensor over the bush): what is seen of the person stands above the
+    overhead height, over nothing seen."""
+    bush = column(3.0, 0.0, 0.4, 0.0, OVER - 0.01)
+    person = column(5.0, 0.0, 0.25, 0.9 + (OVER - 0.9) * 5.0 / 3.0, 1.7)
+    res, zone = run([ground(), bush, person])
+    # the bush itself is a person's size (1.1 m high, 0.8 m across)
+    behind = [o for o in res.obstacles if o.could_be_person and o.x_m > 4.5]
+    assert len(behind) == 1 and behind[0].x_m == pytest.approx(5.0 + MOUNT.x_m, abs=0.3)
+    assert behind[0].height_m > 1.6
+    alone, zone_alone = run([ground(), bush])
+    assert zone == zone_alone  # the person adds no zone point: it is 5 m ahead, above 1 m
+    assert len(alone.obstacles) == len(res.obstacles) - 1
+
+
+def test_leaves_seen_over_nothing_nearer_are_no_person():
+    """The loose leaves of a crown (not over a cluster) with nothing nearer under them."""
+    leaves = sheet(2.0, 2.6, -0.5, 0.2, OVER + 0.1)
+    res, zone = run([ground(), leaves])
+    assert res.obstacles == () and zone == 0
 
 
 def test_reach_up_joins_upwards_until_a_step_too_high():
@@ -117,8 +157,14 @@ def test_reach_up_joins_upwards_until_a_step_too_high():
     # cluster 0: 0.95 -> 1.05 -> 1.2 -> 1.3 join, 1.9 is 0.6 above 1.3: it and all above not
     # cluster 1: 0.3 -> 1.1 is a step of 0.8; -1 stands on no cluster
     assert joined.tolist() == [True, True, False, True, False, False]
-    far = P.reach_up(labels, heights, over_labels, over_h, np.full(6, 10.0), step)
-    assert far.tolist() == [True, True, True, True, False, False]  # 0.1 + 0.70 at 10 m
+    far = P.reach_up(labels, heights, over_labels, over_h, np.full(6, 12.0), step)
+    assert far.tolist() == [True, True, True, True, True, False]  # 0.1 + 0.84 at 12 m
+    # a later cluster joins after an earlier one broke
+    joined = P.reach_up(
+        np.array([0, 1]), np.array([0.3, 0.9]), np.array([0, 0, 1, 1]),
+        np.array([1.2, 1.3, 1.1, 1.25]), np.full(4, 2.0), step,
+    )  # fmt: skip
+    assert joined.tolist() == [False, False, True, True]
 
 
 def test_ring_step_from_the_scans_rings():
@@ -130,9 +176,10 @@ def test_ring_step_from_the_scans_rings():
 @pytest.mark.parametrize(
     "text, problem",
     [
-        ("perception: {overhead_m: 0.9}",
-         "perception.overhead_m: must be at least the LiDAR's top, lidar.mount.z_m + 0.05 = "
-         "0.95: lower, what the vehicle's top meets is taken to pass over it (got 0.9)"),
+        ("perception: {overhead_m: 1.05}",
+         "perception.overhead_m: must be at least the LiDAR's top, lidar.mount.z_m + 0.05, "
+         "plus perception.ground_threshold_m (how far the fitted ground may be off) = 1.07: "
+         "lower, what the vehicle's top meets may be taken to pass over it (got 1.05)"),
         ("lidar: {mount: {z_m: 0.5}}\nperception: {overhead_m: 0.8}",
          "perception.overhead_m: must be at least perception.person_min_height_m + 0.1 = 1: "
          "a person near the robot keeps the returns that make a person below it (got 0.8)"),
