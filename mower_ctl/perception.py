@@ -402,6 +402,7 @@ class Cluster:
     height_m: float
     points: int
     width_m: float  # across the line of sight, for the person test: with what stands on it
+    label: int  # its label in the labels it was described from
 
 
 def cluster_grid_shape(cfg: PerceptionConfig) -> tuple[int, int]:
@@ -563,7 +564,7 @@ def describe_clusters(
     return [
         Cluster(
             float(cx[i]), float(cy[i]), float(radius[i]), float(hmax[i]), int(total[i]),
-            float(seen_width[i]),
+            float(seen_width[i]), int(i),
         )  # fmt: skip
         for i in keep
     ]
@@ -692,7 +693,9 @@ def perceive(
             )
             (members if row else obstacles).append(ob)
     if loose is not None:  # people seen only above the overhead height
-        obstacles += _people_above(*loose, ng, hn, pose, mount, cfg, rows, fit)
+        obstacles += _people_above(
+            *loose, ng, hn, pose, mount, cfg, rows, fit, ring_step_rad(ring_elevation_deg)
+        )
     return PerceptionResult(
         stamp_s=pose.stamp_s if stamp_s is None else stamp_s,
         obstacles=tuple(obstacles),
@@ -739,17 +742,51 @@ def _over_the_clusters(
         return None, None
     oxy = rows_xyz.take(over, axis=1)
     oh = h[over]
-    olab = np.full(len(over), -1, dtype=np.int64)
-    if len(labels):
-        ix, iy, inside = _cells_of(oxy[:2].T, cfg.cluster_cell_m, origin, grid.shape)
-        own = grid[ix[inside], iy[inside]]
-        beside = ndimage.grey_dilation(grid, size=(3, 3))[ix[inside], iy[inside]]
-        olab[inside] = np.where(own > 0, own, beside).astype(np.int64) - 1
     orange = np.hypot(oxy[0] - mount.x_m, oxy[1] - mount.y_m)
-    joined = reach_up(labels, hn, olab, oh, orange, ring_step_rad(ring_elevation_deg))
-    stands = (olab[joined], oh[joined], oxy[:2, joined].T) if joined.any() else None
-    loose = (oxy[:, ~joined], oh[~joined]) if not joined.all() else None
-    return stands, loose
+    olab = np.full(len(over), -1, dtype=np.int64)
+    second = np.full(len(over), -1, dtype=np.int64)  # a cell between two clusters: both
+    if len(labels):
+        olab, second = _cell_labels(grid, oxy[:2].T, cfg.cluster_cell_m, origin)
+    step = ring_step_rad(ring_elevation_deg)
+    joined = reach_up(labels, hn, olab, oh, orange, step)
+    also = reach_up(labels, hn, second, oh, orange, step)
+    if not (joined.any() or also.any()):
+        return None, (oxy, oh)
+    stands = (
+        np.concatenate([olab[joined], second[also]]),
+        np.concatenate([oh[joined], oh[also]]),
+        np.concatenate([oxy[:2, joined].T, oxy[:2, also].T]),
+    )
+    free = ~(joined | also)
+    return stands, ((oxy[:, free], oh[free]) if free.any() else None)
+
+
+def _cell_labels(
+    grid: np.ndarray, xy: np.ndarray, cell_m: float, origin: tuple[float, float]
+) -> tuple[np.ndarray, np.ndarray]:
+    """Per (M, 2) point, the cluster of the grid cell under it (``grid``: labels + 1), or
+    where that cell is empty, the cluster of the cells beside it; where two clusters lie
+    beside it, the second (-1: none). More than two: two of them."""
+    ix, iy, inside = _cells_of(xy, cell_m, origin, grid.shape)
+    ix, iy = np.clip(ix, 0, grid.shape[0] - 1), np.clip(iy, 0, grid.shape[1] - 1)
+    own = np.where(inside, grid[ix, iy], 0).astype(np.int64)
+    hi = own.copy()
+    lo = np.where(own > 0, own, np.iinfo(np.int64).max)
+    for dx in (-1, 0, 1):
+        for dy in (-1, 0, 1):
+            jx = np.clip(ix + dx, 0, grid.shape[0] - 1)
+            jy = np.clip(iy + dy, 0, grid.shape[1] - 1)
+            g = np.where(inside & (own == 0), grid[jx, jy], 0).astype(np.int64)
+            hi = np.maximum(hi, g)
+            lo = np.where(g > 0, np.minimum(lo, g), lo)
+    first = hi - 1
+    second = np.where((own == 0) & (hi > 0) & (lo < hi), lo - 1, -1)
+    return first, second
+
+
+ABOVE_MIN_RISE_M = 0.3  # a person seen only above: upright, this much of the body seen
+ABOVE_MIN_RINGS = 0.8  # or, nearer, two rings' returns (0.8 of a ring step apart)
+ABOVE_MAX_DEPTH_M = 0.6  # and no deeper along the line of sight than a person
 
 
 def _people_above(
@@ -762,45 +799,55 @@ def _people_above(
     cfg: PerceptionConfig,
     rows: RowGeometry | None,
     fit: RowFit | None,
+    ring_step: float,
 ) -> list[Obstacle]:
     """People seen only above the overhead height: clusters of the loose overhead returns
-    ((3, L) vehicle frame, heights) of a person's size, off the rows and the map's trees,
+    ((3, L) vehicle frame, heights) of a person's size, upright (rising ABOVE_MIN_RISE_M, or
+    nearer two rings' worth, and ABOVE_MAX_DEPTH_M deep at most: a crown's underside is
+    flat and deep), off the rows and the map's trees,
     behind something below the overhead height (``body``, (N, 3), heights ``body_h``) that
     hid what they stand on: nearer to the sensor across their bearings by OVERHANG_PAST_M
     or more than their nearest return, and high enough to hide their lowest one (above the
-    line from the sensor to it, less OVERHEAD_GAP_M). Marked as people and kept by the
+    line from the sensor to it, less OVERHEAD_GAP_M and a ring step at the hider's range).
+    Marked as people and kept by the
     obstacle memory; they add no points to a zone."""
     sensor = (mount.x_m, mount.y_m)
     origin = (cfg.roi_x_min_m, cfg.roi_y_min_m)
     labels = cluster_2d(xyz[:2].T, cfg.cluster_cell_m, origin, cluster_grid_shape(cfg))
     found = [
-        (k, c)
-        for k, c in enumerate(
-            describe_clusters(xyz.T, height_m, labels, sensor, cfg.cluster_min_points)
-        )
+        c
+        for c in describe_clusters(xyz.T, height_m, labels, sensor, cfg.cluster_min_points)
         if could_be_person(c.height_m, c.width_m, cfg)
     ]
     if not found or not len(body):
         return []
     k = int(labels.max()) + 1
     rho = np.hypot(xyz[0] - sensor[0], xyz[1] - sensor[1])
+    hh = np.asarray(height_m, dtype=np.float64)
     near, low = np.full(k, np.inf), np.full(k, np.inf)
+    far, top = np.full(k, -np.inf), np.full(k, -np.inf)
     ok = labels >= 0
     np.minimum.at(near, labels[ok], rho[ok])
-    np.minimum.at(low, labels[ok], np.asarray(height_m, dtype=np.float64)[ok])
-    keep_labels = np.flatnonzero(np.bincount(labels[ok], minlength=k) >= cfg.cluster_min_points)
+    np.maximum.at(far, labels[ok], rho[ok])
+    np.minimum.at(low, labels[ok], hh[ok])
+    np.maximum.at(top, labels[ok], hh[ok])
     bx, by = body[:, 0] - sensor[0], body[:, 1] - sensor[1]
     b_az, b_rho = np.arctan2(by, bx), np.hypot(bx, by)
     eye = mount.z_m  # the sensor over the ground, near enough for a line of sight
     out = []
-    for i, c in found:
-        lab = keep_labels[i]
+    for c in found:
+        lab = c.label
+        rise = min(ABOVE_MIN_RISE_M, ABOVE_MIN_RINGS * ring_step * near[lab])
+        if top[lab] - low[lab] < rise or far[lab] - near[lab] > ABOVE_MAX_DEPTH_M:
+            continue  # no upright body: a crown's underside, leaves
         px, py = c.x_m - sensor[0], c.y_m - sensor[1]
         half = math.asin(min(1.0, c.width_m / 2.0 / max(math.hypot(px, py), 1e-6)))
         across = np.abs(wrap_pi(b_az - math.atan2(py, px))) <= half
         nearer = b_rho <= near[lab] - OVERHANG_PAST_M
-        sight = eye + (low[lab] - eye) * b_rho / near[lab]  # the line to its lowest return
-        hid = across & nearer & (body_h >= sight - OVERHEAD_GAP_M)
+        # the line to its lowest return, less a step and a ring's step at the hider's
+        # range (its top return lies on the ring below that line)
+        sight = eye + (low[lab] - eye) * b_rho / near[lab]
+        hid = across & nearer & (body_h >= sight - OVERHEAD_GAP_M - ring_step * b_rho)
         if np.count_nonzero(hid) >= cfg.cluster_min_points:
             out.append(c)
     if not out:
@@ -809,8 +856,10 @@ def _people_above(
     wxy = vehicle_to_world_xy(cxy, pose)
     if rows is not None:
         d = _lateral(cxy, wxy, fit, rows)
-        off = np.abs(np.abs(d) - rows.width_m / 2.0) > cfg.row_band_m
-        off &= ~other_rows_tree(wxy, d, rows, cfg)
+        on_row = np.abs(np.abs(d) - rows.width_m / 2.0) <= cfg.row_band_m
+        if rows.trunks is not None:  # on a trunk line but where the map has no tree
+            on_row &= ~_person_off_trunks(np.ones(len(out), dtype=bool), wxy, d, rows, cfg)
+        off = ~on_row & ~other_rows_tree(wxy, d, rows, cfg)
     else:
         off = np.ones(len(out), dtype=bool)
     return [

@@ -7,9 +7,10 @@ its lanes with the blade on; the turns run slowed with the blade off (below RTK 
 rows to hold). The edge lane's outer passes see the next lanes' rows beside the near one:
 they must not take the fit (they did: the blade stayed off on those passes).
 
-The LiDAR sees the crowns too. Their undersides come down to 1 m over the headland's turns;
-before perception.overhead_m the robot stood PAUSED on obstacle_stop_zone in a turn from
-66.5 s to the end of its run, coverage 24.6 % (docs/canopy.md).
+The LiDAR sees the crowns too. Their undersides come down to 1.2 m over the headland's
+turns. Before perception.overhead_m, with the crowns' base then at 1.0 m, the robot stood
+PAUSED on obstacle_stop_zone in a turn from 66.5 s to the end of its run, coverage 24.6 %
+(docs/canopy.md).
 """
 
 from __future__ import annotations

@@ -62,8 +62,9 @@ def test_under_the_canopy_the_rows_hold_the_lane_and_the_robot_mows_it():
 
 def test_with_the_crowns_in_the_scans_the_lane_is_mowed_and_the_rows_still_fitted():
     """The LiDAR sees the crowns too (lidar_sees_crowns): their undersides over the lane
-    reach down to 1 m. What hangs over free space is dropped (perception.overhanging); what
-    is left at perception.overhead_m (1 m) or higher passes over the vehicle: it makes no
+    reach down to their base (1.2 m). What hangs over free space is dropped
+    (perception.overhanging); what is left at perception.overhead_m (1.1 m) or higher,
+    square to the fitted ground, passes over the vehicle: it makes no
     obstacle and no safety zone counts it (perception.reach_up). Before the overhead height
     this run paused twice, the blade on 64 % of the running time (docs/canopy.md)."""
 

@@ -118,32 +118,61 @@ def test_a_person_side_on_keeps_the_width_of_the_upper_body(distance_m):
     (ob,) = res.obstacles
     assert ob.could_be_person
     assert ob.height_m == pytest.approx(torso[:, 2].max() + MOUNT.z_m, abs=0.02)
-    assert ob.radius_m < 0.13  # its place and radius: the legs, what the vehicle can meet
+    assert ob.radius_m < 0.13  # its disc: the legs, what the vehicle can meet (docs/canopy.md)
+    assert ob.x_m - MOUNT.x_m == pytest.approx(distance_m, abs=0.1)
     off, _ = run([ground(), legs, torso], dataclasses.replace(CFG, overhead_m=0.0))
     assert off.obstacles[0].could_be_person
 
 
-def test_a_person_seen_only_above_a_bush_is_a_person_and_no_zone_point():
-    """A bush up to the overhead height 3 m ahead hides a person 5 m ahead below 1.23 m
-    (the line from the sensor over the bush): what is seen of the person stands above the
-    overhead height, over nothing seen."""
-    bush = column(3.0, 0.0, 0.4, 0.0, OVER - 0.01)
-    person = column(5.0, 0.0, 0.25, 0.9 + (OVER - 0.9) * 5.0 / 3.0, 1.7)
+def test_a_narrow_person_beside_a_post_keeps_the_torso():
+    """Legs 0.2 m across 10 m out, a post 0.25 m beside them: the torso's returns over the
+    empty cells between the two belong to both. The person stays one (the post, with the
+    torso's returns, reads as one too: an error toward a person)."""
+    legs = column(10.0, 0.0, 0.1, 0.0, OVER - 0.01)
+    torso = column(10.0, 0.0, 0.15, OVER, 1.7)
+    post = column(10.0, 0.45, 0.1, 0.0, 1.0)
+    res, _ = run([ground(), legs, torso, post])
+    people = [o for o in res.obstacles if o.could_be_person]
+    assert any(abs(o.y_m) < 0.1 for o in people)
+
+
+@pytest.mark.parametrize("bush_m", [1.5, 3.0, 5.0, 6.0])
+def test_a_person_seen_only_above_a_bush_is_a_person_and_no_zone_point(bush_m):
+    """A bush up to the overhead height hides a person 2 m behind it below the line from the
+    sensor over the bush: what is seen of the person stands above the overhead height, over
+    nothing seen. (The scene leaves out what the bush hides.)"""
+    at = bush_m + 2.0
+    bush = column(bush_m, 0.0, 0.4, 0.0, OVER - 0.01)
+    person = column(at, 0.0, 0.25, 0.9 + (OVER - 0.9) * at / (bush_m - 0.4), 1.75)
     res, zone = run([ground(), bush, person])
     # the bush itself is a person's size (1.1 m high, 0.8 m across)
-    behind = [o for o in res.obstacles if o.could_be_person and o.x_m > 4.5]
-    assert len(behind) == 1 and behind[0].x_m == pytest.approx(5.0 + MOUNT.x_m, abs=0.3)
-    assert behind[0].height_m > 1.6
+    behind = [o for o in res.obstacles if o.could_be_person and o.x_m > bush_m + 1.0]
+    assert len(behind) == 1 and behind[0].x_m - MOUNT.x_m == pytest.approx(at, abs=0.3)
+    assert behind[0].height_m == pytest.approx(person[:, 2].max() + MOUNT.z_m, abs=0.02)
     alone, zone_alone = run([ground(), bush])
-    assert zone == zone_alone  # the person adds no zone point: it is 5 m ahead, above 1 m
     assert len(alone.obstacles) == len(res.obstacles) - 1
+    assert zone == zone_alone  # the person adds no zone point
+    if at < ZONE[:, 0].max():  # where it would have: its returns inside the zone
+        _, zone_off = run([ground(), bush, person], dataclasses.replace(CFG, overhead_m=0.0))
+        assert zone_off > zone_alone
+
+
+def test_a_crowns_underside_behind_an_obstacle_is_no_person():
+    """Paper field 1 under its crowns: leaves 1.25 m up 9 m ahead, behind an obstacle 1.05 m
+    high 5 m ahead that could hide what stands under them. Flat and deep: no upright body."""
+    box = column(5.0, -0.5, 0.12, 0.0, 1.05)
+    leaves = sheet(8.6, 9.4, -0.9, -0.3, OVER + 0.15, step=0.1)
+    res, _ = run([ground(), box, leaves])
+    assert [o.could_be_person for o in res.obstacles] == [False]
 
 
 def test_leaves_seen_over_nothing_nearer_are_no_person():
-    """The loose leaves of a crown (not over a cluster) with nothing nearer under them."""
+    """The loose leaves of a crown (not over a cluster) with nothing nearer under them; a
+    post elsewhere in the scan."""
     leaves = sheet(2.0, 2.6, -0.5, 0.2, OVER + 0.1)
-    res, zone = run([ground(), leaves])
-    assert res.obstacles == () and zone == 0
+    post = column(3.0, 2.0, 0.1, 0.0, 1.0)
+    res, zone = run([ground(), leaves, post])
+    assert [o.could_be_person for o in res.obstacles] == [False] and zone == 0
 
 
 def test_reach_up_joins_upwards_until_a_step_too_high():
