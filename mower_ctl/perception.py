@@ -747,17 +747,17 @@ def _over_the_clusters(
     second = np.full(len(over), -1, dtype=np.int64)  # a cell between two clusters: both
     if len(labels):
         olab, second = _cell_labels(grid, oxy[:2].T, cfg.cluster_cell_m, origin)
-    step = ring_step_rad(ring_elevation_deg)
-    joined = reach_up(labels, hn, olab, oh, orange, step)
-    also = reach_up(labels, hn, second, oh, orange, step)
-    if not (joined.any() or also.any()):
+    # one climb per cluster through every return it may own (its own cells' and those it
+    # shares with a neighbour): two climbs over halves could stop at a gap the other fills
+    two = np.flatnonzero(second >= 0)
+    lab = np.concatenate([olab, second[two]])
+    idx = np.concatenate([np.arange(len(olab)), two])
+    joined = reach_up(labels, hn, lab, oh[idx], orange[idx], ring_step_rad(ring_elevation_deg))
+    if not joined.any():
         return None, (oxy, oh)
-    stands = (
-        np.concatenate([olab[joined], second[also]]),
-        np.concatenate([oh[joined], oh[also]]),
-        np.concatenate([oxy[:2, joined].T, oxy[:2, also].T]),
-    )
-    free = ~(joined | also)
+    stands = (lab[joined], oh[idx[joined]], oxy[:2, idx[joined]].T)
+    free = np.ones(len(olab), dtype=bool)
+    free[idx[joined]] = False
     return stands, ((oxy[:, free], oh[free]) if free.any() else None)
 
 

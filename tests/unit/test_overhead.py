@@ -124,6 +124,22 @@ def test_a_person_side_on_keeps_the_width_of_the_upper_body(distance_m):
     assert off.obstacles[0].could_be_person
 
 
+@pytest.mark.parametrize("distance_m", [3.0, 4.0])
+@pytest.mark.parametrize("side", [1.0, -1.0])
+def test_a_person_with_an_arm_out_beside_a_post_stays_a_person(distance_m, side):
+    """A narrow person (torso 0.2 m across) with an arm out toward a post 0.45 m beside
+    them: the arm's returns over the cells between the two are the person's as much as the
+    post's, on either side (the clusters' labels come in either order)."""
+    legs = column(distance_m, 0.0, 0.1, 0.0, OVER - 0.01)
+    torso = column(distance_m, 0.0, 0.1, OVER, 1.75)
+    arm = column(distance_m, side * 0.2, 0.05, 1.45, 1.6)
+    post = column(distance_m, side * 0.45, 0.1, 0.0, 1.0)
+    alone, _ = run([ground(), legs, torso, arm])
+    assert [o.could_be_person for o in alone.obstacles] == [True]
+    res, _ = run([ground(), legs, torso, arm, post])
+    assert any(o.could_be_person and abs(o.y_m) < 0.1 for o in res.obstacles)
+
+
 def test_a_narrow_person_beside_a_post_keeps_the_torso():
     """Legs 0.2 m across 10 m out, a post 0.25 m beside them: the torso's returns over the
     empty cells between the two belong to both. The person stays one (the post, with the
