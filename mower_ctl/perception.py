@@ -770,23 +770,25 @@ def _cell_labels(
     ix, iy, inside = _cells_of(xy, cell_m, origin, grid.shape)
     ix, iy = np.clip(ix, 0, grid.shape[0] - 1), np.clip(iy, 0, grid.shape[1] - 1)
     own = np.where(inside, grid[ix, iy], 0).astype(np.int64)
-    hi = own.copy()
-    lo = np.where(own > 0, own, np.iinfo(np.int64).max)
-    for dx in (-1, 0, 1):
-        for dy in (-1, 0, 1):
-            jx = np.clip(ix + dx, 0, grid.shape[0] - 1)
-            jy = np.clip(iy + dy, 0, grid.shape[1] - 1)
-            g = np.where(inside & (own == 0), grid[jx, jy], 0).astype(np.int64)
-            hi = np.maximum(hi, g)
-            lo = np.where(g > 0, np.minimum(lo, g), lo)
-    first = hi - 1
-    second = np.where((own == 0) & (hi > 0) & (lo < hi), lo - 1, -1)
+    first, second = own - 1, np.full(len(own), -1, dtype=np.int64)
+    empty = np.flatnonzero(inside & (own == 0))  # only these look beside them
+    if not len(empty):
+        return first, second
+    w = grid.shape[1] + 2
+    flat = np.pad(grid, 1).ravel()  # a ring of empty cells: no clipping at the edges
+    at = (ix[empty] + 1) * w + (iy[empty] + 1)
+    g = flat[at[None, :] + np.array([-w - 1, -w, -w + 1, -1, 1, w - 1, w, w + 1])[:, None]]
+    hi = g.max(axis=0).astype(np.int64)
+    lo = np.where(g > 0, g, np.iinfo(g.dtype).max).min(axis=0).astype(np.int64)
+    first[empty] = hi - 1
+    second[empty] = np.where((hi > 0) & (lo < hi), lo - 1, -1)
     return first, second
 
 
 ABOVE_MIN_RISE_M = 0.3  # a person seen only above: upright, this much of the body seen
 ABOVE_MIN_RINGS = 0.8  # or, nearer, two rings' returns (0.8 of a ring step apart)
 ABOVE_MAX_DEPTH_M = 0.6  # and no deeper along the line of sight than a person
+ABOVE_MAX_RANGE_M = 9.0  # looked for this near: farther one ring alone crosses the body
 
 
 def _people_above(
@@ -812,6 +814,10 @@ def _people_above(
     Marked as people and kept by the
     obstacle memory; they add no points to a zone."""
     sensor = (mount.x_m, mount.y_m)
+    near_enough = np.hypot(xyz[0] - sensor[0], xyz[1] - sensor[1]) <= ABOVE_MAX_RANGE_M
+    if np.count_nonzero(near_enough) < cfg.cluster_min_points or not len(body):
+        return []
+    xyz, height_m = xyz[:, near_enough], np.asarray(height_m)[near_enough]
     origin = (cfg.roi_x_min_m, cfg.roi_y_min_m)
     labels = cluster_2d(xyz[:2].T, cfg.cluster_cell_m, origin, cluster_grid_shape(cfg))
     found = [
