@@ -37,7 +37,7 @@ import numpy as np
 from scipy import ndimage
 
 from mower_base.messages import Obstacle, Pose2D
-from mower_ctl.config.lidar import MountPose, PerceptionConfig
+from mower_ctl.config.lidar import MountPose, PerceptionConfig, cluster_grid_shape
 from mower_ctl.geo import RowFrame, vehicle_to_world_xy, wrap_pi
 from mower_ctl.rowfit import AlongFix, LaneTrunks, RowFit, fit_rows, match_along, trunk_candidates
 
@@ -405,14 +405,6 @@ class Cluster:
     label: int  # its label in the labels it was described from
 
 
-def cluster_grid_shape(cfg: PerceptionConfig) -> tuple[int, int]:
-    """Cells of the clustering grid over the region of interest, along x and y."""
-    return (
-        int(math.ceil((cfg.roi_x_max_m - cfg.roi_x_min_m) / cfg.cluster_cell_m)) + 1,
-        int(math.ceil((cfg.roi_y_max_m - cfg.roi_y_min_m) / cfg.cluster_cell_m)) + 1,
-    )
-
-
 def cluster_2d(
     xy: np.ndarray, cell_m: float, origin: tuple[float, float], shape: tuple[int, int]
 ) -> np.ndarray:
@@ -657,8 +649,9 @@ def perceive(
     hn = h[body]
     origin = (cfg.roi_x_min_m, cfg.roi_y_min_m)
     labels, grid = cluster_cells(ng[:, :2], cfg.cluster_cell_m, origin, cluster_grid_shape(cfg))
+    step = ring_step_rad(ring_elevation_deg)
     stands, loose = _over_the_clusters(
-        rows_xyz, h, above & ~body, labels, hn, grid, origin, mount, cfg, ring_elevation_deg
+        rows_xyz, h, above & ~body, labels, hn, grid, origin, mount, cfg, step
     )
     clusters = describe_clusters(
         ng, hn, labels, (mount.x_m, mount.y_m), cfg.cluster_min_points, stands
@@ -679,11 +672,7 @@ def perceive(
             if fit is not None and rows.trunks is not None and cfg.row_fit.along_from_map:
                 s_prior, _ = rows.frame.to_row(pose.x_m, pose.y_m)
                 along = match_along(fit, float(s_prior), rows.trunks, cfg.row_fit)
-            d = _lateral(cxy, wxy, fit, rows)
-            on_row = np.abs(np.abs(d) - rows.width_m / 2.0) <= cfg.row_band_m
-            if rows.trunks is not None:  # on a trunk line but where the map has no tree
-                on_row &= ~_person_off_trunks(sized, wxy, d, rows, cfg)
-            on_tree = other_rows_tree(wxy, d, rows, cfg)
+            on_row, on_tree = _on_rows(cxy, wxy, sized, fit, rows, cfg)
         else:
             on_row = on_tree = np.zeros(len(clusters), dtype=bool)
         people = sized & ~on_row & ~on_tree
@@ -693,9 +682,7 @@ def perceive(
             )
             (members if row else obstacles).append(ob)
     if loose is not None:  # people seen only above the overhead height
-        obstacles += _people_above(
-            *loose, ng, hn, pose, mount, cfg, rows, fit, ring_step_rad(ring_elevation_deg)
-        )
+        obstacles += _people_above(*loose, ng, hn, pose, mount, cfg, rows, fit, step)
     return PerceptionResult(
         stamp_s=pose.stamp_s if stamp_s is None else stamp_s,
         obstacles=tuple(obstacles),
@@ -710,13 +697,23 @@ def perceive(
     )
 
 
-def _lateral(cxy: np.ndarray, wxy: np.ndarray, fit: RowFit | None, rows: RowGeometry):
-    """Clusters' lateral places in the lane: where the fit's trunks put them, whatever the
+def _on_rows(
+    cxy: np.ndarray, wxy: np.ndarray, sized: np.ndarray, fit: RowFit | None,
+    rows: RowGeometry, cfg: PerceptionConfig,
+) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+    """(on_row, on_tree): clusters (vehicle ``cxy``, ENU ``wxy``) on the lane's trunk lines
+    (but a person's size, ``sized``, away from the map's trees there is none), and those at
+    a mapped tree beyond them. Laterally where the fit's trunks put them, whatever the
     pose's error; without a fit, by the pose."""
     if fit is not None:
         sn, cs = math.sin(fit.heading_rad), math.cos(fit.heading_rad)
-        return fit.lateral_m + cxy[:, 0] * sn + cxy[:, 1] * cs
-    return rows.to_row(wxy[:, 0], wxy[:, 1])[1]
+        d = fit.lateral_m + cxy[:, 0] * sn + cxy[:, 1] * cs
+    else:
+        d = rows.to_row(wxy[:, 0], wxy[:, 1])[1]
+    on_row = np.abs(np.abs(d) - rows.width_m / 2.0) <= cfg.row_band_m
+    if rows.trunks is not None:  # on a trunk line but where the map has no tree
+        on_row &= ~_person_off_trunks(sized, wxy, d, rows, cfg)
+    return on_row, other_rows_tree(wxy, d, rows, cfg)
 
 
 def _over_the_clusters(
@@ -729,7 +726,7 @@ def _over_the_clusters(
     origin: tuple[float, float],
     mount: MountPose,
     cfg: PerceptionConfig,
-    ring_elevation_deg: tuple[float, ...],
+    ring_step: float,
 ):
     """The returns above the overhead height (``overhead``, a mask over ``rows_xyz``):
     ``stands``, those that stand on a cluster (labels, heights, (M, 2) places:
@@ -743,16 +740,14 @@ def _over_the_clusters(
     oxy = rows_xyz.take(over, axis=1)
     oh = h[over]
     orange = np.hypot(oxy[0] - mount.x_m, oxy[1] - mount.y_m)
-    olab = np.full(len(over), -1, dtype=np.int64)
-    second = np.full(len(over), -1, dtype=np.int64)  # a cell between two clusters: both
-    if len(labels):
-        olab, second = _cell_labels(grid, oxy[:2].T, cfg.cluster_cell_m, origin)
+    # the cluster under each, and a second where its cell lies between two
+    olab, second = _cell_labels(grid, oxy[:2].T, cfg.cluster_cell_m, origin)
     # one climb per cluster through every return it may own (its own cells' and those it
     # shares with a neighbour): two climbs over halves could stop at a gap the other fills
     two = np.flatnonzero(second >= 0)
     lab = np.concatenate([olab, second[two]])
     idx = np.concatenate([np.arange(len(olab)), two])
-    joined = reach_up(labels, hn, lab, oh[idx], orange[idx], ring_step_rad(ring_elevation_deg))
+    joined = reach_up(labels, hn, lab, oh[idx], orange[idx], ring_step)
     if not joined.any():
         return None, (oxy, oh)
     stands = (lab[joined], oh[idx[joined]], oxy[:2, idx[joined]].T)
@@ -814,22 +809,22 @@ def _people_above(
     Marked as people and kept by the
     obstacle memory; they add no points to a zone."""
     sensor = (mount.x_m, mount.y_m)
-    near_enough = np.hypot(xyz[0] - sensor[0], xyz[1] - sensor[1]) <= ABOVE_MAX_RANGE_M
+    rho = np.hypot(xyz[0] - sensor[0], xyz[1] - sensor[1])
+    near_enough = rho <= ABOVE_MAX_RANGE_M
     if np.count_nonzero(near_enough) < cfg.cluster_min_points or not len(body):
         return []
-    xyz, height_m = xyz[:, near_enough], np.asarray(height_m)[near_enough]
+    xyz, rho = xyz[:, near_enough], rho[near_enough]
+    hh = np.asarray(height_m, dtype=np.float64)[near_enough]
     origin = (cfg.roi_x_min_m, cfg.roi_y_min_m)
     labels = cluster_2d(xyz[:2].T, cfg.cluster_cell_m, origin, cluster_grid_shape(cfg))
     found = [
         c
-        for c in describe_clusters(xyz.T, height_m, labels, sensor, cfg.cluster_min_points)
+        for c in describe_clusters(xyz.T, hh, labels, sensor, cfg.cluster_min_points)
         if could_be_person(c.height_m, c.width_m, cfg)
     ]
-    if not found or not len(body):
+    if not found:
         return []
     k = int(labels.max()) + 1
-    rho = np.hypot(xyz[0] - sensor[0], xyz[1] - sensor[1])
-    hh = np.asarray(height_m, dtype=np.float64)
     near, low = np.full(k, np.inf), np.full(k, np.inf)
     far, top = np.full(k, -np.inf), np.full(k, -np.inf)
     ok = labels >= 0
@@ -861,11 +856,8 @@ def _people_above(
     cxy = np.array([(c.x_m, c.y_m) for c in out])
     wxy = vehicle_to_world_xy(cxy, pose)
     if rows is not None:
-        d = _lateral(cxy, wxy, fit, rows)
-        on_row = np.abs(np.abs(d) - rows.width_m / 2.0) <= cfg.row_band_m
-        if rows.trunks is not None:  # on a trunk line but where the map has no tree
-            on_row &= ~_person_off_trunks(np.ones(len(out), dtype=bool), wxy, d, rows, cfg)
-        off = ~on_row & ~other_rows_tree(wxy, d, rows, cfg)
+        on_row, on_tree = _on_rows(cxy, wxy, np.ones(len(out), dtype=bool), fit, rows, cfg)
+        off = ~on_row & ~on_tree
     else:
         off = np.ones(len(out), dtype=bool)
     return [

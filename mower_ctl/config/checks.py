@@ -21,7 +21,7 @@ import math
 from typing import Any
 
 from mower_base.params import short
-from mower_ctl.config.lidar import lowest_beam_ground_hit_m
+from mower_ctl.config.lidar import cluster_grid_shape, lowest_beam_ground_hit_m
 from mower_ctl.config.planner import PLUS_HARD_CLEARANCE_M
 
 # The offline plan (``mower-ctl plan``) covers the whole way from start to goal: a 1000 m row
@@ -65,9 +65,8 @@ def navigation_grid_cells(length_m: float, width_m: float, cell_m: float) -> int
 
 def cluster_grid_cells(per: Any) -> int:
     """Cells of perception's clustering grid (the shape ``perception.perceive`` makes)."""
-    c = per.cluster_cell_m
-    nx = math.ceil((per.roi_x_max_m - per.roi_x_min_m) / c) + 1
-    return nx * (math.ceil((per.roi_y_max_m - per.roi_y_min_m) / c) + 1)
+    nx, ny = cluster_grid_shape(per)
+    return nx * ny
 
 
 def plan_steps(max_length_factor: float, length_m: float, step_m: float) -> int:

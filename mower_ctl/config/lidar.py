@@ -218,3 +218,11 @@ class PerceptionConfig:
             problems.append("person_min_width_m: must be < person_max_width_m")
         if problems:
             raise ValueError("\n".join(problems))
+
+
+def cluster_grid_shape(cfg: PerceptionConfig) -> tuple[int, int]:
+    """Cells of perception's clustering grid over the region of interest, along x and y."""
+    return (
+        int(math.ceil((cfg.roi_x_max_m - cfg.roi_x_min_m) / cfg.cluster_cell_m)) + 1,
+        int(math.ceil((cfg.roi_y_max_m - cfg.roi_y_min_m) / cfg.cluster_cell_m)) + 1,
+    )
