@@ -241,3 +241,19 @@ def test_the_overhead_height_is_checked(tmp_path, text, problem):
     assert e.value.problems == [f"{p}: {problem}"]
     p.write_text("perception: {overhead_m: 0}\n", encoding="utf-8")
     assert load_config(p).perception.overhead_m == 0.0  # off is allowed
+
+
+def test_on_a_slope_the_overhead_height_is_square_to_the_ground():
+    """A ground rising 15 degrees ahead: a bar 1.12 m above it vertically is 1.08 m above it
+    square to it, below the 1.1 m overhead height, so the vehicle's top meets it."""
+    grade = math.tan(math.radians(15.0))
+    g = ground()
+    g[:, 2] += g[:, 0] * grade
+    bar = sheet(1.5, 2.5, -0.3, 0.3, 1.12)
+    bar[:, 2] += bar[:, 0] * grade
+    res, zone = run([g, bar])
+    assert res.ground.tilt_deg == pytest.approx(15.0, abs=0.5)
+    assert zone == len(bar)
+    flat = dataclasses.replace(CFG, overhead_m=1.12 * math.cos(math.radians(15.0)) - 0.01)
+    _, zone_low = run([g, bar], flat)  # an overhead height just below the bar, square to it
+    assert zone_low == 0
