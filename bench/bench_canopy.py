@@ -25,7 +25,14 @@ worst over the seeds, against the simulator's truth:
   ``success`` also wants the stop within the goal's tolerance); ``sim_s``: how long it took
   (GNSS-only slows to the degraded speed under float).
 
-About 35 s of wall time per run on this machine kind: 20 seeds are some 25 minutes.
+The trunks stand ``--scatter-m`` (default 0.05 m, 1 sigma along and across) off the places
+the controller's map gives them, drawn from the seed (mower_base/scenario.World
+``trunk_scatter_m``): rows laid out by tape and string are straight to "a few inches", GPS-guided
+planting to about an inch, and a trunk leans and thickens off its planted point. ``--jobs N``
+runs N seeds' runs at once (one process each; every run is lockstep, so the figures do not
+depend on it). ``--correlated``: the fusion takes a fit as new information only for its new
+trunks and a float fix for its share of the float's correlation time (``fusion.rows_reuse_max``
+1000, ``fusion.untrusted_correlation_s`` 10 s; both off by default, see docs/canopy.md).
 
     python bench/bench_canopy.py --headland [--seeds FIRST:LAST]
 
@@ -45,6 +52,7 @@ import dataclasses
 import json
 import math
 import sys
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -61,21 +69,29 @@ SPEED_MPS = 1.0
 START_MOVED_M = 0.01  # the errors count once the robot has moved this far from its start
 
 
-def lane(seed: int):
+SCATTER_M = 0.05  # the trunks off their planned places, 1 sigma (see above)
+
+
+def lane(seed: int, scatter_m: float):
     base = load_scenario(paper_scenario_path("paper_field_1"))
-    world = dataclasses.replace(base.world, row_length_m=LANE_M + 2.0)
+    world = dataclasses.replace(base.world, row_length_m=LANE_M + 2.0,
+                                trunk_scatter_m=scatter_m, trunk_scatter_seed=seed)  # fmt: skip
     return dataclasses.replace(
         base, name=f"canopy lane {seed}", obstacles=(), goal=(LANE_M, 0.0), world=world,
         canopy={"seed": seed},
     )  # fmt: skip
 
 
-def config(rows: bool):
+CORRELATED = {"rows_reuse_max": 1000.0, "untrusted_correlation_s": 10.0}  # --correlated
+
+
+def config(rows: bool, correlated: bool = False):
     cfg = load_config(DEFAULT_CONFIG)
     r = dataclasses.replace
     fit = r(cfg.perception.row_fit, enabled=rows)
     return r(
         cfg,
+        fusion=r(cfg.fusion, **CORRELATED) if correlated else cfg.fusion,
         control=r(cfg.control, cruise_mps=SPEED_MPS),
         perception=r(cfg.perception, row_fit=fit),
     )
@@ -87,9 +103,9 @@ def pose_step_m(prev, p) -> float:
     return abs(moved - abs(prev.speed_mps) * (p.stamp_s - prev.stamp_s))
 
 
-def one(seed: int, rows: bool) -> dict:
-    sc = lane(seed)
-    run = SimRun(sc, config(rows))
+def one(seed: int, rows: bool, scatter_m: float, correlated: bool) -> dict:
+    sc = lane(seed, scatter_m)
+    run = SimRun(sc, config(rows, correlated))
     poses = []
     run.ctl.add_frame_sink("poses", lambda f: poses.append(f.localized.pose))
     s = run.run()
@@ -143,20 +159,20 @@ def one(seed: int, rows: bool) -> dict:
     }
 
 
-def headland(seed: int, rows: bool) -> dict:
+def headland(seed: int, rows: bool, scatter_m: float, correlated: bool) -> dict:
     from mower_ctl.mission.blockgen import BlockSpec, block_geojson
     from mower_ctl.mission.geomap import map_from_geojson
     from mower_ctl.mission.plan import plan_mission
     from mower_ctl.mission_sim import BlockRun
 
-    cfg = config(rows)
+    cfg = config(rows, correlated)
     spec = BlockSpec(lanes=2, lane_width_m=4.0, row_length_m=30.0, headland_m=6.0)
     plan = plan_mission(map_from_geojson(block_geojson(spec), "headland block"), cfg.mission,
                         cfg.drives.track_width_m)  # fmt: skip
     # capped: a fusion that loses the block (GNSS-only after a pose reset, at an obstacle
     # stop) would otherwise stand there for good; the row fit's runs end near 660 s
     run = BlockRun(plan, cfg, canopy={"seed": seed, "fixed_below": 0.25},
-                   duration_s=HEADLAND_CAP_S)  # fmt: skip
+                   trunk_scatter=(scatter_m, seed), duration_s=HEADLAND_CAP_S)  # fmt: skip
     poses = []
     run.ctl.add_frame_sink("poses", lambda f: poses.append(f.localized.pose))
     s = run.run()
@@ -179,8 +195,22 @@ def headland(seed: int, rows: bool) -> dict:
     }
 
 
+def each(fn, args) -> list[dict]:
+    """``fn(seed, rows, scatter_m, correlated)`` for every seed, row fit on then off,
+    ``args.jobs`` at once."""
+    todo = [
+        (seed, rows, args.scatter_m, args.correlated)
+        for seed in args.seeds
+        for rows in (True, False)
+    ]
+    if args.jobs <= 1:
+        return [fn(*a) for a in todo]
+    with ProcessPoolExecutor(args.jobs) as pool:
+        return list(pool.map(fn, *zip(*todo, strict=True)))
+
+
 def print_headland(args) -> int:
-    runs = [headland(seed, rows) for seed in args.seeds for rows in (True, False)]
+    runs = each(headland, args)
     if args.json:
         print(json.dumps({"runs": runs}, indent=1))
         return 0
@@ -208,10 +238,22 @@ def main() -> int:
     ap.add_argument(
         "--headland", action="store_true", help="the pose's step when RTK fixed returns"
     )
+    ap.add_argument(
+        "--scatter-m",
+        type=float,
+        default=SCATTER_M,
+        help=f"the trunks off the map's places, 1 sigma (default {SCATTER_M})",
+    )
+    ap.add_argument("--jobs", type=int, default=1, help="runs at once (default 1)")
+    ap.add_argument("--correlated", action="store_true",
+                    help="fusion weighs fits by their new trunks and float fixes by their "
+                    f"correlation: {CORRELATED}")  # fmt: skip
     args = ap.parse_args()
+    if not 0.0 <= args.scatter_m <= 0.5 or args.jobs < 1:
+        ap.error("--scatter-m within [0, 0.5] and --jobs at least 1")
     if args.headland:
         return print_headland(args)
-    runs = [one(seed, rows) for seed in args.seeds for rows in (True, False)]
+    runs = each(one, args)
     keys = ("lateral_max_m", "lateral_rms_m", "heading_max_deg", "along_end_m",
             "recovery_step_m", "start_lateral_m", "first_motion_s", "sim_s")  # fmt: skip
     worst = {}

@@ -99,6 +99,12 @@ class World:
         (), ge=0, le=100_000, max_items=10_000, doc="the same for the right row (d = -L/2)"
     )
     ground_slope_deg: float = param(0.0, ge=-20, le=20, doc="slope along +s")
+    trunk_scatter_m: float = param(
+        0.0, ge=0, le=0.5,
+        doc="the simulated trunks stand this far off their planned places (1 sigma, along and "
+        "across the row); the map keeps the planned places",
+    )  # fmt: skip
+    trunk_scatter_seed: int = param(0, ge=0, le=2**32 - 1, doc="the trunks' scatter stream")
 
 
 @dataclass(frozen=True, slots=True)

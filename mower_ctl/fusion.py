@@ -95,6 +95,7 @@ ROWS_RESET_MAX_GAP_S = 0.5
 ROWS_RESET_MIN_FITS = 5
 ROWS_RESET_MIN_TRAVEL_M = 0.3
 ROWS_RESET_MAX_FITS = 300  # a run that has not travelled keeps this many (30 s of scans)
+ROWS_REUSE_MIN_TRAVEL_M = 1e-3  # below this the robot stands: rows_reuse_max applies
 
 
 _EYE = np.eye(N)
@@ -182,6 +183,8 @@ class PoseEkf:
         self.last_along_s: float | None = None  # the last along-row fix from the map's trunks
         self.last_trusted_fix_s = -math.inf  # the last fix used whose sigma is trusted
         self._rows_refused: list[tuple[float, float, float]] = []  # (stamp, innovation, along)
+        self._rows_used_xy_m: tuple[float, float] | None = None  # where a fit was last used
+        self._untrusted_used_s: float | None = None  # when a float (or worse) fix was
         self._last_imu_yaw_s = -math.inf
         self.counters: dict[str, int] = {}
 
@@ -436,7 +439,8 @@ class PoseEkf:
         rel_yaw = wrap_pi(float(x[IYAW]) - m.rows.yaw_rad)
         hx = np.array([[(float(x[IX]) - ox) * lx + (float(x[IY]) - oy) * ly], [rel_yaw]])
         z = np.array([[lateral], [rel_yaw + wrap_pi(psi - rel_yaw)]])  # no wrap across pi
-        R = np.array(m.fit.cov, dtype=float)
+        reuse = self._rows_reuse(m)
+        R = reuse * np.array(m.fit.cov, dtype=float)
         used = self._update("rows", z, H, hx, R, self.cfg.gate_chi2_2dof)
         ux, uy = math.sin(b), math.cos(b)  # +s in ENU
         along = (float(x[IX]) - ox) * ux + (float(x[IY]) - oy) * uy
@@ -445,9 +449,22 @@ class PoseEkf:
         elif self._rows_locked_out(m, float(z[0, 0] - hx[0, 0]), along):
             self._reopen_across(H[:1], hx[:1], z[:1], R[:1, :1])
             used = True
+        if used:
+            self._rows_used_xy_m = (float(self.x[IX]), float(self.x[IY]))
         if m.along is not None:
-            self._on_along(m, lag)
+            self._on_along(m, lag, reuse)
         return used
+
+    def _rows_reuse(self, m: RowMeasurement) -> float:
+        """How many times over this fit's trunks have been fused already, at most
+        ``rows_reuse_max`` (see FusionConfig)."""
+        cap = self.cfg.rows_reuse_max
+        if cap <= 1.0 or self._rows_used_xy_m is None:
+            return 1.0
+        x0, y0 = self._rows_used_xy_m
+        travel = math.hypot(float(self.x[IX]) - x0, float(self.x[IY]) - y0)
+        share = max(travel, ROWS_REUSE_MIN_TRAVEL_M) / max(m.fit.spread_m, 1e-9)
+        return min(cap, max(1.0, 1.0 / share))
 
     def _rows_locked_out(self, m: RowMeasurement, lateral_m: float, along_m: float) -> bool:
         """One more refused fit (its innovation across the lane, the filter's place along
@@ -512,8 +529,9 @@ class PoseEkf:
         self.reset_shift_sum_m = (sx + shift_m[0], sy + shift_m[1])
         self.last_reset_why = why
 
-    def _on_along(self, m: RowMeasurement, lag_s: float) -> bool:
-        """The position along the lane from the map's trunks (see the module text)."""
+    def _on_along(self, m: RowMeasurement, lag_s: float, reuse: float) -> bool:
+        """The position along the lane from the map's trunks (see the module text), its
+        variance scaled by ``reuse`` as the fit's."""
         a = m.along
         b = math.radians(m.rows.bearing_deg)
         ux, uy = math.sin(b), math.cos(b)  # +s in ENU
@@ -530,7 +548,7 @@ class PoseEkf:
         H = np.zeros((1, N))
         H[0, IX], H[0, IY] = ux, uy
         hx = np.array([[(float(x[IX]) - ox) * ux + (float(x[IY]) - oy) * uy]])
-        R = np.array([[a.sigma_m**2]])
+        R = np.array([[reuse * a.sigma_m**2]])
         if self._update("rows_along", np.array([[s_now]]), H, hx, R, self.cfg.gate_chi2_1dof):
             self.last_along_s = m.stamp_s
             return True
@@ -590,15 +608,18 @@ class PoseEkf:
         H[0, IYAW] = -ay
         H[1, IYAW] = ax
         hx = np.array([[float(x[IX]) + ax], [float(x[IY]) + ay]])
-        R = np.diag([sig[0] ** 2, sig[1] ** 2])
+        trusted = int(m.quality) in self.cfg.gst_trusted_qualities
+        R = np.diag([sig[0] ** 2, sig[1] ** 2]) * (1.0 if trusted else self._untrusted_reuse(m))
         step = self.cfg.fixed_return_max_step_m if recovering else 0.0
         if self._update(
             "gnss", np.array([[e], [n]]), H, hx, R, self.cfg.gate_chi2_2dof, max_step_m=step
         ):
             self.last_gnss_s = m.stamp_s
             self._rejected_since_s = None
-            if int(m.quality) in self.cfg.gst_trusted_qualities:
+            if trusted:
                 self.last_trusted_fix_s = m.stamp_s
+            else:
+                self._untrusted_used_s = m.stamp_s
             return True
         if self._rejected_since_s is None:
             self._rejected_since_s = m.stamp_s
@@ -617,6 +638,13 @@ class PoseEkf:
             )
             return True
         return False
+
+    def _untrusted_reuse(self, m: GnssFix) -> float:
+        """``untrusted_correlation_s`` over the time since the last untrusted fix used."""
+        corr_s = self.cfg.untrusted_correlation_s
+        if corr_s <= 0.0 or self._untrusted_used_s is None:
+            return 1.0
+        return max(1.0, corr_s / max(m.stamp_s - self._untrusted_used_s, 1e-3))
 
     def _anchored(self, m: GnssFix, window_s: float) -> bool:
         """The map's trunks held both axes within ``window_s`` and the fix is not one whose

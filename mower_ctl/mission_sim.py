@@ -120,16 +120,21 @@ class BlockRun(SimRun):
         resume: dict | None = None,
         truth=None,
         canopy=None,
+        trunk_scatter: tuple[float, int] = (0.0, 0),
         **kw,
     ):
         """``state_dir``: where the progress is kept (mower_ctl/mission_progress.py);
         ``resume``: its record of an interrupted run (the robot stands at its pose);
         ``canopy``: a scenario's ``canopy:`` mapping, crowns over the block's trees for the
-        simulated receiver (sim_hw/canopy.py)."""
+        simulated receiver (sim_hw/canopy.py); ``trunk_scatter``: (sigma in metres, seed), the
+        simulated trunks off the map's places (mower_base/scenario.World)."""
         self.plan = plan
         self.resumed = resume
         at = tuple(resume["pose"]) if resume is not None and "pose" in resume else None
-        sc = dataclasses.replace(block_scenario(plan, at), canopy=canopy)
+        sc = block_scenario(plan, at)
+        sd_m, seed = trunk_scatter
+        world = dataclasses.replace(sc.world, trunk_scatter_m=sd_m, trunk_scatter_seed=seed)
+        sc = dataclasses.replace(sc, canopy=canopy, world=world)
         self.navigator: BlockNavigator | None = None
 
         def navigator(c: Config) -> BlockNavigator:

@@ -185,6 +185,8 @@ class SimOrchard:
         self.faults = tuple(faults)
         self.footprint = Footprint.of(rig.outline)
         base = world if world is not None else OrchardWorld.from_scenario(scenario)
+        w = scenario.world
+        base = base.scattered(w.trunk_scatter_m, w.trunk_scatter_seed)
         canopy = canopy_of(scenario)  # the crowns over the trunks, or open sky
         if canopy is not None and canopy.lidar_sees_crowns:
             base = OrchardWorld(base.frame, [*base.solids, *crown_solids(base, canopy)],
@@ -192,7 +194,6 @@ class SimOrchard:
         self.base_world = base
         self.world = self.base_world
         self.frame = self.base_world.frame
-        w = scenario.world
         datum = (w.datum.lat_deg, w.datum.lon_deg, w.datum.alt_m)
         s0, d0 = start_sd if start_sd is not None else scenario.start
         x0, y0 = self.frame.to_enu(s0, d0)

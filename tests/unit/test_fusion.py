@@ -37,6 +37,7 @@ class Run:
     err_lateral: list[float] = field(default_factory=list)  # in ROW's frame
     err_along: list[float] = field(default_factory=list)
     sigma_xy: list[float] = field(default_factory=list)
+    sigma_lateral: list[float] = field(default_factory=list)  # the filter's, across ROW
     gnss_age: list[float] = field(default_factory=list)
     ekf: PoseEkf | None = None
 
@@ -124,6 +125,9 @@ def simulate(
             run.err_lateral.append(d_est - d_true)
             run.err_along.append(s_est - s_true)
             run.sigma_xy.append(p.sigma_xy_m)
+            b = math.radians(ROW.bearing_deg)
+            u = np.array([-math.cos(b), math.sin(b)])  # +d in ENU
+            run.sigma_lateral.append(math.sqrt(max(0.0, float(u @ ekf.ekf.P[:2, :2] @ u))))
             run.gnss_age.append(p.gnss_age_s)
     return run
 

@@ -36,18 +36,32 @@ FLOAT_2D = (
 )
 
 
-def row_fits(seed: int = 3, every_s: float = 0.1, along_sigma_m=None, alias_m=1.0):
-    rng = np.random.default_rng(seed)
+def scans(every_s: float):
+    """``scan(t, state)``: every ``every_s`` the (stamp, true state) a scan LAG_S back saw,
+    else None."""
     history: list[tuple[float, object]] = []
     due = [every_s]
 
-    def extra(t, st):
+    def scan(t, st):
         history.append((t, st))
         if t < due[0] - 1e-9 or t < LAG_S + 0.05:
-            return []
+            return None
         due[0] += every_s
-        t_scan, seen = min(history, key=lambda h: abs(h[0] - (t - LAG_S)))
+        seen = min(history, key=lambda h: abs(h[0] - (t - LAG_S)))
         del history[: max(0, len(history) - 50)]
+        return seen
+
+    return scan
+
+
+def row_fits(seed: int = 3, every_s: float = 0.1, along_sigma_m=None, alias_m=1.0):
+    rng = np.random.default_rng(seed)
+    scan = scans(every_s)
+
+    def extra(t, st):
+        if (seen_at := scan(t, st)) is None:
+            return []
+        t_scan, seen = seen_at
         d = ROW.to_row(seen.x_m, seen.y_m)[1] + SIGMA_D_M * rng.standard_normal()
         psi = seen.yaw_rad - ROW.yaw_rad + SIGMA_PSI_RAD * rng.standard_normal()
         cov = np.diag([SIGMA_D_M**2, SIGMA_PSI_RAD**2])
@@ -75,6 +89,49 @@ def test_under_a_biased_float_the_rows_hold_the_lane():
     assert abs(float(np.mean(along)) - float(np.mean(along_gnss))) < 0.05
     c = fused.ekf.counters
     assert c["rows_accepted"] > 300 and c.get("rows_rejected", 0) < 0.02 * c["rows_accepted"]
+
+
+SCATTER_M = 0.05  # the trunks off their planned places (1 sigma, across and along)
+SPACING_M, WINDOW_M = 2.0, 10.0  # a trunk every 2 m; a fit uses those within 10 m along
+RANGE_NOISE_M = 0.003  # what one scan adds of its own to a fit's lateral
+
+
+def orchard_row_fits(seed: int = 3, every_s: float = 0.1, along_sigma_m=None, alias_m=1.0):
+    """Fits as a scan of an orchard gives them: their error is where the trunks in view truly
+    stand off the row lines (``SCATTER_M``), the same trunks scan after scan, so one fit's
+    error stays with the next ones and changes only as trunks come into view and leave it;
+    the covariance is the fit's own, sigma^2 (J^T J)^-1 from the trunks' scatter."""
+    rng = np.random.default_rng(seed)
+    trunk_s = np.arange(-20.0, 80.0, SPACING_M)
+    off_d = rng.normal(0.0, SCATTER_M, size=(2, len(trunk_s)))  # each row's trunks, across
+    off_s = rng.normal(0.0, SCATTER_M, size=(2, len(trunk_s)))  # and along
+    scan = scans(every_s)
+
+    def extra(t, st):
+        if (seen_at := scan(t, st)) is None:
+            return []
+        t_scan, seen = seen_at
+        s_true, d_true = ROW.to_row(seen.x_m, seen.y_m)
+        use = np.abs(trunk_s - s_true) <= WINDOW_M
+        a = np.concatenate([trunk_s[use], trunk_s[use]]) - s_true  # along, from the vehicle
+        dd = np.concatenate([off_d[0, use], off_d[1, use]])
+        n, sxx = len(a), float(np.sum((a - a.mean()) ** 2))
+        slope = float(np.sum((a - a.mean()) * dd)) / sxx
+        # the rows' lines through the displaced trunks: the vehicle seems off by their mean
+        # offset at its own place (the intercept), turned by their slope
+        d = d_true - (float(dd.mean()) - slope * float(a.mean()))
+        d += RANGE_NOISE_M * rng.standard_normal()
+        psi = seen.yaw_rad - ROW.yaw_rad - slope
+        cov = np.diag([SCATTER_M**2 / n, SCATTER_M**2 / sxx])
+        along = None
+        if along_sigma_m is not None:
+            ds = float(np.concatenate([off_s[0, use], off_s[1, use]]).mean())
+            s = s_true - ds + along_sigma_m * rng.standard_normal()
+            along = AlongFix(s, along_sigma_m, n, alias_m)
+        fit = RowFit(d, psi, cov, n // 2, n // 2, SCATTER_M, float(np.ptp(a)))
+        return [RowMeasurement(fit, ROW, t_scan, along)]
+
+    return extra
 
 
 def test_a_wrong_fit_is_gated_out():
@@ -288,3 +345,33 @@ def test_a_standing_robot_s_run_is_kept_to_its_cap_and_judged_once_it_drives():
     assert len(ekf._rows_refused) == ROWS_RESET_MAX_FITS
     t = 0.1 * n
     assert ekf._rows_locked_out(_both_rows_fit(t), 0.3, 5.0 + ROWS_RESET_MIN_TRAVEL_M + 0.01)
+
+
+@pytest.mark.parametrize("seed", [3, 4])
+def test_fits_that_repeat_their_trunks_are_not_taken_as_new_unless_told(seed):
+    """Fits of one orchard (orchard_row_fits: each fit's error is its trunks' own, shared with
+    the next fits) under a float 0.4 m off. Taken as independent (the defaults) the filter is
+    accurate across the lane but sure of it beyond what it knows: most of its lateral errors
+    lie outside twice its own lateral sigma. With a fit weighed by its new trunks
+    (``rows_reuse_max``) and a float's fixes by their correlation (``untrusted_correlation_s``)
+    the sigma covers the error, still within 5 cm."""
+    late = 10.0
+    plain = simulate(schedule=FLOAT, extra=orchard_row_fits(seed=seed))
+    told = simulate(
+        schedule=FLOAT,
+        extra=orchard_row_fits(seed=seed),
+        fusion=FusionConfig(rows_reuse_max=1000.0, untrusted_correlation_s=10.0),
+    )
+
+    def covered(run) -> float:
+        return float(
+            np.mean(np.abs(run.arr("err_lateral", late)) <= 2 * run.arr("sigma_lateral", late))
+        )
+
+    assert np.abs(plain.arr("err_lateral", late)).max() < 0.03
+    assert covered(plain) < 0.8
+    lat = told.arr("err_lateral", late)
+    assert covered(told) >= 0.95
+    assert np.abs(lat).max() < 0.05 and math.degrees(told.arr("err_yaw", late).max()) < 1.0
+    c = told.ekf.counters
+    assert c["rows_accepted"] > 300 and c.get("rows_rejected", 0) == 0

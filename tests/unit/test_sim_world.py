@@ -48,6 +48,27 @@ def make_world(bearing=0.0, origin=(0.0, 0.0), slope=0.0, obstacles=None) -> Orc
     return OrchardWorld.from_scenario(sc)
 
 
+def test_scattered_trunks_leave_the_planned_places_and_nothing_else():
+    w = make_world(bearing=30.0, origin=(5.0, -3.0), slope=5.0)
+    a, b = w.scattered(0.05, seed=3), w.scattered(0.05, seed=3)
+    assert w.scattered(0.0, seed=3) is w
+    moved = np.array(
+        [(t.s_m - p.s_m, t.d_m - p.d_m) for t, p in zip(a.trunks, w.trunks, strict=True)]
+    )
+    assert [(t.x_m, t.y_m) for t in a.trunks] == [(t.x_m, t.y_m) for t in b.trunks]  # seeded
+    assert [(t.x_m, t.y_m) for t in w.scattered(0.05, seed=4).trunks] != [
+        (t.x_m, t.y_m) for t in a.trunks
+    ]
+    assert np.all(np.abs(moved) > 0) and np.all(np.abs(moved) < 0.05 * 5)
+    assert 0.02 < float(np.std(moved)) < 0.08  # 52 draws of 5 cm
+    for t in a.trunks:  # the ENU place, the row frame's and the ground under it agree
+        s, d = w.frame.from_enu(t.x_m, t.y_m)
+        assert (float(s), float(d)) == pytest.approx((t.s_m, t.d_m), abs=1e-9)
+        assert t.z0_m == pytest.approx(float(w.ground_height(t.x_m, t.y_m)), abs=1e-9)
+        assert t.z1_m - t.z0_m == pytest.approx(2.5)
+    assert a.obstacles == w.obstacles
+
+
 def test_row_frame_conventions():
     north = RowFrame(0.0, 0.0, 0.0, 4.0)
     assert north.us == pytest.approx((0.0, 1.0)) and north.ud == pytest.approx((-1.0, 0.0))
