@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from mower_ctl.perception import overhanging
+from mower_ctl.overhead import overhanging
 
 SENSOR_M = 0.9
 ELEV = tuple(float(e) for e in range(-15, 16, 2))  # VLP-16 rings, ring 0 lowest
@@ -122,7 +122,7 @@ def test_the_gate_never_drops_below_what_makes_a_person():
     import dataclasses
 
     from mower_ctl.config.lidar import PerceptionConfig
-    from mower_ctl.perception import overhang_gate_m
+    from mower_ctl.overhead import overhang_gate_m
 
     cfg = PerceptionConfig()
     assert overhang_gate_m(cfg) == cfg.overhang_min_height_m == 1.0

@@ -14,8 +14,10 @@ import pytest
 
 from mower_base.messages import Pose2D
 from mower_ctl import perception as P
+from mower_ctl.clusters import VLP16_RING_STEP_DEG, ring_step_rad
 from mower_ctl.config import ConfigError, load_config
 from mower_ctl.config.lidar import MountPose, PerceptionConfig
+from mower_ctl.overhead import reach_up
 
 MOUNT = MountPose()
 CFG = PerceptionConfig()
@@ -198,14 +200,14 @@ def test_reach_up_joins_upwards_until_a_step_too_high():
     over_h = np.array([1.05, 1.2, 1.9, 1.3, 1.1, 1.2])
     rng = np.full(6, 2.0)
     step = math.radians(2.0)  # allowed step: 0.1 + 2 * 2 m * 0.0349 = 0.24 m
-    joined = P.reach_up(labels, heights, over_labels, over_h, rng, step)
+    joined = reach_up(labels, heights, over_labels, over_h, rng, step)
     # cluster 0: 0.95 -> 1.05 -> 1.2 -> 1.3 join, 1.9 is 0.6 above 1.3: it and all above not
     # cluster 1: 0.3 -> 1.1 is a step of 0.8; -1 stands on no cluster
     assert joined.tolist() == [True, True, False, True, False, False]
-    far = P.reach_up(labels, heights, over_labels, over_h, np.full(6, 12.0), step)
+    far = reach_up(labels, heights, over_labels, over_h, np.full(6, 12.0), step)
     assert far.tolist() == [True, True, True, True, True, False]  # 0.1 + 0.84 at 12 m
     # a later cluster joins after an earlier one broke
-    joined = P.reach_up(
+    joined = reach_up(
         np.array([0, 1]), np.array([0.3, 0.9]), np.array([0, 0, 1, 1]),
         np.array([1.2, 1.3, 1.1, 1.25]), np.full(4, 2.0), step,
     )  # fmt: skip
@@ -213,9 +215,9 @@ def test_reach_up_joins_upwards_until_a_step_too_high():
 
 
 def test_ring_step_from_the_scans_rings():
-    assert P.ring_step_rad(tuple(ELEVATIONS_DEG)) == pytest.approx(math.radians(2.0))
-    assert P.ring_step_rad((-25.0, -15.6, -8.0, -1.3, 0.0)) == pytest.approx(math.radians(9.4))
-    assert P.ring_step_rad(()) == pytest.approx(math.radians(P.VLP16_RING_STEP_DEG))
+    assert ring_step_rad(tuple(ELEVATIONS_DEG)) == pytest.approx(math.radians(2.0))
+    assert ring_step_rad((-25.0, -15.6, -8.0, -1.3, 0.0)) == pytest.approx(math.radians(9.4))
+    assert ring_step_rad(()) == pytest.approx(math.radians(VLP16_RING_STEP_DEG))
 
 
 @pytest.mark.parametrize(

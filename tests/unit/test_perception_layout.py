@@ -15,6 +15,7 @@ import pytest
 
 from mower_base.messages import Obstacle, Pose2D
 from mower_ctl import perception as P
+from mower_ctl.clusters import cluster_2d, could_be_person, describe_clusters
 from mower_ctl.config.lidar import MountPose, PerceptionConfig
 from sim_hw.world import OrchardWorld
 from tests.unit.test_perception import CFG as CFG_NOW
@@ -93,8 +94,8 @@ def old_perceive(
         int(math.ceil((cfg.roi_x_max_m - cfg.roi_x_min_m) / cfg.cluster_cell_m)) + 1,
         int(math.ceil((cfg.roi_y_max_m - cfg.roi_y_min_m) / cfg.cluster_cell_m)) + 1,
     )
-    labels = P.cluster_2d(ng[:, :2], cfg.cluster_cell_m, (cfg.roi_x_min_m, cfg.roi_y_min_m), shape)
-    clusters = P.describe_clusters(ng, hn, labels, (mount.x_m, mount.y_m), cfg.cluster_min_points)
+    labels = cluster_2d(ng[:, :2], cfg.cluster_cell_m, (cfg.roi_x_min_m, cfg.roi_y_min_m), shape)
+    clusters = describe_clusters(ng, hn, labels, (mount.x_m, mount.y_m), cfg.cluster_min_points)
     obstacles: list[Obstacle] = []
     members: list[Obstacle] = []
     fit = None
@@ -104,7 +105,7 @@ def old_perceive(
         wxy = P.vehicle_to_world_xy(cxy, pose)
         if rows is not None:
             radius = np.array([c.radius_m for c in clusters])
-            sized = np.array([P.could_be_person(c.height_m, 2 * c.radius_m, cfg) for c in clusters])
+            sized = np.array([could_be_person(c.height_m, 2 * c.radius_m, cfg) for c in clusters])
             fit = (
                 P._fit_lane(cxy, wxy, radius, sized, pose, rows, cfg)
                 if cfg.row_fit.enabled
@@ -124,7 +125,7 @@ def old_perceive(
         else:
             on_row = np.zeros(len(clusters), dtype=bool)
         for c, (wx, wy), row in zip(clusters, wxy, on_row, strict=True):
-            person = not row and P.could_be_person(c.height_m, 2.0 * c.radius_m, cfg)
+            person = not row and could_be_person(c.height_m, 2.0 * c.radius_m, cfg)
             ob = Obstacle(float(wx), float(wy), c.radius_m, c.height_m, c.points, "enu", person)
             (members if row else obstacles).append(ob)
     return P.PerceptionResult(
