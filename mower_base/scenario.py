@@ -101,8 +101,8 @@ class World:
     ground_slope_deg: float = param(0.0, ge=-20, le=20, doc="slope along +s")
     trunk_scatter_m: float = param(
         0.0, ge=0, le=0.5,
-        doc="the simulated trunks stand this far off their planned places (1 sigma, along and "
-        "across the row); the map keeps the planned places",
+        doc="the simulated trunks stand this far off their planned places (1 sigma, east and "
+        "north); the map keeps the planned places",
     )  # fmt: skip
     trunk_scatter_seed: int = param(0, ge=0, le=2**32 - 1, doc="the trunks' scatter stream")
 

@@ -183,7 +183,8 @@ class PoseEkf:
         self.last_along_s: float | None = None  # the last along-row fix from the map's trunks
         self.last_trusted_fix_s = -math.inf  # the last fix used whose sigma is trusted
         self._rows_refused: list[tuple[float, float, float]] = []  # (stamp, innovation, along)
-        self._rows_used_xy_m: tuple[float, float] | None = None  # where a fit was last used
+        # where a fit was last used: its rows' origin and bearing, the filter's place along them
+        self._rows_used_at: tuple[tuple[float, float], float, float] | None = None
         self._untrusted_used_s: float | None = None  # when a float (or worse) fix was
         self._last_imu_yaw_s = -math.inf
         self.counters: dict[str, int] = {}
@@ -269,15 +270,21 @@ class PoseEkf:
         gate: float,
         angle: bool = False,
         max_step_m: float = 0.0,
+        gate_R: np.ndarray | None = None,
     ) -> bool:
         """Gate, then correct. ``max_step_m`` > 0: a correction that would move the position
         further is scaled down to that length, by the measurement noise R' = S / rho - H P H'
         (rho = max_step_m / the step): then K' = rho K exactly, the whole state moves rho of
-        the way, and the covariance update knows it took a weaker measurement."""
+        the way, and the covariance update knows it took a weaker measurement. ``gate_R``:
+        the noise the gate judges by, where it differs from the noise the update weighs by
+        (a measurement that repeats earlier ones' error: its own error is still its own)."""
         y = z - hx
         if angle:
             y[0, 0] = wrap_pi(float(y[0, 0]))
-        S = H @ self.ekf.P @ H.T + R
+        HPH = H @ self.ekf.P @ H.T
+        if gate_R is not None and not self._gate_passes(source, y, HPH + gate_R, gate):
+            return False
+        S = HPH + R
         if S.shape == (1, 1):  # one measured quantity (most updates): no solve needed
             s00 = float(S[0, 0])
             if not s00 > 0.0:
@@ -292,7 +299,7 @@ class PoseEkf:
                 self._count(f"{source}_singular")
                 return False
             d2 = (y.T @ s_inv_y).item()
-        if not math.isfinite(d2) or d2 > gate:
+        if gate_R is None and not (math.isfinite(d2) and d2 <= gate):
             self._count(f"{source}_rejected")
             return False
         if max_step_m > 0.0:
@@ -419,6 +426,17 @@ class PoseEkf:
             angle=True,
         )
 
+    def _gate_passes(self, source: str, y: np.ndarray, S: np.ndarray, gate: float) -> bool:
+        """The Mahalanobis test of innovation ``y`` against ``S`` (counted when it fails)."""
+        try:
+            d2 = (y.T @ np.linalg.solve(S, y)).item()
+        except np.linalg.LinAlgError:
+            d2 = math.inf
+        if not (math.isfinite(d2) and d2 <= gate):
+            self._count(f"{source}_rejected")
+            return False
+        return True
+
     def on_rows(self, m: RowMeasurement) -> bool:
         """Use one row fit (see the module text); True when it passed the gate."""
         if not (self.have_position and self.have_yaw):
@@ -439,30 +457,34 @@ class PoseEkf:
         rel_yaw = wrap_pi(float(x[IYAW]) - m.rows.yaw_rad)
         hx = np.array([[(float(x[IX]) - ox) * lx + (float(x[IY]) - oy) * ly], [rel_yaw]])
         z = np.array([[lateral], [rel_yaw + wrap_pi(psi - rel_yaw)]])  # no wrap across pi
-        reuse = self._rows_reuse(m)
-        R = reuse * np.array(m.fit.cov, dtype=float)
-        used = self._update("rows", z, H, hx, R, self.cfg.gate_chi2_2dof)
         ux, uy = math.sin(b), math.cos(b)  # +s in ENU
         along = (float(x[IX]) - ox) * ux + (float(x[IY]) - oy) * uy
+        cov = np.array(m.fit.cov, dtype=float)
+        reuse = self._rows_reuse(m, along)
+        scaled = reuse != 1.0
+        used = self._update("rows", z, H, hx, reuse * cov, self.cfg.gate_chi2_2dof,
+                            gate_R=cov if scaled else None)  # fmt: skip
         if used:
             self._rows_refused.clear()
         elif self._rows_locked_out(m, float(z[0, 0] - hx[0, 0]), along):
-            self._reopen_across(H[:1], hx[:1], z[:1], R[:1, :1])
+            self._reopen_across(H[:1], hx[:1], z[:1], cov[:1, :1])
             used = True
         if used:
-            self._rows_used_xy_m = (float(self.x[IX]), float(self.x[IY]))
+            self._rows_used_at = (m.rows.origin_enu_m, m.rows.bearing_deg, along)
         if m.along is not None:
             self._on_along(m, lag, reuse)
         return used
 
-    def _rows_reuse(self, m: RowMeasurement) -> float:
-        """How many times over this fit's trunks have been fused already, at most
-        ``rows_reuse_max`` (see FusionConfig)."""
+    def _rows_reuse(self, m: RowMeasurement, along_m: float) -> float:
+        """How many times over this fit's trunks have been fused already: its spread over the
+        travel along the row since the last fit used (``along_m``: the filter's place along
+        this fit's row), at least 1, at most ``rows_reuse_max`` (see FusionConfig); 1 for the
+        first fit of a lane and after a position reset."""
         cap = self.cfg.rows_reuse_max
-        if cap <= 1.0 or self._rows_used_xy_m is None:
+        last = self._rows_used_at
+        if cap <= 1.0 or last is None or last[:2] != (m.rows.origin_enu_m, m.rows.bearing_deg):
             return 1.0
-        x0, y0 = self._rows_used_xy_m
-        travel = math.hypot(float(self.x[IX]) - x0, float(self.x[IY]) - y0)
+        travel = abs(along_m - last[2])
         share = max(travel, ROWS_REUSE_MIN_TRAVEL_M) / max(m.fit.spread_m, 1e-9)
         return min(cap, max(1.0, 1.0 / share))
 
@@ -548,8 +570,10 @@ class PoseEkf:
         H = np.zeros((1, N))
         H[0, IX], H[0, IY] = ux, uy
         hx = np.array([[(float(x[IX]) - ox) * ux + (float(x[IY]) - oy) * uy]])
-        R = np.array([[reuse * a.sigma_m**2]])
-        if self._update("rows_along", np.array([[s_now]]), H, hx, R, self.cfg.gate_chi2_1dof):
+        R = np.array([[a.sigma_m**2]])
+        gate_R = R if reuse != 1.0 else None
+        if self._update("rows_along", np.array([[s_now]]), H, hx, reuse * R,
+                        self.cfg.gate_chi2_1dof, gate_R=gate_R):  # fmt: skip
             self.last_along_s = m.stamp_s
             return True
         return False
@@ -609,11 +633,13 @@ class PoseEkf:
         H[1, IYAW] = ax
         hx = np.array([[float(x[IX]) + ax], [float(x[IY]) + ay]])
         trusted = int(m.quality) in self.cfg.gst_trusted_qualities
-        R = np.diag([sig[0] ** 2, sig[1] ** 2]) * (1.0 if trusted else self._untrusted_reuse(m))
+        R = np.diag([sig[0] ** 2, sig[1] ** 2])
+        reuse = 1.0 if trusted else self._untrusted_reuse(m)
         step = self.cfg.fixed_return_max_step_m if recovering else 0.0
         if self._update(
-            "gnss", np.array([[e], [n]]), H, hx, R, self.cfg.gate_chi2_2dof, max_step_m=step
-        ):
+            "gnss", np.array([[e], [n]]), H, hx, reuse * R, self.cfg.gate_chi2_2dof,
+            max_step_m=step, gate_R=R if reuse != 1.0 else None,
+        ):  # fmt: skip
             self.last_gnss_s = m.stamp_s
             self._rejected_since_s = None
             if trusted:
@@ -672,6 +698,11 @@ class PoseEkf:
         self.have_position = True
         self.last_gnss_s = m.stamp_s
         self._rejected_since_s = None
+        # what was fused before is forgotten: the next fit counts whole, the next untrusted
+        # fix counts as this one's repetition
+        self._rows_used_at = None
+        if int(m.quality) not in self.cfg.gst_trusted_qualities:
+            self._untrusted_used_s = m.stamp_s
         self._count(counter)
 
     # ------------------------------------------------------------ output

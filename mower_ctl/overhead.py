@@ -255,7 +255,7 @@ def people_above(
     """People seen only above the overhead height: clusters of the loose overhead returns
     ((3, L) vehicle frame, heights) of a person's size, upright (rising ABOVE_MIN_RISE_M, or
     nearer two rings' worth, and ABOVE_MAX_DEPTH_M deep at most: a crown's underside is
-    flat and deep), off the rows and the map's trees,
+    flat and deep),
     behind something below the overhead height (``body``, (N, 3), heights ``body_h``) that
     hid what they stand on: nearer to the sensor across their bearings by OVERHANG_PAST_M
     or more than their nearest return, and high enough to hide their lowest one (above the

@@ -188,6 +188,14 @@ class SimOrchard:
         w = scenario.world
         base = base.scattered(w.trunk_scatter_m, w.trunk_scatter_seed)
         canopy = canopy_of(scenario)  # the crowns over the trunks, or open sky
+        # people walking along the row (ObstacleSpec.walk_mps): their index in the base world,
+        # the scenario's obstacles last before the crowns
+        n0 = len(base.solids) - len(scenario.obstacles)
+        self._walkers = [
+            (n0 + i, ob.walk_mps)
+            for i, ob in enumerate(scenario.obstacles)
+            if ob.walk_mps and world is None
+        ]
         if canopy is not None and canopy.lidar_sees_crowns:
             base = OrchardWorld(base.frame, [*base.solids, *crown_solids(base, canopy)],
                                 base.ground_slope_deg)  # fmt: skip
@@ -268,13 +276,6 @@ class SimOrchard:
         self.t_s = 0.0
         self._person: Solid | None = None
         self._leaving: tuple[float, float, float] | None = None  # since, heading's cos, sin
-        # people walking along the row (ObstacleSpec.walk_mps): their index in the base world
-        n0 = len(self.base_world.solids) - len(scenario.obstacles)
-        self._walkers = [
-            (n0 + i, ob.walk_mps)
-            for i, ob in enumerate(scenario.obstacles)
-            if ob.walk_mps and world is None
-        ]
         # the person faults' truth: [appeared at, left at (inf while there), x, y] (ENU)
         self.person_history: list[list[float]] = []
         self._done_faults: set[int] = set()

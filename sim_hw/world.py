@@ -183,18 +183,19 @@ class OrchardWorld:
 
     def scattered(self, sd_m: float, seed: int) -> OrchardWorld:
         """The same world with each trunk moved off its planned place by a normal draw of
-        ``sd_m`` (1 sigma) along and across the row, seeded: the map keeps the planned places.
-        The draws follow the trunks' order, so a seed gives one orchard."""
+        ``sd_m`` (1 sigma) east and north (so along and across any row), seeded: the map
+        keeps the planned places. The draws follow the trunks' order and do not depend on the
+        world's frame, so a seed gives one orchard (a resumed block run's too)."""
         if sd_m <= 0:
             return self
         trunks = [i for i, o in enumerate(self.solids) if o.kind == KIND_TRUNK]
         off = np.random.default_rng(seed).normal(0.0, sd_m, size=(len(trunks), 2))
         solids = list(self.solids)
         g = self._grade
-        for (ds, dd), i in zip(off, trunks, strict=True):
+        for (de, dn), i in zip(off, trunks, strict=True):
             o = solids[i]
-            s, d = o.s_m + float(ds), o.d_m + float(dd)
-            x, y = self.frame.to_enu(s, d)
+            x, y = o.x_m + float(de), o.y_m + float(dn)
+            s, d = (float(v) for v in self.frame.from_enu(x, y))
             z0 = g * s
             solids[i] = dataclasses.replace(
                 o, x_m=float(x), y_m=float(y), z0_m=z0, z1_m=z0 + (o.z1_m - o.z0_m), s_m=s, d_m=d

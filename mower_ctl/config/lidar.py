@@ -166,7 +166,7 @@ class PerceptionConfig:
         doc="returns this high above the ground (square to its fitted plane) or higher pass "
         "over the vehicle: no obstacle is made of them and no safety zone counts them; they "
         "give what stands below them its height and width for the person test, and one seen "
-        "only above something nearer may be a person (perception.reach_up). Set it above the "
+        "only above something nearer may be a person (mower_ctl/overhead.py). Set it above the "
         "vehicle's highest part (the LiDAR, a mast, an antenna) by the ground fit's error; "
         "0 turns this off",
     )  # fmt: skip

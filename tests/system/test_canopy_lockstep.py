@@ -65,7 +65,7 @@ def test_with_the_crowns_in_the_scans_the_lane_is_mowed_and_the_rows_still_fitte
     reach down to their base (1.2 m). What hangs over free space is dropped
     (perception.overhanging); what is left at perception.overhead_m (1.1 m) or higher,
     square to the fitted ground, passes over the vehicle: it makes no
-    obstacle and no safety zone counts it (perception.reach_up). Before the overhead height
+    obstacle and no safety zone counts it (overhead.reach_up). Before the overhead height
     this run paused twice, the blade on 64 % of the running time (docs/canopy.md)."""
 
     def seen(sc):

@@ -134,10 +134,8 @@ def orchard_row_fits(seed: int = 3, every_s: float = 0.1, along_sigma_m=None, al
     return extra
 
 
-def test_a_wrong_fit_is_gated_out():
-    """A fit 1 m off (the wrong pair of rows, a hedge taken for a row) is refused by the gate
-    and counted; the lateral stays where the good fits hold it."""
-    good = row_fits()
+def every_tenth_wrong(good):
+    """``good``'s fits with every tenth 1 m off across the lane (the wrong pair of rows)."""
     k = [0]
 
     def sometimes_wrong(t, st):
@@ -150,6 +148,13 @@ def test_a_wrong_fit_is_gated_out():
                 out[i] = RowMeasurement(wrong, m.rows, m.stamp_s)
         return out
 
+    return sometimes_wrong
+
+
+def test_a_wrong_fit_is_gated_out():
+    """A fit 1 m off (the wrong pair of rows, a hedge taken for a row) is refused by the gate
+    and counted; the lateral stays where the good fits hold it."""
+    sometimes_wrong = every_tenth_wrong(row_fits())
     run = simulate(schedule=FLOAT, extra=sometimes_wrong, fusion=FusionConfig())
     c = run.ekf.counters
     assert c["rows_rejected"] >= 0.08 * (c["rows_accepted"] + c["rows_rejected"])
@@ -375,3 +380,44 @@ def test_fits_that_repeat_their_trunks_are_not_taken_as_new_unless_told(seed):
     assert np.abs(lat).max() < 0.05 and math.degrees(told.arr("err_yaw", late).max()) < 1.0
     c = told.ekf.counters
     assert c["rows_accepted"] > 300 and c.get("rows_rejected", 0) == 0
+
+
+TOLD = FusionConfig(rows_reuse_max=1000.0, untrusted_correlation_s=10.0)
+
+
+def test_told_the_gate_still_judges_each_fit_and_fix_by_its_own_error():
+    """A fit or a fix weighed as a repetition is still gated by its own covariance: a fit
+    1 m off and a float jump of 3 m are refused as without the options."""
+    sometimes_wrong = every_tenth_wrong(orchard_row_fits())
+    run = simulate(schedule=FLOAT, extra=sometimes_wrong, fusion=TOLD)
+    c = run.ekf.counters
+    assert c["rows_rejected"] >= 0.08 * (c["rows_accepted"] + c["rows_rejected"])
+    assert np.abs(run.arr("err_lateral", 10.0)).max() < 0.05
+    held = simulate(schedule=JUMP, extra=orchard_row_fits(along_sigma_m=0.03), fusion=TOLD)
+    c = held.ekf.counters
+    assert c["gnss_rejected"] >= 30 and c.get("gnss_reset", 0) == 0
+    assert np.abs(held.arr("err_along", 10.0)).max() < 0.08
+
+
+def test_told_a_robot_standing_still_learns_next_to_nothing_from_one_scene_again():
+    """100 fits of one scene at a standstill: told, the filter's variance across the lane is
+    about what the first fit left (the scene's trunks are the same each time); untold, it
+    falls a hundredfold."""
+    from mower_base.messages import GnssFix, GnssHeading
+    from mower_ctl.fusion import PoseEkf
+    from tests.unit.test_fusion import DATUM
+
+    def lateral_var(cfg: FusionConfig, fits: int) -> float:
+        ekf = PoseEkf(DATUM, cfg)
+        ekf.handle(GnssHeading(0.0, ROW.bearing_deg))
+        ekf.handle(GnssFix(0.0, DATUM[0], DATUM[1], DATUM[2], 5))
+        fit = RowFit(ROW.to_row(0.0, 0.0)[1], 0.0, np.diag([0.01**2, math.radians(0.2) ** 2]),
+                     10, 10, 0.05, 20.0)  # fmt: skip
+        for _ in range(fits):
+            ekf.handle(RowMeasurement(fit, ROW, 0.0))
+        b = math.radians(ROW.bearing_deg)
+        u = np.array([-math.cos(b), math.sin(b)])
+        return float(u @ ekf.ekf.P[:2, :2] @ u)
+
+    assert lateral_var(TOLD, 100) / lateral_var(TOLD, 1) > 0.8
+    assert lateral_var(FusionConfig(), 100) / lateral_var(FusionConfig(), 1) < 0.02

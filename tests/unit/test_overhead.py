@@ -1,4 +1,4 @@
-"""What passes over the vehicle (perception.overhead_m, perception.reach_up): returns at the
+"""What passes over the vehicle (perception.overhead_m, overhead.reach_up): returns at the
 overhead height or higher make no obstacle and count in no safety zone; they only carry up
 the height of what stands below them, for the person test. Synthetic scans: a ground of
 returns and objects sampled as a VLP-16 0.9 m up samples them (its ring elevations, 0.2

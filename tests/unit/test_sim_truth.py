@@ -125,3 +125,34 @@ def test_the_person_fault_steps_out_of_the_robots_way_then_is_gone(tmp_path):
         assert o._person is None and len(o.world.solids) == len(o.base_world.solids)
     finally:
         o.close()
+
+
+def test_a_walking_person_walks_under_the_crowns_and_the_crowns_stand(tmp_path):
+    """The crowns the LiDAR sees come after the scenario's obstacles among the world's
+    solids: the walker's index must still be the walker's (it once moved a crown)."""
+    import dataclasses
+
+    from mower_base.scenario import ObstacleSpec
+    from sim_hw.world import KIND_CROWN, KIND_PERSON
+
+    sc = load_scenario(DEFAULT_SCENARIO)
+    walker = ObstacleSpec(
+        at=(20.0, -1.0), radius_m=0.25, height_m=1.7, kind="person", walk_mps=-0.8
+    )
+    sc = dataclasses.replace(sc, obstacles=(walker,), canopy={"seed": 1, "lidar_sees_crowns": True})
+    cfg = sim_config(load_config(DEFAULT_CONFIG), sc, tmp_path / "devices.json")
+    o = SimOrchard(
+        sc, on_bus(load_rig(DEFAULT_RIG), cfg), lidar_target=("127.0.0.1", 9),
+        device_file=tmp_path / "devices.json",
+    )  # fmt: skip
+    try:
+        crowns = [(c.x_m, c.y_m, c.z0_m) for c in o.base_world.solids if c.kind == KIND_CROWN]
+        assert crowns
+        o._walk(5.0)
+        people = [p for p in o.world.solids if p.kind == KIND_PERSON]
+        assert len(people) == 1
+        s, d = o.frame.from_enu(people[0].x_m, people[0].y_m)
+        assert (float(s), float(d)) == pytest.approx((20.0 - 0.8 * 5.0, -1.0), abs=1e-9)
+        assert [(c.x_m, c.y_m, c.z0_m) for c in o.world.solids if c.kind == KIND_CROWN] == crowns
+    finally:
+        o.close()
