@@ -13,6 +13,7 @@ import pytest
 
 from mower_base.scenario import ObstacleSpec, paper_scenario_path
 from mower_ctl.config import load_scenario
+from sim_hw.world import KIND_PERSON
 from tests.system.test_sim_controller import CFG, NO_LANE_HOLD, SimRun
 
 pytestmark = pytest.mark.timeout(300)
@@ -126,8 +127,11 @@ def test_missing_trees_things_in_the_trunk_lines_and_a_walking_person_pull_nothi
           f" closest to a person {s['min_person_clearance_m']:.2f} m")  # fmt: skip
     assert s["success"], s["reason"]
     assert s["collisions"] == [] and s["row_crossings"] == 0
-    # the walker did pass the robot (standing at s = 24 it would stay 4 m away)
+    # the walker did pass the robot (standing at s = 24 it would stay 4 m away), and walked:
+    # under the crowns its place once moved a crown instead
     assert s["min_person_clearance_m"] < 2.0
+    walker = [o for o in r.orchard.world.solids if o.kind == KIND_PERSON and o.d_m < 0]
+    assert len(walker) == 1 and walker[0].s_m < 24.0 - 0.8 * 0.5 * s["sim_time_s"]
     assert float(np.abs(lateral).max()) < 0.05 and float(np.abs(along).max()) < 0.05
     ekf = r.ctl.localizer.ekf.counters
     assert ekf["rows_accepted"] > 300 and ekf["rows_along_accepted"] > 300
