@@ -25,7 +25,7 @@ worst over the seeds, against the simulator's truth:
   ``success`` also wants the stop within the goal's tolerance); ``sim_s``: how long it took
   (GNSS-only slows to the degraded speed under float).
 
-The trunks stand ``--scatter-m`` (default 0.05 m, 1 sigma along and across) off the places
+The trunks stand ``--scatter-m`` (default 0.05 m, 1 sigma east and north) off the places
 the controller's map gives them, drawn from the seed (mower_base/scenario.World
 ``trunk_scatter_m``): rows laid out by tape and string are straight to "a few inches", GPS-guided
 planting to about an inch, and a trunk leans and thickens off its planted point. ``--jobs N``

@@ -185,6 +185,7 @@ class PoseEkf:
         self._rows_refused: list[tuple[float, float, float]] = []  # (stamp, innovation, along)
         # where a fit was last used: its rows' origin and bearing, the filter's place along them
         self._rows_used_at: tuple[tuple[float, float], float, float] | None = None
+        self._along_used_at: tuple[tuple[float, float], float, float] | None = None  # the same
         self._untrusted_used_s: float | None = None  # when a float (or worse) fix was
         self._last_imu_yaw_s = -math.inf
         self.counters: dict[str, int] = {}
@@ -460,7 +461,7 @@ class PoseEkf:
         ux, uy = math.sin(b), math.cos(b)  # +s in ENU
         along = (float(x[IX]) - ox) * ux + (float(x[IY]) - oy) * uy
         cov = np.array(m.fit.cov, dtype=float)
-        reuse = self._rows_reuse(m, along)
+        reuse = self._rows_reuse(m, along, self._rows_used_at)
         scaled = reuse != 1.0
         used = self._update("rows", z, H, hx, reuse * cov, self.cfg.gate_chi2_2dof,
                             gate_R=cov if scaled else None)  # fmt: skip
@@ -472,16 +473,22 @@ class PoseEkf:
         if used:
             self._rows_used_at = (m.rows.origin_enu_m, m.rows.bearing_deg, along)
         if m.along is not None:
-            self._on_along(m, lag, reuse)
+            if self._on_along(m, lag, self._rows_reuse(m, along, self._along_used_at)):
+                self._along_used_at = (m.rows.origin_enu_m, m.rows.bearing_deg, along)
         return used
 
-    def _rows_reuse(self, m: RowMeasurement, along_m: float) -> float:
+    def _rows_reuse(
+        self,
+        m: RowMeasurement,
+        along_m: float,
+        last: tuple[tuple[float, float], float, float] | None,
+    ) -> float:
         """How many times over this fit's trunks have been fused already: its spread over the
-        travel along the row since the last fit used (``along_m``: the filter's place along
-        this fit's row), at least 1, at most ``rows_reuse_max`` (see FusionConfig); 1 for the
-        first fit of a lane and after a position reset."""
+        travel along the row since ``last`` (the rows' origin, bearing and the filter's place
+        along them where the lateral fit, or the along match, was last used; ``along_m``: the
+        place now), at least 1, at most ``rows_reuse_max`` (see FusionConfig); 1 for the
+        first of a lane and after a position reset."""
         cap = self.cfg.rows_reuse_max
-        last = self._rows_used_at
         if cap <= 1.0 or last is None or last[:2] != (m.rows.origin_enu_m, m.rows.bearing_deg):
             return 1.0
         travel = abs(along_m - last[2])
@@ -700,7 +707,7 @@ class PoseEkf:
         self._rejected_since_s = None
         # what was fused before is forgotten: the next fit counts whole, the next untrusted
         # fix counts as this one's repetition
-        self._rows_used_at = None
+        self._rows_used_at = self._along_used_at = None
         if int(m.quality) not in self.cfg.gst_trusted_qualities:
             self._untrusted_used_s = m.stamp_s
         self._count(counter)

@@ -127,8 +127,8 @@ def test_missing_trees_things_in_the_trunk_lines_and_a_walking_person_pull_nothi
           f" closest to a person {s['min_person_clearance_m']:.2f} m")  # fmt: skip
     assert s["success"], s["reason"]
     assert s["collisions"] == [] and s["row_crossings"] == 0
-    # the walker did pass the robot (standing at s = 24 it would stay 4 m away), and walked:
-    # under the crowns its place once moved a crown instead
+    # a person was passed within 2 m (the one standing at s = 17 m as well as the walker);
+    # the walker walked: under the crowns its place once moved a crown instead
     assert s["min_person_clearance_m"] < 2.0
     walker = [o for o in r.orchard.world.solids if o.kind == KIND_PERSON and o.d_m < 0]
     assert len(walker) == 1 and walker[0].s_m < 24.0 - 0.8 * 0.5 * s["sim_time_s"]

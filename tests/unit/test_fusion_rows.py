@@ -388,11 +388,13 @@ TOLD = FusionConfig(rows_reuse_max=1000.0, untrusted_correlation_s=10.0)
 def test_told_the_gate_still_judges_each_fit_and_fix_by_its_own_error():
     """A fit or a fix weighed as a repetition is still gated by its own covariance: a fit
     1 m off and a float jump of 3 m are refused as without the options."""
-    sometimes_wrong = every_tenth_wrong(orchard_row_fits())
+    # 2 cm fits: scaled by their repetition, a fit 1 m off would pass a gate on that
+    sometimes_wrong = every_tenth_wrong(row_fits())
+    clean = np.abs(simulate(schedule=FLOAT, extra=row_fits(), fusion=TOLD).arr("err_lateral", 10.0))
     run = simulate(schedule=FLOAT, extra=sometimes_wrong, fusion=TOLD)
     c = run.ekf.counters
     assert c["rows_rejected"] >= 0.08 * (c["rows_accepted"] + c["rows_rejected"])
-    assert np.abs(run.arr("err_lateral", 10.0)).max() < 0.05
+    assert np.abs(run.arr("err_lateral", 10.0)).max() < clean.max() + 0.01  # as if not there
     held = simulate(schedule=JUMP, extra=orchard_row_fits(along_sigma_m=0.03), fusion=TOLD)
     c = held.ekf.counters
     assert c["gnss_rejected"] >= 30 and c.get("gnss_reset", 0) == 0
@@ -407,17 +409,27 @@ def test_told_a_robot_standing_still_learns_next_to_nothing_from_one_scene_again
     from mower_ctl.fusion import PoseEkf
     from tests.unit.test_fusion import DATUM
 
-    def lateral_var(cfg: FusionConfig, fits: int) -> float:
+    b = math.radians(ROW.bearing_deg)
+    across, along = np.array([-math.cos(b), math.sin(b)]), np.array([math.sin(b), math.cos(b)])
+
+    def variances(cfg: FusionConfig, fits: int, off_m: float = 0.0) -> tuple[float, float]:
+        """(across, along) after ``fits`` fits ``off_m`` off across, each with an along match."""
         ekf = PoseEkf(DATUM, cfg)
         ekf.handle(GnssHeading(0.0, ROW.bearing_deg))
         ekf.handle(GnssFix(0.0, DATUM[0], DATUM[1], DATUM[2], 5))
-        fit = RowFit(ROW.to_row(0.0, 0.0)[1], 0.0, np.diag([0.01**2, math.radians(0.2) ** 2]),
+        s0, d0 = ROW.to_row(0.0, 0.0)
+        fit = RowFit(d0 + off_m, 0.0, np.diag([0.01**2, math.radians(0.2) ** 2]),
                      10, 10, 0.05, 20.0)  # fmt: skip
         for _ in range(fits):
-            ekf.handle(RowMeasurement(fit, ROW, 0.0))
-        b = math.radians(ROW.bearing_deg)
-        u = np.array([-math.cos(b), math.sin(b)])
-        return float(u @ ekf.ekf.P[:2, :2] @ u)
+            ekf.handle(RowMeasurement(fit, ROW, 0.0, AlongFix(s0, 0.03, 10, 1.0)))
+        P = ekf.ekf.P[:2, :2]
+        return float(across @ P @ across), float(along @ P @ along)
 
-    assert lateral_var(TOLD, 100) / lateral_var(TOLD, 1) > 0.8
-    assert lateral_var(FusionConfig(), 100) / lateral_var(FusionConfig(), 1) < 0.02
+    for off_m in (0.0, 3.0):  # 3 m: every fit refused across, its along match still taken
+        told = np.array(variances(TOLD, 100, off_m)) / np.array(variances(TOLD, 1, off_m))
+        untold = np.array(variances(FusionConfig(), 100, off_m)) / np.array(
+            variances(FusionConfig(), 1, off_m)
+        )
+        assert told[1] > 0.8 and untold[1] < 0.02, (off_m, told, untold)
+        if off_m == 0.0:
+            assert told[0] > 0.8 and untold[0] < 0.02, (told, untold)
