@@ -432,7 +432,8 @@ class PoseEkf:
         try:
             d2 = (y.T @ np.linalg.solve(S, y)).item()
         except np.linalg.LinAlgError:
-            d2 = math.inf
+            self._count(f"{source}_singular")
+            return False
         if not (math.isfinite(d2) and d2 <= gate):
             self._count(f"{source}_rejected")
             return False
