@@ -96,6 +96,8 @@ ROWS_RESET_MIN_FITS = 5
 ROWS_RESET_MIN_TRAVEL_M = 0.3
 ROWS_RESET_MAX_FITS = 300  # a run that has not travelled keeps this many (30 s of scans)
 ROWS_REUSE_MIN_TRAVEL_M = 1e-3  # below this the robot stands: rows_reuse_max applies
+# a place along a lane's rows: their origin (ENU), their bearing, the filter's s along them
+_RowPlace = tuple[tuple[float, float], float, float]
 
 
 _EYE = np.eye(N)
@@ -183,9 +185,8 @@ class PoseEkf:
         self.last_along_s: float | None = None  # the last along-row fix from the map's trunks
         self.last_trusted_fix_s = -math.inf  # the last fix used whose sigma is trusted
         self._rows_refused: list[tuple[float, float, float]] = []  # (stamp, innovation, along)
-        # where a fit was last used: its rows' origin and bearing, the filter's place along them
-        self._rows_used_at: tuple[tuple[float, float], float, float] | None = None
-        self._along_used_at: tuple[tuple[float, float], float, float] | None = None  # the same
+        self._rows_used_at: _RowPlace | None = None  # where a lateral fit was last used
+        self._along_used_at: _RowPlace | None = None  # and an along match
         self._untrusted_used_s: float | None = None  # when a float (or worse) fix was
         self._last_imu_yaw_s = -math.inf
         self.counters: dict[str, int] = {}
@@ -271,39 +272,32 @@ class PoseEkf:
         gate: float,
         angle: bool = False,
         max_step_m: float = 0.0,
-        gate_R: np.ndarray | None = None,
+        repeats: float = 1.0,
     ) -> bool:
         """Gate, then correct. ``max_step_m`` > 0: a correction that would move the position
         further is scaled down to that length, by the measurement noise R' = S / rho - H P H'
         (rho = max_step_m / the step): then K' = rho K exactly, the whole state moves rho of
-        the way, and the covariance update knows it took a weaker measurement. ``gate_R``:
-        the noise the gate judges by, where it differs from the noise the update weighs by
-        (a measurement that repeats earlier ones' error: its own error is still its own)."""
+        the way, and the covariance update knows it took a weaker measurement. ``repeats``
+        > 1: the measurement repeats earlier ones' error (the same trunks, the same float
+        wander): the gate judges it by its own noise R, the update weighs it by repeats * R."""
         y = z - hx
         if angle:
             y[0, 0] = wrap_pi(float(y[0, 0]))
         HPH = H @ self.ekf.P @ H.T
-        if gate_R is not None and not self._gate_passes(source, y, HPH + gate_R, gate):
-            return False
         S = HPH + R
-        if S.shape == (1, 1):  # one measured quantity (most updates): no solve needed
-            s00 = float(S[0, 0])
-            if not s00 > 0.0:
-                self._count(f"{source}_singular")
-                return False
-            d2 = float(y[0, 0]) ** 2 / s00
-            s_inv_y = y / s00
-        else:
-            try:
-                s_inv_y = np.linalg.solve(S, y)
-            except np.linalg.LinAlgError:
-                self._count(f"{source}_singular")
-                return False
-            d2 = (y.T @ s_inv_y).item()
-        if gate_R is None and not (math.isfinite(d2) and d2 <= gate):
+        judged = self._mahalanobis(source, y, S)
+        if judged is None:
+            return False
+        s_inv_y, d2 = judged
+        if not (math.isfinite(d2) and d2 <= gate):
             self._count(f"{source}_rejected")
             return False
+        if repeats != 1.0:
+            R = repeats * R
+            S = HPH + R
         if max_step_m > 0.0:
+            if repeats != 1.0:
+                s_inv_y = np.linalg.solve(S, y)
             PHT = self.ekf.P @ H.T
             dx = PHT @ s_inv_y  # the correction K y the update would make
             step = math.hypot(float(dx[IX, 0]), float(dx[IY, 0]))
@@ -315,6 +309,23 @@ class PoseEkf:
         self.ekf.x[IYAW, 0] = wrap_pi(float(self.ekf.x[IYAW, 0]))
         self._count(f"{source}_accepted")
         return True
+
+    def _mahalanobis(
+        self, source: str, y: np.ndarray, S: np.ndarray
+    ) -> tuple[np.ndarray, float] | None:
+        """(S^-1 y, y' S^-1 y), or None (counted) when S is singular."""
+        if S.shape == (1, 1):  # one measured quantity (most updates): no solve needed
+            s00 = float(S[0, 0])
+            if not s00 > 0.0:
+                self._count(f"{source}_singular")
+                return None
+            return y / s00, float(y[0, 0]) ** 2 / s00
+        try:
+            s_inv_y = np.linalg.solve(S, y)
+        except np.linalg.LinAlgError:
+            self._count(f"{source}_singular")
+            return None
+        return s_inv_y, (y.T @ s_inv_y).item()
 
     # ------------------------------------------------------------ inputs
 
@@ -427,18 +438,6 @@ class PoseEkf:
             angle=True,
         )
 
-    def _gate_passes(self, source: str, y: np.ndarray, S: np.ndarray, gate: float) -> bool:
-        """The Mahalanobis test of innovation ``y`` against ``S`` (counted when it fails)."""
-        try:
-            d2 = (y.T @ np.linalg.solve(S, y)).item()
-        except np.linalg.LinAlgError:
-            self._count(f"{source}_singular")
-            return False
-        if not (math.isfinite(d2) and d2 <= gate):
-            self._count(f"{source}_rejected")
-            return False
-        return True
-
     def on_rows(self, m: RowMeasurement) -> bool:
         """Use one row fit (see the module text); True when it passed the gate."""
         if not (self.have_position and self.have_yaw):
@@ -462,37 +461,30 @@ class PoseEkf:
         ux, uy = math.sin(b), math.cos(b)  # +s in ENU
         along = (float(x[IX]) - ox) * ux + (float(x[IY]) - oy) * uy
         cov = np.array(m.fit.cov, dtype=float)
-        reuse = self._rows_reuse(m, along, self._rows_used_at)
-        scaled = reuse != 1.0
-        used = self._update("rows", z, H, hx, reuse * cov, self.cfg.gate_chi2_2dof,
-                            gate_R=cov if scaled else None)  # fmt: skip
+        here = (m.rows.origin_enu_m, m.rows.bearing_deg, along)
+        reuse = self._rows_reuse(m, here, self._rows_used_at)
+        used = self._update("rows", z, H, hx, cov, self.cfg.gate_chi2_2dof, repeats=reuse)
         if used:
             self._rows_refused.clear()
         elif self._rows_locked_out(m, float(z[0, 0] - hx[0, 0]), along):
             self._reopen_across(H[:1], hx[:1], z[:1], cov[:1, :1])
             used = True
         if used:
-            self._rows_used_at = (m.rows.origin_enu_m, m.rows.bearing_deg, along)
+            self._rows_used_at = here
         if m.along is not None:
-            if self._on_along(m, lag, self._rows_reuse(m, along, self._along_used_at)):
-                self._along_used_at = (m.rows.origin_enu_m, m.rows.bearing_deg, along)
+            if self._on_along(m, lag, self._rows_reuse(m, here, self._along_used_at)):
+                self._along_used_at = here
         return used
 
-    def _rows_reuse(
-        self,
-        m: RowMeasurement,
-        along_m: float,
-        last: tuple[tuple[float, float], float, float] | None,
-    ) -> float:
+    def _rows_reuse(self, m: RowMeasurement, here: _RowPlace, last: _RowPlace | None) -> float:
         """How many times over this fit's trunks have been fused already: its spread over the
-        travel along the row since ``last`` (the rows' origin, bearing and the filter's place
-        along them where the lateral fit, or the along match, was last used; ``along_m``: the
-        place now), at least 1, at most ``rows_reuse_max`` (see FusionConfig); 1 for the
-        first of a lane and after a position reset."""
+        travel along the row from ``last`` (where the lateral fit, or the along match, was
+        last used) to ``here``, at least 1, at most ``rows_reuse_max`` (see FusionConfig); 1
+        for the first of a lane and after a position reset."""
         cap = self.cfg.rows_reuse_max
-        if cap <= 1.0 or last is None or last[:2] != (m.rows.origin_enu_m, m.rows.bearing_deg):
+        if cap <= 1.0 or last is None or last[:2] != here[:2]:
             return 1.0
-        travel = abs(along_m - last[2])
+        travel = abs(here[2] - last[2])
         share = max(travel, ROWS_REUSE_MIN_TRAVEL_M) / max(m.fit.spread_m, 1e-9)
         return min(cap, max(1.0, 1.0 / share))
 
@@ -579,9 +571,8 @@ class PoseEkf:
         H[0, IX], H[0, IY] = ux, uy
         hx = np.array([[(float(x[IX]) - ox) * ux + (float(x[IY]) - oy) * uy]])
         R = np.array([[a.sigma_m**2]])
-        gate_R = R if reuse != 1.0 else None
-        if self._update("rows_along", np.array([[s_now]]), H, hx, reuse * R,
-                        self.cfg.gate_chi2_1dof, gate_R=gate_R):  # fmt: skip
+        if self._update("rows_along", np.array([[s_now]]), H, hx, R, self.cfg.gate_chi2_1dof,
+                        repeats=reuse):  # fmt: skip
             self.last_along_s = m.stamp_s
             return True
         return False
@@ -645,8 +636,8 @@ class PoseEkf:
         reuse = 1.0 if trusted else self._untrusted_reuse(m)
         step = self.cfg.fixed_return_max_step_m if recovering else 0.0
         if self._update(
-            "gnss", np.array([[e], [n]]), H, hx, reuse * R, self.cfg.gate_chi2_2dof,
-            max_step_m=step, gate_R=R if reuse != 1.0 else None,
+            "gnss", np.array([[e], [n]]), H, hx, R, self.cfg.gate_chi2_2dof,
+            max_step_m=step, repeats=reuse,
         ):  # fmt: skip
             self.last_gnss_s = m.stamp_s
             self._rejected_since_s = None

@@ -5,6 +5,7 @@ matched to the map hold it too."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -433,3 +434,27 @@ def test_told_a_robot_standing_still_learns_next_to_nothing_from_one_scene_again
         assert told[1] > 0.8 and untold[1] < 0.02, (off_m, told, untold)
         if off_m == 0.0:
             assert told[0] > 0.8 and untold[0] < 0.02, (told, untold)
+
+
+def test_told_a_float_fix_delivered_twice_or_late_adds_next_to_nothing():
+    """A float fix repeated (the same epoch read twice) or older than the last one used
+    is a repetition of what was fused: told, the second moves the position by under a
+    millimetre; untold, it pulls as far again as a new fix."""
+    from mower_base.messages import GnssFix, GnssHeading
+    from mower_ctl.fusion import PoseEkf
+    from tests.unit.test_fusion import DATUM
+
+    def moved_by_second(cfg: FusionConfig, second_at_s: float) -> float:
+        ekf = PoseEkf(DATUM, cfg)
+        ekf.handle(GnssHeading(0.0, 0.0))
+        ekf.handle(GnssFix(0.0, DATUM[0], DATUM[1], DATUM[2], 5))
+        off = GnssFix(1.0, DATUM[0] + 3e-6, DATUM[1], DATUM[2], 5)  # about 0.33 m north
+        ekf.handle(off)
+        before = ekf.pose(1.0)
+        ekf.handle(dataclasses.replace(off, stamp_s=second_at_s))
+        after = ekf.pose(1.0)
+        return math.hypot(after.x_m - before.x_m, after.y_m - before.y_m)
+
+    for at_s in (1.0, 0.9):
+        assert moved_by_second(TOLD, at_s) < 1e-3
+        assert moved_by_second(FusionConfig(), at_s) > 0.01
