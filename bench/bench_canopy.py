@@ -12,6 +12,14 @@ worst over the seeds, against the simulator's truth:
   robot's first motion;
 - ``heading_max_deg``: its heading error;
 - ``along_end_m``: its error along the row where the run ended;
+- ``map_lateral_max_m``: the map's own error at the robot's place, the bound no fusion of these
+  fits can beat: the lane's two rows of trunks as they stand within the fit's range along the
+  row (``perception.row_fit.max_range_m``), fitted by least squares (a common offset and a
+  slope) against the map's lines; a fit measures the robot against those trunks, so the fused
+  pose errs by minus that offset however good the sensor;
+- ``rows_lateral_max_m``, ``rows_lateral_rms_m``: the lateral error measured against those
+  standing trunks instead of the map's lines (the lateral error less the map's own): what the
+  row-relative localization itself adds;
 - ``within_2sigma_fraction``: the share of ticks whose lateral error lies within twice the
   pose's own sigma (its largest, ``sigma_xy_m``);
 - ``start_lateral_m``: the lateral error while the robot stood at its start, before its
@@ -62,6 +70,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from mower_base.scenario import paper_scenario_path  # noqa: E402
 from mower_ctl.config import load_config, load_scenario  # noqa: E402
 from mower_ctl.sim import DEFAULT_CONFIG, SimRun  # noqa: E402
+from sim_hw.world import KIND_TRUNK  # noqa: E402
 
 LANE_M = 100.0
 HEADLAND_CAP_S = 900.0  # simulated seconds a headland block may take
@@ -103,6 +112,22 @@ def pose_step_m(prev, p) -> float:
     return abs(moved - abs(prev.speed_mps) * (p.stamp_s - prev.stamp_s))
 
 
+def map_offsets_m(run, s_m: np.ndarray, range_m: float) -> np.ndarray:
+    """At each truth place along the lane, the offset (m, left positive) of the lane's two
+    trunk rows as they stand from the map's lines there: a least-squares offset and slope over
+    the trunks within ``range_m`` along (see the module text)."""
+    half = run.sc.row.width_m / 2.0
+    sd = np.array([(o.s_m, o.d_m) for o in run.orchard.world.solids if o.kind == KIND_TRUNK])
+    near = np.abs(np.abs(sd[:, 1]) - half) < 0.5 * half  # the lane's own rows
+    s_t, e_t = sd[near, 0], sd[near, 1] - np.sign(sd[near, 1]) * half
+    out = np.zeros(len(s_m))
+    for k, s0 in enumerate(s_m):
+        m = np.abs(s_t - s0) <= range_m
+        a = np.column_stack([np.ones(int(m.sum())), s_t[m] - s0])
+        out[k] = np.linalg.lstsq(a, e_t[m], rcond=None)[0][0]
+    return out
+
+
 def one(seed: int, rows: bool, scatter_m: float, correlated: bool) -> dict:
     sc = lane(seed, scatter_m)
     run = SimRun(sc, config(rows, correlated))
@@ -114,7 +139,7 @@ def one(seed: int, rows: bool, scatter_m: float, correlated: bool) -> dict:
     # count from its first motion (1 cm); the first fix's error before that is printed apart
     off = np.hypot(tr.sd[:, 0] - tr.sd[0, 0], tr.sd[:, 1] - tr.sd[0, 1])
     t_move = float(tr.t_s[np.argmax(off > START_MOVED_M)]) if (off > START_MOVED_M).any() else 0.0
-    lat, head, along, sig, steps, standing = [], [], [], [], [], [0.0]
+    lat, head, along, sig, steps, standing, s_true = [], [], [], [], [], [0.0], []
     prev = None
     for p in poses:
         if not math.isfinite(p.sigma_xy_m):
@@ -128,15 +153,22 @@ def one(seed: int, rows: bool, scatter_m: float, correlated: bool) -> dict:
             standing.append(abs(float(d_est) - float(tr.sd[i, 1])))
             continue
         lat.append(float(d_est) - float(tr.sd[i, 1]))
+        s_true.append(float(tr.sd[i, 0]))
         along.append(float(s_est) - float(tr.sd[i, 0]))
         head.append(math.degrees(math.remainder(p.yaw_rad - float(tr.yaw_rad[i]), 2 * math.pi)))
         sig.append(p.sigma_xy_m)
     lat_a = np.abs(np.array(lat))
+    # a fit sees the robot against the standing trunks: its pose errs by minus their offset
+    map_err = -map_offsets_m(run, np.array(s_true), run.cfg.perception.row_fit.max_range_m)
+    rows_a = np.abs(np.array(lat) - map_err)
     return {
         "seed": seed,
         "fusion": "rows" if rows else "gnss_only",
         "lateral_max_m": float(lat_a.max()),
         "lateral_rms_m": float(math.sqrt(np.mean(lat_a**2))),
+        "map_lateral_max_m": float(np.abs(map_err).max()),
+        "rows_lateral_max_m": float(rows_a.max()),
+        "rows_lateral_rms_m": float(math.sqrt(np.mean(rows_a**2))),
         "heading_max_deg": float(np.abs(head).max()),
         "along_end_m": float(abs(along[-1])),
         "within_2sigma_fraction": float(np.mean(lat_a <= 2.0 * np.array(sig))),
@@ -254,7 +286,8 @@ def main() -> int:
     if args.headland:
         return print_headland(args)
     runs = each(one, args)
-    keys = ("lateral_max_m", "lateral_rms_m", "heading_max_deg", "along_end_m",
+    keys = ("lateral_max_m", "lateral_rms_m", "map_lateral_max_m", "rows_lateral_max_m",
+            "rows_lateral_rms_m", "heading_max_deg", "along_end_m",
             "recovery_step_m", "start_lateral_m", "first_motion_s", "sim_s")  # fmt: skip
     worst = {}
     for mode in ("rows", "gnss_only"):
