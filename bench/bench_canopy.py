@@ -38,9 +38,10 @@ the controller's map gives them, drawn from the seed (mower_base/scenario.World
 ``trunk_scatter_m``): rows laid out by tape and string are straight to "a few inches", GPS-guided
 planting to about an inch, and a trunk leans and thickens off its planted point. ``--jobs N``
 runs N seeds' runs at once (one process each; every run is lockstep, so the figures do not
-depend on it). ``--correlated``: the fusion takes a fit as new information only for its new
-trunks and a float fix for its share of the float's correlation time (``fusion.rows_reuse_max``
-1000, ``fusion.untrusted_correlation_s`` 10 s; both off by default, see docs/canopy.md).
+depend on it). The fusion's defaults take a fit as new information only for its new trunks and
+a float fix for its share of the float's correlation time (``fusion.rows_reuse_max`` 1000,
+``fusion.untrusted_correlation_s`` 10 s, see docs/canopy.md); ``--independent`` takes each fit
+and each fix as independent of the last (1 and 0 s, the defaults before 2026-12-25).
 
     python bench/bench_canopy.py --headland [--seeds FIRST:LAST]
 
@@ -91,16 +92,16 @@ def lane(seed: int, scatter_m: float):
     )  # fmt: skip
 
 
-CORRELATED = {"rows_reuse_max": 1000.0, "untrusted_correlation_s": 10.0}  # --correlated
+INDEPENDENT = {"rows_reuse_max": 1.0, "untrusted_correlation_s": 0.0}  # --independent
 
 
-def config(rows: bool, correlated: bool = False):
+def config(rows: bool, independent: bool = False):
     cfg = load_config(DEFAULT_CONFIG)
     r = dataclasses.replace
     fit = r(cfg.perception.row_fit, enabled=rows)
     return r(
         cfg,
-        fusion=r(cfg.fusion, **CORRELATED) if correlated else cfg.fusion,
+        fusion=r(cfg.fusion, **INDEPENDENT) if independent else cfg.fusion,
         control=r(cfg.control, cruise_mps=SPEED_MPS),
         perception=r(cfg.perception, row_fit=fit),
     )
@@ -128,9 +129,9 @@ def map_offsets_m(run, s_m: np.ndarray, range_m: float) -> np.ndarray:
     return out
 
 
-def one(seed: int, rows: bool, scatter_m: float, correlated: bool) -> dict:
+def one(seed: int, rows: bool, scatter_m: float, independent: bool) -> dict:
     sc = lane(seed, scatter_m)
-    run = SimRun(sc, config(rows, correlated))
+    run = SimRun(sc, config(rows, independent))
     poses = []
     run.ctl.add_frame_sink("poses", lambda f: poses.append(f.localized.pose))
     s = run.run()
@@ -191,13 +192,13 @@ def one(seed: int, rows: bool, scatter_m: float, correlated: bool) -> dict:
     }
 
 
-def headland(seed: int, rows: bool, scatter_m: float, correlated: bool) -> dict:
+def headland(seed: int, rows: bool, scatter_m: float, independent: bool) -> dict:
     from mower_ctl.mission.blockgen import BlockSpec, block_geojson
     from mower_ctl.mission.geomap import map_from_geojson
     from mower_ctl.mission.plan import plan_mission
     from mower_ctl.mission_sim import BlockRun
 
-    cfg = config(rows, correlated)
+    cfg = config(rows, independent)
     spec = BlockSpec(lanes=2, lane_width_m=4.0, row_length_m=30.0, headland_m=6.0)
     plan = plan_mission(map_from_geojson(block_geojson(spec), "headland block"), cfg.mission,
                         cfg.drives.track_width_m)  # fmt: skip
@@ -228,10 +229,10 @@ def headland(seed: int, rows: bool, scatter_m: float, correlated: bool) -> dict:
 
 
 def each(fn, args) -> list[dict]:
-    """``fn(seed, rows, scatter_m, correlated)`` for every seed, row fit on then off,
+    """``fn(seed, rows, scatter_m, independent)`` for every seed, row fit on then off,
     ``args.jobs`` at once."""
     todo = [
-        (seed, rows, args.scatter_m, args.correlated)
+        (seed, rows, args.scatter_m, args.independent)
         for seed in args.seeds
         for rows in (True, False)
     ]
@@ -277,9 +278,9 @@ def main() -> int:
         help=f"the trunks off the map's places, 1 sigma (default {SCATTER_M})",
     )
     ap.add_argument("--jobs", type=int, default=1, help="runs at once (default 1)")
-    ap.add_argument("--correlated", action="store_true",
-                    help="fusion weighs fits by their new trunks and float fixes by their "
-                    f"correlation: {CORRELATED}")  # fmt: skip
+    ap.add_argument("--independent", action="store_true",
+                    help="fusion takes each fit and each float fix as independent of the "
+                    f"last: {INDEPENDENT}")  # fmt: skip
     args = ap.parse_args()
     if not 0.0 <= args.scatter_m <= 0.5 or args.jobs < 1:
         ap.error("--scatter-m within [0, 0.5] and --jobs at least 1")

@@ -99,19 +99,21 @@ class FusionConfig:
         "table is a floor (a float solution's GST understates its error under canopy)",
     )
     rows_reuse_max: float = param(
-        1.0, ge=1, le=1e6,
+        1000.0, ge=1, le=1e6,
         doc="a fit's error is where its trunks stand off the lines, and the next scan sees the "
         "same trunks: above 1, a fit's covariance is scaled by its spread along the row over "
         "the travel since the last fit used, at most this (a robot standing still learns "
-        "next to nothing from one scene seen again); 1: each fit independent. The gate still "
-        "judges each fit by its own covariance",
+        "next to nothing from one scene seen again); 1: each fit independent (the default "
+        "before 2026-12-25; no real fit is: docs/canopy.md). The gate still judges each fit "
+        "by its own covariance",
     )  # fmt: skip
     untrusted_correlation_s: float = param(
-        0.0, ge=0, le=600,
+        10.0, ge=0, le=600,
         doc="a fix of a quality outside gst_trusted_qualities (float, single) errs alike for "
         "this long: its variance is scaled by this time over the time since the last one used, "
-        "so the fixes of one such time weigh as one (0: each fix independent); the gate still "
-        "judges each fix by its own sigma",
+        "so the fixes of one such time weigh as one (0: each fix independent); 10 s: a float's "
+        "wander under foliage lasts seconds to tens of seconds. The gate still judges each "
+        "fix by its own sigma",
     )  # fmt: skip
     gate_chi2_1dof: float = param(10.83, ge=0.1, le=1000, doc="Mahalanobis gate, 1 dof (99.9 %)")
     gate_chi2_2dof: float = param(13.82, ge=0.1, le=1000, doc="Mahalanobis gate, 2 dof (99.9 %)")

@@ -1,7 +1,13 @@
 """The row fit fused beside GNSS (mower_ctl/fusion.py ``on_rows``, issue 20): under RTK float
 with a lateral bias the lane's trunk rows hold the lateral offset and the heading; without a
 map's trunks the position along the row stays GNSS's and the odometry's, with them the trunks
-matched to the map hold it too."""
+matched to the map hold it too.
+
+Two fit models: ``row_fits`` gives fits whose errors are independent of one another (white),
+and the filter is told so (``INDEPENDENT``: each fit and each fix taken as new, the options
+off), to test the gate, the resets and the along-row match on their own; ``orchard_row_fits``
+gives fits as an orchard's trunks do (each fit's error its trunks', shared with the next), the
+case the defaults are made for (``fusion.rows_reuse_max``, ``fusion.untrusted_correlation_s``)."""
 
 from __future__ import annotations
 
@@ -17,6 +23,8 @@ from sim_hw.gnss_emitter import Degradation
 from tests.unit.test_fusion import ROW, simulate
 
 BIAS_M = 0.4  # the float solution's lateral error
+# every fit and every float fix taken as independent of the last: row_fits' white errors
+INDEPENDENT = FusionConfig(rows_reuse_max=1.0, untrusted_correlation_s=0.0)
 LAG_S = 0.06  # a fit describes the scan's pose, a tick or two back
 SIGMA_D_M, SIGMA_PSI_RAD = 0.02, math.radians(0.3)
 LEFT = (-math.cos(math.radians(ROW.bearing_deg)), math.sin(math.radians(ROW.bearing_deg)))
@@ -77,8 +85,8 @@ def row_fits(seed: int = 3, every_s: float = 0.1, along_sigma_m=None, alias_m=1.
 
 
 def test_under_a_biased_float_the_rows_hold_the_lane():
-    gnss_only = simulate(schedule=FLOAT)
-    fused = simulate(schedule=FLOAT, extra=row_fits())
+    gnss_only = simulate(schedule=FLOAT, fusion=INDEPENDENT)
+    fused = simulate(schedule=FLOAT, extra=row_fits(), fusion=INDEPENDENT)
     late = 10.0
     lat_gnss = gnss_only.arr("err_lateral", late)
     lat = fused.arr("err_lateral", late)
@@ -156,15 +164,15 @@ def test_a_wrong_fit_is_gated_out():
     """A fit 1 m off (the wrong pair of rows, a hedge taken for a row) is refused by the gate
     and counted; the lateral stays where the good fits hold it."""
     sometimes_wrong = every_tenth_wrong(row_fits())
-    run = simulate(schedule=FLOAT, extra=sometimes_wrong, fusion=FusionConfig())
+    run = simulate(schedule=FLOAT, extra=sometimes_wrong, fusion=INDEPENDENT)
     c = run.ekf.counters
     assert c["rows_rejected"] >= 0.08 * (c["rows_accepted"] + c["rows_rejected"])
     assert np.abs(run.arr("err_lateral", 10.0)).max() < 0.05
 
 
 def test_with_the_maps_trunks_the_position_along_the_row_is_held_too():
-    gnss_only = simulate(schedule=FLOAT_2D)
-    fused = simulate(schedule=FLOAT_2D, extra=row_fits(along_sigma_m=0.03))
+    gnss_only = simulate(schedule=FLOAT_2D, fusion=INDEPENDENT)
+    fused = simulate(schedule=FLOAT_2D, extra=row_fits(along_sigma_m=0.03), fusion=INDEPENDENT)
     late = 10.0
     assert float(np.mean(gnss_only.arr("err_along", late))) > 0.35  # the float's along bias
     along = fused.arr("err_along", late)
@@ -214,12 +222,12 @@ def test_a_float_jump_does_not_reset_a_position_the_trunks_hold():
     """A float fix 3 m off for 4 s: the gate refuses it; after gnss_reset_after_s the filter
     would take itself to be wrong and move to the fix, unless the map's trunks held both axes
     meanwhile. With them it stays; with the lateral rows alone it resets onto the jump."""
-    held = simulate(schedule=JUMP, extra=row_fits(along_sigma_m=0.03))
+    held = simulate(schedule=JUMP, extra=row_fits(along_sigma_m=0.03), fusion=INDEPENDENT)
     c = held.ekf.counters
     assert c.get("gnss_reset", 0) == 0 and c["gnss_reset_refused_trunks"] >= 1
     assert np.abs(held.arr("err_along", 10.0)).max() < 0.08
     assert np.abs(held.arr("err_lateral", 10.0)).max() < 0.05
-    lateral_only = simulate(schedule=JUMP, extra=row_fits())
+    lateral_only = simulate(schedule=JUMP, extra=row_fits(), fusion=INDEPENDENT)
     assert lateral_only.ekf.counters.get("gnss_reset", 0) >= 1
 
 
@@ -249,12 +257,14 @@ def test_rows_refused_by_a_filter_that_followed_the_float_take_it_back():
     the escape it stays off."""
     start = 20.0
     locked = simulate(
-        schedule=FLOAT, extra=late_rows(start), fusion=FusionConfig(rows_reset_after_s=0.0)
+        schedule=FLOAT,
+        extra=late_rows(start),
+        fusion=dataclasses.replace(INDEPENDENT, rows_reset_after_s=0.0),
     )
     c = locked.ekf.counters
     assert c["rows_rejected"] > 100 and "rows_reset" not in c
     assert np.abs(locked.arr("err_lateral", start + 5.0)).min() > 0.25  # the float's, believed
-    run = simulate(schedule=FLOAT, extra=late_rows(start))
+    run = simulate(schedule=FLOAT, extra=late_rows(start), fusion=INDEPENDENT)
     c = run.ekf.counters
     assert c["rows_reset"] == 1 and c["rows_accepted"] > 100
     assert run.ekf.reset_count == 1
@@ -264,6 +274,12 @@ def test_rows_refused_by_a_filter_that_followed_the_float_take_it_back():
     assert 0.3 < shift < 0.5
     lat = run.arr("err_lateral", start + 2.0)
     assert np.abs(lat).max() < 0.05
+    # the defaults weigh the float's 20 s as the two fixes its correlation time allows: the
+    # filter stays unsure of it, and takes the rows as they come, with no lock-out to escape
+    honest = simulate(schedule=FLOAT, extra=late_rows(start))
+    c = honest.ekf.counters
+    assert "rows_reset" not in c and honest.ekf.reset_count == 0
+    assert c["rows_accepted"] > 300 and c.get("rows_rejected", 0) < 0.02 * c["rows_accepted"]
 
 
 def test_another_lanes_rows_or_rows_that_disagree_with_rtk_fixed_move_nothing():
@@ -280,16 +296,17 @@ def test_another_lanes_rows_or_rows_that_disagree_with_rtk_fixed_move_nothing():
 
 
 def test_a_robot_standing_still_or_fits_on_one_row_never_move_the_filter():
-    """A filter made sure of a float position by 100 fixes on one spot, then fits 0.4 m off
-    for 3 s. Standing still, each scan shows the same scene: they agree with one another
-    whatever is wrong with them, so they never move the filter. Nor do fits that rest on one
-    row only."""
+    """A filter made sure of a float position by 100 fixes on one spot (told they are
+    independent: the defaults weigh them as the one fix their correlation time allows, and
+    the filter, unsure, takes the first fit), then fits 0.4 m off for 3 s. Standing still,
+    each scan shows the same scene: they agree with one another whatever is wrong with them,
+    so they never move the filter. Nor do fits that rest on one row only."""
     from mower_base.messages import GnssFix, GnssHeading
     from mower_ctl.fusion import PoseEkf
     from tests.unit.test_fusion import DATUM
 
     for left, right in ((10, 10), (10, 0)):
-        ekf = PoseEkf(DATUM)
+        ekf = PoseEkf(DATUM, INDEPENDENT)
         ekf.handle(GnssHeading(0.0, ROW.bearing_deg))
         for k in range(100):
             ekf.handle(GnssFix(0.1 * k, DATUM[0], DATUM[1], DATUM[2], 5))
@@ -354,20 +371,16 @@ def test_a_standing_robot_s_run_is_kept_to_its_cap_and_judged_once_it_drives():
 
 
 @pytest.mark.parametrize("seed", [3, 4])
-def test_fits_that_repeat_their_trunks_are_not_taken_as_new_unless_told(seed):
+def test_fits_that_repeat_their_trunks_are_not_taken_as_new(seed):
     """Fits of one orchard (orchard_row_fits: each fit's error is its trunks' own, shared with
-    the next fits) under a float 0.4 m off. Taken as independent (the defaults) the filter is
-    accurate across the lane but sure of it beyond what it knows: most of its lateral errors
-    lie outside twice its own lateral sigma. With a fit weighed by its new trunks
-    (``rows_reuse_max``) and a float's fixes by their correlation (``untrusted_correlation_s``)
-    the sigma covers the error, still within 5 cm."""
+    the next fits) under a float 0.4 m off. With the defaults a fit is weighed by its new
+    trunks (``rows_reuse_max``) and a float's fixes by their correlation
+    (``untrusted_correlation_s``): the sigma covers the error, within 5 cm. Taken as
+    independent (``INDEPENDENT``) the filter is accurate across the lane but sure of it beyond
+    what it knows: most of its lateral errors lie outside twice its own lateral sigma."""
     late = 10.0
-    plain = simulate(schedule=FLOAT, extra=orchard_row_fits(seed=seed))
-    told = simulate(
-        schedule=FLOAT,
-        extra=orchard_row_fits(seed=seed),
-        fusion=FusionConfig(rows_reuse_max=1000.0, untrusted_correlation_s=10.0),
-    )
+    plain = simulate(schedule=FLOAT, extra=orchard_row_fits(seed=seed), fusion=INDEPENDENT)
+    told = simulate(schedule=FLOAT, extra=orchard_row_fits(seed=seed))
 
     def covered(run) -> float:
         return float(
@@ -383,12 +396,13 @@ def test_fits_that_repeat_their_trunks_are_not_taken_as_new_unless_told(seed):
     assert c["rows_accepted"] > 300 and c.get("rows_rejected", 0) == 0
 
 
-TOLD = FusionConfig(rows_reuse_max=1000.0, untrusted_correlation_s=10.0)
+TOLD = FusionConfig()  # the defaults: fits weighed by their new trunks, float fixes by their time
 
 
-def test_told_the_gate_still_judges_each_fit_and_fix_by_its_own_error():
+def test_the_gate_still_judges_each_fit_and_fix_by_its_own_error():
     """A fit or a fix weighed as a repetition is still gated by its own covariance: a fit
-    1 m off and a float jump of 3 m are refused as without the options."""
+    1 m off and a float jump of 3 m are refused as they are by a filter told that each is
+    independent (``INDEPENDENT``)."""
     # 2 cm fits: scaled by their repetition, a fit 1 m off would pass a gate on that
     sometimes_wrong = every_tenth_wrong(row_fits())
     clean = np.abs(simulate(schedule=FLOAT, extra=row_fits(), fusion=TOLD).arr("err_lateral", 10.0))
@@ -402,10 +416,10 @@ def test_told_the_gate_still_judges_each_fit_and_fix_by_its_own_error():
     assert np.abs(held.arr("err_along", 10.0)).max() < 0.08
 
 
-def test_told_a_robot_standing_still_learns_next_to_nothing_from_one_scene_again():
-    """100 fits of one scene at a standstill: told, the filter's variance across the lane is
-    about what the first fit left (the scene's trunks are the same each time); untold, it
-    falls a hundredfold."""
+def test_a_robot_standing_still_learns_next_to_nothing_from_one_scene_again():
+    """100 fits of one scene at a standstill: with the defaults the filter's variance across
+    the lane is about what the first fit left (the scene's trunks are the same each time);
+    told that each is independent, it falls a hundredfold."""
     from mower_base.messages import GnssFix, GnssHeading
     from mower_ctl.fusion import PoseEkf
     from tests.unit.test_fusion import DATUM
@@ -428,18 +442,18 @@ def test_told_a_robot_standing_still_learns_next_to_nothing_from_one_scene_again
 
     for off_m in (0.0, 3.0):  # 3 m: every fit refused across, its along match still taken
         told = np.array(variances(TOLD, 100, off_m)) / np.array(variances(TOLD, 1, off_m))
-        untold = np.array(variances(FusionConfig(), 100, off_m)) / np.array(
-            variances(FusionConfig(), 1, off_m)
+        untold = np.array(variances(INDEPENDENT, 100, off_m)) / np.array(
+            variances(INDEPENDENT, 1, off_m)
         )
         assert told[1] > 0.8 and untold[1] < 0.02, (off_m, told, untold)
         if off_m == 0.0:
             assert told[0] > 0.8 and untold[0] < 0.02, (told, untold)
 
 
-def test_told_a_float_fix_delivered_twice_or_late_adds_next_to_nothing():
+def test_a_float_fix_delivered_twice_or_late_adds_next_to_nothing():
     """A float fix repeated (the same epoch read twice) or older than the last one used
-    is a repetition of what was fused: told, the second moves the position by under a
-    millimetre; untold, it pulls as far again as a new fix."""
+    is a repetition of what was fused: with the defaults the second moves the position by
+    under a millimetre; told that each is independent, it pulls as far again as a new fix."""
     from mower_base.messages import GnssFix, GnssHeading
     from mower_ctl.fusion import PoseEkf
     from tests.unit.test_fusion import DATUM
@@ -457,4 +471,4 @@ def test_told_a_float_fix_delivered_twice_or_late_adds_next_to_nothing():
 
     for at_s in (1.0, 0.9):
         assert moved_by_second(TOLD, at_s) < 1e-3
-        assert moved_by_second(FusionConfig(), at_s) > 0.01
+        assert moved_by_second(INDEPENDENT, at_s) > 0.01
