@@ -12,11 +12,13 @@ worst over the seeds, against the simulator's truth:
   robot's first motion;
 - ``heading_max_deg``: its heading error;
 - ``along_end_m``: its error along the row where the run ended;
-- ``map_lateral_max_m``: the map's own error at the robot's place, the bound no fusion of these
-  fits can beat: the lane's two rows of trunks as they stand within the fit's range along the
-  row (``perception.row_fit.max_range_m``), fitted by least squares (a common offset and a
-  slope) against the map's lines; a fit measures the robot against those trunks, so the fused
-  pose errs by minus that offset however good the sensor;
+- ``map_lateral_max_m``: the map's own error at the robot's place as one fit sees it: the
+  lane's two rows of trunks as they stand within the fit's range along the row
+  (``perception.row_fit.max_range_m``), fitted by least squares (a common offset and a slope)
+  against the map's lines. A fit measures the robot against those trunks, so a fit with a
+  perfect sensor errs by minus that offset. A filter that carries what it learnt from the
+  trunks behind may do better inside the lane; at the lane's start, where only the trunks
+  ahead are in range, nothing can;
 - ``rows_lateral_max_m``, ``rows_lateral_rms_m``: the lateral error measured against those
   standing trunks instead of the map's lines (the lateral error less the map's own): what the
   row-relative localization itself adds;

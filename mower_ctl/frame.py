@@ -78,6 +78,7 @@ class Localized:
     reset_shift_row_m: tuple[float, float] | None = None  # the position's jumps this tick (s, d)
     rows_used_s: float | None = None  # the scan time of the newest row fit the filter took
     rows_lateral_sigma_m: float = float("inf")  # that fit's lateral sigma
+    sigma_across_rows_m: float = float("inf")  # the fused position's sigma across those rows
     # the same in ENU: the sum of every reset's jump since the last tick (Pose2D's own
     # reset_shift_enu_m is the last reset's alone)
     reset_shift_enu_m: tuple[float, float] | None = None

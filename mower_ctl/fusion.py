@@ -733,6 +733,16 @@ class PoseEkf:
             reset_shift_enu_m=self.last_reset_shift_m,
         )
 
+    def sigma_across_m(self, bearing_deg: float) -> float:
+        """The position's sigma across rows of this bearing (+s clockwise from north)."""
+        if not self.have_position:
+            return math.inf
+        b = math.radians(bearing_deg)
+        lx, ly = -math.cos(b), math.sin(b)  # +d in ENU (rows' left)
+        P = self.ekf.P
+        var = lx * lx * P[IX, IX] + 2.0 * lx * ly * P[IX, IY] + ly * ly * P[IY, IY]
+        return math.sqrt(max(0.0, float(var)))
+
     @property
     def gyro_bias_radps(self) -> float:
         return float(self.x[IB])

@@ -103,6 +103,7 @@ class Guard:
             gnss_last_used_s=fix.stamp_s if fix is not None else None,
             pose_reset_s=pose.reset_stamp_s,
             pose_sigma_xy_m=pose.sigma_xy_m,
+            pose_sigma_across_m=loc.sigma_across_rows_m,
             drives_enabled=drives_enabled,
             drive_heartbeat_age_s=hb_age,
             drive_faults=faults,

@@ -33,7 +33,8 @@ class Localizer:
         self._roll_pitch = (0.0, 0.0)
         self._resets_seen = 0
         self._shift_seen_m = (0.0, 0.0)  # the filter's reset_shift_sum_m at the last tick
-        self._rows_used: tuple[float, float] | None = None  # (scan time, lateral sigma)
+        # (scan time, lateral sigma, the rows' bearing) of the newest fit the filter took
+        self._rows_used: tuple[float, float, float] | None = None
 
     def update(self, d: Drained, now: float, rows: RowMeasurement | None = None) -> Localized:
         """``rows``: the lane's trunk rows fitted in the last tick's scan (sight stage)."""
@@ -41,7 +42,7 @@ class Localizer:
         fused = False
         if rows is not None:
             if ekf.on_rows(rows):
-                self._rows_used = (rows.stamp_s, rows.fit.lateral_sigma_m)
+                self._rows_used = (rows.stamp_s, rows.fit.lateral_sigma_m, rows.rows.bearing_deg)
             fused = True
         for msg in d.gnss:
             used = ekf.handle(msg)
@@ -78,6 +79,7 @@ class Localizer:
                 math.hypot(*shift_enu),
                 f" ({n} resets)" if n > 1 else "",
             )
+        used = self._rows_used
         return Localized(
             pose=pose,
             last_fix=self._last_fix,
@@ -87,6 +89,7 @@ class Localizer:
             roll_pitch_rad=self._roll_pitch,
             reset_shift_row_m=shift,
             reset_shift_enu_m=shift_enu,
-            rows_used_s=self._rows_used[0] if self._rows_used else None,
-            rows_lateral_sigma_m=self._rows_used[1] if self._rows_used else math.inf,
+            rows_used_s=used[0] if used else None,
+            rows_lateral_sigma_m=used[1] if used else math.inf,
+            sigma_across_rows_m=ekf.sigma_across_m(used[2]) if used else math.inf,
         )

@@ -15,8 +15,10 @@ corrections older than their limit (``corrections_stale``) degrade the run witho
 it: slow, blade off, before the receiver itself drops to float (``Decision.degraded``).
 Below RTK fixed the robot slows and the blade stops, unless a good row fit holds it in its
 lane (``lane_held``: the lane's trunk rows fitted in the scans, mower_ctl/rowfit.py): then it
-mows on at full speed while a fix below fixed is in use. Without any fix it slows and stops
-after ``gnss_no_fix_stop_s`` as before: along the row the position is GNSS's.
+mows on at full speed while a fix below fixed is in use, and ``pose_uncertain`` judges the
+pose's sigma across the lane's rows, not its largest (along the row it is the float's). Without
+any fix it slows and stops after ``gnss_no_fix_stop_s`` as before: along the row the position
+is GNSS's.
 :func:`gate` is the last stage before CAN: it may only reduce or zero a command, and NaN or
 infinite values never pass. Pure: the loop feeds it.
 """
@@ -125,6 +127,7 @@ class Inputs:
     operator_link_lost: bool = False  # the link policy asks for a pause (no broker)
     corrections_stale: bool = False  # the RTK corrections are older than their limit
     lane_held: bool = False  # a good row fit holds the robot in its lane (issue 20)
+    pose_sigma_across_m: float = math.inf  # the pose's sigma across that lane's rows
     path_blocked: bool = False  # the planner's rollout finds no way past (navigate.py)
     travelled_m: float = 0.0  # the fused pose's distance since the last tick (0 over a reset)
     turning: bool = False  # a block's headland turn or touch-up: no lane's rows to hold it
@@ -326,7 +329,10 @@ class Supervisor:
             pause.append(Reason.IMU_STALE)
         if _age(now, i.pose_last_s) > c.pose_timeout_s:
             pause.append(Reason.POSE_STALE)
-        if not (i.pose_sigma_xy_m <= c.max_sigma_xy_m):  # NaN counts as bad
+        # in a held lane the pose is judged across its rows: along them it is the float's
+        # (decimetres, honest), and the trunks that bound the lane are beside the robot
+        sigma = i.pose_sigma_across_m if self._lane_holds(i) else i.pose_sigma_xy_m
+        if not (sigma <= c.max_sigma_xy_m):  # NaN counts as bad
             pause.append(Reason.POSE_UNCERTAIN)
         if _age(now, i.gnss_last_used_s) > c.gnss_no_fix_stop_s:
             pause.append(Reason.GNSS_LOST)

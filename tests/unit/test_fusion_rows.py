@@ -4,7 +4,7 @@ map's trunks the position along the row stays GNSS's and the odometry's, with th
 matched to the map hold it too.
 
 Two fit models: ``row_fits`` gives fits whose errors are independent of one another (white),
-and the filter is told so (``INDEPENDENT``: each fit and each fix taken as new, the options
+and the filter is told so (``INDEPENDENT``: each fit and each fix taken as new, both settings
 off), to test the gate, the resets and the along-row match on their own; ``orchard_row_fits``
 gives fits as an orchard's trunks do (each fit's error its trunks', shared with the next), the
 case the defaults are made for (``fusion.rows_reuse_max``, ``fusion.untrusted_correlation_s``)."""
@@ -25,6 +25,8 @@ from tests.unit.test_fusion import ROW, simulate
 BIAS_M = 0.4  # the float solution's lateral error
 # every fit and every float fix taken as independent of the last: row_fits' white errors
 INDEPENDENT = FusionConfig(rows_reuse_max=1.0, untrusted_correlation_s=0.0)
+# fits weighed by their new trunks, float fixes by their correlation time: the defaults (below)
+TOLD = FusionConfig(rows_reuse_max=1000.0, untrusted_correlation_s=10.0)
 LAG_S = 0.06  # a fit describes the scan's pose, a tick or two back
 SIGMA_D_M, SIGMA_PSI_RAD = 0.02, math.radians(0.3)
 LEFT = (-math.cos(math.radians(ROW.bearing_deg)), math.sin(math.radians(ROW.bearing_deg)))
@@ -231,10 +233,10 @@ def test_a_float_jump_does_not_reset_a_position_the_trunks_hold():
     assert lateral_only.ekf.counters.get("gnss_reset", 0) >= 1
 
 
-def late_rows(start_s: float, shift_m: float = 0.0):
+def late_rows(start_s: float, shift_m: float = 0.0, good=None):
     """The row fits from ``start_s`` on (before it the lane's rows were out of sight), each
-    ``shift_m`` off across the lane (0: right)."""
-    good = row_fits()
+    ``shift_m`` off across the lane (0: right); ``good``: the fits (default ``row_fits()``)."""
+    good = good or row_fits()
 
     def extra(t, st):
         if t < start_s:
@@ -242,7 +244,7 @@ def late_rows(start_s: float, shift_m: float = 0.0):
         out = good(t, st)
         for i, m in enumerate(out):
             f = m.fit
-            moved = RowFit(f.lateral_m + shift_m, f.heading_rad, f.cov, 10, 10, 0.02, 20.0)
+            moved = dataclasses.replace(f, lateral_m=f.lateral_m + shift_m)
             out[i] = RowMeasurement(moved, m.rows, m.stamp_s)
         return out
 
@@ -274,12 +276,21 @@ def test_rows_refused_by_a_filter_that_followed_the_float_take_it_back():
     assert 0.3 < shift < 0.5
     lat = run.arr("err_lateral", start + 2.0)
     assert np.abs(lat).max() < 0.05
-    # the defaults weigh the float's 20 s as the two fixes its correlation time allows: the
-    # filter stays unsure of it, and takes the rows as they come, with no lock-out to escape
-    honest = simulate(schedule=FLOAT, extra=late_rows(start))
+    # weighed by their correlation time (TOLD, the defaults) the float's 20 s count as two
+    # fixes: the filter stays unsure of them and takes an orchard's rows as they come, with no
+    # lock-out to escape, and its sigma covers its error
+    fits = late_rows(start, good=orchard_row_fits())
+    honest = simulate(schedule=FLOAT, extra=fits, fusion=TOLD)
     c = honest.ekf.counters
     assert "rows_reset" not in c and honest.ekf.reset_count == 0
     assert c["rows_accepted"] > 300 and c.get("rows_rejected", 0) < 0.02 * c["rows_accepted"]
+    lat = honest.arr("err_lateral", start + 2.0)
+    assert np.abs(lat).max() < 0.05
+    # the first fit of the lane counts whole, and this one is 3 of its sigmas off (its trunks
+    # stand to one side): for 3 s the error is outside 2 sigma, then inside it
+    assert np.mean(np.abs(lat) <= 2 * honest.arr("sigma_lateral", start + 2.0)) >= 0.9
+    late = honest.arr("err_lateral", start + 5.0)
+    assert np.all(np.abs(late) <= 2 * honest.arr("sigma_lateral", start + 5.0))
 
 
 def test_another_lanes_rows_or_rows_that_disagree_with_rtk_fixed_move_nothing():
@@ -295,7 +306,7 @@ def test_another_lanes_rows_or_rows_that_disagree_with_rtk_fixed_move_nothing():
     assert np.abs(fixed.arr("err_lateral", 10.0)).max() < 0.05
 
 
-def test_a_robot_standing_still_or_fits_on_one_row_never_move_the_filter():
+def test_a_standing_robot_s_fits_or_one_row_s_never_unlock_a_filter_sure_of_its_float():
     """A filter made sure of a float position by 100 fixes on one spot (told they are
     independent: the defaults weigh them as the one fix their correlation time allows, and
     the filter, unsure, takes the first fit), then fits 0.4 m off for 3 s. Standing still,
@@ -380,7 +391,7 @@ def test_fits_that_repeat_their_trunks_are_not_taken_as_new(seed):
     what it knows: most of its lateral errors lie outside twice its own lateral sigma."""
     late = 10.0
     plain = simulate(schedule=FLOAT, extra=orchard_row_fits(seed=seed), fusion=INDEPENDENT)
-    told = simulate(schedule=FLOAT, extra=orchard_row_fits(seed=seed))
+    told = simulate(schedule=FLOAT, extra=orchard_row_fits(seed=seed), fusion=TOLD)
 
     def covered(run) -> float:
         return float(
@@ -396,7 +407,8 @@ def test_fits_that_repeat_their_trunks_are_not_taken_as_new(seed):
     assert c["rows_accepted"] > 300 and c.get("rows_rejected", 0) == 0
 
 
-TOLD = FusionConfig()  # the defaults: fits weighed by their new trunks, float fixes by their time
+def test_the_defaults_weigh_fits_by_their_new_trunks_and_float_fixes_by_their_time():
+    assert FusionConfig() == TOLD
 
 
 def test_the_gate_still_judges_each_fit_and_fix_by_its_own_error():
@@ -417,9 +429,9 @@ def test_the_gate_still_judges_each_fit_and_fix_by_its_own_error():
 
 
 def test_a_robot_standing_still_learns_next_to_nothing_from_one_scene_again():
-    """100 fits of one scene at a standstill: with the defaults the filter's variance across
-    the lane is about what the first fit left (the scene's trunks are the same each time);
-    told that each is independent, it falls a hundredfold."""
+    """100 fits of one scene at a standstill: weighed by their new trunks (TOLD, the
+    defaults) the filter's variance across the lane is about what the first fit left (the
+    scene's trunks are the same each time); taken as independent, it falls a hundredfold."""
     from mower_base.messages import GnssFix, GnssHeading
     from mower_ctl.fusion import PoseEkf
     from tests.unit.test_fusion import DATUM
@@ -441,19 +453,20 @@ def test_a_robot_standing_still_learns_next_to_nothing_from_one_scene_again():
         return float(across @ P @ across), float(along @ P @ along)
 
     for off_m in (0.0, 3.0):  # 3 m: every fit refused across, its along match still taken
-        told = np.array(variances(TOLD, 100, off_m)) / np.array(variances(TOLD, 1, off_m))
-        untold = np.array(variances(INDEPENDENT, 100, off_m)) / np.array(
+        weighed = np.array(variances(TOLD, 100, off_m)) / np.array(variances(TOLD, 1, off_m))
+        independent = np.array(variances(INDEPENDENT, 100, off_m)) / np.array(
             variances(INDEPENDENT, 1, off_m)
         )
-        assert told[1] > 0.8 and untold[1] < 0.02, (off_m, told, untold)
+        assert weighed[1] > 0.8 and independent[1] < 0.02, (off_m, weighed, independent)
         if off_m == 0.0:
-            assert told[0] > 0.8 and untold[0] < 0.02, (told, untold)
+            assert weighed[0] > 0.8 and independent[0] < 0.02, (weighed, independent)
 
 
 def test_a_float_fix_delivered_twice_or_late_adds_next_to_nothing():
     """A float fix repeated (the same epoch read twice) or older than the last one used
-    is a repetition of what was fused: with the defaults the second moves the position by
-    under a millimetre; told that each is independent, it pulls as far again as a new fix."""
+    is a repetition of what was fused: weighed by the correlation time (TOLD, the defaults)
+    the second moves the position by under a millimetre; taken as independent, it pulls as
+    far again as a new fix."""
     from mower_base.messages import GnssFix, GnssHeading
     from mower_ctl.fusion import PoseEkf
     from tests.unit.test_fusion import DATUM
@@ -472,3 +485,20 @@ def test_a_float_fix_delivered_twice_or_late_adds_next_to_nothing():
     for at_s in (1.0, 0.9):
         assert moved_by_second(TOLD, at_s) < 1e-3
         assert moved_by_second(INDEPENDENT, at_s) > 0.01
+
+
+def test_the_sigma_across_the_rows_is_the_position_s_along_their_left():
+    """PoseEkf.sigma_across_m: the position's variance along the rows' left (+d) direction,
+    whatever their bearing; infinite before a position."""
+    from mower_ctl.fusion import IX, IY, PoseEkf
+    from tests.unit.test_fusion import DATUM
+
+    ekf = PoseEkf(DATUM)
+    assert ekf.sigma_across_m(30.0) == math.inf
+    ekf.have_position = True
+    P = ekf.ekf.P
+    P[IX, IX], P[IY, IY], P[IX, IY] = 0.3**2, 0.02**2, 0.0  # sure north, unsure east
+    P[IY, IX] = 0.0
+    assert ekf.sigma_across_m(0.0) == pytest.approx(0.3)  # rows running north: across is east
+    assert ekf.sigma_across_m(90.0) == pytest.approx(0.02)  # rows running east
+    assert ekf.sigma_across_m(45.0) == pytest.approx(math.sqrt((0.3**2 + 0.02**2) / 2))

@@ -38,10 +38,33 @@ def test_the_lane_is_held_by_a_recent_good_fit_only(used_s, sigma_m, held):
 
 def test_under_float_a_held_lane_keeps_speed_and_blade_and_a_lost_hold_degrades():
     sup = running_supervisor()
-    d = sup.update(inputs(1.0, gnss_quality=FLOAT, lane_held=True))
+    d = sup.update(inputs(1.0, gnss_quality=FLOAT, lane_held=True, pose_sigma_across_m=0.02))
     assert d.speed_scale == 1.0 and d.blade_on
     d = sup.update(inputs(1.02, gnss_quality=FLOAT, lane_held=False))  # the fit went stale
     assert d.speed_scale == pytest.approx(CFG.degraded_speed_scale) and not d.blade_on
+
+
+def test_in_a_held_lane_the_pose_is_judged_across_its_rows():
+    """Under float the pose's sigma along the row is the float's (about 0.28 m once its
+    correlation is counted), above safety.max_sigma_xy_m; in a held lane the supervisor judges
+    the sigma across the lane's rows: it mows on while that is small, pauses on
+    pose_uncertain when it is not, and judges the largest sigma again once the hold is lost
+    or no fix is in use."""
+    from mower_ctl.safety import Reason
+
+    along = CFG.max_sigma_xy_m + 0.03
+    sup = running_supervisor()
+    d = sup.update(inputs(1.0, gnss_quality=FLOAT, lane_held=True, pose_sigma_xy_m=along,
+                          pose_sigma_across_m=0.02))  # fmt: skip
+    assert d.speed_scale == 1.0 and d.blade_on and Reason.POSE_UNCERTAIN not in d.reasons
+    d = sup.update(inputs(1.02, gnss_quality=FLOAT, lane_held=True, pose_sigma_xy_m=along,
+                          pose_sigma_across_m=along))  # fmt: skip
+    assert Reason.POSE_UNCERTAIN in d.reasons and d.speed_scale == 0.0 and not d.blade_on
+    for held, quality in ((False, FLOAT), (True, 0)):
+        sup = running_supervisor()
+        d = sup.update(inputs(1.0, gnss_quality=quality, lane_held=held, pose_sigma_xy_m=along,
+                              pose_sigma_across_m=0.02))  # fmt: skip
+        assert Reason.POSE_UNCERTAIN in d.reasons and d.speed_scale == 0.0, (held, quality)
 
 
 def test_a_held_lane_without_any_fix_slows_and_stops_as_before():
@@ -72,7 +95,7 @@ def test_driven_too_far_neither_fixed_nor_held_stops_until_either_returns():
     for _ in range(int(0.5 * limit / step_m)):
         d = tick(travelled_m=step_m)
     assert d.state is State.RUNNING and sup.unheld_m == pytest.approx(0.5 * limit)
-    d = tick(travelled_m=step_m, lane_held=True)  # a lane held: counted again from 0
+    d = tick(travelled_m=step_m, lane_held=True, pose_sigma_across_m=0.02)  # held: from 0
     assert sup.unheld_m == 0.0 and d.speed_scale == 1.0
     for _ in range(int(2 * limit / step_m)):  # on a pass, unheld: slowed, never counted
         d = tick(travelled_m=step_m, turning=False)
