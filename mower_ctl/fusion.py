@@ -713,10 +713,9 @@ class PoseEkf:
         t = self.t_s if self.t_s is not None else (now_s or 0.0)
         x = self.x
         P = self.ekf.P
-        if self.have_position:
+        sigma_xy = math.inf
+        if self.have_position and np.isfinite(P[:2, :2]).all():  # a NaN never reads as sure
             sigma_xy = math.sqrt(max(0.0, float(np.linalg.eigvalsh(P[:2, :2])[-1])))
-        else:
-            sigma_xy = math.inf
         sigma_yaw = math.sqrt(max(0.0, float(P[IYAW, IYAW]))) if self.have_yaw else math.inf
         return Pose2D(
             stamp_s=t,
@@ -740,8 +739,8 @@ class PoseEkf:
         b = math.radians(bearing_deg)
         lx, ly = -math.cos(b), math.sin(b)  # +d in ENU (rows' left)
         P = self.ekf.P
-        var = lx * lx * P[IX, IX] + 2.0 * lx * ly * P[IX, IY] + ly * ly * P[IY, IY]
-        return math.sqrt(max(0.0, float(var)))
+        var = float(lx * lx * P[IX, IX] + 2.0 * lx * ly * P[IX, IY] + ly * ly * P[IY, IY])
+        return math.sqrt(var) if math.isfinite(var) and var >= 0.0 else math.inf
 
     @property
     def gyro_bias_radps(self) -> float:

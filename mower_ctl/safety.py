@@ -15,8 +15,9 @@ corrections older than their limit (``corrections_stale``) degrade the run witho
 it: slow, blade off, before the receiver itself drops to float (``Decision.degraded``).
 Below RTK fixed the robot slows and the blade stops, unless a good row fit holds it in its
 lane (``lane_held``: the lane's trunk rows fitted in the scans, mower_ctl/rowfit.py): then it
-mows on at full speed while a fix below fixed is in use, and ``pose_uncertain`` judges the
-pose's sigma across the lane's rows, not its largest (along the row it is the float's). Without
+mows on at full speed while a fix below fixed is in use; under RTK float, off a turn,
+``pose_uncertain`` then judges the pose's sigma across the lane's rows, not its largest (along
+the row it is the float's, decimetres; a single or DGPS fix's metres still pause). Without
 any fix it slows and stops after ``gnss_no_fix_stop_s`` as before: along the row the position
 is GNSS's.
 :func:`gate` is the last stage before CAN: it may only reduce or zero a command, and NaN or
@@ -329,9 +330,11 @@ class Supervisor:
             pause.append(Reason.IMU_STALE)
         if _age(now, i.pose_last_s) > c.pose_timeout_s:
             pause.append(Reason.POSE_STALE)
-        # in a held lane the pose is judged across its rows: along them it is the float's
-        # (decimetres, honest), and the trunks that bound the lane are beside the robot
-        sigma = i.pose_sigma_across_m if self._lane_holds(i) else i.pose_sigma_xy_m
+        # in a held lane under RTK float the pose is judged across its rows: along them it is
+        # the float's (decimetres, honest), and the trunks that bound the lane are beside the
+        # robot; a single or DGPS fix (metres along the row) and a turn judge the largest
+        across = self._lane_holds(i) and i.gnss_quality == FixQuality.RTK_FLOAT and not i.turning
+        sigma = i.pose_sigma_across_m if across else i.pose_sigma_xy_m
         if not (sigma <= c.max_sigma_xy_m):  # NaN counts as bad
             pause.append(Reason.POSE_UNCERTAIN)
         if _age(now, i.gnss_last_used_s) > c.gnss_no_fix_stop_s:

@@ -91,7 +91,8 @@ class SafetyConfig:
     slow_speed_scale: float = param(0.4, gt=0, le=1, doc="something in the slow zone")
     max_sigma_xy_m: float = param(
         0.25, gt=0, le=10,
-        doc="worse pose uncertainty: stop (in a held lane, the uncertainty across its rows)",
+        doc="worse pose uncertainty: stop (in a held lane under RTK float, off a turn: the "
+        "uncertainty across its rows)",
     )  # fmt: skip
     blade_max_sigma_xy_m: float = param(0.1, gt=0, le=10)
     stop_zone: ZoneConfig = param(default_factory=ZoneConfig)

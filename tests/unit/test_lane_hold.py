@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import pytest
 
 from mower_base.messages import FixQuality, Pose2D
@@ -60,11 +61,40 @@ def test_in_a_held_lane_the_pose_is_judged_across_its_rows():
     d = sup.update(inputs(1.02, gnss_quality=FLOAT, lane_held=True, pose_sigma_xy_m=along,
                           pose_sigma_across_m=along))  # fmt: skip
     assert Reason.POSE_UNCERTAIN in d.reasons and d.speed_scale == 0.0 and not d.blade_on
-    for held, quality in ((False, FLOAT), (True, 0)):
+    # no hold, no fix, a single or DGPS fix (metres along the row), a turn: the largest sigma
+    single, dgps = int(FixQuality.SINGLE), int(FixQuality.DGPS)
+    for held, quality, turning in ((False, FLOAT, False), (True, 0, False), (True, single, False),
+                                   (True, dgps, False), (True, FLOAT, True)):  # fmt: skip
         sup = running_supervisor()
         d = sup.update(inputs(1.0, gnss_quality=quality, lane_held=held, pose_sigma_xy_m=along,
-                              pose_sigma_across_m=0.02))  # fmt: skip
+                              pose_sigma_across_m=0.02, turning=turning))  # fmt: skip
         assert Reason.POSE_UNCERTAIN in d.reasons and d.speed_scale == 0.0, (held, quality)
+    sup = running_supervisor()  # a sigma that is not a number is no sigma
+    d = sup.update(inputs(1.0, gnss_quality=FLOAT, lane_held=True, pose_sigma_across_m=math.nan))
+    assert Reason.POSE_UNCERTAIN in d.reasons
+
+
+def test_the_pose_stage_gives_the_sigma_across_the_rows_of_the_fit_it_took():
+    """Localizer: no fit taken, no sigma across (infinite); once a fit is taken, the filter's
+    position sigma across that fit's rows, as the guard passes it to the supervisor."""
+    from mower_base.messages import GnssFix, GnssHeading
+    from mower_ctl.frame import Drained
+    from mower_ctl.fusion import PoseEkf
+    from mower_ctl.localize import Localizer
+    from mower_ctl.rowfit import RowFit, RowMeasurement
+    from tests.unit.test_fusion import DATUM, ROW
+
+    ekf = PoseEkf(DATUM)
+    loc = Localizer(ekf, ROW)
+    first = Drained(gnss=(GnssHeading(0.0, ROW.bearing_deg),
+                          GnssFix(0.0, DATUM[0], DATUM[1], DATUM[2], FLOAT)))  # fmt: skip
+    assert loc.update(first, 0.0).sigma_across_rows_m == math.inf
+    s0, d0 = ROW.to_row(0.0, 0.0)
+    fit = RowFit(d0, 0.0, np.diag([0.02**2, math.radians(0.3) ** 2]), 10, 10, 0.02, 20.0)
+    got = loc.update(Drained(), 0.1, rows=RowMeasurement(fit, ROW, 0.1))
+    assert got.rows_used_s == 0.1
+    assert got.sigma_across_rows_m == pytest.approx(ekf.sigma_across_m(ROW.bearing_deg))
+    assert got.sigma_across_rows_m < 0.03 < got.pose.sigma_xy_m  # the float's along the row
 
 
 def test_a_held_lane_without_any_fix_slows_and_stops_as_before():
