@@ -96,6 +96,8 @@ ROWS_RESET_MIN_FITS = 5
 ROWS_RESET_MIN_TRAVEL_M = 0.3
 ROWS_RESET_MAX_FITS = 300  # a run that has not travelled keeps this many (30 s of scans)
 ROWS_REUSE_MIN_TRAVEL_M = 1e-3  # below this the robot stands: rows_reuse_max applies
+SAME_EPOCH_S = 0.05  # a fix and a heading this close are one epoch's (GNSS at 10 Hz)
+MIN_STEP_BUDGET_M = 1e-4  # an epoch's step spent: its next update moves next to nothing
 # a place along a lane's rows: their origin (ENU), their bearing, the filter's s along them
 _RowPlace = tuple[tuple[float, float], float, float]
 
@@ -174,7 +176,9 @@ class PoseEkf:
         self.have_position = False
         self.have_yaw = False
         self._worse_seen = False  # the last fix was worse than trusted (or none)
-        self._recover_until_s = -math.inf  # fixes until then are step-limited
+        self._recover_until_s = -math.inf  # fixes (and headings) until then are step-limited
+        self._recover_spent = (-math.inf, 0.0)  # (epoch stamp, metres of the step used in it)
+        self._last_step_m = 0.0  # the position's correction by the last step-limited update
         self.last_gnss_s = -math.inf
         self.reset_count = 0
         self.last_reset_s: float | None = None
@@ -301,6 +305,7 @@ class PoseEkf:
             PHT = self.ekf.P @ H.T
             dx = PHT @ s_inv_y  # the correction K y the update would make
             step = math.hypot(float(dx[IX, 0]), float(dx[IY, 0]))
+            self._last_step_m = min(step, max_step_m)
             if step > max_step_m:
                 rho = max_step_m / step
                 R = S / rho - H @ PHT
@@ -414,9 +419,30 @@ class PoseEkf:
             return
         self.predict_to(m.stamp_s)
         yaw = heading_deg_to_yaw_rad(m.heading_deg - self.gnss_cfg.heading_offset_deg)
-        self._yaw_update("heading", yaw, math.radians(self.gnss_cfg.heading_sigma_deg))
+        step = self._recover_budget_m(m.stamp_s) if m.stamp_s <= self._recover_until_s else 0.0
+        if self._yaw_update("heading", yaw, math.radians(self.gnss_cfg.heading_sigma_deg), step):
+            self._recover_spend(m.stamp_s, step)
 
-    def _yaw_update(self, source: str, yaw: float, sigma: float) -> None:
+    def _recover_budget_m(self, stamp_s: float) -> float:
+        """What is left of fixed_return_max_step_m for this epoch's updates after RTK fixed
+        returns: a heading's correction moves the position too (through its covariance with
+        the yaw, broad after a float), and the fix and the heading of one epoch share the
+        step. 0 (no limit) when the limit is off."""
+        limit = self.cfg.fixed_return_max_step_m
+        if limit <= 0.0:
+            return 0.0
+        t, spent = self._recover_spent
+        left = limit - spent if abs(stamp_s - t) < SAME_EPOCH_S else limit
+        return max(left, MIN_STEP_BUDGET_M)
+
+    def _recover_spend(self, stamp_s: float, budget_m: float) -> None:
+        if budget_m <= 0.0:
+            return
+        t, spent = self._recover_spent
+        spent = spent if abs(stamp_s - t) < SAME_EPOCH_S else 0.0
+        self._recover_spent = (stamp_s, spent + self._last_step_m)
+
+    def _yaw_update(self, source: str, yaw: float, sigma: float, max_step_m: float = 0.0) -> bool:
         if not self.have_yaw:
             self.ekf.x[IYAW, 0] = yaw
             P = self.ekf.P
@@ -425,10 +451,10 @@ class PoseEkf:
             P[IYAW, IYAW] = sigma**2
             self.have_yaw = True
             self._count(f"{source}_init")
-            return
+            return False
         H = np.zeros((1, N))
         H[0, IYAW] = 1.0
-        self._update(
+        return self._update(
             source,
             np.array([[yaw]]),
             H,
@@ -436,6 +462,7 @@ class PoseEkf:
             np.array([[sigma**2]]),
             self.cfg.gate_chi2_1dof,
             angle=True,
+            max_step_m=max_step_m,
         )
 
     def on_rows(self, m: RowMeasurement) -> bool:
@@ -634,11 +661,12 @@ class PoseEkf:
         trusted = int(m.quality) in self.cfg.gst_trusted_qualities
         R = np.diag([sig[0] ** 2, sig[1] ** 2])
         reuse = 1.0 if trusted else self._untrusted_reuse(m)
-        step = self.cfg.fixed_return_max_step_m if recovering else 0.0
+        step = self._recover_budget_m(m.stamp_s) if recovering else 0.0
         if self._update(
             "gnss", np.array([[e], [n]]), H, hx, R, self.cfg.gate_chi2_2dof,
             max_step_m=step, repeats=reuse,
         ):  # fmt: skip
+            self._recover_spend(m.stamp_s, step)
             self.last_gnss_s = m.stamp_s
             self._rejected_since_s = None
             if trusted:

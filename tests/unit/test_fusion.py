@@ -412,3 +412,37 @@ def test_a_fixed_return_too_far_for_the_gate_still_resets_the_position() -> None
     after = FusionConfig().gnss_reset_after_s
     assert ekf.last_reset_s == pytest.approx(20.0 + after, abs=0.11)  # reset by the fixes
     assert max(run.arr("err_xy", 20.0 + after + 1.0)) <= 0.03
+
+
+def test_after_rtk_fixed_returns_a_heading_shares_the_epoch_s_step() -> None:
+    """A heading moves the position too, through the covariance of position and yaw (broad
+    after a float). In the window after RTK fixed returns, the fix and the heading of one
+    epoch together move the position at most fixed_return_max_step_m; outside it, the
+    heading is not limited."""
+    from mower_base.messages import GnssFix, GnssHeading
+    from mower_ctl.fusion import IV, IW, IX, IY, IYAW, PoseEkf
+
+    limit = FusionConfig().fixed_return_max_step_m
+
+    def moved_by_epoch(recovering: bool) -> float:
+        ekf = PoseEkf(DATUM)
+        ekf.handle(GnssHeading(0.0, 0.0))
+        ekf.handle(GnssFix(0.0, DATUM[0], DATUM[1], DATUM[2], 5))  # float: 0.3 m
+        ekf.handle(GnssFix(0.9, DATUM[0], DATUM[1], DATUM[2], 5))
+        P = np.diag(np.diag(ekf.ekf.P))  # a standing robot (sure of its speed) after a float
+        P[IX, IX] = P[IY, IY] = 0.3**2
+        P[IV, IV] = P[IW, IW] = 0.01**2
+        P[IYAW, IYAW] = math.radians(5.0) ** 2
+        P[IX, IYAW] = P[IYAW, IX] = 0.8 * 0.3 * math.radians(5.0)  # position and yaw together
+        ekf.ekf.P = P
+        if recovering:  # RTK fixed 3 cm off, then this epoch's heading 4 deg off
+            ekf.handle(GnssFix(1.0, DATUM[0] + 2.7e-7, DATUM[1], DATUM[2], 4))
+        before = ekf.pose(1.0)
+        if recovering:
+            ekf.handle(GnssFix(1.1, DATUM[0] + 2.7e-7, DATUM[1], DATUM[2], 4))
+        ekf.handle(GnssHeading(1.1, 4.0))
+        after = ekf.pose(1.1)
+        return math.hypot(after.x_m - before.x_m, after.y_m - before.y_m)
+
+    assert moved_by_epoch(recovering=True) <= limit + 1e-3
+    assert moved_by_epoch(recovering=False) > 2 * limit
