@@ -146,12 +146,21 @@ def test_antenna_5_cm_off_the_robot_mows_a_line_5_cm_beside_the_one_it_believes(
     assert s["min_clearance_m"] > 0.3
 
 
-def test_antenna_5_cm_off_the_rows_fitted_in_the_scans_pull_the_lane_back():
-    """With the row fit (the default) the trunks say where the lane is: the belief meets the
-    truth in between, nearer the rows (1 cm against the fixes' 1.5 cm sigma). What remains
-    is an antenna offset the filter cannot tell from a lane offset of its own."""
+def test_antenna_5_cm_off_under_rtk_fixed_the_fixes_decide_and_the_rows_say_so_only_if_believed():
+    """An antenna 5 cm off its configured place, under RTK fixed. The row fit (the default)
+    weighs as its new trunks (fusion.rows_reuse_max) beside ten 1.5 cm fixes a second: the
+    fixes decide, and the belief keeps the antenna's offset, as without the rows (an offset
+    the filter cannot tell from a lane offset of its own: measure the lever arm, docs/deploy.md). A
+    filter told that each fit is independent (rows_reuse_max 1) believes the repeated fits
+    and meets the truth nearer the rows: less than half the 5 cm is left."""
     true_antenna = r(RIG.gnss.antenna, lever_arm_y_m=CFG.gnss.lever_arm_y_m + 0.05)
-    run = SampledRun(r(RIG, gnss=r(RIG.gnss, antenna=true_antenna)))
+    rig = r(RIG, gnss=r(RIG.gnss, antenna=true_antenna))
+    run = SampledRun(rig)
     completed(run)
     _, dd = run.believed_minus_true()
-    assert 0.0 < dd.mean() < 0.025  # of the 5 cm, less than half is left
+    assert dd.mean() == pytest.approx(0.05, abs=0.01)
+    independent = r(CFG, fusion=r(CFG.fusion, rows_reuse_max=1.0))
+    run = SampledRun(rig, independent)
+    completed(run)
+    _, dd = run.believed_minus_true()
+    assert 0.0 < dd.mean() < 0.025
