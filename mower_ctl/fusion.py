@@ -106,6 +106,13 @@ _EYE = np.eye(N)
 _EYE.setflags(write=False)
 
 
+def _row_axes(bearing_deg: float) -> tuple[tuple[float, float], tuple[float, float]]:
+    """(left, along): the unit vectors in ENU of rows of this bearing (+s clockwise from
+    north): +d, the rows' left, and +s."""
+    b = math.radians(bearing_deg)
+    return (-math.cos(b), math.sin(b)), (math.sin(b), math.cos(b))
+
+
 class KalmanState:
     """The state ``x`` ((N, 1)) and its covariance ``P`` ((N, N)), and the update.
 
@@ -419,23 +426,25 @@ class PoseEkf:
             return
         self.predict_to(m.stamp_s)
         yaw = heading_deg_to_yaw_rad(m.heading_deg - self.gnss_cfg.heading_offset_deg)
-        step = self._recover_budget_m(m.stamp_s) if m.stamp_s <= self._recover_until_s else 0.0
+        step = self._recover_budget_m(m.stamp_s)
         if self._yaw_update("heading", yaw, math.radians(self.gnss_cfg.heading_sigma_deg), step):
             self._recover_spend(m.stamp_s, step)
 
     def _recover_budget_m(self, stamp_s: float) -> float:
-        """What is left of fixed_return_max_step_m for this epoch's updates after RTK fixed
-        returns: a heading's correction moves the position too (through its covariance with
-        the yaw, broad after a float), and the fix and the heading of one epoch share the
-        step. 0 (no limit) when the limit is off."""
+        """What is left of fixed_return_max_step_m for this epoch's updates in the window
+        after RTK fixed returns (``_note_recovery``): a heading's correction moves the position
+        too (through its covariance with the yaw, broad after a float), and the fix and the
+        heading of one epoch share the step. 0 (no limit) outside the window or with the
+        limit off."""
         limit = self.cfg.fixed_return_max_step_m
-        if limit <= 0.0:
+        if limit <= 0.0 or stamp_s > self._recover_until_s:
             return 0.0
         t, spent = self._recover_spent
         left = limit - spent if abs(stamp_s - t) < SAME_EPOCH_S else limit
         return max(left, MIN_STEP_BUDGET_M)
 
     def _recover_spend(self, stamp_s: float, budget_m: float) -> None:
+        """The update given ``budget_m`` (> 0) moved the position ``_last_step_m``: spent."""
         if budget_m <= 0.0:
             return
         t, spent = self._recover_spent
@@ -476,8 +485,7 @@ class PoseEkf:
         v, w = float(x[IV]), float(x[IW])
         psi = m.fit.heading_rad + w * lag
         lateral = m.fit.lateral_m + v * math.sin(m.fit.heading_rad + 0.5 * w * lag) * lag
-        b = math.radians(m.rows.bearing_deg)
-        lx, ly = -math.cos(b), math.sin(b)  # +d in ENU (rows' left)
+        (lx, ly), (ux, uy) = _row_axes(m.rows.bearing_deg)
         ox, oy = m.rows.origin_enu_m
         H = np.zeros((2, N))
         H[0, IX], H[0, IY] = lx, ly
@@ -485,7 +493,6 @@ class PoseEkf:
         rel_yaw = wrap_pi(float(x[IYAW]) - m.rows.yaw_rad)
         hx = np.array([[(float(x[IX]) - ox) * lx + (float(x[IY]) - oy) * ly], [rel_yaw]])
         z = np.array([[lateral], [rel_yaw + wrap_pi(psi - rel_yaw)]])  # no wrap across pi
-        ux, uy = math.sin(b), math.cos(b)  # +s in ENU
         along = (float(x[IX]) - ox) * ux + (float(x[IY]) - oy) * uy
         cov = np.array(m.fit.cov, dtype=float)
         here = (m.rows.origin_enu_m, m.rows.bearing_deg, along)
@@ -582,11 +589,8 @@ class PoseEkf:
         """The position along the lane from the map's trunks (see the module text), its
         variance scaled by ``reuse`` as the fit's."""
         a = m.along
-        b = math.radians(m.rows.bearing_deg)
-        ux, uy = math.sin(b), math.cos(b)  # +s in ENU
-        P = self.ekf.P
-        var_s = ux * ux * P[IX, IX] + 2.0 * ux * uy * P[IX, IY] + uy * uy * P[IY, IY]
-        if not 3.0 * math.sqrt(max(0.0, float(var_s))) < a.alias_m:
+        _, (ux, uy) = _row_axes(m.rows.bearing_deg)
+        if not 3.0 * self._sigma_towards((ux, uy)) < a.alias_m:  # a NaN is ambiguous too
             self._count("rows_along_ambiguous")
             return False
         x = self.x
@@ -622,18 +626,17 @@ class PoseEkf:
             return max(m.sigma_lon_m, floor), max(m.sigma_lat_m, floor)
         return s, s
 
-    def _recovering(self, m: GnssFix) -> bool:
-        """Whether this fix falls in the window after a trusted fix (RTK fixed) followed a
-        worse one (float, single, no fix): there fixes are step-limited."""
+    def _note_recovery(self, m: GnssFix) -> None:
+        """A trusted fix (RTK fixed) after a worse one (float, single, no fix) opens the
+        window in which fixes and headings are step-limited (``_recover_budget_m``)."""
         trusted = int(m.quality) in self.cfg.gst_trusted_qualities
         if trusted and self._worse_seen and self.have_position:
             self._recover_until_s = m.stamp_s + self.cfg.fixed_return_window_s
         self._worse_seen = not trusted
-        return m.stamp_s <= self._recover_until_s
 
     def on_fix(self, m: GnssFix) -> bool:
         """Use one fix; True when it updated (or re-initialized) the position."""
-        recovering = self._recovering(m)
+        self._note_recovery(m)
         sig = self.fix_sigmas(m)
         if sig is None or m.quality <= 0:
             self._count("gnss_unusable")
@@ -661,7 +664,7 @@ class PoseEkf:
         trusted = int(m.quality) in self.cfg.gst_trusted_qualities
         R = np.diag([sig[0] ** 2, sig[1] ** 2])
         reuse = 1.0 if trusted else self._untrusted_reuse(m)
-        step = self._recover_budget_m(m.stamp_s) if recovering else 0.0
+        step = self._recover_budget_m(m.stamp_s)  # 0 outside the window
         if self._update(
             "gnss", np.array([[e], [n]]), H, hx, R, self.cfg.gate_chi2_2dof,
             max_step_m=step, repeats=reuse,
@@ -762,13 +765,14 @@ class PoseEkf:
 
     def sigma_across_m(self, bearing_deg: float) -> float:
         """The position's sigma across rows of this bearing (+s clockwise from north)."""
-        if not self.have_position:
-            return math.inf
-        b = math.radians(bearing_deg)
-        lx, ly = -math.cos(b), math.sin(b)  # +d in ENU (rows' left)
-        P = self.ekf.P
-        var = float(lx * lx * P[IX, IX] + 2.0 * lx * ly * P[IX, IY] + ly * ly * P[IY, IY])
-        return math.sqrt(var) if math.isfinite(var) and var >= 0.0 else math.inf
+        return self._sigma_towards(_row_axes(bearing_deg)[0]) if self.have_position else math.inf
+
+    def _sigma_towards(self, u: tuple[float, float]) -> float:
+        """The position's sigma along the ENU unit vector ``u``; infinite when the covariance
+        is not finite (max(0.0, nan) would read as sure)."""
+        P, (ux, uy) = self.ekf.P, u
+        var = float(ux * ux * P[IX, IX] + 2.0 * ux * uy * P[IX, IY] + uy * uy * P[IY, IY])
+        return math.sqrt(max(0.0, var)) if math.isfinite(var) else math.inf
 
     @property
     def gyro_bias_radps(self) -> float:

@@ -438,11 +438,36 @@ def test_after_rtk_fixed_returns_a_heading_shares_the_epoch_s_step() -> None:
         if recovering:  # RTK fixed 3 cm off, then this epoch's heading 4 deg off
             ekf.handle(GnssFix(1.0, DATUM[0] + 2.7e-7, DATUM[1], DATUM[2], 4))
         before = ekf.pose(1.0)
-        if recovering:
-            ekf.handle(GnssFix(1.1, DATUM[0] + 2.7e-7, DATUM[1], DATUM[2], 4))
-        ekf.handle(GnssHeading(1.1, 4.0))
+        fix = GnssFix(1.1, DATUM[0] + 2.7e-7, DATUM[1], DATUM[2], 4)
+        heading = GnssHeading(1.1, 4.0)
+        epoch = (heading, fix) if heading_first else (fix, heading)
+        for msg in epoch if recovering else (heading,):
+            ekf.handle(msg)
         after = ekf.pose(1.1)
         return math.hypot(after.x_m - before.x_m, after.y_m - before.y_m)
 
+    heading_first = False
     assert moved_by_epoch(recovering=True) <= limit + 1e-3
     assert moved_by_epoch(recovering=False) > 2 * limit
+    heading_first = True  # the epoch's heading read before its fix: the same shared step
+    assert moved_by_epoch(recovering=True) <= limit + 1e-3
+
+
+def test_a_covariance_that_is_not_a_number_reads_as_unknown_never_as_sure() -> None:
+    """A NaN in the position covariance (a bad update upstream): the pose's sigma, the sigma
+    across a lane's rows are infinite (max(0.0, nan) is 0.0: it read as sure), and the
+    along-row match is refused as ambiguous, not taken."""
+    from mower_base.messages import GnssFix, GnssHeading
+    from mower_ctl.fusion import IX, PoseEkf
+    from mower_ctl.rowfit import AlongFix, RowFit, RowMeasurement
+
+    ekf = PoseEkf(DATUM)
+    ekf.handle(GnssHeading(0.0, ROW.bearing_deg))
+    ekf.handle(GnssFix(0.0, DATUM[0], DATUM[1], DATUM[2], 4))
+    ekf.ekf.P[IX, IX] = math.nan
+    assert ekf.pose(0.0).sigma_xy_m == math.inf
+    assert ekf.sigma_across_m(ROW.bearing_deg) == math.inf
+    s0, d0 = ROW.to_row(0.0, 0.0)
+    fit = RowFit(d0, 0.0, np.diag([0.02**2, math.radians(0.3) ** 2]), 10, 10, 0.02, 20.0)
+    ekf._on_along(RowMeasurement(fit, ROW, 0.0, AlongFix(s0, 0.03, 10, 1.0)), 0.0, 1.0)
+    assert ekf.counters["rows_along_ambiguous"] == 1 and "rows_along_accepted" not in ekf.counters
