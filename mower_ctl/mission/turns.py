@@ -66,6 +66,20 @@ class Turn:
         return float(speed_mps * (1.0 - np.abs(k).max() * track_width_m / 2.0))
 
 
+REPEATED_POINT_M = 1e-9  # vertices closer than this are one
+
+
+def mitre_offset(polygon: Polygon, distance_m: float) -> Polygon:
+    """``polygon`` grown by ``distance_m`` (shrunk when negative) with mitred corners.
+
+    Two vertices a rounding error apart (GEOS's convex hull of lanes and rows gave two 1e-18 m
+    apart in campaign seed 1's orchard 2) make a segment with no direction: GEOS then bevels
+    that corner instead of mitring it (4.7 m2 of turning room lost there) and numpy warns
+    of an invalid value. Such repeats go first."""
+    clean = shapely.remove_repeated_points(polygon, REPEATED_POINT_M)
+    return clean.buffer(distance_m, join_style="mitre")
+
+
 class TurnSpace:
     """Where a turn may take the robot: the boundary, the turning space, no trunk, no
     keep-out, each with the clearance."""
@@ -77,10 +91,10 @@ class TurnSpace:
         if m.headlands:
             room = unary_union([hull, *[h.polygon for h in m.headlands]])
         elif m.headland_width_m is not None:
-            room = hull.buffer(m.headland_width_m, join_style="mitre")
+            room = mitre_offset(hull, m.headland_width_m)
         else:
             room = m.boundary.polygon
-        self.room = room.intersection(m.boundary.polygon.buffer(-c, join_style="mitre"))
+        self.room = room.intersection(mitre_offset(m.boundary.polygon, -c))
         shapely.prepare(self.room)
         self.keepout = (
             unary_union([k.polygon.buffer(c) for k in m.keepouts]) if m.keepouts else None

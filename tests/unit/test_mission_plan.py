@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import warnings
 
 import numpy as np
 import pytest
@@ -20,7 +21,7 @@ from mower_ctl.mission.dubins import dubins_paths
 from mower_ctl.mission.geomap import load_map, map_from_geojson
 from mower_ctl.mission.lanes import derive_lanes
 from mower_ctl.mission.plan import lane_tracks, plan_mission, plan_summary
-from mower_ctl.mission.turns import effective_radius_m
+from mower_ctl.mission.turns import effective_radius_m, mitre_offset
 from tests.datafiles import data_file
 
 TRACK_M = 0.6
@@ -276,3 +277,40 @@ def test_the_digest_holds_every_mission_parameter_the_plan_reads():
     plan = plan_mission(m, Reading(MissionConfig()), 0.6)
     assert plan.passes and read
     assert read <= set(DIGEST_KEYS) | {"outline"}, read - set(DIGEST_KEYS)
+
+
+def _mitred_area(ring: np.ndarray, w: float) -> float:
+    """A convex polygon grown by ``w`` with mitred corners: A + P w + w^2 sum tan(phi / 2)."""
+    pts = ring[:-1]
+    edges = np.roll(pts, -1, axis=0) - pts
+    heading = np.arctan2(edges[:, 1], edges[:, 0])
+    turn = np.abs((np.roll(heading, -1) - heading + np.pi) % (2 * np.pi) - np.pi)
+    perimeter = np.hypot(edges[:, 0], edges[:, 1]).sum()
+    return Polygon(pts).area + perimeter * w + w * w * np.tan(turn / 2).sum()
+
+
+# the convex hull of campaign seed 1's orchard 2 (its lanes and rows), bit for bit as GEOS
+# gave it: its second and third vertices are 1e-18 m apart
+HULL_WITH_A_REPEAT = [
+    (float.fromhex(x), float.fromhex(y))
+    for x, y in [
+        ("0x1.895ad8d35434fp+2", "-0x1.9ed03ceafd75ep-1"),
+        ("-0x1.4ff76c31a9080p-8", "0x1.35fa8201c3520p-5"),
+        ("-0x1.4ff76c31a9092p-8", "0x1.35fa8201c3524p-5"),
+        ("0x1.ac69d764fdabbp-2", "0x1.b8b335d06a634p+1"),
+        ("0x1.94c314b1a8ccap-1", "0x1.8cf43d60056dep+2"),
+        ("0x1.b9af37cf70972p+2", "0x1.5f02ee06dc380p+2"),
+        ("0x1.a5c279f03e883p+2", "0x1.61128d7200372p+1"),
+    ]
+]
+
+
+def test_a_repeated_vertex_keeps_its_mitred_corner_and_warns_nothing():
+    repeated = Polygon(HULL_WITH_A_REPEAT)
+    clean = np.array([*HULL_WITH_A_REPEAT[:2], *HULL_WITH_A_REPEAT[3:], HULL_WITH_A_REPEAT[0]])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # GEOS's 0/0 on the repeat warned here
+        grown = mitre_offset(repeated, 4.0)
+    # the repeat made GEOS bevel that corner: 197.7 m2 instead of 202.4
+    assert grown.area == pytest.approx(_mitred_area(clean, 4.0), rel=1e-9)
+    assert grown.area == pytest.approx(202.414, abs=0.01)
