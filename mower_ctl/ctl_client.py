@@ -38,9 +38,11 @@ def state_line(s: dict) -> str:
     why = f" ({s['reason']})" if s.get("reason") else ""
     mission = f" pass {m['pass']}/{m['passes']} {m.get('percent')}%" if m else ""
     near = s.get("nearest_obstacle_m")
+    across = p.get("sigma_across_rows_m")
+    held = "" if across is None else f" (across the rows {across} m)"
     return (
         f"{s.get('robot_id')}: {s.get('state')}{why}{mission} gnss {g.get('fix')}"
-        f" ({g.get('satellites')} sats) sigma {p.get('sigma_m')} m speed {s.get('speed_mps')}"
+        f" ({g.get('satellites')} sats) sigma {p.get('sigma_m')} m{held} speed {s.get('speed_mps')}"
         f" m/s blade {'on' if s.get('blade_on') else 'off'}"
         f" nearest {'-' if near is None else near} m"
     )

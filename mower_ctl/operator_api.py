@@ -138,6 +138,7 @@ class Reporter:
         sup = self.supervisor
         rows = None if self.rows is None else self.rows()
         ref = f.tracking.reference_sd
+        held = f.guarded.inputs.lane_held
         self._note_stops(f)
         return {
             "robot_id": self.robot_id,
@@ -162,6 +163,12 @@ class Reporter:
                 "lon_deg": _num(lon, 8),
                 "heading_deg": _num(yaw_rad_to_heading_deg(pose.yaw_rad), 2),
                 "sigma_m": _num(pose.sigma_xy_m, 3),
+                # the lane's trunk rows hold the pose: across them it is known to this
+                # (what the supervisor judges in a held lane under RTK float)
+                "lane_held": held,
+                "sigma_across_rows_m": _num(f.guarded.inputs.pose_sigma_across_m, 3)
+                if held
+                else None,
                 "x_m": _num(pose.x_m, 3),
                 "y_m": _num(pose.y_m, 3),
             },

@@ -340,7 +340,11 @@
         ? "unknown"
         : `${pose.lat_deg.toFixed(7)}, ${pose.lon_deg.toFixed(7)} (WGS84)`;
     const sig = pose.sigma_m;
-    $("sigma-text").textContent = sig === null || sig === undefined ? "unknown" : `${(sig * 100).toFixed(1)} cm`;
+    const across = pose.sigma_across_rows_m;
+    const cm = (m) => `${(m * 100).toFixed(1)} cm`;
+    $("sigma-text").textContent =
+      (sig === null || sig === undefined ? "unknown" : cm(sig)) +
+      (across === null || across === undefined ? "" : `; across the rows ${cm(across)} (held by the trunk rows)`);
     const faults = $("faults");
     const latched = s.faults || [];
     faults.textContent = latched.length ? latched.join("; ") : "none";

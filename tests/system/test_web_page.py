@@ -238,6 +238,17 @@ def test_the_operator_starts_the_robot_and_its_drawn_position_follows_the_state(
     lat, lon = (float(v) for v in text(site, "position").split(" (")[0].split(", "))
     pose = published[float(drawn[-1]["t"])]
     assert abs(lat - pose["lat_deg"]) < 1e-5 and abs(lon - pose["lon_deg"]) < 1e-5
+    # the position's sigma, and across the rows when they hold the lane (one state's: the
+    # page draws the text and the mark from a state at once)
+    t, sigma = js(site, "[document.getElementById('robot-mark').dataset.t, "
+                        "document.getElementById('sigma-text').textContent]")  # fmt: skip
+    pose = {s["t_s"]: s["pose"] for s in payloads(site.viewer, "mower1", "state")}[float(t)]
+    assert sigma.startswith(f"{100 * pose['sigma_m']:.1f} cm"), sigma
+    if pose["lane_held"]:
+        across = f"across the rows {100 * pose['sigma_across_rows_m']:.1f} cm"
+        assert across in sigma, sigma
+    else:
+        assert "across" not in sigma, sigma
     assert js(site, "document.querySelectorAll('#l-path polyline').length") == 1
     # and it is seen: the footprint is drawn, of the outline's size on the map's scale
     box = js(site, "(r => [r.width, r.height])(document.getElementById('footprint')"
