@@ -32,6 +32,7 @@ test: lint
 	$(TEST_ENV) $(PY) -m pytest -q -m 'realtime and not hil'
 
 bench: $(STAMP)
+	$(PY) -m pip install --quiet -e '.[bench]'
 	for f in bench/bench_*.py; do echo "== $$f"; $(PY) $$f || exit 1; done
 
 clean:
