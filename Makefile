@@ -31,8 +31,11 @@ test: lint
 	$(TEST_ENV) $(PY) -m pytest -q -n 2 --dist loadgroup -m 'not hil and not realtime'
 	$(TEST_ENV) $(PY) -m pytest -q -m 'realtime and not hil'
 
-bench: $(STAMP)
+$(VENV)/.bench: $(STAMP)
 	$(PY) -m pip install --quiet -e '.[bench]'
+	touch $@
+
+bench: $(VENV)/.bench
 	for f in bench/bench_*.py; do echo "== $$f"; $(PY) $$f || exit 1; done
 
 clean:

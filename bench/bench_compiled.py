@@ -157,10 +157,11 @@ def bench_rollout(repeat: int) -> None:
         else:
             worst = math.inf
         steps_total += len(ours.path) - 1
+    rounds = max(3, repeat // 50)  # each round rolls out from all the poses
     py = median_us(
-        lambda: [fp.rollout(np.array([s, d]), steps, h, True, False) for s, d, h in poses], 5
+        lambda: [fp.rollout(np.array([s, d]), steps, h, True, False) for s, d, h in poses], rounds
     ) / len(poses)
-    nb = median_us(lambda: [_rollout_nb(s, d, h, steps, *args) for s, d, h in poses], 5) / len(
+    nb = median_us(lambda: [_rollout_nb(s, d, h, steps, *args) for s, d, h in poses], rounds) / len(
         poses
     )
     print(

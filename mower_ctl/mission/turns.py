@@ -72,7 +72,7 @@ REPEATED_POINT_M = 1e-9  # vertices closer than this are one
 def mitre_offset(polygon: Polygon, distance_m: float) -> Polygon:
     """``polygon`` grown by ``distance_m`` (shrunk when negative) with mitred corners.
 
-    Two vertices a rounding error apart (GEOS's convex hull of lanes and rows gave two 1e-18 m
+    Two vertices a rounding error apart (GEOS's convex hull of lanes and rows gave two 3e-17 m
     apart in campaign seed 1's orchard 2) make a segment with no direction: GEOS then bevels
     that corner instead of mitring it (4.7 m2 of turning room lost there) and numpy warns
     of an invalid value. Such repeats go first."""

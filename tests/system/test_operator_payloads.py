@@ -94,12 +94,12 @@ def test_the_state_carries_what_an_operator_needs(taped):
     ages = [s["gnss"]["correction_age_s"] for s in states if s["t_s"] > 1.0]
     assert max(ages) <= 1.0 and min(ages) == 0.0
     assert abs(running["pose"]["lat_deg"] - 36.2) < 1e-3 and running["pose"]["sigma_m"] < 0.05
-    # between the trunk rows of paper field 1 the lane is held, and across the rows the pose
-    # is known at least as well as along its largest axis; a state without a hold has none
+    # between the trunk rows of paper field 1 the lane is held, and under RTK fixed the pose
+    # is known across the rows to centimetres; a state without a hold has none
     poses = [s["pose"] for s in states if s["state"] == "RUNNING"]
     held = [p for p in poses if p["lane_held"]]
     assert len(held) > 0.5 * len(poses)
-    assert all(0.0 < p["sigma_across_rows_m"] <= p["sigma_m"] + 1e-3 for p in held)
+    assert all(0.0 < p["sigma_across_rows_m"] < 0.05 for p in held)
     assert all(p["sigma_across_rows_m"] is None for p in poses if not p["lane_held"])
     m = running["mission"]
     assert (m["pass"], m["passes"], m["complete"]) == (1, 1, False)

@@ -127,6 +127,18 @@ def js(site: Site, expr: str):
     return site.driver.execute_script(f"return {expr};")
 
 
+def published_pose(site: Site, t_s: float) -> dict:
+    """The pose of the state the robot published at ``t_s``, as the test's own subscriber
+    got it (the browser may have had it first: wait for it)."""
+    deadline = time.monotonic() + WAIT_S
+    while True:
+        for s in payloads(site.viewer, "mower1", "state"):
+            if s["t_s"] == t_s:
+                return s["pose"]
+        assert time.monotonic() < deadline, f"no state at t {t_s} reached the test's subscriber"
+        time.sleep(0.05)
+
+
 def until(site: Site, expr: str, what: str, timeout_s: float = WAIT_S):
     """Poll a JavaScript expression in the page until it is truthy; its value."""
     deadline = time.monotonic() + timeout_s
@@ -227,22 +239,21 @@ def test_the_operator_starts_the_robot_and_its_drawn_position_follows_the_state(
     for _ in range(2):
         time.sleep(2.0)
         drawn.append(js(site, "Object.assign({}, document.getElementById('robot-mark').dataset)"))
-    published = {s["t_s"]: s["pose"] for s in payloads(site.viewer, "mower1", "state")}
     for d in drawn:
-        pose = published[float(d["t"])]
+        pose = published_pose(site, float(d["t"]))
         assert (float(d["x"]), float(d["y"])) == (pose["x_m"], pose["y_m"])
     moved = ((float(drawn[1]["x"]) - float(drawn[0]["x"])) ** 2
              + (float(drawn[1]["y"]) - float(drawn[0]["y"])) ** 2) ** 0.5  # fmt: skip
     assert moved > 0.5 * CFG.control.cruise_mps * 2.0
     assert text(site, "blade") == "ON"
     lat, lon = (float(v) for v in text(site, "position").split(" (")[0].split(", "))
-    pose = published[float(drawn[-1]["t"])]
+    pose = published_pose(site, float(drawn[-1]["t"]))
     assert abs(lat - pose["lat_deg"]) < 1e-5 and abs(lon - pose["lon_deg"]) < 1e-5
     # the position's sigma, and across the rows when they hold the lane (one state's: the
     # page draws the text and the mark from a state at once)
     t, sigma = js(site, "[document.getElementById('robot-mark').dataset.t, "
                         "document.getElementById('sigma-text').textContent]")  # fmt: skip
-    pose = {s["t_s"]: s["pose"] for s in payloads(site.viewer, "mower1", "state")}[float(t)]
+    pose = published_pose(site, float(t))
     assert sigma.startswith(f"{100 * pose['sigma_m']:.1f} cm"), sigma
     if pose["lane_held"]:
         across = f"across the rows {100 * pose['sigma_across_rows_m']:.1f} cm"

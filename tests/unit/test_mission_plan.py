@@ -290,7 +290,7 @@ def _mitred_area(ring: np.ndarray, w: float) -> float:
 
 
 # the convex hull of campaign seed 1's orchard 2 (its lanes and rows), bit for bit as GEOS
-# gave it: its second and third vertices are 1e-18 m apart
+# gave it: its second and third vertices are 3e-17 m apart
 HULL_WITH_A_REPEAT = [
     (float.fromhex(x), float.fromhex(y))
     for x, y in [
