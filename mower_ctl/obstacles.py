@@ -18,6 +18,14 @@ person: one who lies down there is below every beam that crosses the place, and 
 remembered; one who walks away is followed out by the detections. Farther
 out, time alone forgets it, as before; the robot comes back in range of anything it left
 there and sees it again.
+A view in part does not move what was seen whole. Within ``config.lidar.seen_whole_from_m``
+of the sensor a short obstacle shows only the far side of its top (the lowest ring passes
+over its near face), so the centre of each such view lies farther from the robot than the
+obstacle: smoothed in, it walked the remembered disc 0.27-0.34 m away from the real one on
+campaign orchards, and the stop zone and the planner went by the disc into the obstacle. So
+once an obstacle has been seen whole, the views in part (``partial``) refresh it (seen, its
+radius and height the largest) but leave its place; one never seen whole is smoothed as
+before, and a person is followed wherever seen.
 Pure: row-frame arrays in, arrays out.
 """
 
@@ -41,6 +49,7 @@ class _Remembered:
     person: bool = False  # once it could be a person, it stays one while remembered
     height_m: float = 0.0  # the tallest it was seen above the ground (0: not known)
     seen_free: bool = False  # its place was seen free since it was last seen
+    whole: bool = False  # seen whole at least once (its place is from those views)
 
 
 class ObstacleMemory:
@@ -59,12 +68,15 @@ class ObstacleMemory:
         heights: np.ndarray | None = None,
         free: np.ndarray | None = None,
         robot_sd: tuple[float, float] | None = None,
+        partial: np.ndarray | None = None,
     ) -> None:
         """Merge one scan's detections (row frame) taken at ``now_s``; ``persons`` marks
         those that could be a person. ``free`` (one per item remembered before this scan, in
         the order of :meth:`arrays`): this scan saw the item's place free. ``robot_sd``: where
         the robot is (row frame); without it nothing is held and time alone forgets.
-        ``heights``: each detection's height above the ground (kept as the tallest seen)."""
+        ``heights``: each detection's height above the ground (kept as the tallest seen).
+        ``partial``: each detection was seen in part (too near to be seen whole: the module's
+        docstring); without it every view counts as whole."""
         if free is not None:
             for it, f in zip(self.items, np.asarray(free, dtype=bool).reshape(-1), strict=True):
                 it.seen_free |= bool(f)
@@ -72,9 +84,11 @@ class ObstacleMemory:
         radii = np.asarray(radii).reshape(-1)
         flags = np.zeros(len(radii), dtype=bool) if persons is None else np.asarray(persons)
         tops = np.zeros(len(radii)) if heights is None else np.asarray(heights).reshape(-1)
-        for (s, d), r, person, top in zip(
-            np.asarray(sd).reshape(-1, 2), radii, flags.reshape(-1), tops, strict=True
-        ):
+        parts = np.zeros(len(radii), dtype=bool) if partial is None else np.asarray(partial)
+        for (s, d), r, person, top, part in zip(
+            np.asarray(sd).reshape(-1, 2), radii, flags.reshape(-1), tops, parts.reshape(-1),
+            strict=True,
+        ):  # fmt: skip
             best, best_dist = None, self.cfg.match_m
             for it in self.items:
                 dist = float(np.hypot(it.s_m - s, it.d_m - d))
@@ -82,13 +96,20 @@ class ObstacleMemory:
                     best, best_dist = it, dist
             if best is None:
                 self.items.append(
-                    _Remembered(float(s), float(d), float(r), now_s, 1, bool(person), float(top))
-                )
+                    _Remembered(
+                        float(s), float(d), float(r), now_s, 1, bool(person), float(top),
+                        whole=not part,
+                    )
+                )  # fmt: skip
             else:
                 # a person is followed where they are seen (a walking one would leave its
                 # smoothed place behind, held near the robot as if still there); a thin
-                # obstacle that flickers in and out of scans is smoothed
+                # obstacle that flickers in and out of scans is smoothed; a view in part of
+                # what was seen whole leaves its place
                 follow = 1.0 if (person or best.person) else a
+                if part and best.whole and follow < 1.0:
+                    follow = 0.0
+                best.whole |= not part
                 best.person |= bool(person)
                 best.s_m += follow * (s - best.s_m)
                 best.d_m += follow * (d - best.d_m)

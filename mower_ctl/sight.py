@@ -19,6 +19,7 @@ import numpy as np
 
 from mower_base.messages import Pose2D, Scan
 from mower_ctl.config import Config
+from mower_ctl.config.lidar import seen_whole_from_m
 from mower_ctl.control import corridor_polygon
 from mower_ctl.frame import Localized, ScanOutcome, Seen
 from mower_ctl.geo import RowFrame, enu_to_vehicle_xy
@@ -58,6 +59,10 @@ class Sight:
         self.rows = rows
         self.row_geometry = row_geometry
         self.memory = ObstacleMemory(cfg.perception.memory)
+        lidar = cfg.lidar
+        self._whole_from_m = seen_whole_from_m(
+            lidar.model, lidar.mount, cfg.perception.ground_threshold_m
+        )
         self.intrusion = IntrusionMonitor(cfg.safety)
         self.scans_blind = 0
         self._blind_reason = ""
@@ -173,7 +178,10 @@ class Sight:
         robot_sd = self.rows.to_row(pose.x_m, pose.y_m)
         heights = np.array([o.height_m for o in res.obstacles], dtype=float)
         free = self._seen_free(res, pose, robot_sd, now)
-        self.memory.update(sd, radii, now, persons, heights=heights, free=free, robot_sd=robot_sd)
+        partial = self._partial(world, radii, pose)
+        self.memory.update(
+            sd, radii, now, persons, heights=heights, free=free, robot_sd=robot_sd, partial=partial
+        )
         self.memory_changed()
         # what is remembered but not in this scan (below the lowest beam, hidden) occupies a
         # zone its disc reaches into: as many points as make the zone occupied
@@ -182,6 +190,18 @@ class Sight:
             stop += safety.stop_zone.min_points * self.unseen_in(stop_poly, pose, unseen)
             slow += safety.slow_zone.min_points * self.unseen_in(slow_poly, pose, unseen)
         return ScanOutcome.PERCEIVED, (stop, slow), len(res.obstacles)
+
+    def _partial(self, world: list, radii: np.ndarray, pose: Pose2D) -> np.ndarray:
+        """Per detection: its near face nearer the sensor than an obstacle is seen whole
+        from (config/lidar.seen_whole_from_m): this scan saw it in part (obstacles.py)."""
+        if not world:
+            return np.zeros(0, dtype=bool)
+        m = self.cfg.lidar.mount
+        c, s = math.cos(pose.yaw_rad), math.sin(pose.yaw_rad)
+        sx, sy = pose.x_m + c * m.x_m - s * m.y_m, pose.y_m + s * m.x_m + c * m.y_m
+        xy = np.asarray(world, dtype=float)
+        near_face_m = np.hypot(xy[:, 0] - sx, xy[:, 1] - sy) - radii
+        return near_face_m < self._whole_from_m
 
     def unseen_in(self, polygon: np.ndarray, pose: Pose2D, unseen: np.ndarray) -> bool:
         """Whether a remembered obstacle marked in ``unseen`` reaches into ``polygon``

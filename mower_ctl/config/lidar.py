@@ -73,6 +73,20 @@ def blind_reach_m(model: str, mount: MountPose, height_m: float) -> float:
     return hit[1] * (1.0 - height_m / mount.z_m)
 
 
+# An obstacle is seen whole while its near face is beyond the lowest beam's reach over a
+# return just off the ground (perception.ground_threshold_m), and this much more. Nearer, a
+# short obstacle is seen in part (the lowest ring meets the far side of its top) or not at
+# all: the centre of what is seen moves away from the robot as it closes in (0.27-0.34 m on
+# campaign orchards of seed 1, where the robot drove into the obstacle's real place).
+SEEN_WHOLE_MARGIN_M = 0.5
+
+
+def seen_whole_from_m(model: str, mount: MountPose, ground_threshold_m: float) -> float:
+    """How far from the sensor (horizontally) an obstacle's near face must be for a scan to
+    see all of its outline (SEEN_WHOLE_MARGIN_M): 2.9 + 0.5 m for a VLP-16 0.9 m up."""
+    return blind_reach_m(model, mount, ground_threshold_m) + SEEN_WHOLE_MARGIN_M
+
+
 @dataclass(frozen=True, slots=True)
 class RowFitConfig:
     """The fit of the two trunk rows bounding the lane (mower_ctl/rowfit.py, issue 20)."""

@@ -30,7 +30,7 @@ import numpy as np
 
 from mower_base.messages import Pose2D
 from mower_ctl.config import Config
-from mower_ctl.config.lidar import blind_reach_m
+from mower_ctl.config.lidar import seen_whole_from_m
 from mower_ctl.config.planner import PLUS_ROW_HARD_M
 from mower_ctl.control import MotionLimiter, pure_pursuit_curvature
 from mower_ctl.frame import Progress, Seen, Tracking
@@ -57,14 +57,11 @@ RESUME_SAME_M = 0.3  # a resumed turn's stretches this much farther than the nea
 # followed on from the robot's place on it (as a resumed turn is).
 TOUCH_UP_REPLAN_M = 0.05
 TOUCH_UP_MATCH_M = 0.5  # the remembered obstacle nearest a touch-up's, within this, is it
-# Only an obstacle that is still seen whole moves the leg: its near face beyond the reach of
-# the lowest beam over a return just off the ground (perception.ground_threshold_m), and this
-# much more. Nearer, a short obstacle is seen in part (its top edge by the lowest ring) or not
-# at all, and its remembered centre wanders with those partial views: 0.34 m on a campaign's
+# Only an obstacle that is still seen whole (config/lidar.seen_whole_from_m) moves the leg.
+# Nearer, a short obstacle is seen in part or not at all: 0.34 m of wander on a campaign's
 # orchard (seed 1, orchard 14), where the robot drove into it; a bisection of that collision
 # found the re-planning (legs, and the stop zone that follows them, round the remembered
 # place). There the old leg stays and the stop zone decides.
-TOUCH_UP_SEEN_MARGIN_M = 0.5
 # A new leg is taken only where the robot is this near its place on it: a leg round the other
 # side of an obstacle is twice the clearance (1.4 m or more) away, a bulb that starts a little
 # earlier or later some decimetres (0.33 m on its ramp for an obstacle moved by 0.12 m)
@@ -99,9 +96,8 @@ class BlockNavigator:
         passes done, and the pass (from the metres along it) or the turn it was in."""
         self.cfg = cfg
         self.plan = plan
-        self._seen_whole_from_m = (
-            blind_reach_m(cfg.lidar.model, cfg.lidar.mount, cfg.perception.ground_threshold_m)
-            + TOUCH_UP_SEEN_MARGIN_M
+        self._seen_whole_from_m = seen_whole_from_m(
+            cfg.lidar.model, cfg.lidar.mount, cfg.perception.ground_threshold_m
         )
         self.resumed_from = resume  # the record it started from (a recording keeps it)
         self.limiter = MotionLimiter(cfg.control, cfg.drives.track_width_m)

@@ -262,3 +262,68 @@ def test_the_zones_follow_the_path_while_on_the_pass_paused_as_running(state):
     on_pass = state in ("RUNNING", "PAUSED")
     assert (path is not None) == on_pass and inside == on_pass
     assert zone_path(State(state), None, pose, rows) is None  # no rollout: straight ahead
+
+
+def closing_in(m: ObstacleMemory, views: int, persons=None, partial=True) -> None:
+    """The robot closes in: each view's centre 3 cm farther away (the far side of the top)."""
+    for k in range(1, views + 1):
+        m.update(
+            np.array([[3.0 + 0.03 * k, 0.2 + 0.005 * k]]),
+            np.array([0.2]),
+            0.1 * k,
+            persons,
+            partial=np.array([partial]),
+        )
+
+
+def test_views_in_part_leave_the_place_of_what_was_seen_whole():
+    # campaign seed 1 orchard 149: smoothed in, such views walked a 0.53 m cylinder's disc
+    # 0.27 m away from it, and the robot drove into its real place
+    m = remembered()  # seen whole at (3.0, 0.2)
+    closing_in(m, 10)
+    (s, d), r = m.arrays()[0][0], m.arrays()[1][0]
+    assert (s, d) == (3.0, 0.2) and r == 0.2
+    assert m.items[0].last_seen_s == pytest.approx(1.0) and m.items[0].hits == 11
+    # a whole view again (the robot backed off) moves it as before
+    m.update(np.array([[3.1, 0.2]]), np.array([0.2]), 1.1, partial=np.array([False]))
+    assert m.arrays()[0][0, 0] == pytest.approx(3.0 + CFG.alpha * 0.1)
+
+
+def test_never_seen_whole_it_is_smoothed_and_a_person_is_followed_in_part_too():
+    m = ObstacleMemory(CFG)
+    m.update(np.array([[3.0, 0.2]]), np.array([0.2]), 0.0, partial=np.array([True]))
+    closing_in(m, 10)
+    assert m.arrays()[0][0, 0] > 3.1  # only views in part: the best there is
+    person = remembered()
+    closing_in(person, 10, persons=np.array([True]))
+    assert person.arrays()[0][0].tolist() == pytest.approx([3.3, 0.25])  # the last view
+
+
+def test_the_sight_stage_takes_a_near_face_within_the_lowest_beams_reach_as_a_view_in_part():
+    from mower_base.messages import Pose2D
+    from mower_base.scenario import World
+    from mower_ctl.config import Config
+    from mower_ctl.config.lidar import blind_reach_m, seen_whole_from_m
+    from mower_ctl.geo import RowFrame
+    from mower_ctl.perception import RowGeometry
+    from mower_ctl.sight import Sight
+
+    cfg = Config()
+    lidar = cfg.lidar
+    whole_m = seen_whole_from_m(lidar.model, lidar.mount, cfg.perception.ground_threshold_m)
+    # a VLP-16 0.9 m up: its lowest beam passes over a return 12 cm off the ground to 2.9 m
+    assert whole_m == pytest.approx(
+        blind_reach_m(lidar.model, lidar.mount, cfg.perception.ground_threshold_m) + 0.5
+    )
+    assert 3.0 < whole_m < 4.0
+    site = World()
+    rows = RowFrame.from_world(site)
+    sight = Sight(cfg, rows, RowGeometry(0.0, 0.0, site.row_bearing_deg, 4.0))
+    x0, y0 = rows.to_enu(1.0, 0.0)
+    pose = Pose2D(0.0, float(x0), float(y0), rows.yaw_rad)
+    sensor_s = 1.0 + lidar.mount.x_m  # the sensor ahead of the robot's centre, on the axis
+    # near faces 5 cm inside and 5 cm beyond the reach, and one far ahead
+    centres_s = [sensor_s + whole_m - 0.05 + 0.2, sensor_s + whole_m + 0.05 + 0.2, 12.0]
+    world = [tuple(map(float, rows.to_enu(s, 0.0))) for s in centres_s]
+    assert sight._partial(world, np.full(3, 0.2), pose).tolist() == [True, False, False]
+    assert sight._partial([], np.zeros(0), pose).tolist() == []
