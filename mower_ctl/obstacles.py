@@ -23,9 +23,10 @@ of the sensor a short obstacle shows only the far side of its top (the lowest ri
 over its near face), so the centre of each such view lies farther from the robot than the
 obstacle: smoothed in, it walked the remembered disc 0.27-0.34 m away from the real one on
 campaign orchards, and the stop zone and the planner went by the disc into the obstacle. So
-once an obstacle has been seen whole, the views in part (``partial``) refresh it (seen, its
-radius and height the largest) but leave its place; one never seen whole is smoothed as
-before, and a person is followed wherever seen.
+once an obstacle has been seen whole, a view in part (``partial``) refreshes it (seen, its
+radius and height the largest) and moves it only sideways or towards the robot (a thing
+pushed, the pose's own drift), never away; its first whole view places it; one never seen
+whole is smoothed as before, and a person is followed wherever seen.
 Pure: row-frame arrays in, arrays out.
 """
 
@@ -49,7 +50,19 @@ class _Remembered:
     person: bool = False  # once it could be a person, it stays one while remembered
     height_m: float = 0.0  # the tallest it was seen above the ground (0: not known)
     seen_free: bool = False  # its place was seen free since it was last seen
-    whole: bool = False  # seen whole at least once (its place is from those views)
+    whole: bool = False  # seen whole at least once (placed by those views)
+
+
+def _not_away(ds: float, dd: float, rs: float, rd: float) -> tuple[float, float]:
+    """The move (ds, dd) less any part of it away from the robot (the obstacle lies along
+    (rs, rd) from the robot): a view in part errs away from the robot, not sideways."""
+    n = math.hypot(rs, rd)
+    if n == 0.0:
+        return 0.0, 0.0
+    away = (ds * rs + dd * rd) / n
+    if away <= 0.0:
+        return ds, dd
+    return ds - away * rs / n, dd - away * rd / n
 
 
 class ObstacleMemory:
@@ -106,13 +119,19 @@ class ObstacleMemory:
                 # smoothed place behind, held near the robot as if still there); a thin
                 # obstacle that flickers in and out of scans is smoothed; a view in part of
                 # what was seen whole leaves its place
+                ds, dd = s - best.s_m, d - best.d_m
                 follow = 1.0 if (person or best.person) else a
-                if part and best.whole and follow < 1.0:
-                    follow = 0.0
+                if follow < 1.0 and not part and not best.whole:
+                    follow = 1.0  # its first whole view: the views in part before were biased
+                elif follow < 1.0 and part and best.whole:  # not away (no robot: not at all)
+                    rs, rd = (0.0, 0.0) if robot_sd is None else robot_sd
+                    ds, dd = _not_away(ds, dd, best.s_m - rs, best.d_m - rd)
+                    if robot_sd is None:
+                        ds = dd = 0.0
                 best.whole |= not part
                 best.person |= bool(person)
-                best.s_m += follow * (s - best.s_m)
-                best.d_m += follow * (d - best.d_m)
+                best.s_m += follow * ds
+                best.d_m += follow * dd
                 # never shrinks: a partial view (the lowest beam grazing the top of a low
                 # obstacle as the robot closes in, one side hidden) is no smaller obstacle
                 best.radius_m = max(best.radius_m, float(r))

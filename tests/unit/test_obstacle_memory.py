@@ -264,39 +264,60 @@ def test_the_zones_follow_the_path_while_on_the_pass_paused_as_running(state):
     assert zone_path(State(state), None, pose, rows) is None  # no rollout: straight ahead
 
 
-def closing_in(m: ObstacleMemory, views: int, persons=None, partial=True) -> None:
+ROBOT = (0.0, 0.2)  # on the obstacle's line, 3 m short of it
+
+
+def closing_in(m: ObstacleMemory, views: int, persons=None, partial=True, robot=ROBOT) -> None:
     """The robot closes in: each view's centre 3 cm farther away (the far side of the top)."""
     for k in range(1, views + 1):
         m.update(
-            np.array([[3.0 + 0.03 * k, 0.2 + 0.005 * k]]),
+            np.array([[3.0 + 0.03 * k, 0.2]]),
             np.array([0.2]),
             0.1 * k,
             persons,
+            robot_sd=robot,
             partial=np.array([partial]),
         )
 
 
-def test_views_in_part_leave_the_place_of_what_was_seen_whole():
+def test_views_in_part_do_not_move_what_was_seen_whole_away_from_the_robot():
     # campaign seed 1 orchard 149: smoothed in, such views walked a 0.53 m cylinder's disc
     # 0.27 m away from it, and the robot drove into its real place
     m = remembered()  # seen whole at (3.0, 0.2)
     closing_in(m, 10)
-    (s, d), r = m.arrays()[0][0], m.arrays()[1][0]
-    assert (s, d) == (3.0, 0.2) and r == 0.2
+    assert m.arrays()[0][0].tolist() == [3.0, 0.2] and m.arrays()[1].tolist() == [0.2]
     assert m.items[0].last_seen_s == pytest.approx(1.0) and m.items[0].hits == 11
-    # a whole view again (the robot backed off) moves it as before
-    m.update(np.array([[3.1, 0.2]]), np.array([0.2]), 1.1, partial=np.array([False]))
-    assert m.arrays()[0][0, 0] == pytest.approx(3.0 + CFG.alpha * 0.1)
+    # without the robot's place nothing says which way is away: the place stays
+    alone = remembered()
+    closing_in(alone, 10, robot=None)
+    assert alone.arrays()[0][0].tolist() == [3.0, 0.2]
 
 
-def test_never_seen_whole_it_is_smoothed_and_a_person_is_followed_in_part_too():
+def test_a_view_in_part_moves_it_sideways_and_towards_the_robot():
+    a = CFG.alpha
+    m = remembered()
+    for t, at, want in (
+        (0.1, (3.0, 0.3), (3.0, 0.2 + a * 0.1)),  # sideways (a thing pushed, the pose's drift)
+        (0.2, (2.9, 0.2 + a * 0.1), (3.0 - a * 0.1, 0.2 + a * 0.1)),  # towards the robot
+        (0.3, (3.2, 0.2 + a * 0.1), (3.0 - a * 0.1, 0.2 + a * 0.1)),  # away: not at all
+    ):
+        m.update(np.array([at]), np.array([0.2]), t, robot_sd=ROBOT, partial=np.array([True]))
+        assert m.arrays()[0][0].tolist() == pytest.approx(want, abs=1e-3)
+
+
+def test_the_first_whole_view_places_what_was_seen_only_in_part_and_a_person_is_followed():
     m = ObstacleMemory(CFG)
     m.update(np.array([[3.0, 0.2]]), np.array([0.2]), 0.0, partial=np.array([True]))
     closing_in(m, 10)
-    assert m.arrays()[0][0, 0] > 3.1  # only views in part: the best there is
+    assert m.arrays()[0][0, 0] > 3.1  # only views in part: the best there is, smoothed
+    m.update(np.array([[2.95, 0.2]]), np.array([0.2]), 1.1, robot_sd=ROBOT)
+    assert m.arrays()[0][0].tolist() == [2.95, 0.2] and m.items[0].whole
+    # a whole view again (the robot backed off) is smoothed in as before
+    m.update(np.array([[3.05, 0.2]]), np.array([0.2]), 1.2, robot_sd=ROBOT)
+    assert m.arrays()[0][0, 0] == pytest.approx(2.95 + CFG.alpha * 0.1)
     person = remembered()
     closing_in(person, 10, persons=np.array([True]))
-    assert person.arrays()[0][0].tolist() == pytest.approx([3.3, 0.25])  # the last view
+    assert person.arrays()[0][0].tolist() == pytest.approx([3.3, 0.2])  # the last view
 
 
 def test_the_sight_stage_takes_a_near_face_within_the_lowest_beams_reach_as_a_view_in_part():
