@@ -112,7 +112,11 @@ def test_lidar_yawed_1_degree_turns_what_it_sees_and_the_row_is_still_completed(
     far = (ahead > 11.0) & (ahead < 15.0)
     assert -0.3 < err_d[far].mean() < -0.15  # 20-25 cm off when first seen
     close = (ahead > -1.0) & (ahead < 1.0)
-    assert abs(err_d[close].mean()) < 0.01  # next to it, the error is gone
+    # next to it, the error is all but gone: within 3.4 m a view in part does not move what
+    # was seen whole away from the robot (obstacles.py), so an obstacle left of the robot
+    # keeps the part of its error that points away (1.6 cm on this run; under 1 cm when
+    # every view was smoothed in)
+    assert abs(err_d[close].mean()) < 0.02
     assert s["odo_scale"] == pytest.approx(1.0, abs=0.003)
     assert s["min_clearance_m"] > 0.3  # the controller planned around what it saw up close
 
