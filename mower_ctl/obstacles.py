@@ -57,7 +57,7 @@ def _not_away(ds: float, dd: float, rs: float, rd: float) -> tuple[float, float]
     """The move (ds, dd) less any part of it away from the robot (the obstacle lies along
     (rs, rd) from the robot): a view in part errs away from the robot, not sideways."""
     n = math.hypot(rs, rd)
-    if n == 0.0:
+    if not math.isfinite(n) or n == 0.0:  # no direction (a NaN robot place): not at all
         return 0.0, 0.0
     away = (ds * rs + dd * rd) / n
     if away <= 0.0:
@@ -124,10 +124,11 @@ class ObstacleMemory:
                 if follow < 1.0 and not part and not best.whole:
                     follow = 1.0  # its first whole view: the views in part before were biased
                 elif follow < 1.0 and part and best.whole:  # not away (no robot: not at all)
-                    rs, rd = (0.0, 0.0) if robot_sd is None else robot_sd
-                    ds, dd = _not_away(ds, dd, best.s_m - rs, best.d_m - rd)
-                    if robot_sd is None:
-                        ds = dd = 0.0
+                    ds, dd = (
+                        (0.0, 0.0)
+                        if robot_sd is None
+                        else _not_away(ds, dd, best.s_m - robot_sd[0], best.d_m - robot_sd[1])
+                    )
                 best.whole |= not part
                 best.person |= bool(person)
                 best.s_m += follow * ds

@@ -166,7 +166,8 @@ class Sight:
         stop, slow = zone_count(res, stop_poly), zone_count(res, slow_poly)
         world = [(o.x_m, o.y_m) for o in res.obstacles]
         trunks = [(o.x_m, o.y_m) for o in res.row_members]
-        self.intrusion.update(world, _to_vehicle(world, pose), trunks)
+        local = _to_vehicle(world, pose)
+        self.intrusion.update(world, local, trunks)
         if res.obstacles:
             sd = self.rows.to_row_array(np.array(world))
             radii = np.array([o.radius_m for o in res.obstacles])
@@ -178,7 +179,7 @@ class Sight:
         robot_sd = self.rows.to_row(pose.x_m, pose.y_m)
         heights = np.array([o.height_m for o in res.obstacles], dtype=float)
         free = self._seen_free(res, pose, robot_sd, now)
-        partial = self._partial(world, radii, pose)
+        partial = self._partial(local, radii)
         self.memory.update(
             sd, radii, now, persons, heights=heights, free=free, robot_sd=robot_sd, partial=partial
         )
@@ -191,16 +192,15 @@ class Sight:
             slow += safety.slow_zone.min_points * self.unseen_in(slow_poly, pose, unseen)
         return ScanOutcome.PERCEIVED, (stop, slow), len(res.obstacles)
 
-    def _partial(self, world: list, radii: np.ndarray, pose: Pose2D) -> np.ndarray:
-        """Per detection: its near face nearer the sensor than an obstacle is seen whole
-        from (config/lidar.seen_whole_from_m): this scan saw it in part (obstacles.py)."""
-        if not world:
+    def _partial(self, local: list[tuple[float, float]], radii: np.ndarray) -> np.ndarray:
+        """Per detection (``local``: vehicle frame): its near face nearer the sensor than an
+        obstacle is seen whole from (config/lidar.seen_whole_from_m): this scan saw it in
+        part (obstacles.py). A NaN place counts as whole, as every view did before."""
+        if not local:
             return np.zeros(0, dtype=bool)
         m = self.cfg.lidar.mount
-        c, s = math.cos(pose.yaw_rad), math.sin(pose.yaw_rad)
-        sx, sy = pose.x_m + c * m.x_m - s * m.y_m, pose.y_m + s * m.x_m + c * m.y_m
-        xy = np.asarray(world, dtype=float)
-        near_face_m = np.hypot(xy[:, 0] - sx, xy[:, 1] - sy) - radii
+        xy = np.asarray(local, dtype=float)
+        near_face_m = np.hypot(xy[:, 0] - m.x_m, xy[:, 1] - m.y_m) - radii
         return near_face_m < self._whole_from_m
 
     def unseen_in(self, polygon: np.ndarray, pose: Pose2D, unseen: np.ndarray) -> bool:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import numpy as np
 import pytest
@@ -325,7 +326,7 @@ def test_the_sight_stage_takes_a_near_face_within_the_lowest_beams_reach_as_a_vi
     from mower_base.scenario import World
     from mower_ctl.config import Config
     from mower_ctl.config.lidar import blind_reach_m, seen_whole_from_m
-    from mower_ctl.geo import RowFrame
+    from mower_ctl.geo import RowFrame, enu_to_vehicle_xy
     from mower_ctl.perception import RowGeometry
     from mower_ctl.sight import Sight
 
@@ -346,5 +347,14 @@ def test_the_sight_stage_takes_a_near_face_within_the_lowest_beams_reach_as_a_vi
     # near faces 5 cm inside and 5 cm beyond the reach, and one far ahead
     centres_s = [sensor_s + whole_m - 0.05 + 0.2, sensor_s + whole_m + 0.05 + 0.2, 12.0]
     world = [tuple(map(float, rows.to_enu(s, 0.0))) for s in centres_s]
-    assert sight._partial(world, np.full(3, 0.2), pose).tolist() == [True, False, False]
-    assert sight._partial([], np.zeros(0), pose).tolist() == []
+    local = enu_to_vehicle_xy(np.array(world), pose.x_m, pose.y_m, pose.yaw_rad).tolist()
+    assert sight._partial(local, np.full(3, 0.2)).tolist() == [True, False, False]
+    assert sight._partial([], np.zeros(0)).tolist() == []
+
+
+def test_a_view_in_part_with_no_place_for_the_robot_leaves_the_place_as_it_is():
+    # a NaN robot place (a pose gone bad) gives no direction: the place is kept, not NaN
+    m = remembered()
+    m.update(np.array([[3.1, 0.3]]), np.array([0.2]), 0.1, robot_sd=(math.nan, 0.2),
+             partial=np.array([True]))  # fmt: skip
+    assert m.arrays()[0][0].tolist() == [3.0, 0.2] and m.items[0].last_seen_s == 0.1
