@@ -26,7 +26,11 @@ campaign orchards, and the stop zone and the planner went by the disc into the o
 once an obstacle has been seen whole, a view in part (``partial``) refreshes it (seen, its
 radius and height the largest) and moves it only sideways or towards the robot (a thing
 pushed, the pose's own drift), never away; its first whole view places it; one never seen
-whole is smoothed as before, and a person is followed wherever seen.
+whole is smoothed as before, and a person is followed wherever seen. Such a view's centre
+lies up to the obstacle's radius beyond its own, so it refreshes what was seen whole within
+that radius and ``match_m`` more: at ``match_m`` alone one split view (orchard 14) became a
+second obstacle that the later views walked away, while the one seen whole, no longer
+refreshed, was held where it stood.
 Pure: row-frame arrays in, arrays out.
 """
 
@@ -102,10 +106,12 @@ class ObstacleMemory:
             np.asarray(sd).reshape(-1, 2), radii, flags.reshape(-1), tops, parts.reshape(-1),
             strict=True,
         ):  # fmt: skip
-            best, best_dist = None, self.cfg.match_m
+            best, best_dist = None, math.inf
             for it in self.items:
                 dist = float(np.hypot(it.s_m - s, it.d_m - d))
-                if dist <= best_dist:
+                # a view in part of what was seen whole lies up to its radius farther off
+                gate = self.cfg.match_m + (it.radius_m if part and it.whole else 0.0)
+                if dist <= gate and dist <= best_dist:
                     best, best_dist = it, dist
             if best is None:
                 self.items.append(

@@ -306,6 +306,35 @@ def test_a_view_in_part_moves_it_sideways_and_towards_the_robot():
         assert m.arrays()[0][0].tolist() == pytest.approx(want, abs=1e-3)
 
 
+def test_views_in_part_that_wander_past_match_m_still_refresh_what_was_seen_whole():
+    # campaign seed 1 orchard 14: one scan split a 0.49 m cylinder's top into two views in
+    # part, one 0.352 m from the remembered centre (match_m 0.35): it became a second item,
+    # the later views (farther off each scan) refreshed that one and walked it away, and the
+    # one seen whole, no longer refreshed, was held where it stood, in the stop zone for good
+    m = remembered(radius=0.25)  # seen whole at (3.0, 0.2)
+    split = np.array([[3.05, 0.2], [3.352, 0.24]])
+    m.update(split, np.array([0.23, 0.15]), 0.1, robot_sd=ROBOT, partial=np.array([True, True]))
+    for k in range(1, 6):  # each view farther off, beyond match_m of the whole one
+        at = np.array([[3.3 + 0.05 * k, 0.22]])
+        m.update(at, np.array([0.24]), 0.1 + 0.1 * k, robot_sd=ROBOT, partial=np.array([True]))
+    assert len(m.items) == 1 and m.items[0].hits == 8 and m.items[0].last_seen_s == 0.6
+    assert m.arrays()[0][0, 0] <= 3.0  # not moved away: sideways by the smoothing at most
+    # a view in part beyond its radius + match_m is something else
+    m.update(np.array([[3.0 + 0.25 + CFG.match_m + 0.01, 0.2]]), np.array([0.2]), 0.7,
+             robot_sd=ROBOT, partial=np.array([True]))  # fmt: skip
+    assert len(m.items) == 2
+    # a whole view is matched within match_m alone, as what was seen only in part is
+    whole = remembered(radius=0.25)
+    whole.update(np.array([[3.0 + CFG.match_m + 0.01, 0.2]]), np.array([0.25]), 0.1,
+                 robot_sd=ROBOT)  # fmt: skip
+    assert len(whole.items) == 2
+    part = ObstacleMemory(CFG)
+    part.update(np.array([[3.0, 0.2]]), np.array([0.25]), 0.0, partial=np.array([True]))
+    part.update(np.array([[3.0 + CFG.match_m + 0.01, 0.2]]), np.array([0.25]), 0.1,
+                robot_sd=ROBOT, partial=np.array([True]))  # fmt: skip
+    assert len(part.items) == 2
+
+
 def test_the_first_whole_view_places_what_was_seen_only_in_part_and_a_person_is_followed():
     m = ObstacleMemory(CFG)
     m.update(np.array([[3.0, 0.2]]), np.array([0.2]), 0.0, partial=np.array([True]))
