@@ -17,7 +17,12 @@ Round an obstacle the path keeps ``clearance_m(r)`` = r + the stop zone's half w
 path (the robot slows in the slow zone; it does not stop). The bulb is two arcs of the
 turning radius (out and back, turning by at most ``MAX_SLOPE_RAD``) with a straight between
 them where the excursion is larger than the arcs make: its curvature is never above the
-turns' own. Several obstacles take the largest excursion each place asks for.
+turns' own. Several obstacles take the largest excursion each place asks for, and where two
+bulbs meet, the valley between them is filled by an arc of the turning radius
+(:func:`close_valleys`): the larger of a bulb going down and the next coming up is a corner
+of up to twice MAX_SLOPE_RAD, which no robot follows. On campaign seed 1's orchard 111 such
+a corner (106 degrees in 0.18 m, 0.8 m before a 0.35 m cylinder, on the line towards it)
+carried the robot straight on into the cylinder while the path turned away.
 
 The whole leg (turn, T1, turn, T2, the plan's turn) is followed like a headland turn (on its
 curvature, the stop and slow zones along it) and must fit the turning space (trunks, fence,
@@ -31,6 +36,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.lib.stride_tricks import sliding_window_view
 
 from mower_ctl.config.control import MissionConfig
 from mower_ctl.mission.plan import PlannedPass
@@ -119,6 +125,24 @@ def bulb_excursion_m(
     return y
 
 
+def close_valleys(y: np.ndarray, step_m: float, radius_m: float) -> np.ndarray:
+    """The excursion ``y`` (sampled every ``step_m`` along the line, on the line beyond its
+    ends) with each valley narrower than a disc of ``radius_m`` filled by an arc of it: the
+    closing of the region between the line and the path by that disc (dilated, then eroded).
+    Never lower than ``y``. A bulb alone, whose arcs onto the line are of that radius, stays
+    as it is but at its feet, where the sampled closing lifts it by up to 1.7 cm at 0.1 m
+    steps (away from the obstacle)."""
+    y = np.asarray(y, dtype=float)
+    k = int(radius_m / step_m)
+    if k < 1 or len(y) < 2:
+        return y.copy()
+    u = np.arange(-k, k + 1) * step_m
+    disc = np.sqrt(np.maximum(radius_m * radius_m - u * u, 0.0))
+    padded = np.concatenate([np.zeros(2 * k), y, np.zeros(2 * k)])
+    grown = (sliding_window_view(padded, 2 * k + 1) + disc).max(axis=1)
+    return np.maximum((sliding_window_view(grown, 2 * k + 1) - disc).min(axis=1), y)
+
+
 def clearance_m(radius_m: float, stop_half_width_m: float) -> float:
     return radius_m + stop_half_width_m + ZONE_MARGIN_M
 
@@ -140,7 +164,7 @@ def line_round(
         height = c + side * o.d_m
         top = max(turn_radius_m, c)
         y = np.maximum(y, bulb_excursion_m(s - o.s_m, height, turn_radius_m, top))
-    return np.column_stack([s, side * y])
+    return np.column_stack([s, side * close_valleys(y, s[1] - s[0], turn_radius_m)])
 
 
 def _too_near(sd: np.ndarray, others: list[Shadow], stop_half_width_m: float) -> list[Shadow]:

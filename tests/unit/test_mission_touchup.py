@@ -20,6 +20,7 @@ from mower_ctl.mission.touchup import (
     Shadow,
     bulb_excursion_m,
     clearance_m,
+    close_valleys,
     known,
     line_round,
     min_obstacle_gap_m,
@@ -60,6 +61,44 @@ def test_the_line_round_obstacles_keeps_the_clearance_and_returns_to_the_line(d,
     far = (sd[:, 0] < 2.5) | (sd[:, 0] > 10.5)
     assert np.abs(sd[far, 1]).max() < 1e-9  # the line itself away from them
     assert sd[0, 0] == 0.0 and sd[-1, 0] == pytest.approx(14.0)
+
+
+def _turn_per_m(sd: np.ndarray) -> np.ndarray:
+    """The polyline's heading change per metre at each inner vertex (its curvature)."""
+    d = np.diff(sd, axis=0)
+    heading = np.unwrap(np.arctan2(d[:, 1], d[:, 0]))
+    step = np.hypot(d[:, 0], d[:, 1])
+    return np.abs(np.diff(heading)) / ((step[1:] + step[:-1]) / 2.0)
+
+
+@pytest.mark.parametrize("side", [1, -1])
+@pytest.mark.parametrize("gap_m", [1.0, 1.45, 2.0])
+def test_where_two_bulbs_meet_the_line_turns_no_tighter_than_the_turning_radius(side, gap_m):
+    """Campaign seed 1, orchard 111: a box and, 1.45 m on, a 0.35 m cylinder (remembered
+    radii 0.24 and 0.13 m). The larger of the first bulb going down and the next coming up
+    was a corner of 95 degrees in one 0.1 m step, 0.8 m before the cylinder and pointing at
+    it; the robot went on into the cylinder. The valley is now an arc of the turning radius,
+    and every obstacle keeps its clearance."""
+    obstacles = [Shadow(6.0, 0.16 * side, 0.24), Shadow(6.0 + gap_m, 0.29 * side, 0.13)]
+    sd = line_round(14.0, obstacles, side, R, STOP_HALF)
+    assert _turn_per_m(sd).max() <= 1.0 / R * 1.01
+    for o in obstacles:
+        gap = np.hypot(sd[:, 0] - o.s_m, sd[:, 1] - o.d_m).min()
+        assert gap >= clearance_m(o.radius_m, STOP_HALF) - 0.01
+    assert np.all(side * sd[:, 1] >= 0.0)
+    assert abs(sd[0, 1]) < 1e-9 and abs(sd[-1, 1]) < 1e-9
+
+
+def test_filling_the_valleys_leaves_a_bulb_alone_as_it_was_but_at_its_feet():
+    s = np.arange(0.0, 20.0 + 1e-9, 0.1)
+    c = clearance_m(0.12, STOP_HALF)
+    y = bulb_excursion_m(s - 10.0, c, R, max(R, c))
+    closed = close_valleys(y, 0.1, R)
+    assert np.all(closed >= y)
+    assert (closed - y).max() <= 0.017  # the sampled closing, where the bulb leaves the line
+    top = np.abs(s - 10.0) <= 0.5
+    assert np.abs(closed[top] - y[top]).max() < 1e-9
+    assert np.array_equal(close_valleys(np.zeros(50), 0.1, R), np.zeros(50))
 
 
 def block_plan():
