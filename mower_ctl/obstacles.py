@@ -27,10 +27,12 @@ once an obstacle has been seen whole, a view in part (``partial``) refreshes it 
 radius and height the largest) and moves it only sideways or towards the robot (a thing
 pushed, the pose's own drift), never away; its first whole view places it; one never seen
 whole is smoothed as before, and a person is followed wherever seen. Such a view's centre
-lies up to the obstacle's radius beyond its own, so it refreshes what was seen whole within
-that radius and ``match_m`` more: at ``match_m`` alone one split view (orchard 14) became a
-second obstacle that the later views walked away, while the one seen whole, no longer
-refreshed, was held where it stood.
+lies up to the obstacle's radius beyond its own, away from the robot, so it refreshes what
+was seen whole up to that radius and ``match_m`` more in that direction (``match_m`` across
+it, as every view): at ``match_m`` alone one split view (orchard 14) became a second
+obstacle that the later views walked away, while the one seen whole, no longer refreshed,
+was held where it stood. Not for people, neither the view nor the item: a person is
+followed, and would take an obstacle's place with them.
 Pure: row-frame arrays in, arrays out.
 """
 
@@ -107,11 +109,15 @@ class ObstacleMemory:
             strict=True,
         ):  # fmt: skip
             best, best_dist = None, math.inf
+            beyond = part and not person and robot_sd is not None
             for it in self.items:
-                dist = float(np.hypot(it.s_m - s, it.d_m - d))
-                # a view in part of what was seen whole lies up to its radius farther off
-                gate = self.cfg.match_m + (it.radius_m if part and it.whole else 0.0)
-                if dist <= gate and dist <= best_dist:
+                ds, dd = s - it.s_m, d - it.d_m
+                dist = math.hypot(ds, dd)
+                if dist > best_dist:
+                    continue
+                if dist <= self.cfg.match_m or (
+                    beyond and it.whole and not it.person and self._beyond(it, ds, dd, robot_sd)
+                ):
                     best, best_dist = it, dist
             if best is None:
                 self.items.append(
@@ -147,6 +153,19 @@ class ObstacleMemory:
                 best.hits += 1
                 best.seen_free = False
         self.items = [it for it in self.items if self._keeps(it, now_s, robot_sd)]
+
+    def _beyond(
+        self, it: _Remembered, ds: float, dd: float, robot_sd: tuple[float, float]
+    ) -> bool:
+        """A view (``ds``, ``dd`` from ``it``) where a view in part of ``it`` lies: beyond it
+        from the robot by up to its radius and ``match_m``, within ``match_m`` across."""
+        rs, rd = it.s_m - robot_sd[0], it.d_m - robot_sd[1]
+        n = math.hypot(rs, rd)
+        if not math.isfinite(n) or n == 0.0:
+            return False
+        along, across = (ds * rs + dd * rd) / n, abs(ds * rd - dd * rs) / n
+        m = self.cfg.match_m
+        return 0.0 <= along <= it.radius_m + m and across <= m
 
     def _keeps(self, it: _Remembered, now_s: float, robot_sd: tuple[float, float] | None) -> bool:
         if now_s - it.last_seen_s <= self.cfg.memory_s:

@@ -129,18 +129,22 @@ def close_valleys(y: np.ndarray, step_m: float, radius_m: float) -> np.ndarray:
     """The excursion ``y`` (sampled every ``step_m`` along the line, on the line beyond its
     ends) with each valley narrower than a disc of ``radius_m`` filled by an arc of it: the
     closing of the region between the line and the path by that disc (dilated, then eroded).
-    Never lower than ``y``. A bulb alone, whose arcs onto the line are of that radius, stays
-    as it is but at its feet, where the sampled closing lifts it by up to 1.7 cm at 0.1 m
-    steps (away from the obstacle)."""
+    Never lower than ``y``, and its end samples are those of ``y`` (the line joins the turns
+    there). A bulb alone, whose arcs onto the line are of that radius, stays as it is but at
+    its feet, where the sampled closing lifts it off the line by up to 4.7 cm at 0.1 m steps
+    (measured over radii 0.1-0.5 m, offsets within 0.4 m and places between samples; 1.1 cm
+    at 0.025 m: the error is the sampling's, first order in the step)."""
     y = np.asarray(y, dtype=float)
-    k = int(radius_m / step_m)
+    k = int(radius_m / step_m + 1e-9)
     if k < 1 or len(y) < 2:
         return y.copy()
     u = np.arange(-k, k + 1) * step_m
     disc = np.sqrt(np.maximum(radius_m * radius_m - u * u, 0.0))
     padded = np.concatenate([np.zeros(2 * k), y, np.zeros(2 * k)])
     grown = (sliding_window_view(padded, 2 * k + 1) + disc).max(axis=1)
-    return np.maximum((sliding_window_view(grown, 2 * k + 1) - disc).min(axis=1), y)
+    out = np.maximum((sliding_window_view(grown, 2 * k + 1) - disc).min(axis=1), y)
+    out[[0, -1]] = y[[0, -1]]
+    return out
 
 
 def clearance_m(radius_m: float, stop_half_width_m: float) -> float:
@@ -155,16 +159,33 @@ def line_round(
     stop_half_width_m: float,
 ) -> np.ndarray:
     """(N, 2) the pass line from s = 0 to ``length_m`` (drive frame), leaving it on ``side``
-    (+1 left, -1 right) round each obstacle at its clearance."""
+    (+1 left, -1 right) round each obstacle at its clearance; where two bulbs meet off the
+    line, the valley filled (:func:`close_valleys`: the run of samples it lifts about the
+    meeting). A bulb that meets no other is as :func:`bulb_excursion_m` draws it."""
     n = max(2, math.ceil(length_m / SAMPLE_M) + 1)
     s = np.linspace(0.0, length_m, n)
-    y = np.zeros(n)
-    for o in obstacles:
+    if not obstacles:
+        return np.column_stack([s, np.zeros(n)])
+    bulbs = np.zeros((len(obstacles), n))
+    for j, o in enumerate(obstacles):
         c = clearance_m(o.radius_m, stop_half_width_m)
         height = c + side * o.d_m
         top = max(turn_radius_m, c)
-        y = np.maximum(y, bulb_excursion_m(s - o.s_m, height, turn_radius_m, top))
-    return np.column_stack([s, side * close_valleys(y, s[1] - s[0], turn_radius_m)])
+        bulbs[j] = bulb_excursion_m(s - o.s_m, height, turn_radius_m, top)
+    y = bulbs.max(axis=0)
+    owner = bulbs.argmax(axis=0)
+    meet = np.flatnonzero((owner[1:] != owner[:-1]) & (y[1:] > 0.0) & (y[:-1] > 0.0))
+    if len(meet):
+        closed = close_valleys(y, s[1] - s[0], turn_radius_m)
+        # the runs of samples the fill lifts that hold a meeting: each valley's arc
+        lifted = np.concatenate([[False], closed > y, [False]])
+        edges = np.flatnonzero(np.diff(lifted.astype(np.int8)))
+        out = y.copy()
+        for a, b in zip(edges[::2], edges[1::2], strict=True):  # samples a .. b - 1
+            if np.any((meet >= a - 1) & (meet < b)):
+                out[a:b] = closed[a:b]
+        y = out
+    return np.column_stack([s, side * y])
 
 
 def _too_near(sd: np.ndarray, others: list[Shadow], stop_half_width_m: float) -> list[Shadow]:

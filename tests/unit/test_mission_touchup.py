@@ -89,16 +89,42 @@ def test_where_two_bulbs_meet_the_line_turns_no_tighter_than_the_turning_radius(
     assert abs(sd[0, 1]) < 1e-9 and abs(sd[-1, 1]) < 1e-9
 
 
-def test_filling_the_valleys_leaves_a_bulb_alone_as_it_was_but_at_its_feet():
+def test_two_bulbs_that_cross_on_their_way_down_meet_in_an_arc_too():
+    """A wide obstacle (its top arc as wide as its clearance) and a narrow one farther out
+    and 0.6 m on: the taller narrow bulb crosses the wide one on its way down, not only
+    between their tops."""
+    obstacles = [Shadow(7.0, 0.0, 0.9), Shadow(7.6, 1.2, 0.1)]
+    sd = line_round(14.0, obstacles, 1, R, STOP_HALF)
+    assert _turn_per_m(sd).max() <= 1.0 / R * 1.01
+    for o in obstacles:
+        gap = np.hypot(sd[:, 0] - o.s_m, sd[:, 1] - o.d_m).min()
+        assert gap >= clearance_m(o.radius_m, STOP_HALF) - 0.01
+
+
+@pytest.mark.parametrize("radius", [0.1, 0.3, 0.45])
+@pytest.mark.parametrize("between", [0.0, 0.05])
+def test_filling_the_valleys_leaves_a_bulb_alone_as_it_was_but_at_its_feet(radius, between):
     s = np.arange(0.0, 20.0 + 1e-9, 0.1)
-    c = clearance_m(0.12, STOP_HALF)
-    y = bulb_excursion_m(s - 10.0, c, R, max(R, c))
+    c = clearance_m(radius, STOP_HALF)
+    y = bulb_excursion_m(s - 10.0 - between, c + 0.2, R, max(R, c))
     closed = close_valleys(y, 0.1, R)
     assert np.all(closed >= y)
-    assert (closed - y).max() <= 0.017  # the sampled closing, where the bulb leaves the line
+    assert (closed - y).max() <= 0.05  # the sampled closing (docstring: 4.7 cm measured)
     top = np.abs(s - 10.0) <= 0.5
     assert np.abs(closed[top] - y[top]).max() < 1e-9
     assert np.array_equal(close_valleys(np.zeros(50), 0.1, R), np.zeros(50))
+    # a bulb whose foot reaches a pass's end keeps the end where it was (on the line)
+    edge = bulb_excursion_m(s - 1.5, c, R, max(R, c))
+    assert close_valleys(edge, 0.1, R)[0] == edge[0]
+    # the line round a lone obstacle, or two that do not meet, is the bulbs as drawn
+    for obstacles in ([Shadow(10.0 + between, 0.2, radius)],
+                      [Shadow(4.0, 0.2, radius), Shadow(16.0, -0.1, radius)]):  # fmt: skip
+        sd = line_round(20.0, obstacles, 1, R, STOP_HALF)
+        drawn = np.zeros(len(sd))
+        for o in obstacles:
+            co = clearance_m(o.radius_m, STOP_HALF)
+            drawn = np.maximum(drawn, bulb_excursion_m(sd[:, 0] - o.s_m, co + o.d_m, R, max(R, co)))
+        assert np.array_equal(sd[:, 1], drawn)
 
 
 def block_plan():

@@ -335,6 +335,36 @@ def test_views_in_part_that_wander_past_match_m_still_refresh_what_was_seen_whol
     assert len(part.items) == 2
 
 
+def test_the_wider_match_of_a_view_in_part_reaches_only_beyond_it_and_never_for_people():
+    """A view in part lies beyond the obstacle from the robot: the match reaches its radius
+    and match_m farther only that way. Another low obstacle beside a remembered one, seen in
+    part (a read-only review: within radius + match_m of it, its views took the first one's
+    place), stays an obstacle of its own and the first stays where it is; so does a person
+    beside an obstacle, and an obstacle beside a remembered person."""
+    off = 0.25 + 0.30  # within the remembered one's radius and match_m, beyond match_m
+    for person_view, person_item in ((False, False), (True, False), (False, True)):
+        m = ObstacleMemory(CFG)
+        m.update(np.array([[3.0, 0.2]]), np.array([0.25]), 0.0,
+                 persons=np.array([person_item]), robot_sd=ROBOT)  # fmt: skip
+        for k in range(10):  # beside it, across the robot's line of sight
+            m.update(np.array([[3.0, 0.2 + off]]), np.array([0.1]), 0.1 * (k + 1),
+                     persons=np.array([person_view]), robot_sd=ROBOT,
+                     partial=np.array([True]))  # fmt: skip
+        assert len(m.items) == 2, (person_view, person_item)
+        first = m.arrays()[0][0]
+        assert first.tolist() == [3.0, 0.2]  # not moved by the other's views
+    # the same offset beyond it from the robot is a view in part of it: refreshed, not moved
+    m = remembered(radius=0.25)
+    m.update(np.array([[3.0 + off, 0.2]]), np.array([0.1]), 0.1, robot_sd=ROBOT,
+             partial=np.array([True]))  # fmt: skip
+    assert len(m.items) == 1 and m.items[0].last_seen_s == 0.1
+    assert m.arrays()[0][0].tolist() == [3.0, 0.2]
+    # ... and not without a robot place to take "beyond" from
+    m = remembered(radius=0.25)
+    m.update(np.array([[3.0 + off, 0.2]]), np.array([0.1]), 0.1, partial=np.array([True]))
+    assert len(m.items) == 2
+
+
 def test_the_first_whole_view_places_what_was_seen_only_in_part_and_a_person_is_followed():
     m = ObstacleMemory(CFG)
     m.update(np.array([[3.0, 0.2]]), np.array([0.2]), 0.0, partial=np.array([True]))
