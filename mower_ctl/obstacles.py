@@ -59,11 +59,18 @@ class _Remembered:
     whole: bool = False  # seen whole at least once (placed by those views)
 
 
+def _robot_distance(rs: float, rd: float) -> float | None:
+    """The length of (rs, rd), the robot-to-obstacle offset; None where it gives no
+    direction (a NaN robot place, or the robot on the obstacle's centre)."""
+    n = math.hypot(rs, rd)
+    return n if math.isfinite(n) and n > 0.0 else None
+
+
 def _not_away(ds: float, dd: float, rs: float, rd: float) -> tuple[float, float]:
     """The move (ds, dd) less any part of it away from the robot (the obstacle lies along
     (rs, rd) from the robot): a view in part errs away from the robot, not sideways."""
-    n = math.hypot(rs, rd)
-    if not math.isfinite(n) or n == 0.0:  # no direction (a NaN robot place): not at all
+    n = _robot_distance(rs, rd)
+    if n is None:  # no direction: not at all
         return 0.0, 0.0
     away = (ds * rs + dd * rd) / n
     if away <= 0.0:
@@ -160,8 +167,8 @@ class ObstacleMemory:
         """A view (``ds``, ``dd`` from ``it``) where a view in part of ``it`` lies: beyond it
         from the robot by up to its radius and ``match_m``, within ``match_m`` across."""
         rs, rd = it.s_m - robot_sd[0], it.d_m - robot_sd[1]
-        n = math.hypot(rs, rd)
-        if not math.isfinite(n) or n == 0.0:
+        n = _robot_distance(rs, rd)
+        if n is None:  # no direction: a view in part is matched within match_m alone
             return False
         along, across = (ds * rs + dd * rd) / n, abs(ds * rd - dd * rs) / n
         m = self.cfg.match_m

@@ -359,10 +359,14 @@ def test_the_wider_match_of_a_view_in_part_reaches_only_beyond_it_and_never_for_
              partial=np.array([True]))  # fmt: skip
     assert len(m.items) == 1 and m.items[0].last_seen_s == 0.1
     assert m.arrays()[0][0].tolist() == [3.0, 0.2]
-    # ... and not without a robot place to take "beyond" from
-    m = remembered(radius=0.25)
-    m.update(np.array([[3.0 + off, 0.2]]), np.array([0.1]), 0.1, partial=np.array([True]))
-    assert len(m.items) == 2
+    # ... and not without a robot place to take "beyond" from, nor with a NaN one (a stale
+    # or broken pose): within match_m alone, and nothing remembered becomes NaN
+    for robot in (None, (math.nan, 0.2)):
+        m = remembered(radius=0.25)
+        m.update(np.array([[3.0 + off, 0.2]]), np.array([0.1]), 0.1, robot_sd=robot,
+                 partial=np.array([True]))  # fmt: skip
+        assert len(m.items) == 2, robot
+        assert np.isfinite(m.arrays()[0]).all() and m.arrays()[0][0].tolist() == [3.0, 0.2]
 
 
 def test_the_first_whole_view_places_what_was_seen_only_in_part_and_a_person_is_followed():
